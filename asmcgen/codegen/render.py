@@ -1,0 +1,169 @@
+"""From a law's `Program` to files: the Jinja2 context, the templates, stamps and atomic writes.
+
+This room knows the law interface (`laws.base`), not any particular law. Templates get a plain
+dictionary; every emitted file carries the generator version, the CasADi version and the SHA-256
+of the normalized configuration, and no timestamp, so regenerating gives identical bytes.
+"""
+
+from __future__ import annotations
+
+import difflib
+import os
+import shutil
+import tempfile
+from importlib import resources
+from pathlib import Path
+
+import casadi as ca
+import jinja2
+
+from .. import __version__
+from ..config import Config
+from ..errors import UserError
+from ..laws.base import (COMMAND_FIELDS, MEASUREMENT_FIELDS, REFERENCE_FIELDS, STATE_ARG, Assign,
+                         Let, Program, Section)
+from .printer import Printer
+
+# The C dialect of every generated file, shared by the generated Makefile and the Python harness.
+C_STANDARD = "-std=c99"
+C_WARNINGS = ("-Wall", "-Wextra", "-Wpedantic", "-Wconversion", "-Wdouble-promotion", "-Wshadow",
+              "-Werror")
+C_OPTIMIZE = "-O2"
+
+# One template per output file: (template, file name pattern).
+OUTPUTS = (("law.h.j2", "{name}.h"), ("law.c.j2", "{name}.c"), ("Makefile.j2", "Makefile"))
+
+FIELD_DOCS = {
+    "z": "altitude, m", "phi": "roll angle, rad", "theta": "pitch angle, rad",
+    "psi": "yaw angle, rad", "dz": "vertical speed, m/s", "dphi": "roll rate, rad/s",
+    "dtheta": "pitch rate, rad/s", "dpsi": "yaw rate, rad/s",
+    "ddz": "vertical acceleration, m/s^2", "ddphi": "roll acceleration, rad/s^2",
+    "ddtheta": "pitch acceleration, rad/s^2", "ddpsi": "yaw acceleration, rad/s^2",
+}
+COMMAND_DOCS = {
+    "U1": "total thrust F1+F2+F3+F4, N (eq. 5)",
+    "U2": "roll input F1+F3-F2-F4, N; roll moment L*U2 (eq. 11)",
+    "U3": "pitch input F3+F4-F1-F2, N; pitch moment L*U3 (eq. 11)",
+    "U4": "yaw input F1+F4-F2-F3, N; yaw moment f*U4 (eq. 11)",
+}
+_COMMENT_COLUMN = 60
+_LINE_LIMIT = 110
+
+
+def templates_dir() -> Path:
+    """`templates/` inside an installed wheel, else the top-level one of a source checkout."""
+    packaged = Path(str(resources.files("asmcgen"))) / "templates"
+    if packaged.is_dir():
+        return packaged
+    return Path(__file__).resolve().parents[2] / "templates"
+
+
+def _environment() -> jinja2.Environment:
+    return jinja2.Environment(
+        loader=jinja2.FileSystemLoader(str(templates_dir())),
+        undefined=jinja2.StrictUndefined, keep_trailing_newline=True,
+        trim_blocks=True, lstrip_blocks=True, autoescape=False)
+
+
+def _with_comment(code: str, doc: str) -> list[str]:
+    if not doc:
+        return [code]
+    if len(code) < _COMMENT_COLUMN and _COMMENT_COLUMN + len(doc) + 6 <= _LINE_LIMIT:
+        return [f"{code.ljust(_COMMENT_COLUMN)}/* {doc} */"]
+    return [f"/* {doc} */", code]
+
+
+def _body(program: Program, printer: Printer) -> list[dict]:
+    """The step function's statements, grouped under the program's section headings."""
+    blocks: list[dict] = [{"title": "", "lines": []}]
+    for st in program.statements:
+        if isinstance(st, Section):
+            blocks.append({"title": st.title, "lines": []})
+            continue
+        lvalue, declare = (st.sym.name(), True) if isinstance(st, Let) else (st.lvalue, False)
+        lines = printer.assignments([(lvalue, st.expr, declare)])
+        blocks[-1]["lines"] += lines[:-1] + _with_comment(lines[-1], st.doc)
+    return [b for b in blocks if b["lines"]]
+
+
+def context(cfg: Config, program: Program) -> dict:
+    """The plain-data context every template renders from."""
+    real = f"{cfg.name}_real"
+    printer = Printer(real=real, precision=cfg.precision, sign_helper=f"{cfg.name}_sign")
+    body = _body(program, printer)
+    loads = []
+    for a in program.states:
+        for i, n in enumerate(a.element_names):
+            loads.append(f"const {real} {n} = {STATE_ARG}->{a.name}[{i}];")
+    return {
+        "name": cfg.name,
+        "NAME": cfg.name.upper(),
+        "real": real,
+        "precision": cfg.precision,
+        "law": cfg.law,
+        "law_title": program.title,
+        "generator_version": __version__,
+        "casadi_version": ca.__version__,
+        "config_sha256": cfg.sha256(),
+        "sample_time": printer.literal(cfg.sample_time),
+        "sample_time_doc": repr(cfg.sample_time),
+        "measurement": [(f, FIELD_DOCS[f]) for f in MEASUREMENT_FIELDS],
+        "reference": [(f, FIELD_DOCS[f]) for f in REFERENCE_FIELDS],
+        "command": [(f, COMMAND_DOCS[f]) for f in COMMAND_FIELDS],
+        "states": [{"name": a.name, "size": len(a.element_names), "doc": a.doc,
+                    "initial": [printer.literal(v) for v in a.initial]} for a in program.states],
+        "constants": [{"name": c.name, "value": printer.literal(c.value), "doc": c.doc}
+                      for c in program.constants],
+        "state_loads": loads,
+        "body": body,
+        "helpers": printer.helpers(),
+        "c_standard": C_STANDARD,
+        "c_warnings": " ".join(C_WARNINGS),
+        "c_optimize": C_OPTIMIZE,
+    }
+
+
+def render(cfg: Config, program: Program) -> dict[str, str]:
+    """File name -> content of every generated file."""
+    env = _environment()
+    ctx = context(cfg, program)
+    return {pattern.format(name=cfg.name): env.get_template(tpl).render(ctx)
+            for tpl, pattern in OUTPUTS}
+
+
+def write_atomically(files: dict[str, str], target: Path) -> None:
+    """Replace directory `target` by exactly `files`; on any failure `target` is left as it was."""
+    target = Path(target)
+    parent = target.parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=parent))
+    except OSError as exc:
+        raise UserError(f"{parent}: cannot write there: {exc.strerror}") from None
+    try:
+        for name, text in files.items():
+            (tmp / name).write_text(text, encoding="utf-8", newline="\n")
+        if target.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old.", dir=parent))
+            os.replace(target, old / target.name)
+            os.replace(tmp, target)
+            shutil.rmtree(old)
+        else:
+            os.replace(tmp, target)
+    except OSError as exc:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise UserError(f"{target}: cannot write: {exc.strerror}") from None
+
+
+def stale_diff(files: dict[str, str], target: Path) -> str:
+    """A unified diff from what is in `target` to `files`; empty when they agree exactly."""
+    out: list[str] = []
+    on_disk = {p.name for p in Path(target).iterdir()} if Path(target).is_dir() else set()
+    for name in sorted(set(files) | on_disk):
+        path = Path(target) / name
+        old = path.read_text(encoding="utf-8") if path.is_file() else ""
+        new = files.get(name, "")
+        if old != new:
+            out += difflib.unified_diff(old.splitlines(True), new.splitlines(True),
+                                        f"{path} (committed)", f"{path} (regenerated)")
+    return "".join(out)

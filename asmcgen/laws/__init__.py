@@ -1,0 +1,27 @@
+"""The control laws, one module each, and the configuration loader that knows all their sections.
+
+Adding a law means adding one module with `TITLE`, `SCHEMA` (its configuration section) and
+`build(config) -> Program`, and naming it in `LAWS`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from types import ModuleType
+
+from .. import config as _config
+from . import asmc
+
+LAWS: dict[str, ModuleType] = {"asmc": asmc}
+
+
+def load_config(path: str | Path | None = None) -> _config.Config:
+    """Read and validate a configuration file; None means the shipped default (Tables 1-2)."""
+    p = Path(path) if path is not None else _config.shipped_config_path("asmc")
+    raw = _config.read_toml(p)
+    return _config.parse(raw, str(p), {name: law.SCHEMA for name, law in LAWS.items()})
+
+
+def build(cfg: _config.Config):
+    """The configured law as a `Program`."""
+    return LAWS[cfg.law].build(cfg)

@@ -1,0 +1,122 @@
+"""The adaptive sliding mode control of Huang et al. (2021), eqs. (17)-(42).
+
+Four decoupled channels (z, phi, theta, psi). Each has a sliding surface, a control law with
+adaptive estimates of the lumped parameters beta1..beta8 and of the disturbance bounds
+delta1..delta4, and adaptive laws for those estimates. The law never uses the true vehicle
+parameters, only g.
+
+Fixed-step semantics (a Simulink forward-Euler discrete integrator): the command at step k uses the
+estimates held at step k; then every estimate advances by Ts times its adaptive law at step k.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from ..config import Config, Field
+from .base import Program, StateArray
+
+TITLE = "Adaptive sliding mode control (Huang et al. 2021, eqs. 17-42)"
+
+SWITCHINGS = ("sign", "sat", "tanh")
+
+SCHEMA = {
+    "c": Field("reals", "slopes c1..c4 of the sliding surfaces (17), (28), s3, s4",
+               length=4, domain="positive"),
+    "k": Field("reals", "reaching gains k1..k4 of (18), (29), (39), (41)",
+               length=4, domain="positive"),
+    "gamma": Field("reals", "learning gains gamma1..gamma8 of (19), (30), (40), (42)",
+                   length=8, domain="positive"),
+    "lambda": Field("reals", "learning gains lambda1..lambda4 of the disturbance bounds",
+                    length=4, domain="positive"),
+    "switching": Field("choice", "sgn(s) of the paper, or the saturation of Remark 1, or tanh",
+                       choices=SWITCHINGS, default="sat"),
+    "boundary_layer": Field("reals", "boundary-layer widths Phi1..Phi4 of sat and tanh",
+                            length=4, domain="positive", default=(0.05,) * 4),
+    "beta0": Field("reals", "initial estimates of beta1..beta8", length=8, default=(0.0,) * 8),
+    "delta0": Field("reals", "initial estimates of delta1..delta4", length=4,
+                    default=(0.0,) * 4),
+}
+
+# Per channel: the measured angle/altitude, its reference fields, which estimates it owns, and
+# the product of rates that its cross-coupling term multiplies (eqs. 29, 39, 41).
+CHANNELS = (
+    # title, axis, beta indices, cross-coupling rates, (surface, control, adaptation) equations
+    ("Altitude", "z", (0, 1), None, ("eq. (17)", "(18)", "(19)")),
+    ("Roll", "phi", (2, 3), ("dtheta", "dpsi"), ("eq. (28)", "(29)", "(30)")),
+    ("Pitch", "theta", (4, 5), ("dphi", "dpsi"), ("below eq. (42)", "(39)", "(40)")),
+    ("Yaw", "psi", (6, 7), ("dphi", "dtheta"), ("below eq. (42)", "(41)", "(42)")),
+)
+
+
+def _switch(kind: str, s: ca.SX, phi: ca.SX | None) -> ca.SX:
+    """sgn(s) with sgn(0) = 0, or its continuous replacements of Remark 1."""
+    if kind == "sign":
+        return ca.sign(s)
+    if kind == "sat":
+        return ca.fmin(1, ca.fmax(-1, s / phi))
+    return ca.tanh(s / phi)
+
+
+def build(config: Config) -> Program:
+    p = config.params
+    Ts, switching = config.sample_time, p["switching"]
+    prog = Program(TITLE, [
+        StateArray("beta", tuple(f"beta{i}_hat" for i in range(1, 9)), tuple(p["beta0"]),
+                   "estimates of the lumped parameters beta1..beta8 (Sec. 3)"),
+        StateArray("delta", tuple(f"delta{i}_hat" for i in range(1, 5)), tuple(p["delta0"]),
+                   "estimates of the disturbance bounds delta1..delta4 (Assumption 1)"),
+    ])
+    y, ref = prog.y, prog.ref
+    beta, delta = prog.state["beta"], prog.state["delta"]
+
+    g = prog.constant("g", config.vehicle.g, "m/s^2, gravity (Table 1)")
+    dt = prog.constant("Ts", Ts, "s, sample time of the forward-Euler adaptation")
+    c = [prog.constant(f"c{i + 1}", v, "sliding-surface slope (Table 2)")
+         for i, v in enumerate(p["c"])]
+    k = [prog.constant(f"k{i + 1}", v, "reaching gain (Table 2)") for i, v in enumerate(p["k"])]
+    gamma = [prog.constant(f"gamma{i + 1}", v, "learning gain of beta (Table 2)")
+             for i, v in enumerate(p["gamma"])]
+    lam = [prog.constant(f"lambda{i + 1}", v, "learning gain of delta (Table 2)")
+           for i, v in enumerate(p["lambda"])]
+    Phi = [prog.constant(f"Phi{i + 1}", v, "boundary-layer width (Remark 1)")
+           for i, v in enumerate(p["boundary_layer"])] if switching != "sign" else [None] * 4
+    switch_doc = {"sign": "sgn(s), sgn(0) = 0", "sat": "saturation sat(s/Phi) of Remark 1",
+                  "tanh": "tanh(s/Phi), a smooth replacement of sgn (Remark 1)"}[switching]
+
+    for ch, (title, axis, (bi, bj), cross, (eq_s, eq_u, eq_adapt)) in enumerate(CHANNELS):
+        n = ch + 1
+        prog.section(f"{title} channel: sliding surface {eq_s}, control eq. {eq_u}, "
+                     f"adaptation eq. {eq_adapt}")
+        e = prog.let(f"e_{axis}", ref[axis] - y[axis], "tracking error, e = x_d - x (Sec. 2.2)")
+        de = prog.let(f"de_{axis}", ref["d" + axis] - y["d" + axis], "its rate")
+        # Eq. (17), (28); for pitch and yaw the paper's text below (42) prints phi and theta where
+        # theta and psi are meant (a typo): s3 uses theta, s4 uses psi.
+        s = prog.let(f"s{n}", c[ch] * e + de, f"sliding surface s{n} = c{n} e + de, {eq_s}")
+        if axis == "z":
+            # The regressor of beta1 in (18) and (19): c1 de_z + z_d'' + g.
+            w = prog.let("w1", c[ch] * de + ref["ddz"] + g, "regressor of beta1, eqs. (18), (19)")
+            coupling = y["dz"]  # the regressor of beta2: the drag term kz z'
+        else:
+            w = prog.let(f"w{n}", c[ch] * de + ref["dd" + axis],
+                         f"regressor of beta{bi + 1}: c{n} de + {axis}_d''")
+            coupling = prog.let(f"r{n}", y[cross[0]] * y[cross[1]],
+                                f"rate product {cross[0]}*{cross[1]} of the coupling term")
+        sw = prog.let(f"sw{n}", _switch(switching, s, Phi[ch]), switch_doc)
+
+        if axis == "z":
+            # Eq. (18): U1 = (b1 (c1 de_z + z_d'' + g) + b2 z' + d1 sgn(s1) + k1 s1)/(cos phi cos theta)
+            prog.command("U1", (beta[bi] * w + beta[bj] * coupling + delta[ch] * sw + k[ch] * s)
+                         / (ca.cos(y["phi"]) * ca.cos(y["theta"])), f"eq. {eq_u}")
+            rate_j = gamma[bj] * s * coupling           # eq. (19): b2' = gamma2 s1 z'
+        else:
+            # Eqs. (29), (39), (41): U = d sgn(s) + k s + b_i (c de + x_d'') - b_j (rate product)
+            prog.command(f"U{n}", delta[ch] * sw + k[ch] * s + beta[bi] * w - beta[bj] * coupling,
+                         f"eq. {eq_u}")
+            rate_j = -(gamma[bj] * s * coupling)        # b_j' = -gamma_j s (rate product)
+        rate_i = gamma[bi] * s * w                      # b_i' = gamma_i s (regressor)
+        rate_d = lam[ch] * ca.fabs(s)                   # d' = lambda |s|
+        prog.update("beta", bi, beta[bi] + dt * rate_i, f"forward Euler of eq. {eq_adapt}")
+        prog.update("beta", bj, beta[bj] + dt * rate_j, f"forward Euler of eq. {eq_adapt}")
+        prog.update("delta", ch, delta[ch] + dt * rate_d, f"forward Euler of eq. {eq_adapt}")
+    return prog

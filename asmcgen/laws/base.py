@@ -1,0 +1,182 @@
+"""The law interface: what every control law hands to the code generator and to the simulator.
+
+A law is a `Program`: an ordered list of named scalar statements over symbolic inputs, written the
+way the paper writes its equations (`s1 = c1 e_z + de_z`, then `U1 = ...`). Every law reads the
+same measurement and reference and writes the same command; only its state arrays differ.
+
+The same `Program` serves two readers:
+- the code generator prints each statement as one line of C, so the emitted code follows the paper;
+- `Program.function()` inlines the statements into one CasADi function, the reference that the
+  generated C is checked against.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence, Union
+
+import casadi as ca
+import numpy as np
+
+# The public C API, shared by every law. Units: m, rad and their time derivatives (Euler-angle
+# rates, as in eq. 15); U1 in N, U2..U4 as in eqs. (11), (15).
+MEASUREMENT_FIELDS = ("z", "phi", "theta", "psi", "dz", "dphi", "dtheta", "dpsi")
+REFERENCE_FIELDS = MEASUREMENT_FIELDS + ("ddz", "ddphi", "ddtheta", "ddpsi")
+COMMAND_FIELDS = ("U1", "U2", "U3", "U4")
+
+# Names of the step function's pointer arguments in C; the symbols of measurement and reference
+# fields are spelled through them (`y->z`, `ref->ddz`).
+MEASUREMENT_ARG = "y"
+REFERENCE_ARG = "ref"
+COMMAND_ARG = "u"
+STATE_ARG = "state"
+
+
+@dataclass(frozen=True)
+class StateArray:
+    """An array in the law's state struct, e.g. `beta[8]`, with a readable name per element."""
+
+    name: str
+    element_names: tuple[str, ...]
+    initial: tuple[float, ...]
+    doc: str
+
+
+@dataclass(frozen=True)
+class Constant:
+    sym: ca.SX
+    value: float
+    doc: str
+
+    @property
+    def name(self) -> str:
+        return self.sym.name()
+
+
+@dataclass(frozen=True)
+class Section:
+    """A heading in the emitted code, e.g. the channel and the equations it implements."""
+
+    title: str
+
+
+@dataclass(frozen=True)
+class Let:
+    """A named intermediate value: `const real NAME = EXPR;`."""
+
+    sym: ca.SX
+    expr: ca.SX
+    doc: str
+
+
+@dataclass(frozen=True)
+class Assign:
+    """A write to the command (`u->U1 = ...`) or to the next state (`state->beta[0] = ...`)."""
+
+    lvalue: str
+    expr: ca.SX
+    doc: str
+
+
+Statement = Union[Section, Let, Assign]
+
+
+class Program:
+    """A control law as straight-line symbolic statements. Laws build one; nothing else does."""
+
+    def __init__(self, title: str, states: Sequence[StateArray]):
+        self.title = title
+        self.states = tuple(states)
+        self.constants: list[Constant] = []
+        self.statements: list[Statement] = []
+        self._names: set[str] = set()
+        self.y = {f: self._sym(f"{MEASUREMENT_ARG}->{f}") for f in MEASUREMENT_FIELDS}
+        self.ref = {f: self._sym(f"{REFERENCE_ARG}->{f}") for f in REFERENCE_FIELDS}
+        self.state = {a.name: [self._sym(n) for n in a.element_names] for a in self.states}
+        self._command: dict[str, ca.SX] = {}
+        self._next: dict[tuple[str, int], ca.SX] = {}
+
+    def _sym(self, name: str) -> ca.SX:
+        if name in self._names:
+            raise ValueError(f"name {name!r} used twice in one program")
+        self._names.add(name)
+        return ca.SX.sym(name)
+
+    # --- building ---------------------------------------------------------------------------
+    def constant(self, name: str, value: float, doc: str) -> ca.SX:
+        c = Constant(self._sym(name), float(value), doc)
+        self.constants.append(c)
+        return c.sym
+
+    def section(self, title: str) -> None:
+        self.statements.append(Section(title))
+
+    def let(self, name: str, expr: ca.SX, doc: str = "") -> ca.SX:
+        s = self._sym(name)
+        self.statements.append(Let(s, ca.SX(expr), doc))
+        return s
+
+    def command(self, field: str, expr: ca.SX, doc: str = "") -> None:
+        if field not in COMMAND_FIELDS or field in self._command:
+            raise ValueError(f"command {field!r} unknown or assigned twice")
+        self._command[field] = ca.SX(expr)
+        self.statements.append(Assign(f"{COMMAND_ARG}->{field}", ca.SX(expr), doc))
+
+    def update(self, array: str, index: int, expr: ca.SX, doc: str = "") -> None:
+        """The value `state->array[index]` holds at the next step."""
+        if (array, index) in self._next:
+            raise ValueError(f"state {array}[{index}] updated twice")
+        self._next[(array, index)] = ca.SX(expr)
+        self.statements.append(Assign(f"{STATE_ARG}->{array}[{index}]", ca.SX(expr), doc))
+
+    # --- reading ----------------------------------------------------------------------------
+    def state_size(self) -> int:
+        return sum(len(a.element_names) for a in self.states)
+
+    def initial_state(self) -> np.ndarray:
+        return np.concatenate([np.asarray(a.initial, dtype=float) for a in self.states])
+
+    def function(self, name: str = "law") -> ca.Function:
+        """The whole step as one CasADi function, constants substituted by their values:
+        (y[8], ref[12], x[n]) -> (u[4], x_next[n]), x the state arrays concatenated."""
+        missing = [f for f in COMMAND_FIELDS if f not in self._command]
+        if missing:
+            raise ValueError(f"program assigns no command {missing}")
+        syms = [c.sym for c in self.constants]
+        vals: list[ca.SX] = [ca.SX(c.value) for c in self.constants]
+        for st in self.statements:  # inline each named value into what follows
+            if isinstance(st, Let):
+                syms.append(st.sym)
+                vals.append(ca.substitute([st.expr], syms[:-1], vals)[0])
+
+        def inline(e: ca.SX) -> ca.SX:
+            return ca.substitute([e], syms, vals)[0]
+
+        u = ca.vertcat(*[inline(self._command[f]) for f in COMMAND_FIELDS])
+        x = ca.vertcat(*[s for a in self.states for s in self.state[a.name]])
+        x_next = ca.vertcat(*[
+            inline(self._next.get((a.name, i), self.state[a.name][i]))
+            for a in self.states for i in range(len(a.element_names))])
+        y = ca.vertcat(*self.y.values())
+        ref = ca.vertcat(*self.ref.values())
+        return ca.Function(name, [y, ref, x], [u, x_next], ["y", "ref", "x"], ["u", "x_next"])
+
+
+class ReferenceController:
+    """The Python reference: the program's CasADi function stepped with numpy, holding the state."""
+
+    def __init__(self, program: Program):
+        self.function = program.function()
+        self.x0 = program.initial_state()
+        self.x = self.x0.copy()
+
+    def initialize(self) -> None:
+        self.x = self.x0.copy()
+
+    def step(self, y: np.ndarray, ref: np.ndarray) -> np.ndarray:
+        u, x_next = self.function(y, ref, self.x)
+        self.x = np.asarray(x_next, dtype=float).ravel()
+        return np.asarray(u, dtype=float).ravel()
+
+    def state(self) -> np.ndarray:
+        return self.x.copy()

@@ -1,0 +1,135 @@
+"""Closed-loop simulation: a plant integrated with RK4 at the controller's step, command held.
+
+The controller is anything with `initialize()`, `step(y, ref) -> u` and `state()`: the Python
+reference of a law or its generated C loaded through cffi.
+"""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Protocol
+
+import casadi as ca
+import numpy as np
+
+from .config import Config
+from .laws.base import COMMAND_FIELDS, MEASUREMENT_FIELDS, REFERENCE_FIELDS
+from .model import (PAPER_STATES, RIGID_STATES, paper_measurement, paper_model,
+                    rigid_body_measurement, rigid_body_model, rk4_step)
+
+
+class Controller(Protocol):
+    def initialize(self) -> None: ...
+    def step(self, y: np.ndarray, ref: np.ndarray) -> np.ndarray: ...
+    def state(self) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    duration: float                               # s
+    reference: Callable[[float], np.ndarray]      # t -> the 12 reference fields
+    disturbance: Callable[[ca.SX], list]          # t -> accelerations dx, dy, dz, dphi, dtheta, dpsi
+
+
+def _paper_reference(t: float) -> np.ndarray:
+    ref = np.zeros(len(REFERENCE_FIELDS))
+    ref[:4] = (8.0, 0.5, 0.5, 0.5)  # steps to z_d = 8 m, phi_d = theta_d = psi_d = 0.5 rad
+    return ref
+
+
+# Section 4.1: from rest at 0 m and 0 rad, steps to 8 m and 0.5 rad on all three angles, with
+# d_x = d_y = d_z = d_phi = d_theta = d_psi = sin(t), for 20 s.
+SCENARIOS = {
+    "paper": Scenario("paper", 20.0, _paper_reference, lambda t: [ca.sin(t)] * 6),
+}
+
+
+@dataclass(frozen=True)
+class Plant:
+    name: str
+    states: tuple[str, ...]
+    step: ca.Function          # (x, U, t) -> x(t + Ts)
+    measure: ca.Function       # x -> the 8 measurement fields
+
+    def x0(self) -> np.ndarray:
+        return np.zeros(len(self.states))
+
+
+def make_plant(cfg: Config, scenario: Scenario, kind: str = "paper", substeps: int = 1) -> Plant:
+    """The paper's control model (eqs. 9, 15) or the rigid-body model (eqs. 9, 12-14)."""
+    t = ca.SX.sym("t")
+    d = scenario.disturbance(t)
+    if kind == "paper":
+        f, states, meas = paper_model(cfg.vehicle), PAPER_STATES, paper_measurement
+        dist = ca.Function("d", [t], [ca.vertcat(*d[2:])])   # dz, dphi, dtheta, dpsi
+    elif kind == "rigid":
+        f, states, meas = rigid_body_model(cfg.vehicle), RIGID_STATES, rigid_body_measurement
+        dist = ca.Function("d", [t], [ca.vertcat(*d)])
+    else:
+        raise ValueError(f"unknown plant {kind!r}")
+    x = ca.SX.sym("x", len(states))
+    return Plant(kind, states, rk4_step(f, dist, cfg.sample_time, substeps),
+                 ca.Function("measure", [x], [meas(x)]))
+
+
+@dataclass
+class Trajectory:
+    """Sampled closed loop: row k holds the values at t_k, the estimates being those held at t_k
+    (the ones that computed u_k)."""
+
+    t: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    ref: np.ndarray
+    u: np.ndarray
+    estimates: np.ndarray
+    plant_states: tuple[str, ...]
+    estimate_names: tuple[str, ...]
+
+    def columns(self) -> dict[str, np.ndarray]:
+        cols = {"t": self.t}
+        cols.update({f"x.{n}": self.x[:, i] for i, n in enumerate(self.plant_states)})
+        cols.update({f"ref.{n}": self.ref[:, i] for i, n in enumerate(REFERENCE_FIELDS[:4])})
+        cols.update({f"u.{n}": self.u[:, i] for i, n in enumerate(COMMAND_FIELDS)})
+        cols.update({f"est.{n}": self.estimates[:, i] for i, n in enumerate(self.estimate_names)})
+        return cols
+
+    def tracking_error(self) -> np.ndarray:
+        """e = x_d - x for z, phi, theta, psi."""
+        return self.ref[:, :4] - self.y[:, :4]
+
+    def write_csv(self, path: Path) -> None:
+        cols = self.columns()
+        with open(path, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(cols)
+            for row in zip(*cols.values()):
+                w.writerow([repr(float(v)) for v in row])
+
+
+def simulate(controller: Controller, plant: Plant, scenario: Scenario, sample_time: float,
+             estimate_names: tuple[str, ...], progress: Callable[[float], None] | None = None
+             ) -> Trajectory:
+    steps = int(round(scenario.duration / sample_time))
+    controller.initialize()
+    x = plant.x0()
+    nx, ne = len(x), len(controller.state())
+    rec = {k: np.empty((steps + 1, n)) for k, n in
+           (("x", nx), ("y", len(MEASUREMENT_FIELDS)), ("ref", len(REFERENCE_FIELDS)),
+            ("u", len(COMMAND_FIELDS)), ("est", ne))}
+    t = np.arange(steps + 1) * sample_time
+    for k in range(steps + 1):
+        y = np.asarray(plant.measure(x), dtype=float).ravel()
+        ref = scenario.reference(t[k])
+        rec["est"][k] = controller.state()
+        u = controller.step(y, ref)
+        rec["x"][k], rec["y"][k], rec["ref"][k], rec["u"][k] = x, y, ref, u
+        if k < steps:
+            x = np.asarray(plant.step(x, u, t[k]), dtype=float).ravel()
+        if progress is not None and k % 1000 == 0:
+            progress(k / steps)
+    return Trajectory(t, rec["x"], rec["y"], rec["ref"], rec["u"], rec["est"], plant.states,
+                      estimate_names)
