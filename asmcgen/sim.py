@@ -32,6 +32,8 @@ class Scenario:
     duration: float                               # s
     reference: Callable[[float], np.ndarray]      # t -> the 12 reference fields
     disturbance: Callable[[ca.SX], list]          # t -> accelerations dx, dy, dz, dphi, dtheta, dpsi
+    window: tuple[float, float]                   # s, where the tracking bounds apply
+    bounds: tuple[float, float, float, float]     # max |e| of z (m), phi, theta, psi (rad) there
 
 
 def _paper_reference(t: float) -> np.ndarray:
@@ -43,7 +45,8 @@ def _paper_reference(t: float) -> np.ndarray:
 # Section 4.1: from rest at 0 m and 0 rad, steps to 8 m and 0.5 rad on all three angles, with
 # d_x = d_y = d_z = d_phi = d_theta = d_psi = sin(t), for 20 s.
 SCENARIOS = {
-    "paper": Scenario("paper", 20.0, _paper_reference, lambda t: [ca.sin(t)] * 6),
+    "paper": Scenario("paper", 20.0, _paper_reference, lambda t: [ca.sin(t)] * 6,
+                      window=(10.0, 20.0), bounds=(0.02, 0.01, 0.01, 0.01)),
 }
 
 
@@ -100,6 +103,11 @@ class Trajectory:
     def tracking_error(self) -> np.ndarray:
         """e = x_d - x for z, phi, theta, psi."""
         return self.ref[:, :4] - self.y[:, :4]
+
+    def max_tracking_error(self, window: tuple[float, float]) -> np.ndarray:
+        """max |e| of z, phi, theta, psi for t in `window`."""
+        m = (self.t >= window[0] - 1e-12) & (self.t <= window[1] + 1e-12)
+        return np.abs(self.tracking_error()[m]).max(axis=0)
 
     def write_csv(self, path: Path) -> None:
         cols = self.columns()

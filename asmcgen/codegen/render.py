@@ -131,7 +131,7 @@ def render(cfg: Config, program: Program) -> dict[str, str]:
             for tpl, pattern in OUTPUTS}
 
 
-def write_atomically(files: dict[str, str], target: Path) -> None:
+def write_atomically(files: dict[str, str | bytes], target: Path) -> None:
     """Replace directory `target` by exactly `files`; on any failure `target` is left as it was."""
     target = Path(target)
     parent = target.parent
@@ -141,8 +141,11 @@ def write_atomically(files: dict[str, str], target: Path) -> None:
     except OSError as exc:
         raise UserError(f"{parent}: cannot write there: {exc.strerror}") from None
     try:
-        for name, text in files.items():
-            (tmp / name).write_text(text, encoding="utf-8", newline="\n")
+        for name, content in files.items():
+            if isinstance(content, bytes):
+                (tmp / name).write_bytes(content)
+            else:
+                (tmp / name).write_text(content, encoding="utf-8", newline="\n")
         if target.exists():
             old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old.", dir=parent))
             os.replace(target, old / target.name)

@@ -104,19 +104,24 @@ def build(config: Config) -> Program:
                                 f"rate product {cross[0]}*{cross[1]} of the coupling term")
         sw = prog.let(f"sw{n}", _switch(switching, s, Phi[ch]), switch_doc)
 
+        # The adaptive laws advance by forward Euler, x + Ts*x'. Each rate is written
+        # gain*s*regressor so that Ts*gain is a product of constants the compiler folds.
         if axis == "z":
             # Eq. (18): U1 = (b1 (c1 de_z + z_d'' + g) + b2 z' + d1 sgn(s1) + k1 s1)/(cos phi cos theta)
             prog.command("U1", (beta[bi] * w + beta[bj] * coupling + delta[ch] * sw + k[ch] * s)
                          / (ca.cos(y["phi"]) * ca.cos(y["theta"])), f"eq. {eq_u}")
-            rate_j = gamma[bj] * s * coupling           # eq. (19): b2' = gamma2 s1 z'
+            # Eq. (19): beta2' = gamma2 s1 z'
+            step_j = dt * gamma[bj] * s * coupling
         else:
             # Eqs. (29), (39), (41): U = d sgn(s) + k s + b_i (c de + x_d'') - b_j (rate product)
             prog.command(f"U{n}", delta[ch] * sw + k[ch] * s + beta[bi] * w - beta[bj] * coupling,
                          f"eq. {eq_u}")
-            rate_j = -(gamma[bj] * s * coupling)        # b_j' = -gamma_j s (rate product)
-        rate_i = gamma[bi] * s * w                      # b_i' = gamma_i s (regressor)
-        rate_d = lam[ch] * ca.fabs(s)                   # d' = lambda |s|
-        prog.update("beta", bi, beta[bi] + dt * rate_i, f"forward Euler of eq. {eq_adapt}")
-        prog.update("beta", bj, beta[bj] + dt * rate_j, f"forward Euler of eq. {eq_adapt}")
-        prog.update("delta", ch, delta[ch] + dt * rate_d, f"forward Euler of eq. {eq_adapt}")
+            # Eqs. (30), (40), (42): beta_j' = -gamma_j s (rate product)
+            step_j = -(dt * gamma[bj] * s * coupling)
+        step_i = dt * gamma[bi] * s * w                 # beta_i' = gamma_i s (regressor)
+        step_d = dt * lam[ch] * ca.fabs(s)              # delta' = lambda |s|
+        doc = f"forward Euler of eq. {eq_adapt}"
+        prog.update("beta", bi, beta[bi] + step_i, doc)
+        prog.update("beta", bj, beta[bj] + step_j, doc)
+        prog.update("delta", ch, delta[ch] + step_d, doc)
     return prog

@@ -130,24 +130,34 @@ class Program:
         self.statements.append(Assign(f"{STATE_ARG}->{array}[{index}]", ca.SX(expr), doc))
 
     # --- reading ----------------------------------------------------------------------------
+    def state_names(self) -> tuple[str, ...]:
+        """A name per element of the concatenated state arrays, e.g. beta1_hat..delta4_hat."""
+        return tuple(n for a in self.states for n in a.element_names)
+
     def state_size(self) -> int:
-        return sum(len(a.element_names) for a in self.states)
+        return len(self.state_names())
 
     def initial_state(self) -> np.ndarray:
         return np.concatenate([np.asarray(a.initial, dtype=float) for a in self.states])
 
+    def parameter_values(self) -> np.ndarray:
+        return np.array([c.value for c in self.constants])
+
     def function(self, name: str = "law") -> ca.Function:
-        """The whole step as one CasADi function, constants substituted by their values:
-        (y[8], ref[12], x[n]) -> (u[4], x_next[n]), x the state arrays concatenated."""
+        """The whole step as one CasADi function:
+        (y[8], ref[12], x[n], p[m]) -> (u[4], x_next[n]), x the state arrays concatenated and
+        p the constants' values (`parameter_values()`). The constants stay symbolic so that
+        CasADi cannot fold them into other constants: the function does exactly the arithmetic
+        of the emitted C, operation for operation."""
         missing = [f for f in COMMAND_FIELDS if f not in self._command]
         if missing:
             raise ValueError(f"program assigns no command {missing}")
-        syms = [c.sym for c in self.constants]
-        vals: list[ca.SX] = [ca.SX(c.value) for c in self.constants]
+        syms: list[ca.SX] = []
+        vals: list[ca.SX] = []
         for st in self.statements:  # inline each named value into what follows
             if isinstance(st, Let):
+                vals.append(ca.substitute([st.expr], syms, vals)[0] if syms else st.expr)
                 syms.append(st.sym)
-                vals.append(ca.substitute([st.expr], syms[:-1], vals)[0])
 
         def inline(e: ca.SX) -> ca.SX:
             return ca.substitute([e], syms, vals)[0]
@@ -159,7 +169,9 @@ class Program:
             for a in self.states for i in range(len(a.element_names))])
         y = ca.vertcat(*self.y.values())
         ref = ca.vertcat(*self.ref.values())
-        return ca.Function(name, [y, ref, x], [u, x_next], ["y", "ref", "x"], ["u", "x_next"])
+        p = ca.vertcat(*[c.sym for c in self.constants])
+        return ca.Function(name, [y, ref, x, p], [u, x_next], ["y", "ref", "x", "p"],
+                           ["u", "x_next"])
 
 
 class ReferenceController:
@@ -167,6 +179,7 @@ class ReferenceController:
 
     def __init__(self, program: Program):
         self.function = program.function()
+        self.p = program.parameter_values()
         self.x0 = program.initial_state()
         self.x = self.x0.copy()
 
@@ -174,7 +187,7 @@ class ReferenceController:
         self.x = self.x0.copy()
 
     def step(self, y: np.ndarray, ref: np.ndarray) -> np.ndarray:
-        u, x_next = self.function(y, ref, self.x)
+        u, x_next = self.function(y, ref, self.x, self.p)
         self.x = np.asarray(x_next, dtype=float).ravel()
         return np.asarray(u, dtype=float).ravel()
 

@@ -1,0 +1,184 @@
+"""`asmcgen ...`: the command line. It only wires the stages together and prints."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__, laws, pipeline
+from .codegen.render import stale_diff, write_atomically
+from .errors import UserError
+from .model import PAPER_STATES, RIGID_STATES
+from .sil import CLOSED_LOOP_TOL, DOUBLE_REL_TOL, FLOAT_ULP_TOL, closed_loop_agreement, step_agreement
+from .sim import SCENARIOS, make_plant, simulate
+
+AXES = ("z", "phi", "theta", "psi")
+
+
+def _progress(label: str):
+    if not sys.stderr.isatty():
+        return None
+
+    def show(frac: float) -> None:
+        end = "\n" if frac >= 1 else ""
+        print(f"\r{label}: {100 * frac:5.1f} %", end=end, file=sys.stderr, flush=True)
+    return show
+
+
+def cmd_generate(args) -> int:
+    cfg = laws.load_config(args.config)
+    _, files = pipeline.generate(cfg)
+    target = Path(args.output) / cfg.name
+    if args.check:
+        diff = stale_diff(files, target)
+        if diff:
+            sys.stdout.write(diff)
+            print(f"{target}: stale; run `asmcgen generate` to refresh it", file=sys.stderr)
+            return 1
+        print(f"{target}: up to date ({len(files)} files)")
+        return 0
+    write_atomically(files, target)
+    for name in files:
+        print(target / name)
+    return 0
+
+
+def _with_controller(cfg, fn):
+    with tempfile.TemporaryDirectory(prefix="asmcgen-") as work:
+        program, controller = pipeline.c_controller(cfg, Path(work))
+        return fn(program, controller)
+
+
+def cmd_sil(args) -> int:
+    cfg = laws.load_config(args.config)
+    scenario = SCENARIOS[args.scenario]
+
+    def run(program, controller):
+        a = step_agreement(program, controller, n=args.samples, seed=args.seed)
+        plant = make_plant(cfg, scenario, args.plant)
+        tol = CLOSED_LOOP_TOL[cfg.precision]
+        loop, tc, _ = closed_loop_agreement(program, controller, plant, scenario,
+                                            cfg.sample_time, tol, _progress("closed loop"))
+        err = tc.max_tracking_error(scenario.window)
+        tracking_ok = bool(np.all(err <= np.asarray(scenario.bounds)))
+        ok = a.passed and loop.passed and tracking_ok
+        mark = {True: "ok", False: "FAIL"}
+        print(f"SIL of {cfg.name} ({cfg.law}, {cfg.precision}, Ts = {cfg.sample_time} s) "
+              f"from {cfg.source}")
+        print(f"{'check':<48} {'measured':>12} {'limit':>12}  result")
+        if cfg.precision == "double":
+            print(f"{'(a) per step, max relative error':<48} {a.max_rel_error:12.3e} "
+                  f"{DOUBLE_REL_TOL:12.1e}  {mark[a.passed]}")
+        else:
+            print(f"{'(a) per step, max error [ulps of terms]':<48} {a.max_ulps:12.3f} "
+                  f"{FLOAT_ULP_TOL:12.1f}  {mark[a.passed]}")
+        print(f"    {a.samples} random samples (seed {args.seed}); worst output {a.worst_output}"
+              + (f"; {a.excluded} at a sign() discontinuity left out" if a.excluded else ""))
+        print(f"{'(b) closed loop, max |x_C - x_Python|':<48} {loop.max_state_error:12.3e} "
+              f"{loop.tolerance:12.1e}  {mark[loop.passed]}")
+        print(f"{'    max |U_C - U_Python| / max |U|':<48} {loop.max_command_error:12.3e}")
+        print(f"{'    max |estimate_C - estimate_Python|':<48} {loop.max_estimate_error:12.3e}")
+        print(f"    {loop.steps} steps of scenario '{scenario.name}' on the {plant.name} plant")
+        w = scenario.window
+        for axis, e, b in zip(AXES, err, scenario.bounds):
+            print(f"{f'(c) C loop, max |e_{axis}| for t in [{w[0]:g}, {w[1]:g}] s':<48} "
+                  f"{e:12.3e} {b:12.1e}  {mark[bool(e <= b)]}")
+        print("SIL passed" if ok else "SIL FAILED")
+        return 0 if ok else 1
+
+    return _with_controller(cfg, run)
+
+
+def cmd_simulate(args) -> int:
+    from .plots import paper_figures  # matplotlib is slow to import; only this command needs it
+
+    cfg = laws.load_config(args.config)
+    scenario = SCENARIOS[args.scenario]
+    out = Path(args.output) if args.output else Path("out") / f"{cfg.name}-{scenario.name}"
+
+    def run(program, controller):
+        plant = make_plant(cfg, scenario, args.plant)
+        tr = simulate(controller, plant, scenario, cfg.sample_time, program.state_names(),
+                      _progress(f"simulating {scenario.name}"))
+        files = {}
+        with tempfile.TemporaryDirectory(prefix="asmcgen-plots-") as tmp:
+            csv_path = Path(tmp) / f"{scenario.name}.csv"
+            tr.write_csv(csv_path)
+            paths = [csv_path] + paper_figures(tr, Path(tmp), f"{cfg.name} ({cfg.law}, C)")
+            files = {p.name: p.read_bytes() for p in paths}
+        write_atomically(files, out)
+        err = tr.max_tracking_error(scenario.window)
+        w = scenario.window
+        print(f"{scenario.name}: {tr.t[-1]:g} s at Ts = {cfg.sample_time} s on the {plant.name} "
+              f"plant, generated C controller '{cfg.name}'")
+        for axis, e, b in zip(AXES, err, scenario.bounds):
+            print(f"  max |e_{axis}| for t in [{w[0]:g}, {w[1]:g}] s: {e:.3e}  (bound {b:g})")
+        print(f"  max |U| = {', '.join(f'{v:.4g}' for v in np.abs(tr.u).max(axis=0))} N")
+        for name in files:
+            print(out / name)
+        return 0
+
+    return _with_controller(cfg, run)
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="asmcgen", description=(
+        "Compile the adaptive sliding mode control of Huang et al. (2021) into fixed-step C, "
+        "and check it against its Python reference."))
+    p.add_argument("--version", action="version", version=f"asmcgen {__version__}")
+    sub = p.add_subparsers(dest="command", required=True)
+    cfg_help = "configuration file (TOML); default: the paper's Tables 1-2"
+
+    g = sub.add_parser("generate", help="write the C code of a configuration")
+    g.add_argument("config", nargs="?", help=cfg_help)
+    g.add_argument("-o", "--output", default="generated",
+                   help="parent folder; files go to OUTPUT/<name>/ (default: generated)")
+    g.add_argument("--check", action="store_true",
+                   help="write nothing; exit 1 with a diff if OUTPUT/<name>/ is stale")
+    g.set_defaults(func=cmd_generate)
+
+    s = sub.add_parser("sil", help="software-in-the-loop: generated C against the reference")
+    s.add_argument("config", nargs="?", help=cfg_help)
+    s.add_argument("--samples", type=_positive_int, default=10_000,
+                   help="random samples of the per-step check (default 10000)")
+    s.add_argument("--seed", type=int, default=1, help="seed of the random samples")
+    s.add_argument("--scenario", choices=sorted(SCENARIOS), default="paper")
+    s.add_argument("--plant", choices=("paper", "rigid"), default="paper",
+                   help=f"paper: eqs. (9), (15), states {','.join(PAPER_STATES)}; rigid: eqs. "
+                        f"(9), (12)-(14), states {','.join(RIGID_STATES)}")
+    s.set_defaults(func=cmd_sil)
+
+    m = sub.add_parser("simulate", help="fly a scenario with the generated C; CSV and plots")
+    m.add_argument("config", nargs="?", help=cfg_help)
+    m.add_argument("--scenario", choices=sorted(SCENARIOS), default="paper")
+    m.add_argument("--plant", choices=("paper", "rigid"), default="paper")
+    m.add_argument("-o", "--output", help="output folder (default: out/<name>-<scenario>)")
+    m.set_defaults(func=cmd_simulate)
+    return p
+
+
+def _positive_int(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if n <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return n
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except UserError as exc:
+        print(f"asmcgen: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

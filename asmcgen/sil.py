@@ -1,0 +1,174 @@
+"""Software-in-the-loop: the generated C against the Python reference of the same law.
+
+(a) Per step, on random (measurement, reference, state) samples. In double the C must reproduce
+    CasADi's evaluation to a relative error of 1e-12. In float the inputs are first rounded to
+    float, and the error is measured in float ulps of each output's *terms' magnitude*: a running
+    first-order rounding-error bound, computed by walking the same SX graph, that is what float
+    arithmetic can promise (an output that cancels to near zero has large terms, and its float
+    error scales with them, not with its value).
+(b) In closed loop, the C and the Python controllers fly the same plant through the same scenario;
+    their trajectories must agree to 1e-9 in double.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from .laws.base import COMMAND_FIELDS, REFERENCE_FIELDS, Program, ReferenceController
+from .sim import Plant, Scenario, simulate
+
+DOUBLE_REL_TOL = 1e-12
+FLOAT_ULP_TOL = 256.0          # float ulps of the terms' magnitude
+CLOSED_LOOP_TOL = {"double": 1e-9,
+                   # Float rounds every step and the estimates integrate 2e4 of them: the loop is
+                   # held to 1 mm / 1 mrad, and the scenario's tracking bounds must hold too.
+                   "float": 1e-3}
+FLOAT_EPS = float(np.finfo(np.float32).eps)
+
+
+def magnitude_function(f: ca.Function) -> ca.Function:
+    """Inputs of `f` -> (M of every output, conditioned). M is the first-order bound on the
+    accumulated rounding error in units of the unit roundoff: |error| <~ u * M. `conditioned` is 0
+    where a discontinuous operation (sign) has its argument within that bound of the jump."""
+    ins = [ca.SX.sym(f.name_in(i), f.sparsity_in(i)) for i in range(f.n_in())]
+    flat = ca.vertcat(*[ca.vec(x) for x in ins])
+    offsets = np.cumsum([0] + [f.nnz_in(i) for i in range(f.n_in())])
+    val: dict[int, ca.SX] = {}
+    mag: dict[int, ca.SX] = {}
+    outs_m = [[None] * f.nnz_out(i) for i in range(f.n_out())]
+    conditioned = ca.SX(1)
+    for k in range(f.n_instructions()):
+        op, a, o = f.instruction_id(k), f.instruction_input(k), f.instruction_output(k)
+        if op == ca.OP_INPUT:
+            v = flat[int(offsets[a[0]] + a[1])]
+            val[o[0]], mag[o[0]] = v, ca.fabs(v)
+            continue
+        if op == ca.OP_OUTPUT:
+            outs_m[o[0]][o[1]] = mag[a[0]]
+            continue
+        if op == ca.OP_CONST:
+            c = f.instruction_constant(k)
+            val[o[0]], mag[o[0]] = ca.SX(c), ca.SX(abs(c))
+            continue
+        x, mx = val[a[0]], mag[a[0]]
+        y, my = (val[a[1]], mag[a[1]]) if len(a) > 1 and a[1] >= 0 else (None, None)
+        if op in (ca.OP_ADD, ca.OP_SUB):
+            v = x + y if op == ca.OP_ADD else x - y
+            m = mx + my + ca.fabs(v)
+        elif op == ca.OP_MUL:
+            v = x * y
+            m = ca.fabs(y) * mx + ca.fabs(x) * my + ca.fabs(v)
+        elif op == ca.OP_DIV:
+            v = x / y
+            m = mx / ca.fabs(y) + ca.fabs(v) * my / ca.fabs(y) + ca.fabs(v)
+        elif op == ca.OP_NEG:
+            v, m = -x, mx
+        elif op == ca.OP_FABS:
+            v, m = ca.fabs(x), mx
+        elif op in (ca.OP_FMIN, ca.OP_FMAX):
+            v = ca.fmin(x, y) if op == ca.OP_FMIN else ca.fmax(x, y)
+            m = ca.fmax(mx, my)
+        elif op == ca.OP_SIN:
+            v = ca.sin(x)
+            m = ca.fabs(ca.cos(x)) * mx + ca.fabs(v)
+        elif op == ca.OP_COS:
+            v = ca.cos(x)
+            m = ca.fabs(ca.sin(x)) * mx + ca.fabs(v)
+        elif op == ca.OP_TANH:
+            v = ca.tanh(x)
+            m = (1 - v * v) * mx + ca.fabs(v)
+        elif op == ca.OP_SQ:
+            v = x * x
+            m = 2 * ca.fabs(x) * mx + v
+        elif op == ca.OP_SIGN:
+            v, m = ca.sign(x), ca.SX(0)
+            conditioned = conditioned * (ca.fabs(x) > 4 * FLOAT_ULP_TOL * FLOAT_EPS * mx)
+        else:
+            raise NotImplementedError(f"no rounding-error rule for CasADi operation {op}")
+        val[o[0]], mag[o[0]] = v, m
+    outs = [ca.vertcat(*col) for col in outs_m]
+    return ca.Function("magnitude", ins, outs + [conditioned])
+
+
+def random_samples(n: int, state_size: int, seed: int) -> tuple[np.ndarray, ...]:
+    """Measurements, references and states spread over the flight envelope (|angles| < 1.3 rad,
+    within Assumption 2), with estimates of either sign."""
+    rng = np.random.default_rng(seed)
+    y = np.empty((n, 8))
+    y[:, 0] = rng.uniform(-10, 10, n)
+    y[:, 1:4] = rng.uniform(-1.3, 1.3, (n, 3))
+    y[:, 4:8] = rng.uniform(-5, 5, (n, 4))
+    ref = np.empty((n, len(REFERENCE_FIELDS)))
+    ref[:, :8] = y[:, :8] + rng.normal(0, 1, (n, 8))
+    ref[:, 8:] = rng.uniform(-10, 10, (n, 4))
+    x = rng.uniform(-5, 5, (n, state_size))
+    return y, ref, x
+
+
+@dataclass
+class StepAgreement:
+    samples: int
+    excluded: int                 # samples at a discontinuity of sign() (float only)
+    max_rel_error: float          # double: max |c - ref| / |ref|
+    max_ulps: float               # max |c - ref| / (eps * M), in ulps of the output's precision
+    worst_output: str
+    passed: bool
+
+
+def step_agreement(program: Program, controller, n: int = 10_000, seed: int = 1) -> StepAgreement:
+    """(a): one step of the C controller against the reference on `n` random samples."""
+    f = program.function()
+    y, ref, x = random_samples(n, program.state_size(), seed)
+    is_float = controller.dtype == np.float32
+    if is_float:  # compare arithmetic, not the rounding of the inputs
+        y, ref, x = (a.astype(np.float32).astype(float) for a in (y, ref, x))
+    p = program.parameter_values()
+    u_ref, x_ref = (np.asarray(v).T for v in f.map(n)(y.T, ref.T, x.T, p))
+    m_u, m_x, cond = (np.asarray(v).T for v in magnitude_function(f).map(n)(y.T, ref.T, x.T, p))
+    out_ref = np.hstack([u_ref, x_ref])
+    mag = np.hstack([m_u, m_x])
+    out_c = np.empty_like(out_ref)
+    for i in range(n):
+        controller.set_state(x[i])
+        out_c[i, :4] = controller.step(y[i], ref[i])
+        out_c[i, 4:] = controller.state()
+    err = np.abs(out_c - out_ref)
+    keep = cond.ravel() > 0.5 if is_float else np.ones(n, bool)
+    eps = FLOAT_EPS if is_float else float(np.finfo(float).eps)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rel = np.where(err == 0, 0.0, err / np.abs(out_ref))
+        ulps = np.where(err == 0, 0.0, err / (eps * mag))
+    names = [f"u.{c}" for c in COMMAND_FIELDS] + [f"next {n}" for n in program.state_names()]
+    measure = ulps if is_float else rel
+    worst = int(np.argmax(measure[keep].max(axis=0)))
+    max_rel, max_ulps = float(rel[keep].max()), float(ulps[keep].max())
+    passed = bool(np.all(np.isfinite(out_c[keep]))) and (
+        max_ulps <= FLOAT_ULP_TOL if is_float else max_rel <= DOUBLE_REL_TOL)
+    return StepAgreement(n, int(n - keep.sum()), max_rel, max_ulps, names[worst], passed)
+
+
+@dataclass
+class LoopAgreement:
+    steps: int
+    max_state_error: float        # max |x_C - x_Python| over the trajectory
+    max_command_error: float      # relative to max |U| of the channel
+    max_estimate_error: float
+    tolerance: float
+    passed: bool
+
+
+def closed_loop_agreement(program: Program, controller, plant: Plant, scenario: Scenario,
+                          sample_time: float, tolerance: float, progress=None) -> tuple[LoopAgreement, object, object]:
+    """(b): the C and the reference controller fly the same plant and scenario."""
+    names = program.state_names()
+    tc = simulate(controller, plant, scenario, sample_time, names, progress)
+    tr = simulate(ReferenceController(program), plant, scenario, sample_time, names)
+    scale_u = np.maximum(np.abs(tr.u).max(axis=0), 1e-300)
+    dx = float(np.abs(tc.x - tr.x).max())
+    du = float((np.abs(tc.u - tr.u) / scale_u).max())
+    de = float(np.abs(tc.estimates - tr.estimates).max())
+    passed = bool(np.all(np.isfinite(tc.x))) and max(dx, du, de) <= tolerance
+    return LoopAgreement(len(tc.t), dx, du, de, tolerance, passed), tc, tr
