@@ -63,6 +63,11 @@ def _describe(f: Field) -> str:
     return "a C identifier"
 
 
+def _element(f: Field) -> Field:
+    """The field of one item of a list field."""
+    return Field("real", f.doc, domain=f.domain)
+
+
 def _number(value: Any, f: Field) -> float | None:
     """The value as a float if it is an acceptable number for `f`, else None."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -91,9 +96,7 @@ def _check_value(value: Any, f: Field, where: str) -> Any:
         for i, item in enumerate(value):
             x = _number(item, f)
             if x is None:
-                raise UserError(f"{where}[{i}]: expected a finite {f.domain} number, got {item!r}"
-                                if f.domain != "any" else
-                                f"{where}[{i}]: expected a finite number, got {item!r}")
+                raise UserError(f"{where}[{i}]: expected {_describe(_element(f))}, got {item!r}")
             out.append(x)
         return tuple(out)
     if f.kind == "choice":

@@ -51,6 +51,7 @@ _NEEDS_NAMED_OPERAND = (ca.OP_SQ,)
 class _Value:
     text: str
     prec: int
+    simple: bool = False   # a name or a literal: free to repeat, never worth a temporary
 
 
 @dataclass
@@ -121,16 +122,16 @@ class Printer:
                              else f"{lvalue} = {text};")
                 continue
             if op == ca.OP_INPUT:
-                v = _Value(names[ins[0]], _ATOM)
+                v = _Value(names[ins[0]], _ATOM, simple=True)
             elif op == ca.OP_CONST:
                 x = fn.instruction_constant(k)
-                v = _Value(self.literal(x), _UNARY if x < 0 or x == -math.inf else _ATOM)
+                v = _Value(self.literal(x), _ADD - 1 if x < 0 else _ATOM, simple=True)
             else:
                 operands = [vals[a] for a in args[k]]
-                if op in _NEEDS_NAMED_OPERAND and operands[0].prec != _ATOM:
+                if op in _NEEDS_NAMED_OPERAND and not operands[0].simple:
                     operands = [self._name(operands[0], lines)]
                 v = self._expr(op, operands)
-            if uses[k] > 1 and v.prec != _ATOM:
+            if uses[k] > 1 and not v.simple:
                 v = self._name(v, lines)
             vals[k] = v
         return lines
@@ -138,7 +139,7 @@ class Printer:
     def _name(self, v: _Value, lines: list[str]) -> _Value:
         t = self._temp()
         lines.append(f"const {self.real} {t} = {v.text};")
-        return _Value(t, _ATOM)
+        return _Value(t, _ATOM, simple=True)
 
     def _expr(self, op: int, a: list[_Value]) -> _Value:
         def wrap(v: _Value, prec: int, right: bool = False) -> str:

@@ -1,0 +1,114 @@
+"""Configuration: the shipped default reproduces Tables 1-2; every malformed file is refused with
+one message naming the file and the key, exit status 2, and nothing written."""
+
+import pytest
+
+from asmcgen import cli, laws
+
+from conftest import DEFAULT_TOML, run_cli
+
+DEFAULT_TEXT = DEFAULT_TOML.read_text()
+
+
+def test_default_reproduces_tables_1_and_2(default_config):
+    c = default_config
+    assert (c.name, c.law, c.precision, c.sample_time) == ("asmc", "asmc", "double", 0.001)
+    v = c.vehicle
+    assert (v.m, v.g, v.L, v.Jx, v.Jy, v.Jz, v.kx, v.ky, v.kz, v.f) == (
+        2.33, 9.8, 0.4, 0.16, 0.16, 0.32, 0.008, 0.008, 0.012, 0.05)
+    p = c.params
+    assert p["c"] == (1, 4, 4, 4) and p["k"] == (1000, 20, 20, 1000)
+    assert p["gamma"] == (4, 0.005, 3.2, 10, 3.2, 15, 220, 1)
+    assert p["lambda"] == (1.2, 1, 1, 1.2)
+    assert p["switching"] == "sat" and p["boundary_layer"] == (0.05,) * 4
+    assert p["beta0"] == (0,) * 8 and p["delta0"] == (0,) * 4
+
+
+def test_optional_keys_take_their_documented_defaults(tmp_path):
+    text = "\n".join(line for line in DEFAULT_TEXT.splitlines()
+                     if not line.startswith(("precision", "switching", "boundary_layer", "beta0",
+                                             "delta0")))
+    path = tmp_path / "minimal.toml"
+    path.write_text(text)
+    c = laws.load_config(path)
+    assert c.precision == "double" and c.params["switching"] == "sat"
+    assert c.params["beta0"] == (0.0,) * 8 and c.params["boundary_layer"] == (0.05,) * 4
+
+
+def _replace(old, new):
+    assert old in DEFAULT_TEXT, old
+    return DEFAULT_TEXT.replace(old, new, 1)
+
+
+# (case, file text, what the message must name)
+CORPUS = [
+    ("unknown top-level key", DEFAULT_TEXT + "\nsampletime = 1\n", "sampletime"),
+    ("unknown key with a hint", _replace("k = [", "kk = ["), "did you mean 'k'"),
+    ("unknown vehicle key", _replace("m = 2.33", "mass = 2.33"), "vehicle.mass"),
+    ("unknown section", DEFAULT_TEXT + "\n[pid]\nkp = 1\n", "pid"),
+    ("missing vehicle section", DEFAULT_TEXT.split("[vehicle]")[0] + "[asmc]" +
+     DEFAULT_TEXT.split("[asmc]")[1], "[vehicle]"),
+    ("missing law section", DEFAULT_TEXT.split("[asmc]")[0], "[asmc]"),
+    ("missing required key", _replace("Jz = 0.32\n", ""), "vehicle.Jz"),
+    ("negative gain", _replace("k = [1000, 20, 20, 1000]", "k = [1000, -20, 20, 1000]"), "asmc.k[1]"),
+    ("zero gain", _replace("c = [1, 4, 4, 4]", "c = [1, 4, 0, 4]"), "asmc.c[2]"),
+    ("wrong length", _replace("lambda = [1.2, 1, 1, 1.2]", "lambda = [1.2, 1, 1]"), "asmc.lambda"),
+    ("list where a number goes", _replace("m = 2.33", "m = [2.33]"), "vehicle.m"),
+    ("string where a number goes", _replace("sample_time = 0.001", 'sample_time = "1ms"'),
+     "sample_time"),
+    ("boolean where a number goes", _replace("g = 9.8", "g = true"), "vehicle.g"),
+    ("non-positive sample time", _replace("sample_time = 0.001", "sample_time = 0"),
+     "sample_time"),
+    ("negative mass", _replace("m = 2.33", "m = -2.33"), "vehicle.m"),
+    ("negative drag", _replace("kz = 0.012", "kz = -0.012"), "vehicle.kz"),
+    ("NaN", _replace("Jx = 0.16", "Jx = nan"), "vehicle.Jx"),
+    ("infinity", _replace("gamma = [4,", "gamma = [inf,"), "asmc.gamma[0]"),
+    ("non-positive boundary layer",
+     _replace("boundary_layer = [0.05, 0.05, 0.05, 0.05]", "boundary_layer = [0.05, 0, 0.05, 0.05]"),
+     "asmc.boundary_layer[1]"),
+    ("unknown law", _replace('law = "asmc"', 'law = "pid"'), "law"),
+    ("unknown switching", _replace('switching = "sat"', 'switching = "signum"'), "asmc.switching"),
+    ("unknown precision", _replace('precision = "double"', 'precision = "half"'), "precision"),
+    ("name not an identifier", _replace('name = "asmc"', 'name = "my-controller"'), "name"),
+    ("name starting with a digit", _replace('name = "asmc"', 'name = "2asmc"'), "name"),
+    ("name a C keyword", _replace('name = "asmc"', 'name = "double"'), "name"),
+    ("section that is a value", _replace("[asmc]", "asmc = 3\n[asmc_]"), "asmc"),
+    ("not TOML", "name = asmc\n[[[", "not valid TOML"),
+    ("binary file", None, "not a text"),
+]
+
+
+@pytest.mark.parametrize("case,text,needle", CORPUS, ids=[c[0] for c in CORPUS])
+def test_malformed_configuration_is_refused(tmp_path, capsys, case, text, needle):
+    path = tmp_path / "bad.toml"
+    if text is None:
+        path.write_bytes(b"\xff\xfe\x00\x01binary")
+    else:
+        path.write_text(text)
+    out = tmp_path / "out"
+    status = cli.main(["generate", str(path), "-o", str(out)])
+    err = capsys.readouterr().err
+    assert status == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert str(path) in lines[0] and needle in lines[0], lines[0]
+    assert "Traceback" not in err
+    assert not out.exists()
+
+
+def test_missing_file_and_directory_are_refused(tmp_path, capsys):
+    for path, needle in ((tmp_path / "nope.toml", "no such configuration file"),
+                         (tmp_path, "is a directory")):
+        assert cli.main(["generate", str(path), "-o", str(tmp_path / "out")]) == 2
+        err = capsys.readouterr().err
+        assert needle in err and str(path) in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_refusal_from_a_real_process(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(_replace("k = [1000, 20, 20, 1000]", "k = [1000, 20, 20]"))
+    proc = run_cli("sil", bad)
+    assert proc.returncode == 2
+    assert proc.stderr.startswith(f"asmcgen: error: {bad}: asmc.k: expected a list of 4 finite positive numbers")
+    assert proc.stdout == ""

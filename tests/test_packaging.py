@@ -1,0 +1,44 @@
+"""The wheel ships the templates and the default configuration, and works from them alone."""
+
+import subprocess
+import sys
+import zipfile
+
+import pytest
+
+from conftest import ROOT
+
+
+@pytest.fixture(scope="module")
+def wheel(tmp_path_factory):
+    out = tmp_path_factory.mktemp("wheel")
+    proc = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps",
+                           "--no-build-isolation", "-w", str(out), str(ROOT)],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    return next(out.glob("asmcgen-*.whl"))
+
+
+def test_wheel_contains_templates_and_default_config(wheel):
+    names = set(zipfile.ZipFile(wheel).namelist())
+    for t in ("law.h.j2", "law.c.j2", "Makefile.j2", "_stamp.j2"):
+        assert f"asmcgen/templates/{t}" in names
+    assert "asmcgen/configs/asmc.toml" in names
+    assert any(n.endswith("entry_points.txt") for n in names)
+
+
+def test_unpacked_wheel_generates_the_committed_code(wheel, tmp_path):
+    site = tmp_path / "site"
+    zipfile.ZipFile(wheel).extractall(site)
+    code = ("import sys; from asmcgen.codegen.render import templates_dir; "
+            "print(templates_dir()); from asmcgen.cli import main; "
+            f"sys.exit(main(['generate', '--check', '-o', {str(ROOT / 'generated')!r}]))")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          cwd=tmp_path, env={"PYTHONPATH": str(site), "PATH": "/usr/bin:/bin"})
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert proc.stdout.splitlines()[0] == str(site / "asmcgen" / "templates")
+
+
+def test_console_script_is_installed():
+    proc = subprocess.run(["asmcgen", "--version"], capture_output=True, text=True)
+    assert proc.returncode == 0 and proc.stdout.startswith("asmcgen ")

@@ -1,0 +1,119 @@
+"""The SX -> C printer against CasADi's own evaluation, compiled with the project's flags."""
+
+import re
+import subprocess
+
+import casadi as ca
+import cffi
+import numpy as np
+import pytest
+
+from asmcgen.build import host_compiler
+from asmcgen.codegen.printer import Printer
+from asmcgen.codegen.render import C_OPTIMIZE, C_STANDARD, C_WARNINGS
+
+N_IN = 4
+
+
+def _compile(tmp_path, exprs, inputs, precision):
+    real = "real_t"
+    p = Printer(real=real, precision=precision, sign_helper="t_sign")
+    body = p.assignments([(f"out[{i}]", e, False) for i, e in enumerate(exprs)])
+    src = "\n".join([
+        "#include <math.h>",
+        f"typedef {precision} {real};",
+        *p.helpers(),
+        f"void f(const {real} *in, {real} *out);",
+        f"void f(const {real} *in, {real} *out)",
+        "{", *("    " + line for line in body), "}", ""])
+    (tmp_path / "f.c").write_text(src)
+    lib = tmp_path / "libf.so"
+    proc = subprocess.run([host_compiler(), C_STANDARD, *C_WARNINGS, C_OPTIMIZE, "-fPIC",
+                           "-shared", str(tmp_path / "f.c"), "-o", str(lib), "-lm"],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr + src
+    ffi = cffi.FFI()
+    ffi.cdef(f"typedef {precision} {real}; void f(const {real} *in, {real} *out);")
+    return ffi, ffi.dlopen(str(lib)), src
+
+
+def _inputs():
+    return [ca.SX.sym(f"in[{i}]") for i in range(N_IN)]
+
+
+def _random_tree(rng, leaves, depth):
+    """An expression over every operation the printer spells, built by CasADi's own operators."""
+    if depth == 0 or rng.random() < 0.15:
+        return leaves[rng.integers(len(leaves))] if rng.random() < 0.8 else ca.SX(
+            float(rng.choice([-2.5, 0.5, 3.0, 1e-3, 1.0, -1.0])))
+    a = _random_tree(rng, leaves, depth - 1)
+    b = _random_tree(rng, leaves, depth - 1)
+    ops = [
+        lambda: a + b, lambda: a - b, lambda: a * b, lambda: a / (2.0 + b * b), lambda: -a,
+        lambda: ca.sin(a), lambda: ca.cos(a), lambda: ca.tanh(a), lambda: ca.fabs(a),
+        lambda: ca.sign(a), lambda: ca.fmin(a, b), lambda: ca.fmax(a, b), lambda: a * a,
+        lambda: 2 * a, lambda: ca.sqrt(1.0 + a * a), lambda: ca.exp(ca.tanh(a)),
+        lambda: ca.atan2(a, b), lambda: ca.if_else(a < b, a, b), lambda: ca.log(1.0 + a * a),
+    ]
+    return ops[rng.integers(len(ops))]()
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_random_expressions_match_casadi_in_double(tmp_path, seed):
+    rng = np.random.default_rng(seed)
+    x = _inputs()
+    exprs = [_random_tree(rng, x, 6) for _ in range(5)]
+    ffi, lib, _ = _compile(tmp_path, exprs, x, "double")
+    f = ca.Function("f", x, exprs)
+    for _ in range(200):
+        v = rng.uniform(-3, 3, N_IN)
+        out = ffi.new("real_t[]", len(exprs))
+        lib.f(ffi.new("real_t[]", v.tolist()), out)
+        expected = np.array([float(o) for o in f(*v)])
+        got = np.array(list(out))
+        # The printer reproduces CasADi's operations in CasADi's order: bit for bit.
+        assert np.array_equal(got, expected), (v, got, expected)
+
+
+def test_float_build_has_no_double_arithmetic(tmp_path):
+    x = _inputs()
+    e = [ca.sin(x[0]) * 0.1 + ca.fmin(ca.fabs(x[1]), 2.0) * ca.sign(x[2]) + ca.tanh(x[3] / 0.05)]
+    ffi, lib, src = _compile(tmp_path, e, x, "float")  # -Wdouble-promotion -Werror compiles it
+    body = src.split("void f(const real_t *in, real_t *out)\n", 1)[1]
+    assert re.search(r"\b(sin|cos|fabs|fmin|fmax|tanh)\(", body) is None
+    for lit in re.findall(r"(?<![\w\]])(\d+\.\d*(?:e[-+]?\d+)?)(f?)", src):
+        assert lit[1] == "f", f"double literal {lit[0]} in a float build"
+    out = ffi.new("real_t[]", 1)
+    v = [0.3, -1.5, 0.7, 0.01]
+    lib.f(ffi.new("real_t[]", v), out)
+    ref = np.sin(np.float32(0.3)) * 0.1 + 1.5 + np.tanh(np.float32(0.01) / np.float32(0.05))
+    assert out[0] == pytest.approx(float(ref), rel=1e-6)
+
+
+def test_order_of_evaluation_is_kept():
+    """a - (b - c) and a / (b * c) keep their parentheses; (a - b) - c needs none."""
+    a, b, c = (ca.SX.sym(n) for n in "abc")
+    p = Printer(real="r", precision="double")
+    line = lambda e: p.assignments([("o", e, False)])[-1]
+    assert line(a - (b - c)) == "o = a - (b - c);"
+    assert line((a - b) - c) == "o = a - b - c;"
+    assert line(a / (b * c)) == "o = a/(b*c);"
+    assert line((a + b) * c) == "o = (a + b)*c;"
+    assert line(-(a + b)) == "o = -(a + b);"
+
+
+def test_common_subexpressions_are_computed_once():
+    a, b = ca.SX.sym("a"), ca.SX.sym("b")
+    shared = ca.sin(a * b)
+    p = Printer(real="r", precision="double")
+    lines = p.assignments([("o", shared * shared + shared, False)])
+    assert sum(line.count("sin(") for line in lines) == 1
+    assert lines[0].startswith("const r t1 = sin(a*b);")
+
+
+def test_literals_round_trip_exactly():
+    p = Printer(real="r", precision="double")
+    for v in (0.1, 1e-300, 2.0 / 3.0, 9.8, 1e22, 123456789.125):
+        assert float(p.literal(v)) == v
+    assert Printer(real="r", precision="float").literal(0.05) == "0.05f"
+    assert p.literal(4.0) == "4.0"

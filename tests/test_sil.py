@@ -1,0 +1,64 @@
+"""Software-in-the-loop: the generated C, compiled with gcc and loaded through cffi, against the
+Python reference evaluation of the same law."""
+
+import numpy as np
+import pytest
+
+from asmcgen import pipeline
+from asmcgen.sil import (CLOSED_LOOP_TOL, DOUBLE_REL_TOL, FLOAT_ULP_TOL, closed_loop_agreement,
+                         step_agreement)
+from asmcgen.sim import SCENARIOS, make_plant
+
+from conftest import make_config, run_cli
+
+
+@pytest.mark.parametrize("switching", ["sign", "sat", "tanh"])
+def test_per_step_agreement_in_double(compiled, switching):
+    _, program, c = compiled("double", switching)
+    a = step_agreement(program, c, n=10_000, seed=11)
+    assert a.passed and a.max_rel_error <= DOUBLE_REL_TOL, a
+
+
+@pytest.mark.parametrize("switching", ["sign", "sat", "tanh"])
+def test_per_step_agreement_in_float(compiled, switching):
+    _, program, c = compiled("float", switching)
+    assert c.dtype == np.float32
+    a = step_agreement(program, c, n=10_000, seed=12)
+    assert a.passed and a.max_ulps <= FLOAT_ULP_TOL, a
+    assert a.excluded <= 100, a  # only samples whose s sits within rounding of sgn's jump
+
+
+def test_per_step_check_catches_a_wrong_coefficient(tmp_path):
+    """The check can fail: C built from a law with one gain off by 1e-9 relative is refused."""
+    cfg = make_config()
+    program, _ = pipeline.generate(cfg)
+    wrong = make_config(**{"asmc.gamma": [4, 0.005, 3.2, 10, 3.2, 15, 220 * (1 + 1e-9), 1]})
+    _, c_wrong = pipeline.c_controller(wrong, tmp_path)
+    a = step_agreement(program, c_wrong, n=2000, seed=1)
+    assert not a.passed and a.worst_output == "next beta7_hat"
+
+
+def test_closed_loop_agreement_in_double(compiled):
+    cfg, program, c = compiled("double", "sat")
+    sc = SCENARIOS["paper"]
+    loop, tc, tr = closed_loop_agreement(program, c, make_plant(cfg, sc), sc, cfg.sample_time,
+                                         CLOSED_LOOP_TOL["double"])
+    assert loop.passed and loop.max_state_error <= 1e-9, loop
+    assert loop.steps == 20001
+    assert np.abs(tc.x[-1] - tc.x[0]).max() > 1  # it flew: an identity would also "agree"
+
+
+def test_closed_loop_in_float_stays_near_double(compiled):
+    cfg, program, c = compiled("float", "sat")
+    sc = SCENARIOS["paper"]
+    loop, tc, _ = closed_loop_agreement(program, c, make_plant(cfg, sc), sc, cfg.sample_time,
+                                        CLOSED_LOOP_TOL["float"])
+    assert loop.passed, loop
+    assert np.all(tc.max_tracking_error(sc.window) <= np.asarray(sc.bounds))
+
+
+def test_sil_command_prints_a_table_and_passes():
+    proc = run_cli("sil", "--samples", "2000")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "(a) per step, max relative error" in proc.stdout
+    assert "(b) closed loop" in proc.stdout and "SIL passed" in proc.stdout
