@@ -1,0 +1,21 @@
+#!/bin/sh
+# Installs everything asmcgen and its tests need on a bare Debian machine with Python >= 3.11:
+# the C toolchain from Debian's packages (only what is missing), then asmcgen itself with its
+# Python dependencies, in editable mode so that `asmcgen` runs this checkout.
+set -eu
+cd "$(dirname "$0")"
+
+PYTHON=${PYTHON:-python3}
+need=""
+command -v gcc >/dev/null 2>&1 || need="$need gcc libc6-dev"
+command -v make >/dev/null 2>&1 || need="$need make"
+if [ -n "$need" ]; then
+    SUDO=""
+    [ "$(id -u)" -eq 0 ] || SUDO=sudo
+    $SUDO apt-get update -q
+    # shellcheck disable=SC2086
+    $SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends $need
+fi
+
+"$PYTHON" -m pip install -q --disable-pip-version-check -e '.[test]'
+echo "asmcgen set up: $(command -v asmcgen || echo "$PYTHON -m asmcgen")"
