@@ -46,7 +46,7 @@ COMMAND_DOCS = {
     "U3": "pitch input F3+F4-F1-F2, N; pitch moment L*U3 (eq. 11)",
     "U4": "yaw input F1+F4-F2-F3, N; yaw moment f*U4 (eq. 11)",
 }
-_COMMENT_COLUMN = 60
+_COMMENT_COLUMN = 56
 _LINE_LIMIT = 110
 
 
@@ -68,8 +68,9 @@ def _environment() -> jinja2.Environment:
 def _with_comment(code: str, doc: str) -> list[str]:
     if not doc:
         return [code]
-    if len(code) < _COMMENT_COLUMN and _COMMENT_COLUMN + len(doc) + 6 <= _LINE_LIMIT:
-        return [f"{code.ljust(_COMMENT_COLUMN)}/* {doc} */"]
+    column = max(_COMMENT_COLUMN, len(code) + 1)
+    if column + len(doc) + 6 <= _LINE_LIMIT:
+        return [f"{code.ljust(column)}/* {doc} */"]
     return [f"/* {doc} */", code]
 
 

@@ -81,27 +81,27 @@ def build(config: Config) -> Program:
            for i, v in enumerate(p["lambda"])]
     Phi = [prog.constant(f"Phi{i + 1}", v, "boundary-layer width (Remark 1)")
            for i, v in enumerate(p["boundary_layer"])] if switching != "sign" else [None] * 4
-    switch_doc = {"sign": "sgn(s), sgn(0) = 0", "sat": "saturation sat(s/Phi) of Remark 1",
-                  "tanh": "tanh(s/Phi), a smooth replacement of sgn (Remark 1)"}[switching]
+    switch_doc = {"sign": "sgn(s), sgn(0) = 0", "sat": "sat(s/Phi), Remark 1",
+                  "tanh": "tanh(s/Phi) for sgn(s), Remark 1"}[switching]
 
     for ch, (title, axis, (bi, bj), cross, (eq_s, eq_u, eq_adapt)) in enumerate(CHANNELS):
         n = ch + 1
         prog.section(f"{title} channel: sliding surface {eq_s}, control eq. {eq_u}, "
                      f"adaptation eq. {eq_adapt}")
-        e = prog.let(f"e_{axis}", ref[axis] - y[axis], "tracking error, e = x_d - x (Sec. 2.2)")
+        e = prog.let(f"e_{axis}", ref[axis] - y[axis], "tracking error (Sec. 2.2)")
         de = prog.let(f"de_{axis}", ref["d" + axis] - y["d" + axis], "its rate")
         # Eq. (17), (28); for pitch and yaw the paper's text below (42) prints phi and theta where
         # theta and psi are meant (a typo): s3 uses theta, s4 uses psi.
-        s = prog.let(f"s{n}", c[ch] * e + de, f"sliding surface s{n} = c{n} e + de, {eq_s}")
+        s = prog.let(f"s{n}", c[ch] * e + de, f"sliding surface, {eq_s}")
         if axis == "z":
             # The regressor of beta1 in (18) and (19): c1 de_z + z_d'' + g.
-            w = prog.let("w1", c[ch] * de + ref["ddz"] + g, "regressor of beta1, eqs. (18), (19)")
+            w = prog.let("w1", c[ch] * de + ref["ddz"] + g, "regressor of beta1 in (18), (19)")
             coupling = y["dz"]  # the regressor of beta2: the drag term kz z'
         else:
             w = prog.let(f"w{n}", c[ch] * de + ref["dd" + axis],
-                         f"regressor of beta{bi + 1}: c{n} de + {axis}_d''")
+                         f"regressor of beta{bi + 1} in {eq_u}, {eq_adapt}")
             coupling = prog.let(f"r{n}", y[cross[0]] * y[cross[1]],
-                                f"rate product {cross[0]}*{cross[1]} of the coupling term")
+                                f"regressor of beta{bj + 1}: the coupling rates")
         sw = prog.let(f"sw{n}", _switch(switching, s, Phi[ch]), switch_doc)
 
         # The adaptive laws advance by forward Euler, x + Ts*x'. Each rate is written
