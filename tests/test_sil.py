@@ -1,6 +1,7 @@
 """Software-in-the-loop: the generated C, compiled with gcc and loaded through cffi, against the
 Python reference evaluation of the same law."""
 
+import casadi as ca
 import numpy as np
 import pytest
 
@@ -62,3 +63,40 @@ def test_sil_command_prints_a_table_and_passes():
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "(a) per step, max relative error" in proc.stdout
     assert "(b) closed loop" in proc.stdout and "SIL passed" in proc.stdout
+
+
+def test_generated_c_agrees_with_casadis_own_code_generation(compiled, tmp_path):
+    """CasADi's `Function.generate` of the reference function, compiled with the same gcc, is a
+    second, independent printer of the same graph: the emitted C must agree with it."""
+    import subprocess
+
+    import cffi
+
+    from asmcgen.build import host_compiler
+    from asmcgen.sil import random_samples
+
+    _, program, c = compiled("double", "sat")
+    f = program.function("oracle")
+    cg = ca.CodeGenerator("oracle.c", {"with_header": False})
+    cg.add(f)
+    cg.generate(str(tmp_path) + "/")
+    lib = tmp_path / "liboracle.so"
+    subprocess.run([host_compiler(), "-O2", "-fPIC", "-shared", str(tmp_path / "oracle.c"),
+                    "-o", str(lib), "-lm"], check=True)
+    ffi = cffi.FFI()
+    ffi.cdef("int oracle(const double** arg, double** res, long long* iw, double* w, int mem);")
+    so = ffi.dlopen(str(lib))
+    p = program.parameter_values()
+    y, ref, x = random_samples(2000, program.state_size(), seed=5)
+    w = ffi.new("double[]", max(f.sz_w(), 1))
+    iw = ffi.new("long long[]", max(f.sz_iw(), 1))
+    u_o, x_o = ffi.new("double[]", 4), ffi.new("double[]", program.state_size())
+    res = ffi.new("double*[]", [u_o, x_o] + [ffi.NULL] * max(f.sz_res() - 2, 0))
+    for i in range(len(y)):
+        ins = [ffi.new("double[]", v.tolist()) for v in (y[i], ref[i], x[i], p)]
+        arg = ffi.new("const double*[]", ins + [ffi.NULL] * max(f.sz_arg() - 4, 0))
+        assert so.oracle(arg, res, iw, w, 0) == 0
+        c.set_state(x[i])
+        u = c.step(y[i], ref[i])
+        np.testing.assert_array_equal(u, np.frombuffer(ffi.buffer(u_o), float))
+        np.testing.assert_array_equal(c.state(), np.frombuffer(ffi.buffer(x_o), float))
