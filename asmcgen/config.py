@@ -29,6 +29,8 @@ C_RESERVED = frozenset(
     inline int long register restrict return short signed sizeof static struct switch typedef union
     unsigned void volatile while _Bool _Complex _Imaginary math stdint""".split()
 )
+# C99 guarantees 31 significant characters in an external identifier: NAME_initialize must fit.
+MAX_NAME_LENGTH = 31 - len("_initialize")
 _IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
 
 
@@ -108,6 +110,9 @@ def _check_value(value: Any, f: Field, where: str) -> Any:
             raise bad
         if value in C_RESERVED:
             raise UserError(f"{where}: {value!r} is a reserved word in C; choose another name")
+        if len(value) > MAX_NAME_LENGTH:
+            raise UserError(f"{where}: {value!r} is longer than {MAX_NAME_LENGTH} characters; C99 "
+                            f"guarantees 31 significant characters to {value}_initialize")
         return value
     raise AssertionError(f"unknown field kind {f.kind}")
 

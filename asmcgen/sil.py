@@ -21,7 +21,10 @@ from .laws.base import COMMAND_FIELDS, REFERENCE_FIELDS, Program, ReferenceContr
 from .sim import Plant, Scenario, simulate
 
 DOUBLE_REL_TOL = 1e-12
-FLOAT_ULP_TOL = 256.0          # float ulps of the terms' magnitude
+# Float ulps of the terms' magnitude. The deepest output of a step is about a dozen operations,
+# each erring by at most half an ulp of what it adds up, and libm's float functions by about one:
+# 16 ulps bounds that with margin, while a gain wrong by 1e-5 relative exceeds it.
+FLOAT_ULP_TOL = 16.0
 CLOSED_LOOP_TOL = {"double": 1e-9,
                    # Float rounds every step and the estimates integrate 2e4 of them: the loop is
                    # held to 1 mm / 1 mrad, and the scenario's tracking bounds must hold too.
@@ -30,9 +33,14 @@ FLOAT_EPS = float(np.finfo(np.float32).eps)
 
 
 def magnitude_function(f: ca.Function) -> ca.Function:
-    """Inputs of `f` -> (M of every output, conditioned). M is the first-order bound on the
-    accumulated rounding error in units of the unit roundoff: |error| <~ u * M. `conditioned` is 0
-    where a discontinuous operation (sign) has its argument within that bound of the jump."""
+    """Inputs of `f` -> (M of every output, conditioned).
+
+    M is the magnitude of the terms an output is made of: |a| + |b| for a sum, |a| M(b) + M(a) |b|
+    for a product, and through a function its value plus the derivative times its argument's M
+    (the first-order propagation of a relative perturbation of every input and intermediate).
+    A float evaluation of a depth-d graph errs by at most about d ulps of M. `conditioned` is 0
+    where a discontinuous operation (sign) has its argument within 4 * FLOAT_ULP_TOL ulps of M of
+    its jump, where no tolerance can hold."""
     ins = [ca.SX.sym(f.name_in(i), f.sparsity_in(i)) for i in range(f.n_in())]
     flat = ca.vertcat(*[ca.vec(x) for x in ins])
     offsets = np.cumsum([0] + [f.nnz_in(i) for i in range(f.n_in())])
@@ -57,13 +65,13 @@ def magnitude_function(f: ca.Function) -> ca.Function:
         y, my = (val[a[1]], mag[a[1]]) if len(a) > 1 and a[1] >= 0 else (None, None)
         if op in (ca.OP_ADD, ca.OP_SUB):
             v = x + y if op == ca.OP_ADD else x - y
-            m = mx + my + ca.fabs(v)
+            m = mx + my
         elif op == ca.OP_MUL:
             v = x * y
-            m = ca.fabs(y) * mx + ca.fabs(x) * my + ca.fabs(v)
+            m = ca.fabs(y) * mx + ca.fabs(x) * my
         elif op == ca.OP_DIV:
             v = x / y
-            m = mx / ca.fabs(y) + ca.fabs(v) * my / ca.fabs(y) + ca.fabs(v)
+            m = mx / ca.fabs(y) + ca.fabs(v) * my / ca.fabs(y)
         elif op == ca.OP_NEG:
             v, m = -x, mx
         elif op == ca.OP_FABS:
@@ -73,16 +81,16 @@ def magnitude_function(f: ca.Function) -> ca.Function:
             m = ca.fmax(mx, my)
         elif op == ca.OP_SIN:
             v = ca.sin(x)
-            m = ca.fabs(ca.cos(x)) * mx + ca.fabs(v)
+            m = ca.fmax(ca.fabs(ca.cos(x)) * mx, ca.fabs(v))
         elif op == ca.OP_COS:
             v = ca.cos(x)
-            m = ca.fabs(ca.sin(x)) * mx + ca.fabs(v)
+            m = ca.fmax(ca.fabs(ca.sin(x)) * mx, ca.fabs(v))
         elif op == ca.OP_TANH:
             v = ca.tanh(x)
-            m = (1 - v * v) * mx + ca.fabs(v)
+            m = ca.fmax((1 - v * v) * mx, ca.fabs(v))
         elif op == ca.OP_SQ:
             v = x * x
-            m = 2 * ca.fabs(x) * mx + v
+            m = 2 * ca.fabs(x) * mx
         elif op == ca.OP_SIGN:
             v, m = ca.sign(x), ca.SX(0)
             conditioned = conditioned * (ca.fabs(x) > 4 * FLOAT_ULP_TOL * FLOAT_EPS * mx)

@@ -154,3 +154,21 @@ def test_failed_write_leaves_existing_output_untouched(tmp_path, monkeypatch):
         rendermod.write_atomically({"a.c": "new\n", "b.c": "new\n"}, target)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["asmc"]   # no temporary left behind
     assert (target / "a.c").read_text() == "old\n" and not (target / "b.c").exists()
+
+
+@pytest.mark.parametrize("precision,libm", [
+    ("double", {"cos", "fabs", "fmax", "fmin"}), ("float", {"cosf", "fabsf", "fmaxf", "fminf"})])
+def test_object_needs_only_libm_and_has_no_mutable_globals(tmp_path, precision, libm):
+    """Allocation-free and instance-safe: the object file calls nothing but libm (no malloc, no
+    I/O) and defines no writable data (no .data or .bss symbols)."""
+    _, files = pipeline.generate(make_config(precision=precision))
+    rendermod.write_atomically(files, tmp_path / "asmc")
+    subprocess.run(["make", "-C", str(tmp_path / "asmc"), "CC=gcc", "asmc.o"], check=True,
+                   capture_output=True)
+    obj = str(tmp_path / "asmc" / "asmc.o")
+    undefined = subprocess.run(["nm", "-u", obj], capture_output=True, text=True, check=True)
+    needed = {line.split()[-1] for line in undefined.stdout.splitlines()}
+    assert needed <= libm and needed, needed  # gcc may inline some of them (fabs)
+    defined = subprocess.run(["nm", obj], capture_output=True, text=True, check=True).stdout
+    kinds = {line.split()[-2] for line in defined.splitlines() if len(line.split()) == 3}
+    assert kinds <= {"T", "t", "r", "R"}, defined  # code and read-only constants only

@@ -72,6 +72,7 @@ CORPUS = [
     ("name not an identifier", _replace('name = "asmc"', 'name = "my-controller"'), "name"),
     ("name starting with a digit", _replace('name = "asmc"', 'name = "2asmc"'), "name"),
     ("name a C keyword", _replace('name = "asmc"', 'name = "double"'), "name"),
+    ("name too long", _replace('name = "asmc"', 'name = "a_very_long_controller_name"'), "name"),
     ("section that is a value", _replace("[asmc]", "asmc = 3\n[asmc_]"), "asmc"),
     ("not TOML", "name = asmc\n[[[", "not valid TOML"),
     ("binary file", None, "not a text"),

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from asmcgen import pipeline
+from asmcgen.laws.base import REFERENCE_FIELDS, ReferenceController
 from asmcgen.sil import (CLOSED_LOOP_TOL, DOUBLE_REL_TOL, FLOAT_ULP_TOL, closed_loop_agreement,
                          step_agreement)
 from asmcgen.sim import SCENARIOS, make_plant
@@ -37,6 +38,18 @@ def test_per_step_check_catches_a_wrong_coefficient(tmp_path):
     _, c_wrong = pipeline.c_controller(wrong, tmp_path)
     a = step_agreement(program, c_wrong, n=2000, seed=1)
     assert not a.passed and a.worst_output == "next beta7_hat"
+
+
+@pytest.mark.parametrize("key,value,output", [
+    ("asmc.gamma", [4, 0.005, 3.2, 10, 3.2, 15, 220 * (1 + 1e-5), 1], "next beta7_hat"),
+    ("asmc.k", [1000 * (1 + 1e-5), 20, 20, 1000], "u.U1"),
+    ("asmc.c", [1, 4, 4, 4 * (1 + 1e-5)], "u.U4"),
+])
+def test_float_check_catches_a_gain_wrong_by_1e_5(tmp_path, key, value, output):
+    program, _ = pipeline.generate(make_config(precision="float"))
+    _, c_wrong = pipeline.c_controller(make_config(precision="float", **{key: value}), tmp_path)
+    a = step_agreement(program, c_wrong, n=2000, seed=1)
+    assert not a.passed and a.max_ulps > FLOAT_ULP_TOL and a.worst_output == output, a
 
 
 def test_closed_loop_agreement_in_double(compiled):
@@ -100,3 +113,29 @@ def test_generated_c_agrees_with_casadis_own_code_generation(compiled, tmp_path)
         u = c.step(y[i], ref[i])
         np.testing.assert_array_equal(u, np.frombuffer(ffi.buffer(u_o), float))
         np.testing.assert_array_equal(c.state(), np.frombuffer(ffi.buffer(x_o), float))
+
+
+def test_two_instances_do_not_share_state(compiled):
+    """Interleaving two states in one loaded library gives each the run it has alone."""
+    _, program, c = compiled("double", "sat")
+    ffi, lib = c.ffi, c.lib
+    rng = np.random.default_rng(4)
+    ys = rng.normal(size=(50, 8)) * 0.2
+    ref = ffi.new("asmc_reference *", {"z": 8.0, "phi": 0.5})
+    refs = [ref, ffi.new("asmc_reference *", {"z": 1.0, "psi": -0.3})]
+    states = [ffi.new("asmc_state *"), ffi.new("asmc_state *")]
+    u = ffi.new("asmc_command *")
+    for s in states:
+        lib.asmc_initialize(s)
+    interleaved = [[], []]
+    for y in ys:
+        for i in (0, 1):
+            meas = ffi.new("asmc_measurement *", dict(zip(
+                ("z", "phi", "theta", "psi", "dz", "dphi", "dtheta", "dpsi"), y.tolist())))
+            assert lib.asmc_step(states[i], meas, refs[i], u) == 0
+            interleaved[i].append((u.U1, u.U2, u.U3, u.U4))
+    for i in (0, 1):
+        alone = ReferenceController(program)
+        r = np.array([getattr(refs[i], f) for f in REFERENCE_FIELDS])
+        expected = [alone.step(y, r) for y in ys]
+        np.testing.assert_array_equal(np.array(interleaved[i]), np.array(expected))
