@@ -30,6 +30,9 @@ def test_generate_check_reports_a_stale_copy_with_a_diff(tmp_path):
     ok = run_cli("generate", "--check", "-o", tmp_path)
     assert ok.returncode == 0, ok.stderr
     c = tmp_path / "asmc" / "asmc.c"
+    subprocess.run(["make", "-C", str(tmp_path / "asmc"), "CC=gcc"], check=True,
+                   capture_output=True)  # build products in place are not generated files
+    assert run_cli("generate", "--check", "-o", tmp_path).returncode == 0
     c.write_text(c.read_text().replace("k1 = 1000.0", "k1 = 999.0"))
     stale = run_cli("generate", "--check", "-o", tmp_path)
     assert stale.returncode == 1

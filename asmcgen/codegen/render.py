@@ -160,14 +160,17 @@ def write_atomically(files: dict[str, str | bytes], target: Path) -> None:
 
 
 def stale_diff(files: dict[str, str], target: Path) -> str:
-    """A unified diff from what is in `target` to `files`; empty when they agree exactly."""
+    """A unified diff from what is in `target` to `files`; empty when every generated file is
+    there with exactly that content. Other files (build products of the generated Makefile) are
+    not compared."""
     out: list[str] = []
-    on_disk = {p.name for p in Path(target).iterdir()} if Path(target).is_dir() else set()
-    for name in sorted(set(files) | on_disk):
+    for name in sorted(files):
         path = Path(target) / name
-        old = path.read_text(encoding="utf-8") if path.is_file() else ""
-        new = files.get(name, "")
-        if old != new:
-            out += difflib.unified_diff(old.splitlines(True), new.splitlines(True),
-                                        f"{path} (committed)", f"{path} (regenerated)")
+        try:
+            old = path.read_text(encoding="utf-8") if path.is_file() else ""
+        except (OSError, UnicodeDecodeError):
+            old = "<unreadable>\n"
+        if old != files[name]:
+            out += difflib.unified_diff(old.splitlines(True), files[name].splitlines(True),
+                                        f"{path} (on disk)", f"{path} (regenerated)")
     return "".join(out)
