@@ -17,5 +17,7 @@ if [ -n "$need" ]; then
     $SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends $need
 fi
 
-"$PYTHON" -m pip install -q --disable-pip-version-check -e '.[test]'
+"$PYTHON" -m pip install -q --disable-pip-version-check --root-user-action=ignore -e '.[test]'
+# Under pyenv, new console scripts are reached through shims made by a rehash.
+if command -v pyenv >/dev/null 2>&1; then pyenv rehash; fi
 echo "asmcgen set up: $(command -v asmcgen || echo "$PYTHON -m asmcgen")"

@@ -2,7 +2,9 @@
 
 import subprocess
 import sys
+import sysconfig
 import zipfile
+from pathlib import Path
 
 import pytest
 
@@ -40,5 +42,6 @@ def test_unpacked_wheel_generates_the_committed_code(wheel, tmp_path):
 
 
 def test_console_script_is_installed():
-    proc = subprocess.run(["asmcgen", "--version"], capture_output=True, text=True)
+    script = Path(sysconfig.get_path("scripts")) / "asmcgen"
+    proc = subprocess.run([str(script), "--version"], capture_output=True, text=True)
     assert proc.returncode == 0 and proc.stdout.startswith("asmcgen ")
