@@ -20,4 +20,5 @@ fi
 "$PYTHON" -m pip install -q --disable-pip-version-check --root-user-action=ignore -e '.[test]'
 # Under pyenv, new console scripts are reached through shims made by a rehash.
 if command -v pyenv >/dev/null 2>&1; then pyenv rehash; fi
-echo "asmcgen set up: $(command -v asmcgen || echo "$PYTHON -m asmcgen")"
+scripts=$("$PYTHON" -c 'import sysconfig; print(sysconfig.get_path("scripts"))')
+echo "asmcgen set up: $scripts/asmcgen"
