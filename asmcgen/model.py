@@ -20,9 +20,7 @@ import numpy as np
 from .config import Vehicle
 
 PAPER_STATES = ("z", "dz", "phi", "dphi", "theta", "dtheta", "psi", "dpsi")
-PAPER_DISTURBANCES = ("dz", "dphi", "dtheta", "dpsi")
 RIGID_STATES = ("x", "y", "z", "dx", "dy", "dz", "phi", "theta", "psi", "p", "q", "r")
-RIGID_DISTURBANCES = ("dx", "dy", "dz", "dphi", "dtheta", "dpsi")
 
 # Eq. (5) and the definitions below eq. (11): U = A F. A's rows are orthogonal with norm^2 4,
 # so F = A^T U / 4.

@@ -101,7 +101,6 @@ def context(cfg: Config, program: Program) -> dict:
         "NAME": cfg.name.upper(),
         "real": real,
         "precision": cfg.precision,
-        "law": cfg.law,
         "law_title": program.title,
         "generator_version": __version__,
         "casadi_version": ca.__version__,
