@@ -15,7 +15,7 @@ from asmcgen.codegen.render import C_OPTIMIZE, C_STANDARD, C_WARNINGS
 N_IN = 4
 
 
-def _compile(tmp_path, exprs, inputs, precision):
+def _compile(tmp_path, exprs, precision):
     real = "real_t"
     p = Printer(real=real, precision=precision, sign_helper="t_sign")
     body = p.assignments([(f"out[{i}]", e, False) for i, e in enumerate(exprs)])
@@ -63,7 +63,7 @@ def test_random_expressions_match_casadi_in_double(tmp_path, seed):
     rng = np.random.default_rng(seed)
     x = _inputs()
     exprs = [_random_tree(rng, x, 6) for _ in range(5)]
-    ffi, lib, _ = _compile(tmp_path, exprs, x, "double")
+    ffi, lib, _ = _compile(tmp_path, exprs, "double")
     f = ca.Function("f", x, exprs)
     for _ in range(200):
         v = rng.uniform(-3, 3, N_IN)
@@ -78,7 +78,7 @@ def test_random_expressions_match_casadi_in_double(tmp_path, seed):
 def test_float_build_has_no_double_arithmetic(tmp_path):
     x = _inputs()
     e = [ca.sin(x[0]) * 0.1 + ca.fmin(ca.fabs(x[1]), 2.0) * ca.sign(x[2]) + ca.tanh(x[3] / 0.05)]
-    ffi, lib, src = _compile(tmp_path, e, x, "float")  # -Wdouble-promotion -Werror compiles it
+    ffi, lib, src = _compile(tmp_path, e, "float")  # -Wdouble-promotion -Werror compiles it
     body = src.split("void f(const real_t *in, real_t *out)\n", 1)[1]
     assert re.search(r"\b(sin|cos|fabs|fmin|fmax|tanh)\(", body) is None
     for lit in re.findall(r"(?<![\w\]])(\d+\.\d*(?:e[-+]?\d+)?)(f?)", src):
