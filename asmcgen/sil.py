@@ -149,7 +149,7 @@ def step_agreement(program: Program, controller, n: int = 10_000, seed: int = 1)
     with np.errstate(divide="ignore", invalid="ignore"):
         rel = np.where(err == 0, 0.0, err / np.abs(out_ref))
         ulps = np.where(err == 0, 0.0, err / (eps * mag))
-    names = [f"u.{c}" for c in COMMAND_FIELDS] + [f"next {n}" for n in program.state_names()]
+    names = [f"u.{c}" for c in COMMAND_FIELDS] + [f"next {s}" for s in program.state_names()]
     measure = ulps if is_float else rel
     worst = int(np.argmax(measure[keep].max(axis=0)))
     max_rel, max_ulps = float(rel[keep].max()), float(ulps[keep].max())
