@@ -1,8 +1,10 @@
 # The project's everyday commands. `./setup.sh` installs what they need.
 PYTHON ?= python3
 ASMCGEN = $(PYTHON) -m asmcgen
+# The shipped configurations, each committed as generated/<name>/.
+SHIPPED = asmc lqr adrc
 
-.PHONY: demo generate check test clean
+.PHONY: demo generate check paper test clean
 
 # The main job on the default configuration (the paper's Tables 1-2).
 demo: generate
@@ -11,11 +13,15 @@ demo: generate
 
 # Refresh the committed generated code.
 generate:
-	$(ASMCGEN) generate
+	for c in $(SHIPPED); do $(ASMCGEN) generate asmcgen/configs/$$c.toml || exit 1; done
 
 # Fail, with a diff, if the committed generated code is stale.
 check:
-	$(ASMCGEN) generate --check
+	for c in $(SHIPPED); do $(ASMCGEN) generate --check asmcgen/configs/$$c.toml || exit 1; done
+
+# Section 4.1 with ASMC, LQR and ADRC: figures, CSVs and report.md in out/paper/.
+paper:
+	$(ASMCGEN) paper -o out/paper
 
 test:
 	$(PYTHON) -m pytest -q

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -64,7 +65,10 @@ def cmd_sil(args) -> int:
         loop, tc, _ = closed_loop_agreement(program, controller, plant, scenario,
                                             cfg.sample_time, tol, _progress("closed loop"))
         err = tc.max_tracking_error(scenario.window)
-        tracking_ok = bool(np.all(err <= np.asarray(scenario.bounds)))
+        # The scenario's bounds are what the paper claims for ASMC; a baseline's tracking is
+        # reported, not required (`asmcgen paper` compares the three).
+        bounded = cfg.law == "asmc"
+        tracking_ok = not bounded or bool(np.all(err <= np.asarray(scenario.bounds)))
         ok = a.passed and loop.passed and tracking_ok
         mark = {True: "ok", False: "FAIL"}
         print(f"SIL of {cfg.name} ({cfg.law}, {cfg.precision}, Ts = {cfg.sample_time} s) "
@@ -85,8 +89,9 @@ def cmd_sil(args) -> int:
         print(f"    {loop.steps} steps of scenario '{scenario.name}' on the {plant.name} plant")
         w = scenario.window
         for axis, e, b in zip(AXES, err, scenario.bounds):
+            result = mark[bool(e <= b)] if bounded else "(reported)"
             print(f"{f'(c) C loop, max |e_{axis}| for t in [{w[0]:g}, {w[1]:g}] s':<48} "
-                  f"{e:12.3e} {b:12.1e}  {mark[bool(e <= b)]}")
+                  f"{e:12.3e} {b:12.1e}  {result}")
         print("SIL passed" if ok else "SIL FAILED")
         return 0 if ok else 1
 
@@ -125,10 +130,35 @@ def cmd_simulate(args) -> int:
     return _with_controller(cfg, run)
 
 
+def cmd_paper(args) -> int:
+    from . import study
+
+    base = laws.load_config(args.config)
+    scenario = SCENARIOS["paper"]
+    out = Path(args.output)
+    configs = study.controllers(base)
+    start = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="asmcgen-paper-") as work:
+        print(f"compiling {', '.join(configs)} and flying {len(study.RUNS)} runs of "
+              f"{scenario.duration:g} s", file=sys.stderr, flush=True)
+        runs, noise = study.fly(base, scenario, args.plant, args.seed, Path(work),
+                                lambda line: print(line, file=sys.stderr, flush=True))
+        results = Path(work) / "results"
+        results.mkdir()
+        study.write_outputs(runs, noise, configs, scenario, args.plant, args.seed, results)
+        write_atomically({p.name: p.read_bytes() for p in sorted(results.iterdir())}, out)
+    text = (out / "report.md").read_text(encoding="utf-8")
+    verdicts = text.split("## Verdict on the paper's claims\n\n", 1)[1].split("\n## ", 1)[0]
+    print(verdicts.rstrip())
+    print(f"{out}/report.md, {len(runs)} CSV files and {len(study.FIGURES)} figures in "
+          f"{time.perf_counter() - start:.1f} s")
+    return 0
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="asmcgen", description=(
-        "Compile the adaptive sliding mode control of Huang et al. (2021) into fixed-step C, "
-        "and check it against its Python reference."))
+        "Compile the adaptive sliding mode control of Huang et al. (2021), and its LQR and ADRC "
+        "baselines, into fixed-step C, and check it against its Python reference."))
     p.add_argument("--version", action="version", version=f"asmcgen {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
     cfg_help = "configuration file (TOML); default: the paper's Tables 1-2"
@@ -158,6 +188,15 @@ def _parser() -> argparse.ArgumentParser:
     m.add_argument("--plant", choices=("paper", "rigid"), default="paper")
     m.add_argument("-o", "--output", help="output folder (default: out/<name>-<scenario>)")
     m.set_defaults(func=cmd_simulate)
+
+    r = sub.add_parser("paper", help="section 4.1 with ASMC, LQR and ADRC as generated C: "
+                                     "figures, CSVs and report.md")
+    r.add_argument("config", nargs="?", help=cfg_help + "; its vehicle and step serve all three "
+                   "laws, each with its section of the file or its defaults")
+    r.add_argument("--plant", choices=("paper", "rigid"), default="paper")
+    r.add_argument("--seed", type=int, default=1, help="seed of the measurement noise")
+    r.add_argument("-o", "--output", default="out/paper", help="output folder (default: out/paper)")
+    r.set_defaults(func=cmd_paper)
     return p
 
 

@@ -13,7 +13,7 @@ import json
 import math
 import re
 import tomllib
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping
@@ -233,13 +233,23 @@ def parse(raw: Mapping[str, Any], source: str, law_schemas: Mapping[str, Schema]
     top = parse_section(flat, top_schema, "", source)
     if "vehicle" not in raw:
         raise UserError(f"{source}: [vehicle]: missing section (Table 1 parameters)")
-    if top["law"] not in raw:
-        raise UserError(f"{source}: [{top['law']}]: missing section (the parameters of "
-                        f"law = \"{top['law']}\")")
     vehicle = parse_section(raw["vehicle"], VEHICLE_SCHEMA, "vehicle.", source)
     law_sections = {law: parse_section(raw[law], schema, f"{law}.", source)
                     for law, schema in law_schemas.items() if law in raw}
-    return Config(vehicle=Vehicle(**vehicle), law_sections=law_sections, source=source, **top)
+    cfg = Config(vehicle=Vehicle(**vehicle), law_sections=law_sections, source=source, **top)
+    return with_law(cfg, top["law"], law_schemas[top["law"]])
+
+
+def with_law(cfg: Config, law: str, schema: Schema) -> Config:
+    """`cfg` with another law selected (same vehicle and step). A law whose section is absent
+    takes its defaults, if every key has one."""
+    sections = dict(cfg.law_sections)
+    if law not in sections:
+        if any(f.default is None for f in schema.values()):
+            raise UserError(f"{cfg.source}: [{law}]: missing section (the parameters of "
+                            f"law = \"{law}\")")
+        sections[law] = parse_section({}, schema, f"{law}.", cfg.source)
+    return replace(cfg, law=law, law_sections=sections)
 
 
 def read_toml(path: str | Path) -> dict[str, Any]:

@@ -1,10 +1,11 @@
-"""Figures of a closed-loop run, laid out like the paper's Figs. 3-6."""
+"""Figures of closed-loop runs, laid out like the paper's Figs. 3-8."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 import matplotlib
+import numpy as np
 
 matplotlib.use("Agg")  # files only: no display on the machines this runs on
 import matplotlib.pyplot as plt  # noqa: E402
@@ -44,25 +45,54 @@ def estimates_figure(tr: Trajectory, prefix: str, title: str, path: Path) -> Pat
     return _save(fig, path)
 
 
-def commands_figure(tr: Trajectory, title: str, path: Path) -> Path:
-    """Fig. 5: the control inputs U1..U4."""
+def commands_figure(runs: dict[str, Trajectory], title: str, path: Path,
+                    window: tuple[float, float] | None = None, scale_after: float = 0.0) -> Path:
+    """Fig. 5: the control inputs U1..U4 of one or more runs, optionally over a time window.
+    With `scale_after`, the axes fit the signals from that time on, so that the initial peak of
+    a step (noted in the title) does not flatten the rest."""
     fig, axs = _grid(4, title)
+    for label, tr in runs.items():
+        m = slice(None) if window is None else (tr.t >= window[0]) & (tr.t <= window[1])
+        for i, ax in enumerate(axs):
+            ax.plot(tr.t[m], tr.u[m, i], lw=0.8, label=label)
     for i, ax in enumerate(axs):
-        ax.plot(tr.t, tr.u[:, i])
-        ax.set_title(f"U{i + 1} [N]", fontsize=9)
+        name = f"U{i + 1} [N]"
+        if scale_after:
+            late = np.concatenate([tr.u[tr.t >= scale_after, i] for tr in runs.values()])
+            peak = max(float(np.abs(tr.u[:, i]).max()) for tr in runs.values())
+            lo, hi = float(late.min()), float(late.max())
+            pad = 0.1 * (hi - lo) + 1e-9
+            ax.set_ylim(lo - pad, hi + pad)
+            name += f", axis from t = {scale_after:g} s (peak |U| {peak:.4g})"
+        ax.set_title(name, fontsize=9)
         ax.set_xlabel("t [s]")
+    if len(runs) > 1:
+        axs[0].legend(fontsize=8)
     return _save(fig, path)
 
 
-def tracking_figure(tr: Trajectory, title: str, path: Path) -> Path:
-    """Fig. 6: altitude and attitude against their references."""
+def tracking_figure(runs: dict[str, Trajectory], title: str, path: Path) -> Path:
+    """Figs. 6 and 8: altitude and attitude of one or more runs against the reference."""
     fig, axs = _grid(4, title)
+    first = next(iter(runs.values()))
     for i, (ax, (name, unit)) in enumerate(zip(axs, AXES)):
-        ax.plot(tr.t, tr.ref[:, i], "k--", lw=1, label="reference")
-        ax.plot(tr.t, tr.y[:, i], label="measured")
+        ax.plot(first.t, first.ref[:, i], "k--", lw=1, label="reference")
+        for label, tr in runs.items():
+            ax.plot(tr.t, tr.y[:, i], lw=1, label=label)
         ax.set_title(f"{name} [{unit}]", fontsize=9)
         ax.set_xlabel("t [s]")
     axs[0].legend(fontsize=8)
+    return _save(fig, path)
+
+
+def noise_figure(t, noise, names: tuple[str, ...], title: str, path: Path) -> Path:
+    """Fig. 7: the measurement noise added to each measured signal."""
+    fig, axs = _grid(len(names), title)
+    for i, (ax, name) in enumerate(zip(axs, names)):
+        ax.plot(t, noise[:, i], lw=0.4)
+        ax.set_title(f"noise on {name}", fontsize=9)
+    for ax in axs[-4:]:
+        ax.set_xlabel("t [s]")
     return _save(fig, path)
 
 
@@ -72,6 +102,7 @@ def paper_figures(tr: Trajectory, out: Path, label: str) -> list[Path]:
                          out / "fig3_beta_estimates.png"),
         estimates_figure(tr, "delta", f"{label}: estimates of delta1..delta4 (cf. Fig. 4)",
                          out / "fig4_delta_estimates.png"),
-        commands_figure(tr, f"{label}: control inputs (cf. Fig. 5)", out / "fig5_commands.png"),
-        tracking_figure(tr, f"{label}: tracking (cf. Fig. 6)", out / "fig6_tracking.png"),
+        commands_figure({label: tr}, f"{label}: control inputs (cf. Fig. 5)",
+                        out / "fig5_commands.png"),
+        tracking_figure({label: tr}, f"{label}: tracking (cf. Fig. 6)", out / "fig6_tracking.png"),
     ]

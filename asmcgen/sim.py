@@ -91,6 +91,7 @@ class Trajectory:
     estimates: np.ndarray
     plant_states: tuple[str, ...]
     estimate_names: tuple[str, ...]
+    y_measured: np.ndarray | None = None   # what the controller read, when noise was added to y
 
     def columns(self) -> dict[str, np.ndarray]:
         cols = {"t": self.t}
@@ -98,10 +99,13 @@ class Trajectory:
         cols.update({f"ref.{n}": self.ref[:, i] for i, n in enumerate(REFERENCE_FIELDS[:4])})
         cols.update({f"u.{n}": self.u[:, i] for i, n in enumerate(COMMAND_FIELDS)})
         cols.update({f"est.{n}": self.estimates[:, i] for i, n in enumerate(self.estimate_names)})
+        if self.y_measured is not None:
+            cols.update({f"meas.{n}": self.y_measured[:, i]
+                         for i, n in enumerate(MEASUREMENT_FIELDS)})
         return cols
 
     def tracking_error(self) -> np.ndarray:
-        """e = x_d - x for z, phi, theta, psi."""
+        """e = x_d - x for z, phi, theta, psi, of the true (not the noisy) output."""
         return self.ref[:, :4] - self.y[:, :4]
 
     def max_tracking_error(self, window: tuple[float, float]) -> np.ndarray:
@@ -119,9 +123,13 @@ class Trajectory:
 
 
 def simulate(controller: Controller, plant: Plant, scenario: Scenario, sample_time: float,
-             estimate_names: tuple[str, ...], progress: Callable[[float], None] | None = None
-             ) -> Trajectory:
+             estimate_names: tuple[str, ...], progress: Callable[[float], None] | None = None,
+             noise: np.ndarray | None = None) -> Trajectory:
+    """Fly `scenario`. `noise`, one row of 8 per sample, is added to the measurement the
+    controller reads (Remark 2); the trajectory keeps the true output too."""
     steps = int(round(scenario.duration / sample_time))
+    if noise is not None and noise.shape != (steps + 1, len(MEASUREMENT_FIELDS)):
+        raise ValueError(f"noise must be {(steps + 1, len(MEASUREMENT_FIELDS))}, got {noise.shape}")
     controller.initialize()
     x = plant.x0()
     nx, ne = len(x), len(controller.state())
@@ -133,11 +141,11 @@ def simulate(controller: Controller, plant: Plant, scenario: Scenario, sample_ti
         y = np.asarray(plant.measure(x), dtype=float).ravel()
         ref = scenario.reference(t[k])
         rec["est"][k] = controller.state()
-        u = controller.step(y, ref)
+        u = controller.step(y if noise is None else y + noise[k], ref)
         rec["x"][k], rec["y"][k], rec["ref"][k], rec["u"][k] = x, y, ref, u
         if k < steps:
             x = np.asarray(plant.step(x, u, t[k]), dtype=float).ravel()
         if progress is not None and k % 1000 == 0:
             progress(k / steps)
     return Trajectory(t, rec["x"], rec["y"], rec["ref"], rec["u"], rec["est"], plant.states,
-                      estimate_names)
+                      estimate_names, None if noise is None else rec["y"] + noise)

@@ -23,7 +23,7 @@ def make_config(**changes):
         *path, last = key.split(".")
         table = raw
         for part in path:
-            table = table[part]
+            table = table.setdefault(part, {})
         table[last] = value
     return cfgmod.parse(raw, "<test>", {n: law.SCHEMA for n, law in laws.LAWS.items()})
 
@@ -46,6 +46,20 @@ def compiled(tmp_path_factory):
             program, controller = pipeline.c_controller(cfg, work)
             cache[key] = (cfg, program, controller)
         return cache[key]
+    return get
+
+
+@pytest.fixture(scope="session")
+def compiled_law(tmp_path_factory):
+    """(law, precision) -> (config, program, C controller) of the default vehicle under `law`."""
+    cache = {}
+
+    def get(law, precision="double"):
+        if (law, precision) not in cache:
+            cfg = make_config(law=law, name=law, precision=precision)
+            work = tmp_path_factory.mktemp(f"c-{law}-{precision}")
+            cache[law, precision] = (cfg, *pipeline.c_controller(cfg, work))
+        return cache[law, precision]
     return get
 
 

@@ -10,6 +10,7 @@ import casadi as ca
 import pytest
 
 from asmcgen import __version__, laws, pipeline
+from asmcgen import config as cfgmod
 from asmcgen.build import cdef_from_header
 from asmcgen.codegen import render as rendermod
 from asmcgen.errors import UserError
@@ -19,10 +20,13 @@ from conftest import ROOT, make_config, run_cli
 COMMITTED = ROOT / "generated" / "asmc"
 
 
-def test_committed_generated_code_is_fresh(default_config):
-    _, files = pipeline.generate(default_config)
-    diff = rendermod.stale_diff(files, COMMITTED)
-    assert not diff, ("generated/asmc is stale; refresh it with `asmcgen generate`:\n" + diff)
+@pytest.mark.parametrize("shipped", ["asmc", "lqr", "adrc"])
+def test_committed_generated_code_is_fresh(shipped):
+    cfg = laws.load_config(cfgmod.shipped_config_path(shipped))
+    assert cfg.name == shipped
+    _, files = pipeline.generate(cfg)
+    diff = rendermod.stale_diff(files, ROOT / "generated" / shipped)
+    assert not diff, (f"generated/{shipped} is stale; refresh it with `make generate`:\n" + diff)
 
 
 def test_generate_check_reports_a_stale_copy_with_a_diff(tmp_path):

@@ -92,10 +92,9 @@ def context(cfg: Config, program: Program) -> dict:
     real = f"{cfg.name}_real"
     printer = Printer(real=real, precision=cfg.precision, sign_helper=f"{cfg.name}_sign")
     body = _body(program, printer)
-    loads = []
-    for a in program.states:
-        for i, n in enumerate(a.element_names):
-            loads.append(f"const {real} {n} = {STATE_ARG}->{a.name}[{i}];")
+    used = program.symbols_used()  # an unused load would be a warning, and -Werror an error
+    loads = [f"const {real} {n} = {STATE_ARG}->{a.name}[{i}];"
+             for a in program.states for i, n in enumerate(a.element_names) if n in used]
     return {
         "name": cfg.name,
         "NAME": cfg.name.upper(),
@@ -115,6 +114,9 @@ def context(cfg: Config, program: Program) -> dict:
         "constants": [{"name": c.name, "value": printer.literal(c.value), "doc": c.doc}
                       for c in program.constants],
         "state_loads": loads,
+        "state_unused": not loads and not any(
+            isinstance(st, Assign) and st.lvalue.startswith(f"{STATE_ARG}->")
+            for st in program.statements),
         "body": body,
         "helpers": printer.helpers(),
         "c_standard": C_STANDARD,

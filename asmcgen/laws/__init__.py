@@ -6,13 +6,14 @@ Adding a law means adding one module with `TITLE`, `SCHEMA` (its configuration s
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 from types import ModuleType
 
 from .. import config as _config
-from . import asmc
+from . import adrc, asmc, lqr
 
-LAWS: dict[str, ModuleType] = {"asmc": asmc}
+LAWS: dict[str, ModuleType] = {"asmc": asmc, "lqr": lqr, "adrc": adrc}
 
 
 def load_config(path: str | Path | None = None) -> _config.Config:
@@ -20,6 +21,13 @@ def load_config(path: str | Path | None = None) -> _config.Config:
     p = Path(path) if path is not None else _config.shipped_config_path("asmc")
     raw = _config.read_toml(p)
     return _config.parse(raw, str(p), {name: law.SCHEMA for name, law in LAWS.items()})
+
+
+def with_law(cfg: _config.Config, law: str, name: str | None = None) -> _config.Config:
+    """The same vehicle and step under another law (its section's defaults if the file has none),
+    optionally under another C name."""
+    out = _config.with_law(cfg, law, LAWS[law].SCHEMA)
+    return replace(out, name=name) if name else out
 
 
 def build(cfg: _config.Config):

@@ -140,6 +140,11 @@ class Program:
     def initial_state(self) -> np.ndarray:
         return np.concatenate([np.asarray(a.initial, dtype=float) for a in self.states])
 
+    def symbols_used(self) -> set[str]:
+        """Names of every symbol some statement reads."""
+        exprs = [st.expr for st in self.statements if not isinstance(st, Section)]
+        return {v.name() for e in exprs for v in ca.symvar(e)}
+
     def parameter_values(self) -> np.ndarray:
         return np.array([c.value for c in self.constants])
 

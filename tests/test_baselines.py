@@ -1,0 +1,155 @@
+"""The LQR and ADRC baselines: their design against independent solutions, the symbolic laws
+against independent transcriptions, and their generated C against the reference."""
+
+import math
+
+import numpy as np
+import pytest
+
+from asmcgen import laws
+from asmcgen.laws import adrc, hover, lqr
+from asmcgen.sil import (CLOSED_LOOP_TOL, DOUBLE_REL_TOL, FLOAT_ULP_TOL, closed_loop_agreement,
+                         random_samples, step_agreement)
+from asmcgen.sim import SCENARIOS, make_plant
+
+from baselines_numpy import adrc_step, eso_matrices, lqr_gains, lqr_step, sampled
+from conftest import make_config, run_cli
+
+INTEGRAL = {"law": "lqr", "lqr.q_integral": [0.5, 20, 20, 20], "lqr.q_rate": [0.1, 1, 1, 2]}
+
+
+def _evaluate(program, y, ref, x):
+    f = program.function().map(len(y))
+    u, xn = f(y.T, ref.T, x.T, program.parameter_values())
+    return np.asarray(u).T, np.asarray(xn).T
+
+
+def test_sampled_channel_is_the_exact_zero_order_hold():
+    for ch in hover.channels(make_config().vehicle):
+        Ad, Bd = hover.zoh(ch, 0.01)
+        Ad2, Bd2 = sampled(ch.a, ch.b, 0.01)
+        np.testing.assert_allclose(Ad, Ad2, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(Bd, Bd2, rtol=1e-10, atol=1e-18)
+
+
+@pytest.mark.parametrize("changes", [{"law": "lqr"}, INTEGRAL,
+                                     {"law": "lqr", "sample_time": 0.005}])
+def test_lqr_gains_agree_with_an_independent_riccati_solution(changes):
+    cfg = make_config(**changes)
+    ours = lqr.design(cfg)
+    theirs = lqr_gains(cfg.params, cfg.vehicle, cfg.sample_time)
+    for g, (kp, kd, ki) in zip(ours, theirs):
+        np.testing.assert_allclose([g.kp, g.kd, g.ki], [kp, kd, ki], rtol=1e-7)
+        assert all(abs(z) < 1 for z in g.poles)  # the sampled nominal loop is stable
+
+
+def test_lqr_default_is_a_butterworth_pair_at_the_sliding_surface_slopes():
+    """q_error = c^4, r = 1 on b u: the continuous LQR of y'' = b u has the gains
+    [omega^2, sqrt(2) omega] / b with omega = c; the discrete gains approach them as Ts -> 0."""
+    cfg = make_config(law="lqr", sample_time=1e-5)
+    c = make_config().params["c"]
+    for g, ch, ci in zip(lqr.design(cfg), hover.channels(cfg.vehicle), c):
+        assert g.kp == pytest.approx(ci ** 2 / ch.b, rel=2e-3)
+        # kd absorbs the drag a/b of the altitude channel
+        assert g.kd == pytest.approx((math.sqrt(2) * ci - ch.a) / ch.b, rel=2e-3)
+        s = np.log(np.array(g.poles)) / cfg.sample_time
+        np.testing.assert_allclose(np.abs(s), ci, rtol=2e-3)
+        np.testing.assert_allclose(-s.real / np.abs(s), 1 / math.sqrt(2), rtol=2e-3)
+
+
+@pytest.mark.parametrize("changes", [{"law": "lqr"}, INTEGRAL])
+def test_lqr_law_matches_independent_transcription(changes):
+    cfg = make_config(**changes)
+    program = laws.build(cfg)
+    y, ref, x = random_samples(3000, program.state_size(), seed=5)
+    u, xn = _evaluate(program, y, ref, x)
+    # The gains are checked against the Riccati recursion above; here the law's structure.
+    gains = [(g.kp, g.kd, g.ki) for g in lqr.design(cfg)]
+    U, xi = lqr_step(gains, cfg.vehicle, cfg.sample_time, y, ref, x)
+    np.testing.assert_allclose(u, U, rtol=1e-12, atol=1e-10)
+    np.testing.assert_allclose(xn, xi, rtol=1e-12, atol=1e-15)
+
+
+def test_observer_gains_place_every_pole_at_exp_minus_omega_o_T():
+    for wo, T in ((15.54, 1e-3), (62.15, 1e-3), (300.0, 5e-3)):
+        Phi, _, Lc = eso_matrices(1.0, wo, T)
+        np.testing.assert_allclose(adrc.observer_gains(wo, T), Lc, rtol=1e-9)
+        poles = np.linalg.eigvals((np.eye(3) - np.outer(Lc, [1, 0, 0])) @ Phi)
+        # a triple root is found to about the cube root of the rounding error
+        np.testing.assert_allclose(poles, math.exp(-wo * T), atol=2e-5)
+
+
+def test_adrc_law_matches_independent_transcription():
+    cfg = make_config(law="adrc")
+    program = laws.build(cfg)
+    y, ref, x = random_samples(3000, program.state_size(), seed=6)
+    u, xn = _evaluate(program, y, ref, x)
+    parts = [x[:, 4 * j:4 * j + 4] for j in range(4)]
+    U, nxt = adrc_step(cfg.params, cfg.vehicle, cfg.sample_time, y, ref, *parts)
+    np.testing.assert_allclose(u, U, rtol=1e-8, atol=1e-8)
+    np.testing.assert_allclose(xn, np.hstack(nxt), rtol=1e-8, atol=1e-8)
+
+
+def test_adrc_observer_recovers_the_total_disturbance():
+    """On the exact sampled model y'' = f + b0 u with f constant, the ESO converges to (y, y', f)
+    and the loop to the reference: gravity, unknown to the law, is estimated as f = -g."""
+    cfg = make_config(law="adrc")
+    ctrl = laws.base.ReferenceController(laws.build(cfg))
+    T, v = cfg.sample_time, cfg.vehicle
+    b0 = 1 / v.m
+    state = np.zeros(2)   # z, z'
+    ref = np.r_[1.0, np.zeros(11)]
+    for _ in range(20000):
+        y = np.r_[state[0], 0, 0, 0, state[1], 0, 0, 0]
+        U1 = ctrl.step(y, ref)[0]
+        acc = -v.g + b0 * U1   # level attitude: u = U1
+        state = np.array([state[0] + T * state[1] + T * T / 2 * acc, state[1] + T * acc])
+    x = ctrl.state()
+    assert x[8] == pytest.approx(-v.g, rel=1e-6)          # x3_z, the total disturbance
+    assert x[0] == pytest.approx(1.0, abs=1e-6) and state[0] == pytest.approx(1.0, abs=1e-6)
+
+
+def test_law_switch_on_any_configuration(tmp_path):
+    """`law = "lqr"` in the paper's file, which has no [lqr] section, takes the defaults."""
+    text = (make_config.__globals__["DEFAULT_TOML"]).read_text()
+    for law in ("lqr", "adrc"):
+        path = tmp_path / f"{law}.toml"
+        path.write_text(text.replace('law = "asmc"', f'law = "{law}"'))
+        proc = run_cli("generate", path, "-o", tmp_path / "out")
+        assert proc.returncode == 0, proc.stderr
+        assert f"{laws.LAWS[law].TITLE}" in (tmp_path / "out" / "asmc" / "asmc.c").read_text()
+
+
+@pytest.mark.parametrize("law", ["lqr", "adrc"])
+@pytest.mark.parametrize("precision", ["double", "float"])
+def test_generated_c_per_step(compiled_law, law, precision):
+    _, program, c = compiled_law(law, precision)
+    a = step_agreement(program, c, n=5000, seed=13)
+    if precision == "double":
+        assert a.passed and a.max_rel_error <= DOUBLE_REL_TOL, a
+    else:
+        assert a.passed and a.max_ulps <= FLOAT_ULP_TOL, a
+
+
+@pytest.mark.parametrize("law", ["lqr", "adrc"])
+def test_generated_c_in_closed_loop(compiled_law, law):
+    cfg, program, c = compiled_law(law)
+    sc = SCENARIOS["paper"]
+    loop, tc, _ = closed_loop_agreement(program, c, make_plant(cfg, sc), sc, cfg.sample_time,
+                                        CLOSED_LOOP_TOL["double"])
+    assert loop.passed and loop.max_state_error <= 1e-9, loop
+    final = tc.y[-1, :4]
+    np.testing.assert_allclose(final, [8.0, 0.5, 0.5, 0.5], atol=0.8 if law == "lqr" else 0.1)
+
+
+def test_lqr_with_integral_action_keeps_the_integral_in_c(tmp_path):
+    from asmcgen import pipeline
+    cfg = make_config(**INTEGRAL)
+    program, c = pipeline.c_controller(cfg, tmp_path)
+    a = step_agreement(program, c, n=2000, seed=3)
+    assert a.passed, a
+    y = np.zeros(8)
+    ref = np.r_[1.0, 0.1, 0.1, 0.1, np.zeros(8)]
+    c.initialize()
+    c.step(y, ref)
+    np.testing.assert_allclose(c.state(), cfg.sample_time * ref[:4])
