@@ -145,11 +145,11 @@ def cmd_paper(args) -> int:
                                 lambda line: print(line, file=sys.stderr, flush=True))
         results = Path(work) / "results"
         results.mkdir()
-        study.write_outputs(runs, noise, configs, scenario, args.plant, args.seed, results)
+        metrics = study.write_outputs(runs, noise, configs, scenario, args.plant, args.seed,
+                                      results)
         write_atomically({p.name: p.read_bytes() for p in sorted(results.iterdir())}, out)
-    text = (out / "report.md").read_text(encoding="utf-8")
-    verdicts = text.split("## Verdict on the paper's claims\n\n", 1)[1].split("\n## ", 1)[0]
-    print(verdicts.rstrip())
+    for claim in study.claims(metrics, scenario.window):
+        print(f"{claim.verdict:>16}: {claim.text}")
     print(f"{out}/report.md, {len(runs)} CSV files and {len(study.FIGURES)} figures in "
           f"{time.perf_counter() - start:.1f} s")
     return 0

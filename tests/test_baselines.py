@@ -6,14 +6,14 @@ import math
 import numpy as np
 import pytest
 
-from asmcgen import laws
+from asmcgen import laws, pipeline
 from asmcgen.laws import adrc, hover, lqr
 from asmcgen.sil import (CLOSED_LOOP_TOL, DOUBLE_REL_TOL, FLOAT_ULP_TOL, closed_loop_agreement,
                          random_samples, step_agreement)
 from asmcgen.sim import SCENARIOS, make_plant
 
 from baselines_numpy import adrc_step, eso_matrices, lqr_gains, lqr_step, sampled
-from conftest import make_config, run_cli
+from conftest import DEFAULT_TOML, make_config, run_cli
 
 INTEGRAL = {"law": "lqr", "lqr.q_integral": [0.5, 20, 20, 20], "lqr.q_rate": [0.1, 1, 1, 2]}
 
@@ -111,7 +111,7 @@ def test_adrc_observer_recovers_the_total_disturbance():
 
 def test_law_switch_on_any_configuration(tmp_path):
     """`law = "lqr"` in the paper's file, which has no [lqr] section, takes the defaults."""
-    text = (make_config.__globals__["DEFAULT_TOML"]).read_text()
+    text = DEFAULT_TOML.read_text()
     for law in ("lqr", "adrc"):
         path = tmp_path / f"{law}.toml"
         path.write_text(text.replace('law = "asmc"', f'law = "{law}"'))
@@ -143,7 +143,6 @@ def test_generated_c_in_closed_loop(compiled_law, law):
 
 
 def test_lqr_with_integral_action_keeps_the_integral_in_c(tmp_path):
-    from asmcgen import pipeline
     cfg = make_config(**INTEGRAL)
     program, c = pipeline.c_controller(cfg, tmp_path)
     a = step_agreement(program, c, n=2000, seed=3)
