@@ -22,6 +22,7 @@ from ..config import Config
 from ..errors import UserError
 from ..laws.base import (COMMAND_FIELDS, MEASUREMENT_FIELDS, REFERENCE_FIELDS, STATE_ARG, Assign,
                          Let, Program, Section)
+from ..targets import TARGETS
 from .printer import Printer
 
 # The C dialect of every generated file, shared by the generated Makefile and the Python harness.
@@ -31,7 +32,9 @@ C_WARNINGS = ("-Wall", "-Wextra", "-Wpedantic", "-Wconversion", "-Wdouble-promot
 C_OPTIMIZE = "-O2"
 
 # One template per output file: (template, file name pattern).
-OUTPUTS = (("law.h.j2", "{name}.h"), ("law.c.j2", "{name}.c"), ("Makefile.j2", "Makefile"))
+OUTPUTS = (("law.h.j2", "{name}.h"), ("law.c.j2", "{name}.c"), ("Makefile.j2", "Makefile"),
+           ("CMakeLists.txt.j2", "CMakeLists.txt"),
+           ("toolchain-ardrone2.cmake.j2", "toolchain-ardrone2.cmake"))
 
 FIELD_DOCS = {
     "z": "altitude, m", "phi": "roll angle, rad", "theta": "pitch angle, rad",
@@ -122,6 +125,7 @@ def context(cfg: Config, program: Program) -> dict:
         "c_standard": C_STANDARD,
         "c_warnings": " ".join(C_WARNINGS),
         "c_optimize": C_OPTIMIZE,
+        "target": TARGETS["ardrone2"],
     }
 
 

@@ -2,7 +2,8 @@
 # Configuration SHA-256: b61948a7b2fc311b38dbc3e6625cf61ba11159f31573d0cdcd15207bd903a836
 #
 # Builds the adrc controller as a static library (and a shared one for host tests).
-# Cross-compile with e.g. `make CC=arm-linux-gnueabi-gcc AR=arm-linux-gnueabi-ar`.
+# For the AR.Drone 2.0:
+#   make CC=arm-linux-gnueabihf-gcc AR=arm-linux-gnueabihf-ar CFLAGS="-O2 -march=armv7-a -mtune=cortex-a8 -mfpu=vfpv3 -mfloat-abi=hard"
 
 CC ?= cc
 AR ?= ar

@@ -2,7 +2,8 @@
 # Configuration SHA-256: 2d5e4c1a88a41037d03de7ccfea2f9dff669f5f98d95142f5ba1d30b56747fbd
 #
 # Builds the asmc controller as a static library (and a shared one for host tests).
-# Cross-compile with e.g. `make CC=arm-linux-gnueabi-gcc AR=arm-linux-gnueabi-ar`.
+# For the AR.Drone 2.0:
+#   make CC=arm-linux-gnueabihf-gcc AR=arm-linux-gnueabihf-ar CFLAGS="-O2 -march=armv7-a -mtune=cortex-a8 -mfpu=vfpv3 -mfloat-abi=hard"
 
 CC ?= cc
 AR ?= ar

@@ -2,7 +2,8 @@
 # Configuration SHA-256: 4180a470542e8979b354e269a6526bb023769bdea2b13a18e0a580c2dba86045
 #
 # Builds the lqr controller as a static library (and a shared one for host tests).
-# Cross-compile with e.g. `make CC=arm-linux-gnueabi-gcc AR=arm-linux-gnueabi-ar`.
+# For the AR.Drone 2.0:
+#   make CC=arm-linux-gnueabihf-gcc AR=arm-linux-gnueabihf-ar CFLAGS="-O2 -march=armv7-a -mtune=cortex-a8 -mfpu=vfpv3 -mfloat-abi=hard"
 
 CC ?= cc
 AR ?= ar

@@ -1,0 +1,35 @@
+/*
+ * From raw navboard samples to the measurement the controller expects: altitude, roll, pitch,
+ * yaw and their rates (Euler-angle rates, as in eq. 15 of the paper).
+ *
+ * Roll and pitch: a complementary filter, the gyro integrated and pulled toward the gravity
+ * direction the accelerometer sees. Yaw: the gyro integrated (the magnetometer is not fused; yaw
+ * drifts with the gyro bias left after calibration). Euler rates from the body rates through
+ * eq. (14). Altitude: an observer driven by the vertical acceleration and corrected by the sonar
+ * whenever its echo is valid.
+ */
+#ifndef ESTIMATOR_H
+#define ESTIMATOR_H
+
+#include "navdata.h"
+
+typedef struct {
+    float phi, theta, psi;      /* rad */
+    float dphi, dtheta, dpsi;   /* rad/s, Euler-angle rates */
+    float z, dz;                /* m, m/s */
+    float gyro_bias[3];         /* raw units */
+    float acc_bias[3];          /* raw units; z holds the reading of 1 g */
+    unsigned calibrated;        /* samples averaged so far */
+} estimator;
+
+void estimator_init(estimator *e);
+
+/* Feed one navboard frame taken dt seconds after the previous one. Until
+ * FW_CALIBRATION_SAMPLES frames have been averaged (at rest) it only calibrates and returns 0;
+ * then it returns 1. */
+int estimator_update(estimator *e, const nav_frame *f, float dt);
+
+/* Body rates (rad/s) and specific force (m/s^2) of a frame, with the biases removed. */
+void estimator_body(const estimator *e, const nav_frame *f, float rates[3], float acc[3]);
+
+#endif /* ESTIMATOR_H */
