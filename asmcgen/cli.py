@@ -12,6 +12,7 @@ import numpy as np
 
 from . import __version__, laws, pipeline
 from .codegen.render import stale_diff, write_atomically
+from .config import shipped_config_path
 from .errors import UserError
 from .model import PAPER_STATES, RIGID_STATES
 from .sil import CLOSED_LOOP_TOL, DOUBLE_REL_TOL, FLOAT_ULP_TOL, closed_loop_agreement, step_agreement
@@ -155,6 +156,67 @@ def cmd_paper(args) -> int:
     return 0
 
 
+def _drone_config(path):
+    """The configuration of the drone commands: the file given, or the shipped ardrone2.toml."""
+    return laws.load_config(path if path else shipped_config_path("ardrone2"))
+
+
+def cmd_build(args) -> int:
+    from . import firmware
+
+    cfg = _drone_config(args.config)
+    out = Path(args.output) / args.target
+    b = firmware.build(cfg, args.target, out)
+    print(f"{b.binary}: firmware of controller '{cfg.name}' ({cfg.law}, {cfg.precision}, "
+          f"Ts = {cfg.sample_time} s) for {b.target.doc}")
+    print(f"  .text of the controller ({cfg.name}.o): {b.controller_text()} bytes")
+    print(f"  .text of the firmware:                {b.firmware_text()} bytes")
+    print(f"  stack of {cfg.name}_step:               {b.step_stack()} bytes (-fstack-usage)")
+    if b.target.runner:
+        firmware.require(b.target, run=True)
+        n = b.instructions_per_step()
+        print(f"  instructions per controller step:     {n:.0f} (libm included; "
+              f"qemu-arm -singlestep, target <= 300)")
+    return 0
+
+
+def cmd_pil(args) -> int:
+    from . import firmware, pil
+
+    cfg = _drone_config(args.config)
+    scenario = SCENARIOS[args.scenario]
+    target = firmware.TARGETS[args.target]
+    firmware.require(target, run=True)
+    with tempfile.TemporaryDirectory(prefix="asmcgen-pil-") as work:
+        tb = firmware.build(cfg, args.target, Path(work) / args.target)
+        hb = firmware.build(cfg, "host", Path(work) / "host")
+        r = pil.run(tb, hb, make_plant(cfg, scenario, args.plant), scenario, cfg.sample_time,
+                    _progress("PIL"))
+    mark = {True: "ok", False: "FAIL"}
+    print(f"PIL of {cfg.name} ({cfg.law}, {cfg.precision}, Ts = {cfg.sample_time} s): "
+          f"{' '.join(tb.command('--hal', 'sim'))}")
+    print(f"  {r.ticks} ticks of scenario '{scenario.name}' on the {args.plant} plant, "
+          f"flown by the {args.target} build; the host build got the same frames")
+    print(f"  ticks with bit-identical commands: {r.bit_identical_ticks} of {r.ticks}")
+    for i, a in enumerate(r.agreement()):
+        print(f"  max |U{i + 1} {args.target} - U{i + 1} host| / max |U{i + 1}|: {a:.3e} "
+              f"(limit {pil.AGREEMENT_TOL:g})  {mark[bool(a <= pil.AGREEMENT_TOL)]}")
+    w = scenario.window
+    for axis, e, b in zip(AXES, r.tracking_error, scenario.bounds):
+        print(f"  max |e_{axis}| for t in [{w[0]:g}, {w[1]:g}] s: {e:.3e} (bound {b:g})  "
+              f"{mark[bool(e <= b)]}")
+    print("PIL passed" if r.passed else "PIL FAILED")
+    return 0 if r.passed else 1
+
+
+def cmd_deploy(args) -> int:
+    from . import deploy
+
+    drone = deploy.Drone(args.host, args.ftp_port, args.telnet_port)
+    deploy.deploy(drone, Path(args.binary))
+    return 0
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="asmcgen", description=(
         "Compile the adaptive sliding mode control of Huang et al. (2021), and its LQR and ADRC "
@@ -197,6 +259,32 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--seed", type=int, default=1, help="seed of the measurement noise")
     r.add_argument("-o", "--output", default="out/paper", help="output folder (default: out/paper)")
     r.set_defaults(func=cmd_paper)
+
+    drone_help = "configuration file (TOML); default: the shipped ardrone2.toml"
+    from .targets import TARGETS
+    b = sub.add_parser("build", help="the firmware of a configuration for a target")
+    b.add_argument("config", nargs="?", help=drone_help)
+    b.add_argument("--target", choices=sorted(TARGETS), default="ardrone2")
+    b.add_argument("-o", "--output", default="build",
+                   help="parent folder; the firmware goes to OUTPUT/<target>/ (default: build)")
+    b.set_defaults(func=cmd_build)
+
+    q = sub.add_parser("pil", help="processor-in-the-loop: the ARM firmware under qemu-arm flies "
+                                   "the plant, the host build shadows it")
+    q.add_argument("config", nargs="?", help=drone_help)
+    q.add_argument("--target", choices=[t for t in sorted(TARGETS) if TARGETS[t].runner],
+                   default="ardrone2")
+    q.add_argument("--scenario", choices=sorted(SCENARIOS), default="paper")
+    q.add_argument("--plant", choices=("paper", "rigid"), default="paper")
+    q.set_defaults(func=cmd_pil)
+
+    d = sub.add_parser("deploy", help="FTP the firmware to the drone and start it over telnet")
+    d.add_argument("--host", default="192.168.1.1", help="the drone (default 192.168.1.1)")
+    d.add_argument("--ftp-port", type=_positive_int, default=21)
+    d.add_argument("--telnet-port", type=_positive_int, default=23)
+    d.add_argument("--binary", default="build/ardrone2/asmc-firmware",
+                   help="the firmware (default: build/ardrone2/asmc-firmware)")
+    d.set_defaults(func=cmd_deploy)
     return p
 
 

@@ -30,7 +30,7 @@ $(BUILD)/asmc-firmware: $(OBJECTS)
 	$(CC) $(TARGET_CFLAGS) $(TARGET_LDFLAGS) -o $@ $(OBJECTS) -lm
 
 # -fstack-usage leaves a .su file per object: the stack each function needs.
-$(BUILD)/%.o: %.c *.h | $(BUILD)
+$(BUILD)/%.o: %.c *.h $(CONTROLLER_DIR)/$(NAME).h | $(BUILD)
 	$(CC) $(CSTD) $(WARN) $(OPT) $(TARGET_CFLAGS) -fstack-usage $(CONTROLLER_DEFS) -c $< -o $@
 
 $(BUILD)/$(NAME).o: $(CONTROLLER_DIR)/$(NAME).c $(CONTROLLER_DIR)/$(NAME).h | $(BUILD)
