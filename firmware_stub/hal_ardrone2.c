@@ -27,8 +27,10 @@
 #define NAV_DEV "/dev/ttyO1"
 #define GPIO_DEV "/dev/gpio"
 
-/* GPIO ioctls of magic 'p' */
+/* GPIO ioctls of magic 'p'; the kernel reads these structs, so their members look unused here */
+/* cppcheck-suppress unusedStructMember */
 struct gpio_direction { int pin; int mode; };
+/* cppcheck-suppress unusedStructMember */
 struct gpio_data { int pin; int value; };
 #define GPIO_SET_DIRECTION _IOW('p', 0, struct gpio_direction)
 #define GPIO_READ _IOWR('p', 1, struct gpio_data)

@@ -25,11 +25,8 @@ typedef CTRL(real) real;
 
 static mixer_params motor_params(void)
 {
-    mixer_params p;
-    p.k2 = (float)FW_THRUST_K2;
-    p.k1 = (float)FW_THRUST_K1;
-    p.pwm_min = FW_PWM_MIN;
-    p.pwm_max = FW_PWM_MAX;
+    mixer_params p = {0.0f, 0.0f, (float)FW_THRUST_K2, (float)FW_THRUST_K1, FW_PWM_MIN,
+                      FW_PWM_MAX};
     p.f_min = mixer_thrust(&p, p.pwm_min);
     p.f_max = mixer_thrust(&p, p.pwm_max);
     return p;

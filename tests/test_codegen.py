@@ -57,7 +57,8 @@ def test_generate_writes_name_folder_and_is_byte_identical_across_processes(tmp_
                               capture_output=True, text=True, cwd=cwd, env=env)
         assert proc.returncode == 0, proc.stderr
         outs.append({p.name: p.read_bytes() for p in (out / "asmc").iterdir()})
-    assert sorted(outs[0]) == ["Makefile", "asmc.c", "asmc.h"]
+    assert sorted(outs[0]) == ["CMakeLists.txt", "Makefile", "asmc.c", "asmc.h",
+                               "toolchain-ardrone2.cmake"]
     assert outs[0] == outs[1]
     assert outs[0]["asmc.c"] == (COMMITTED / "asmc.c").read_bytes()
 
@@ -111,7 +112,9 @@ def test_public_c_api_is_exactly_the_specified_one():
 def test_name_prefixes_every_symbol_and_file(tmp_path):
     cfg = make_config(name="quad7", precision="float")
     _, files = pipeline.generate(cfg)
-    assert sorted(files) == ["Makefile", "quad7.c", "quad7.h"]
+    assert sorted(files) == ["CMakeLists.txt", "Makefile", "quad7.c", "quad7.h",
+                             "toolchain-ardrone2.cmake"]
+    assert "add_library(quad7 STATIC quad7.c)" in files["CMakeLists.txt"]
     h = files["quad7.h"]
     assert "typedef float quad7_real;" in h and "QUAD7_SAMPLE_TIME 0.001f" in h
     assert "uint32_t quad7_step(quad7_state *state" in h

@@ -1,4 +1,5 @@
-"""The wheel ships the templates and the default configuration, and works from them alone."""
+"""The wheel ships the templates, the configurations and the firmware stub, and works from them
+alone."""
 
 import subprocess
 import sys
@@ -23,9 +24,13 @@ def wheel(tmp_path_factory):
 
 def test_wheel_contains_templates_and_default_config(wheel):
     names = set(zipfile.ZipFile(wheel).namelist())
-    for t in ("law.h.j2", "law.c.j2", "Makefile.j2", "_stamp.j2"):
-        assert f"asmcgen/templates/{t}" in names
-    assert "asmcgen/configs/asmc.toml" in names
+    for t in ROOT.joinpath("templates").iterdir():
+        assert f"asmcgen/templates/{t.name}" in names
+    for c in ("asmc", "lqr", "adrc", "ardrone2"):
+        assert f"asmcgen/configs/{c}.toml" in names
+    for f in ROOT.joinpath("firmware_stub").iterdir():
+        if f.is_file():
+            assert f"asmcgen/firmware_stub/{f.name}" in names
     assert any(n.endswith("entry_points.txt") for n in names)
 
 
@@ -33,12 +38,14 @@ def test_unpacked_wheel_generates_the_committed_code(wheel, tmp_path):
     site = tmp_path / "site"
     zipfile.ZipFile(wheel).extractall(site)
     code = ("import sys; from asmcgen.codegen.render import templates_dir; "
-            "print(templates_dir()); from asmcgen.cli import main; "
+            "from asmcgen.firmware import firmware_dir; "
+            "print(templates_dir()); print(firmware_dir()); from asmcgen.cli import main; "
             f"sys.exit(main(['generate', '--check', '-o', {str(ROOT / 'generated')!r}]))")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           cwd=tmp_path, env={"PYTHONPATH": str(site), "PATH": "/usr/bin:/bin"})
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    assert proc.stdout.splitlines()[0] == str(site / "asmcgen" / "templates")
+    assert proc.stdout.splitlines()[:2] == [str(site / "asmcgen" / "templates"),
+                                            str(site / "asmcgen" / "firmware_stub")]
 
 
 def test_console_script_is_installed():

@@ -1,0 +1,104 @@
+"""The AR.Drone 2.0 target: the shipped configuration's sampled loop is stable, the firmware
+cross-compiles -Werror clean and static for both ARM ABIs, the generated CMake files build it, and
+the ARM build, under qemu-arm, flies the plant exactly as the host build does (PIL)."""
+
+import shutil
+import subprocess
+
+import pytest
+
+from asmcgen import firmware, laws
+from asmcgen.config import shipped_config_path
+from asmcgen.targets import TARGETS
+
+from conftest import ROOT, make_config, run_cli
+
+
+def _nominal_betas(v):
+    return (v.m, v.Jx / v.L, v.Jy / v.L, v.Jz / v.f)   # beta1, beta3, beta5, beta7 (Sec. 3)
+
+
+def test_shipped_drone_gains_contract_at_200_hz_where_the_papers_diverge():
+    """The sampled sliding dynamics of channel i contract by 1 - Ts k_i / beta_i per step."""
+    cfg = laws.load_config(shipped_config_path("ardrone2"))
+    assert cfg.sample_time <= 1 / 200 and cfg.precision == "float"
+    for k, beta in zip(cfg.params["k"], _nominal_betas(cfg.vehicle)):
+        assert abs(1 - cfg.sample_time * k / beta) < 0.6
+    paper = make_config()   # Tables 1-2
+    assert 1 - 0.005 * paper.params["k"][0] / paper.vehicle.m < -1
+
+
+@pytest.fixture(scope="module")
+def arm_builds(tmp_path_factory):
+    cfg = laws.load_config(shipped_config_path("ardrone2"))
+    return {t: firmware.build(cfg, t, tmp_path_factory.mktemp(t))
+            for t in ("ardrone2", "ardrone2-armel")}
+
+
+@pytest.mark.parametrize("target", ["ardrone2", "ardrone2-armel"])
+def test_firmware_is_a_static_arm_binary(arm_builds, target):
+    b = arm_builds[target]
+    header = subprocess.run([b.target.tool("readelf"), "-h", "-l", str(b.binary)],
+                            capture_output=True, text=True, check=True).stdout
+    assert "Machine:                           ARM" in header
+    assert "INTERP" not in header and "DYNAMIC" not in header     # no loader, no shared libs
+    flags = "hard-float ABI" if target == "ardrone2" else "soft-float ABI"
+    assert flags in header
+    out = subprocess.run(b.command("--bench", "100"), capture_output=True, text=True, check=True)
+    assert out.stdout.startswith("bench 100 steps")
+
+
+def test_arm_and_host_builds_compute_the_same(arm_builds, tmp_path):
+    cfg = laws.load_config(shipped_config_path("ardrone2"))
+    host = firmware.build(cfg, "host", tmp_path)
+    outs = {subprocess.run(b.command("--bench", "3000"), capture_output=True, text=True,
+                           check=True).stdout for b in (host, *arm_builds.values())}
+    assert len(outs) == 1, outs   # the checksum of 3000 steps' commands, bit for bit
+
+
+def test_sizes_stack_and_instructions_are_measured(arm_builds):
+    b = arm_builds["ardrone2"]
+    assert 0 < b.controller_text() < 4096 < b.firmware_text()
+    assert 0 < b.step_stack() <= 512
+    hf, el = b.instructions_per_step(), arm_builds["ardrone2-armel"].instructions_per_step()
+    assert 50 < hf < el   # armel's libm emulates its float math in double soft-float
+
+
+def test_build_command_reports_the_figures(tmp_path):
+    proc = run_cli("build", "--target", "ardrone2", "-o", tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "ardrone2" / "asmc-firmware").is_file()
+    for what in (".text of the controller", ".text of the firmware", "stack of ardrone2_step",
+                 "instructions per controller step"):
+        assert what in proc.stdout
+
+
+def test_cppcheck_finds_nothing():
+    files = [str(p) for p in (ROOT / "firmware_stub").glob("*.c")]
+    files += [str(p) for p in (ROOT / "generated").glob("*/*.c")]
+    proc = subprocess.run(["cppcheck", "--enable=warning,style,performance,portability",
+                           "--error-exitcode=1", "--inline-suppr", "--quiet", "--std=c99",
+                           "-DCONTROLLER=ardrone2_", "-DCONTROLLER_UPPER=ARDRONE2_",
+                           '-DCONTROLLER_HEADER="ardrone2.h"',
+                           f"-I{ROOT / 'generated' / 'ardrone2'}", *files],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+@pytest.mark.skipif(shutil.which("cmake") is None, reason="cmake is installed by ./setup.sh")
+def test_generated_cmake_files_cross_compile_the_controller(tmp_path):
+    src = ROOT / "generated" / "ardrone2"
+    subprocess.run(["cmake", f"-DCMAKE_TOOLCHAIN_FILE={src / 'toolchain-ardrone2.cmake'}",
+                    "-S", str(src), "-B", str(tmp_path)], check=True, capture_output=True)
+    subprocess.run(["cmake", "--build", str(tmp_path)], check=True, capture_output=True)
+    objdump = subprocess.run([TARGETS["ardrone2"].tool("objdump"), "-d",
+                              str(tmp_path / "libardrone2.a")], capture_output=True, text=True,
+                             check=True).stdout
+    assert "ardrone2_step" in objdump and "vmul.f32" in objdump
+
+
+def test_pil_agrees_tick_by_tick_and_tracks():
+    proc = run_cli("pil")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "PIL passed" in proc.stdout
+    assert "ticks with bit-identical commands: 4001 of 4001" in proc.stdout
