@@ -4,7 +4,7 @@ ASMCGEN = $(PYTHON) -m asmcgen
 # The shipped configurations, each committed as generated/<name>/.
 SHIPPED = asmc lqr adrc ardrone2
 
-.PHONY: demo generate check paper test clean
+.PHONY: demo generate check paper firmware pil test clean
 
 # The main job on the default configuration (the paper's Tables 1-2).
 demo: generate
@@ -22,6 +22,13 @@ check:
 # Section 4.1 with ASMC, LQR and ADRC: figures, CSVs and report.md in out/paper/.
 paper:
 	$(ASMCGEN) paper -o out/paper
+
+# The AR.Drone 2.0 firmware in build/ardrone2/, and its processor-in-the-loop check.
+firmware:
+	$(ASMCGEN) build --target ardrone2 -o build
+
+pil:
+	$(ASMCGEN) pil
 
 test:
 	$(PYTHON) -m pytest -q
