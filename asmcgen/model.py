@@ -36,13 +36,18 @@ def paper_model(v: Vehicle) -> ca.Function:
     x = ca.SX.sym("x", 8)
     U = ca.SX.sym("U", 4)
     d = ca.SX.sym("d", 4)
+    return ca.Function("paper_model", [x, U, d], [paper_xdot(v, x, U, d)], ["x", "U", "d"],
+                       ["xdot"])
+
+
+def paper_xdot(v: Vehicle, x: ca.SX, U: ca.SX, d: ca.SX) -> ca.SX:
+    """The expression of `paper_model`; the vehicle's fields may be numbers or symbols."""
     _, dz, phi, dphi, theta, dtheta, _, dpsi = ca.vertsplit(x)
     ddz = (U[0] * ca.cos(phi) * ca.cos(theta) - v.kz * dz - v.m * v.g) / v.m + d[0]   # (9)
     ddphi = ((v.Jy - v.Jz) * dtheta * dpsi + v.L * U[1]) / v.Jx + d[1]                # (15)
     ddtheta = ((v.Jz - v.Jx) * dphi * dpsi + v.L * U[2]) / v.Jy + d[2]                # (15)
     ddpsi = ((v.Jx - v.Jy) * dphi * dtheta + v.f * U[3]) / v.Jz + d[3]                # (15)
-    xdot = ca.vertcat(dz, ddz, dphi, ddphi, dtheta, ddtheta, dpsi, ddpsi)
-    return ca.Function("paper_model", [x, U, d], [xdot], ["x", "U", "d"], ["xdot"])
+    return ca.vertcat(dz, ddz, dphi, ddphi, dtheta, ddtheta, dpsi, ddpsi)
 
 
 def paper_measurement(x: ca.SX | np.ndarray):
@@ -69,6 +74,12 @@ def rigid_body_model(v: Vehicle) -> ca.Function:
     x = ca.SX.sym("x", 12)
     U = ca.SX.sym("U", 4)
     d = ca.SX.sym("d", 6)
+    return ca.Function("rigid_body_model", [x, U, d], [rigid_body_xdot(v, x, U, d)],
+                       ["x", "U", "d"], ["xdot"])
+
+
+def rigid_body_xdot(v: Vehicle, x: ca.SX, U: ca.SX, d: ca.SX) -> ca.SX:
+    """The expression of `rigid_body_model`; the vehicle's fields may be numbers or symbols."""
     vel = x[3:6]
     phi, theta, psi = x[6], x[7], x[8]
     p, q, r = x[9], x[10], x[11]
@@ -85,8 +96,7 @@ def rigid_body_model(v: Vehicle) -> ca.Function:
         ((v.Jz - v.Jx) * p * r + v.Jr * p * Om11 + v.L * U[2]) / v.Jy + d[4],
         ((v.Jx - v.Jy) * p * q + v.f * U[3]) / v.Jz + d[5])
     euler = ca.mtimes(euler_rates_matrix(phi, theta), x[9:12])                           # (14)
-    xdot = ca.vertcat(vel, acc, euler, body)
-    return ca.Function("rigid_body_model", [x, U, d], [xdot], ["x", "U", "d"], ["xdot"])
+    return ca.vertcat(vel, acc, euler, body)
 
 
 def rigid_body_measurement(x: ca.SX) -> ca.SX:
@@ -98,17 +108,22 @@ def rigid_body_measurement(x: ca.SX) -> ca.SX:
 def rk4_step(f: ca.Function, disturbance: ca.Function, h: float, substeps: int = 1) -> ca.Function:
     """(x, U, t) -> x(t + h): classical Runge-Kutta with U held, the disturbance evaluated at the
     stage times. `disturbance` maps t to the model's disturbance vector."""
-    nx = f.size1_in(0)
-    x0 = ca.SX.sym("x", nx)
+    x0 = ca.SX.sym("x", f.size1_in(0))
     U = ca.SX.sym("U", f.size1_in(1))
     t0 = ca.SX.sym("t")
+    x = rk4_expr(lambda x, t: f(x, U, disturbance(t)), x0, t0, h, substeps)
+    return ca.Function("rk4", [x0, U, t0], [x], ["x", "U", "t"], ["x_next"])
+
+
+def rk4_expr(xdot, x0: ca.SX, t0: ca.SX, h: float, substeps: int = 1) -> ca.SX:
+    """x(t0 + h) by classical Runge-Kutta with `substeps` steps; xdot(x, t) is the right side."""
     dt = h / substeps
     x, t = x0, t0
     for _ in range(substeps):
-        k1 = f(x, U, disturbance(t))
-        k2 = f(x + dt / 2 * k1, U, disturbance(t + dt / 2))
-        k3 = f(x + dt / 2 * k2, U, disturbance(t + dt / 2))
-        k4 = f(x + dt * k3, U, disturbance(t + dt))
+        k1 = xdot(x, t)
+        k2 = xdot(x + dt / 2 * k1, t + dt / 2)
+        k3 = xdot(x + dt / 2 * k2, t + dt / 2)
+        k4 = xdot(x + dt * k3, t + dt)
         x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         t = t + dt
-    return ca.Function("rk4", [x0, U, t0], [x], ["x", "U", "t"], ["x_next"])
+    return x

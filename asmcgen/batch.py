@@ -1,0 +1,165 @@
+"""The closed loop in C for many vehicles: the generated controller, the plant printed from its
+CasADi model by the same printer as the law, sinusoidal disturbances and a constant reference.
+No Python in the inner loop: one call flies a whole block of runs and writes into numpy arrays.
+
+The plant takes the vehicle as run-time parameters, so one compiled runner serves every sampled
+vehicle of a Monte Carlo campaign.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import subprocess
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+import casadi as ca
+import cffi
+import jinja2
+import numpy as np
+
+from . import __version__
+from .build import host_compiler
+from .codegen.printer import Printer
+from .codegen.render import C_OPTIMIZE, C_STANDARD, C_WARNINGS, templates_dir
+from .config import Config, Vehicle
+from .laws.base import MEASUREMENT_FIELDS, REFERENCE_FIELDS
+from .model import (PAPER_STATES, RIGID_STATES, paper_measurement, paper_xdot,
+                    rigid_body_measurement, rigid_body_xdot, rk4_expr)
+from .pipeline import generate
+
+VEHICLE_FIELDS = tuple(f.name for f in fields(Vehicle))
+OUT_FIELDS = ("iae_z", "iae_phi", "iae_theta", "iae_psi",
+              "final_e_z", "final_e_phi", "final_e_theta", "final_e_psi",
+              "max_U1", "max_U2", "max_U3", "max_U4", "diverged", "steps_flown")
+PLANTS = {
+    # kind: (title, states, dynamics, measurement, disturbance channels)
+    "paper": ("paper's model, eqs. (9) and (15)", PAPER_STATES, paper_xdot, paper_measurement,
+              ("z", "phi", "theta", "psi")),
+    "rigid": ("rigid-body model, eqs. (9) and (12)-(14)", RIGID_STATES, rigid_body_xdot,
+              rigid_body_measurement, ("x", "y", "z", "phi", "theta", "psi")),
+}
+
+_CDEF = """
+void {name}_batch(long n, long steps, const double *vehicles, const double *dist,
+                  const double *ref, const double *bounds, double *out);
+void {name}_trajectory(long steps, const double *v, const double *d, const double *ref,
+                       double *xs, double *us);
+"""
+
+
+def plant_lines(kind: str, sample_time: float, substeps: int) -> tuple[list[str], list[str]]:
+    """C statements of x_next = RK4 step and of y = measure(x), over the symbols x[i], U[i],
+    v[i] (the vehicle's fields) and dv[j*ND + i], disturbance channel i at the j-th of the
+    2*substeps + 1 stage times t + j*h/(2*substeps). The runner computes those values, so the
+    printed step calls no sine."""
+    _, states, xdot, measure, channels = PLANTS[kind]
+    nd = len(channels)
+    x = ca.vertcat(*[ca.SX.sym(f"x[{i}]") for i in range(len(states))])
+    U = ca.vertcat(*[ca.SX.sym(f"U[{i}]") for i in range(4)])
+    t = ca.SX.sym("t")
+    v = Vehicle(*[ca.SX.sym(f"v[{i}]") for i in range(len(VEHICLE_FIELDS))])
+    dv = [ca.SX.sym(f"dv[{i}]") for i in range((2 * substeps + 1) * nd)]
+    half = sample_time / (2 * substeps)
+
+    def dist(tt):
+        offset = float(ca.evalf(ca.substitute(tt, t, 0)))   # tt = t + offset, a stage time
+        j = int(round(offset / half))
+        return ca.vertcat(*dv[j * nd:(j + 1) * nd])
+    x_next = rk4_expr(lambda xx, tt: xdot(v, xx, U, dist(tt)), x, t, sample_time, substeps)
+    printer = Printer(real="double", precision="double")
+    step = printer.assignments([(f"x_next[{i}]", x_next[i], False) for i in range(x.numel())])
+    y = measure(x)
+    meas = Printer(real="double", precision="double").assignments(
+        [(f"y[{i}]", y[i], False) for i in range(len(MEASUREMENT_FIELDS))])
+    return step, meas
+
+
+def runner_source(cfg: Config, kind: str = "paper", substeps: int = 1) -> str:
+    title, states, _, _, channels = PLANTS[kind]
+    step, meas = plant_lines(kind, cfg.sample_time, substeps)
+    env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(templates_dir())),
+                             undefined=jinja2.StrictUndefined, trim_blocks=True,
+                             lstrip_blocks=True, keep_trailing_newline=True)
+    return env.get_template("batch.c.j2").render(
+        name=cfg.name, real=f"{cfg.name}_real", plant_title=title, substeps=substeps,
+        sample_time=repr(float(cfg.sample_time)), sample_time_doc=repr(cfg.sample_time),
+        nx=len(states), nd=len(channels), nv=len(VEHICLE_FIELDS), states=states,
+        stages=2 * substeps + 1,
+        vehicle_fields=VEHICLE_FIELDS, nout=len(OUT_FIELDS), out_fields=OUT_FIELDS,
+        plant_lines=step, measure_lines=meas, measurement=MEASUREMENT_FIELDS,
+        reference=REFERENCE_FIELDS, generator_version=__version__,
+        casadi_version=ca.__version__, config_sha256=cfg.sha256())
+
+
+@dataclass(frozen=True)
+class Sources:
+    """Everything a worker needs to build the runner: file name -> text."""
+
+    name: str
+    files: dict[str, str]
+
+    def key(self) -> str:
+        h = hashlib.sha256()
+        for k in sorted(self.files):
+            h.update(k.encode() + b"\0" + self.files[k].encode() + b"\0")
+        return h.hexdigest()[:16]
+
+
+def sources(cfg: Config, kind: str = "paper", substeps: int = 1) -> Sources:
+    _, files = generate(cfg)
+    out = {k: v for k, v in files.items() if k.endswith((".c", ".h"))}
+    out[f"{cfg.name}_batch.c"] = runner_source(cfg, kind, substeps)
+    return Sources(cfg.name, out)
+
+
+class BatchRunner:
+    """The runner compiled with gcc (-O2, the project's warnings) and loaded through cffi."""
+
+    def __init__(self, src: Sources, work: Path):
+        self.name = src.name
+        work = Path(work) / src.key()
+        lib = work / f"lib{src.name}_batch.so"
+        if not lib.is_file():
+            work.mkdir(parents=True, exist_ok=True)
+            for fname, text in src.files.items():
+                (work / fname).write_text(text)
+            cs = [str(work / f) for f in src.files if f.endswith(".c")]
+            tmp = work / f".{lib.name}.tmp"
+            cmd = [host_compiler(), C_STANDARD, *C_WARNINGS, C_OPTIMIZE, "-fPIC", "-shared",
+                   *cs, "-o", str(tmp), "-lm"]
+            proc = subprocess.run(cmd, capture_output=True, text=True)
+            if proc.returncode != 0:
+                raise RuntimeError(f"compiling the batch runner failed:\n{proc.stderr}")
+            tmp.replace(lib)   # atomic: workers sharing the folder never load half a file
+        self.ffi = cffi.FFI()
+        self.ffi.cdef(_CDEF.format(name=src.name))
+        self.lib = self.ffi.dlopen(str(lib))
+
+    def _ptr(self, a: np.ndarray):
+        return self.ffi.cast("double *", a.ctypes.data)
+
+    def run(self, steps: int, vehicles: np.ndarray, dist: np.ndarray, ref: np.ndarray,
+            bounds: np.ndarray) -> np.ndarray:
+        """(n, len(OUT_FIELDS)) results of n runs."""
+        vehicles = np.ascontiguousarray(vehicles, dtype=float)
+        dist = np.ascontiguousarray(dist, dtype=float)
+        ref = np.ascontiguousarray(ref, dtype=float)
+        bounds = np.ascontiguousarray(bounds, dtype=float)
+        n = len(vehicles)
+        out = np.empty((n, len(OUT_FIELDS)))
+        getattr(self.lib, f"{self.name}_batch")(n, steps, self._ptr(vehicles), self._ptr(dist),
+                                                self._ptr(ref), self._ptr(bounds),
+                                                self._ptr(out))
+        return out
+
+    def trajectory(self, steps: int, vehicle: np.ndarray, dist: np.ndarray, ref: np.ndarray,
+                   nx: int) -> tuple[np.ndarray, np.ndarray]:
+        vehicle = np.ascontiguousarray(vehicle, dtype=float)
+        dist = np.ascontiguousarray(dist, dtype=float)
+        ref = np.ascontiguousarray(ref, dtype=float)
+        xs, us = np.empty((steps + 1, nx)), np.empty((steps + 1, 4))
+        getattr(self.lib, f"{self.name}_trajectory")(steps, self._ptr(vehicle), self._ptr(dist),
+                                                     self._ptr(ref), self._ptr(xs),
+                                                     self._ptr(us))
+        return xs, us
