@@ -31,7 +31,8 @@ from .pipeline import generate
 VEHICLE_FIELDS = tuple(f.name for f in fields(Vehicle))
 OUT_FIELDS = ("iae_z", "iae_phi", "iae_theta", "iae_psi",
               "final_e_z", "final_e_phi", "final_e_theta", "final_e_psi",
-              "max_U1", "max_U2", "max_U3", "max_U4", "diverged", "steps_flown")
+              "max_U1", "max_U2", "max_U3", "max_U4",
+              "max_e_z", "max_e_phi", "max_e_theta", "max_e_psi", "diverged", "steps_flown")
 PLANTS = {
     # kind: (title, states, dynamics, measurement, disturbance channels)
     "paper": ("paper's model, eqs. (9) and (15)", PAPER_STATES, paper_xdot, paper_measurement,
@@ -41,8 +42,8 @@ PLANTS = {
 }
 
 _CDEF = """
-void {name}_batch(long n, long steps, const double *vehicles, const double *dist,
-                  const double *ref, const double *bounds, double *out);
+void {name}_batch(long n, long steps, long window_start, const double *vehicles,
+                  const double *dist, const double *ref, const double *bounds, double *out);
 void {name}_trajectory(long steps, const double *v, const double *d, const double *ref,
                        double *xs, double *us);
 """
@@ -139,16 +140,17 @@ class BatchRunner:
     def _ptr(self, a: np.ndarray):
         return self.ffi.cast("double *", a.ctypes.data)
 
-    def run(self, steps: int, vehicles: np.ndarray, dist: np.ndarray, ref: np.ndarray,
-            bounds: np.ndarray) -> np.ndarray:
-        """(n, len(OUT_FIELDS)) results of n runs."""
+    def run(self, steps: int, window_start: int, vehicles: np.ndarray, dist: np.ndarray,
+            ref: np.ndarray, bounds: np.ndarray) -> np.ndarray:
+        """(n, len(OUT_FIELDS)) results of n runs; max |e| is taken from sample window_start on."""
         vehicles = np.ascontiguousarray(vehicles, dtype=float)
         dist = np.ascontiguousarray(dist, dtype=float)
         ref = np.ascontiguousarray(ref, dtype=float)
         bounds = np.ascontiguousarray(bounds, dtype=float)
         n = len(vehicles)
         out = np.empty((n, len(OUT_FIELDS)))
-        getattr(self.lib, f"{self.name}_batch")(n, steps, self._ptr(vehicles), self._ptr(dist),
+        getattr(self.lib, f"{self.name}_batch")(n, steps, window_start, self._ptr(vehicles),
+                                                self._ptr(dist),
                                                 self._ptr(ref), self._ptr(bounds),
                                                 self._ptr(out))
         return out

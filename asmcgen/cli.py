@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import tempfile
 import time
@@ -217,6 +218,46 @@ def cmd_deploy(args) -> int:
     return 0
 
 
+def cmd_montecarlo(args) -> int:
+    from . import batch, montecarlo
+    from .plots import montecarlo_figures
+
+    cfg = laws.load_config(args.config)
+    if not 0 <= args.spread < 1:
+        raise UserError(f"--spread: expected a number in [0, 1), got {args.spread}")
+    if not args.duration > 0:
+        raise UserError(f"--duration: expected a positive number of seconds, got {args.duration}")
+    out = Path(args.out)
+    if not out.parent.is_dir():
+        raise UserError(f"--out {out}: no folder {out.parent}")
+    c = montecarlo.Campaign(args.runs, args.duration, args.seed, args.spread)
+    where = f"the Dask cluster at {args.scheduler}" if args.scheduler else \
+        f"{args.workers} worker{'s' if args.workers > 1 else ''}"
+    print(f"Monte Carlo: {c.runs} runs of {cfg.name} ({cfg.law}, Ts = {cfg.sample_time} s) on "
+          f"{where}", file=sys.stderr)
+    r = montecarlo.run(cfg, c, args.workers, args.scheduler, _progress("runs"))
+    r.save(out)
+    for line in montecarlo.summary(r):
+        print(line)
+    figures = Path(args.plots) if args.plots else out.with_suffix("")
+    with tempfile.TemporaryDirectory(prefix="asmcgen-mc-") as tmp:
+        runner = batch.BatchRunner(batch.sources(cfg, c.plant), Path(tmp))
+        order = np.argsort(-r.block("iae").sum(axis=1))[:3]
+        t = np.arange(c.steps(cfg) + 1) * cfg.sample_time
+        ref = SCENARIOS["paper"].reference(0.0)
+        worst = {}
+        for k in order:
+            xs, _ = runner.trajectory(c.steps(cfg), r.vehicles[k], r.dist[k], ref,
+                                      len(batch.PLANTS[c.plant][1]))
+            worst[f"run {k}"] = (t, xs[:, [0, 2, 4, 6]], ref[:4])
+        paths = montecarlo_figures(r.block("iae"), r.success(), r.diverged, worst, Path(tmp))
+        write_atomically({p.name: p.read_bytes() for p in paths}, figures)
+    print(out)
+    for p in paths:
+        print(figures / p.name)
+    return 0
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="asmcgen", description=(
         "Compile the adaptive sliding mode control of Huang et al. (2021), and its LQR and ADRC "
@@ -259,6 +300,21 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--seed", type=int, default=1, help="seed of the measurement noise")
     r.add_argument("-o", "--output", default="out/paper", help="output folder (default: out/paper)")
     r.set_defaults(func=cmd_paper)
+
+    mc = sub.add_parser("montecarlo", help="the paper scenario flown by many perturbed "
+                                          "vehicles, in C, on all cores")
+    mc.add_argument("config", nargs="?", help=cfg_help)
+    mc.add_argument("--runs", type=_positive_int, default=1000)
+    mc.add_argument("--duration", type=float, default=20.0, help="s per run (default 20)")
+    mc.add_argument("--seed", type=int, default=1)
+    mc.add_argument("--spread", type=float, default=0.5,
+                    help="relative spread of every Table 1 parameter (default 0.5: +-50 %%)")
+    mc.add_argument("--out", default="results.npz", help="results file (default results.npz)")
+    mc.add_argument("--plots", help="folder of the figures (default: --out without .npz)")
+    mc.add_argument("--workers", type=_positive_int, default=os.cpu_count() or 1,
+                    help="local worker processes (default: one per core)")
+    mc.add_argument("--scheduler", help="address of a Dask scheduler to run on instead")
+    mc.set_defaults(func=cmd_montecarlo)
 
     drone_help = "configuration file (TOML); default: the shipped ardrone2.toml"
     from .targets import TARGETS

@@ -106,3 +106,33 @@ def paper_figures(tr: Trajectory, out: Path, label: str) -> list[Path]:
                         out / "fig5_commands.png"),
         tracking_figure({label: tr}, f"{label}: tracking (cf. Fig. 6)", out / "fig6_tracking.png"),
     ]
+
+
+def montecarlo_figures(iae, success, diverged, worst: dict[str, tuple], out: Path) -> list[Path]:
+    """Success rate, IAE histograms per channel, and the worst runs' tracking.
+    worst: label -> (t, y (samples x 4), reference (4,))."""
+    paths = []
+    fig, ax = plt.subplots(figsize=(5, 3))
+    n = len(success)
+    counts = [int(success.sum()), int((~success & ~diverged).sum()), int(diverged.sum())]
+    ax.bar(["success", "outside bounds", "diverged"], counts, color=["tab:green", "tab:orange",
+                                                                       "tab:red"])
+    ax.set_title(f"{n} runs: {100 * success.mean():.1f} % success", fontsize=10)
+    paths.append(_save(fig, out / "mc_success.png"))
+    fig, axs = _grid(4, "IAE per channel over the runs")
+    for i, (ax, (name, unit)) in enumerate(zip(axs, AXES)):
+        ax.hist(iae[~diverged, i], bins=40)
+        ax.set_title(f"IAE of {name} [{unit} s]", fontsize=9)
+    paths.append(_save(fig, out / "mc_iae.png"))
+    fig, axs = _grid(4, "Worst runs by total IAE")
+    for label, (t, y, ref) in worst.items():
+        for i, ax in enumerate(axs):
+            ax.plot(t, y[:, i], lw=0.8, label=label)
+    for i, (ax, (name, unit)) in enumerate(zip(axs, AXES)):
+        if worst:
+            ax.axhline(next(iter(worst.values()))[2][i], color="k", ls="--", lw=1)
+        ax.set_title(f"{name} [{unit}]", fontsize=9)
+        ax.set_xlabel("t [s]")
+    axs[0].legend(fontsize=7)
+    paths.append(_save(fig, out / "mc_worst.png"))
+    return paths

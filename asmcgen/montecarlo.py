@@ -1,0 +1,190 @@
+"""Monte Carlo campaigns: the paper scenario flown by thousands of perturbed vehicles with the same
+gains, to check the claim of a controller for "all kinds of quadrotors" under "severe parametric
+uncertainties".
+
+Every run's vehicle and disturbances are drawn in one place from one seeded generator, before
+any work is split, so the results do not depend on how many workers (or which cluster) fly them.
+Each block of runs is one call of the batch runner in C (`batch`).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from . import batch
+from .config import Config
+from .errors import UserError
+from .sim import SCENARIOS
+
+# Table 1's parameters that a run perturbs; g (and Jr, kf, which only the rigid plant uses) stay.
+PERTURBED = ("m", "L", "Jx", "Jy", "Jz", "kx", "ky", "kz", "f")
+AMPLITUDE = (0.0, 2.0)        # m/s^2 or rad/s^2
+FREQUENCY = (0.5, 2.0)        # rad/s
+# A run has diverged once |e| exceeds these (m, rad; Assumption 2 needs |phi|, |theta| < pi/2).
+DIVERGENCE = (50.0, 1.5, 1.5, 1.5)
+BLOCK = 100                   # runs per call of the batch runner
+
+
+@dataclass(frozen=True)
+class Campaign:
+    runs: int
+    duration: float
+    seed: int
+    spread: float = 0.5
+    plant: str = "paper"
+
+    def steps(self, cfg: Config) -> int:
+        return int(round(self.duration / cfg.sample_time))
+
+
+def sample(cfg: Config, c: Campaign) -> tuple[np.ndarray, np.ndarray]:
+    """(vehicles (runs x len(VEHICLE_FIELDS)), disturbances (runs x channels x (A, w, p)))."""
+    rng = np.random.default_rng(c.seed)
+    nominal = np.array([getattr(cfg.vehicle, f) for f in batch.VEHICLE_FIELDS])
+    vehicles = np.tile(nominal, (c.runs, 1))
+    idx = [batch.VEHICLE_FIELDS.index(f) for f in PERTURBED]
+    vehicles[:, idx] *= rng.uniform(1 - c.spread, 1 + c.spread, (c.runs, len(idx)))
+    nd = len(batch.PLANTS[c.plant][4])
+    dist = np.empty((c.runs, nd, 3))
+    dist[:, :, 0] = rng.uniform(*AMPLITUDE, (c.runs, nd))
+    dist[:, :, 1] = rng.uniform(*FREQUENCY, (c.runs, nd))
+    dist[:, :, 2] = rng.uniform(0.0, 2 * math.pi, (c.runs, nd))
+    return vehicles, dist
+
+
+def _fly_block(src: batch.Sources, cache: str, steps: int, window_start: int,
+               vehicles: np.ndarray, dist: np.ndarray) -> np.ndarray:
+    """One block of runs, in whatever process or cluster worker runs it (the runner is compiled
+    from `src` into `cache` there if it is not already)."""
+    ref = SCENARIOS["paper"].reference(0.0)
+    runner = batch.BatchRunner(src, Path(cache))
+    return runner.run(steps, window_start, vehicles, dist, ref, np.array(DIVERGENCE))
+
+
+@dataclass
+class Results:
+    campaign: Campaign
+    vehicles: np.ndarray
+    dist: np.ndarray
+    out: np.ndarray
+    seconds: float
+    config_sha256: str
+
+    def column(self, name: str) -> np.ndarray:
+        return self.out[:, batch.OUT_FIELDS.index(name)]
+
+    def block(self, prefix: str) -> np.ndarray:
+        return np.stack([self.column(f"{prefix}_{a}") for a in ("z", "phi", "theta", "psi")],
+                        axis=1)
+
+    @property
+    def diverged(self) -> np.ndarray:
+        return self.column("diverged").astype(bool)
+
+    def success(self) -> np.ndarray:
+        """Not diverged, and within the scenario's tracking bounds over its window."""
+        bounds = np.asarray(SCENARIOS["paper"].bounds)
+        return ~self.diverged & np.all(self.block("max_e") <= bounds, axis=1)
+
+    def save(self, path: Path) -> None:
+        c = self.campaign
+        tmp = Path(path).with_name(f".{Path(path).name}.tmp.npz")
+        np.savez_compressed(
+            tmp, vehicles=self.vehicles, vehicle_fields=np.array(batch.VEHICLE_FIELDS),
+            disturbances=self.dist, disturbance_channels=np.array(batch.PLANTS[c.plant][4]),
+            iae=self.block("iae"), final_error=self.block("final_e"),
+            max_error=self.block("max_e"),
+            max_U=np.stack([self.column(f"max_U{i}") for i in range(1, 5)], axis=1),
+            diverged=self.diverged, success=self.success(),
+            steps_flown=self.column("steps_flown").astype(np.int64),
+            runs=c.runs, duration=c.duration, seed=c.seed, spread=c.spread, plant=c.plant,
+            config_sha256=self.config_sha256)
+        os.replace(tmp, path)
+
+
+def run(cfg: Config, c: Campaign, workers: int = 1, scheduler: str | None = None,
+        progress: Callable[[float], None] | None = None) -> Results:
+    """Fly the campaign on `workers` local processes, or on the Dask cluster at `scheduler`."""
+    if c.plant != "paper":
+        raise UserError(f"plant {c.plant!r}: Monte Carlo campaigns fly the paper plant only")
+    vehicles, dist = sample(cfg, c)
+    src = batch.sources(cfg, c.plant)
+    steps = c.steps(cfg)
+    window_start = int(math.ceil(SCENARIOS["paper"].window[0] / cfg.sample_time - 1e-9))
+    blocks = [(vehicles[i:i + BLOCK], dist[i:i + BLOCK]) for i in range(0, c.runs, BLOCK)]
+    start = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="asmcgen-mc-") as cache:
+        batch.BatchRunner(src, Path(cache))   # compile once, before the workers start
+        results: list[np.ndarray | None] = [None] * len(blocks)
+        if scheduler:
+            results = _on_cluster(scheduler, src, steps, window_start, blocks, progress)
+        else:
+            with ProcessPoolExecutor(max_workers=workers) as pool:
+                futures = {pool.submit(_fly_block, src, cache, steps, window_start, v, d): i
+                           for i, (v, d) in enumerate(blocks)}
+                for done, fut in enumerate(as_completed(futures), 1):
+                    results[futures[fut]] = fut.result()
+                    if progress:
+                        progress(done / len(blocks))
+    return Results(c, vehicles, dist, np.vstack(results), time.perf_counter() - start,
+                   cfg.sha256())
+
+
+def _on_cluster(address: str, src: batch.Sources, steps: int, window_start: int, blocks,
+                progress) -> list[np.ndarray]:
+    try:
+        from distributed import Client
+        from distributed import as_completed as completed_on_cluster
+    except ImportError:
+        raise UserError("--scheduler needs Dask: pip install 'asmcgen[dask]'") from None
+    try:
+        client = Client(address, timeout=10)
+    except OSError as exc:
+        raise UserError(f"--scheduler {address}: cannot reach the Dask scheduler: {exc}") from None
+    with client:
+        cache = os.path.join(tempfile.gettempdir(), "asmcgen-mc-cache")
+        futures = [client.submit(_fly_block, src, cache, steps, window_start, v, d, pure=False)
+                   for v, d in blocks]
+        index = {f.key: i for i, f in enumerate(futures)}
+        results: list[np.ndarray | None] = [None] * len(blocks)
+        for done, fut in enumerate(completed_on_cluster(futures), 1):
+            results[index[fut.key]] = fut.result()
+            if progress:
+                progress(done / len(blocks))
+    return results
+
+
+def summary(r: Results, worst: int = 5) -> list[str]:
+    c = r.campaign
+    ok = r.success()
+    iae = r.block("iae")
+    steps = int(r.column("steps_flown").sum())
+    lines = [
+        f"{c.runs} runs x {c.duration:g} s ({steps:.3g} steps) in {r.seconds:.1f} s: "
+        f"{steps / r.seconds:.3g} steps/s",
+        f"parameters within +-{100 * c.spread:g} % of [vehicle]; disturbances A in "
+        f"{list(AMPLITUDE)}, w in {list(FREQUENCY)} rad/s, phase in [0, 2 pi); seed {c.seed}",
+        f"success (no divergence, max |e| within the scenario's bounds for t >= "
+        f"{SCENARIOS['paper'].window[0]:g} s): {ok.sum()} of {c.runs} ({100 * ok.mean():.1f} %); "
+        f"diverged: {r.diverged.sum()}",
+        "IAE per channel, median / 95th percentile / max:",
+    ]
+    for i, a in enumerate(("z", "phi", "theta", "psi")):
+        q = np.percentile(iae[:, i], [50, 95, 100])
+        lines.append(f"  {a:<6} {q[0]:.4g} / {q[1]:.4g} / {q[2]:.4g}")
+    order = np.argsort(-iae.sum(axis=1) - 1e9 * r.diverged)[:worst]
+    lines.append(f"worst {len(order)} runs (by total IAE):")
+    for k in order:
+        v = dict(zip(batch.VEHICLE_FIELDS, r.vehicles[k]))
+        lines.append(f"  run {k}: m {v['m']:.3g} kg, Jx {v['Jx']:.3g}, L {v['L']:.3g}; "
+                     f"IAE {iae[k].sum():.4g}; diverged {bool(r.diverged[k])}")
+    return lines

@@ -1,0 +1,161 @@
+"""The batch closed loop in C against the Python reference, and Monte Carlo campaigns: their
+files, their reproducibility whatever the workers, and their records re-simulated."""
+
+import dataclasses
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from asmcgen import batch, laws, montecarlo
+from asmcgen.config import Vehicle
+from asmcgen.laws.base import ReferenceController
+from asmcgen.sim import SCENARIOS, Scenario, make_plant, simulate
+
+from conftest import make_config, run_cli
+
+REF = SCENARIOS["paper"].reference(0.0)
+
+
+def _scenario(dist, duration, plant):
+    """The paper scenario with d_i = A_i sin(w_i t + p_i) on the plant's channels."""
+    def disturbance(t):
+        d = [A * ca.sin(w * t + p) for A, w, p in dist]
+        return ([0, 0] + d) if plant == "paper" else d
+    base = SCENARIOS["paper"]
+    return Scenario("mc", duration, base.reference, disturbance, base.window, base.bounds)
+
+
+def _reference_run(cfg, vehicle_row, dist, duration, plant="paper"):
+    cfg = dataclasses.replace(cfg, vehicle=Vehicle(*vehicle_row))
+    sc = _scenario(dist, duration, plant)
+    program = laws.build(cfg)
+    return simulate(ReferenceController(program), make_plant(cfg, sc, plant), sc,
+                    cfg.sample_time, program.state_names())
+
+
+@pytest.fixture(scope="module")
+def runners(tmp_path_factory):
+    cfg = make_config()
+    work = tmp_path_factory.mktemp("batch")
+    return cfg, {k: batch.BatchRunner(batch.sources(cfg, k), work) for k in batch.PLANTS}
+
+
+@pytest.mark.parametrize("plant", ["paper", "rigid"])
+def test_batch_loop_reproduces_the_python_reference(runners, plant):
+    cfg, r = runners
+    rng = np.random.default_rng(4)
+    nominal = np.array([getattr(cfg.vehicle, f) for f in batch.VEHICLE_FIELDS])
+    nd = len(batch.PLANTS[plant][4])
+    cases = [(nominal, np.tile([1.0, 1.0, 0.0], (nd, 1)))]       # the paper's sin(t)
+    perturbed = nominal.copy()
+    perturbed[:10] *= rng.uniform(0.6, 1.4, 10)
+    perturbed[1] = nominal[1]                                     # g stays
+    cases.append((perturbed, np.column_stack([rng.uniform(0, 2, nd), rng.uniform(0.5, 2, nd),
+                                              rng.uniform(0, 6.28, nd)])))
+    steps = 20000 if plant == "paper" else 5000
+    for v, d in cases:
+        tr = _reference_run(cfg, v, d, steps * cfg.sample_time, plant)
+        xs, us = r[plant].trajectory(steps, v, d, REF, len(tr.plant_states))
+        assert np.abs(xs - tr.x).max() <= 1e-9
+        assert np.abs(us - tr.u).max() <= 1e-9 * np.abs(tr.u).max()
+        assert np.abs(xs[-1] - xs[0]).max() > 1      # it flew
+
+
+def test_batch_figures_are_those_of_its_trajectory(runners):
+    cfg, r = runners
+    vehicles, dist = montecarlo.sample(cfg, montecarlo.Campaign(5, 3.0, seed=2))
+    steps, w0 = 3000, 1000
+    out = r["paper"].run(steps, w0, vehicles, dist, REF, np.array(montecarlo.DIVERGENCE))
+    for k in range(5):
+        xs, us = r["paper"].trajectory(steps, vehicles[k], dist[k], REF, 8)
+        e = REF[:4] - xs[:, [0, 2, 4, 6]]
+        row = dict(zip(batch.OUT_FIELDS, out[k]))
+        np.testing.assert_allclose([row[f"iae_{a}"] for a in ("z", "phi", "theta", "psi")],
+                                   cfg.sample_time * np.abs(e).sum(axis=0), rtol=1e-12)
+        np.testing.assert_allclose([row[f"max_e_{a}"] for a in ("z", "phi", "theta", "psi")],
+                                   np.abs(e[w0:]).max(axis=0), rtol=1e-15)
+        np.testing.assert_allclose([row[f"max_U{i}"] for i in range(1, 5)],
+                                   np.abs(us).max(axis=0), rtol=1e-15)
+        np.testing.assert_array_equal([row[f"final_e_{a}"] for a in ("z", "phi", "theta", "psi")],
+                                      e[-1])
+        assert row["diverged"] == 0 and row["steps_flown"] == steps
+
+
+def test_a_diverging_run_is_flagged_and_stopped(runners, tmp_path):
+    cfg = make_config(sample_time=0.005)       # the paper's k1 at 200 Hz: 1 - Ts k1/m < -1
+    r = batch.BatchRunner(batch.sources(cfg), tmp_path)
+    v = np.array([getattr(cfg.vehicle, f) for f in batch.VEHICLE_FIELDS])
+    out = r.run(4000, 2000, v[None], np.tile([1.0, 1.0, 0.0], (1, 4, 1)), REF,
+                np.array(montecarlo.DIVERGENCE))
+    row = dict(zip(batch.OUT_FIELDS, out[0]))
+    assert row["diverged"] == 1 and row["steps_flown"] < 4000
+
+
+@pytest.fixture(scope="module")
+def campaign(tmp_path_factory):
+    out = tmp_path_factory.mktemp("mc") / "results.npz"
+    proc = run_cli("montecarlo", "--runs", 250, "--duration", 2, "--seed", 9, "--out", out,
+                   "--workers", 2)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    return out, proc
+
+
+def test_campaign_writes_results_summary_and_figures(campaign):
+    out, proc = campaign
+    data = np.load(out)
+    assert data["vehicles"].shape == (250, len(batch.VEHICLE_FIELDS))
+    assert data["disturbances"].shape == (250, 4, 3)
+    for k in ("iae", "final_error", "max_error", "max_U"):
+        assert data[k].shape == (250, 4) and np.all(np.isfinite(data[k]))
+    assert data["diverged"].shape == (250,) and int(data["seed"]) == 9
+    spread = data["vehicles"][:, 0] / make_config().vehicle.m
+    assert 0.5 <= spread.min() < 0.6 and 1.4 < spread.max() <= 1.5     # +-50 % of m
+    assert "steps/s" in proc.stdout and "success" in proc.stdout
+    for name in ("mc_success.png", "mc_iae.png", "mc_worst.png"):
+        assert (out.with_suffix("") / name).stat().st_size > 10_000
+
+
+def test_results_do_not_depend_on_the_number_of_workers(campaign):
+    out, _ = campaign
+    cfg = laws.load_config()
+    one = montecarlo.run(cfg, montecarlo.Campaign(250, 2.0, seed=9), workers=1)
+    data = np.load(out)
+    np.testing.assert_array_equal(one.block("iae"), data["iae"])
+    np.testing.assert_array_equal(one.vehicles, data["vehicles"])
+
+
+def test_recorded_runs_resimulate_with_the_reference(campaign):
+    out, _ = campaign
+    data = np.load(out)
+    cfg = laws.load_config()
+    worst = int(np.argmax(data["iae"].sum(axis=1)))
+    for k in (0, 117, worst):
+        tr = _reference_run(cfg, data["vehicles"][k], data["disturbances"][k],
+                            float(data["duration"]))
+        e = tr.tracking_error()
+        np.testing.assert_allclose(data["iae"][k], cfg.sample_time * np.abs(e).sum(axis=0),
+                                   rtol=1e-9)
+        np.testing.assert_allclose(data["final_error"][k], e[-1], rtol=1e-6, atol=1e-12)
+        np.testing.assert_allclose(data["max_U"][k], np.abs(tr.u).max(axis=0), rtol=1e-9)
+
+
+def test_a_dask_cluster_gives_the_local_results(campaign):
+    distributed = pytest.importorskip("distributed")
+    out, _ = campaign
+    cfg = laws.load_config()
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1",
+                                  dashboard_address=None, processes=True) as cluster:
+        r = montecarlo.run(cfg, montecarlo.Campaign(250, 2.0, seed=9),
+                           scheduler=cluster.scheduler_address)
+    data = np.load(out)
+    np.testing.assert_array_equal(r.block("iae"), data["iae"])
+    np.testing.assert_array_equal(r.diverged, data["diverged"])
+
+
+def test_bad_campaign_arguments_are_refused(tmp_path):
+    for args, needle in ((["--spread", "1.5"], "--spread"), (["--duration", "-1"], "--duration"),
+                         (["--out", tmp_path / "no" / "r.npz"], "no folder"),
+                         (["--scheduler", "tcp://127.0.0.1:1"], "Dask scheduler")):
+        proc = run_cli("montecarlo", "--runs", 10, "--duration", 0.1, *args)
+        assert proc.returncode == 2 and needle in proc.stderr, proc.stderr
