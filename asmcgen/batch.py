@@ -49,7 +49,8 @@ void {name}_trajectory(long steps, const double *v, const double *d, const doubl
 """
 
 
-def plant_lines(kind: str, sample_time: float, substeps: int) -> tuple[list[str], list[str]]:
+def plant_lines(kind: str, sample_time: float, substeps: int
+                ) -> tuple[list[str], list[str], list[str]]:
     """C statements of x_next = RK4 step and of y = measure(x), over the symbols x[i], U[i],
     v[i] (the vehicle's fields) and dv[j*ND + i], disturbance channel i at the j-th of the
     2*substeps + 1 stage times t + j*h/(2*substeps). The runner computes those values, so the
@@ -68,17 +69,16 @@ def plant_lines(kind: str, sample_time: float, substeps: int) -> tuple[list[str]
         j = int(round(offset / half))
         return ca.vertcat(*dv[j * nd:(j + 1) * nd])
     x_next = rk4_expr(lambda xx, tt: xdot(v, xx, U, dist(tt)), x, t, sample_time, substeps)
-    printer = Printer(real="double", precision="double")
+    printer = Printer(real="double", precision="double", helper_prefix="plant_")
     step = printer.assignments([(f"x_next[{i}]", x_next[i], False) for i in range(x.numel())])
     y = measure(x)
-    meas = Printer(real="double", precision="double").assignments(
-        [(f"y[{i}]", y[i], False) for i in range(len(MEASUREMENT_FIELDS))])
-    return step, meas
+    meas = printer.assignments([(f"y[{i}]", y[i], False) for i in range(len(MEASUREMENT_FIELDS))])
+    return step, meas, printer.helpers()
 
 
 def runner_source(cfg: Config, kind: str = "paper", substeps: int = 1) -> str:
     title, states, _, _, channels = PLANTS[kind]
-    step, meas = plant_lines(kind, cfg.sample_time, substeps)
+    step, meas, helpers = plant_lines(kind, cfg.sample_time, substeps)
     env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(templates_dir())),
                              undefined=jinja2.StrictUndefined, trim_blocks=True,
                              lstrip_blocks=True, keep_trailing_newline=True)
@@ -88,7 +88,7 @@ def runner_source(cfg: Config, kind: str = "paper", substeps: int = 1) -> str:
         nx=len(states), nd=len(channels), nv=len(VEHICLE_FIELDS), states=states,
         stages=2 * substeps + 1,
         vehicle_fields=VEHICLE_FIELDS, nout=len(OUT_FIELDS), out_fields=OUT_FIELDS,
-        plant_lines=step, measure_lines=meas, measurement=MEASUREMENT_FIELDS,
+        plant_lines=step, measure_lines=meas, helpers=helpers, measurement=MEASUREMENT_FIELDS,
         reference=REFERENCE_FIELDS, generator_version=__version__,
         casadi_version=ca.__version__, config_sha256=cfg.sha256())
 

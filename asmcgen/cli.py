@@ -258,6 +258,22 @@ def cmd_montecarlo(args) -> int:
     return 0
 
 
+def cmd_bench(args) -> int:
+    import json
+
+    from . import benchmarks
+
+    r = benchmarks.run(lambda what: print(f"bench: {what}", file=sys.stderr, flush=True))
+    for line in benchmarks.table(r):
+        print(line)
+    if args.json:
+        write_atomically({Path(args.json).name: json.dumps(r, indent=2, sort_keys=True) + "\n"},
+                         Path(args.json).parent / ".bench-json") if False else None
+        Path(args.json).write_text(json.dumps(r, indent=2, sort_keys=True) + "\n")
+        print(args.json)
+    return 0
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="asmcgen", description=(
         "Compile the adaptive sliding mode control of Huang et al. (2021), and its LQR and ADRC "
@@ -315,6 +331,11 @@ def _parser() -> argparse.ArgumentParser:
                     help="local worker processes (default: one per core)")
     mc.add_argument("--scheduler", help="address of a Dask scheduler to run on instead")
     mc.set_defaults(func=cmd_montecarlo)
+
+    be = sub.add_parser("bench", help="instructions and time per step of the generated code "
+                                      "against CasADi's and hand-written C; closed-loop rates")
+    be.add_argument("--json", help="also write the figures to this JSON file")
+    be.set_defaults(func=cmd_bench)
 
     drone_help = "configuration file (TOML); default: the shipped ardrone2.toml"
     from .targets import TARGETS

@@ -142,7 +142,7 @@ def test_generated_makefile_builds_the_library_with_werror(tmp_path, precision):
 def test_float_build_uses_float_math_only():
     _, files = pipeline.generate(make_config(precision="float"))
     c = re.sub(r"/\*.*?\*/", "", files["asmc.c"], flags=re.S)
-    assert "cosf(y->phi)" in c and "fabsf(s1)" in c and "fminf(1.0f" in c
+    assert "cosf(y->phi)" in c and "fabsf(s1)" in c and "asmc_min(1.0f" in c
     assert re.search(r"\b(cos|sin|fabs|fmin|fmax)\(", c) is None
     assert re.search(r"(?<![\w.])\d+\.\d+(?:e[-+]?\d+)?(?![\d.f])", c) is None
 
@@ -167,7 +167,7 @@ def test_failed_write_leaves_existing_output_untouched(tmp_path, monkeypatch):
 
 
 @pytest.mark.parametrize("precision,libm", [
-    ("double", {"cos", "fabs", "fmax", "fmin"}), ("float", {"cosf", "fabsf", "fmaxf", "fminf"})])
+    ("double", {"cos"}), ("float", {"cosf"})])
 def test_object_needs_only_libm_and_has_no_mutable_globals(tmp_path, precision, libm):
     """Allocation-free and instance-safe: the object file calls nothing but libm (no malloc, no
     I/O) and defines no writable data (no .data or .bss symbols)."""

@@ -17,7 +17,7 @@ N_IN = 4
 
 def _compile(tmp_path, exprs, precision):
     real = "real_t"
-    p = Printer(real=real, precision=precision, sign_helper="t_sign")
+    p = Printer(real=real, precision=precision, helper_prefix="t_")
     body = p.assignments([(f"out[{i}]", e, False) for i, e in enumerate(exprs)])
     src = "\n".join([
         "#include <math.h>",

@@ -8,7 +8,13 @@ a value used once is inlined into its user, a value used more than once becomes 
 precedence keeps its parentheses, since floating-point `a + (b + c)` is not `(a + b) + c`.
 
 Precision is a property of the printer: in float builds literals carry an `f` suffix and math
-calls are the `f` variants (`sinf`, `fabsf`, `fminf`), so no value is promoted to double.
+calls are the `f` variants (`sinf`, `fabsf`), so no value is promoted to double.
+
+min and max are emitted as `static inline` helpers (`PREFIXmin`, `PREFIXmax`) rather than calls
+of C's fmin and fmax: without -ffast-math gcc keeps those as library calls, which also force every
+live value out of the registers. The helpers equal fmin and fmax on every pair of numbers; a NaN
+in the second operand passes through (C's fmin would return the first), so `sat(NaN)` is NaN,
+not -1, and reaches the caller's checks.
 """
 
 from __future__ import annotations
@@ -38,10 +44,10 @@ _MATH1 = {
     ca.OP_EXPM1: "expm1",
 }
 _MATH2 = {
-    ca.OP_POW: "pow", ca.OP_CONSTPOW: "pow", ca.OP_FMIN: "fmin", ca.OP_FMAX: "fmax",
-    ca.OP_ATAN2: "atan2", ca.OP_FMOD: "fmod", ca.OP_COPYSIGN: "copysign",
-    ca.OP_HYPOT: "hypot",
+    ca.OP_POW: "pow", ca.OP_CONSTPOW: "pow", ca.OP_ATAN2: "atan2", ca.OP_FMOD: "fmod",
+    ca.OP_COPYSIGN: "copysign", ca.OP_HYPOT: "hypot",
 }
+_HELPER2 = {ca.OP_FMIN: "min", ca.OP_FMAX: "max"}
 # Operations whose operand is referred to twice in the emitted C: it must be a name, not an
 # expression, or the work would be done twice.
 _NEEDS_NAMED_OPERAND = (ca.OP_SQ,)
@@ -61,7 +67,7 @@ class Printer:
 
     real: str                      # the C type name, e.g. "asmc_real"
     precision: str                 # "double" | "float"
-    sign_helper: str = "sign"      # name of the emitted sgn() helper
+    helper_prefix: str = ""        # of the emitted helpers: PREFIXsign, PREFIXmin, PREFIXmax
     temp_prefix: str = "t"
     _temps: int = 0
     helpers_used: set[str] = field(default_factory=set)
@@ -169,7 +175,10 @@ class Printer:
             return _Value(f"{self.math(_MATH2[op])}({a[0].text}, {a[1].text})", _ATOM)
         if op == ca.OP_SIGN:
             self.helpers_used.add("sign")
-            return _Value(f"{self.sign_helper}({a[0].text})", _ATOM)
+            return _Value(f"{self.helper_prefix}sign({a[0].text})", _ATOM)
+        if op in _HELPER2:
+            self.helpers_used.add(_HELPER2[op])
+            return _Value(f"{self.helper_prefix}{_HELPER2[op]}({a[0].text}, {a[1].text})", _ATOM)
         if op in _COMPARE:
             sym, prec = _COMPARE[op]
             return _Value(f"({real})({wrap(a[0], prec)} {sym} {wrap(a[1], prec, True)})", _UNARY)
@@ -182,11 +191,18 @@ class Printer:
     def helpers(self) -> list[str]:
         """Definitions of the helper functions the printed statements call."""
         out = []
+        r, pre = self.real, self.helper_prefix
         if "sign" in self.helpers_used:
             zero = self.literal(0.0)
             one = self.literal(1.0)
             out.append(
                 f"/* sgn(x) with sgn(0) = 0; NaN passes through. */\n"
-                f"static inline {self.real} {self.sign_helper}({self.real} x)\n"
+                f"static inline {r} {pre}sign({r} x)\n"
                 f"{{\n    return x > {zero} ? {one} : (x < {zero} ? -{one} : x);\n}}")
+        for name, cmp in (("min", "<"), ("max", ">")):
+            if name in self.helpers_used:
+                out.append(
+                    f"/* f{name}(a, b) inlined; a NaN in b passes through. */\n"
+                    f"static inline {r} {pre}{name}({r} a, {r} b)\n"
+                    f"{{\n    return a {cmp} b ? a : b;\n}}")
         return out

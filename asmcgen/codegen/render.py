@@ -78,14 +78,43 @@ def _with_comment(code: str, doc: str) -> list[str]:
 
 
 def _body(program: Program, printer: Printer) -> list[dict]:
-    """The step function's statements, grouped under the program's section headings."""
+    """The step function's statements, grouped under the program's section headings.
+
+    A state value that no statement reads after its own update is spelled as the struct member
+    (`state->beta[0]`) wherever it is read: the compiler then loads it where it is used and keeps
+    nothing live across the math calls. Any other state value is loaded into a named local just
+    before its first reader, so that reads after its update still see the value held at this
+    step."""
+    statements = [st for st in program.statements if not isinstance(st, Section)]
+    readers: dict[str, list[int]] = {}
+    for k, st in enumerate(statements):
+        for v in ca.symvar(st.expr):
+            readers.setdefault(v.name(), []).append(k)
+    updated_at = {st.lvalue: k for k, st in enumerate(statements) if isinstance(st, Assign)}
+    direct, pending = {}, {}
+    for a in program.states:
+        for i, n in enumerate(a.element_names):
+            member = f"{STATE_ARG}->{a.name}[{i}]"
+            last_read = max(readers.get(n, [-1]))
+            if last_read <= updated_at.get(member, len(statements)):
+                direct[n] = ca.SX.sym(member)
+            else:
+                pending[n] = member
+    state_syms = [s for a in program.states for s in program.state[a.name]]
+    olds = [s for s in state_syms if s.name() in direct]
+    news = [direct[s.name()] for s in olds]
+
     blocks: list[dict] = [{"title": "", "lines": []}]
     for st in program.statements:
         if isinstance(st, Section):
             blocks.append({"title": st.title, "lines": []})
             continue
+        used = {v.name() for v in ca.symvar(st.expr)}
+        for n in [n for n in pending if n in used]:
+            blocks[-1]["lines"].append(f"const {printer.real} {n} = {pending.pop(n)};")
+        expr = ca.substitute([st.expr], olds, news)[0] if olds else st.expr
         lvalue, declare = (st.sym.name(), True) if isinstance(st, Let) else (st.lvalue, False)
-        lines = printer.assignments([(lvalue, st.expr, declare)])
+        lines = printer.assignments([(lvalue, expr, declare)])
         blocks[-1]["lines"] += lines[:-1] + _with_comment(lines[-1], st.doc)
     return [b for b in blocks if b["lines"]]
 
@@ -93,11 +122,11 @@ def _body(program: Program, printer: Printer) -> list[dict]:
 def context(cfg: Config, program: Program) -> dict:
     """The plain-data context every template renders from."""
     real = f"{cfg.name}_real"
-    printer = Printer(real=real, precision=cfg.precision, sign_helper=f"{cfg.name}_sign")
+    printer = Printer(real=real, precision=cfg.precision, helper_prefix=f"{cfg.name}_")
     body = _body(program, printer)
-    used = program.symbols_used()  # an unused load would be a warning, and -Werror an error
-    loads = [f"const {real} {n} = {STATE_ARG}->{a.name}[{i}];"
-             for a in program.states for i, n in enumerate(a.element_names) if n in used]
+    state_used = bool(set(program.state_names()) & program.symbols_used()) or any(
+        isinstance(st, Assign) and st.lvalue.startswith(f"{STATE_ARG}->")
+        for st in program.statements)
     return {
         "name": cfg.name,
         "NAME": cfg.name.upper(),
@@ -116,10 +145,7 @@ def context(cfg: Config, program: Program) -> dict:
                     "initial": [printer.literal(v) for v in a.initial]} for a in program.states],
         "constants": [{"name": c.name, "value": printer.literal(c.value), "doc": c.doc}
                       for c in program.constants],
-        "state_loads": loads,
-        "state_unused": not loads and not any(
-            isinstance(st, Assign) and st.lvalue.startswith(f"{STATE_ARG}->")
-            for st in program.statements),
+        "state_unused": not state_used,
         "body": body,
         "helpers": printer.helpers(),
         "c_standard": C_STANDARD,

@@ -84,6 +84,10 @@ def build(config: Config) -> Program:
     switch_doc = {"sign": "sgn(s), sgn(0) = 0", "sat": "sat(s/Phi), Remark 1",
                   "tanh": "tanh(s/Phi) for sgn(s), Remark 1"}[switching]
 
+    # The thrust's vertical share, first: its two calls then happen before any other value is
+    # live, so nothing needs saving around them.
+    tilt = prog.let("tilt", ca.cos(y["phi"]) * ca.cos(y["theta"]),
+                    "cos(phi) cos(theta), the vertical share of the thrust (eqs. 9, 18)")
     for ch, (title, axis, (bi, bj), cross, (eq_s, eq_u, eq_adapt)) in enumerate(CHANNELS):
         n = ch + 1
         prog.section(f"{title} channel: sliding surface {eq_s}, control eq. {eq_u}, "
@@ -109,7 +113,7 @@ def build(config: Config) -> Program:
         if axis == "z":
             # Eq. (18): U1 = (b1 (c1 de_z + z_d'' + g) + b2 z' + d1 sgn(s1) + k1 s1)/(cos phi cos theta)
             prog.command("U1", (beta[bi] * w + beta[bj] * coupling + delta[ch] * sw + k[ch] * s)
-                         / (ca.cos(y["phi"]) * ca.cos(y["theta"])), f"eq. {eq_u}")
+                         / tilt, f"eq. {eq_u}")
             # Eq. (19): beta2' = gamma2 s1 z'
             step_j = dt * gamma[bj] * s * coupling
         else:

@@ -68,31 +68,17 @@ void adrc_initialize(adrc_state *state)
 uint32_t adrc_step(adrc_state *state, const adrc_measurement *y,
                    const adrc_reference *ref, adrc_command *u)
 {
-    /* The state held at this step: every update below reads these, not the struct. */
-    const adrc_real x1_z = state->x1[0];
-    const adrc_real x1_phi = state->x1[1];
-    const adrc_real x1_theta = state->x1[2];
-    const adrc_real x1_psi = state->x1[3];
-    const adrc_real x2_z = state->x2[0];
-    const adrc_real x2_phi = state->x2[1];
-    const adrc_real x2_theta = state->x2[2];
-    const adrc_real x2_psi = state->x2[3];
-    const adrc_real x3_z = state->x3[0];
-    const adrc_real x3_phi = state->x3[1];
-    const adrc_real x3_theta = state->x3[2];
-    const adrc_real x3_psi = state->x3[3];
-    const adrc_real u_last_z = state->u_last[0];
-    const adrc_real u_last_phi = state->u_last[1];
-    const adrc_real u_last_theta = state->u_last[2];
-    const adrc_real u_last_psi = state->u_last[3];
+    /* The whole step sees the state held at this step: each state value is read before the
+     * statement that updates it. */
 
     /* ---- Altitude channel: extended state observer, then the control law ---- */
-    const adrc_real p1_z = x1_z + T*x2_z + T2_2*x3_z + g1_1*u_last_z; /* predicted output */
-    const adrc_real p2_z = x2_z + T*x3_z + g2_1*u_last_z;   /* predicted rate */
+    /* predicted output */
+    const adrc_real p1_z = state->x1[0] + T*state->x2[0] + T2_2*state->x3[0] + g1_1*state->u_last[0];
+    const adrc_real p2_z = state->x2[0] + T*state->x3[0] + g2_1*state->u_last[0]; /* predicted rate */
     const adrc_real eo_z = y->z - p1_z;                     /* innovation */
     const adrc_real z1_z = p1_z + l1_1*eo_z;                /* corrected output estimate */
     const adrc_real z2_z = p2_z + l2_1*eo_z;                /* corrected rate estimate */
-    const adrc_real z3_z = x3_z + l3_1*eo_z;                /* corrected total disturbance */
+    const adrc_real z3_z = state->x3[0] + l3_1*eo_z;        /* corrected total disturbance */
     const adrc_real u0_z = kp1*(ref->z - z1_z) + kd1*(ref->dz - z2_z) + ref->ddz; /* PD law on the estimates */
     const adrc_real u_z = (u0_z - z3_z)/b0_1;               /* cancel the total disturbance */
     u->U1 = u_z/(cos(y->phi)*cos(y->theta));                /* u = U1 cos(phi) cos(theta) */
@@ -102,12 +88,13 @@ uint32_t adrc_step(adrc_state *state, const adrc_measurement *y,
     state->u_last[0] = u_z;
 
     /* ---- Roll channel: extended state observer, then the control law ---- */
-    const adrc_real p1_phi = x1_phi + T*x2_phi + T2_2*x3_phi + g1_2*u_last_phi; /* predicted output */
-    const adrc_real p2_phi = x2_phi + T*x3_phi + g2_2*u_last_phi; /* predicted rate */
+    /* predicted output */
+    const adrc_real p1_phi = state->x1[1] + T*state->x2[1] + T2_2*state->x3[1] + g1_2*state->u_last[1];
+    const adrc_real p2_phi = state->x2[1] + T*state->x3[1] + g2_2*state->u_last[1]; /* predicted rate */
     const adrc_real eo_phi = y->phi - p1_phi;               /* innovation */
     const adrc_real z1_phi = p1_phi + l1_2*eo_phi;          /* corrected output estimate */
     const adrc_real z2_phi = p2_phi + l2_2*eo_phi;          /* corrected rate estimate */
-    const adrc_real z3_phi = x3_phi + l3_2*eo_phi;          /* corrected total disturbance */
+    const adrc_real z3_phi = state->x3[1] + l3_2*eo_phi;    /* corrected total disturbance */
     /* PD law on the estimates */
     const adrc_real u0_phi = kp2*(ref->phi - z1_phi) + kd2*(ref->dphi - z2_phi) + ref->ddphi;
     const adrc_real u_phi = (u0_phi - z3_phi)/b0_2;         /* cancel the total disturbance */
@@ -118,12 +105,13 @@ uint32_t adrc_step(adrc_state *state, const adrc_measurement *y,
     state->u_last[1] = u_phi;
 
     /* ---- Pitch channel: extended state observer, then the control law ---- */
-    const adrc_real p1_theta = x1_theta + T*x2_theta + T2_2*x3_theta + g1_3*u_last_theta; /* predicted output */
-    const adrc_real p2_theta = x2_theta + T*x3_theta + g2_3*u_last_theta; /* predicted rate */
+    /* predicted output */
+    const adrc_real p1_theta = state->x1[2] + T*state->x2[2] + T2_2*state->x3[2] + g1_3*state->u_last[2];
+    const adrc_real p2_theta = state->x2[2] + T*state->x3[2] + g2_3*state->u_last[2]; /* predicted rate */
     const adrc_real eo_theta = y->theta - p1_theta;         /* innovation */
     const adrc_real z1_theta = p1_theta + l1_3*eo_theta;    /* corrected output estimate */
     const adrc_real z2_theta = p2_theta + l2_3*eo_theta;    /* corrected rate estimate */
-    const adrc_real z3_theta = x3_theta + l3_3*eo_theta;    /* corrected total disturbance */
+    const adrc_real z3_theta = state->x3[2] + l3_3*eo_theta; /* corrected total disturbance */
     /* PD law on the estimates */
     const adrc_real u0_theta = kp3*(ref->theta - z1_theta) + kd3*(ref->dtheta - z2_theta) + ref->ddtheta;
     const adrc_real u_theta = (u0_theta - z3_theta)/b0_3;   /* cancel the total disturbance */
@@ -134,12 +122,13 @@ uint32_t adrc_step(adrc_state *state, const adrc_measurement *y,
     state->u_last[2] = u_theta;
 
     /* ---- Yaw channel: extended state observer, then the control law ---- */
-    const adrc_real p1_psi = x1_psi + T*x2_psi + T2_2*x3_psi + g1_4*u_last_psi; /* predicted output */
-    const adrc_real p2_psi = x2_psi + T*x3_psi + g2_4*u_last_psi; /* predicted rate */
+    /* predicted output */
+    const adrc_real p1_psi = state->x1[3] + T*state->x2[3] + T2_2*state->x3[3] + g1_4*state->u_last[3];
+    const adrc_real p2_psi = state->x2[3] + T*state->x3[3] + g2_4*state->u_last[3]; /* predicted rate */
     const adrc_real eo_psi = y->psi - p1_psi;               /* innovation */
     const adrc_real z1_psi = p1_psi + l1_4*eo_psi;          /* corrected output estimate */
     const adrc_real z2_psi = p2_psi + l2_4*eo_psi;          /* corrected rate estimate */
-    const adrc_real z3_psi = x3_psi + l3_4*eo_psi;          /* corrected total disturbance */
+    const adrc_real z3_psi = state->x3[3] + l3_4*eo_psi;    /* corrected total disturbance */
     /* PD law on the estimates */
     const adrc_real u0_psi = kp4*(ref->psi - z1_psi) + kd4*(ref->dpsi - z2_psi) + ref->ddpsi;
     const adrc_real u_psi = (u0_psi - z3_psi)/b0_4;         /* cancel the total disturbance */

@@ -37,6 +37,18 @@ static const asmc_real Phi2 = 0.05; /* boundary-layer width (Remark 1) */
 static const asmc_real Phi3 = 0.05; /* boundary-layer width (Remark 1) */
 static const asmc_real Phi4 = 0.05; /* boundary-layer width (Remark 1) */
 
+/* fmin(a, b) inlined; a NaN in b passes through. */
+static inline asmc_real asmc_min(asmc_real a, asmc_real b)
+{
+    return a < b ? a : b;
+}
+
+/* fmax(a, b) inlined; a NaN in b passes through. */
+static inline asmc_real asmc_max(asmc_real a, asmc_real b)
+{
+    return a > b ? a : b;
+}
+
 void asmc_initialize(asmc_state *state)
 {
     state->beta[0] = 0.0;
@@ -56,30 +68,22 @@ void asmc_initialize(asmc_state *state)
 uint32_t asmc_step(asmc_state *state, const asmc_measurement *y,
                    const asmc_reference *ref, asmc_command *u)
 {
-    /* The state held at this step: every update below reads these, not the struct. */
-    const asmc_real beta1_hat = state->beta[0];
-    const asmc_real beta2_hat = state->beta[1];
-    const asmc_real beta3_hat = state->beta[2];
-    const asmc_real beta4_hat = state->beta[3];
-    const asmc_real beta5_hat = state->beta[4];
-    const asmc_real beta6_hat = state->beta[5];
-    const asmc_real beta7_hat = state->beta[6];
-    const asmc_real beta8_hat = state->beta[7];
-    const asmc_real delta1_hat = state->delta[0];
-    const asmc_real delta2_hat = state->delta[1];
-    const asmc_real delta3_hat = state->delta[2];
-    const asmc_real delta4_hat = state->delta[3];
+    /* The whole step sees the state held at this step: each state value is read before the
+     * statement that updates it. */
+
+    /* cos(phi) cos(theta), the vertical share of the thrust (eqs. 9, 18) */
+    const asmc_real tilt = cos(y->phi)*cos(y->theta);
 
     /* ---- Altitude channel: sliding surface eq. (17), control eq. (18), adaptation eq. (19) ---- */
     const asmc_real e_z = ref->z - y->z;                    /* tracking error (Sec. 2.2) */
     const asmc_real de_z = ref->dz - y->dz;                 /* its rate */
     const asmc_real s1 = c1*e_z + de_z;                     /* sliding surface, eq. (17) */
     const asmc_real w1 = c1*de_z + ref->ddz + g;            /* regressor of beta1 in (18), (19) */
-    const asmc_real sw1 = fmin(1.0, fmax(-1.0, s1/Phi1));   /* sat(s/Phi), Remark 1 */
-    u->U1 = (beta1_hat*w1 + beta2_hat*y->dz + delta1_hat*sw1 + k1*s1)/(cos(y->phi)*cos(y->theta)); /* eq. (18) */
-    state->beta[0] = beta1_hat + Ts*gamma1*s1*w1;           /* forward Euler of eq. (19) */
-    state->beta[1] = beta2_hat + Ts*gamma2*s1*y->dz;        /* forward Euler of eq. (19) */
-    state->delta[0] = delta1_hat + Ts*lambda1*fabs(s1);     /* forward Euler of eq. (19) */
+    const asmc_real sw1 = asmc_min(1.0, asmc_max(-1.0, s1/Phi1)); /* sat(s/Phi), Remark 1 */
+    u->U1 = (state->beta[0]*w1 + state->beta[1]*y->dz + state->delta[0]*sw1 + k1*s1)/tilt; /* eq. (18) */
+    state->beta[0] = state->beta[0] + Ts*gamma1*s1*w1;      /* forward Euler of eq. (19) */
+    state->beta[1] = state->beta[1] + Ts*gamma2*s1*y->dz;   /* forward Euler of eq. (19) */
+    state->delta[0] = state->delta[0] + Ts*lambda1*fabs(s1); /* forward Euler of eq. (19) */
 
     /* ---- Roll channel: sliding surface eq. (28), control eq. (29), adaptation eq. (30) ---- */
     const asmc_real e_phi = ref->phi - y->phi;              /* tracking error (Sec. 2.2) */
@@ -87,11 +91,11 @@ uint32_t asmc_step(asmc_state *state, const asmc_measurement *y,
     const asmc_real s2 = c2*e_phi + de_phi;                 /* sliding surface, eq. (28) */
     const asmc_real w2 = c2*de_phi + ref->ddphi;            /* regressor of beta3 in (29), (30) */
     const asmc_real r2 = y->dtheta*y->dpsi;                 /* regressor of beta4: the coupling rates */
-    const asmc_real sw2 = fmin(1.0, fmax(-1.0, s2/Phi2));   /* sat(s/Phi), Remark 1 */
-    u->U2 = delta2_hat*sw2 + k2*s2 + beta3_hat*w2 - beta4_hat*r2; /* eq. (29) */
-    state->beta[2] = beta3_hat + Ts*gamma3*s2*w2;           /* forward Euler of eq. (30) */
-    state->beta[3] = beta4_hat - Ts*gamma4*s2*r2;           /* forward Euler of eq. (30) */
-    state->delta[1] = delta2_hat + Ts*lambda2*fabs(s2);     /* forward Euler of eq. (30) */
+    const asmc_real sw2 = asmc_min(1.0, asmc_max(-1.0, s2/Phi2)); /* sat(s/Phi), Remark 1 */
+    u->U2 = state->delta[1]*sw2 + k2*s2 + state->beta[2]*w2 - state->beta[3]*r2; /* eq. (29) */
+    state->beta[2] = state->beta[2] + Ts*gamma3*s2*w2;      /* forward Euler of eq. (30) */
+    state->beta[3] = state->beta[3] - Ts*gamma4*s2*r2;      /* forward Euler of eq. (30) */
+    state->delta[1] = state->delta[1] + Ts*lambda2*fabs(s2); /* forward Euler of eq. (30) */
 
     /* ---- Pitch channel: sliding surface below eq. (42), control eq. (39), adaptation eq. (40) ---- */
     const asmc_real e_theta = ref->theta - y->theta;        /* tracking error (Sec. 2.2) */
@@ -99,11 +103,11 @@ uint32_t asmc_step(asmc_state *state, const asmc_measurement *y,
     const asmc_real s3 = c3*e_theta + de_theta;             /* sliding surface, below eq. (42) */
     const asmc_real w3 = c3*de_theta + ref->ddtheta;        /* regressor of beta5 in (39), (40) */
     const asmc_real r3 = y->dphi*y->dpsi;                   /* regressor of beta6: the coupling rates */
-    const asmc_real sw3 = fmin(1.0, fmax(-1.0, s3/Phi3));   /* sat(s/Phi), Remark 1 */
-    u->U3 = delta3_hat*sw3 + k3*s3 + beta5_hat*w3 - beta6_hat*r3; /* eq. (39) */
-    state->beta[4] = beta5_hat + Ts*gamma5*s3*w3;           /* forward Euler of eq. (40) */
-    state->beta[5] = beta6_hat - Ts*gamma6*s3*r3;           /* forward Euler of eq. (40) */
-    state->delta[2] = delta3_hat + Ts*lambda3*fabs(s3);     /* forward Euler of eq. (40) */
+    const asmc_real sw3 = asmc_min(1.0, asmc_max(-1.0, s3/Phi3)); /* sat(s/Phi), Remark 1 */
+    u->U3 = state->delta[2]*sw3 + k3*s3 + state->beta[4]*w3 - state->beta[5]*r3; /* eq. (39) */
+    state->beta[4] = state->beta[4] + Ts*gamma5*s3*w3;      /* forward Euler of eq. (40) */
+    state->beta[5] = state->beta[5] - Ts*gamma6*s3*r3;      /* forward Euler of eq. (40) */
+    state->delta[2] = state->delta[2] + Ts*lambda3*fabs(s3); /* forward Euler of eq. (40) */
 
     /* ---- Yaw channel: sliding surface below eq. (42), control eq. (41), adaptation eq. (42) ---- */
     const asmc_real e_psi = ref->psi - y->psi;              /* tracking error (Sec. 2.2) */
@@ -111,10 +115,10 @@ uint32_t asmc_step(asmc_state *state, const asmc_measurement *y,
     const asmc_real s4 = c4*e_psi + de_psi;                 /* sliding surface, below eq. (42) */
     const asmc_real w4 = c4*de_psi + ref->ddpsi;            /* regressor of beta7 in (41), (42) */
     const asmc_real r4 = y->dphi*y->dtheta;                 /* regressor of beta8: the coupling rates */
-    const asmc_real sw4 = fmin(1.0, fmax(-1.0, s4/Phi4));   /* sat(s/Phi), Remark 1 */
-    u->U4 = delta4_hat*sw4 + k4*s4 + beta7_hat*w4 - beta8_hat*r4; /* eq. (41) */
-    state->beta[6] = beta7_hat + Ts*gamma7*s4*w4;           /* forward Euler of eq. (42) */
-    state->beta[7] = beta8_hat - Ts*gamma8*s4*r4;           /* forward Euler of eq. (42) */
-    state->delta[3] = delta4_hat + Ts*lambda4*fabs(s4);     /* forward Euler of eq. (42) */
+    const asmc_real sw4 = asmc_min(1.0, asmc_max(-1.0, s4/Phi4)); /* sat(s/Phi), Remark 1 */
+    u->U4 = state->delta[3]*sw4 + k4*s4 + state->beta[6]*w4 - state->beta[7]*r4; /* eq. (41) */
+    state->beta[6] = state->beta[6] + Ts*gamma7*s4*w4;      /* forward Euler of eq. (42) */
+    state->beta[7] = state->beta[7] - Ts*gamma8*s4*r4;      /* forward Euler of eq. (42) */
+    state->delta[3] = state->delta[3] + Ts*lambda4*fabs(s4); /* forward Euler of eq. (42) */
     return ASMC_STATUS_OK;
 }
