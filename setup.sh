@@ -2,7 +2,8 @@
 # Installs everything asmcgen and its tests need on a bare Debian machine with Python >= 3.11:
 # the C toolchains from Debian's packages (only what is missing): gcc for the host, the ARM cross
 # compilers of the AR.Drone 2.0 (armhf, the one the firmware uses, and armel, the drone's own ABI,
-# for comparison), qemu-user to run ARM binaries, cppcheck and cmake; then asmcgen itself with its
+# for comparison), qemu-user to run ARM binaries, cppcheck, cmake and valgrind (the instruction
+# counts of `asmcgen bench`); then asmcgen itself with its
 # Python dependencies, in editable mode so that `asmcgen` runs this checkout.
 set -eu
 cd "$(dirname "$0")"
@@ -19,6 +20,7 @@ command -v make >/dev/null 2>&1 || need="$need make"
 command -v qemu-arm >/dev/null 2>&1 || need="$need qemu-user"
 command -v cppcheck >/dev/null 2>&1 || need="$need cppcheck"
 command -v cmake >/dev/null 2>&1 || need="$need cmake"
+command -v valgrind >/dev/null 2>&1 || need="$need valgrind"
 if [ -n "$need" ]; then
     SUDO=""
     [ "$(id -u)" -eq 0 ] || SUDO=sudo

@@ -267,8 +267,6 @@ def cmd_bench(args) -> int:
     for line in benchmarks.table(r):
         print(line)
     if args.json:
-        write_atomically({Path(args.json).name: json.dumps(r, indent=2, sort_keys=True) + "\n"},
-                         Path(args.json).parent / ".bench-json") if False else None
         Path(args.json).write_text(json.dumps(r, indent=2, sort_keys=True) + "\n")
         print(args.json)
     return 0
