@@ -39,8 +39,8 @@ class Field:
     """One key of a section: what it holds and which values are acceptable.
 
     kind: "real" (one number), "reals" (a list of `length` numbers), "choice" (one of `choices`),
-    "identifier" (a C identifier). domain: "any", "positive" or "nonnegative". `default` None means
-    the key is required.
+    "identifier" (a C identifier), "boolean". domain: "any", "positive" or "nonnegative".
+    `default` None means the key is required.
     """
 
     kind: str
@@ -62,6 +62,8 @@ def _describe(f: Field) -> str:
         return f"a list of {f.length} finite {what}numbers"
     if f.kind == "choice":
         return "one of " + ", ".join(f'"{c}"' for c in f.choices)
+    if f.kind == "boolean":
+        return "true or false"
     return "a C identifier"
 
 
@@ -103,6 +105,10 @@ def _check_value(value: Any, f: Field, where: str) -> Any:
         return tuple(out)
     if f.kind == "choice":
         if value not in f.choices:
+            raise bad
+        return value
+    if f.kind == "boolean":
+        if not isinstance(value, bool):
             raise bad
         return value
     if f.kind == "identifier":
@@ -150,6 +156,8 @@ TOP_SCHEMA: dict[str, Field] = {
     "precision": Field("choice", "floating-point type of the generated code",
                        choices=PRECISIONS, default="double"),
     "sample_time": Field("real", "s, the fixed step of the emitted code", domain="positive"),
+    "strict": Field("boolean", "refuse (true) or only warn about (false) a design that the "
+                    "design checks find unstable at the sample time", default=True),
 }
 
 VEHICLE_SCHEMA: dict[str, Field] = {
@@ -199,6 +207,7 @@ class Config:
     precision: str
     sample_time: float
     vehicle: Vehicle
+    strict: bool = True
     law_sections: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     source: str = "<defaults>"
 

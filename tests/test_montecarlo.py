@@ -83,7 +83,7 @@ def test_batch_figures_are_those_of_its_trajectory(runners):
 
 
 def test_a_diverging_run_is_flagged_and_stopped(runners, tmp_path):
-    cfg = make_config(sample_time=0.005)       # the paper's k1 at 200 Hz: 1 - Ts k1/m < -1
+    cfg = make_config(sample_time=0.005, strict=False)   # the paper's k1 at 200 Hz diverges
     r = batch.BatchRunner(batch.sources(cfg), tmp_path)
     v = np.array([getattr(cfg.vehicle, f) for f in batch.VEHICLE_FIELDS])
     out = r.run(4000, 2000, v[None], np.tile([1.0, 1.0, 0.0], (1, 4, 1)), REF,

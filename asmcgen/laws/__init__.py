@@ -1,7 +1,8 @@
 """The control laws, one module each, and the configuration loader that knows all their sections.
 
-Adding a law means adding one module with `TITLE`, `SCHEMA` (its configuration section) and
-`build(config) -> Program`, and naming it in `LAWS`.
+Adding a law means adding one module with `TITLE`, `SCHEMA` (its configuration section),
+`build(config) -> Program` and `check(config) -> list[Finding]` (its design checks at the
+configured step), and naming it in `LAWS`.
 """
 
 from __future__ import annotations
@@ -33,3 +34,8 @@ def with_law(cfg: _config.Config, law: str, name: str | None = None) -> _config.
 def build(cfg: _config.Config):
     """The configured law as a `Program`."""
     return LAWS[cfg.law].build(cfg)
+
+
+def check(cfg: _config.Config):
+    """The design checks of the configured law: an empty list when it is stable at its step."""
+    return LAWS[cfg.law].check(cfg)

@@ -25,10 +25,11 @@ from __future__ import annotations
 import math
 
 import casadi as ca
+import numpy as np
 
 from ..config import Config, Field
 from . import hover
-from .base import Program, StateArray
+from .base import Finding, Program, StateArray
 
 TITLE = "Linear ADRC with a discrete extended state observer (baseline [36] of Huang et al. 2021)"
 
@@ -103,3 +104,40 @@ def build(config: Config) -> Program:
         for name, value in (("x1", z1), ("x2", z2), ("x3", z3), ("u_last", u)):
             prog.update(name, i, value)
     return prog
+
+
+def closed_loop(ch: hover.Channel, omega_c: float, omega_o: float, T: float) -> np.ndarray:
+    """The nominal sampled loop as one linear map on (y, y', x1, x2, x3 of the last step, u of
+    the last step), reference zero: plant by zero-order hold, the current estimator, the law."""
+    Ad, Bd = hover.zoh(ch, T)
+    Phi = np.array([[1, T, T * T / 2], [0, 1, T], [0, 0, 1]])
+    Gam = ch.b * np.array([T * T / 2, T, 0.0])
+    Lc = np.array(observer_gains(omega_o, T))
+    K = np.array([omega_c ** 2, 2 * omega_c, 1.0]) / ch.b
+    # x_hat = (I - Lc C) (Phi x_hat_prev + Gam u_prev) + Lc y,  u = -K x_hat
+    IL = np.eye(3) - np.outer(Lc, [1.0, 0.0, 0.0])
+    est = np.zeros((3, 6))
+    est[:, 0] = Lc
+    est[:, 2:5] = IL @ Phi
+    est[:, 5] = IL @ Gam
+    u = -K @ est
+    M = np.zeros((6, 6))
+    M[0:2, 0:2] = Ad
+    M[0:2, :] += np.outer(Bd.ravel(), u)
+    M[2:5, :] = est
+    M[5, :] = u
+    return M
+
+
+def check(config: Config) -> list[Finding]:
+    """The spectral radius of each channel's nominal sampled loop must be below 1."""
+    p, T, out = config.params, config.sample_time, []
+    for i, ch in enumerate(hover.channels(config.vehicle)):
+        wc, wo = p["omega_c"][i], p["omega_o"][i]
+        r = max(abs(np.linalg.eigvals(closed_loop(ch, wc, wo, T))))
+        if not r < 1:
+            out.append(Finding(f"adrc.omega_c[{i}]", (
+                f"{ch.title.lower()} channel diverges at sample_time = {T:g} s: its nominal "
+                f"sampled loop (observer omega_o = {wo:g}, controller omega_c = {wc:g} rad/s) "
+                f"has a pole of magnitude {r:.4g}; lower omega_c[{i}] or shorten sample_time")))
+    return out

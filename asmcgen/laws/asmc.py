@@ -14,7 +14,7 @@ from __future__ import annotations
 import casadi as ca
 
 from ..config import Config, Field
-from .base import Program, StateArray
+from .base import Finding, Program, StateArray
 
 TITLE = "Adaptive sliding mode control (Huang et al. 2021, eqs. 17-42)"
 
@@ -129,3 +129,34 @@ def build(config: Config) -> Program:
         prog.update("beta", bj, beta[bj] + step_j, doc)
         prog.update("delta", ch, delta[ch] + step_d, doc)
     return prog
+
+
+def nominal_betas(config: Config) -> tuple[tuple[str, float], ...]:
+    """The lumped parameters that divide each channel's reaching gain (Sec. 3), from [vehicle]."""
+    v = config.vehicle
+    return (("beta1 = m", v.m), ("beta3 = Jx/L", v.Jx / v.L), ("beta5 = Jy/L", v.Jy / v.L),
+            ("beta7 = Jz/f", v.Jz / v.f))
+
+
+def check(config: Config) -> list[Finding]:
+    """Discrete stability of each sampled channel at the configured step, with the nominal
+    parameters of [vehicle]. On the sliding surface e' = -c e becomes e+ = (1 - Ts c) e, and off
+    it the reaching law s' = -(k/beta) s becomes s+ = (1 - Ts k/beta) s: both factors must lie
+    in (-1, 1)."""
+    Ts, p = config.sample_time, config.params
+    out = []
+    for i, ((title, *_), (bname, beta)) in enumerate(zip(CHANNELS, nominal_betas(config))):
+        k, c, n = p["k"][i], p["c"][i], i + 1
+        if not Ts * k / beta < 2:
+            out.append(Finding(f"asmc.k[{i}]", (
+                f"{title.lower()} channel diverges at sample_time = {Ts:g} s: the sampled "
+                f"sliding dynamics contract by 1 - Ts*k{n}/beta{2 * i + 1} = 1 - {Ts:g}*{k:g}/"
+                f"{beta:.4g} = {1 - Ts * k / beta:.3g} per step (nominal {bname} from [vehicle]), "
+                f"and |1 - Ts*k/beta| < 1 needs k[{i}] < {2 * beta / Ts:.4g} at this step, or "
+                f"sample_time < {2 * beta / k:.4g} s with k[{i}] = {k:g}")))
+        if not Ts * c < 2:
+            out.append(Finding(f"asmc.c[{i}]", (
+                f"{title.lower()} channel diverges at sample_time = {Ts:g} s: on the sliding "
+                f"surface the error contracts by 1 - Ts*c{n} = {1 - Ts * c:.3g} per step; "
+                f"it needs c[{i}] < {2 / Ts:.4g}, or sample_time < {2 / c:.4g} s")))
+    return out

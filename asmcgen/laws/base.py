@@ -81,6 +81,14 @@ class Assign:
 Statement = Union[Section, Let, Assign]
 
 
+@dataclass(frozen=True)
+class Finding:
+    """A design check's objection to a configuration: the key to change and why, with numbers."""
+
+    key: str
+    message: str
+
+
 class Program:
     """A control law as straight-line symbolic statements. Laws build one; nothing else does."""
 

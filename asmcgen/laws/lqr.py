@@ -28,7 +28,7 @@ from scipy.linalg import solve_discrete_are
 
 from ..config import Config, Field
 from . import hover
-from .base import Program, StateArray
+from .base import Finding, Program, StateArray
 
 TITLE = "Discrete LQR per channel about hover (baseline [35] of Huang et al. 2021)"
 
@@ -116,3 +116,16 @@ def build(config: Config) -> Program:
         else:
             prog.command(COMMANDS[i], u)
     return prog
+
+
+def check(config: Config) -> list[Finding]:
+    """The Riccati gains stabilize the nominal sampled channel by construction; refuse anyway if
+    rounding or a degenerate weight left a pole on or outside the unit circle."""
+    out = []
+    for i, (ch, g) in enumerate(zip(hover.channels(config.vehicle), design(config))):
+        r = max(abs(z) for z in g.poles)
+        if not r < 1:
+            out.append(Finding(f"lqr.q_error[{i}]", (
+                f"{ch.title.lower()} channel: the sampled closed loop has a pole of magnitude "
+                f"{r:.6g} at sample_time = {config.sample_time:g} s")))
+    return out
