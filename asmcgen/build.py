@@ -68,11 +68,15 @@ class CController:
         self._y = new(f"{name}_measurement *")
         self._ref = new(f"{name}_reference *")
         self._u = new(f"{name}_command *")
-        self.state_size = self.ffi.sizeof(f"{name}_state") // self.ffi.sizeof(f"{name}_real")
+        real = self.ffi.sizeof(f"{name}_real")
+        # The law's state arrays come first; the non-finite guard's held command, if any, last.
+        fields = dict(self.ffi.typeof(f"{name}_state").fields)
+        held = self.ffi.sizeof(f"{name}_command") if "held" in fields else 0
+        self.state_size = (self.ffi.sizeof(f"{name}_state") - held) // real
         view = self._view
         self.y, self.ref, self.u = view(self._y, MEASUREMENT_FIELDS), view(
             self._ref, REFERENCE_FIELDS), view(self._u, COMMAND_FIELDS)
-        self.x = np.frombuffer(self.ffi.buffer(self._state), dtype=self.dtype)
+        self.x = np.frombuffer(self.ffi.buffer(self._state), dtype=self.dtype)[:self.state_size]
         self._step = getattr(self.lib, f"{name}_step")
         self._initialize = getattr(self.lib, f"{name}_initialize")
         self.last_status = 0

@@ -180,6 +180,31 @@ VEHICLE_SCHEMA: dict[str, Field] = {
 }
 
 
+GUARDS_SCHEMA: dict[str, Field] = {
+    "nonfinite": Field("boolean", "a non-finite input or result leaves the state untouched and "
+                       "holds the last valid command", default=True),
+    "cos_floor": Field("real", "floor of |cos(phi) cos(theta)| in the thrust's tilt "
+                       "compensation (Assumption 2); 0 turns it off", domain="nonnegative",
+                       default=0.1),
+    "u_min": Field("reals", "lower limits of U1..U4; absent: no limits", length=4, default=()),
+    "u_max": Field("reals", "upper limits of U1..U4; absent: no limits", length=4, default=()),
+}
+
+
+@dataclass(frozen=True)
+class Guards:
+    """What the generated step checks beyond the paper's law (all off: exactly the law)."""
+
+    nonfinite: bool = True
+    cos_floor: float = 0.1
+    u_min: tuple[float, ...] = ()
+    u_max: tuple[float, ...] = ()
+
+    @property
+    def limits(self) -> tuple[tuple[float, float], ...]:
+        return tuple(zip(self.u_min, self.u_max))
+
+
 @dataclass(frozen=True)
 class Vehicle:
     """Physical parameters of the quadrotor (Table 1), used by the plant models."""
@@ -208,6 +233,7 @@ class Config:
     sample_time: float
     vehicle: Vehicle
     strict: bool = True
+    guards: Guards = Guards()
     law_sections: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     source: str = "<defaults>"
 
@@ -219,8 +245,10 @@ class Config:
     def normalized(self) -> dict[str, Any]:
         """Every resolved value (defaults filled in), independent of the file it came from."""
         top = {f.name: getattr(self, f.name) for f in fields(self)
-               if f.name not in ("vehicle", "law_sections", "source")}
+               if f.name not in ("vehicle", "guards", "law_sections", "source")}
         top["vehicle"] = {f.name: getattr(self.vehicle, f.name) for f in fields(self.vehicle)}
+        top["guards"] = {f.name: list(v) if isinstance(v := getattr(self.guards, f.name), tuple)
+                         else v for f in fields(self.guards)}
         for law, section in sorted(self.law_sections.items()):
             top[law] = {k: list(v) if isinstance(v, tuple) else v for k, v in section.items()}
         return top
@@ -234,7 +262,7 @@ def parse(raw: Mapping[str, Any], source: str, law_schemas: Mapping[str, Schema]
     """Validate a configuration table. `law_schemas` maps each known law to its section schema."""
     top_schema = dict(TOP_SCHEMA)
     top_schema["law"] = Field("choice", "the control law", choices=tuple(law_schemas))
-    sections = {"vehicle": VEHICLE_SCHEMA, **law_schemas}
+    sections = {"vehicle": VEHICLE_SCHEMA, "guards": GUARDS_SCHEMA, **law_schemas}
     flat = {k: v for k, v in raw.items() if k not in sections}
     for key, value in flat.items():
         if key not in top_schema:
@@ -243,9 +271,18 @@ def parse(raw: Mapping[str, Any], source: str, law_schemas: Mapping[str, Schema]
     if "vehicle" not in raw:
         raise UserError(f"{source}: [vehicle]: missing section (Table 1 parameters)")
     vehicle = parse_section(raw["vehicle"], VEHICLE_SCHEMA, "vehicle.", source)
+    guards = parse_section(raw.get("guards", {}), GUARDS_SCHEMA, "guards.", source)
+    if bool(guards["u_min"]) != bool(guards["u_max"]):
+        missing = "u_max" if guards["u_min"] else "u_min"
+        raise UserError(f"{source}: guards.{missing}: missing; u_min and u_max come together")
+    for i, (lo, hi) in enumerate(zip(guards["u_min"], guards["u_max"])):
+        if not lo < hi:
+            raise UserError(f"{source}: guards.u_max[{i}]: {hi:g} is not above u_min[{i}] = "
+                            f"{lo:g}")
     law_sections = {law: parse_section(raw[law], schema, f"{law}.", source)
                     for law, schema in law_schemas.items() if law in raw}
-    cfg = Config(vehicle=Vehicle(**vehicle), law_sections=law_sections, source=source, **top)
+    cfg = Config(vehicle=Vehicle(**vehicle), guards=Guards(**guards), law_sections=law_sections,
+                 source=source, **top)
     return with_law(cfg, top["law"], law_schemas[top["law"]])
 
 

@@ -91,6 +91,8 @@ def magnitude_function(f: ca.Function) -> ca.Function:
         elif op == ca.OP_SQ:
             v = x * x
             m = 2 * ca.fabs(x) * mx
+        elif op == ca.OP_COPYSIGN:
+            v, m = ca.copysign(x, y), mx
         elif op == ca.OP_SIGN:
             v, m = ca.sign(x), ca.SX(0)
             conditioned = conditioned * (ca.fabs(x) > 4 * FLOAT_ULP_TOL * FLOAT_EPS * mx)

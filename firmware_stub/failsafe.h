@@ -12,7 +12,7 @@
 #define FW_STATUS_ARMED          (1u << 16)
 #define FW_STATUS_STALE_NAVDATA  (1u << 17)
 #define FW_STATUS_NONFINITE      (1u << 18)
-#define FW_STATUS_CONTROLLER     (1u << 19)
+#define FW_STATUS_CONTROLLER     (1u << 19)   /* the step returned <NAME>_STATUS_NONFINITE */
 #define FW_STATUS_SATURATED      (1u << 20)
 #define FW_STATUS_FAULTS (FW_STATUS_STALE_NAVDATA | FW_STATUS_NONFINITE | FW_STATUS_CONTROLLER)
 

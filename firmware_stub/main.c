@@ -84,7 +84,9 @@ static int run(hal *h, uint64_t max_ticks)
             load_inputs(&in, &y, &ref);
             uint32_t status = CTRL(step)(&state, &y, &ref, &u);
             out.status |= status & 0xFFFFu;
-            if (status != 0) {
+            /* the controller held its command on a non-finite value: a fault; its other bits
+             * (tilt floor, saturation) report a guard that acted and keep the motors running */
+            if (status & CTRL_CONST(STATUS_NONFINITE)) {
                 faults |= FW_STATUS_CONTROLLER;
             }
             out.u[0] = (double)u.U1; out.u[1] = (double)u.U2;

@@ -9,6 +9,8 @@ import math
 
 import numpy as np
 
+from paper_numpy import tilt
+
 
 def channel_models(v):
     """(a, b) of y'' = -a y' + b u per channel: eq. (9) z row and eq. (15) about hover."""
@@ -59,14 +61,14 @@ def lqr_gains(p, v, T):
 AXES = ("z", "phi", "theta", "psi")
 
 
-def lqr_step(gains, v, T, y, ref, xi):
+def lqr_step(gains, v, T, y, ref, xi, cos_floor=0.0):
     """U (n, 4) and the next integrals (n, 4). y: (n, 8), ref: (n, 12) as in the C API."""
     U, xi_next = np.empty((len(y), 4)), xi.copy()
     for i, ((kp, kd, ki), (a, b)) in enumerate(zip(gains, channel_models(v))):
         e, de = ref[:, i] - y[:, i], ref[:, 4 + i] - y[:, 4 + i]
         u = (ref[:, 8 + i] + a * ref[:, 4 + i]) / b + kp * e + kd * de + ki * xi[:, i]
         if i == 0:
-            u = (v.m * v.g + u) / (np.cos(y[:, 1]) * np.cos(y[:, 2]))
+            u = (v.m * v.g + u) / tilt(y[:, 1], y[:, 2], cos_floor)
         U[:, i] = u
         if ki:
             xi_next[:, i] = xi[:, i] + T * e
@@ -87,7 +89,7 @@ def eso_matrices(b0, wo, T):
     return Phi, Gam, Lc
 
 
-def adrc_step(p, v, T, y, ref, x1, x2, x3, u_last):
+def adrc_step(p, v, T, y, ref, x1, x2, x3, u_last, cos_floor=0.0):
     """U (n, 4) and the next (x1, x2, x3, u_last), each (n, 4)."""
     n = len(y)
     U = np.empty((n, 4))
@@ -100,7 +102,7 @@ def adrc_step(p, v, T, y, ref, x1, x2, x3, u_last):
         wc = p["omega_c"][i]
         u = (wc * wc * (ref[:, i] - Xc[:, 0]) + 2 * wc * (ref[:, 4 + i] - Xc[:, 1])
              + ref[:, 8 + i] - Xc[:, 2]) / b0
-        U[:, i] = u / (np.cos(y[:, 1]) * np.cos(y[:, 2])) if i == 0 else u
+        U[:, i] = u / tilt(y[:, 1], y[:, 2], cos_floor) if i == 0 else u
         for j in range(3):
             nxt[j][:, i] = Xc[:, j]
         nxt[3][:, i] = u

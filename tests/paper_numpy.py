@@ -19,7 +19,13 @@ def switch(kind, s, Phi):
     return np.tanh(s / Phi)
 
 
-def asmc_step(p, g, Ts, y, ref, beta, delta):
+def tilt(phi, theta, floor=0.0):
+    """cos(phi) cos(theta), kept at or above `floor` in magnitude (the generated guard)."""
+    c = np.cos(phi) * np.cos(theta)
+    return np.copysign(np.maximum(np.abs(c), floor), c) if floor > 0 else c
+
+
+def asmc_step(p, g, Ts, y, ref, beta, delta, cos_floor=0.0):
     """One fixed step. y: (n, 8) z, phi, theta, psi, dz, dphi, dtheta, dpsi; ref: (n, 12) the same
     plus ddz, ddphi, ddtheta, ddpsi; beta: (n, 8); delta: (n, 4). Returns U (n, 4) and the next
     beta, delta: the command uses the estimates held now, then each advances by Ts * its law."""
@@ -34,7 +40,7 @@ def asmc_step(p, g, Ts, y, ref, beta, delta):
     ez, dez = zd - z, dzd - dz
     s1 = c[0] * ez + dez
     U1 = (b1 * (c[0] * dez + ddzd + g) + b2 * dz + d1 * switch(kind, s1, Phi[0]) + k[0] * s1) \
-        / (np.cos(phi) * np.cos(theta))
+        / tilt(phi, theta, cos_floor)
     db1 = gam[0] * s1 * (c[0] * dez + ddzd + g)
     db2 = gam[1] * s1 * dz
     dd1 = lam[0] * np.abs(s1)

@@ -65,7 +65,7 @@ def test_lqr_law_matches_independent_transcription(changes):
     u, xn = _evaluate(program, y, ref, x)
     # The gains are checked against the Riccati recursion above; here the law's structure.
     gains = [(g.kp, g.kd, g.ki) for g in lqr.design(cfg)]
-    U, xi = lqr_step(gains, cfg.vehicle, cfg.sample_time, y, ref, x)
+    U, xi = lqr_step(gains, cfg.vehicle, cfg.sample_time, y, ref, x, cfg.guards.cos_floor)
     np.testing.assert_allclose(u, U, rtol=1e-12, atol=1e-10)
     np.testing.assert_allclose(xn, xi, rtol=1e-12, atol=1e-15)
 
@@ -85,7 +85,8 @@ def test_adrc_law_matches_independent_transcription():
     y, ref, x = random_samples(3000, program.state_size(), seed=6)
     u, xn = _evaluate(program, y, ref, x)
     parts = [x[:, 4 * j:4 * j + 4] for j in range(4)]
-    U, nxt = adrc_step(cfg.params, cfg.vehicle, cfg.sample_time, y, ref, *parts)
+    U, nxt = adrc_step(cfg.params, cfg.vehicle, cfg.sample_time, y, ref, *parts,
+                       cos_floor=cfg.guards.cos_floor)
     np.testing.assert_allclose(u, U, rtol=1e-8, atol=1e-8)
     np.testing.assert_allclose(xn, np.hstack(nxt), rtol=1e-8, atol=1e-8)
 

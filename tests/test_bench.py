@@ -18,6 +18,7 @@ from asmcgen.sil import step_agreement
 
 from conftest import make_config, run_cli
 
+UNGUARDED = {"guards.nonfinite": False, "guards.cos_floor": 0.0}
 needs_valgrind = pytest.mark.skipif(shutil.which("valgrind") is None,
                                     reason="valgrind is installed by ./setup.sh")
 
@@ -49,7 +50,8 @@ def test_bench_command_prints_the_table_and_writes_json(tmp_path):
                  "batch C loop", "Python reference", "generate + compile"):
         assert what in proc.stdout
     data = json.loads(out.read_text())
-    assert set(data["instructions_per_step"]) == set(benchmarks.IMPLEMENTATIONS)
+    assert set(data["instructions_per_step"]) == {*benchmarks.IMPLEMENTATIONS,
+                                                  "generated, default guards"}
     assert all(v > 0 for v in data["closed_loop_steps_per_s"].values())
     assert set(data["generate_compile_s"]) == set(benchmarks.SHIPPED)
 
@@ -62,7 +64,7 @@ def test_min_and_max_helpers_are_fmin_and_fmax_on_numbers_and_pass_nan(tmp_path)
     prog.command("U3", ca.fmin(1, ca.fmax(-1, b)))
     prog.command("U4", prog.ref["z"])
     prog.update("x", 0, prog.state["x"][0])
-    cfg = make_config(name="mm")
+    cfg = make_config(name="mm", **UNGUARDED)
     write_atomically(render(cfg, prog), tmp_path / "mm")
     c = CController(tmp_path / "mm", "mm", tmp_path / "build")
     ref = ReferenceController(prog)
@@ -75,8 +77,10 @@ def test_min_and_max_helpers_are_fmin_and_fmax_on_numbers_and_pass_nan(tmp_path)
     assert math.isnan(u[0]) and math.isnan(u[1]) and math.isnan(u[2])   # sat(NaN) is NaN
 
 
-def test_a_state_read_after_its_update_gets_the_held_value(tmp_path):
-    """A law that reads x after updating it: the emitted C must load x before the update."""
+@pytest.mark.parametrize("guarded", [False, True])
+def test_a_state_read_after_its_update_gets_the_held_value(tmp_path, guarded):
+    """A law that reads x after updating it: unguarded, the emitted C must load x before the
+    update; guarded, the update goes to `next` and every read is of the struct."""
     prog = Program("read after update", [StateArray("x", ("x_a", "x_b"), (1.0, 2.0), "two")])
     xa, xb = prog.state["x"]
     z = prog.y["z"]
@@ -86,10 +90,14 @@ def test_a_state_read_after_its_update_gets_the_held_value(tmp_path):
     prog.update("x", 1, xb * z)
     prog.command("U3", z)
     prog.command("U4", prog.ref["z"])
-    cfg = make_config(name="rau")
+    cfg = make_config(name="rau", **({} if guarded else UNGUARDED))
     files = render(cfg, prog)
-    assert "const rau_real x_a = state->x[0];" in files["rau.c"]      # loaded once, early
-    assert "u->U2 = state->x[1];" in files["rau.c"]                    # read in place
+    if guarded:
+        assert "next.x[0] = state->x[0] + y->z;" in files["rau.c"]
+        assert "cmd.U1 = 10.0*state->x[0];" in files["rau.c"]
+    else:
+        assert "const rau_real x_a = state->x[0];" in files["rau.c"]  # loaded once, early
+        assert "u->U2 = state->x[1];" in files["rau.c"]                # read in place
     write_atomically(files, tmp_path / "rau")
     c = CController(tmp_path / "rau", "rau", tmp_path / "build")
     a = step_agreement(prog, c, n=500, seed=2)

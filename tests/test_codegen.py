@@ -98,7 +98,9 @@ def test_public_c_api_is_exactly_the_specified_one():
         "asmc_real dz; asmc_real dphi; asmc_real dtheta; asmc_real dpsi; asmc_real ddz; "
         "asmc_real ddphi; asmc_real ddtheta; asmc_real ddpsi; } asmc_reference;",
         "typedef struct { asmc_real U1; asmc_real U2; asmc_real U3; asmc_real U4; } asmc_command;",
-        "typedef struct { asmc_real beta[8]; asmc_real delta[4]; } asmc_state;",
+        "typedef struct { asmc_real beta[8]; asmc_real delta[4]; asmc_command held; } asmc_state;",
+        "#define ASMC_STATUS_OK 0u", "#define ASMC_STATUS_NONFINITE 1u",
+        "#define ASMC_STATUS_TILT_FLOOR 2u", "#define ASMC_STATUS_SATURATED 4u",
         "void asmc_initialize(asmc_state *state);",
         "uint32_t asmc_step(asmc_state *state, const asmc_measurement *y, "
         "const asmc_reference *ref, asmc_command *u);",

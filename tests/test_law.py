@@ -25,7 +25,8 @@ def test_symbolic_law_matches_independent_transcription(switching):
     program = laws.build(cfg)
     y, ref, x = random_samples(5000, 12, seed=7)
     u, xn = _evaluate(program, y, ref, x)
-    U, beta, delta = asmc_step(cfg.params, cfg.vehicle.g, cfg.sample_time, y, ref, x[:, :8], x[:, 8:])
+    U, beta, delta = asmc_step(cfg.params, cfg.vehicle.g, cfg.sample_time, y, ref, x[:, :8],
+                               x[:, 8:], cfg.guards.cos_floor)
     np.testing.assert_allclose(u, U, rtol=1e-12, atol=1e-10)
     np.testing.assert_allclose(xn, np.hstack([beta, delta]), rtol=1e-12, atol=1e-12)
 

@@ -20,7 +20,8 @@ import jinja2
 from .. import __version__
 from ..config import Config
 from ..errors import UserError
-from ..laws.base import (COMMAND_FIELDS, MEASUREMENT_FIELDS, REFERENCE_FIELDS, STATE_ARG, Assign,
+from ..laws.base import (COMMAND_ARG, COMMAND_FIELDS, MEASUREMENT_ARG, MEASUREMENT_FIELDS,
+                         REFERENCE_ARG, REFERENCE_FIELDS, STATE_ARG, STATUS_BITS, Assign, Flag,
                          Let, Program, Section)
 from ..targets import TARGETS
 from .printer import Printer
@@ -77,14 +78,19 @@ def _with_comment(code: str, doc: str) -> list[str]:
     return [f"/* {doc} */", code]
 
 
-def _body(program: Program, printer: Printer) -> list[dict]:
+def _body(program: Program, printer: Printer, status_prefix: str, guarded: bool
+          ) -> list[dict]:
     """The step function's statements, grouped under the program's section headings.
 
-    A state value that no statement reads after its own update is spelled as the struct member
-    (`state->beta[0]`) wherever it is read: the compiler then loads it where it is used and keeps
-    nothing live across the math calls. Any other state value is loaded into a named local just
-    before its first reader, so that reads after its update still see the value held at this
-    step."""
+    Unguarded, a state value that no statement reads after its own update is spelled as the
+    struct member (`state->beta[0]`) wherever it is read: the compiler then loads it where it is
+    used and keeps nothing live across the math calls. Any other state value is loaded into a
+    named local just before its first reader, so that reads after its update still see the value
+    held at this step.
+
+    Guarded (the non-finite guard), the step writes its command and new state into the locals
+    `cmd` and `next`, committed only when every value is finite; every read of the state is then
+    of the struct, which still holds this step's values."""
     statements = [st for st in program.statements if not isinstance(st, Section)]
     readers: dict[str, list[int]] = {}
     for k, st in enumerate(statements):
@@ -96,13 +102,18 @@ def _body(program: Program, printer: Printer) -> list[dict]:
         for i, n in enumerate(a.element_names):
             member = f"{STATE_ARG}->{a.name}[{i}]"
             last_read = max(readers.get(n, [-1]))
-            if last_read <= updated_at.get(member, len(statements)):
+            if guarded or last_read <= updated_at.get(member, len(statements)):
                 direct[n] = ca.SX.sym(member)
             else:
                 pending[n] = member
     state_syms = [s for a in program.states for s in program.state[a.name]]
     olds = [s for s in state_syms if s.name() in direct]
     news = [direct[s.name()] for s in olds]
+
+    def target(lvalue: str) -> str:
+        if not guarded:
+            return lvalue
+        return lvalue.replace(f"{STATE_ARG}->", "next.").replace(f"{COMMAND_ARG}->", "cmd.")
 
     blocks: list[dict] = [{"title": "", "lines": []}]
     for st in program.statements:
@@ -113,20 +124,56 @@ def _body(program: Program, printer: Printer) -> list[dict]:
         for n in [n for n in pending if n in used]:
             blocks[-1]["lines"].append(f"const {printer.real} {n} = {pending.pop(n)};")
         expr = ca.substitute([st.expr], olds, news)[0] if olds else st.expr
-        lvalue, declare = (st.sym.name(), True) if isinstance(st, Let) else (st.lvalue, False)
+        if isinstance(st, Flag):
+            *temps, last = printer.assignments([("@", expr, False)])
+            cond = last[len("@ = "):-1]
+            cond = _without_cast(cond, printer.real)
+            code = f"if ({cond}) status |= {status_prefix}{st.bit};"
+            blocks[-1]["lines"] += temps + _with_comment(code, st.doc)
+            continue
+        lvalue, declare = ((st.sym.name(), True) if isinstance(st, Let)
+                           else (target(st.lvalue), False))
         lines = printer.assignments([(lvalue, expr, declare)])
         blocks[-1]["lines"] += lines[:-1] + _with_comment(lines[-1], st.doc)
     return [b for b in blocks if b["lines"]]
+
+
+def _without_cast(cond: str, real: str) -> str:
+    """`(real)(a < b)` -> `a < b`: a comparison in an if needs no conversion to the real type.
+    Anything else, e.g. `(real)(a) + (real)(b)`, is returned as it is."""
+    cast = f"({real})("
+    if not cond.startswith(cast):
+        return cond
+    depth = 0
+    for i, ch in enumerate(cond[len(cast) - 1:], len(cast) - 1):
+        depth += {"(": 1, ")": -1}.get(ch, 0)
+        if depth == 0:
+            return cond[len(cast):-1] if i == len(cond) - 1 else cond
+    return cond
+
+
+def _guards_doc(cfg: Config) -> list[str]:
+    g = cfg.guards
+    out = [f"non-finite guard: {'on' if g.nonfinite else 'off'}",
+           f"floor of |cos(phi) cos(theta)|: {g.cos_floor:g}" if g.cos_floor > 0
+           else "floor of |cos(phi) cos(theta)|: off"]
+    if g.limits:
+        out.append("command limits: " + ", ".join(f"U{i + 1} in [{lo:g}, {hi:g}]"
+                                                  for i, (lo, hi) in enumerate(g.limits)))
+    else:
+        out.append("command limits: none")
+    return out
 
 
 def context(cfg: Config, program: Program) -> dict:
     """The plain-data context every template renders from."""
     real = f"{cfg.name}_real"
     printer = Printer(real=real, precision=cfg.precision, helper_prefix=f"{cfg.name}_")
-    body = _body(program, printer)
-    state_used = bool(set(program.state_names()) & program.symbols_used()) or any(
-        isinstance(st, Assign) and st.lvalue.startswith(f"{STATE_ARG}->")
-        for st in program.statements)
+    guarded = cfg.guards.nonfinite
+    body = _body(program, printer, f"{cfg.name.upper()}_STATUS_", guarded)
+    updates = [st.lvalue for st in program.statements
+               if isinstance(st, Assign) and st.lvalue.startswith(f"{STATE_ARG}->")]
+    state_used = guarded or bool(set(program.state_names()) & program.symbols_used()) or updates
     return {
         "name": cfg.name,
         "NAME": cfg.name.upper(),
@@ -146,6 +193,13 @@ def context(cfg: Config, program: Program) -> dict:
         "constants": [{"name": c.name, "value": printer.literal(c.value), "doc": c.doc}
                       for c in program.constants],
         "state_unused": not state_used,
+        "guarded": guarded,
+        "zero": printer.literal(0.0),
+        "inputs": [f"{MEASUREMENT_ARG}->{f}" for f in MEASUREMENT_FIELDS]
+                  + [f"{REFERENCE_ARG}->{f}" for f in REFERENCE_FIELDS],
+        "commits": [(lv, lv.replace(f"{STATE_ARG}->", "next.")) for lv in updates],
+        "status_bits": [(b, v, d) for b, (v, d) in STATUS_BITS.items()],
+        "guards_doc": _guards_doc(cfg),
         "body": body,
         "helpers": printer.helpers(),
         "c_standard": C_STANDARD,

@@ -73,6 +73,7 @@ def build(config: Config) -> Program:
     y, ref, st = prog.y, prog.ref, prog.state
     dt = prog.constant("T", T, "s, sample time")
     half_t2 = prog.constant("T2_2", T * T / 2, "s^2, T^2/2 of the sampled model")
+    tilt = prog.thrust_tilt(config.guards.cos_floor)
     for i, ch in enumerate(hover.channels(v)):
         axis, n = ch.axis, i + 1
         prog.section(f"{ch.title} channel: extended state observer, then the control law")
@@ -97,12 +98,13 @@ def build(config: Config) -> Program:
                       + ref["dd" + axis], "PD law on the estimates")
         u = prog.let(f"u_{axis}", (u0 - z3) / b0, "cancel the total disturbance")
         if axis == "z":
-            prog.command("U1", u / (ca.cos(y["phi"]) * ca.cos(y["theta"])),
+            prog.command("U1", u / tilt,
                          "u = U1 cos(phi) cos(theta)")
         else:
             prog.command(COMMANDS[i], u)
         for name, value in (("x1", z1), ("x2", z2), ("x3", z3), ("u_last", u)):
             prog.update(name, i, value)
+    prog.limit_commands(config.guards.limits)
     return prog
 
 

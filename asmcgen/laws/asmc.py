@@ -84,10 +84,7 @@ def build(config: Config) -> Program:
     switch_doc = {"sign": "sgn(s), sgn(0) = 0", "sat": "sat(s/Phi), Remark 1",
                   "tanh": "tanh(s/Phi) for sgn(s), Remark 1"}[switching]
 
-    # The thrust's vertical share, first: its two calls then happen before any other value is
-    # live, so nothing needs saving around them.
-    tilt = prog.let("tilt", ca.cos(y["phi"]) * ca.cos(y["theta"]),
-                    "cos(phi) cos(theta), the vertical share of the thrust (eqs. 9, 18)")
+    tilt = prog.thrust_tilt(config.guards.cos_floor)
     for ch, (title, axis, (bi, bj), cross, (eq_s, eq_u, eq_adapt)) in enumerate(CHANNELS):
         n = ch + 1
         prog.section(f"{title} channel: sliding surface {eq_s}, control eq. {eq_u}, "
@@ -128,6 +125,7 @@ def build(config: Config) -> Program:
         prog.update("beta", bi, beta[bi] + step_i, doc)
         prog.update("beta", bj, beta[bj] + step_j, doc)
         prog.update("delta", ch, delta[ch] + step_d, doc)
+    prog.limit_commands(config.guards.limits)
     return prog
 
 

@@ -78,7 +78,23 @@ class Assign:
     doc: str
 
 
-Statement = Union[Section, Let, Assign]
+@dataclass(frozen=True)
+class Flag:
+    """`if (EXPR) status |= NAME_STATUS_BIT;`: a guard reporting that it acted."""
+
+    bit: str
+    expr: ca.SX
+    doc: str
+
+
+Statement = Union[Section, Let, Assign, Flag]
+
+# The status bits a step can return, named NAME_STATUS_<bit> in the generated header.
+STATUS_BITS = {
+    "NONFINITE": (1, "a non-finite input or result: state untouched, last valid command held"),
+    "TILT_FLOOR": (2, "|cos(phi) cos(theta)| was below the floor and was clamped (Assumption 2)"),
+    "SATURATED": (4, "a command was clamped to its limits"),
+}
 
 
 @dataclass(frozen=True)
@@ -130,6 +146,35 @@ class Program:
         self._command[field] = ca.SX(expr)
         self.statements.append(Assign(f"{COMMAND_ARG}->{field}", ca.SX(expr), doc))
 
+    def flag(self, bit: str, condition: ca.SX, doc: str = "") -> None:
+        """Set status bit `bit` (a key of STATUS_BITS) when `condition` is nonzero."""
+        if bit not in STATUS_BITS:
+            raise ValueError(f"unknown status bit {bit!r}")
+        self.statements.append(Flag(bit, ca.SX(condition), doc))
+
+    def limit_commands(self, limits: Sequence[tuple[float, float]]) -> None:
+        """Clamp every command to its (min, max), flagging SATURATED when a clamp acts."""
+        if not limits:
+            return
+        out: list[Statement] = []
+        for st in self.statements:
+            field = st.lvalue.split("->")[1] if isinstance(st, Assign) and \
+                st.lvalue.startswith(f"{COMMAND_ARG}->") else None
+            if field is None:
+                out.append(st)
+                continue
+            i = COMMAND_FIELDS.index(field)
+            lo = self.constant(f"{field}_min", limits[i][0], "command limit (guards.u_min)")
+            hi = self.constant(f"{field}_max", limits[i][1], "command limit (guards.u_max)")
+            raw = self._sym(f"{field}_raw")
+            clamped = ca.fmin(hi, ca.fmax(lo, raw))
+            out += [Let(raw, st.expr, st.doc),
+                    Flag("SATURATED", raw < lo, f"{field} below its limit"),
+                    Flag("SATURATED", raw > hi, f"{field} above its limit"),
+                    Assign(st.lvalue, clamped, "clamped to its limits")]
+            self._command[field] = clamped
+        self.statements = out
+
     def update(self, array: str, index: int, expr: ca.SX, doc: str = "") -> None:
         """The value `state->array[index]` holds at the next step."""
         if (array, index) in self._next:
@@ -147,6 +192,20 @@ class Program:
 
     def initial_state(self) -> np.ndarray:
         return np.concatenate([np.asarray(a.initial, dtype=float) for a in self.states])
+
+    def thrust_tilt(self, cos_floor: float) -> ca.SX:
+        """cos(phi) cos(theta), the vertical share of the thrust (eqs. 9, 18), as a named value
+        computed first (its two calls then happen before any other value is live). With a
+        positive `cos_floor`, |tilt| is kept at or above it, with status bit TILT_FLOOR, so that
+        dividing by it stays finite near phi or theta = pi/2 (Assumption 2)."""
+        tilt = self.let("tilt", ca.cos(self.y["phi"]) * ca.cos(self.y["theta"]),
+                        "cos(phi) cos(theta), the vertical share of the thrust (eqs. 9, 18)")
+        if cos_floor <= 0:
+            return tilt
+        floor = self.constant("cos_floor", cos_floor, "floor of |cos(phi) cos(theta)| (guards)")
+        self.flag("TILT_FLOOR", ca.fabs(tilt) < floor, "Assumption 2 violated")
+        return self.let("tilt_floored", ca.copysign(ca.fmax(ca.fabs(tilt), floor), tilt),
+                        "the tilt, at least cos_floor in magnitude")
 
     def symbols_used(self) -> set[str]:
         """Names of every symbol some statement reads."""

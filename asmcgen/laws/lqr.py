@@ -90,6 +90,7 @@ def build(config: Config) -> Program:
     g = prog.constant("g", v.g, "m/s^2, gravity (Table 1)")
     dt = (prog.constant("Ts", Ts, "s, sample time of the integrators")
           if any(k.ki for k in gains) else None)
+    tilt = prog.thrust_tilt(config.guards.cos_floor)
     for i, (ch, K) in enumerate(zip(hover.channels(v), gains)):
         axis, n = ch.axis, i + 1
         prog.section(f"{ch.title} channel: u = u_ff + Kp e + Kd e'" + (" + Ki xi" if K.ki else ""))
@@ -111,10 +112,11 @@ def build(config: Config) -> Program:
             ff = ff + drag * ref["d" + axis]
         u = prog.let(f"u_{axis}", ff + feedback, "feed-forward of the nominal channel + feedback")
         if axis == "z":
-            prog.command("U1", (inertia * g + u) / (ca.cos(y["phi"]) * ca.cos(y["theta"])),
+            prog.command("U1", (inertia * g + u) / tilt,
                          "hover thrust m g plus u, tilt-compensated as eq. (18)")
         else:
             prog.command(COMMANDS[i], u)
+    prog.limit_commands(config.guards.limits)
     return prog
 
 
