@@ -167,11 +167,11 @@ class Program:
             lo = self.constant(f"{field}_min", limits[i][0], "command limit (guards.u_min)")
             hi = self.constant(f"{field}_max", limits[i][1], "command limit (guards.u_max)")
             raw = self._sym(f"{field}_raw")
-            clamped = ca.fmin(hi, ca.fmax(lo, raw))
+            clamped = self._sym(f"{field}_limited")
             out += [Let(raw, st.expr, st.doc),
-                    Flag("SATURATED", raw < lo, f"{field} below its limit"),
-                    Flag("SATURATED", raw > hi, f"{field} above its limit"),
-                    Assign(st.lvalue, clamped, "clamped to its limits")]
+                    Let(clamped, ca.fmin(hi, ca.fmax(lo, raw)), "within its limits"),
+                    Flag("SATURATED", clamped != raw, f"{field} was outside its limits"),
+                    Assign(st.lvalue, clamped, "")]
             self._command[field] = clamped
         self.statements = out
 
