@@ -63,6 +63,46 @@ def test_generate_writes_name_folder_and_is_byte_identical_across_processes(tmp_
     assert outs[0]["asmc.c"] == (COMMITTED / "asmc.c").read_bytes()
 
 
+def _toml(table: dict, reverse: bool) -> str:
+    """TOML text of a parsed configuration, keys and tables in reversed order if `reverse`."""
+    def value(v):
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, str):
+            return f'"{v}"'
+        if isinstance(v, list):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        return repr(v)
+    order = (lambda items: list(items)[::-1]) if reverse else list
+    flat = [f"{k} = {value(v)}" for k, v in order(table.items()) if not isinstance(v, dict)]
+    tables = [f"[{k}]\n" + "\n".join(f"{kk} = {value(vv)}" for kk, vv in order(v.items()))
+              for k, v in order(table.items()) if isinstance(v, dict)]
+    return "\n".join(flat) + "\n\n" + "\n\n".join(tables) + "\n"
+
+
+@pytest.mark.parametrize("shipped", ["asmc", "lqr", "adrc", "ardrone2"])
+def test_generation_is_deterministic(tmp_path, shipped):
+    """Byte-identical output whatever the working directory, locale, hash seed, time zone, the
+    file's path and the order of its keys and tables."""
+    raw = cfgmod.read_toml(cfgmod.shipped_config_path(shipped))
+    outs = []
+    for i, (seed, locale, tz, reverse) in enumerate((("0", "C", "UTC", False),
+                                                     ("4242", "C.UTF-8", "Asia/Tokyo", True))):
+        cwd = tmp_path / f"cwd{i}" / "deeper"
+        cwd.mkdir(parents=True)
+        path = cwd / f"copy{i}.toml"
+        path.write_text(_toml(raw, reverse))
+        env = dict(os.environ, PYTHONHASHSEED=seed, LC_ALL=locale, TZ=tz)
+        proc = subprocess.run([sys.executable, "-m", "asmcgen.cli", "generate", str(path),
+                               "-o", str(tmp_path / f"out{i}")], capture_output=True, text=True,
+                              cwd=cwd, env=env)
+        assert proc.returncode == 0, proc.stderr
+        outs.append({p.name: p.read_bytes() for p in (tmp_path / f"out{i}" / shipped).iterdir()})
+    assert outs[0] == outs[1]
+    assert outs[0] == {p.name: p.read_bytes() for p in (ROOT / "generated" / shipped).iterdir()
+                       if p.name in outs[0]}
+
+
 def test_every_file_is_stamped_and_has_no_timestamp(default_config):
     _, files = pipeline.generate(default_config)
     for name, text in files.items():
