@@ -4,7 +4,7 @@ ASMCGEN = $(PYTHON) -m asmcgen
 # The shipped configurations, each committed as generated/<name>/.
 SHIPPED = asmc lqr adrc ardrone2
 
-.PHONY: demo generate check paper firmware pil test clean
+.PHONY: demo generate check paper firmware pil fuzz test clean
 
 # The main job on the default configuration (the paper's Tables 1-2).
 demo: generate
@@ -29,6 +29,10 @@ firmware:
 
 pil:
 	$(ASMCGEN) pil
+
+# Every law's step and the firmware's parsers under ASan and UBSan, 10^6 hostile inputs each.
+fuzz:
+	$(ASMCGEN) fuzz --iterations 1000000
 
 test:
 	$(PYTHON) -m pytest -q

@@ -272,6 +272,19 @@ def cmd_bench(args) -> int:
     return 0
 
 
+def cmd_fuzz(args) -> int:
+    from . import fuzzing
+
+    with tempfile.TemporaryDirectory(prefix="asmcgen-fuzz-") as work:
+        outcomes = fuzzing.run(args.iterations, args.seed, Path(work),
+                               lambda what: print(f"fuzz: {what}", file=sys.stderr, flush=True))
+    for o in outcomes:
+        print(f"{'ok' if o.passed else 'FAIL':<5} {o.what}: {o.iterations} inputs; {o.detail}")
+    ok = all(o.passed for o in outcomes)
+    print("fuzzing passed" if ok else "fuzzing FAILED")
+    return 0 if ok else 1
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="asmcgen", description=(
         "Compile the adaptive sliding mode control of Huang et al. (2021), and its LQR and ADRC "
@@ -334,6 +347,12 @@ def _parser() -> argparse.ArgumentParser:
                                       "against CasADi's and hand-written C; closed-loop rates")
     be.add_argument("--json", help="also write the figures to this JSON file")
     be.set_defaults(func=cmd_bench)
+
+    fz = sub.add_parser("fuzz", help="every law's step and the firmware's parsers under "
+                                     "AddressSanitizer and UBSan on hostile inputs")
+    fz.add_argument("--iterations", type=_positive_int, default=100_000)
+    fz.add_argument("--seed", type=int, default=1)
+    fz.set_defaults(func=cmd_fuzz)
 
     drone_help = "configuration file (TOML); default: the shipped ardrone2.toml"
     from .targets import TARGETS
