@@ -44,8 +44,9 @@ PLANTS = {
 _CDEF = """
 void {name}_batch(long n, long steps, long window_start, const double *vehicles,
                   const double *dist, const double *ref, const double *bounds, double *out);
-void {name}_trajectory(long steps, const double *v, const double *d, const double *ref,
-                       double *xs, double *us);
+void {name}_trajectory(long steps, long every, const double *v, const double *d,
+                       const double *ref, const double *sigma, unsigned long long seed,
+                       long nest, double *xs, double *us, double *est);
 """
 
 
@@ -156,12 +157,19 @@ class BatchRunner:
         return out
 
     def trajectory(self, steps: int, vehicle: np.ndarray, dist: np.ndarray, ref: np.ndarray,
-                   nx: int) -> tuple[np.ndarray, np.ndarray]:
+                   nx: int, sigma: np.ndarray | None = None, seed: int = 0, every: int = 1,
+                   n_estimates: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One vehicle: (x, U, estimates) every `every` samples. With `sigma` (8 values) the
+        controller reads the measurement plus seeded Gaussian noise of those deviations."""
         vehicle = np.ascontiguousarray(vehicle, dtype=float)
         dist = np.ascontiguousarray(dist, dtype=float)
         ref = np.ascontiguousarray(ref, dtype=float)
-        xs, us = np.empty((steps + 1, nx)), np.empty((steps + 1, 4))
-        getattr(self.lib, f"{self.name}_trajectory")(steps, self._ptr(vehicle), self._ptr(dist),
-                                                     self._ptr(ref), self._ptr(xs),
-                                                     self._ptr(us))
-        return xs, us
+        rows = steps // every + 1
+        xs, us = np.empty((rows, nx)), np.empty((rows, 4))
+        est = np.empty((rows, max(n_estimates, 1)))
+        sig = None if sigma is None else np.ascontiguousarray(sigma, dtype=float)
+        noise = self.ffi.NULL if sig is None else self._ptr(sig)
+        getattr(self.lib, f"{self.name}_trajectory")(
+            steps, every, self._ptr(vehicle), self._ptr(dist), self._ptr(ref), noise, seed,
+            n_estimates, self._ptr(xs), self._ptr(us), self._ptr(est))
+        return xs, us, est[:, :n_estimates]

@@ -247,7 +247,7 @@ def cmd_montecarlo(args) -> int:
         ref = SCENARIOS["paper"].reference(0.0)
         worst = {}
         for k in order:
-            xs, _ = runner.trajectory(c.steps(cfg), r.vehicles[k], r.dist[k], ref,
+            xs, _, _ = runner.trajectory(c.steps(cfg), r.vehicles[k], r.dist[k], ref,
                                       len(batch.PLANTS[c.plant][1]))
             worst[f"run {k}"] = (t, xs[:, [0, 2, 4, 6]], ref[:4])
         paths = montecarlo_figures(r.block("iae"), r.success(), r.diverged, worst, Path(tmp))

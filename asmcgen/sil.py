@@ -91,6 +91,12 @@ def magnitude_function(f: ca.Function) -> ca.Function:
         elif op == ca.OP_SQ:
             v = x * x
             m = 2 * ca.fabs(x) * mx
+        elif op in (ca.OP_LT, ca.OP_LE, ca.OP_EQ, ca.OP_NE):
+            # a comparison is exact but jumps: where its operands are within rounding of each
+            # other (a dead zone's edge) no tolerance can hold
+            v = {ca.OP_LT: x < y, ca.OP_LE: x <= y, ca.OP_EQ: x == y, ca.OP_NE: x != y}[op]
+            m = ca.SX(0)
+            conditioned = conditioned * (ca.fabs(x - y) > 4 * FLOAT_ULP_TOL * FLOAT_EPS * (mx + my))
         elif op == ca.OP_COPYSIGN:
             v, m = ca.copysign(x, y), mx
         elif op == ca.OP_SIGN:

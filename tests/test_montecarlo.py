@@ -56,7 +56,7 @@ def test_batch_loop_reproduces_the_python_reference(runners, plant):
     steps = 20000 if plant == "paper" else 5000
     for v, d in cases:
         tr = _reference_run(cfg, v, d, steps * cfg.sample_time, plant)
-        xs, us = r[plant].trajectory(steps, v, d, REF, len(tr.plant_states))
+        xs, us, _ = r[plant].trajectory(steps, v, d, REF, len(tr.plant_states))
         assert np.abs(xs - tr.x).max() <= 1e-9
         assert np.abs(us - tr.u).max() <= 1e-9 * np.abs(tr.u).max()
         assert np.abs(xs[-1] - xs[0]).max() > 1      # it flew
@@ -68,7 +68,7 @@ def test_batch_figures_are_those_of_its_trajectory(runners):
     steps, w0 = 3000, 1000
     out = r["paper"].run(steps, w0, vehicles, dist, REF, np.array(montecarlo.DIVERGENCE))
     for k in range(5):
-        xs, us = r["paper"].trajectory(steps, vehicles[k], dist[k], REF, 8)
+        xs, us, _ = r["paper"].trajectory(steps, vehicles[k], dist[k], REF, 8)
         e = REF[:4] - xs[:, [0, 2, 4, 6]]
         row = dict(zip(batch.OUT_FIELDS, out[k]))
         np.testing.assert_allclose([row[f"iae_{a}"] for a in ("z", "phi", "theta", "psi")],

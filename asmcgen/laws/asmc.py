@@ -14,6 +14,7 @@ from __future__ import annotations
 import casadi as ca
 
 from ..config import Config, Field
+from ..errors import UserError
 from .base import Finding, Program, StateArray
 
 TITLE = "Adaptive sliding mode control (Huang et al. 2021, eqs. 17-42)"
@@ -36,6 +37,16 @@ SCHEMA = {
     "beta0": Field("reals", "initial estimates of beta1..beta8", length=8, default=(0.0,) * 8),
     "delta0": Field("reals", "initial estimates of delta1..delta4", length=4,
                     default=(0.0,) * 4),
+    # Bounded adaptation, each off unless given (the paper's laws have none of them):
+    "beta_min": Field("reals", "projection of the estimates of beta1..beta8 onto "
+                      "[beta_min, beta_max]", length=8, default=()),
+    "beta_max": Field("reals", "upper ends of that projection", length=8, default=()),
+    "delta_max": Field("reals", "projection of the estimates of delta1..delta4 onto "
+                       "[0, delta_max]", length=4, domain="positive", default=()),
+    "dead_zone": Field("reals", "per channel: no adaptation while |s| is below this width",
+                       length=4, domain="nonnegative", default=()),
+    "leakage": Field("reals", "per channel: sigma-modification, each estimate's rate loses "
+                     "sigma times the estimate", length=4, domain="nonnegative", default=()),
 }
 
 # Per channel: the measured angle/altitude, its reference fields, which estimates it owns, and
@@ -58,9 +69,26 @@ def _switch(kind: str, s: ca.SX, phi: ca.SX | None) -> ca.SX:
     return ca.tanh(s / phi)
 
 
+def _bounds(config: Config):
+    """The projection bounds, checked: both ends of beta's together, min below max."""
+    p = config.params
+    if bool(p["beta_min"]) != bool(p["beta_max"]):
+        missing = "beta_max" if p["beta_min"] else "beta_min"
+        raise UserError(f"{config.source}: asmc.{missing}: missing; beta_min and beta_max come "
+                        f"together")
+    for i, (lo, hi) in enumerate(zip(p["beta_min"], p["beta_max"])):
+        if not lo < hi:
+            raise UserError(f"{config.source}: asmc.beta_max[{i}]: {hi:g} is not above "
+                            f"beta_min[{i}] = {lo:g}")
+    beta = list(zip(p["beta_min"], p["beta_max"])) or [None] * 8
+    delta = [(0.0, hi) for hi in p["delta_max"]] or [None] * 4
+    return beta, delta
+
+
 def build(config: Config) -> Program:
     p = config.params
     Ts, switching = config.sample_time, p["switching"]
+    beta_bounds, delta_bounds = _bounds(config)
     prog = Program(TITLE, [
         StateArray("beta", tuple(f"beta{i}_hat" for i in range(1, 9)), tuple(p["beta0"]),
                    "estimates of the lumped parameters beta1..beta8 (Sec. 3)"),
@@ -122,9 +150,11 @@ def build(config: Config) -> Program:
         step_i = dt * gamma[bi] * s * w                 # beta_i' = gamma_i s (regressor)
         step_d = dt * lam[ch] * ca.fabs(s)              # delta' = lambda |s|
         doc = f"forward Euler of eq. {eq_adapt}"
-        prog.update("beta", bi, beta[bi] + step_i, doc)
-        prog.update("beta", bj, beta[bj] + step_j, doc)
-        prog.update("delta", ch, delta[ch] + step_d, doc)
+        bounded = _Bounded(prog, p, ch, n, s, dt)
+        prog.update("beta", bi, bounded(beta[bi], step_i, beta_bounds[bi], f"beta{bi + 1}"), doc)
+        prog.update("beta", bj, bounded(beta[bj], step_j, beta_bounds[bj], f"beta{bj + 1}"), doc)
+        prog.update("delta", ch, bounded(delta[ch], step_d, delta_bounds[ch], f"delta{n}"),
+                    doc)
     prog.limit_commands(config.guards.limits)
     return prog
 
@@ -158,3 +188,31 @@ def check(config: Config) -> list[Finding]:
                 f"surface the error contracts by 1 - Ts*c{n} = {1 - Ts * c:.3g} per step; "
                 f"it needs c[{i}] < {2 / Ts:.4g}, or sample_time < {2 / c:.4g} s")))
     return out
+
+
+class _Bounded:
+    """The update of one estimate, x + Ts x', with the opt-in bounds of its channel: a dead zone
+    (no adaptation while |s| < width), sigma-modification (x' loses sigma x) and projection
+    onto [min, max]. With none of them it is exactly the paper's forward-Euler step."""
+
+    def __init__(self, prog: Program, p, ch: int, n: int, s: ca.SX, dt: ca.SX):
+        self.prog, self.dt = prog, dt
+        self.active = None
+        if p["dead_zone"]:
+            width = prog.constant(f"dead_zone{n}", p["dead_zone"][ch], "adaptation dead zone")
+            self.active = prog.let(f"adapting{n}", ca.fabs(s) >= width,
+                                   "1 outside the dead zone, 0 inside")
+        self.sigma = (prog.constant(f"sigma{n}", p["leakage"][ch], "sigma-modification")
+                      if p["leakage"] else None)
+
+    def __call__(self, x: ca.SX, step: ca.SX, bounds, name: str) -> ca.SX:
+        if self.active is not None:
+            step = self.active * step
+        if self.sigma is not None:
+            step = step - self.dt * self.sigma * x
+        new = x + step
+        if bounds is not None:
+            lo = self.prog.constant(f"{name}_min", bounds[0], "projection bound")
+            hi = self.prog.constant(f"{name}_max", bounds[1], "projection bound")
+            new = ca.fmin(hi, ca.fmax(lo, new))
+        return new
