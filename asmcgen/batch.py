@@ -9,7 +9,10 @@ vehicle of a Monte Carlo campaign.
 from __future__ import annotations
 
 import hashlib
+import os
+import shutil
 import subprocess
+import tempfile
 from dataclasses import dataclass, fields
 from pathlib import Path
 
@@ -120,20 +123,26 @@ class BatchRunner:
 
     def __init__(self, src: Sources, work: Path):
         self.name = src.name
-        work = Path(work) / src.key()
-        lib = work / f"lib{src.name}_batch.so"
+        work = Path(work)
+        lib = work / f"lib{src.name}_batch-{src.key()}.so"
         if not lib.is_file():
+            # Each process builds in its own folder and renames the library into place, so
+            # workers sharing `work` (a cluster's cache) never read each other's half-written
+            # files.
             work.mkdir(parents=True, exist_ok=True)
-            for fname, text in src.files.items():
-                (work / fname).write_text(text)
-            cs = [str(work / f) for f in src.files if f.endswith(".c")]
-            tmp = work / f".{lib.name}.tmp"
-            cmd = [host_compiler(), C_STANDARD, *C_WARNINGS, C_OPTIMIZE, "-fPIC", "-shared",
-                   *cs, "-o", str(tmp), "-lm"]
-            proc = subprocess.run(cmd, capture_output=True, text=True)
-            if proc.returncode != 0:
-                raise RuntimeError(f"compiling the batch runner failed:\n{proc.stderr}")
-            tmp.replace(lib)   # atomic: workers sharing the folder never load half a file
+            own = Path(tempfile.mkdtemp(prefix=".build-", dir=work))
+            try:
+                for fname, text in src.files.items():
+                    (own / fname).write_text(text)
+                cs = [str(own / f) for f in src.files if f.endswith(".c")]
+                cmd = [host_compiler(), C_STANDARD, *C_WARNINGS, C_OPTIMIZE, "-fPIC", "-shared",
+                       *cs, "-o", str(own / lib.name), "-lm"]
+                proc = subprocess.run(cmd, capture_output=True, text=True)
+                if proc.returncode != 0:
+                    raise RuntimeError(f"compiling the batch runner failed:\n{proc.stderr}")
+                os.replace(own / lib.name, lib)
+            finally:
+                shutil.rmtree(own, ignore_errors=True)
         self.ffi = cffi.FFI()
         self.ffi.cdef(_CDEF.format(name=src.name))
         self.lib = self.ffi.dlopen(str(lib))
