@@ -13,7 +13,6 @@ import pytest
 from asmcgen import firmware, laws
 from asmcgen.config import shipped_config_path
 
-from conftest import ROOT
 
 CDEF = """
 void mb_speed_packet(const uint16_t pwm[4], uint8_t out[5]);

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import math
 
-import casadi as ca
 import numpy as np
 
 from ..config import Config, Field
