@@ -230,7 +230,8 @@ def cmd_montecarlo(args) -> int:
     out = Path(args.out)
     if not out.parent.is_dir():
         raise UserError(f"--out {out}: no folder {out.parent}")
-    c = montecarlo.Campaign(args.runs, args.duration, args.seed, args.spread)
+    c = montecarlo.Campaign(args.runs, args.duration, args.seed, args.spread,
+                            substeps=args.substeps)
     where = f"the Dask cluster at {args.scheduler}" if args.scheduler else \
         f"{args.workers} worker{'s' if args.workers > 1 else ''}"
     print(f"Monte Carlo: {c.runs} runs of {cfg.name} ({cfg.law}, Ts = {cfg.sample_time} s) on "
@@ -241,7 +242,7 @@ def cmd_montecarlo(args) -> int:
         print(line)
     figures = Path(args.plots) if args.plots else out.with_suffix("")
     with tempfile.TemporaryDirectory(prefix="asmcgen-mc-") as tmp:
-        runner = batch.BatchRunner(batch.sources(cfg, c.plant), Path(tmp))
+        runner = batch.BatchRunner(batch.sources(cfg, c.plant, c.substeps), Path(tmp))
         order = np.argsort(-r.block("iae").sum(axis=1))[:3]
         t = np.arange(c.steps(cfg) + 1) * cfg.sample_time
         ref = SCENARIOS["paper"].reference(0.0)
@@ -336,6 +337,8 @@ def _parser() -> argparse.ArgumentParser:
     mc.add_argument("--seed", type=int, default=1)
     mc.add_argument("--spread", type=float, default=0.5,
                     help="relative spread of every Table 1 parameter (default 0.5: +-50 %%)")
+    mc.add_argument("--substeps", type=_positive_int, default=1,
+                    help="RK4 steps of the plant per controller sample (default 1)")
     mc.add_argument("--out", default="results.npz", help="results file (default results.npz)")
     mc.add_argument("--plots", help="folder of the figures (default: --out without .npz)")
     mc.add_argument("--workers", type=_positive_int, default=os.cpu_count() or 1,

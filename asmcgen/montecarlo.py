@@ -41,6 +41,7 @@ class Campaign:
     seed: int
     spread: float = 0.5
     plant: str = "paper"
+    substeps: int = 1            # RK4 steps of the plant per sample
 
     def steps(self, cfg: Config) -> int:
         return int(round(self.duration / cfg.sample_time))
@@ -107,6 +108,7 @@ class Results:
             diverged=self.diverged, success=self.success(),
             steps_flown=self.column("steps_flown").astype(np.int64),
             runs=c.runs, duration=c.duration, seed=c.seed, spread=c.spread, plant=c.plant,
+            substeps=c.substeps,
             config_sha256=self.config_sha256)
         os.replace(tmp, path)
 
@@ -117,7 +119,7 @@ def run(cfg: Config, c: Campaign, workers: int = 1, scheduler: str | None = None
     if c.plant != "paper":
         raise UserError(f"plant {c.plant!r}: Monte Carlo campaigns fly the paper plant only")
     vehicles, dist = sample(cfg, c)
-    src = batch.sources(cfg, c.plant)
+    src = batch.sources(cfg, c.plant, c.substeps)
     steps = c.steps(cfg)
     window_start = int(math.ceil(SCENARIOS["paper"].window[0] / cfg.sample_time - 1e-9))
     blocks = [(vehicles[i:i + BLOCK], dist[i:i + BLOCK]) for i in range(0, c.runs, BLOCK)]

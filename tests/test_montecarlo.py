@@ -82,6 +82,18 @@ def test_batch_figures_are_those_of_its_trajectory(runners):
         assert row["diverged"] == 0 and row["steps_flown"] == steps
 
 
+def test_plant_substeps_converge_to_the_same_flight(runners, tmp_path):
+    """RK4 substeps refine the plant's integration: 1 and 4 substeps agree to RK4's accuracy,
+    and 4 and 8 agree better still."""
+    cfg, _ = runners
+    v = np.array([getattr(cfg.vehicle, f) for f in batch.VEHICLE_FIELDS])
+    d = np.tile([1.0, 1.0, 0.0], (4, 1))
+    xs = {n: batch.BatchRunner(batch.sources(cfg, "paper", n), tmp_path).trajectory(
+        5000, v, d, REF, 8)[0] for n in (1, 4, 8)}
+    coarse, fine = np.abs(xs[1] - xs[8]).max(), np.abs(xs[4] - xs[8]).max()
+    assert 0 < fine < coarse < 1e-6
+
+
 def test_a_diverging_run_is_flagged_and_stopped(runners, tmp_path):
     cfg = make_config(sample_time=0.005, strict=False)   # the paper's k1 at 200 Hz diverges
     r = batch.BatchRunner(batch.sources(cfg), tmp_path)
