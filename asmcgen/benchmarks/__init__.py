@@ -6,7 +6,8 @@ peers.
   the plain hand-written C of `asmc_hand.c`. All three are stepped by `harness.c` on the same
   moving inputs, and must print the same checksum.
 - Closed-loop steps per second: the Python reference loop, the generated C called per step
-  through cffi (plant in CasADi), and the batch loop in C (`asmcgen.batch`), on one core.
+  through cffi (plant in CasADi), and the batch loop in C (`asmcgen.batch`; the paper's law,
+  and with the default guards), on one core, the batch loop's median of five runs.
 - Generate + compile time of each shipped configuration.
 """
 
@@ -116,13 +117,18 @@ def closed_loop_rates(work: Path) -> dict[str, float]:
         start = time.perf_counter()
         simulate(ctrl, plant, short, cfg.sample_time, program.state_names())
         rates[name] = (int(short.duration / cfg.sample_time) + 1) / (time.perf_counter() - start)
-    runner = batch.BatchRunner(batch.sources(cfg), work / "batch")
     n, steps = 20, 20000
     v = np.tile([getattr(cfg.vehicle, f) for f in batch.VEHICLE_FIELDS], (n, 1))
     d = np.tile([1.0, 1.0, 0.0], (n, 4, 1))
-    start = time.perf_counter()
-    runner.run(steps, 10000, v, d, sc.reference(0.0), np.array([50.0, 1.5, 1.5, 1.5]))
-    rates["batch C loop"] = n * (steps + 1) / (time.perf_counter() - start)
+    for name, law_cfg in (("batch C loop", paper_law(cfg)),
+                          ("batch C loop, default guards", cfg)):
+        runner = batch.BatchRunner(batch.sources(law_cfg), work / "batch")
+        times = []
+        for _ in range(5):
+            start = time.perf_counter()
+            runner.run(steps, 10000, v, d, sc.reference(0.0), np.array([50.0, 1.5, 1.5, 1.5]))
+            times.append(time.perf_counter() - start)
+        rates[name] = n * (steps + 1) / float(np.median(times))
     return rates
 
 
