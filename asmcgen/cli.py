@@ -219,7 +219,7 @@ def cmd_deploy(args) -> int:
 
 
 def cmd_montecarlo(args) -> int:
-    from . import batch, montecarlo
+    from . import montecarlo
     from .plots import montecarlo_figures
 
     cfg = laws.load_config(args.config)
@@ -236,21 +236,13 @@ def cmd_montecarlo(args) -> int:
         f"{args.workers} worker{'s' if args.workers > 1 else ''}"
     print(f"Monte Carlo: {c.runs} runs of {cfg.name} ({cfg.law}, Ts = {cfg.sample_time} s) on "
           f"{where}", file=sys.stderr)
-    r = montecarlo.run(cfg, c, args.workers, args.scheduler, _progress("runs"))
-    r.save(out)
-    for line in montecarlo.summary(r):
-        print(line)
     figures = Path(args.plots) if args.plots else out.with_suffix("")
     with tempfile.TemporaryDirectory(prefix="asmcgen-mc-") as tmp:
-        runner = batch.BatchRunner(batch.sources(cfg, c.plant, c.substeps), Path(tmp))
-        order = np.argsort(-r.block("iae").sum(axis=1))[:3]
-        t = np.arange(c.steps(cfg) + 1) * cfg.sample_time
-        ref = SCENARIOS["paper"].reference(0.0)
-        worst = {}
-        for k in order:
-            xs, _, _ = runner.trajectory(c.steps(cfg), r.vehicles[k], r.dist[k], ref,
-                                      len(batch.PLANTS[c.plant][1]))
-            worst[f"run {k}"] = (t, xs[:, [0, 2, 4, 6]], ref[:4])
+        r = montecarlo.run(cfg, c, args.workers, args.scheduler, _progress("runs"), Path(tmp))
+        r.save(out)
+        for line in montecarlo.summary(r):
+            print(line)
+        worst = montecarlo.worst_runs(cfg, r, Path(tmp))
         paths = montecarlo_figures(r.block("iae"), r.success(), r.diverged, worst, Path(tmp))
         write_atomically({p.name: p.read_bytes() for p in paths}, figures)
     print(out)

@@ -114,8 +114,13 @@ class Results:
 
 
 def run(cfg: Config, c: Campaign, workers: int = 1, scheduler: str | None = None,
-        progress: Callable[[float], None] | None = None) -> Results:
-    """Fly the campaign on `workers` local processes, or on the Dask cluster at `scheduler`."""
+        progress: Callable[[float], None] | None = None, work: Path | None = None) -> Results:
+    """Fly the campaign on `workers` local processes, or on the Dask cluster at `scheduler`.
+    The batch runner is compiled into `work` (a temporary folder if None), where
+    `worst_runs` finds it again."""
+    if work is None:
+        with tempfile.TemporaryDirectory(prefix="asmcgen-mc-") as tmp:
+            return run(cfg, c, workers, scheduler, progress, Path(tmp))
     if c.plant != "paper":
         raise UserError(f"plant {c.plant!r}: Monte Carlo campaigns fly the paper plant only")
     vehicles, dist = sample(cfg, c)
@@ -124,19 +129,18 @@ def run(cfg: Config, c: Campaign, workers: int = 1, scheduler: str | None = None
     window_start = int(math.ceil(SCENARIOS["paper"].window[0] / cfg.sample_time - 1e-9))
     blocks = [(vehicles[i:i + BLOCK], dist[i:i + BLOCK]) for i in range(0, c.runs, BLOCK)]
     start = time.perf_counter()
-    with tempfile.TemporaryDirectory(prefix="asmcgen-mc-") as cache:
-        batch.BatchRunner(src, Path(cache))   # compile once, before the workers start
-        results: list[np.ndarray | None] = [None] * len(blocks)
-        if scheduler:
-            results = _on_cluster(scheduler, src, steps, window_start, blocks, progress)
-        else:
-            with ProcessPoolExecutor(max_workers=workers) as pool:
-                futures = {pool.submit(_fly_block, src, cache, steps, window_start, v, d): i
-                           for i, (v, d) in enumerate(blocks)}
-                for done, fut in enumerate(as_completed(futures), 1):
-                    results[futures[fut]] = fut.result()
-                    if progress:
-                        progress(done / len(blocks))
+    batch.BatchRunner(src, work)   # compile once, before the workers start
+    results: list[np.ndarray | None] = [None] * len(blocks)
+    if scheduler:
+        results = _on_cluster(scheduler, src, steps, window_start, blocks, progress)
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futures = {pool.submit(_fly_block, src, str(work), steps, window_start, v, d): i
+                       for i, (v, d) in enumerate(blocks)}
+            for done, fut in enumerate(as_completed(futures), 1):
+                results[futures[fut]] = fut.result()
+                if progress:
+                    progress(done / len(blocks))
     return Results(c, vehicles, dist, np.vstack(results), time.perf_counter() - start,
                    cfg.sha256())
 
@@ -165,6 +169,26 @@ def _on_cluster(address: str, src: batch.Sources, steps: int, window_start: int,
     return results
 
 
+def worst_indices(r: Results, n: int) -> np.ndarray:
+    """The n worst runs: the diverged ones first, then by total IAE."""
+    return np.argsort(-r.block("iae").sum(axis=1) - 1e9 * r.diverged)[:n]
+
+
+def worst_runs(cfg: Config, r: Results, work: Path, n: int = 3) -> dict[str, tuple]:
+    """label -> (t, z/phi/theta/psi per sample, reference) of the n worst runs, re-flown by the
+    runner that `run` compiled into `work`."""
+    c = r.campaign
+    runner = batch.BatchRunner(batch.sources(cfg, c.plant, c.substeps), work)
+    t = np.arange(c.steps(cfg) + 1) * cfg.sample_time
+    ref = SCENARIOS["paper"].reference(0.0)
+    out = {}
+    for k in worst_indices(r, n):
+        xs, _, _ = runner.trajectory(c.steps(cfg), r.vehicles[k], r.dist[k], ref,
+                                     len(batch.PLANTS[c.plant][1]))
+        out[f"run {k}"] = (t, xs[:, [0, 2, 4, 6]], ref[:4])
+    return out
+
+
 def summary(r: Results, worst: int = 5) -> list[str]:
     c = r.campaign
     ok = r.success()
@@ -183,7 +207,7 @@ def summary(r: Results, worst: int = 5) -> list[str]:
     for i, a in enumerate(("z", "phi", "theta", "psi")):
         q = np.percentile(iae[:, i], [50, 95, 100])
         lines.append(f"  {a:<6} {q[0]:.4g} / {q[1]:.4g} / {q[2]:.4g}")
-    order = np.argsort(-iae.sum(axis=1) - 1e9 * r.diverged)[:worst]
+    order = worst_indices(r, worst)
     lines.append(f"worst {len(order)} runs (by total IAE):")
     for k in order:
         v = dict(zip(batch.VEHICLE_FIELDS, r.vehicles[k]))

@@ -94,7 +94,7 @@ def run(target: FirmwareBuild, host: FirmwareBuild, plant: Plant, scenario: Scen
     steps = int(round(scenario.duration / sample_time))
     procs = [FirmwareProcess(target), FirmwareProcess(host)]
     t = np.arange(steps + 1) * sample_time
-    ys, uts, uhs, pwms, sts = [], [], [], [], []
+    rows = []   # per tick: (y, U target, U host, pwm, status)
     x = plant.x0()
     try:
         for k in range(steps + 1):
@@ -105,7 +105,7 @@ def run(target: FirmwareBuild, host: FirmwareBuild, plant: Plant, scenario: Scen
             (tick, status, _, u, pwm), (_, _, _, u_host, _) = (p.receive() for p in procs)
             if tick != k:
                 raise RuntimeError(f"firmware answered tick {tick} to tick {k}")
-            ys.append(y), uts.append(u), uhs.append(u_host), pwms.append(pwm), sts.append(status)
+            rows.append((y, u, u_host, pwm, status))
             if k < steps:
                 x = np.asarray(plant.step(x, u, t[k]), dtype=float).ravel()
             if progress is not None and k % 200 == 0:
@@ -113,6 +113,7 @@ def run(target: FirmwareBuild, host: FirmwareBuild, plant: Plant, scenario: Scen
     finally:
         for p in procs:
             p.close()
+    ys, uts, uhs, pwms, sts = zip(*rows)
     y = np.array(ys)
     w = (t >= scenario.window[0] - 1e-12) & (t <= scenario.window[1] + 1e-12)
     refs = np.array([scenario.reference(tk)[:4] for tk in t])

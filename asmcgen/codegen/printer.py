@@ -58,6 +58,7 @@ class _Value:
     text: str
     prec: int
     simple: bool = False   # a name or a literal: free to repeat, never worth a temporary
+    bare: str | None = None  # a comparison without its conversion to the real type
 
 
 @dataclass
@@ -95,7 +96,21 @@ class Printer:
     def assignments(self, targets: list[tuple[str, ca.SX, bool]]) -> list[str]:
         """C statements computing each (lvalue, expression, declare) in order; `declare` makes
         the target a new `const REAL` local. Free symbols are spelled by their SX names."""
-        exprs = [ca.SX(e) for _, e, _ in targets]
+        def output(i: int, v: _Value, lines: list[str]) -> None:
+            lvalue, _, declare = targets[i]
+            lines.append(f"const {self.real} {lvalue} = {v.text};" if declare
+                         else f"{lvalue} = {v.text};")
+        return self._walk([e for _, e, _ in targets], output)
+
+    def condition(self, expr: ca.SX) -> tuple[list[str], str]:
+        """(statements of its temporaries, the text of `expr` as an `if` condition): a
+        comparison is spelled bare, without its conversion to the real type."""
+        found: list[_Value] = []
+        lines = self._walk([expr], lambda i, v, lines: found.append(v))
+        return lines, found[0].bare or found[0].text
+
+    def _walk(self, outputs: list[ca.SX], output) -> list[str]:
+        exprs = [ca.SX(e) for e in outputs]
         syms = ca.symvar(ca.vertcat(*exprs))
         fn = ca.Function("stmt", syms, exprs, {"cse": True})
         names = [s.name() for s in syms]
@@ -122,10 +137,7 @@ class Printer:
         vals: dict[int, _Value] = {}
         for k, (op, ins, outs) in enumerate(ops):
             if op == ca.OP_OUTPUT:
-                lvalue, _, declare = targets[outs[0]]
-                text = vals[args[k][0]].text
-                lines.append(f"const {self.real} {lvalue} = {text};" if declare
-                             else f"{lvalue} = {text};")
+                output(outs[0], vals[args[k][0]], lines)
                 continue
             if op == ca.OP_INPUT:
                 v = _Value(names[ins[0]], _ATOM, simple=True)
@@ -181,7 +193,8 @@ class Printer:
             return _Value(f"{self.helper_prefix}{_HELPER2[op]}({a[0].text}, {a[1].text})", _ATOM)
         if op in _COMPARE:
             sym, prec = _COMPARE[op]
-            return _Value(f"({real})({wrap(a[0], prec)} {sym} {wrap(a[1], prec, True)})", _UNARY)
+            bare = f"{wrap(a[0], prec)} {sym} {wrap(a[1], prec, True)}"
+            return _Value(f"({real})({bare})", _UNARY, bare=bare)
         if op == ca.OP_NOT:
             return _Value(f"({real})!{wrap(a[0], _UNARY)}", _UNARY)
         if op == ca.OP_IF_ELSE_ZERO:

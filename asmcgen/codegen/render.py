@@ -125,9 +125,7 @@ def _body(program: Program, printer: Printer, status_prefix: str, guarded: bool
             blocks[-1]["lines"].append(f"const {printer.real} {n} = {pending.pop(n)};")
         expr = ca.substitute([st.expr], olds, news)[0] if olds else st.expr
         if isinstance(st, Flag):
-            *temps, last = printer.assignments([("@", expr, False)])
-            cond = last[len("@ = "):-1]
-            cond = _without_cast(cond, printer.real)
+            temps, cond = printer.condition(expr)
             code = f"if ({cond}) status |= {status_prefix}{st.bit};"
             blocks[-1]["lines"] += temps + _with_comment(code, st.doc)
             continue
@@ -136,20 +134,6 @@ def _body(program: Program, printer: Printer, status_prefix: str, guarded: bool
         lines = printer.assignments([(lvalue, expr, declare)])
         blocks[-1]["lines"] += lines[:-1] + _with_comment(lines[-1], st.doc)
     return [b for b in blocks if b["lines"]]
-
-
-def _without_cast(cond: str, real: str) -> str:
-    """`(real)(a < b)` -> `a < b`: a comparison in an if needs no conversion to the real type.
-    Anything else, e.g. `(real)(a) + (real)(b)`, is returned as it is."""
-    cast = f"({real})("
-    if not cond.startswith(cast):
-        return cond
-    depth = 0
-    for i, ch in enumerate(cond[len(cast) - 1:], len(cast) - 1):
-        depth += {"(": 1, ")": -1}.get(ch, 0)
-        if depth == 0:
-            return cond[len(cast):-1] if i == len(cond) - 1 else cond
-    return cond
 
 
 def _guards_doc(cfg: Config) -> list[str]:
