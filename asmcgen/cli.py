@@ -279,7 +279,7 @@ def cmd_fuzz(args) -> int:
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="asmcgen", description=(
+    p = _Parser(prog="asmcgen", description=(
         "Compile the adaptive sliding mode control of Huang et al. (2021), and its LQR and ADRC "
         "baselines, into fixed-step C, and check it against its Python reference."))
     p.add_argument("--version", action="version", version=f"asmcgen {__version__}")
@@ -387,13 +387,54 @@ def _positive_int(text: str) -> int:
     return n
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with its refusals on one line, like every other error of asmcgen."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see `{self.prog} --help`)\n")
+
+
+REPORT = ("asmcgen: internal error: this is a bug of asmcgen, not of your input; please report "
+          "it with the command line and the traceback above")
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run one command. The boundary of every error: what a user or the machine can cause (a
+    `UserError`, an `OSError`, a missing or failing tool) is one line and status 2; anything
+    else is a bug, shown with its traceback, and status 1."""
     args = _parser().parse_args(argv)
     try:
-        return args.func(args)
+        status = args.func(args)
+        sys.stdout.flush()
+        return status
     except UserError as exc:
-        print(f"asmcgen: error: {exc}", file=sys.stderr)
-        return 2
+        return _refuse(str(exc))
+    except OSError as exc:
+        if isinstance(exc, BrokenPipeError):
+            return _reader_gone()
+        where = f"{exc.filename}: " if exc.filename is not None else ""
+        return _refuse(f"{where}{exc.strerror or exc}")
+    except KeyboardInterrupt:
+        print("asmcgen: interrupted", file=sys.stderr)
+        return 130
+    except Exception:
+        import traceback
+        traceback.print_exc()
+        print(REPORT, file=sys.stderr)
+        return 1
+
+
+def _refuse(message: str) -> int:
+    print(f"asmcgen: error: {' '.join(message.split())}", file=sys.stderr)
+    return 2
+
+
+def _reader_gone() -> int:
+    """The reader of our output left (`asmcgen ... | head`): stop quietly, as `cat` does. The
+    standard output is pointed at /dev/null so that the interpreter's final flush is silent."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())
+    return 141      # 128 + SIGPIPE, what the shell reports for a tool stopped this way
 
 
 if __name__ == "__main__":

@@ -11,27 +11,31 @@ import difflib
 import hashlib
 import json
 import math
+import os
 import re
+import stat
 import tomllib
 from dataclasses import dataclass, field, fields, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping
 
+from . import cnames
 from .errors import UserError
 
 PRECISIONS = ("double", "float")
 
-# C99 keywords and the names of the standard headers the generated code includes; a `name` equal
-# to one of them would not compile.
-C_RESERVED = frozenset(
-    """auto break case char const continue default do double else enum extern float for goto if
-    inline int long register restrict return short signed sizeof static struct switch typedef union
-    unsigned void volatile while _Bool _Complex _Imaginary math stdint""".split()
-)
+# The names a `name` cannot take (C keywords, reserved identifiers, the headers and the
+# firmware's files and symbols) are found by `cnames.refusal`, from the sources themselves.
 # C99 guarantees 31 significant characters in an external identifier: NAME_initialize must fit.
 MAX_NAME_LENGTH = 31 - len("_initialize")
 _IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
+# A configuration is a page of text: anything larger is not one (and /dev/zero never ends).
+MAX_CONFIG_BYTES = 1 << 20
+# The range of a normal C float (FLT_MIN, FLT_MAX): with precision = "float", a constant outside
+# it prints as a literal that overflows to infinity or flushes to zero or a subnormal.
+FLT_MIN = 1.1754943508222875e-38
+FLT_MAX = 3.4028234663852886e38
 
 
 @dataclass(frozen=True)
@@ -76,7 +80,10 @@ def _number(value: Any, f: Field) -> float | None:
     """The value as a float if it is an acceptable number for `f`, else None."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         return None
-    x = float(value)
+    try:
+        x = float(value)
+    except OverflowError:       # an integer beyond any double
+        return None
     if not math.isfinite(x):
         return None
     if f.domain == "positive" and not x > 0:
@@ -86,8 +93,18 @@ def _number(value: Any, f: Field) -> float | None:
     return x
 
 
+def _shown(value: Any, limit: int = 60) -> str:
+    """A value as the message quotes it: its repr, cut short (a 5000-digit integer, a deeply
+    nested list)."""
+    try:
+        text = repr(value)
+    except RecursionError:
+        text = "a deeply nested value"
+    return text if len(text) <= limit else text[:limit] + "..."
+
+
 def _check_value(value: Any, f: Field, where: str) -> Any:
-    bad = UserError(f"{where}: expected {_describe(f)}, got {value!r}")
+    bad = UserError(f"{where}: expected {_describe(f)}, got {_shown(value)}")
     if f.kind == "real":
         x = _number(value, f)
         if x is None:
@@ -100,7 +117,8 @@ def _check_value(value: Any, f: Field, where: str) -> Any:
         for i, item in enumerate(value):
             x = _number(item, f)
             if x is None:
-                raise UserError(f"{where}[{i}]: expected {_describe(_element(f))}, got {item!r}")
+                raise UserError(f"{where}[{i}]: expected {_describe(_element(f))}, got "
+                                f"{_shown(item)}")
             out.append(x)
         return tuple(out)
     if f.kind == "choice":
@@ -114,8 +132,9 @@ def _check_value(value: Any, f: Field, where: str) -> Any:
     if f.kind == "identifier":
         if not isinstance(value, str) or not _IDENTIFIER.match(value):
             raise bad
-        if value in C_RESERVED:
-            raise UserError(f"{where}: {value!r} is a reserved word in C; choose another name")
+        why = cnames.refusal(value)
+        if why:
+            raise UserError(f"{where}: {why}; choose another name")
         if len(value) > MAX_NAME_LENGTH:
             raise UserError(f"{where}: {value!r} is longer than {MAX_NAME_LENGTH} characters; C99 "
                             f"guarantees 31 significant characters to {value}_initialize")
@@ -124,7 +143,8 @@ def _check_value(value: Any, f: Field, where: str) -> Any:
 
 
 def _unknown_key(key: str, known: list[str], where: str) -> UserError:
-    hint = difflib.get_close_matches(key, known, n=1)
+    same_letters = [k for k in known if k.lower() == str(key).lower()]
+    hint = same_letters or difflib.get_close_matches(key, known, n=1)
     more = f" (did you mean '{hint[0]}'?)" if hint else ""
     return UserError(f"{where}: unknown key '{key}'{more}; known keys: {', '.join(known)}")
 
@@ -133,7 +153,7 @@ def parse_section(raw: Any, schema: Schema, prefix: str, source: str) -> dict[st
     """Validate one table against its schema; fill defaults; return plain values."""
     where = f"{source}: {prefix.rstrip('.') or 'top level'}"
     if not isinstance(raw, dict):
-        raise UserError(f"{where}: expected a table, got {raw!r}")
+        raise UserError(f"{where}: expected a table, got {_shown(raw)}")
     for key in raw:
         if key not in schema:
             raise _unknown_key(key, list(schema), f"{source}: {prefix}{key}")
@@ -184,8 +204,8 @@ GUARDS_SCHEMA: dict[str, Field] = {
     "nonfinite": Field("boolean", "a non-finite input or result leaves the state untouched and "
                        "holds the last valid command", default=True),
     "cos_floor": Field("real", "floor of |cos(phi) cos(theta)| in the thrust's tilt "
-                       "compensation (Assumption 2); 0 turns it off", domain="nonnegative",
-                       default=0.1),
+                       "compensation (Assumption 2), below 1; 0 turns it off",
+                       domain="nonnegative", default=0.1),
     "u_min": Field("reals", "lower limits of U1..U4; absent: no limits", length=4, default=()),
     "u_max": Field("reals", "upper limits of U1..U4; absent: no limits", length=4, default=()),
 }
@@ -279,11 +299,37 @@ def parse(raw: Mapping[str, Any], source: str, law_schemas: Mapping[str, Schema]
         if not lo < hi:
             raise UserError(f"{source}: guards.u_max[{i}]: {hi:g} is not above u_min[{i}] = "
                             f"{lo:g}")
+    if not guards["cos_floor"] < 1:
+        # |cos(phi) cos(theta)| <= 1: a floor of 1 or more acts at every step, even level.
+        raise UserError(f"{source}: guards.cos_floor: expected 0 (off) or a number in (0, 1), "
+                        f"got {guards['cos_floor']:g}")
     law_sections = {law: parse_section(raw[law], schema, f"{law}.", source)
                     for law, schema in law_schemas.items() if law in raw}
+    if top["precision"] == "float":
+        _check_float_range(source, {"": top, "vehicle.": vehicle, "guards.": guards,
+                                    **{f"{law}.": sec for law, sec in law_sections.items()}})
     cfg = Config(vehicle=Vehicle(**vehicle), guards=Guards(**guards), law_sections=law_sections,
                  source=source, **top)
     return with_law(cfg, top["law"], law_schemas[top["law"]])
+
+
+def _check_float_range(source: str, sections: Mapping[str, Mapping[str, Any]]) -> None:
+    """With precision = "float", every number is a float literal of the generated C: it must be
+    0 or a normal float, neither overflowing to infinity nor flushing to zero or a subnormal."""
+    for prefix, section in sections.items():
+        for key, value in section.items():
+            items = ([(f"{prefix}{key}[{i}]", v) for i, v in enumerate(value)]
+                     if isinstance(value, tuple) else [(f"{prefix}{key}", value)])
+            for where, v in items:
+                if isinstance(v, bool) or not isinstance(v, float) or v == 0:
+                    continue
+                if abs(v) > FLT_MAX:
+                    raise UserError(f"{source}: {where}: {v:g} overflows a float (largest "
+                                    f"{FLT_MAX:.7g}); precision = \"float\" needs smaller values")
+                if abs(v) < FLT_MIN:
+                    raise UserError(f"{source}: {where}: {v:g} is below the smallest normal "
+                                    f"float ({FLT_MIN:.7g}) and would lose its precision or "
+                                    f"flush to 0 with precision = \"float\"")
 
 
 def with_law(cfg: Config, law: str, schema: Schema) -> Config:
@@ -302,19 +348,40 @@ def read_toml(path: str | Path) -> dict[str, Any]:
     """Read a TOML file, turning every way it can fail into a `UserError` naming the file."""
     p = Path(path)
     try:
-        data = p.read_bytes()
+        info = os.stat(p)          # before opening: opening a FIFO would wait for a writer
     except FileNotFoundError:
         raise UserError(f"{p}: no such configuration file") from None
-    except IsADirectoryError:
-        raise UserError(f"{p}: is a directory, not a configuration file") from None
     except OSError as exc:
         raise UserError(f"{p}: cannot read: {exc.strerror}") from None
+    if stat.S_ISDIR(info.st_mode):
+        raise UserError(f"{p}: is a directory, not a configuration file")
+    if not stat.S_ISREG(info.st_mode):
+        raise UserError(f"{p}: not a regular file (a device, FIFO or socket); a configuration "
+                        f"is a TOML file")
+    if info.st_size > MAX_CONFIG_BYTES:
+        raise UserError(f"{p}: {info.st_size} bytes; a configuration is at most "
+                        f"{MAX_CONFIG_BYTES} bytes")
+    try:
+        # O_NONBLOCK: if the path was swapped for a FIFO since the stat, do not wait on it.
+        fd = os.open(p, os.O_RDONLY | os.O_NONBLOCK)
+        with os.fdopen(fd, "rb") as fh:
+            if not stat.S_ISREG(os.fstat(fh.fileno()).st_mode):
+                raise UserError(f"{p}: not a regular file; a configuration is a TOML file")
+            data = fh.read(MAX_CONFIG_BYTES + 1)
+    except OSError as exc:
+        raise UserError(f"{p}: cannot read: {exc.strerror}") from None
+    if len(data) > MAX_CONFIG_BYTES:
+        raise UserError(f"{p}: more than {MAX_CONFIG_BYTES} bytes; a configuration is smaller")
     try:
         return tomllib.loads(data.decode("utf-8"))
     except UnicodeDecodeError:
         raise UserError(f"{p}: not a text (UTF-8) file") from None
     except tomllib.TOMLDecodeError as exc:
         raise UserError(f"{p}: not valid TOML: {exc}") from None
+    except RecursionError:
+        raise UserError(f"{p}: not a configuration: arrays or tables nested too deep") from None
+    except ValueError as exc:      # an integer of more digits than Python converts
+        raise UserError(f"{p}: not a configuration: {exc}") from None
 
 
 def shipped_config_path(name: str = "asmc") -> Path:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import difflib
 import os
+import re
 import shutil
 import tempfile
 from importlib import resources
@@ -18,7 +19,7 @@ import casadi as ca
 import jinja2
 
 from .. import __version__
-from ..config import Config
+from ..config import FLT_MAX, FLT_MIN, Config
 from ..errors import UserError
 from ..laws.base import (COMMAND_ARG, COMMAND_FIELDS, MEASUREMENT_ARG, MEASUREMENT_FIELDS,
                          REFERENCE_ARG, REFERENCE_FIELDS, STATE_ARG, STATUS_BITS, Assign, Flag,
@@ -149,12 +150,53 @@ def _guards_doc(cfg: Config) -> list[str]:
     return out
 
 
+# The C API's identifiers per configuration, and the step function's own locals.
+_API_SUFFIXES = ("real", "measurement", "reference", "command", "state", "step", "initialize")
+_STEP_LOCALS = ("state", "y", "ref", "u", "status", "inputs", "cmd", "next", "results")
+
+
+def _check_names(cfg: Config, program: Program, printer: Printer) -> None:
+    """Refuse a `name` that makes two identifiers of the generated C the same, such as the
+    inline helper `U1_min` of name = "U1" and the command limit `U1_min`."""
+    owners: dict[str, str] = {}
+    declared = [(f"{cfg.name}_{s}", "the C API") for s in _API_SUFFIXES]
+    declared += [(re.search(r"(\w+)\(", h.split("static inline", 1)[1]).group(1),
+                  "an inline helper") for h in printer.helpers()]
+    declared += [(c.name, "a parameter of the law") for c in program.constants]
+    declared += [(st.sym.name(), "a value of the step") for st in program.statements
+                 if isinstance(st, Let)]
+    declared += [(n, "a local of the step") for n in _STEP_LOCALS]
+    for ident, what in declared:
+        if ident in owners and owners[ident] != what:
+            raise UserError(f"{cfg.source}: name: {cfg.name!r} makes {what} and "
+                            f"{owners[ident]} both '{ident}' in the generated C; choose "
+                            f"another name")
+        owners.setdefault(ident, what)
+
+
+def _check_float_literals(cfg: Config, program: Program) -> None:
+    """With precision = "float", every constant the law computed (a baseline's designed gains,
+    not only the configured values, which `config.parse` checks) must be a normal float."""
+    if cfg.precision != "float":
+        return
+    values = [(c.name, c.value) for c in program.constants]
+    values += [(f"the initial {a.name}[{i}]", v) for a in program.states
+               for i, v in enumerate(a.initial)]
+    for what, v in values:
+        if v != 0 and not FLT_MIN <= abs(v) <= FLT_MAX:
+            raise UserError(f"{cfg.source}: {what} = {v:g} is not a normal float (its magnitude "
+                            f"must lie in [{FLT_MIN:.7g}, {FLT_MAX:.7g}]); precision = "
+                            f"\"float\" cannot hold this configuration")
+
+
 def context(cfg: Config, program: Program) -> dict:
     """The plain-data context every template renders from."""
     real = f"{cfg.name}_real"
     printer = Printer(real=real, precision=cfg.precision, helper_prefix=f"{cfg.name}_")
     guarded = cfg.guards.nonfinite
     body = _body(program, printer, f"{cfg.name.upper()}_STATUS_", guarded)
+    _check_names(cfg, program, printer)
+    _check_float_literals(cfg, program)
     updates = [st.lvalue for st in program.statements
                if isinstance(st, Assign) and st.lvalue.startswith(f"{STATE_ARG}->")]
     state_used = guarded or bool(set(program.state_names()) & program.symbols_used()) or updates
