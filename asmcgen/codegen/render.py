@@ -8,10 +8,7 @@ of the normalized configuration, and no timestamp, so regenerating gives identic
 from __future__ import annotations
 
 import difflib
-import os
 import re
-import shutil
-import tempfile
 from importlib import resources
 from pathlib import Path
 
@@ -20,6 +17,7 @@ import jinja2
 
 from .. import __version__
 from ..config import FLT_MAX, FLT_MIN, Config
+from ..atomic import replace_folder
 from ..errors import UserError
 from ..laws.base import (COMMAND_ARG, COMMAND_FIELDS, MEASUREMENT_ARG, MEASUREMENT_FIELDS,
                          REFERENCE_ARG, REFERENCE_FIELDS, STATE_ARG, STATUS_BITS, Assign, Flag,
@@ -244,30 +242,16 @@ def render(cfg: Config, program: Program) -> dict[str, str]:
 
 
 def write_atomically(files: dict[str, str | bytes], target: Path) -> None:
-    """Replace directory `target` by exactly `files`; on any failure `target` is left as it was."""
-    target = Path(target)
-    parent = target.parent
-    try:
-        parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=parent))
-    except OSError as exc:
-        raise UserError(f"{parent}: cannot write there: {exc.strerror}") from None
-    try:
+    """Replace the folder `target` by exactly `files`. At every instant, whatever happens to this
+    process (an error, Ctrl-C, SIGKILL) and however many write the same folder at once, `target`
+    is either the old complete folder or the new one. See `atomic.replace_folder`."""
+    def fill(folder: Path) -> None:
         for name, content in files.items():
             if isinstance(content, bytes):
-                (tmp / name).write_bytes(content)
+                (folder / name).write_bytes(content)
             else:
-                (tmp / name).write_text(content, encoding="utf-8", newline="\n")
-        if target.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old.", dir=parent))
-            os.replace(target, old / target.name)
-            os.replace(tmp, target)
-            shutil.rmtree(old)
-        else:
-            os.replace(tmp, target)
-    except OSError as exc:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise UserError(f"{target}: cannot write: {exc.strerror}") from None
+                (folder / name).write_text(content, encoding="utf-8", newline="\n")
+    replace_folder(Path(target), fill)
 
 
 def stale_diff(files: dict[str, str], target: Path) -> str:

@@ -1,0 +1,176 @@
+"""Replacing an output folder so that its path always holds a complete folder, the old or the new.
+
+The new folder is built in a hidden sibling (`.NAME.new-*`, same file system), then exchanged
+with the old one in a single `renameat2(RENAME_EXCHANGE)` (Linux >= 3.15): no instant exists at
+which the path is missing or half-written, whether the process is killed (SIGKILL, Ctrl-C)
+between any two steps or not. The old folder, now at the sibling's name, is then removed. Where
+the kernel or the file system cannot exchange, two renames are used instead (then a kill between
+them leaves the old folder only in the hidden sibling).
+
+Concurrent writers of the same path take turns on an exclusive `flock` of the sibling lock file
+`.NAME.lock` (it stays, empty, so that every writer locks the same file). Under the lock, each
+writer first removes the siblings that a killed run left behind. Folders and files get the
+permissions of the umask, like `mkdir` and `cp`.
+
+A path that is a regular file or a symbolic link is refused: this replaces folders only, and
+never deletes what it did not write.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import errno
+import fcntl
+import os
+import shutil
+import stat
+import tempfile
+import time
+from pathlib import Path
+from typing import Callable
+
+from .errors import UserError
+
+_AT_FDCWD = -100
+_RENAME_NOREPLACE = 1
+_RENAME_EXCHANGE = 2
+
+# Test hook, read only by the tests of atomicity: seconds to pause at each step of a write,
+# announced on stderr as "asmcgen-test: enter STEP" and "asmcgen-test: leave STEP", so that a test
+# can kill the process inside a step and know that it did.
+PAUSE_ENV = "ASMCGEN_TEST_WRITE_PAUSE"
+
+
+def _renameat2():
+    try:
+        fn = ctypes.CDLL(None, use_errno=True).renameat2
+    except (AttributeError, OSError):
+        return None
+    fn.argtypes = (ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint)
+    fn.restype = ctypes.c_int
+    return fn
+
+
+_RENAMEAT2 = _renameat2()
+
+
+def _rename2(src: Path, dst: Path, flags: int) -> bool:
+    """renameat2(src, dst, flags); False where the kernel or file system does not support it."""
+    if _RENAMEAT2 is None:
+        return False
+    if _RENAMEAT2(_AT_FDCWD, os.fsencode(src), _AT_FDCWD, os.fsencode(dst), flags) == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in (errno.ENOSYS, errno.EINVAL, errno.ENOTSUP):
+        return False
+    raise OSError(err, os.strerror(err), str(dst))
+
+
+def _pause(step: str) -> None:
+    seconds = os.environ.get(PAUSE_ENV)
+    if not seconds:
+        return
+    os.write(2, f"asmcgen-test: enter {step}\n".encode())
+    time.sleep(float(seconds))
+    os.write(2, f"asmcgen-test: leave {step}\n".encode())
+
+
+def check_folder_target(target: Path) -> None:
+    """Refuse, before any work, a folder path that is a file or a link, or that cannot be
+    created or written."""
+    target = Path(target)
+    try:
+        info = os.lstat(target)
+    except FileNotFoundError:
+        info = None
+    except OSError as exc:
+        raise UserError(f"{target}: cannot write there: {exc.strerror}") from None
+    if info is not None and stat.S_ISLNK(info.st_mode):
+        raise UserError(f"{target}: is a symbolic link; asmcgen replaces folders only (remove "
+                        f"it, or choose another output folder)")
+    if info is not None and not stat.S_ISDIR(info.st_mode):
+        raise UserError(f"{target}: is a file, not a folder; asmcgen would not delete it (remove "
+                        f"it, or choose another output folder)")
+    writable_parent(target)
+
+
+def writable_parent(path: Path) -> None:
+    """Refuse a path whose folder cannot hold a new entry: the nearest existing ancestor must be
+    a folder in which a file can be created (tried, then removed: permission bits do not tell
+    about read-only mounts, /proc, or root)."""
+    path = Path(os.path.abspath(path))
+    ancestor = path.parent
+    while not ancestor.exists() and ancestor != ancestor.parent:
+        if ancestor.is_symlink():      # a dangling link: mkdir would fail
+            break
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise UserError(f"{path}: cannot write there: {ancestor} is not a folder")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".asmcgen-probe-", dir=ancestor)
+    except OSError as exc:
+        raise UserError(f"{path}: cannot write there: {ancestor}: {exc.strerror}") from None
+    os.close(fd)
+    os.unlink(probe)
+
+
+def _remove_leftovers(parent: Path, name: str) -> None:
+    """The hidden siblings of a run that was killed (new folders never swapped in, old ones
+    swapped out but not removed), and those of the earlier two-rename scheme."""
+    for p in parent.iterdir():
+        if p.name.startswith((f".{name}.new-", f".{name}.old-", f".{name}.old.")):
+            shutil.rmtree(p, ignore_errors=True)
+
+
+def replace_folder(target: Path, fill: Callable[[Path], None]) -> None:
+    """Make `target` the folder that `fill(folder)` writes, atomically (module docstring)."""
+    target = Path(target)
+    check_folder_target(target)
+    parent, name = target.parent, target.name
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+        lock = os.open(parent / f".{name}.lock", os.O_RDWR | os.O_CREAT, 0o666)
+    except OSError as exc:
+        raise UserError(f"{parent}: cannot write there: {exc.strerror}") from None
+    try:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        _remove_leftovers(parent, name)
+        check_folder_target(target)           # again: another writer may have acted meanwhile
+        fresh = parent / f".{name}.new-{os.getpid()}-{time.monotonic_ns()}"
+        try:
+            os.mkdir(fresh, 0o777)            # the umask applies, as for mkdir(1)
+            fill(fresh)
+            _pause("before-swap")
+            if target.is_dir() and _rename2(fresh, target, _RENAME_EXCHANGE):
+                # `fresh` now names the old folder.
+                _pause("after-swap")
+                shutil.rmtree(fresh, ignore_errors=True)
+            elif not target.exists() and _rename2(fresh, target, _RENAME_NOREPLACE):
+                pass
+            else:
+                _two_renames(fresh, target)
+        except OSError as exc:
+            shutil.rmtree(fresh, ignore_errors=True)
+            raise UserError(f"{target}: cannot write: {exc.strerror or exc}") from None
+        except BaseException:
+            shutil.rmtree(fresh, ignore_errors=True)
+            raise
+    finally:
+        os.close(lock)      # releases the lock
+
+
+def _two_renames(fresh: Path, target: Path) -> None:
+    """Where renameat2 is not available: the old folder aside, the new one in, the old removed."""
+    if not target.exists():
+        os.rename(fresh, target)
+        return
+    old = target.parent / f".{target.name}.old-{os.getpid()}-{time.monotonic_ns()}"
+    os.rename(target, old)
+    try:
+        _pause("between-renames")
+        os.rename(fresh, target)
+    except BaseException:
+        if not target.exists():
+            os.rename(old, target)      # put the old folder back
+        raise
+    shutil.rmtree(old, ignore_errors=True)
