@@ -77,8 +77,63 @@ def _with_comment(code: str, doc: str) -> list[str]:
     return [f"/* {doc} */", code]
 
 
-def _body(program: Program, printer: Printer, status_prefix: str, guarded: bool
-          ) -> list[dict]:
+def _clamp_chain(expr: ca.SX, constants: set[str]) -> tuple[ca.SX, list[tuple[int, ca.SX]]]:
+    """`expr` without the clamps around it: fmin/fmax of a value with a constant (a command
+    limit, a projection bound). Returns (the raw value, the clamps from the inside out)."""
+    chain = []
+    while expr.n_dep() == 2 and expr.op() in (ca.OP_FMIN, ca.OP_FMAX):
+        a, b = expr.dep(0), expr.dep(1)
+        is_const = [d.is_constant() or (d.is_symbolic() and d.name() in constants) for d in (a, b)]
+        if is_const == [True, False]:
+            chain.append((expr.op(), a))
+            expr = b
+        elif is_const == [False, True]:
+            chain.append((expr.op(), b))
+            expr = a
+        else:
+            break
+    return expr, chain[::-1]
+
+
+def _unclamped(program: Program) -> tuple[list, list[str]]:
+    """The statements of a guarded step with the raw value of every clamped result named, and
+    the C names of every result as it is before any clamp or projection. The non-finite guard
+    tests those, so that no clamp can turn an overflow into a finite command or estimate."""
+    constants = {c.name for c in program.constants}
+    lets = {st.sym.name(): st.expr for st in program.statements if isinstance(st, Let)}
+    element = {f"{STATE_ARG}->{a.name}[{i}]": n for a in program.states
+               for i, n in enumerate(a.element_names)}
+    out, raw_commands, raw_states = [], [], []
+    for st in program.statements:
+        if not isinstance(st, Assign):
+            out.append(st)
+            continue
+        is_state = st.lvalue.startswith(f"{STATE_ARG}->")
+        raw_names = raw_states if is_state else raw_commands
+        expr = st.expr
+        if expr.is_symbolic() and expr.name() in lets:      # a command's `U1_limited`
+            raw, chain = _clamp_chain(lets[expr.name()], constants)
+        else:
+            raw, chain = _clamp_chain(expr, constants)
+        if not chain:
+            out.append(st)
+            raw_names.append(st.lvalue.replace(f"{STATE_ARG}->", "next.")
+                             .replace(f"{COMMAND_ARG}->", "cmd."))
+        elif raw.is_symbolic():
+            out.append(st)
+            raw_names.append(raw.name())
+        else:       # a projection: name the value before it
+            sym = ca.SX.sym(f"{element[st.lvalue] if is_state else st.lvalue}_raw")
+            rebuilt = sym
+            for op, bound in chain:
+                rebuilt = ca.fmin(bound, rebuilt) if op == ca.OP_FMIN else ca.fmax(bound, rebuilt)
+            out += [Let(sym, raw, "before its projection"), Assign(st.lvalue, rebuilt, st.doc)]
+            raw_names.append(sym.name())
+    return out, raw_commands + raw_states
+
+
+def _body(program: Program, printer: Printer, status_prefix: str, guarded: bool,
+          all_statements: list | None = None) -> list[dict]:
     """The step function's statements, grouped under the program's section headings.
 
     Unguarded, a state value that no statement reads after its own update is spelled as the
@@ -90,7 +145,8 @@ def _body(program: Program, printer: Printer, status_prefix: str, guarded: bool
     Guarded (the non-finite guard), the step writes its command and new state into the locals
     `cmd` and `next`, committed only when every value is finite; every read of the state is then
     of the struct, which still holds this step's values."""
-    statements = [st for st in program.statements if not isinstance(st, Section)]
+    all_statements = program.statements if all_statements is None else all_statements
+    statements = [st for st in all_statements if not isinstance(st, Section)]
     readers: dict[str, list[int]] = {}
     for k, st in enumerate(statements):
         for v in ca.symvar(st.expr):
@@ -115,7 +171,7 @@ def _body(program: Program, printer: Printer, status_prefix: str, guarded: bool
         return lvalue.replace(f"{STATE_ARG}->", "next.").replace(f"{COMMAND_ARG}->", "cmd.")
 
     blocks: list[dict] = [{"title": "", "lines": []}]
-    for st in program.statements:
+    for st in all_statements:
         if isinstance(st, Section):
             blocks.append({"title": st.title, "lines": []})
             continue
@@ -192,7 +248,8 @@ def context(cfg: Config, program: Program) -> dict:
     real = f"{cfg.name}_real"
     printer = Printer(real=real, precision=cfg.precision, helper_prefix=f"{cfg.name}_")
     guarded = cfg.guards.nonfinite
-    body = _body(program, printer, f"{cfg.name.upper()}_STATUS_", guarded)
+    statements, checked = _unclamped(program) if guarded else (program.statements, [])
+    body = _body(program, printer, f"{cfg.name.upper()}_STATUS_", guarded, statements)
     _check_names(cfg, program, printer)
     _check_float_literals(cfg, program)
     updates = [st.lvalue for st in program.statements
@@ -222,6 +279,7 @@ def context(cfg: Config, program: Program) -> dict:
         "inputs": [f"{MEASUREMENT_ARG}->{f}" for f in MEASUREMENT_FIELDS]
                   + [f"{REFERENCE_ARG}->{f}" for f in REFERENCE_FIELDS],
         "commits": [(lv, lv.replace(f"{STATE_ARG}->", "next.")) for lv in updates],
+        "checked": checked,
         "status_bits": [(b, v, d) for b, (v, d) in STATUS_BITS.items()],
         "guards_doc": _guards_doc(cfg),
         "body": body,

@@ -2,21 +2,28 @@
 AddressSanitizer and UndefinedBehaviorSanitizer on random and adversarial inputs (NaN, +-inf,
 subnormals, huge values, angles near +-pi/2). A sanitizer report, or a step that leaves a
 non-finite state or command although its non-finite guard is on, is a failure.
+
+Two reproductions of overflows that clamps once hid (`REPRODUCTIONS`) are replayed on every run:
+in float, a command that overflows to infinity and is then clamped into its limits, and an
+estimate that overflows and is then projected into its bounds, must both be caught by the
+non-finite guard (state untouched, command held), not committed.
 """
 
 from __future__ import annotations
 
 import os
-import subprocess
 from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
 
-from .. import laws
-from ..build import host_compiler
+import numpy as np
+
+from .. import laws, tools
+from ..build import CController, host_compiler
 from ..codegen.render import C_STANDARD, write_atomically
 from ..config import Config, shipped_config_path
 from ..firmware import firmware_dir
+from ..laws.base import STATUS_BITS
 from ..pipeline import generate
 
 SANITIZE = ("-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-g", "-O1")
@@ -34,7 +41,7 @@ class Outcome:
 
 
 def _run(cmd: list[str], what: str, iterations: int) -> Outcome:
-    proc = subprocess.run(cmd, capture_output=True, text=True, env={**os.environ, **ENV})
+    proc = tools.run(cmd, check=False, env={**os.environ, **ENV}, what=what)
     detail = (proc.stdout + proc.stderr).strip()
     return Outcome(what, iterations, proc.returncode == 0, detail.splitlines()[-1] if
                    proc.returncode == 0 else detail[-2000:])
@@ -43,9 +50,7 @@ def _run(cmd: list[str], what: str, iterations: int) -> Outcome:
 def _compile(sources: list[str], includes: list[Path], defines: list[str], exe: Path) -> None:
     cmd = [host_compiler(), C_STANDARD, *SANITIZE, *defines, *(f"-I{i}" for i in includes),
            *sources, "-o", str(exe), "-lm"]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise RuntimeError(f"building {exe.name} failed:\n{proc.stderr}")
+    tools.run(cmd, what=f"building {exe.name} with the sanitizers")
 
 
 def fuzz_law(cfg: Config, iterations: int, seed: int, work: Path, guard: bool = True) -> Outcome:
@@ -72,7 +77,8 @@ def fuzz_firmware(iterations: int, seed: int, work: Path) -> Outcome:
 
 
 def configurations() -> list[Config]:
-    """Every law in both precisions, and the shipped drone configuration."""
+    """Every law in both precisions, the shipped drone configuration, and the float
+    configurations with command limits and projection bounds of the reproductions."""
     base = laws.load_config()
     out = []
     for law in ("asmc", "lqr", "adrc"):
@@ -80,7 +86,60 @@ def configurations() -> list[Config]:
             cfg = laws.with_law(base, law, f"{law}_{precision[0]}")
             out.append(replace(cfg, precision=precision))
     out.append(laws.load_config(shipped_config_path("ardrone2")))
+    out += [r.config() for r in REPRODUCTIONS]
     return out
+
+
+@dataclass(frozen=True)
+class Reproduction:
+    """A float configuration and one input whose raw result overflows, then a clamp hides it."""
+
+    name: str
+    what: str
+    guards: dict
+    asmc: dict
+    reference: dict        # field index -> value; every other input is 0
+
+    def config(self) -> Config:
+        base = laws.with_law(laws.load_config(), "asmc", self.name)
+        params = dict(base.law_sections["asmc"], **self.asmc)
+        return replace(base, precision="float", guards=replace(base.guards, **self.guards),
+                       law_sections={**base.law_sections, "asmc": params})
+
+
+REPRODUCTIONS = (
+    # k1*s1 = 1000 * 1e36 overflows float; the input sum (1e36) is finite; U1_max then clamps it.
+    Reproduction("repro_limits", "command limits, ref.z = 1e36",
+                 {"u_min": (0.0, -5.0, -5.0, -5.0), "u_max": (40.0, 5.0, 5.0, 5.0)}, {},
+                 {0: 1e36}),
+    # s1 = 1e21, so beta1's rate gamma1*s1*w1 ~ 1e43 overflows; the projection then bounds it.
+    Reproduction("repro_bounds", "projection bounds, ref.dz = 1e21", {},
+                 {"beta_min": (-10.0,) * 8, "beta_max": (10.0,) * 8}, {4: 1e21}),
+)
+
+
+def replay_reproductions(work: Path) -> Outcome:
+    """Each reproduction's step must return NONFINITE, hold the command and leave the state."""
+    failures = []
+    for r in REPRODUCTIONS:
+        cfg = r.config()
+        program, files = generate(cfg, warn=lambda message: None)
+        src = work / cfg.name
+        write_atomically(files, src)
+        c = CController(src, cfg.name, work / f"build-{cfg.name}")
+        before = c.state().copy()
+        ref = np.zeros(12)
+        for i, v in r.reference.items():
+            ref[i] = v
+        u = c.step(np.zeros(8), ref)
+        nonfinite = STATUS_BITS["NONFINITE"][0]
+        if not (c.last_status & nonfinite and np.array_equal(c.state(), before)
+                and np.all(u == 0)):
+            failures.append(f"{r.what}: status {c.last_status}, state max "
+                            f"{np.abs(c.state()).max():.3g}, U {u}")
+    return Outcome("reproductions: overflow hidden by a clamp", len(REPRODUCTIONS),
+                   not failures, "; ".join(failures) or
+                   f"all {len(REPRODUCTIONS)} caught by the non-finite guard")
 
 
 def run(iterations: int, seed: int, work: Path, progress=lambda what: None) -> list[Outcome]:
@@ -90,4 +149,6 @@ def run(iterations: int, seed: int, work: Path, progress=lambda what: None) -> l
         out.append(fuzz_law(cfg, iterations, seed, work))
     progress("firmware")
     out.append(fuzz_firmware(iterations, seed, work))
+    progress("reproductions")
+    out.append(replay_reproductions(work))
     return out

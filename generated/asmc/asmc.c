@@ -139,7 +139,8 @@ uint32_t asmc_step(asmc_state *state, const asmc_measurement *y,
     next.beta[7] = state->beta[7] - Ts*gamma8*s4*r4;        /* forward Euler of eq. (42) */
     next.delta[3] = state->delta[3] + Ts*lambda4*fabs(s4);  /* forward Euler of eq. (42) */
 
-    /* ---- Commit: only a finite command and state leave this step ---- */
+    /* ---- Commit: only a finite command and state leave this step. The test is on the
+     * results before any clamp or projection, so that no clamp can hide an overflow. ---- */
     const asmc_real results = cmd.U1 + cmd.U2 + cmd.U3 + cmd.U4 + next.beta[0] + next.beta[1] +
         next.delta[0] + next.beta[2] + next.beta[3] + next.delta[1] +
         next.beta[4] + next.beta[5] + next.delta[2] + next.beta[6] +
