@@ -204,7 +204,8 @@ def test_failed_write_leaves_existing_output_untouched(tmp_path, monkeypatch):
     monkeypatch.setattr(rendermod.Path, "write_text", failing)
     with pytest.raises(UserError, match="No space left"):
         rendermod.write_atomically({"a.c": "new\n", "b.c": "new\n"}, target)
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["asmc"]   # no temporary left behind
+    # No temporary left behind; the writers' lock file stays.
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".asmc.lock", "asmc"]
     assert (target / "a.c").read_text() == "old\n" and not (target / "b.c").exists()
 
 
