@@ -11,7 +11,6 @@ from __future__ import annotations
 import hashlib
 import os
 import shutil
-import subprocess
 import tempfile
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -21,7 +20,7 @@ import cffi
 import jinja2
 import numpy as np
 
-from . import __version__
+from . import __version__, tools
 from .build import host_compiler
 from .codegen.printer import Printer
 from .codegen.render import C_OPTIMIZE, C_STANDARD, C_WARNINGS, templates_dir
@@ -137,9 +136,7 @@ class BatchRunner:
                 cs = [str(own / f) for f in src.files if f.endswith(".c")]
                 cmd = [host_compiler(), C_STANDARD, *C_WARNINGS, C_OPTIMIZE, "-fPIC", "-shared",
                        *cs, "-o", str(own / lib.name), "-lm"]
-                proc = subprocess.run(cmd, capture_output=True, text=True)
-                if proc.returncode != 0:
-                    raise RuntimeError(f"compiling the batch runner failed:\n{proc.stderr}")
+                tools.run(cmd, what="compiling the batch runner")
                 os.replace(own / lib.name, lib)
             finally:
                 shutil.rmtree(own, ignore_errors=True)

@@ -8,13 +8,13 @@ from __future__ import annotations
 
 import re
 import shutil
-import subprocess
 from pathlib import Path
 
 import cffi
 import numpy as np
 
 from .codegen.render import C_OPTIMIZE, C_STANDARD, C_WARNINGS
+from . import tools
 from .errors import UserError
 from .laws.base import COMMAND_FIELDS, MEASUREMENT_FIELDS, REFERENCE_FIELDS
 
@@ -35,9 +35,7 @@ def compile_shared(src_dir: Path, name: str, out_dir: Path) -> Path:
     lib = out_dir / f"lib{name}.so"
     cmd = [host_compiler(), C_STANDARD, *C_WARNINGS, C_OPTIMIZE, "-fPIC", "-shared",
            str(src), "-o", str(lib), "-lm"]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise RuntimeError(f"compiling {src} failed:\n{' '.join(cmd)}\n{proc.stderr}")
+    tools.run(cmd, what=f"compiling {src}")
     return lib
 
 

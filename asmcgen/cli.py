@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import math
 import os
+import re
 import sys
 import tempfile
 import time
@@ -12,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__, laws, pipeline
+from .atomic import check_folder_target, writable_parent
 from .codegen.render import stale_diff, write_atomically
 from .config import shipped_config_path
 from .errors import UserError
@@ -34,8 +37,10 @@ def _progress(label: str):
 
 def cmd_generate(args) -> int:
     cfg = laws.load_config(args.config)
-    _, files = pipeline.generate(cfg)
     target = Path(args.output) / cfg.name
+    if not args.check:
+        check_folder_target(target)
+    _, files = pipeline.generate(cfg)
     if args.check:
         diff = stale_diff(files, target)
         if diff:
@@ -106,6 +111,7 @@ def cmd_simulate(args) -> int:
     cfg = laws.load_config(args.config)
     scenario = SCENARIOS[args.scenario]
     out = Path(args.output) if args.output else Path("out") / f"{cfg.name}-{scenario.name}"
+    check_folder_target(out)
 
     def run(program, controller):
         plant = make_plant(cfg, scenario, args.plant)
@@ -138,6 +144,7 @@ def cmd_paper(args) -> int:
     base = laws.load_config(args.config)
     scenario = SCENARIOS["paper"]
     out = Path(args.output)
+    check_folder_target(out)
     configs = study.controllers(base)
     start = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="asmcgen-paper-") as work:
@@ -167,6 +174,9 @@ def cmd_build(args) -> int:
 
     cfg = _drone_config(args.config)
     out = Path(args.output) / args.target
+    check_folder_target(out)
+    target = firmware.TARGETS[args.target]
+    firmware.require(target, run=bool(target.runner))     # before anything is written
     b = firmware.build(cfg, args.target, out)
     print(f"{b.binary}: firmware of controller '{cfg.name}' ({cfg.law}, {cfg.precision}, "
           f"Ts = {cfg.sample_time} s) for {b.target.doc}")
@@ -174,7 +184,6 @@ def cmd_build(args) -> int:
     print(f"  .text of the firmware:                {b.firmware_text()} bytes")
     print(f"  stack of {cfg.name}_step:               {b.step_stack()} bytes (-fstack-usage)")
     if b.target.runner:
-        firmware.require(b.target, run=True)
         n = b.instructions_per_step()
         print(f"  instructions per controller step:     {n:.0f} (libm included; "
               f"qemu-arm -singlestep, target <= 300)")
@@ -225,11 +234,18 @@ def cmd_montecarlo(args) -> int:
     cfg = laws.load_config(args.config)
     if not 0 <= args.spread < 1:
         raise UserError(f"--spread: expected a number in [0, 1), got {args.spread}")
-    if not args.duration > 0:
-        raise UserError(f"--duration: expected a positive number of seconds, got {args.duration}")
+    window = SCENARIOS["paper"].window
+    if not (math.isfinite(args.duration) and window[0] < args.duration <= MAX_DURATION):
+        raise UserError(f"--duration: expected seconds above {window[0]:g} (success is judged "
+                        f"over t >= {window[0]:g} s) and at most {MAX_DURATION:g}, got "
+                        f"{args.duration:g}")
+    if args.scheduler:
+        _check_scheduler(args.scheduler)
     out = Path(args.out)
-    if not out.parent.is_dir():
-        raise UserError(f"--out {out}: no folder {out.parent}")
+    if out.suffix != ".npz":
+        raise UserError(f"--out {out}: expected a file name ending in .npz (the figures go to "
+                        f"the folder of the same name without it)")
+    _check_file_target(out, "--out")
     c = montecarlo.Campaign(args.runs, args.duration, args.seed, args.spread,
                             substeps=args.substeps)
     where = f"the Dask cluster at {args.scheduler}" if args.scheduler else \
@@ -237,6 +253,9 @@ def cmd_montecarlo(args) -> int:
     print(f"Monte Carlo: {c.runs} runs of {cfg.name} ({cfg.law}, Ts = {cfg.sample_time} s) on "
           f"{where}", file=sys.stderr)
     figures = Path(args.plots) if args.plots else out.with_suffix("")
+    if os.path.abspath(figures) == os.path.abspath(out):
+        raise UserError(f"--plots {figures}: the same path as --out; choose another folder")
+    check_folder_target(figures)
     with tempfile.TemporaryDirectory(prefix="asmcgen-mc-") as tmp:
         r = montecarlo.run(cfg, c, args.workers, args.scheduler, _progress("runs"), Path(tmp))
         r.save(out)
@@ -256,11 +275,14 @@ def cmd_bench(args) -> int:
 
     from . import benchmarks
 
+    if args.json:
+        _check_file_target(Path(args.json), "--json")
     r = benchmarks.run(lambda what: print(f"bench: {what}", file=sys.stderr, flush=True))
     for line in benchmarks.table(r):
         print(line)
     if args.json:
-        Path(args.json).write_text(json.dumps(r, indent=2, sort_keys=True) + "\n")
+        _write_file_atomically(Path(args.json),
+                               json.dumps(r, indent=2, sort_keys=True) + "\n")
         print(args.json)
     return 0
 
@@ -298,7 +320,7 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("config", nargs="?", help=cfg_help)
     s.add_argument("--samples", type=_positive_int, default=10_000,
                    help="random samples of the per-step check (default 10000)")
-    s.add_argument("--seed", type=int, default=1, help="seed of the random samples")
+    s.add_argument("--seed", type=_seed, default=1, help="seed of the random samples")
     s.add_argument("--scenario", choices=sorted(SCENARIOS), default="paper")
     s.add_argument("--plant", choices=("paper", "rigid"), default="paper",
                    help=f"paper: eqs. (9), (15), states {','.join(PAPER_STATES)}; rigid: eqs. "
@@ -317,7 +339,7 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("config", nargs="?", help=cfg_help + "; its vehicle and step serve all three "
                    "laws, each with its section of the file or its defaults")
     r.add_argument("--plant", choices=("paper", "rigid"), default="paper")
-    r.add_argument("--seed", type=int, default=1, help="seed of the measurement noise")
+    r.add_argument("--seed", type=_seed, default=1, help="seed of the measurement noise")
     r.add_argument("-o", "--output", default="out/paper", help="output folder (default: out/paper)")
     r.set_defaults(func=cmd_paper)
 
@@ -326,7 +348,7 @@ def _parser() -> argparse.ArgumentParser:
     mc.add_argument("config", nargs="?", help=cfg_help)
     mc.add_argument("--runs", type=_positive_int, default=1000)
     mc.add_argument("--duration", type=float, default=20.0, help="s per run (default 20)")
-    mc.add_argument("--seed", type=int, default=1)
+    mc.add_argument("--seed", type=_seed, default=1)
     mc.add_argument("--spread", type=float, default=0.5,
                     help="relative spread of every Table 1 parameter (default 0.5: +-50 %%)")
     mc.add_argument("--substeps", type=_positive_int, default=1,
@@ -346,7 +368,7 @@ def _parser() -> argparse.ArgumentParser:
     fz = sub.add_parser("fuzz", help="every law's step and the firmware's parsers under "
                                      "AddressSanitizer and UBSan on hostile inputs")
     fz.add_argument("--iterations", type=_positive_int, default=100_000)
-    fz.add_argument("--seed", type=int, default=1)
+    fz.add_argument("--seed", type=_seed, default=1)
     fz.set_defaults(func=cmd_fuzz)
 
     drone_help = "configuration file (TOML); default: the shipped ardrone2.toml"
@@ -369,12 +391,69 @@ def _parser() -> argparse.ArgumentParser:
 
     d = sub.add_parser("deploy", help="FTP the firmware to the drone and start it over telnet")
     d.add_argument("--host", default="192.168.1.1", help="the drone (default 192.168.1.1)")
-    d.add_argument("--ftp-port", type=_positive_int, default=21)
-    d.add_argument("--telnet-port", type=_positive_int, default=23)
+    d.add_argument("--ftp-port", type=_port, default=21)
+    d.add_argument("--telnet-port", type=_port, default=23)
     d.add_argument("--binary", default="build/ardrone2/asmc-firmware",
                    help="the firmware (default: build/ardrone2/asmc-firmware)")
     d.set_defaults(func=cmd_deploy)
     return p
+
+
+# A campaign longer than this is a typo (10^8 steps per run at 1 kHz).
+MAX_DURATION = 1e5
+
+
+def _check_file_target(path: Path, option: str) -> None:
+    """Refuse, before any work, an output file path that is a folder or cannot be written."""
+    if path.is_dir():
+        raise UserError(f"{option} {path}: is a folder; expected a file name")
+    if path.exists() and not path.is_file():
+        raise UserError(f"{option} {path}: not a regular file")
+    writable_parent(path)
+
+
+def _write_file_atomically(path: Path, text: str) -> None:
+    """Write a file through a temporary sibling and a rename: the old or the new, never half."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+_SCHEDULER = re.compile(r"((tcp|tls|ucx|ws|wss)://)?(\[[0-9a-fA-F:]+\]|[A-Za-z0-9_.-]+):"
+                        r"(\d{1,5})/?\Z|inproc://\S+\Z")
+
+
+def _check_scheduler(address: str) -> None:
+    m = _SCHEDULER.match(address)
+    if m is None or (m.group(4) and not 1 <= int(m.group(4)) <= 65535):
+        raise UserError(f"--scheduler {address!r}: expected the address of a Dask scheduler, "
+                        f"HOST:PORT or tcp://HOST:PORT")
+
+
+def _seed(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}"
+                                         ) from None
+    if not 0 <= n < 2 ** 63:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer below 2^63, got "
+                                         f"{text!r}")
+    return n
+
+
+def _port(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a port number, got {text!r}") from None
+    if not 1 <= n <= 65535:
+        raise argparse.ArgumentTypeError(f"expected a port number in 1-65535, got {text!r}")
+    return n
 
 
 def _positive_int(text: str) -> int:

@@ -6,12 +6,13 @@ from __future__ import annotations
 
 import re
 import shutil
-import subprocess
 import tempfile
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
+from . import tools
+from .atomic import replace_folder
 from .codegen.render import write_atomically
 from .config import Config
 from .errors import UserError
@@ -36,6 +37,10 @@ def require(target: Target, run: bool = False) -> None:
         pkgs = " ".join(target.packages + (("qemu-user",) if run and target.runner else ()))
         raise UserError(f"target {target.name}: {', '.join(missing)} not found; install it with "
                         f"`apt-get install {pkgs}` (the README's set-up does)")
+    if run and target.runner:
+        # A runner that is there but broken or hanging is refused now, not after the build.
+        tools.run([target.runner[0], "--version"], timeout=tools.timeout_limit(10.0),
+                  what="checking that it runs")
 
 
 @dataclass(frozen=True)
@@ -54,8 +59,8 @@ class FirmwareBuild:
 
     def text_size(self, path: Path) -> int:
         """Bytes of .text of an object or binary (Berkeley `size`)."""
-        out = subprocess.run([self.target.tool("size"), str(path)], capture_output=True,
-                             text=True, check=True).stdout.splitlines()
+        out = tools.run([self.target.tool("size"), str(path)], what="section sizes"
+                        ).stdout.splitlines()
         return int(out[1].split()[0])
 
     def controller_text(self) -> int:
@@ -84,7 +89,7 @@ class FirmwareBuild:
             for extra in ((), ("--no-step",)):
                 cmd = [*self.target.runner, "-singlestep", "-d", "nochain,exec", "-D", str(log),
                        str(self.binary), "--bench", str(steps), *extra]
-                subprocess.run(cmd, capture_output=True, check=True)
+                tools.run(cmd, text=False, what="counting instructions")
                 with open(log, "rb") as fh:
                     counts.append(sum(1 for line in fh if line.startswith(b"Trace")))
         return (counts[0] - counts[1]) / steps
@@ -96,13 +101,23 @@ def build(cfg: Config, target_name: str, out_dir: Path) -> FirmwareBuild:
     require(target)
     out_dir = Path(out_dir)
     _, files = generate(cfg)
-    src = out_dir / "controller" / cfg.name
-    write_atomically(files, src)
-    cmd = ["make", "-s", "-C", str(firmware_dir()), f"CC={target.cc}", f"NAME={cfg.name}",
-           f"CONTROLLER_DIR={src.resolve()}", f"BUILD={out_dir.resolve()}",
-           f"TARGET_CFLAGS={' '.join(target.cflags)}", f"TARGET_LDFLAGS={' '.join(target.ldflags)}"]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise RuntimeError(f"firmware build for {target.name} failed:\n{' '.join(cmd)}\n"
-                           f"{proc.stdout}{proc.stderr}")
+    # make cannot name paths with spaces or its special characters, so the firmware is made in
+    # a private folder of the system's temporary directory, then put in place as one folder.
+    with tempfile.TemporaryDirectory(prefix="asmcgen-fw-") as tmp:
+        work = Path(tmp) / "build"
+        if not _MAKE_SAFE.match(str(work)):
+            raise UserError(f"{work}: the temporary folder's path has characters make cannot "
+                            f"handle; set TMPDIR to a plain path")
+        src = work / "controller" / cfg.name
+        write_atomically(files, src)
+        cmd = ["make", "-s", "-C", str(firmware_dir()), f"CC={target.cc}", f"NAME={cfg.name}",
+               f"CONTROLLER_DIR={src}", f"BUILD={work}",
+               f"TARGET_CFLAGS={' '.join(target.cflags)}",
+               f"TARGET_LDFLAGS={' '.join(target.ldflags)}"]
+        tools.run(cmd, what=f"firmware build for {target.name}")
+        replace_folder(out_dir, lambda folder: shutil.copytree(work, folder,
+                                                               dirs_exist_ok=True))
     return FirmwareBuild(target, cfg.name, out_dir)
+
+
+_MAKE_SAFE = re.compile(r"[A-Za-z0-9_./+-]+\Z")

@@ -16,6 +16,8 @@ from typing import Callable
 
 import numpy as np
 
+from . import tools
+from .errors import ToolError
 from .firmware import FirmwareBuild
 from .sim import Plant, Scenario
 
@@ -35,27 +37,37 @@ class FirmwareProcess:
 
     def __init__(self, build: FirmwareBuild):
         self.build = build
-        self.proc = subprocess.Popen(build.command("--hal", "sim"), stdin=subprocess.PIPE,
-                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        self.what = f"{build.binary.name} for {build.target.name}"
+        self.proc = tools.start(build.command("--hal", "sim"), self.what)
 
     def send(self, tick: int, y: np.ndarray, ref: np.ndarray, arm: bool = True) -> None:
-        self.proc.stdin.write(IN_FRAME.pack(b"ASMI", tick, FLAG_ARM if arm else 0, 0, *y, *ref))
-        self.proc.stdin.flush()
+        try:
+            self.proc.stdin.write(IN_FRAME.pack(b"ASMI", tick, FLAG_ARM if arm else 0, 0, *y,
+                                                *ref))
+            self.proc.stdin.flush()
+        except BrokenPipeError:
+            raise tools.stopped(self.proc, self.what) from None
 
     def receive(self) -> tuple[int, int, int, np.ndarray, np.ndarray]:
         """(tick, status, overruns, U[4], pwm[4]) of the frame just sent."""
-        data = self.proc.stdout.read(OUT_FRAME.size)
+        data = tools.read_exactly(self.proc, OUT_FRAME.size, self.what)
         if len(data) != OUT_FRAME.size:
-            err = self.proc.stderr.read().decode(errors="replace")
-            raise RuntimeError(f"{self.build.binary} ({self.build.target.name}) stopped: {err}")
+            raise tools.stopped(self.proc, self.what)
         magic, tick, status, overruns, *rest = OUT_FRAME.unpack(data)
         if magic != b"ASMO":
-            raise RuntimeError(f"{self.build.binary}: bad output frame {data[:4]!r}")
+            raise ToolError(f"{self.build.binary}: bad output frame {data[:4]!r}")
         return tick, status, overruns, np.array(rest[:4]), np.array(rest[4:], dtype=np.uint16)
 
     def close(self) -> int:
-        self.proc.stdin.close()
-        rc = self.proc.wait(timeout=30)
+        try:
+            self.proc.stdin.close()
+        except BrokenPipeError:
+            pass
+        try:
+            rc = self.proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            rc = self.proc.wait()
         self.proc.stdout.close()
         self.proc.stderr.close()
         return rc

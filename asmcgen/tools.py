@@ -16,8 +16,24 @@ from typing import Mapping, Sequence
 from .errors import ToolError
 
 # Long enough for the slowest legitimate call here (a sanitizer build, a callgrind run of the
-# benchmark, qemu-arm counting instructions), short enough that a hung tool is reported.
+# benchmark, qemu-arm counting instructions), short enough that a hung tool is reported. The
+# environment variable ASMCGEN_TOOL_TIMEOUT (seconds) sets another limit for every call.
 DEFAULT_TIMEOUT = 600.0
+TIMEOUT_ENV = "ASMCGEN_TOOL_TIMEOUT"
+
+
+def timeout_limit(default: float = DEFAULT_TIMEOUT) -> float:
+    """The time limit of one tool call: ASMCGEN_TOOL_TIMEOUT if set, else `default`."""
+    text = os.environ.get(TIMEOUT_ENV)
+    if not text:
+        return default
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not 0 < value < 1e6:
+        raise ToolError(f"{TIMEOUT_ENV}={text!r}: expected a number of seconds in (0, 1e6)")
+    return value
 _TAIL = 400     # characters of a failing tool's output quoted in the one-line message
 
 
@@ -51,7 +67,7 @@ def describe_status(tool: str, returncode: int) -> str:
     return f"{tool} exited with status {returncode}"
 
 
-def run(cmd: Sequence[str], *, timeout: float = DEFAULT_TIMEOUT, check: bool = True,
+def run(cmd: Sequence[str], *, timeout: float | None = None, check: bool = True,
         text: bool = True, env: Mapping[str, str] | None = None, what: str = "",
         cwd: str | None = None, input: str | bytes | None = None
         ) -> subprocess.CompletedProcess:
@@ -60,6 +76,7 @@ def run(cmd: Sequence[str], *, timeout: float = DEFAULT_TIMEOUT, check: bool = T
     `what` says what the call was for, in the message."""
     cmd = [str(c) for c in cmd]
     tool = tool_name(cmd)
+    timeout = timeout_limit() if timeout is None else timeout
     doing = f" ({what})" if what else ""
     try:
         # A session of its own, so that a timeout stops the tool's children too (make's gcc),
@@ -97,3 +114,59 @@ def _kill_group(child: subprocess.Popen) -> None:
         os.killpg(child.pid, signal.SIGKILL)
     except ProcessLookupError:
         pass
+
+
+# A running tool that answers frame by frame (the firmware under qemu-arm in `asmcgen pil`) gets
+# this long per answer; a healthy one answers in milliseconds, after a start-up of about 1 s.
+ANSWER_TIMEOUT = 30.0
+
+
+def start(cmd: Sequence[str], what: str = "") -> subprocess.Popen:
+    """Start a tool that talks over pipes (stdin, stdout and stderr all piped)."""
+    cmd = [str(c) for c in cmd]
+    try:
+        return subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE)
+    except OSError as exc:
+        doing = f" ({what})" if what else ""
+        raise ToolError(f"{tool_name(cmd)}{doing}: cannot run: {exc.strerror}") from None
+
+
+def read_exactly(proc: subprocess.Popen, n: int, what: str = "",
+                 timeout: float | None = None) -> bytes:
+    """`n` bytes of `proc`'s standard output, or fewer if it closes it; a tool that does not
+    answer within `timeout` is killed and reported."""
+    import select
+    import time
+
+    timeout = timeout_limit(ANSWER_TIMEOUT) if timeout is None else timeout
+    deadline = time.monotonic() + timeout
+    fd = proc.stdout.fileno()
+    buf = b""
+    while len(buf) < n:
+        remaining = deadline - time.monotonic()
+        ready = select.select([fd], [], [], max(remaining, 0))[0] if remaining > 0 else []
+        if not ready:
+            proc.kill()
+            proc.wait()
+            doing = f" ({what})" if what else ""
+            raise ToolError(f"{tool_name(proc.args)}{doing}: no answer within {timeout:g} s; "
+                            f"stopped")
+        chunk = os.read(fd, n - len(buf))
+        if not chunk:
+            break
+        buf += chunk
+    return buf
+
+
+def stopped(proc: subprocess.Popen, what: str = "") -> ToolError:
+    """The error of a tool that stopped answering: its exit status and the tail of its stderr."""
+    try:
+        proc.wait(timeout=5)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+    err = proc.stderr.read() if proc.stderr else b""
+    doing = f" ({what})" if what else ""
+    return ToolError(f"{describe_status(tool_name(proc.args), proc.returncode)}{doing}"
+                     f"{_tail(err)}")

@@ -40,6 +40,8 @@ def _replace(old, new):
     return DEFAULT_TEXT.replace(old, new, 1)
 
 
+_FLOAT = _replace('precision = "double"', 'precision = "float"')
+
 # (case, file text, what the message must name)
 CORPUS = [
     ("unknown top-level key", DEFAULT_TEXT + "\nsampletime = 1\n", "sampletime"),
@@ -91,6 +93,27 @@ CORPUS = [
      "asmc.k[0]"),
     ("not TOML", "name = asmc\n[[[", "not valid TOML"),
     ("binary file", None, "not a text"),
+    # The reproductions of issue 13: each was once a traceback, or accepted and then broken.
+    ("arrays nested 3000 deep", _replace("c = [1, 4, 4, 4]", "c = " + "[" * 3000 + "]" * 3000),
+     "nested too deep"),
+    ("a 400-digit integer", _replace("m = 2.33", "m = " + "9" * 400), "vehicle.m"),
+    ("a 5000-digit integer", _replace("m = 2.33", "m = " + "9" * 5000), "digits"),
+    ("float: g overflows", _FLOAT.replace("g = 9.8", "g = 1e39"), "vehicle.g"),
+    ("float: a gain overflows", _FLOAT.replace("gamma = [4,", "gamma = [1e39,"),
+     "asmc.gamma[0]"),
+    ("float: a gain flushes to zero", _FLOAT.replace("gamma = [4,", "gamma = [1e-50,"),
+     "asmc.gamma[0]"),
+    ("float: a subnormal sample time", _FLOAT.replace("sample_time = 0.001",
+                                                      "sample_time = 1e-40"), "sample_time"),
+    ("name hiding <stdint.h>'s guard", _replace('name = "asmc"', 'name = "_STDINT"'), "name"),
+    ("name hiding <math.h>'s guard", _replace('name = "asmc"', 'name = "_MATH"'), "name"),
+    ("name with a double underscore", _replace('name = "asmc"', 'name = "my__law"'), "name"),
+    ("name making a generated constant collide",
+     _replace('name = "asmc"', 'name = "U1"') + "\n[guards]\nu_min = [0, -1, -1, -1]\n"
+     "u_max = [10, 1, 1, 1]\n", "U1_min"),
+    ("cosine floor above 1", DEFAULT_TEXT + "\n[guards]\ncos_floor = 5\n", "guards.cos_floor"),
+    ("cosine floor of 1", DEFAULT_TEXT + "\n[guards]\ncos_floor = 1\n", "guards.cos_floor"),
+    ("a typo in case only", _replace("Jx = 0.16", "jx = 0.16"), "did you mean 'Jx'"),
 ]
 
 
@@ -128,3 +151,57 @@ def test_refusal_from_a_real_process(tmp_path):
     assert proc.returncode == 2
     assert proc.stderr.startswith(f"asmcgen: error: {bad}: asmc.k: expected a list of 4 finite positive numbers")
     assert proc.stdout == ""
+
+
+# The names of the firmware's files and symbols and of the C headers it includes: each once ended
+# `asmcgen build` in a traceback. The test's list is the issue's; the refusal is derived at run
+# time from firmware_stub/ and the templates (asmcgen/cnames.py).
+FIRMWARE_NAMES = ("main", "mixer", "loop", "hal", "navdata", "controller", "time", "stdio",
+                  "string")
+
+
+@pytest.mark.parametrize("name", FIRMWARE_NAMES)
+def test_a_name_of_the_firmware_or_the_c_library_is_refused(tmp_path, capsys, name):
+    path = tmp_path / "bad.toml"
+    path.write_text(_replace('name = "asmc"', f'name = "{name}"'))
+    status = cli.main(["build", str(path), "-o", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert status == 2 and len(err.strip().splitlines()) == 1, err
+    assert f"{path}: name: '{name}'" in err and "Traceback" not in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_new_firmware_file_is_refused_as_a_name_without_a_list_to_edit(tmp_path, monkeypatch):
+    """The refused names come from the firmware's sources: a file added there is refused too."""
+    from asmcgen import cnames
+    fw = tmp_path / "firmware_stub"
+    fw.mkdir()
+    (fw / "radio.c").write_text("#include <signal.h>\nint radio_send(int x);\n")
+    real = cnames._package_dir
+    monkeypatch.setattr(cnames, "_package_dir",
+                        lambda name: fw if name == "firmware_stub" else real(name))
+    cnames.taken.cache_clear()
+    try:
+        assert "file of the firmware" in cnames.refusal("radio")
+        assert "<signal.h>" in cnames.refusal("signal")
+        assert cnames.refusal("mixer") is None       # not in this firmware
+    finally:
+        cnames.taken.cache_clear()
+
+
+@pytest.mark.parametrize("kind", ["/dev/zero", "fifo", "too large"])
+def test_a_configuration_that_is_not_a_small_regular_file_is_refused(tmp_path, capsys, kind):
+    import os
+    if kind == "/dev/zero":
+        path = "/dev/zero"
+    elif kind == "fifo":
+        path = tmp_path / "config.toml"
+        os.mkfifo(path)                   # opening it would wait for a writer forever
+    else:
+        path = tmp_path / "config.toml"
+        path.write_text(DEFAULT_TEXT + "#" * (2 << 20))
+    status = cli.main(["generate", str(path), "-o", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert status == 2 and len(err.strip().splitlines()) == 1, err
+    assert str(path) in err and ("not a regular file" in err or "bytes" in err)
+    assert not (tmp_path / "out").exists()

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import re
 import shutil
-import subprocess
 import tempfile
 import time
 from dataclasses import replace
@@ -25,11 +24,11 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from .. import batch, laws, pipeline
+from .. import batch, laws, pipeline, tools
 from ..build import compile_shared, host_compiler
 from ..codegen.render import C_OPTIMIZE, C_STANDARD, write_atomically
 from ..config import Guards, shipped_config_path
-from ..errors import UserError
+from ..errors import ToolError, UserError
 from ..laws.base import ReferenceController
 from ..sim import SCENARIOS, make_plant, simulate
 
@@ -74,9 +73,7 @@ def build_harness(work: Path, guards: bool = False) -> Path:
     cmd = [host_compiler(), C_STANDARD, C_OPTIMIZE, f"-I{src}", str(_here() / "harness.c"),
            str(_here() / "asmc_hand.c"), str(src / "asmc.c"), str(work / "law.c"), "-o",
            str(exe), "-lm"]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise RuntimeError(f"building the benchmark harness failed:\n{proc.stderr}")
+    tools.run(cmd, what="building the benchmark harness")
     return exe
 
 
@@ -84,23 +81,22 @@ def instructions(exe: Path, impl: str, steps: int = 2000) -> float:
     """Instructions per step: callgrind's total for `steps` steps minus that for none."""
     totals = []
     for n in (steps, 0):
-        proc = subprocess.run(["valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null",
-                               str(exe), impl, str(n)], capture_output=True, text=True)
+        proc = tools.run(["valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null",
+                          str(exe), impl, str(n)], what="callgrind")
         m = re.search(r"Collected\s*:\s*(\d+)", proc.stderr)
-        if proc.returncode != 0 or m is None:
-            raise RuntimeError(f"callgrind failed:\n{proc.stderr}")
+        if m is None:
+            raise ToolError(f"valgrind (callgrind) printed no instruction count: "
+                            f"{' '.join(proc.stderr.split())[-300:]}")
         totals.append(int(m.group(1)))
     return (totals[0] - totals[1]) / steps
 
 
 def checksum(exe: Path, impl: str, steps: int = 20000) -> str:
-    return subprocess.run([str(exe), impl, str(steps)], capture_output=True, text=True,
-                          check=True).stdout.strip()
+    return tools.run([str(exe), impl, str(steps)], what="checksum").stdout.strip()
 
 
 def ns_per_step(exe: Path, impl: str, steps: int = 1_000_000, repeats: int = 7) -> float:
-    out = subprocess.run([str(exe), impl, str(steps), "time", str(repeats)], capture_output=True,
-                         text=True, check=True).stdout
+    out = tools.run([str(exe), impl, str(steps), "time", str(repeats)], what="timing").stdout
     return float(out)
 
 
