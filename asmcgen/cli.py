@@ -245,17 +245,19 @@ def cmd_montecarlo(args) -> int:
     if out.suffix != ".npz":
         raise UserError(f"--out {out}: expected a file name ending in .npz (the figures go to "
                         f"the folder of the same name without it)")
+    if not out.parent.is_dir():
+        raise UserError(f"--out {out}: no folder {out.parent}")
     _check_file_target(out, "--out")
+    figures = Path(args.plots) if args.plots else out.with_suffix("")
+    if os.path.abspath(figures) == os.path.abspath(out):
+        raise UserError(f"--plots {figures}: the same path as --out; choose another folder")
+    check_folder_target(figures)
     c = montecarlo.Campaign(args.runs, args.duration, args.seed, args.spread,
                             substeps=args.substeps)
     where = f"the Dask cluster at {args.scheduler}" if args.scheduler else \
         f"{args.workers} worker{'s' if args.workers > 1 else ''}"
     print(f"Monte Carlo: {c.runs} runs of {cfg.name} ({cfg.law}, Ts = {cfg.sample_time} s) on "
           f"{where}", file=sys.stderr)
-    figures = Path(args.plots) if args.plots else out.with_suffix("")
-    if os.path.abspath(figures) == os.path.abspath(out):
-        raise UserError(f"--plots {figures}: the same path as --out; choose another folder")
-    check_folder_target(figures)
     with tempfile.TemporaryDirectory(prefix="asmcgen-mc-") as tmp:
         r = montecarlo.run(cfg, c, args.workers, args.scheduler, _progress("runs"), Path(tmp))
         r.save(out)

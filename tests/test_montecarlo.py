@@ -107,7 +107,8 @@ def test_a_diverging_run_is_flagged_and_stopped(runners, tmp_path):
 @pytest.fixture(scope="module")
 def campaign(tmp_path_factory):
     out = tmp_path_factory.mktemp("mc") / "results.npz"
-    proc = run_cli("montecarlo", "--runs", 250, "--duration", 2, "--seed", 9, "--out", out,
+    # The shortest campaign with a judged window: success is judged over t >= 10 s.
+    proc = run_cli("montecarlo", "--runs", 250, "--duration", 10.5, "--seed", 9, "--out", out,
                    "--workers", 2)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     return out, proc
@@ -131,7 +132,7 @@ def test_campaign_writes_results_summary_and_figures(campaign):
 def test_results_do_not_depend_on_the_number_of_workers(campaign):
     out, _ = campaign
     cfg = laws.load_config()
-    one = montecarlo.run(cfg, montecarlo.Campaign(250, 2.0, seed=9), workers=1)
+    one = montecarlo.run(cfg, montecarlo.Campaign(250, 10.5, seed=9), workers=1)
     data = np.load(out)
     np.testing.assert_array_equal(one.block("iae"), data["iae"])
     np.testing.assert_array_equal(one.vehicles, data["vehicles"])
@@ -158,7 +159,7 @@ def test_a_dask_cluster_gives_the_local_results(campaign):
     cfg = laws.load_config()
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1",
                                   dashboard_address=None, processes=True) as cluster:
-        r = montecarlo.run(cfg, montecarlo.Campaign(250, 2.0, seed=9),
+        r = montecarlo.run(cfg, montecarlo.Campaign(250, 10.5, seed=9),
                            scheduler=cluster.scheduler_address)
     data = np.load(out)
     np.testing.assert_array_equal(r.block("iae"), data["iae"])
@@ -169,5 +170,5 @@ def test_bad_campaign_arguments_are_refused(tmp_path):
     for args, needle in ((["--spread", "1.5"], "--spread"), (["--duration", "-1"], "--duration"),
                          (["--out", tmp_path / "no" / "r.npz"], "no folder"),
                          (["--scheduler", "tcp://127.0.0.1:1"], "Dask scheduler")):
-        proc = run_cli("montecarlo", "--runs", 10, "--duration", 0.1, *args)
+        proc = run_cli("montecarlo", "--runs", 10, "--duration", 11, *args)
         assert proc.returncode == 2 and needle in proc.stderr, proc.stderr
