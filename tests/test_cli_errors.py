@@ -178,3 +178,45 @@ def test_build_into_a_path_with_a_space_works_and_writes_nothing_in_the_package(
     assert subprocess.run([str(out / "host" / "asmc-firmware"), "--help"],
                           capture_output=True).returncode in (0, 1, 2)
     assert sorted(p.relative_to(firmware_dir()) for p in firmware_dir().rglob("*")) == before
+
+
+def test_a_tool_that_hangs_is_stopped_with_its_children(tmp_path):
+    """The time limit stops the tool's whole process group: a child holding the pipes (make's
+    gcc) would otherwise keep the call waiting."""
+    import time
+    from asmcgen import tools
+    from asmcgen.errors import ToolError
+    marker = tmp_path / "child.pid"
+    start = time.monotonic()
+    with pytest.raises(ToolError, match=r"sh \(a test\): no answer within 1 s"):
+        tools.run(["sh", "-c", f"sleep 60 & echo $! > {marker}; wait"], timeout=1,
+                  what="a test")
+    assert time.monotonic() - start < 10
+    child = int(marker.read_text())
+    time.sleep(0.2)
+    assert not _running(child)
+
+
+def _running(pid):
+    """Alive and not a zombie (a killed orphan may wait for a reaper that never comes)."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def test_a_frame_tool_that_stops_answering_is_stopped_and_reported():
+    """`asmcgen pil` reads each frame of the firmware under qemu-arm with this deadline."""
+    import time
+    from asmcgen import tools
+    from asmcgen.errors import ToolError
+    proc = tools.start(["sleep", "60"], "a silent firmware")
+    start = time.monotonic()
+    with pytest.raises(ToolError, match="no answer within 1 s"):
+        tools.read_exactly(proc, 16, "a silent firmware", timeout=1)
+    assert proc.poll() is not None and time.monotonic() - start < 10
+    proc = tools.start(["sh", "-c", "echo bad frame >&2; exit 3"], "a failing firmware")
+    assert tools.read_exactly(proc, 16, timeout=10) == b""
+    err = tools.stopped(proc, "a failing firmware")
+    assert "sh exited with status 3 (a failing firmware): bad frame" in str(err)
