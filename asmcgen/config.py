@@ -191,6 +191,35 @@ GUARDS_SCHEMA: dict[str, Field] = {
 }
 
 
+# The motors of a vehicle with a firmware (optional): one thrust curve, read by the firmware
+# build (as -D flags), the virtual drone and the vehicle's thrust limit alike.
+MOTORS_SCHEMA: dict[str, Field] = {
+    "pwm_max": Field("real", "the highest PWM command the firmware sends (the board takes 0..511)",
+                     domain="positive"),
+    "thrust_k2": Field("real", "N per PWM^2 of one rotor's thrust F = k2 pwm^2 + k1 pwm",
+                       domain="nonnegative"),
+    "thrust_k1": Field("real", "N per PWM of one rotor's thrust F = k2 pwm^2 + k1 pwm",
+                       domain="nonnegative", default=0.0),
+}
+
+
+@dataclass(frozen=True)
+class Motors:
+    """PWM cap and thrust curve of one rotor, F = thrust_k2 pwm^2 + thrust_k1 pwm (N)."""
+
+    pwm_max: float
+    thrust_k2: float
+    thrust_k1: float = 0.0
+
+    def thrust(self, pwm: float) -> float:
+        return self.thrust_k2 * pwm * pwm + self.thrust_k1 * pwm
+
+    @property
+    def f_max(self) -> float:
+        """N, the thrust limit of one rotor: the curve at the PWM cap."""
+        return self.thrust(self.pwm_max)
+
+
 @dataclass(frozen=True)
 class Guards:
     """What the generated step checks beyond the paper's law (all off: exactly the law)."""
@@ -236,6 +265,7 @@ class Config:
     guards: Guards = Guards()
     law_sections: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     source: str = "<defaults>"
+    motors: Motors | None = None   # the optional [motors] table
 
     @property
     def params(self) -> Mapping[str, Any]:
@@ -245,10 +275,12 @@ class Config:
     def normalized(self) -> dict[str, Any]:
         """Every resolved value (defaults filled in), independent of the file it came from."""
         top = {f.name: getattr(self, f.name) for f in fields(self)
-               if f.name not in ("vehicle", "guards", "law_sections", "source")}
+               if f.name not in ("vehicle", "guards", "law_sections", "source", "motors")}
         top["vehicle"] = {f.name: getattr(self.vehicle, f.name) for f in fields(self.vehicle)}
         top["guards"] = {f.name: list(v) if isinstance(v := getattr(self.guards, f.name), tuple)
                          else v for f in fields(self.guards)}
+        if self.motors is not None:
+            top["motors"] = {f.name: getattr(self.motors, f.name) for f in fields(self.motors)}
         for law, section in sorted(self.law_sections.items()):
             top[law] = {k: list(v) if isinstance(v, tuple) else v for k, v in section.items()}
         return top
@@ -262,7 +294,8 @@ def parse(raw: Mapping[str, Any], source: str, law_schemas: Mapping[str, Schema]
     """Validate a configuration table. `law_schemas` maps each known law to its section schema."""
     top_schema = dict(TOP_SCHEMA)
     top_schema["law"] = Field("choice", "the control law", choices=tuple(law_schemas))
-    sections = {"vehicle": VEHICLE_SCHEMA, "guards": GUARDS_SCHEMA, **law_schemas}
+    sections = {"vehicle": VEHICLE_SCHEMA, "guards": GUARDS_SCHEMA, "motors": MOTORS_SCHEMA,
+                **law_schemas}
     flat = {k: v for k, v in raw.items() if k not in sections}
     for key, value in flat.items():
         if key not in top_schema:
@@ -281,8 +314,13 @@ def parse(raw: Mapping[str, Any], source: str, law_schemas: Mapping[str, Schema]
                             f"{lo:g}")
     law_sections = {law: parse_section(raw[law], schema, f"{law}.", source)
                     for law, schema in law_schemas.items() if law in raw}
+    motors = (Motors(**parse_section(raw["motors"], MOTORS_SCHEMA, "motors.", source))
+              if "motors" in raw else None)
+    if motors is not None and not (motors.pwm_max.is_integer() and motors.pwm_max <= 511):
+        raise UserError(f"{source}: motors.pwm_max: expected a whole number up to 511 (a 9-bit "
+                        f"speed command), got {motors.pwm_max:g}")
     cfg = Config(vehicle=Vehicle(**vehicle), guards=Guards(**guards), law_sections=law_sections,
-                 source=source, **top)
+                 source=source, motors=motors, **top)
     return with_law(cfg, top["law"], law_schemas[top["law"]])
 
 

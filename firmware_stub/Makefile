@@ -1,17 +1,22 @@
 # The firmware around a generated controller. `asmcgen build` drives this Makefile; by hand:
-#   make CONTROLLER_DIR=../generated/ardrone2 NAME=ardrone2                  host build
-#   make CONTROLLER_DIR=../generated/ardrone2 NAME=ardrone2 \
+#   make CONTROLLER_DIR=../generated/ardrone2 NAME=ardrone2 FW_DEFS="..."    host build
+#   make CONTROLLER_DIR=../generated/ardrone2 NAME=ardrone2 FW_DEFS="..." \
 #        CC=arm-linux-gnueabihf-gcc \
 #        TARGET_CFLAGS="-march=armv7-a -mtune=cortex-a8 -mfpu=vfpv3 -mfloat-abi=hard" \
 #        TARGET_LDFLAGS=-static BUILD=build/ardrone2                          the drone
-#   make proto BUILD=build/host                                              protocol library for
-#                                                                            the host tests
+#   make proto BUILD=build/host         protocol and core library for the host tests
+#   make fake FW_DEFS="..." ...         the whole firmware on the fake platform, as a library
+# FW_DEFS carries the configuration's [motors] table: -DFW_THRUST_K2=.. -DFW_THRUST_K1=..
+# -DFW_PWM_MAX=.. (asmcgen.firmware passes it). Objects go to $(BUILD)/obj/, the binary to
+# $(BUILD)/asmc-firmware.
 CC ?= cc
 NAME ?= ardrone2
 CONTROLLER_DIR ?= ../generated/$(NAME)
 BUILD ?= build/host
+OBJ = $(BUILD)/obj
 TARGET_CFLAGS ?=
 TARGET_LDFLAGS ?=
+FW_DEFS ?=
 CSTD = -std=c99
 WARN = -Wall -Wextra -Wpedantic -Wconversion -Wdouble-promotion -Wshadow -Werror
 OPT = -O2
@@ -19,28 +24,37 @@ NAME_UPPER := $(shell echo $(NAME) | tr a-z A-Z)
 CONTROLLER_DEFS = -DCONTROLLER=$(NAME)_ -DCONTROLLER_UPPER=$(NAME_UPPER)_ \
                   -DCONTROLLER_HEADER='"$(NAME).h"' -I$(CONTROLLER_DIR)
 
-PROTO = motorboard.c navdata.c mixer.c estimator.c failsafe.c
-FIRMWARE = main.c loop.c hal_sim.c hal_ardrone2.c $(PROTO)
-OBJECTS = $(FIRMWARE:%.c=$(BUILD)/%.o) $(BUILD)/$(NAME).o
+# the core and the protocols: no OS calls
+PROTO = motorboard.c navdata.c mixer.c estimator.c failsafe.c sequence.c
+CORE = run.c loop.c hal_sim.c hal_ardrone2.c $(PROTO)
+FIRMWARE = main.c platform_linux.c $(CORE)
+OBJECTS = $(FIRMWARE:%.c=$(OBJ)/%.o) $(OBJ)/$(NAME).o
 
-.PHONY: all proto clean
+.PHONY: all proto fake clean
 all: $(BUILD)/asmc-firmware
 
 $(BUILD)/asmc-firmware: $(OBJECTS)
 	$(CC) $(TARGET_CFLAGS) $(TARGET_LDFLAGS) -o $@ $(OBJECTS) -lm
 
 # -fstack-usage leaves a .su file per object: the stack each function needs.
-$(BUILD)/%.o: %.c *.h $(CONTROLLER_DIR)/$(NAME).h | $(BUILD)
-	$(CC) $(CSTD) $(WARN) $(OPT) $(TARGET_CFLAGS) -fstack-usage $(CONTROLLER_DEFS) -c $< -o $@
+$(OBJ)/%.o: %.c *.h $(CONTROLLER_DIR)/$(NAME).h | $(OBJ)
+	$(CC) $(CSTD) $(WARN) $(OPT) $(TARGET_CFLAGS) -fstack-usage $(CONTROLLER_DEFS) $(FW_DEFS) -c $< -o $@
 
-$(BUILD)/$(NAME).o: $(CONTROLLER_DIR)/$(NAME).c $(CONTROLLER_DIR)/$(NAME).h | $(BUILD)
+$(OBJ)/$(NAME).o: $(CONTROLLER_DIR)/$(NAME).c $(CONTROLLER_DIR)/$(NAME).h | $(OBJ)
 	$(CC) $(CSTD) $(WARN) $(OPT) $(TARGET_CFLAGS) -fstack-usage -c $< -o $@
 
 proto: $(BUILD)/libfwproto.so
 $(BUILD)/libfwproto.so: $(PROTO) *.h | $(BUILD)
 	$(CC) $(CSTD) $(WARN) $(OPT) -fPIC -shared -o $@ $(PROTO) -lm
 
-$(BUILD):
+# The firmware with platform_fake.c instead of platform_linux.c: its main as fw_main, for
+# driving the drone HAL from the host tests on a virtual clock with scripted devices.
+fake: $(BUILD)/libfwfake.so
+$(BUILD)/libfwfake.so: main.c platform_fake.c $(CORE) *.h $(CONTROLLER_DIR)/$(NAME).c | $(BUILD)
+	$(CC) $(CSTD) $(WARN) $(OPT) -fPIC -shared $(CONTROLLER_DEFS) $(FW_DEFS) -Dmain=fw_main \
+	    -o $@ main.c platform_fake.c $(CORE) $(CONTROLLER_DIR)/$(NAME).c -lm
+
+$(BUILD) $(OBJ):
 	mkdir -p $@
 
 clean:

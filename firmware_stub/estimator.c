@@ -3,6 +3,7 @@
 #include <math.h>
 #include <string.h>
 
+#include "airframe.h"
 #include "fw_config.h"
 
 #define G 9.80665f
@@ -15,30 +16,41 @@ void estimator_init(estimator *e)
 
 void estimator_body(const estimator *e, const nav_frame *f, float rates[3], float acc[3])
 {
+    float w[3], a[3];
     for (int i = 0; i < 3; ++i) {
-        rates[i] = ((float)f->gyro[i] - e->gyro_bias[i]) / FW_GYRO_LSB_PER_DPS * DEG;
-        acc[i] = ((float)f->acc[i] - e->acc_bias[i]) / FW_ACC_LSB_PER_G * G;
+        w[i] = ((float)f->gyro[i] - e->gyro_bias[i]) / FW_GYRO_LSB_PER_DPS * DEG;
+        a[i] = ((float)f->acc[i] - e->acc_bias[i]) / FW_ACC_LSB_PER_G * G;
     }
-    acc[2] += G;   /* acc_bias[2] holds the level reading of +1 g */
+    airframe_body_from_raw(w, rates);
+    airframe_body_from_raw(a, acc);
+    acc[2] += G;   /* the calibration took the level reading, +1 g up, as the offset */
 }
 
 int estimator_update(estimator *e, const nav_frame *f, float dt)
 {
+    if (nav_sonar_usable(f->ultrasound)) {
+        e->sonar_m = nav_sonar_height(f->ultrasound);
+        e->sonar_valid = 1;
+    }
     if (e->calibrated < FW_CALIBRATION_SAMPLES) {   /* running mean of the samples at rest */
         float n = (float)(++e->calibrated);
         for (int i = 0; i < 3; ++i) {
             e->gyro_bias[i] += ((float)f->gyro[i] - e->gyro_bias[i]) / n;
             e->acc_bias[i] += ((float)f->acc[i] - e->acc_bias[i]) / n;
         }
+        if (e->sonar_valid) {
+            e->z = e->sonar_m;
+        }
         return 0;
     }
     float w[3], a[3];
     estimator_body(e, f, w, a);
-    /* eq. (14): Euler-angle rates from body rates */
+    /* eq. (14): Euler-angle rates from body rates (Z-Y-X angles) */
     float sp = sinf(e->phi), cp = cosf(e->phi), ct = cosf(e->theta), tt = tanf(e->theta);
     e->dphi = w[0] + sp * tt * w[1] + cp * tt * w[2];
     e->dtheta = cp * w[1] - sp * w[2];
     e->dpsi = (sp * w[1] + cp * w[2]) / ct;
+    /* gravity seen in the body frame: g (-sin theta, sin phi cos theta, cos phi cos theta) */
     float phi_acc = atan2f(a[1], a[2]);
     float theta_acc = atan2f(-a[0], sqrtf(a[1] * a[1] + a[2] * a[2]));
     e->phi = FW_COMPLEMENTARY_ALPHA * (e->phi + dt * e->dphi)
@@ -51,10 +63,8 @@ int estimator_update(estimator *e, const nav_frame *f, float dt)
                + cosf(e->phi) * cosf(e->theta) * a[2] - G;
     e->z += dt * e->dz + 0.5f * dt * dt * az;
     e->dz += dt * az;
-    if (f->ultrasound & 0x8000u) {
-        float sonar = (float)(f->ultrasound & 0x7FFFu) * FW_SONAR_M_PER_LSB
-                      * cosf(e->phi) * cosf(e->theta);
-        float r = sonar - e->z;
+    if (nav_sonar_usable(f->ultrasound)) {
+        float r = e->sonar_m * cosf(e->phi) * cosf(e->theta) - e->z;
         e->z += FW_ALT_GAIN_Z * r;
         e->dz += FW_ALT_GAIN_DZ * r;
     }

@@ -1,12 +1,13 @@
 /*
- * From raw navboard samples to the measurement the controller expects: altitude, roll, pitch,
- * yaw and their rates (Euler-angle rates, as in eq. 15 of the paper).
+ * From raw navboard samples to the measurement the controller expects, in the controller's
+ * frame (airframe.h: x forward, y left, z up; +phi right wing down, +theta nose down, +psi
+ * nose left): altitude, roll, pitch, yaw and their Euler-angle rates (eq. 14 of the paper).
  *
  * Roll and pitch: a complementary filter, the gyro integrated and pulled toward the gravity
  * direction the accelerometer sees. Yaw: the gyro integrated (the magnetometer is not fused; yaw
- * drifts with the gyro bias left after calibration). Euler rates from the body rates through
- * eq. (14). Altitude: an observer driven by the vertical acceleration and corrected by the sonar
- * whenever its echo is valid.
+ * drifts with the gyro bias left after calibration). Altitude: an observer driven by the
+ * vertical acceleration and corrected by the sonar whenever a new echo below 2.2 m arrives.
+ * No OS calls.
  */
 #ifndef ESTIMATOR_H
 #define ESTIMATOR_H
@@ -20,6 +21,8 @@ typedef struct {
     float gyro_bias[3];         /* raw units */
     float acc_bias[3];          /* raw units; z holds the reading of 1 g */
     unsigned calibrated;        /* samples averaged so far */
+    float sonar_m;              /* the newest usable sonar height, m */
+    int sonar_valid;            /* sonar_m holds one */
 } estimator;
 
 void estimator_init(estimator *e);
@@ -29,7 +32,8 @@ void estimator_init(estimator *e);
  * then it returns 1. */
 int estimator_update(estimator *e, const nav_frame *f, float dt);
 
-/* Body rates (rad/s) and specific force (m/s^2) of a frame, with the biases removed. */
+/* Body rates (rad/s) and specific force (m/s^2) of a frame in the controller's frame, with the
+ * biases removed. */
 void estimator_body(const estimator *e, const nav_frame *f, float rates[3], float acc[3]);
 
 #endif /* ESTIMATOR_H */

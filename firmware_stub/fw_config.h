@@ -1,45 +1,49 @@
 /*
- * Compile-time parameters of the firmware, each overridable with -DNAME=value.
- * Values marked "assumed" come from public descriptions of the AR.Drone 2.0, not from a
- * measurement on a vehicle: calibrate them before flight.
+ * Compile-time parameters of the firmware, each overridable with -DNAME=value. Counts are in
+ * control ticks (the configuration's sample time: 5 ms for ardrone2.toml). Values marked
+ * "assumed" come from public descriptions of the AR.Drone 2.0, not from a measurement on a
+ * vehicle: calibrate them before flight.
+ *
+ * The thrust curve and the PWM cap are not here: they come from the configuration's [motors]
+ * table (asmcgen/configs/ardrone2.toml), which `asmcgen build` passes as -DFW_THRUST_K2,
+ * -DFW_THRUST_K1 and -DFW_PWM_MAX, so that the firmware, the virtual drone and the vehicle's
+ * thrust limit read one curve.
  */
 #ifndef FW_CONFIG_H
 #define FW_CONFIG_H
 
-/* Failsafe: navdata older than this stops the motors (s). The navboard streams at ~200 Hz. */
-#ifndef FW_STALE_NAVDATA_S
-#define FW_STALE_NAVDATA_S 0.05
+/* Failsafe: this many ticks without a fresh navdata frame (a new sequence number with a good
+ * checksum) is a fault; the motors are at 0 on that tick. */
+#ifndef FW_STALE_TICKS
+#define FW_STALE_TICKS 8u
+#endif
+/* Failsafe: a roll or pitch estimate beyond this (rad) is a crash or a wrong estimate. */
+#ifndef FW_MAX_TILT_RAD
+#define FW_MAX_TILT_RAD 1.0
 #endif
 
-/* Thrust curve of one motor, F = FW_THRUST_K2 pwm^2 + FW_THRUST_K1 pwm (N), pwm in 0..511.
- * Assumed: 2.0 N per motor at full command, quadratic. */
-#ifndef FW_THRUST_K2
-#define FW_THRUST_K2 7.659e-6
-#endif
-#ifndef FW_THRUST_K1
-#define FW_THRUST_K1 0.0
-#endif
-/* Motor command limits while armed (9-bit PWM). */
+/* Motor command limits while armed (9-bit PWM; the cap comes with the thrust curve). */
 #ifndef FW_PWM_MIN
 #define FW_PWM_MIN 0
 #endif
-#ifndef FW_PWM_MAX
-#define FW_PWM_MAX 511
-#endif
 
-/* Raw navboard units (assumed): accelerometer offset and LSB per g, gyro LSB per deg/s,
- * sonar: bit 15 flags a valid echo, bits 14..0 count 30 per cm. */
-#ifndef FW_ACC_OFFSET
-#define FW_ACC_OFFSET 2048.0f
-#endif
+/* Raw navboard units (ardrone2.md): accelerometer neutral 2048 and 512 LSB per g, gyro 16.4
+ * LSB per deg/s. The offsets are calibrated at rest; the scales are assumed. */
 #ifndef FW_ACC_LSB_PER_G
 #define FW_ACC_LSB_PER_G 512.0f
 #endif
 #ifndef FW_GYRO_LSB_PER_DPS
 #define FW_GYRO_LSB_PER_DPS 16.4f
 #endif
-#ifndef FW_SONAR_M_PER_LSB
-#define FW_SONAR_M_PER_LSB (0.01f / 30.0f)
+/* The navboard streams a frame every 5 ms (about 200 Hz); the estimator integrates over the
+ * frame periods the sequence numbers say have passed. */
+#ifndef FW_NAV_PERIOD_S
+#define FW_NAV_PERIOD_S 0.005f
+#endif
+/* At most this many navboard bytes are read per tick: above the 230 bytes a tick that the
+ * port's 460800 baud can carry, so that a stream that never pauses cannot hold the loop. */
+#ifndef FW_NAV_BYTES_PER_TICK
+#define FW_NAV_BYTES_PER_TICK 256
 #endif
 
 /* Estimator: weight of the gyro in the complementary filter of roll and pitch per sample, and
@@ -53,14 +57,51 @@
 #ifndef FW_ALT_GAIN_DZ
 #define FW_ALT_GAIN_DZ 1.0f
 #endif
-/* Samples averaged at start-up (vehicle at rest, level) for the gyro and accelerometer biases. */
+/* Frames averaged after the navboard starts streaming (vehicle at rest, level) for the gyro
+ * and accelerometer biases: 1 s. */
 #ifndef FW_CALIBRATION_SAMPLES
 #define FW_CALIBRATION_SAMPLES 200
 #endif
 
-/* The reference flown on the vehicle: hover at this altitude (m), level, heading held. */
-#ifndef FW_HOVER_ALTITUDE_M
-#define FW_HOVER_ALTITUDE_M 1.0
+/* Flight sequence (sequence.h): ramps in m/s, the landing's floor, what counts as on the
+ * ground, and the altitude flown when --alt is not given. */
+#ifndef FW_CLIMB_RATE
+#define FW_CLIMB_RATE 0.5
+#endif
+#ifndef FW_LAND_RATE
+#define FW_LAND_RATE 0.3
+#endif
+#ifndef FW_LAND_FLOOR_M
+#define FW_LAND_FLOOR_M (-0.2)
+#endif
+#ifndef FW_GROUND_M
+#define FW_GROUND_M 0.10
+#endif
+#ifndef FW_GROUND_TICKS
+#define FW_GROUND_TICKS 40u
+#endif
+#ifndef FW_LAND_TIMEOUT_TICKS
+#define FW_LAND_TIMEOUT_TICKS 400u
+#endif
+#ifndef FW_DEFAULT_ALT_M
+#define FW_DEFAULT_ALT_M 1.0
+#endif
+
+/* Props-off motor test: each board motor in turn at this PWM for this many ticks (1 s). */
+#ifndef FW_MOTOR_TEST_PWM
+#define FW_MOTOR_TEST_PWM 50
+#endif
+#ifndef FW_MOTOR_TEST_TICKS
+#define FW_MOTOR_TEST_TICKS 200
+#endif
+
+/* Motor board: the cut-out flip-flop's reset is held this long (ardrone2.md: ~2 s), and each
+ * reply of the init handshake is awaited this long. */
+#ifndef FW_CUTOUT_RESET_NS
+#define FW_CUTOUT_RESET_NS 2000000000LL
+#endif
+#ifndef FW_REPLY_TIMEOUT_MS
+#define FW_REPLY_TIMEOUT_MS 100
 #endif
 
 #endif /* FW_CONFIG_H */

@@ -1,192 +1,298 @@
 /*
- * The AR.Drone 2.0 HAL: navigation board on /dev/ttyO1, motor board on /dev/ttyO0, GPIO through
- * /dev/gpio ioctls (protocol facts in README.md). The operator arms with 'a' and disarms with
- * any other key on standard input (the telnet session that started the firmware).
+ * The AR.Drone 2.0 HAL: the boards' protocols (/work/shared/target/ardrone2.md), on top of the
+ * platform layer (platform.h), which alone knows the OS.
  *
- * Compiled and linked for the target in every build; it has not been run on a vehicle.
+ * - Motor board (default /dev/ttyO0, 115200 baud): the init handshake, then a speed packet
+ *   every tick; the cut-out line (GPIO 176) read every tick.
+ * - Navigation board (default /dev/ttyO1, 460800 baud): 0x02 stop, drain, 0x01 start, then at
+ *   most FW_NAV_BYTES_PER_TICK bytes a tick, each read behind a poll with timeout 0.
+ * - GPIO (default /dev/gpio): values written, never directions (the stock system leaves the
+ *   pins as they must be; a direction of 0 would make an output an undriven input).
+ * - Operator (standard input): polled with timeout 0, parsed by op_parse.
  */
-#define _DEFAULT_SOURCE
-#include <errno.h>
-#include <fcntl.h>
-#include <poll.h>
 #include <stdio.h>
 #include <string.h>
-#include <sys/ioctl.h>
-#include <termios.h>
-#include <time.h>
-#include <unistd.h>
 
 #include "estimator.h"
+#include "failsafe.h"
 #include "fw_config.h"
 #include "hal.h"
-#include "loop.h"
 #include "motorboard.h"
 #include "navdata.h"
+#include "platform.h"
 
-#define MOTOR_DEV "/dev/ttyO0"
-#define NAV_DEV "/dev/ttyO1"
-#define GPIO_DEV "/dev/gpio"
+#define GPIO_MOTOR_SELECT_1 171   /* 171..174 select board motors 1..4 (outputs) */
+#define GPIO_CUTOUT_RESET 175     /* resets the cut-out flip-flop (output) */
+#define GPIO_CUTOUT 176           /* the cut-out line (input): 1 when the board cut the motors */
+#define GPIO_NAVBOARD_RESET 177   /* high: the navboard runs (output) */
 
-/* GPIO ioctls of magic 'p'; the kernel reads these structs, so their members look unused here */
-/* cppcheck-suppress unusedStructMember */
-struct gpio_direction { int pin; int mode; };
-/* cppcheck-suppress unusedStructMember */
-struct gpio_data { int pin; int value; };
-#define GPIO_SET_DIRECTION _IOW('p', 0, struct gpio_direction)
-#define GPIO_READ _IOWR('p', 1, struct gpio_data)
-#define GPIO_WRITE _IOW('p', 2, struct gpio_data)
-#define GPIO_OUTPUT_LOW 0   /* direction mode: output, driven low */
-#define GPIO_MOTOR_SELECT_1 171   /* 171..174 select motors 1..4 */
-#define GPIO_CUTOUT_RESET 175
-#define GPIO_NAVBOARD_RESET 177
-
-#define NAV_CMD_START 0x01u
+#define NAV_DRAIN_QUIET_MS 20     /* the drain ends after this long without a byte */
+#define NAV_DRAIN_MAX_BYTES 8192  /* or after this many bytes */
+#define OP_BYTES_PER_TICK 64
+#define WRITE_TIMEOUT_MS 20
 
 static int motor_fd = -1, nav_fd = -1, gpio_fd = -1;
+static int stdin_open = 1;
 static nav_parser parser;
+static nav_seq seq;
 static estimator est;
-static double last_frame = -1.0, started = 0.0;
-static int arm_requested = 0;
+static unsigned stale_ticks = 0;
 
 static int gpio_set(int pin, int value)
 {
-    struct gpio_direction d = {pin, GPIO_OUTPUT_LOW};
-    struct gpio_data v = {pin, value};
-    if (ioctl(gpio_fd, GPIO_SET_DIRECTION, &d) < 0 || ioctl(gpio_fd, GPIO_WRITE, &v) < 0) {
+    if (plat_gpio_write(gpio_fd, pin, value) < 0) {
+        fprintf(stderr, "hal_ardrone2: GPIO %d <- %d failed: %s\n", pin, value, plat_error());
         return -1;
     }
     return 0;
 }
 
-static void sleep_s(double s)
+static int gpio_select_all(int value)
 {
-    struct timespec t = {(time_t)s, (long)((s - (double)(time_t)s) * 1e9)};
-    while (nanosleep(&t, &t) < 0 && errno == EINTR) {
+    for (int m = 0; m < 4; ++m) {
+        if (gpio_set(GPIO_MOTOR_SELECT_1 + m, value) < 0) {
+            return -1;
+        }
     }
+    return 0;
 }
 
-static int open_serial(const char *dev, speed_t baud, int flags)
+static int motor_send(uint8_t b)
 {
-    int fd = open(dev, O_RDWR | O_NOCTTY | flags);
-    struct termios t;
-    if (fd < 0 || tcgetattr(fd, &t) < 0) {
-        return -1;
-    }
-    cfmakeraw(&t);  /* no input or output processing */
-    cfsetispeed(&t, baud);
-    cfsetospeed(&t, baud);
-    if (tcsetattr(fd, TCSANOW, &t) < 0) {
-        close(fd);
-        return -1;
-    }
-    return fd;
+    return plat_write(motor_fd, &b, 1, WRITE_TIMEOUT_MS);
 }
 
-static int motor_send(const uint8_t *b, size_t n)
-{
-    return write(motor_fd, b, n) == (ssize_t)n ? 0 : -1;
-}
-
+/* Exactly n reply bytes, each awaited with a poll timeout. */
 static int motor_reply(uint8_t *b, size_t n)
 {
     size_t got = 0;
-    struct pollfd p = {motor_fd, POLLIN, 0};
-    while (got < n && poll(&p, 1, 100) > 0) {
-        ssize_t r = read(motor_fd, b + got, n - got);
+    while (got < n) {
+        if (plat_wait_readable(motor_fd, FW_REPLY_TIMEOUT_MS) != 1) {
+            return -1;
+        }
+        long r = plat_read(motor_fd, b + got, n - got);
+        if (r == -2) {
+            continue;
+        }
         if (r <= 0) {
-            break;
+            return -1;
         }
         got += (size_t)r;
     }
-    return got == n ? 0 : -1;
+    return 0;
 }
 
-/* The motor board's init sequence. */
+static int motor_command(uint8_t cmd, uint8_t *reply, size_t n, const char *what)
+{
+    if (motor_send(cmd) < 0 || motor_reply(reply, n) < 0) {
+        fprintf(stderr, "hal_ardrone2: motor board: no reply to %s (0x%02x)\n", what, cmd);
+        return -1;
+    }
+    return 0;
+}
+
+/* Sleep `ns` on the monotonic clock; 0, or HAL_STOPPED if a stop signal came. */
+static int hold(plat_ns ns)
+{
+    plat_sleep_until(plat_now() + ns);
+    return plat_stop_requested() ? HAL_STOPPED : HAL_OK;
+}
+
+/* The motor board's init handshake (ardrone2.md, "Motors"). */
 static int motors_init(void)
 {
     uint8_t reply[2];
-    if (gpio_set(GPIO_CUTOUT_RESET, 0) < 0) {   /* reset the cut-out flip-flop */
-        return -1;
+    int rc;
+    if (gpio_set(GPIO_CUTOUT_RESET, 0) < 0) {   /* reset the cut-out flip-flop: ~2 s low */
+        return HAL_DEVICE_ERROR;
     }
-    sleep_s(2.0);
-    gpio_set(GPIO_CUTOUT_RESET, 1);
-    for (int m = 0; m < 4; ++m) {
-        gpio_set(GPIO_MOTOR_SELECT_1 + m, 1);
+    if ((rc = hold(FW_CUTOUT_RESET_NS)) != HAL_OK) {
+        return rc;
     }
-    for (int m = 0; m < 4; ++m) {
-        uint8_t query = MB_CMD_QUERY, id = (uint8_t)(m + 1);
-        gpio_set(GPIO_MOTOR_SELECT_1 + m, 0);
-        if (motor_send(&query, 1) < 0 || motor_reply(reply, 2) < 0 || reply[0] != MB_CMD_QUERY) {
-            fprintf(stderr, "hal_ardrone2: motor %d does not answer\n", m + 1);
-            return -1;
+    if (gpio_set(GPIO_CUTOUT_RESET, 1) < 0 || gpio_select_all(1) < 0) {
+        return HAL_DEVICE_ERROR;
+    }
+    for (int m = 0; m < 4; ++m) {               /* address each motor in turn */
+        if (gpio_set(GPIO_MOTOR_SELECT_1 + m, 0) < 0) {
+            return HAL_DEVICE_ERROR;
         }
-        if (motor_send(&id, 1) < 0 || motor_reply(reply, 1) < 0) {
-            return -1;
+        if (motor_command(MB_CMD_QUERY, reply, 2, "the query") < 0) {
+            return HAL_DEVICE_ERROR;
         }
-        gpio_set(GPIO_MOTOR_SELECT_1 + m, 1);
+        if (reply[0] != MB_CMD_QUERY || reply[1] != 0x00) {
+            fprintf(stderr, "hal_ardrone2: motor %d answers 0x%02x 0x%02x to 0xe0, not 0xe0 0x00\n",
+                    m + 1, reply[0], reply[1]);
+            return HAL_DEVICE_ERROR;
+        }
+        if (motor_command((uint8_t)(m + 1), reply, 1, "its number") < 0
+            || gpio_set(GPIO_MOTOR_SELECT_1 + m, 1) < 0) {
+            return HAL_DEVICE_ERROR;
+        }
     }
-    for (int m = 0; m < 4; ++m) {
-        gpio_set(GPIO_MOTOR_SELECT_1 + m, 0);
+    if (gpio_select_all(0) < 0) {                /* all selected: multicast */
+        return HAL_DEVICE_ERROR;
     }
     for (int i = 0; i < 5; ++i) {
-        uint8_t multicast = MB_CMD_MULTICAST;
-        motor_send(&multicast, 1);
+        if (motor_command(MB_CMD_MULTICAST, reply, 1, "the multicast start") < 0) {
+            return HAL_DEVICE_ERROR;
+        }
     }
-    gpio_set(GPIO_CUTOUT_RESET, 0);
-    gpio_set(GPIO_CUTOUT_RESET, 1);
+    if (gpio_set(GPIO_CUTOUT_RESET, 0) < 0 || gpio_set(GPIO_CUTOUT_RESET, 1) < 0) {
+        return HAL_DEVICE_ERROR;
+    }
+    return HAL_OK;
+}
+
+/* Stop the stream and drop what it had sent; bounded in bytes, each wait a poll. */
+static int navboard_stop_and_drain(void)
+{
+    uint8_t cmd = NAV_CMD_STOP, buf[256];
+    long total = 0;
+    if (plat_write(nav_fd, &cmd, 1, WRITE_TIMEOUT_MS) < 0) {
+        return -1;
+    }
+    while (total < NAV_DRAIN_MAX_BYTES && plat_wait_readable(nav_fd, NAV_DRAIN_QUIET_MS) == 1) {
+        long r = plat_read(nav_fd, buf, sizeof buf);
+        if (r == -2) {
+            continue;
+        }
+        if (r <= 0) {
+            return -1;
+        }
+        total += r;
+    }
     return 0;
 }
 
-static int ard_open(hal *h)
+static void close_all(void)
+{
+    plat_close(motor_fd);
+    plat_close(nav_fd);
+    plat_close(gpio_fd);
+    motor_fd = nav_fd = gpio_fd = -1;
+}
+
+static int ard_open(hal *h, const hal_devices *d)
 {
     uint8_t start = NAV_CMD_START;
+    int lock, rc;
     (void)h;
-    gpio_fd = open(GPIO_DEV, O_RDWR);
-    motor_fd = open_serial(MOTOR_DEV, B115200, 0);
-    nav_fd = open_serial(NAV_DEV, B460800, O_NONBLOCK);
-    if (gpio_fd < 0 || motor_fd < 0 || nav_fd < 0) {
-        fprintf(stderr, "hal_ardrone2: cannot open %s, %s or %s: %s\n", GPIO_DEV, MOTOR_DEV,
-                NAV_DEV, strerror(errno));
-        return -1;
+    lock = plat_lock(d->lock);
+    if (lock != 0) {
+        fprintf(stderr, lock > 0 ? "asmc-firmware: another instance holds %s\n"
+                                 : "asmc-firmware: cannot lock %s\n", d->lock);
+        return lock > 0 ? HAL_BUSY : HAL_DEVICE_ERROR;
     }
-    gpio_set(GPIO_NAVBOARD_RESET, 1);
-    if (motors_init() < 0 || write(nav_fd, &start, 1) != 1) {
-        return -1;
+    if ((gpio_fd = plat_gpio_open(d->gpio)) < 0
+        || (motor_fd = plat_serial_open(d->motors, 115200)) < 0
+        || (nav_fd = plat_serial_open(d->navboard, 460800)) < 0) {
+        const char *which = gpio_fd < 0 ? d->gpio : motor_fd < 0 ? d->motors : d->navboard;
+        fprintf(stderr, "hal_ardrone2: cannot open %s: %s\n", which, plat_error());
+        close_all();
+        return HAL_DEVICE_ERROR;
     }
-    fcntl(STDIN_FILENO, F_SETFL, fcntl(STDIN_FILENO, F_GETFL) | O_NONBLOCK);
+    stdin_open = 1;
     nav_parser_init(&parser);
+    nav_seq_init(&seq);
     estimator_init(&est);
-    started = loop_now();
-    return 0;
+    stale_ticks = 0;
+    if (gpio_set(GPIO_NAVBOARD_RESET, 1) < 0 || navboard_stop_and_drain() < 0) {
+        fprintf(stderr, "hal_ardrone2: navboard on %s: cannot stop and drain it\n", d->navboard);
+        close_all();
+        return HAL_DEVICE_ERROR;
+    }
+    if ((rc = motors_init()) != HAL_OK) {
+        close_all();
+        return rc;
+    }
+    if (plat_write(nav_fd, &start, 1, WRITE_TIMEOUT_MS) < 0) {
+        fprintf(stderr, "hal_ardrone2: navboard on %s: cannot start it\n", d->navboard);
+        close_all();
+        return HAL_DEVICE_ERROR;
+    }
+    fprintf(stderr, "hal_ardrone2: motor board ready, navboard streaming; calibrating for %d "
+            "frames, keep the vehicle still\n", FW_CALIBRATION_SAMPLES);
+    return HAL_OK;
+}
+
+/* The navboard bytes of one tick, at most FW_NAV_BYTES_PER_TICK, each read behind a poll with
+ * timeout 0: a stream that never pauses cannot hold the loop even if O_NONBLOCK is ignored.
+ * Returns the fresh frames seen, or -1 on a device error. */
+static int read_navboard(void)
+{
+    uint8_t buf[FW_NAV_BYTES_PER_TICK];
+    size_t budget = sizeof buf;
+    int fresh = 0;
+    while (budget > 0 && plat_wait_readable(nav_fd, 0) == 1) {
+        long n = plat_read(nav_fd, buf, budget);
+        size_t off = 0, used;
+        nav_frame f;
+        if (n == -2) {
+            break;
+        }
+        if (n <= 0) {
+            return -1;
+        }
+        budget -= (size_t)n;
+        while (off < (size_t)n && nav_parser_feed(&parser, buf + off, (size_t)n - off, &used, &f)) {
+            unsigned periods = nav_seq_advance(&seq, f.seq);
+            off += used;
+            if (periods == 0) {   /* repeats the previous sequence number: stale, dropped */
+                continue;
+            }
+            estimator_update(&est, &f, FW_NAV_PERIOD_S * (float)periods);
+            ++fresh;
+        }
+    }
+    return fresh;
+}
+
+static void read_operator(op_commands *ops)
+{
+    uint8_t buf[OP_BYTES_PER_TICK];
+    op_clear(ops);
+    if (!stdin_open || plat_wait_readable(PLAT_STDIN, 0) != 1) {
+        return;
+    }
+    long n = plat_read(PLAT_STDIN, buf, sizeof buf);
+    if (n == -2) {
+        return;
+    }
+    if (n <= 0) {   /* end of file: no operator any more (the motors stay as they are) */
+        stdin_open = 0;
+        fprintf(stderr, "hal_ardrone2: standard input closed; no more operator commands\n");
+        return;
+    }
+    op_parse(buf, (size_t)n, ops);
+    if (ops->ignored > 0) {
+        fprintf(stderr, "hal_ardrone2: ignored %d byte(s) on standard input, the first 0x%02x; "
+                "a arms, d disarms, l lands\n", ops->ignored, ops->first_ignored);
+    }
 }
 
 static int ard_read(hal *h, hal_inputs *in)
 {
-    uint8_t buf[256], key;
-    ssize_t n;
+    int cut = 0, fresh;
     (void)h;
-    while ((n = read(nav_fd, buf, sizeof buf)) > 0) {   /* every byte the navboard has sent */
-        size_t off = 0, used;
-        nav_frame f;
-        while (off < (size_t)n && nav_parser_feed(&parser, buf + off, (size_t)n - off, &used, &f)) {
-            double now = loop_now();
-            float dt = last_frame < 0 ? 0.005f : (float)(now - last_frame);
-            estimator_update(&est, &f, dt);
-            last_frame = now;
-            off += used;
-        }
+    if ((fresh = read_navboard()) < 0) {
+        fprintf(stderr, "hal_ardrone2: navboard read failed: %s\n", plat_error());
+        return -1;
     }
-    while (read(STDIN_FILENO, &key, 1) == 1) {
-        arm_requested = key == 'a';
+    stale_ticks = fresh > 0 ? 0 : stale_ticks + 1;
+    if (plat_gpio_read(gpio_fd, GPIO_CUTOUT, &cut) < 0) {
+        fprintf(stderr, "hal_ardrone2: GPIO %d read failed: %s\n", GPIO_CUTOUT, plat_error());
+        return -1;
     }
+    read_operator(&in->ops);
     const double y[FW_N_MEASUREMENT] = {est.z, est.phi, est.theta, est.psi,
                                         est.dz, est.dphi, est.dtheta, est.dpsi};
     memcpy(in->y, y, sizeof y);
-    memset(in->ref, 0, sizeof in->ref);
-    in->ref[0] = FW_HOVER_ALTITUDE_M;
-    in->arm = arm_requested;
+    in->has_reference = 0;
     in->ready = est.calibrated >= FW_CALIBRATION_SAMPLES;
-    in->nav_age = loop_now() - (last_frame < 0 ? started : last_frame);
+    in->stale_ticks = stale_ticks;
+    in->faults = cut ? FW_STATUS_CUTOUT : 0u;
+    in->sonar_valid = est.sonar_valid;
+    in->sonar_m = est.sonar_m;
     return 1;
 }
 
@@ -195,25 +301,17 @@ static int ard_write(hal *h, const hal_outputs *out)
     uint8_t packet[MB_PACKET_SIZE];
     (void)h;
     mb_speed_packet(out->pwm, packet);   /* sent every tick: the board stops without them */
-    return motor_send(packet, sizeof packet);
+    return plat_write(motor_fd, packet, sizeof packet, WRITE_TIMEOUT_MS);
 }
 
 static void ard_close(hal *h)
 {
-    const uint16_t zero[4] = {0, 0, 0, 0};
     hal_outputs stop;
     memset(&stop, 0, sizeof stop);
-    memcpy(stop.pwm, zero, sizeof zero);
     if (motor_fd >= 0) {
-        ard_write(h, &stop);
-        close(motor_fd);
+        (void)ard_write(h, &stop);
     }
-    if (nav_fd >= 0) {
-        close(nav_fd);
-    }
-    if (gpio_fd >= 0) {
-        close(gpio_fd);
-    }
+    close_all();
 }
 
 hal hal_ardrone2 = {"ardrone2", 1, ard_open, ard_read, ard_write, ard_close};

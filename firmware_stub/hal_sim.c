@@ -14,10 +14,11 @@
 #define SIM_OUT_SIZE (16 + 8 * 4 + 2 * 4)
 #define SIM_FLAG_ARM 1u
 
-static int sim_open(hal *h)
+static int sim_open(hal *h, const hal_devices *d)
 {
     (void)h;
-    return 0;
+    (void)d;
+    return HAL_OK;
 }
 
 static int sim_read(hal *h, hal_inputs *in)
@@ -36,9 +37,10 @@ static int sim_read(hal *h, hal_inputs *in)
     }
     memcpy(in->y, b + 16, sizeof in->y);
     memcpy(in->ref, b + 16 + sizeof in->y, sizeof in->ref);
+    in->has_reference = 1;
     in->arm = (flags & SIM_FLAG_ARM) != 0;
     in->ready = 1;
-    in->nav_age = 0.0;
+    in->stale_ticks = 0;
     return 1;
 }
 

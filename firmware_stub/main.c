@@ -1,122 +1,71 @@
 /*
- * The firmware: the generated controller in a fixed-rate loop, between a HAL and the motors.
- *
- *   firmware [--hal sim|ardrone2] [--ticks N]   run the loop (default: the drone, forever)
- *   firmware --bench N [--no-step]              N controller steps on fixed inputs, no I/O
- *   firmware --loop-test N [--work-us U]        N ticks of the bare loop, U us of work each
- *
- * Each tick: read the inputs; arm or disarm; check them (failsafe); step the controller while
- * armed; mix U1..U4 to motor commands, or zeros when the motors must not turn; write.
+ * asmc-firmware: the generated controller in a fixed-rate loop, between a HAL and the motors.
+ * The command line (README.md, "Running it"); everything else is in run.c.
  */
-#define _POSIX_C_SOURCE 200809L
-#include <math.h>
+#include <errno.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
 #include "controller.h"
-#include "failsafe.h"
 #include "fw_config.h"
 #include "hal.h"
 #include "loop.h"
-#include "mixer.h"
+#include "run.h"
 
-typedef CTRL(real) real;
+static const char USAGE[] =
+    "usage: asmc-firmware [--hal ardrone2|sim] [--motors PATH] [--navboard PATH] [--gpio PATH]\n"
+    "                     [--lock PATH] [--ticks N] [--alt METRES] [--log PATH]\n"
+    "       asmc-firmware --motor-test [--motors PATH] [--navboard PATH] [--gpio PATH] [--lock PATH]\n"
+    "       asmc-firmware --bench N [--no-step] | --loop-test N [--work-us U]\n"
+    "  --hal ardrone2 (default): the drone's boards; operator commands on standard input:\n"
+    "      a arms, d disarms, l lands (space, newline, carriage return ignored)\n"
+    "  --hal sim: one input frame per tick on stdin, one output frame on stdout (PIL)\n"
+    "  --motors, --navboard, --gpio, --lock: default /dev/ttyO0, /dev/ttyO1, /dev/gpio,\n"
+    "      /tmp/asmc-firmware.lock\n"
+    "  --ticks N: stop after N ticks (default: run until SIGTERM or SIGINT)\n"
+    "  --alt METRES: the altitude the flight sequence climbs to after the arm (default 1.0,\n"
+    "      at most 2.0: the sonar is used below 2.2 m)\n"
+    "  --log PATH: one CSV line per tick (tick, armed, status, 8 measured states, U1..U4,\n"
+    "      PWM of board motors 1..4)\n"
+    "  --motor-test: PROPS-OFF bench tool, no arming: board motors 1, 2, 3, 4 in turn at a low\n"
+    "      PWM for 1 s each, then all 0, exit\n"
+    "  --bench N [--no-step]: N controller steps on fixed inputs (instruction counts)\n"
+    "  --loop-test N [--work-us U]: N ticks of the bare loop with U us of work each\n";
 
-static mixer_params motor_params(void)
+static int bad(const char *what, const char *value)
 {
-    mixer_params p = {0.0f, 0.0f, (float)FW_THRUST_K2, (float)FW_THRUST_K1, FW_PWM_MIN,
-                      FW_PWM_MAX};
-    p.f_min = mixer_thrust(&p, p.pwm_min);
-    p.f_max = mixer_thrust(&p, p.pwm_max);
-    return p;
+    if (value) {
+        fprintf(stderr, "asmc-firmware: %s: '%s' (--help for the usage)\n", what, value);
+    } else {
+        fprintf(stderr, "asmc-firmware: %s (--help for the usage)\n", what);
+    }
+    return 2;
 }
 
-static void load_inputs(const hal_inputs *in, CTRL(measurement) *y, CTRL(reference) *r)
+static int takes_value(const char *flag)
 {
-    const double *m = in->y, *d = in->ref;
-    y->z = (real)m[0]; y->phi = (real)m[1]; y->theta = (real)m[2]; y->psi = (real)m[3];
-    y->dz = (real)m[4]; y->dphi = (real)m[5]; y->dtheta = (real)m[6]; y->dpsi = (real)m[7];
-    r->z = (real)d[0]; r->phi = (real)d[1]; r->theta = (real)d[2]; r->psi = (real)d[3];
-    r->dz = (real)d[4]; r->dphi = (real)d[5]; r->dtheta = (real)d[6]; r->dpsi = (real)d[7];
-    r->ddz = (real)d[8]; r->ddphi = (real)d[9]; r->ddtheta = (real)d[10]; r->ddpsi = (real)d[11];
+    static const char *const FLAGS[] = {"--hal", "--ticks", "--bench", "--loop-test", "--work-us",
+                                        "--alt", "--motors", "--navboard", "--gpio", "--lock",
+                                        "--log"};
+    for (size_t i = 0; i < sizeof FLAGS / sizeof FLAGS[0]; ++i) {
+        if (strcmp(flag, FLAGS[i]) == 0) {
+            return 1;
+        }
+    }
+    return 0;
 }
 
-static int run(hal *h, uint64_t max_ticks)
+static int parse_count(const char *s, long *out)
 {
-    CTRL(state) state;
-    CTRL(measurement) y;
-    CTRL(reference) ref;
-    CTRL(command) u;
-    failsafe fs;
-    fw_loop loop;
-    const mixer_params mp = motor_params();
-    int rc = 0;
-
-    if (h->open(h) < 0) {
-        return 1;
+    char *end;
+    errno = 0;
+    long v = strtol(s, &end, 10);
+    if (errno != 0 || end == s || *end != '\0' || v < 0) {
+        return -1;
     }
-    CTRL(initialize)(&state);
-    failsafe_init(&fs);
-    loop_start(&loop, (long)((double)CTRL_CONST(SAMPLE_TIME) * 1e9 + 0.5));
-    for (uint32_t tick = 0; max_ticks == 0 || tick < max_ticks; ++tick) {
-        hal_inputs in;
-        hal_outputs out;
-        uint32_t faults = 0;
-        memset(&in, 0, sizeof in);
-        memset(&out, 0, sizeof out);
-        rc = h->read(h, &in);
-        if (rc <= 0) {
-            break;
-        }
-        out.tick = tick;
-        if (failsafe_arm(&fs, in.arm)) {
-            CTRL(initialize)(&state);   /* every flight starts from the initial estimates */
-        }
-        if (in.nav_age > FW_STALE_NAVDATA_S) {
-            faults |= FW_STATUS_STALE_NAVDATA;
-        }
-        if (!failsafe_all_finite(in.y, FW_N_MEASUREMENT)
-            || !failsafe_all_finite(in.ref, FW_N_REFERENCE)) {
-            faults |= FW_STATUS_NONFINITE;
-        }
-        if (fs.armed && in.ready && faults == 0 && fs.faults == 0) {
-            load_inputs(&in, &y, &ref);
-            uint32_t status = CTRL(step)(&state, &y, &ref, &u);
-            out.status |= status & 0xFFFFu;
-            /* the controller held its command on a non-finite value: a fault; its other bits
-             * (tilt floor, saturation) report a guard that acted and keep the motors running */
-            if (status & CTRL_CONST(STATUS_NONFINITE)) {
-                faults |= FW_STATUS_CONTROLLER;
-            }
-            out.u[0] = (double)u.U1; out.u[1] = (double)u.U2;
-            out.u[2] = (double)u.U3; out.u[3] = (double)u.U4;
-            if (!failsafe_all_finite(out.u, 4)) {
-                faults |= FW_STATUS_NONFINITE;
-            }
-        }
-        if (failsafe_check(&fs, faults) && in.ready) {
-            float U[4] = {(float)out.u[0], (float)out.u[1], (float)out.u[2], (float)out.u[3]};
-            float F[4];
-            if (mixer_forces(&mp, U, F) != 0) {
-                out.status |= FW_STATUS_SATURATED;
-            }
-            for (int i = 0; i < 4; ++i) {
-                out.pwm[i] = mixer_pwm(&mp, F[i]);
-            }
-        }
-        out.status |= fs.faults | (fs.armed ? FW_STATUS_ARMED : 0u);
-        out.overruns = loop.overruns;
-        if (h->write(h, &out) < 0) {
-            rc = -1;
-            break;
-        }
-        if (h->paced) {
-            loop_wait(&loop);
-        }
-    }
-    h->close(h);
-    return rc < 0 ? 1 : 0;
+    *out = v;
+    return 0;
 }
 
 /* Controller steps on fixed inputs, for counting instructions per step: the measurement moves a
@@ -124,19 +73,19 @@ static int run(hal *h, uint64_t max_ticks)
  * loop runs without the step, so that the difference of two counts is the step's alone. */
 static int bench(long steps, int with_step)
 {
+    typedef CTRL(real) real;
     CTRL(state) state;
     CTRL(measurement) y;
     CTRL(reference) ref;
     CTRL(command) u;
-    hal_inputs in;
     double sum = 0.0;
-    memset(&in, 0, sizeof in);
-    in.ref[0] = 1.0; in.ref[1] = 0.1; in.ref[2] = 0.1; in.ref[3] = 0.1;
+    memset(&y, 0, sizeof y);
+    memset(&ref, 0, sizeof ref);
+    ref.z = (real)1.0; ref.phi = (real)0.1; ref.theta = (real)0.1; ref.psi = (real)0.1;
     CTRL(initialize)(&state);
     for (long k = 0; k < steps; ++k) {
-        in.y[0] = 0.001 * (double)(k % 97);
-        in.y[1] = 0.0005 * (double)(k % 89);
-        load_inputs(&in, &y, &ref);
+        y.z = (real)(0.001 * (double)(k % 97));
+        y.phi = (real)(0.0005 * (double)(k % 89));
         if (with_step) {
             (void)CTRL(step)(&state, &y, &ref, &u);
         } else {
@@ -152,7 +101,7 @@ static int loop_test(long ticks, long work_us)
 {
     fw_loop loop;
     double t0 = loop_now();
-    loop_start(&loop, (long)((double)CTRL_CONST(SAMPLE_TIME) * 1e9 + 0.5));
+    loop_start(&loop, (plat_ns)((double)CTRL_CONST(SAMPLE_TIME) * 1e9 + 0.5));
     for (long k = 0; k < ticks; ++k) {
         double until = loop_now() + 1e-6 * (double)work_us;
         while (loop_now() < until) {   /* the tick's work */
@@ -164,41 +113,72 @@ static int loop_test(long ticks, long work_us)
     return 0;
 }
 
-static void usage(const char *argv0)
-{
-    fprintf(stderr, "usage: %s [--hal sim|ardrone2] [--ticks N] | --bench N [--no-step] | "
-            "--loop-test N [--work-us U]\n", argv0);
-}
-
 int main(int argc, char **argv)
 {
     hal *h = &hal_ardrone2;
+    hal_devices dev = {"/dev/ttyO0", "/dev/ttyO1", "/dev/gpio", "/tmp/asmc-firmware.lock"};
+    fw_options opt = {0, FW_DEFAULT_ALT_M, NULL};
     long ticks = 0, bench_steps = -1, loop_ticks = -1, work_us = 0;
-    int with_step = 1;
+    int with_step = 1, motor_test = 0;
+    const char *log_path = NULL;
     for (int i = 1; i < argc; ++i) {
         const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
+        if (strcmp(a, "--help") == 0 || strcmp(a, "-h") == 0) {
+            fputs(USAGE, stdout);
+            return 0;
+        }
         if (strcmp(a, "--no-step") == 0) {
             with_step = 0;
             continue;
         }
-        if (strcmp(a, "--hal") == 0 && v) {
-            h = strcmp(v, "sim") == 0 ? &hal_sim : strcmp(v, "ardrone2") == 0 ? &hal_ardrone2 : NULL;
-        } else if (strcmp(a, "--ticks") == 0 && v) {
-            ticks = atol(v);
-        } else if (strcmp(a, "--bench") == 0 && v) {
-            bench_steps = atol(v);
-        } else if (strcmp(a, "--loop-test") == 0 && v) {
-            loop_ticks = atol(v);
-        } else if (strcmp(a, "--work-us") == 0 && v) {
-            work_us = atol(v);
-        } else {
-            usage(argv[0]);
-            return 2;
+        if (strcmp(a, "--motor-test") == 0) {
+            motor_test = 1;
+            continue;
+        }
+        if (!takes_value(a)) {
+            return bad(strncmp(a, "--", 2) == 0 ? "unknown flag" : "unknown argument", a);
+        }
+        if (v == NULL) {
+            return bad("missing value after", a);
         }
         ++i;
-        if (h == NULL) {
-            usage(argv[0]);
-            return 2;
+        if (strcmp(a, "--hal") == 0) {
+            h = strcmp(v, "sim") == 0 ? &hal_sim : strcmp(v, "ardrone2") == 0 ? &hal_ardrone2 : NULL;
+            if (h == NULL) {
+                return bad("bad value for --hal (sim or ardrone2)", v);
+            }
+        } else if (strcmp(a, "--ticks") == 0) {
+            if (parse_count(v, &ticks) < 0) {
+                return bad("bad value for --ticks", v);
+            }
+        } else if (strcmp(a, "--bench") == 0) {
+            if (parse_count(v, &bench_steps) < 0) {
+                return bad("bad value for --bench", v);
+            }
+        } else if (strcmp(a, "--loop-test") == 0) {
+            if (parse_count(v, &loop_ticks) < 0) {
+                return bad("bad value for --loop-test", v);
+            }
+        } else if (strcmp(a, "--work-us") == 0) {
+            if (parse_count(v, &work_us) < 0) {
+                return bad("bad value for --work-us", v);
+            }
+        } else if (strcmp(a, "--alt") == 0) {
+            char *end;
+            opt.alt = strtod(v, &end);
+            if (end == v || *end != '\0' || !(opt.alt > 0.0 && opt.alt <= 2.0)) {
+                return bad("bad value for --alt (metres, above 0 and at most 2.0)", v);
+            }
+        } else if (strcmp(a, "--motors") == 0) {
+            dev.motors = v;
+        } else if (strcmp(a, "--navboard") == 0) {
+            dev.navboard = v;
+        } else if (strcmp(a, "--gpio") == 0) {
+            dev.gpio = v;
+        } else if (strcmp(a, "--lock") == 0) {
+            dev.lock = v;
+        } else {   /* --log */
+            log_path = v;
         }
     }
     if (bench_steps >= 0) {
@@ -207,5 +187,20 @@ int main(int argc, char **argv)
     if (loop_ticks >= 0) {
         return loop_test(loop_ticks, work_us);
     }
-    return run(h, (uint64_t)(ticks > 0 ? ticks : 0));
+    if (motor_test) {
+        if (h != &hal_ardrone2) {
+            return bad("--motor-test needs the drone's HAL", NULL);
+        }
+        return fw_motor_test(h, &dev);
+    }
+    if (log_path && (opt.log = fopen(log_path, "w")) == NULL) {
+        fprintf(stderr, "asmc-firmware: --log %s: cannot open it\n", log_path);
+        return 2;
+    }
+    opt.max_ticks = (uint64_t)ticks;
+    int status = fw_run(h, &dev, &opt);
+    if (opt.log) {
+        fclose(opt.log);
+    }
+    return status;
 }

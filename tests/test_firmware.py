@@ -19,7 +19,8 @@ void mb_speed_packet(const uint16_t pwm[4], uint8_t out[5]);
 int mb_parse_speed_packet(const uint8_t in[5], uint16_t pwm[4]);
 typedef struct {
     uint16_t seq; uint16_t acc[3]; int16_t gyro[3]; uint16_t temp_acc; uint16_t temp_gyro;
-    uint16_t ultrasound; uint32_t pressure; uint16_t temp_pressure; int16_t mag[3];
+    uint16_t ultrasound; uint16_t echo[8]; uint32_t sum_echo; int16_t gradient;
+    uint16_t echo_init; uint32_t pressure; uint16_t temp_pressure; int16_t mag[3];
 } nav_frame;
 typedef struct {
     uint8_t buf[60]; size_t len; uint32_t frames; uint32_t bad_checksums; uint32_t skipped_bytes;
@@ -33,12 +34,21 @@ uint16_t mixer_pwm(const mixer_params *p, float F);
 float mixer_thrust(const mixer_params *p, uint16_t pwm);
 typedef struct { int armed; uint32_t faults; } failsafe;
 void failsafe_init(failsafe *s);
-int failsafe_arm(failsafe *s, int requested);
+int failsafe_request(failsafe *s, int requested);
 int failsafe_check(failsafe *s, uint32_t faults);
 typedef struct {
     float phi, theta, psi; float dphi, dtheta, dpsi; float z, dz;
-    float gyro_bias[3]; float acc_bias[3]; unsigned calibrated;
+    float gyro_bias[3]; float acc_bias[3]; unsigned calibrated; float sonar_m; int sonar_valid;
 } estimator;
+typedef struct { uint16_t last; int have; uint32_t repeats; } nav_seq;
+void nav_seq_init(nav_seq *s);
+unsigned nav_seq_advance(nav_seq *s, uint16_t seq);
+float nav_sonar_height(uint16_t ultrasound);
+int nav_sonar_usable(uint16_t ultrasound);
+typedef struct { char commands[8]; int count; int ignored; uint8_t first_ignored; } op_commands;
+void op_parse(const uint8_t *bytes, size_t n, op_commands *out);
+void op_clear(op_commands *out);
+
 void estimator_init(estimator *e);
 int estimator_update(estimator *e, const nav_frame *f, float dt);
 """
@@ -92,16 +102,28 @@ def test_motor_packets_parse_back_and_bad_headers_are_refused(fw):
 
 # --- navigation board --------------------------------------------------------------------------
 
-def nav_bytes(seq, acc=(2048, 2048, 2560), gyro=(0, 0, 0), ultrasound=0x8000 | 3000,
-              pressure=0x12345678, mag=(10, -20, 30), checksum_delta=0):
-    """A 60-byte frame built from the layout of firmware_stub/README.md."""
-    words = [0x3A, seq, *acc, *(g & 0xFFFF for g in gyro), 300, 310, ultrasound]
-    words += [0] * 11                                        # echo fields, words 11..21
-    words += [pressure >> 16, pressure & 0xFFFF, 400]        # pressure, high half first
-    words += [mag[1] & 0xFFFF, mag[0] & 0xFFFF, mag[2] & 0xFFFF, 0]
+def _swap16(v):
+    return ((v & 0xFF) << 8) | (v >> 8)
+
+
+def nav_words(seq, acc=(2048, 2048, 2560), gyro=(0, 0, 0), ultrasound=0x8000 | 3008,
+              pressure=0x0001ABCD, temp_pressure=0x1234, mag=(10, -20, 30), gradient=-7,
+              checksum_delta=0):
+    """The 30 words of a navdata frame, laid out from the table in ardrone2.md."""
+    v = (pressure & 0xFFFF0000) | _swap16(pressure & 0xFFFF)   # bytes 0 and 1 swapped on the wire
+    words = [0x3A, seq, *acc, *(g & 0xFFFF for g in gyro), 300, 310, ultrasound]  # words 0-10
+    words += [1101, 1102, 1103, 1104, 1105, 1106, 1107, 1108]                      # 11-18
+    words += [0x5678, 0x0009]                                                      # 19-20
+    words += [gradient & 0xFFFF, 1]                                                # 21, 22
+    words += [v & 0xFFFF, v >> 16, _swap16(temp_pressure)]                         # 23-25
+    words += [mag[1] & 0xFFFF, mag[0] & 0xFFFF, mag[2] & 0xFFFF]                   # 26-28: y x z
     assert len(words) == 29
-    words.append((sum(words[1:]) + checksum_delta) & 0xFFFF)
-    return struct.pack("<30H", *words)
+    words.append((sum(words[1:29]) + checksum_delta) & 0xFFFF)                     # 29
+    return words
+
+
+def nav_bytes(seq, **kw):
+    return struct.pack("<30H", *nav_words(seq, **kw))
 
 
 def _feed(fw, data, parser=None, chunk=None):
@@ -124,9 +146,74 @@ def _feed(fw, data, parser=None, chunk=None):
 
 def test_a_valid_frame_is_decoded(fw):
     frames, p = _feed(fw, nav_bytes(7, gyro=(-5, 12, -300)))
-    assert frames == [(7, (2048, 2048, 2560), (-5, 12, -300), 0x8000 | 3000, 0x12345678,
+    assert frames == [(7, (2048, 2048, 2560), (-5, 12, -300), 0x8000 | 3008, 0x0001ABCD,
                        (10, -20, 30))]
     assert p.frames == 1 and p.bad_checksums == 0 and p.skipped_bytes == 0
+
+
+def test_every_word_from_21_on_decodes_where_the_table_puts_it(fw):
+    """Gradient at 21, echo init 22, pressure 23-24 with bytes 0/1 swapped, its temperature
+    at 25 swapped, magnetometer y, x, z at 26-28 (ardrone2.md)."""
+    ffi, lib = fw
+    data = nav_bytes(9, pressure=0x00029F3C, temp_pressure=0x6A11, mag=(-300, 411, -52),
+                     gradient=-1234)
+    assert data[46:48] == bytes([0x9F, 0x3C])          # the BMP180's reading, MSB first
+    f = ffi.new("nav_frame *")
+    p = ffi.new("nav_parser *")
+    lib.nav_parser_init(p)
+    used = ffi.new("size_t *")
+    assert lib.nav_parser_feed(p, data, len(data), used, f) == 1
+    assert f.gradient == -1234 and f.echo_init == 1
+    assert list(f.echo) == [1101, 1102, 1103, 1104, 1105, 1106, 1107, 1108]
+    assert f.sum_echo == 0x00095678
+    assert f.pressure == 0x00029F3C and f.temp_pressure == 0x6A11
+    assert struct.unpack_from("<3h", data, 52) == (411, -300, -52)   # words 26-28: y, x, z
+    assert tuple(f.mag) == (-300, 411, -52)            # x, y, z
+
+
+def test_the_checksum_is_the_sum_of_words_1_to_28(fw):
+    words = nav_words(3)
+    words[29] = sum(words[1:29]) % 65536
+    frames, _ = _feed(fw, struct.pack("<30H", *words))
+    assert len(frames) == 1
+    words[28] ^= 1                                     # word 28 is inside the sum
+    frames, p = _feed(fw, struct.pack("<30H", *words))
+    assert frames == [] and p.bad_checksums == 1
+
+
+def test_sonar_uses_the_published_conversion_below_2_2_m(fw):
+    _, lib = fw
+    for raw, metres in ((880, 0.0), (880 + 1000, 0.47), (880 + 2128, 1.00016)):
+        assert lib.nav_sonar_height(0x8000 | raw) == pytest.approx(metres, abs=1e-5)
+    assert lib.nav_sonar_usable(0x8000 | (880 + 4000))          # 1.88 m
+    assert not lib.nav_sonar_usable(0x8000 | (880 + 5000))      # 2.35 m: out of its range
+    assert not lib.nav_sonar_usable(880 + 1000)                 # bit 15 clear: no new echo
+
+
+def test_a_repeated_sequence_number_is_dropped_and_the_wrap_is_not(fw):
+    ffi, lib = fw
+    s = ffi.new("nav_seq *")
+    lib.nav_seq_init(s)
+    got = [lib.nav_seq_advance(s, q) for q in (65533, 65534, 65534, 65535, 0, 1, 1, 1, 3)]
+    assert got == [1, 1, 0, 1, 1, 1, 0, 0, 2] and s.repeats == 3
+
+
+@pytest.mark.parametrize("text", [b"a\n", b"a", b"a\r\n", b" a \n"])
+def test_every_usual_way_of_sending_a_arms(fw, text):
+    ffi, lib = fw
+    ops = ffi.new("op_commands *")
+    lib.op_clear(ops)
+    lib.op_parse(text, len(text), ops)
+    assert ops.count == 1 and ops.commands[0] == b"a" and ops.ignored == 0
+
+
+def test_other_bytes_are_ignored_and_counted(fw):
+    ffi, lib = fw
+    ops = ffi.new("op_commands *")
+    lib.op_clear(ops)
+    lib.op_parse(b"xd\tl", 4, ops)
+    assert b"".join(ops.commands[0:ops.count]) == b"dl" and ops.ignored == 2
+    assert ops.first_ignored == ord("x")
 
 
 def test_a_bad_checksum_is_refused(fw):
@@ -208,12 +295,12 @@ def test_failsafe_arms_only_on_request_and_latches_faults(fw):
     s = ffi.new("failsafe *")
     lib.failsafe_init(s)
     assert lib.failsafe_check(s, 0) == 0                   # never armed: motors off
-    assert lib.failsafe_arm(s, 1) == 1 and lib.failsafe_check(s, 0) == 1
-    assert lib.failsafe_arm(s, 1) == 0                     # still armed, no re-initialization
+    assert lib.failsafe_request(s, 1) == 1 and lib.failsafe_check(s, 0) == 1
+    assert lib.failsafe_request(s, 1) == 0                 # still armed, no re-initialization
     assert lib.failsafe_check(s, STALE) == 0
     assert lib.failsafe_check(s, 0) == 0                   # latched
-    lib.failsafe_arm(s, 0)
-    assert lib.failsafe_arm(s, 1) == 1 and lib.failsafe_check(s, 0) == 1   # re-armed: cleared
+    lib.failsafe_request(s, 0)
+    assert lib.failsafe_request(s, 1) == 1 and lib.failsafe_check(s, 0) == 1   # re-armed: cleared
 
 
 def test_estimator_finds_the_tilt_that_the_accelerometer_sees(fw):
@@ -222,7 +309,7 @@ def test_estimator_finds_the_tilt_that_the_accelerometer_sees(fw):
     lib.estimator_init(e)
     f.acc = [2048, 2048, 2048 + 512]                      # level: +1 g on z
     f.gyro = [3, -2, 1]                                   # a bias, removed by the calibration
-    f.ultrasound = 0x8000 | 3000                          # 1 m
+    f.ultrasound = 0x8000 | (880 + 2128)                  # 1 m: ((raw & 0x7FFF) - 880) * 0.47 mm
     while lib.estimator_update(e, f, 0.005) == 0:
         pass
     for _ in range(400):
@@ -286,3 +373,378 @@ def test_motors_turn_only_when_armed_and_stop_on_a_non_finite_sample(host_firmwa
         assert status & NONFINITE and not pwm.any()
     status, u, pwm = out[11]                             # disarm and re-arm clears it
     assert status & NONFINITE == 0 and pwm.min() > 0
+
+
+# --- the drone HAL on the fake platform: boards written from ardrone2.md -----------------------
+# libfwfake.so is the whole firmware (main as fw_main) over platform_fake.c: a virtual clock and
+# scripted devices. `Boards` answers as ardrone2.md says the boards do; the firmware's source is
+# not consulted for what to expect.
+
+FAKE_CDEF = """
+typedef int64_t plat_ns;
+typedef struct {
+    int (*on_open)(const char *path);
+    int (*on_write)(int fd, const uint8_t *buf, size_t n);
+    int (*on_gpio)(int op, int pin, int value);
+    void (*on_time)(plat_ns now);
+} fake_hooks;
+typedef struct {
+    uint32_t unpolled_reads; uint32_t unbounded_polls; uint32_t sleeps; uint64_t consumed[8];
+} fake_stats;
+void fake_reset(const fake_hooks *h, plat_ns start);
+void fake_push(int fd, const uint8_t *buf, size_t n);
+size_t fake_queued(int fd);
+void fake_set_lock_busy(int busy);
+void fake_request_stop(void);
+plat_ns fake_now(void);
+const fake_stats *fake_get_stats(void);
+int fw_main(int argc, char **argv);
+"""
+STDIN, MOTORS, NAV, GPIO = 0, 3, 4, 5
+PATHS = {b"/fake/motors": MOTORS, b"/fake/nav": NAV, b"/fake/gpio": GPIO}
+MS = 1_000_000
+SELECT = (171, 172, 173, 174)          # board motors 1..4
+CUTOUT_RESET, CUTOUT, NAV_RESET = 175, 176, 177
+CALIBRATION = 200                      # frames; README: FW_CALIBRATION_SAMPLES
+LEVEL = dict(acc=(2048, 2048, 2048 + 512), ultrasound=0x8000 | 880)   # at rest on the ground
+
+
+@pytest.fixture(scope="module")
+def fake(tmp_path_factory):
+    cfg = laws.load_config(shipped_config_path("ardrone2"))
+    build = tmp_path_factory.mktemp("fake")
+    from asmcgen.codegen.render import write_atomically
+    from asmcgen.pipeline import generate
+    _, files = generate(cfg)
+    write_atomically(files, build / "ctrl")
+    subprocess.run(["make", "-s", "-C", str(firmware.firmware_dir()), "fake", f"BUILD={build}",
+                    f"CONTROLLER_DIR={build / 'ctrl'}", "NAME=ardrone2",
+                    f"FW_DEFS={' '.join(firmware.motor_defines(cfg))}"],
+                   check=True, capture_output=True)
+    ffi = cffi.FFI()
+    ffi.cdef(FAKE_CDEF)
+    return ffi, ffi.dlopen(str(build / "libfwfake.so"))
+
+
+class Boards:
+    """The motor board, the navboard and the GPIO driver as ardrone2.md describes them."""
+
+    def __init__(self, fake, frame=lambda k: nav_bytes(k & 0xFFFF, **LEVEL), operator=(),
+                 answer_multicast=True, cutout_at=None, stop_at=None, flood=0):
+        self.ffi, self.lib = fake
+        self.frame, self.operator = frame, dict(operator)   # tick -> bytes on stdin
+        self.answer_multicast, self.cutout_at, self.stop_at = answer_multicast, cutout_at, stop_at
+        self.flood = flood                  # extra bytes pushed every 5 ms
+        self.events = []                    # (t, kind, ...) in order
+        self.levels = {}
+        self.streaming, self.next_frame, self.k = False, None, 0
+        self.packets = []                   # (t, pwm of board motors 1..4, nav bytes consumed)
+        ffi = self.ffi
+        self._cb = [ffi.callback("int(const char *)", self.on_open),
+                    ffi.callback("int(int, const uint8_t *, size_t)", self.on_write),
+                    ffi.callback("int(int, int, int)", self.on_gpio),
+                    ffi.callback("void(plat_ns)", self.on_time)]
+        self.hooks = ffi.new("fake_hooks *", self._cb)
+
+    def now(self):
+        return self.lib.fake_now()
+
+    def push(self, fd, data):
+        self.lib.fake_push(fd, data, len(data))
+
+    def on_open(self, path):
+        return PATHS.get(self.ffi.string(path), -1)
+
+    def selected(self):
+        return [m + 1 for m, pin in enumerate(SELECT) if self.levels.get(pin, 1) == 0]
+
+    def on_write(self, fd, buf, n):
+        data = bytes(self.ffi.buffer(buf, n))
+        if fd == MOTORS and n == 5:
+            bits = int.from_bytes(data, "big")
+            assert bits >> 37 == 1 and bits & 1 == 0, data
+            pwm = [(bits >> (28 - 9 * m)) & 0x1FF for m in range(4)]
+            self.packets.append((self.now(), pwm, self.lib.fake_get_stats().consumed[NAV]))
+            tick = len(self.packets)
+            if tick in self.operator:
+                self.push(STDIN, self.operator[tick])
+            if self.stop_at == tick:
+                self.lib.fake_request_stop()
+            return 0
+        self.events.append((self.now(), "motors" if fd == MOTORS else "nav", data,
+                            self.lib.fake_get_stats().consumed[NAV]))
+        for b in data:
+            if fd == NAV:
+                self.streaming = {0x01: True, 0x02: False}.get(b, self.streaming)
+                if b == 0x01:
+                    self.next_frame = self.now()
+            elif fd == MOTORS:
+                sel = self.selected()
+                if b == 0xE0 and len(sel) == 1:
+                    self.push(MOTORS, b"\xe0\x00")
+                elif b in (1, 2, 3, 4) and len(sel) == 1:
+                    self.push(MOTORS, bytes([b]))
+                elif b == 0xA0 and len(sel) == 4 and self.answer_multicast:
+                    self.push(MOTORS, b"\xa0")
+        return 0
+
+    def on_gpio(self, op, pin, value):
+        self.events.append((self.now(), ("direction", "read", "write")[op], pin, value))
+        if op == 2:
+            self.levels[pin] = value
+        if op == 1 and pin == CUTOUT:
+            return int(self.cutout_at is not None and len(self.packets) >= self.cutout_at)
+        return 0
+
+    def on_time(self, now):
+        while self.streaming and self.next_frame <= now:
+            data = self.frame(self.k)
+            self.k += 1
+            self.next_frame += 5 * MS
+            if data:
+                self.push(NAV, data)
+            if self.flood:
+                self.push(NAV, bytes(self.flood))
+
+    def run(self, *args, log=None):
+        self.lib.fake_reset(self.hooks, 1000 * MS)
+        self.push(NAV, bytes(range(256)) * 2)       # what the navboard sent before the stop
+        argv = [b"asmc-firmware", b"--motors", b"/fake/motors", b"--navboard", b"/fake/nav",
+                b"--gpio", b"/fake/gpio", b"--lock", b"/fake/lock", *args]
+        if log is not None:
+            argv += [b"--log", str(log).encode()]
+        keep = [self.ffi.new("char[]", a) for a in argv]
+        return self.lib.fw_main(len(keep), self.ffi.new("char *[]", keep))
+
+    def pwm(self):
+        return np.array([p for _, p, _ in self.packets])
+
+
+def _expected_init():
+    """The motor-board init of ardrone2.md, as (pin, value) GPIO writes and bytes sent."""
+    seq = [("write", CUTOUT_RESET, 0), ("write", CUTOUT_RESET, 1)]
+    seq += [("write", pin, 1) for pin in SELECT]
+    for m, pin in enumerate(SELECT):
+        seq += [("write", pin, 0), ("motors", 0xE0), ("motors", m + 1), ("write", pin, 1)]
+    seq += [("write", pin, 0) for pin in SELECT] + [("motors", 0xA0)] * 5
+    return seq + [("write", CUTOUT_RESET, 0), ("write", CUTOUT_RESET, 1)]
+
+
+def test_motor_init_gpio_and_navboard_start_follow_the_facts(fake):
+    b = Boards(fake)
+    assert b.run(b"--ticks", b"5") == 0
+    init = []
+    for e in b.events:
+        if e[1] == "write" and 171 <= e[2] <= 175:
+            init.append(("write", e[2], e[3]))
+        elif e[1] == "motors":
+            init += [("motors", x) for x in e[2]]
+    assert init == _expected_init()
+    t_low = next(e[0] for e in b.events if e[1:3] == ("write", CUTOUT_RESET))
+    t_high = [e[0] for e in b.events if e[1:4] == ("write", CUTOUT_RESET, 1)][0]
+    assert t_high - t_low >= 1900 * MS                           # the flip-flop reset: ~2 s
+    # directions: never mode 0 on an output; 1 or 2 at most once per pin (none is fine)
+    dirs = [(e[2], e[3]) for e in b.events if e[1] == "direction"]
+    assert all(mode in (1, 2) for _, mode in dirs) and len({p for p, _ in dirs}) == len(dirs)
+    assert ("write", NAV_RESET, 0) not in [e[1:4] for e in b.events]   # a low 177 resets it
+    assert b.lib.fake_queued(MOTORS) == 0                        # every reply was read
+    nav = [e for e in b.events if e[1] == "nav"]
+    assert [e[2] for e in nav] == [b"\x02", b"\x01"]             # stop, (drain), start
+    assert nav[1][3] >= 512                                      # the old bytes were drained
+    first_motor = next(e[0] for e in b.events if e[1] == "motors")
+    assert nav[0][0] <= first_motor
+    reads = [e for e in b.events if e[1] == "read"]
+    assert len(reads) == 5 and all(e[2] == CUTOUT for e in reads)    # 176 every tick
+    assert len(b.packets) == 5 + 1 and not b.pwm().any()   # one a tick, disarmed: 0; + the stop
+    st = b.lib.fake_get_stats()
+    assert st.unpolled_reads == 0 and st.unbounded_polls == 0
+
+
+def test_a_motor_board_that_does_not_answer_the_multicast_is_a_device_error(fake):
+    b = Boards(fake, answer_multicast=False)
+    assert b.run(b"--ticks", b"5") == 1 and not b.packets
+
+
+def test_a_second_instance_is_refused(fake):
+    b = Boards(fake)
+    b.lib.fake_reset(b.hooks, 0)
+    b.lib.fake_set_lock_busy(1)
+    keep = [b.ffi.new("char[]", a) for a in (b"fw", b"--lock", b"/fake/lock", b"--ticks", b"3")]
+    assert b.lib.fw_main(len(keep), b.ffi.new("char *[]", keep)) == 2
+    assert not b.events and not b.packets
+
+
+def _tilted_rate(axis, counts, start):
+    """Level frames; from frame `start` on, raw gyro `axis` reads `counts`."""
+    def frame(k):
+        gyro = [0, 0, 0]
+        if k >= start:
+            gyro[axis] = counts
+        return nav_bytes(k & 0xFFFF, gyro=gyro, **LEVEL)
+    return frame
+
+
+ARM_TICK = 10   # 'a' is queued after this many speed packets; calibration ends ~200 ticks later
+
+
+# Raw axes x forward, y left, z up (ardrone2.md), right-handed: a right-wing-down roll is a
+# positive rotation about x, a nose-up pitch a negative one about y (y is left), a nose-right
+# yaw a negative one about z (z is up). Each must raise the board motors that oppose it
+# (board: 1 front-left, 2 front-right, 3 rear-right, 4 rear-left; 1 and 3 clockwise).
+@pytest.mark.parametrize("axis,counts,raised,lowered", [
+    (0, +164, (2, 3), (1, 4)),      # right wing down: raise the right side
+    (1, -164, (3, 4), (1, 2)),      # nose up: raise the rear
+    (2, -164, (1, 3), (2, 4)),      # nose right: speed up the clockwise pair
+], ids=["roll", "pitch", "yaw"])
+def test_signed_rates_raise_the_board_motors_that_oppose_them(fake, axis, counts, raised,
+                                                               lowered):
+    start = CALIBRATION + 150
+    b = Boards(fake, frame=_tilted_rate(axis, counts, start), operator={ARM_TICK: b"a\n"})
+    assert b.run(b"--ticks", b"420") == 0
+    pwm = b.pwm().astype(float)
+    before = pwm[start - 10]
+    after = pwm[start + 8]                       # 40 ms into the 10 deg/s rate
+    assert before.min() > 0                      # flying
+    d = after - before
+    up = sum(d[m - 1] for m in raised) - sum(d[m - 1] for m in lowered)
+    assert up > 0
+    others = {0: [(1, 2), (1, 3)], 1: [(1, 4), (1, 3)], 2: [(1, 4), (1, 2)]}[axis]
+    for pair in others:                          # the response dominates the other two axes
+        rest = [m for m in (1, 2, 3, 4) if m not in pair]
+        assert abs(sum(d[m - 1] for m in pair) - sum(d[m - 1] for m in rest)) < 0.5 * up
+
+
+def _status(log):
+    rows = [line.split(",") for line in log.read_text().splitlines()[1:]]
+    return np.array([int(r[2], 16) for r in rows]), np.array([[int(x) for x in r[-4:]] for r in rows])
+
+
+FLYING = CALIBRATION + 60
+
+
+@pytest.mark.parametrize("fault", ["silence", "frozen", "garbage", "checksum", "cutout"])
+def test_faults_stop_the_motors_within_10_ticks_latched_until_d_then_a(fake, tmp_path, fault):
+    at = FLYING + 20          # frame index (= tick, both at 200 Hz) where the fault begins
+    until = at + 40
+
+    def frame(k):
+        if not (at <= k < until) or fault == "cutout":
+            return nav_bytes(k & 0xFFFF, **LEVEL)
+        return {"silence": None, "frozen": nav_bytes((at - 1) & 0xFFFF, **LEVEL),
+                "garbage": bytes((k * 7 + i * 13) % 256 for i in range(60)),
+                "checksum": nav_bytes(k & 0xFFFF, checksum_delta=1, **LEVEL)}[fault]
+    b = Boards(fake, frame=frame, operator={ARM_TICK: b"a", until + 20: b"d", until + 25: b"a"},
+               cutout_at=at if fault == "cutout" else None)
+    if fault == "cutout":   # the line stays tripped only while the fault lasts
+        orig = b.on_gpio
+        b._cb[2] = b.ffi.callback("int(int, int, int)", lambda op, pin, v: (
+            orig(op, pin, v) if not (op == 1 and pin == CUTOUT)
+            else (b.events.append((b.now(), "read", pin, v)) or int(at <= len(b.packets) < until))))
+        b.hooks = b.ffi.new("fake_hooks *", b._cb)
+    log = tmp_path / "log.csv"
+    assert b.run(b"--ticks", str(until + 60).encode(), log=log) == 0
+    status, pwm = _status(log)
+    assert pwm[at - 1].min() > 0                               # flying before the fault
+    assert not pwm[at + 10:until + 21].any()                   # 0 within 10 ticks, latched
+    assert status[until + 10] & ARMED                          # still armed: a plain a won't do
+    assert pwm[until + 40].min() > 0                           # d then a: flying again
+
+
+def test_the_sequence_number_wrap_is_not_a_fault(fake, tmp_path):
+    b = Boards(fake, frame=lambda k: nav_bytes((65535 - FLYING - 10 + k) & 0xFFFF, **LEVEL),
+               operator={ARM_TICK: b"a"})
+    log = tmp_path / "log.csv"
+    assert b.run(b"--ticks", str(FLYING + 40).encode(), log=log) == 0
+    status, pwm = _status(log)
+    assert pwm[FLYING:].min() > 0 and not (status[FLYING:] & 0x006E0000).any()   # no fault bit
+
+
+def test_a_navboard_that_never_pauses_cannot_hold_the_loop(fake):
+    b = Boards(fake, flood=600, operator={ARM_TICK: b"a"})    # 600 extra bytes every 5 ms
+    assert b.run(b"--ticks", b"300") == 0
+    t = np.array([p[0] for p in b.packets])
+    consumed = np.diff([p[2] for p in b.packets])
+    assert len(b.packets) == 301 and np.all(np.diff(t[:300]) == 5 * MS)   # it keeps its rate
+    assert consumed.max() <= 256                                # bounded bytes per tick
+    st = b.lib.fake_get_stats()
+    assert st.unpolled_reads == 0 and st.unbounded_polls == 0
+
+
+@pytest.mark.parametrize("text", [b"a\n", b"a", b"a\r\n"])
+def test_echo_a_arms_and_stays_armed(fake, tmp_path, text):
+    b = Boards(fake, operator={ARM_TICK: text})
+    log = tmp_path / "log.csv"
+    assert b.run(b"--ticks", str(FLYING).encode(), log=log) == 0
+    status, pwm = _status(log)
+    assert not (status[:ARM_TICK - 1] & ARMED).any() and np.all(status[ARM_TICK + 1:] & ARMED)
+    assert pwm[-1].min() > 0, [(i, hex(x)) for i, x in enumerate(status) if i < 30 or i % 20 == 0]
+
+
+def test_land_disarms_on_the_ground(fake, tmp_path):
+    ground = dict(acc=LEVEL["acc"], ultrasound=0x8000 | (880 + 100))      # 4.7 cm
+    b = Boards(fake, frame=lambda k: nav_bytes(k & 0xFFFF, **ground),
+               operator={ARM_TICK: b"a", FLYING: b"l"})
+    log = tmp_path / "log.csv"
+    assert b.run(b"--ticks", str(FLYING + 80).encode(), log=log) == 0
+    status, pwm = _status(log)
+    assert status[FLYING - 2] & ARMED and pwm[FLYING - 2].min() > 0
+    assert not status[-1] & ARMED and not pwm[-1].any()
+    off = next(i for i in range(FLYING, len(status)) if not status[i] & ARMED)
+    assert off == FLYING + 39                       # the 40th tick below 0.10 m (README)
+
+
+def test_stop_sends_zero_and_exits_0(fake):
+    b = Boards(fake, operator={ARM_TICK: b"a"}, stop_at=FLYING)
+    assert b.run() == 0
+    assert b.pwm()[FLYING - 2].min() > 0 and not b.pwm()[-1].any()
+
+
+def test_motor_test_turns_each_board_motor_in_turn(fake):
+    b = Boards(fake)
+    assert b.run(b"--motor-test") == 0
+    pwm = b.pwm()
+    assert len(pwm) == 801 + 1 and not pwm[-2:].any()
+    for m in range(4):
+        seg = pwm[200 * m:200 * (m + 1)]
+        assert np.all(seg[:, m] == 50) and not np.delete(seg, m, axis=1).any()
+
+
+# --- the host binary on real devices: flags, lock, ports ---------------------------------------
+
+def test_bad_flags_exit_2_with_one_line(host_firmware):
+    for args in (["--bogus"], ["--ticks"], ["--ticks", "x"], ["--alt", "5"], ["--hal", "pc"]):
+        p = subprocess.run(host_firmware.command(*args), capture_output=True, text=True)
+        assert p.returncode == 2 and len(p.stderr.splitlines()) == 1, (args, p.stderr)
+
+
+def test_a_held_lock_refuses_a_second_instance(host_firmware, tmp_path):
+    import fcntl
+    lock = tmp_path / "lock"
+    with open(lock, "w") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        p = subprocess.run(host_firmware.command("--lock", str(lock), "--ticks", "1"),
+                           capture_output=True, text=True, stdin=subprocess.DEVNULL)
+    assert p.returncode == 2 and "another instance" in p.stderr
+    assert len(p.stderr.splitlines()) == 1
+
+
+def test_ports_are_raw_with_clocal_and_cread(host_firmware, tmp_path):
+    import os
+    import termios
+    ports = [os.openpty() for _ in range(2)]
+    names = [os.ttyname(s) for _, s in ports]
+    gpio = tmp_path / "gpio"                   # a regular file: its first ioctl fails
+    gpio.write_bytes(b"")
+    p = subprocess.run(host_firmware.command("--motors", names[0], "--navboard", names[1],
+                                             "--gpio", str(gpio), "--lock", str(tmp_path / "l")),
+                       capture_output=True, text=True, stdin=subprocess.DEVNULL, timeout=10)
+    assert p.returncode == 1                  # a device error
+    for (_, slave), speed in zip(ports, (termios.B115200, termios.B460800)):
+        iflag, oflag, cflag, lflag, ispeed, ospeed, _ = termios.tcgetattr(slave)
+        assert cflag & termios.CLOCAL and cflag & termios.CREAD
+        assert not lflag & (termios.ICANON | termios.ECHO | termios.ISIG)
+        assert not oflag & termios.OPOST and not iflag & (termios.ICRNL | termios.IXON)
+        assert ispeed == ospeed == speed
+    for m, s in ports:
+        os.close(m)
+        os.close(s)

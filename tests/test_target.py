@@ -74,12 +74,13 @@ def test_build_command_reports_the_figures(tmp_path):
 
 
 def test_cppcheck_finds_nothing():
+    cfg = laws.load_config(shipped_config_path("ardrone2"))
     files = [str(p) for p in (ROOT / "firmware_stub").glob("*.c")]
     files += [str(p) for p in (ROOT / "generated").glob("*/*.c")]
     proc = subprocess.run(["cppcheck", "--enable=warning,style,performance,portability",
                            "--error-exitcode=1", "--inline-suppr", "--quiet", "--std=c99",
                            "-DCONTROLLER=ardrone2_", "-DCONTROLLER_UPPER=ARDRONE2_",
-                           '-DCONTROLLER_HEADER="ardrone2.h"',
+                           '-DCONTROLLER_HEADER="ardrone2.h"', *firmware.motor_defines(cfg),
                            f"-I{ROOT / 'generated' / 'ardrone2'}", *files],
                           capture_output=True, text=True)
     assert proc.returncode == 0, proc.stdout + proc.stderr

@@ -1,0 +1,93 @@
+#include "sequence.h"
+
+#include <string.h>
+
+#include "fw_config.h"
+
+void op_clear(op_commands *out)
+{
+    memset(out, 0, sizeof *out);
+}
+
+void op_parse(const uint8_t *bytes, size_t n, op_commands *out)
+{
+    for (size_t i = 0; i < n; ++i) {
+        uint8_t b = bytes[i];
+        if (b == OP_ARM || b == OP_DISARM || b == OP_LAND) {
+            if (out->count < OP_MAX_COMMANDS) {
+                out->commands[out->count++] = (char)b;
+                continue;
+            }
+        } else if (b == ' ' || b == '\n' || b == '\r') {
+            continue;
+        }
+        if (out->ignored++ == 0) {
+            out->first_ignored = b;
+        }
+    }
+}
+
+void flight_init(flight *f, double target_m, double dt)
+{
+    memset(f, 0, sizeof *f);
+    f->target = target_m;
+    f->dt = dt;
+}
+
+void flight_reset(flight *f)
+{
+    f->phase = FLIGHT_IDLE;
+    f->ground_ticks = 0;
+    f->floor_ticks = 0;
+}
+
+void flight_start(flight *f, double z, double psi)
+{
+    f->phase = z < f->target ? FLIGHT_CLIMB : FLIGHT_HOLD;
+    f->z_ref = z < f->target ? z : f->target;
+    f->psi_ref = psi;
+    f->ground_ticks = 0;
+    f->floor_ticks = 0;
+}
+
+void flight_land(flight *f)
+{
+    if (f->phase == FLIGHT_CLIMB || f->phase == FLIGHT_HOLD) {
+        f->phase = FLIGHT_LAND;
+        f->ground_ticks = 0;
+        f->floor_ticks = 0;
+    }
+}
+
+int flight_step(flight *f, int sonar_valid, double sonar_m, double ref[12])
+{
+    double dz = 0.0;
+    if (f->phase == FLIGHT_CLIMB) {
+        f->z_ref += FW_CLIMB_RATE * f->dt;
+        dz = FW_CLIMB_RATE;
+        if (f->z_ref >= f->target) {
+            f->z_ref = f->target;
+            f->phase = FLIGHT_HOLD;
+            dz = 0.0;
+        }
+    } else if (f->phase == FLIGHT_LAND) {
+        if (f->z_ref > FW_LAND_FLOOR_M) {
+            f->z_ref -= FW_LAND_RATE * f->dt;
+            dz = -FW_LAND_RATE;
+        } else {
+            f->z_ref = FW_LAND_FLOOR_M;
+            f->floor_ticks++;
+        }
+        f->ground_ticks = sonar_valid && sonar_m < FW_GROUND_M ? f->ground_ticks + 1 : 0;
+    }
+    memset(ref, 0, 12 * sizeof ref[0]);
+    ref[0] = f->z_ref;
+    ref[3] = f->psi_ref;
+    ref[4] = dz;
+    if (f->phase == FLIGHT_LAND
+        && (f->ground_ticks >= FW_GROUND_TICKS || f->floor_ticks >= FW_LAND_TIMEOUT_TICKS)) {
+        flight_reset(f);
+        return 1;
+    }
+    return 0;
+}

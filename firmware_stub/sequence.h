@@ -1,0 +1,63 @@
+/*
+ * The operator's commands and the flight sequence of the drone HAL. No OS calls.
+ *
+ * Operator channel (standard input, a FIFO on the drone): 'a' arms, 'd' disarms, 'l' lands;
+ * space, '\n' and '\r' are ignored silently; any other byte is ignored and reported, so
+ * `echo a`, `echo -n a` and `printf 'a\r\n'` all arm.
+ *
+ * Flight: after the arm (and once the biases are calibrated) the altitude reference ramps
+ * from the measured altitude up to the target at FW_CLIMB_RATE, level, with the heading
+ * measured at that moment. 'l' ramps it down at FW_LAND_RATE to FW_LAND_FLOOR_M (below the
+ * ground, so that the vehicle settles), and the vehicle disarms once on the ground: a sonar
+ * height below FW_GROUND_M for FW_GROUND_TICKS ticks, or FW_LAND_TIMEOUT_TICKS ticks after the
+ * reference reached its floor.
+ */
+#ifndef SEQUENCE_H
+#define SEQUENCE_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#define OP_ARM 'a'
+#define OP_DISARM 'd'
+#define OP_LAND 'l'
+#define OP_MAX_COMMANDS 8   /* commands kept per tick; more are dropped (and reported) */
+
+typedef struct {
+    char commands[OP_MAX_COMMANDS];   /* OP_* in the order they came */
+    int count;
+    int ignored;                      /* bytes that were not a command, space, \n or \r */
+    uint8_t first_ignored;
+} op_commands;
+
+/* Parse the operator bytes of a tick, appending to `out` (call op_clear first each tick). */
+void op_parse(const uint8_t *bytes, size_t n, op_commands *out);
+void op_clear(op_commands *out);
+
+enum { FLIGHT_IDLE = 0, FLIGHT_CLIMB, FLIGHT_HOLD, FLIGHT_LAND };
+
+typedef struct {
+    int phase;
+    double target;          /* m, the altitude to climb to (--alt) */
+    double dt;              /* s, the control tick */
+    double z_ref, psi_ref;
+    unsigned ground_ticks;  /* consecutive ticks on the ground while landing */
+    unsigned floor_ticks;   /* ticks since the landing reference reached its floor */
+} flight;
+
+void flight_init(flight *f, double target_m, double dt);
+
+/* Back to idle (disarmed, or armed and waiting for the measurement). */
+void flight_reset(flight *f);
+
+/* Start the climb from the measured altitude z and heading psi. */
+void flight_start(flight *f, double z, double psi);
+
+/* Start the landing (from a climb or a hold). */
+void flight_land(flight *f);
+
+/* One tick of a started flight: the reference (z, phi, theta, psi, their rates, then their
+ * second derivatives). Returns 1 when a landing has ended on the ground: disarm. */
+int flight_step(flight *f, int sonar_valid, double sonar_m, double ref[12]);
+
+#endif /* SEQUENCE_H */
