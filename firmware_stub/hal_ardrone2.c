@@ -196,7 +196,11 @@ static int ard_open(hal *h, const hal_devices *d)
     nav_seq_init(&seq);
     estimator_init(&est);
     stale_ticks = 0;
-    if (gpio_set(GPIO_NAVBOARD_RESET, 1) < 0 || navboard_stop_and_drain() < 0) {
+    if (gpio_set(GPIO_NAVBOARD_RESET, 1) < 0) {   /* high: running (never a low pulse) */
+        close_all();
+        return HAL_DEVICE_ERROR;
+    }
+    if (navboard_stop_and_drain() < 0) {
         fprintf(stderr, "hal_ardrone2: navboard on %s: cannot stop and drain it\n", d->navboard);
         close_all();
         return HAL_DEVICE_ERROR;

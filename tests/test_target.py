@@ -103,3 +103,76 @@ def test_pil_agrees_tick_by_tick_and_tracks():
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "PIL passed" in proc.stdout
     assert "ticks with bit-identical commands: 4001 of 4001" in proc.stdout
+
+
+# Every way a program can touch the OS, wait or tell the time that the firmware might call
+# directly (libc wrappers); only the platform layer may reference any of them.
+OS_CALLS = {"open", "open64", "openat", "close", "read", "write", "ioctl", "poll", "ppoll",
+            "select", "pselect", "epoll_wait", "fcntl", "fcntl64", "flock", "lockf", "tcgetattr",
+            "tcsetattr", "cfsetispeed", "cfsetospeed", "cfmakeraw", "clock_gettime",
+            "clock_nanosleep", "nanosleep", "usleep", "sleep", "time", "gettimeofday", "alarm",
+            "setitimer", "timer_create", "signal", "sigaction", "pthread_create", "mmap",
+            "__clock_gettime64", "__clock_nanosleep_time64", "__ioctl_time64", "__poll_chk"}
+# What only platform_linux.c may call, and what it does call (platform.h lists the same).
+PLATFORM_CALLS = {"open", "close", "read", "write", "ioctl", "poll", "flock", "tcgetattr",
+                  "tcsetattr", "cfsetispeed", "cfsetospeed", "cfmakeraw", "clock_gettime",
+                  "clock_nanosleep", "sigaction"}
+
+
+def _undefined(b, obj):
+    out = subprocess.run([b.target.tool("nm"), "-u", str(obj)], capture_output=True, text=True,
+                         check=True).stdout.split()
+    return {s for s in out if s != "U"}
+
+
+def test_only_the_platform_layer_calls_the_os(arm_builds):
+    b = arm_builds["ardrone2"]
+    objs = {o.stem: o for o in b.objects()}
+    assert "platform_linux" in objs and len(objs) > 10
+    for name, obj in objs.items():
+        calls = _undefined(b, obj) & OS_CALLS
+        if name == "platform_linux":
+            assert calls == PLATFORM_CALLS, calls ^ PLATFORM_CALLS
+        else:
+            assert not calls, (name, calls)
+
+
+SHIM = r"""
+#include <time.h>
+/* a virtual clock: every reading 1 ms after the one before; sleeping returns at once */
+static long long fake_ns = 0;
+int __wrap_clock_gettime(clockid_t c, struct timespec *t)
+{
+    (void)c;
+    fake_ns += 1000000;
+    t->tv_sec = (time_t)(fake_ns / 1000000000);
+    t->tv_nsec = (long)(fake_ns % 1000000000);
+    return 0;
+}
+int __wrap_clock_nanosleep(clockid_t c, int f, const struct timespec *r, struct timespec *m)
+{
+    (void)c; (void)f; (void)m;
+    long long target = (long long)r->tv_sec * 1000000000 + r->tv_nsec;
+    if (target > fake_ns) fake_ns = target;
+    return 0;
+}
+"""
+
+
+@pytest.mark.parametrize("target", ["host", "ardrone2"])
+def test_relink_wrapped_puts_a_shim_under_the_same_objects(arm_builds, tmp_path, target):
+    b = arm_builds[target] if target in arm_builds else firmware.build(
+        laws.load_config(shipped_config_path("ardrone2")), "host", tmp_path / "host")
+    (tmp_path / "shim.c").write_text(SHIM)
+    shim = tmp_path / "shim.o"
+    subprocess.run([b.target.cc, *b.target.cflags, "-c", str(tmp_path / "shim.c"), "-o",
+                    str(shim)], check=True)
+    out = firmware.relink_wrapped(b, [shim], tmp_path / "wrapped",
+                                  wrapped=("clock_gettime", "clock_nanosleep"))
+    # 10 s of loop on the shim's clock: it returns at once, and the loop saw virtual time
+    line = subprocess.run([*b.target.runner, str(out), "--loop-test", "2000"], capture_output=True,
+                          text=True, check=True, timeout=20).stdout.split()
+    elapsed = float(line[line.index("elapsed") + 1])
+    assert elapsed == pytest.approx(10.0, abs=0.01)
+    assert int(line[line.index("overruns") + 1]) == 0
+    assert b.binary.is_file() and out != b.binary     # the shipped binary is untouched
