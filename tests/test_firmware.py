@@ -332,14 +332,48 @@ def host_firmware(tmp_path_factory):
     return firmware.build(cfg, "host", tmp_path_factory.mktemp("fw-host"))
 
 
-def test_loop_keeps_its_period_and_counts_overruns(host_firmware):
-    out = subprocess.run(host_firmware.command("--loop-test", "100"), capture_output=True,
-                         text=True, check=True).stdout.split()
-    elapsed, overruns = float(out[out.index("elapsed") + 1]), int(out[out.index("overruns") + 1])
-    assert overruns == 0 and 0.5 - 0.005 <= elapsed < 0.75      # 100 ticks of 5 ms
-    out = subprocess.run(host_firmware.command("--loop-test", "20", "--work-us", "7000"),
-                         capture_output=True, text=True, check=True).stdout.split()
-    assert int(out[out.index("overruns") + 1]) == 20            # 7 ms of work per 5 ms tick
+SHIM_CLOCK = r"""
+#include <time.h>
+/* a virtual clock: each reading 1 ms after the one before; a sleep jumps to its deadline */
+static long long ns = 0;
+int __wrap_clock_gettime(clockid_t c, struct timespec *t)
+{
+    (void)c;
+    ns += 1000000;
+    t->tv_sec = (time_t)(ns / 1000000000);
+    t->tv_nsec = (long)(ns % 1000000000);
+    return 0;
+}
+int __wrap_clock_nanosleep(clockid_t c, int f, const struct timespec *r, struct timespec *m)
+{
+    long long d = (long long)r->tv_sec * 1000000000 + r->tv_nsec;
+    (void)c; (void)f; (void)m;
+    if (d > ns) ns = d;
+    return 0;
+}
+"""
+
+
+def _loop_test(cmd, *args):
+    out = subprocess.run([*cmd, "--loop-test", *args], capture_output=True, text=True,
+                         check=True, timeout=30).stdout.split()
+    return float(out[out.index("elapsed") + 1]), int(out[out.index("overruns") + 1])
+
+
+def test_loop_keeps_its_period_and_counts_overruns(host_firmware, tmp_path):
+    """On a virtual clock (the same objects relinked to a shim), exactly: 100 ticks of 5 ms take
+    0.5 s with no overrun; 7 ms of work a tick overruns every tick. And one short run in real
+    time, as a smoke test: absolute deadlines never finish early."""
+    (tmp_path / "clock.c").write_text(SHIM_CLOCK)
+    subprocess.run(["gcc", "-c", str(tmp_path / "clock.c"), "-o", str(tmp_path / "clock.o")],
+                   check=True)
+    virtual = firmware.relink_wrapped(host_firmware, [tmp_path / "clock.o"], tmp_path / "fw",
+                                      wrapped=("clock_gettime", "clock_nanosleep"))
+    elapsed, overruns = _loop_test([str(virtual)], "100")
+    assert overruns == 0 and elapsed == pytest.approx(0.5, abs=0.003)   # + a few 1 ms readings
+    assert _loop_test([str(virtual)], "20", "--work-us", "7000")[1] == 20
+    elapsed, overruns = _loop_test(host_firmware.command(), "100")
+    assert 0.5 - 0.005 <= elapsed < 1.0 and overruns <= 100
 
 
 def _sim_session(build, frames):
@@ -748,3 +782,38 @@ def test_ports_are_raw_with_clocal_and_cread(host_firmware, tmp_path):
     for m, s in ports:
         os.close(m)
         os.close(s)
+
+
+# The controller's frame (firmware_stub/README.md, "Frames and motors"): +phi right wing down,
+# +theta nose down, +psi nose left. A measured rate in each sense must raise the board motors
+# that oppose it (board numbering of ardrone2.md), through the sim HAL's measurement.
+@pytest.mark.parametrize("index,rate,raised", [
+    (5, +0.5, (2, 3)),     # right-wing-down roll rate: the right side
+    (6, -0.5, (3, 4)),     # nose-up pitch rate: the rear
+    (7, -0.02, (1, 3)),    # nose-right yaw rate: the clockwise pair (k4 = 30: a small one)
+], ids=["roll", "pitch", "yaw"])
+def test_controller_frame_rates_raise_the_opposing_board_motors(host_firmware, index, rate,
+                                                                raised):
+    hover = np.r_[1.0, np.zeros(7)]
+    spun = hover.copy()
+    spun[index] = rate
+    ref = np.r_[1.05, np.zeros(11)]      # 5 cm below the reference: a collective to work with
+    _, _, level = _sim_session(host_firmware, [(hover, ref, True), (hover, ref, True)])[1]
+    _, _, pwm = _sim_session(host_firmware, [(hover, ref, True), (spun, ref, True)])[1]
+    assert level.min() > 0 and pwm.max() < 500   # neither clamped
+    d = pwm.astype(float) - level.astype(float)
+    lowered = [m for m in (1, 2, 3, 4) if m not in raised]
+    assert min(d[m - 1] for m in raised) > 0 and max(d[m - 1] for m in lowered) < 0
+
+
+def test_sigterm_ends_the_run_with_status_0(host_firmware):
+    import signal
+    import time
+    p = subprocess.Popen(host_firmware.command("--hal", "sim"), stdin=subprocess.PIPE,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    time.sleep(0.2)                      # waiting in its first read
+    p.send_signal(signal.SIGTERM)
+    assert p.wait(timeout=5) == 0
+    p.stdin.close()
+    p.stdout.close()
+    p.stderr.close()
