@@ -817,3 +817,38 @@ def test_sigterm_ends_the_run_with_status_0(host_firmware):
     p.stdin.close()
     p.stdout.close()
     p.stderr.close()
+
+
+# --- the [motors] table: one thrust curve ------------------------------------------------------
+
+def test_the_shipped_thrust_curve_hovers_the_vehicle_at_paparazzis_pwm():
+    """ardrone2.md: Paparazzi caps PWM at 500 and hovers the 0.42 kg indoor-hull vehicle at
+    about 0.655 of it."""
+    cfg = laws.load_config(shipped_config_path("ardrone2"))
+    m = cfg.motors
+    assert m.pwm_max == 500
+    assert 4 * m.thrust(0.655 * 500) == pytest.approx(cfg.vehicle.m * cfg.vehicle.g, rel=2e-3)
+    assert m.f_max == pytest.approx(m.thrust(500)) and 4 * m.f_max > 2 * cfg.vehicle.m * 9.8
+    defs = firmware.motor_defines(cfg)
+    assert "-DFW_PWM_MAX=500" in defs and any(d.startswith("-DFW_THRUST_K2=") for d in defs)
+
+
+def test_a_bad_motors_table_is_refused_naming_the_key(tmp_path):
+    from asmcgen.errors import UserError
+    text = shipped_config_path("ardrone2").read_text()
+    for old, new, key in (("pwm_max = 500", "pwm_max = 600", "motors.pwm_max"),
+                          ("pwm_max = 500", "pwm_max = 500.5", "motors.pwm_max"),
+                          ("pwm_max = 500", "pwm_mx = 500", "motors.pwm_mx"),
+                          ("thrust_k2 = 9.594e-6", "thrust_k2 = -1.0", "motors.thrust_k2")):
+        assert old in text
+        path = tmp_path / "c.toml"
+        path.write_text(text.replace(old, new))
+        with pytest.raises(UserError, match=key):
+            laws.load_config(path)
+
+
+def test_a_firmware_build_without_a_motors_table_is_refused(tmp_path):
+    from asmcgen.errors import UserError
+    with pytest.raises(UserError, match=r"\[motors\]"):
+        firmware.build(laws.load_config(), "host", tmp_path)
+    assert not any(tmp_path.iterdir())                    # nothing half-written
