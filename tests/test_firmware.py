@@ -852,3 +852,47 @@ def test_a_firmware_build_without_a_motors_table_is_refused(tmp_path):
     with pytest.raises(UserError, match=r"\[motors\]"):
         firmware.build(laws.load_config(), "host", tmp_path)
     assert not any(tmp_path.iterdir())                    # nothing half-written
+
+
+def test_the_flight_sequence_takes_off_holds_and_lands_a_vertical_plant(fake, tmp_path):
+    """The drone HAL, unchanged, on a vertical point mass (Newton, the ground at z = 0): thrust
+    from the board's PWM through the [motors] curve, accelerometer and sonar in the raw units
+    of ardrone2.md. `a` climbs to --alt, `l` lands and disarms on the ground."""
+    cfg = laws.load_config(shipped_config_path("ardrone2"))
+    mass, g, ts, alt = cfg.vehicle.m, 9.80665, 0.005, 0.8
+    s = {"z": 0.0, "dz": 0.0, "f": g}          # f: specific force along z, m/s^2
+    zs = []
+
+    def frame(k):
+        acc_z = round(2048 + 512 * s["f"] / g)                 # neutral 2048, 512 LSB per g
+        sonar = 0x8000 | round(880 + s["z"] / 0.00047)         # 880 counts at 0 m
+        return nav_bytes(k & 0xFFFF, acc=(2048, 2048, acc_z), ultrasound=sonar)
+
+    b = Boards(fake, frame=frame, operator={10: b"a\n", 1200: b"l"})
+    speed_packet = b.on_write
+
+    def on_write(fd, buf, n):
+        rc = speed_packet(fd, buf, n)
+        if fd == MOTORS and n == 5:
+            thrust = sum(cfg.motors.thrust(p) for p in b.packets[-1][1])
+            a = thrust / mass - g
+            if s["z"] <= 0.0 and a < 0.0:                      # resting on the ground
+                a, s["dz"] = 0.0, 0.0
+            s["f"] = a + g
+            s["dz"] += a * ts
+            s["z"] = max(0.0, s["z"] + s["dz"] * ts)
+            zs.append(s["z"])
+        return rc
+
+    b._cb[1] = b.ffi.callback("int(int, const uint8_t *, size_t)", on_write)
+    b.hooks = b.ffi.new("fake_hooks *", b._cb)
+    log = tmp_path / "log.csv"
+    assert b.run(b"--ticks", b"2200", b"--alt", str(alt).encode(), log=log) == 0
+    status, _ = _status(log)
+    z = np.array(zs)
+    take_off = CALIBRATION + 10 + int(alt / 0.5 / ts)         # the 0.5 m/s ramp's end
+    assert np.abs(z[take_off + 100:1200] - alt).max() < 0.1   # holds --alt within 0.1 m
+    assert z.max() < alt + 0.15
+    landed = next(i for i in range(1200, len(status)) if not status[i] & ARMED)
+    assert z[landed] < 0.1 and landed < 1200 + int(alt / 0.3 / ts) + 200
+    assert not (status[:landed] & 0x006E0000).any()          # no fault on the way
