@@ -4,7 +4,8 @@ host receives the very same frames, so the two builds' commands can be compared 
 
 Frames (firmware_stub/README.md): in, "ASMI" tick flags 0, then the 8 measurement and 12
 reference values as little-endian doubles; out, "ASMO" tick status overruns, U1..U4 as doubles,
-then the four PWM values as uint16.
+then the four PWM values as uint16, in the board's motor numbering (firmware_stub/README.md,
+"Frames and motors").
 """
 
 from __future__ import annotations
@@ -68,7 +69,7 @@ class PilResult:
     y: np.ndarray                # true measurement per tick
     u_target: np.ndarray         # commands of the target build
     u_host: np.ndarray           # of the host build, on the same inputs
-    pwm: np.ndarray              # motor commands of the target build
+    pwm: np.ndarray              # motor commands of the target build, board motors 1..4
     status: np.ndarray           # firmware status words of the target build
     tracking_error: np.ndarray   # max |e| of z, phi, theta, psi in the scenario's window
     bounds: tuple[float, ...]
