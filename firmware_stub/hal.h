@@ -52,6 +52,9 @@ typedef struct hal {
     int (*read)(struct hal *h, hal_inputs *in);            /* 1 ok, 0 end of input, -1 error */
     int (*write)(struct hal *h, const hal_outputs *out);   /* 0 ok, -1 error */
     void (*close)(struct hal *h);                          /* motors to 0 first */
+    /* A fresh arm: re-enable what a fault cut. Returns the HAL's fault bits as they are now
+     * (replacing those of this tick's read), or -1 on a device error. */
+    int (*armed)(struct hal *h, uint32_t *faults);
 } hal;
 
 extern hal hal_sim;

@@ -37,6 +37,7 @@ static nav_parser parser;
 static nav_seq seq;
 static estimator est;
 static unsigned stale_ticks = 0;
+static int cut_tripped = 0;   /* the last reading of GPIO 176 */
 
 static int gpio_set(int pin, int value)
 {
@@ -196,6 +197,7 @@ static int ard_open(hal *h, const hal_devices *d)
     nav_seq_init(&seq);
     estimator_init(&est);
     stale_ticks = 0;
+    cut_tripped = 0;
     if (gpio_set(GPIO_NAVBOARD_RESET, 1) < 0) {   /* high: running (never a low pulse) */
         close_all();
         return HAL_DEVICE_ERROR;
@@ -294,6 +296,7 @@ static int ard_read(hal *h, hal_inputs *in)
     in->has_reference = 0;
     in->ready = est.calibrated >= FW_CALIBRATION_SAMPLES;
     in->stale_ticks = stale_ticks;
+    cut_tripped = cut != 0;
     in->faults = cut ? FW_STATUS_CUTOUT : 0u;
     in->sonar_valid = est.sonar_valid;
     in->sonar_m = est.sonar_m;
@@ -308,6 +311,26 @@ static int ard_write(hal *h, const hal_outputs *out)
     return plat_write(motor_fd, packet, sizeof packet, WRITE_TIMEOUT_MS);
 }
 
+/* A fresh arm after the cut-out tripped: reset its flip-flop (175 low, then high, as at the
+ * end of the init), or the line would stay tripped until a restart. If a motor is still
+ * blocked, 176 trips again and the failsafe stops the motors again. */
+static int ard_armed(hal *h, uint32_t *faults)
+{
+    int cut = 0;
+    (void)h;
+    if (!cut_tripped) {
+        return 0;
+    }
+    fprintf(stderr, "hal_ardrone2: resetting the cut-out flip-flop (GPIO %d)\n", GPIO_CUTOUT_RESET);
+    if (gpio_set(GPIO_CUTOUT_RESET, 0) < 0 || gpio_set(GPIO_CUTOUT_RESET, 1) < 0
+        || plat_gpio_read(gpio_fd, GPIO_CUTOUT, &cut) < 0) {
+        return -1;
+    }
+    cut_tripped = cut != 0;
+    *faults = (*faults & ~FW_STATUS_CUTOUT) | (cut ? FW_STATUS_CUTOUT : 0u);
+    return 0;
+}
+
 static void ard_close(hal *h)
 {
     hal_outputs stop;
@@ -318,4 +341,4 @@ static void ard_close(hal *h)
     close_all();
 }
 
-hal hal_ardrone2 = {"ardrone2", 1, ard_open, ard_read, ard_write, ard_close};
+hal hal_ardrone2 = {"ardrone2", 1, ard_open, ard_read, ard_write, ard_close, ard_armed};

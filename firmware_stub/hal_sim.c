@@ -66,4 +66,11 @@ static void sim_close(hal *h)
     (void)h;
 }
 
-hal hal_sim = {"sim", 0, sim_open, sim_read, sim_write, sim_close};
+static int sim_armed(hal *h, uint32_t *faults)
+{
+    (void)h;
+    (void)faults;
+    return 0;
+}
+
+hal hal_sim = {"sim", 0, sim_open, sim_read, sim_write, sim_close, sim_armed};

@@ -145,6 +145,10 @@ int fw_run(hal *h, const hal_devices *d, const fw_options *o)
         } else {                  /* the drone: the operator and the flight sequence */
             if (apply_commands(&in.ops, &fs, &fl)) {
                 CTRL(initialize)(&state);
+                if (h->armed(h, &in.faults) < 0) {
+                    status = 1;
+                    break;
+                }
             }
             if (fs.armed && in.ready && fs.faults == 0 && fl.phase == FLIGHT_IDLE) {
                 flight_start(&fl, in.y[0], in.y[3]);

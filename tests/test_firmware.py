@@ -471,6 +471,7 @@ class Boards:
         self.flood = flood                  # extra bytes pushed every 5 ms
         self.events = []                    # (t, kind, ...) in order
         self.levels = {}
+        self.tripped = False
         self.streaming, self.next_frame, self.k = False, None, 0
         self.packets = []                   # (t, pwm of board motors 1..4, nav bytes consumed)
         ffi = self.ffi
@@ -523,11 +524,17 @@ class Boards:
         return 0
 
     def on_gpio(self, op, pin, value):
+        """The cut-out is a flip-flop: it trips (at packet `cutout_at`, a blocked motor) and
+        reads 1 until 175 is driven low and then high again."""
         self.events.append((self.now(), ("direction", "read", "write")[op], pin, value))
         if op == 2:
+            if pin == CUTOUT_RESET and value == 1 and self.levels.get(pin) == 0:
+                self.tripped = False
             self.levels[pin] = value
         if op == 1 and pin == CUTOUT:
-            return int(self.cutout_at is not None and len(self.packets) >= self.cutout_at)
+            if self.cutout_at is not None and len(self.packets) == self.cutout_at:
+                self.tripped = True
+            return int(self.tripped)
         return 0
 
     def on_time(self, now):
@@ -669,12 +676,6 @@ def test_faults_stop_the_motors_within_10_ticks_latched_until_d_then_a(fake, tmp
                 "checksum": nav_bytes(k & 0xFFFF, checksum_delta=1, **LEVEL)}[fault]
     b = Boards(fake, frame=frame, operator={ARM_TICK: b"a", until + 20: b"d", until + 25: b"a"},
                cutout_at=at if fault == "cutout" else None)
-    if fault == "cutout":   # the line stays tripped only while the fault lasts
-        orig = b.on_gpio
-        b._cb[2] = b.ffi.callback("int(int, int, int)", lambda op, pin, v: (
-            orig(op, pin, v) if not (op == 1 and pin == CUTOUT)
-            else (b.events.append((b.now(), "read", pin, v)) or int(at <= len(b.packets) < until))))
-        b.hooks = b.ffi.new("fake_hooks *", b._cb)
     log = tmp_path / "log.csv"
     assert b.run(b"--ticks", str(until + 60).encode(), log=log) == 0
     status, pwm = _status(log)
@@ -682,6 +683,10 @@ def test_faults_stop_the_motors_within_10_ticks_latched_until_d_then_a(fake, tmp
     assert not pwm[at + 10:until + 21].any()                   # 0 within 10 ticks, latched
     assert status[until + 10] & ARMED                          # still armed: a plain a won't do
     assert pwm[until + 40].min() > 0                           # d then a: flying again
+    if fault == "cutout":   # the re-arm reset the flip-flop: 175 low, then high
+        rearm = [e[1:4] for e in b.events if e[0] > b.packets[until + 20][0]]
+        i = rearm.index(("write", CUTOUT_RESET, 0))
+        assert rearm[i + 1] == ("write", CUTOUT_RESET, 1)
 
 
 def test_the_sequence_number_wrap_is_not_a_fault(fake, tmp_path):
