@@ -21,6 +21,9 @@ typedef struct {
     float gyro_bias[3];         /* raw units */
     float acc_bias[3];          /* raw units; z holds the reading of 1 g */
     unsigned calibrated;        /* samples averaged so far */
+    unsigned acc_tilt_frames;   /* consecutive frames whose specific force is more than
+                                   FW_ACC_TILT_RAD from body z (a quadrotor's accelerometer
+                                   points along its thrust in any steady flight) */
     float sonar_m;              /* the newest usable sonar height, m */
     int sonar_valid;            /* sonar_m holds one */
 } estimator;

@@ -40,13 +40,15 @@ int failsafe_check(failsafe *s, uint32_t faults)
     return s->armed && s->faults == 0;
 }
 
-uint32_t failsafe_sensor_faults(unsigned stale_ticks, double phi, double theta)
+uint32_t failsafe_sensor_faults(unsigned stale_ticks, double phi, double theta,
+                                unsigned acc_tilt_frames)
 {
     uint32_t f = 0;
     if (stale_ticks >= FW_STALE_TICKS) {
         f |= FW_STATUS_STALE_NAVDATA;
     }
-    if (fabs(phi) > FW_MAX_TILT_RAD || fabs(theta) > FW_MAX_TILT_RAD) {
+    if (fabs(phi) > FW_MAX_TILT_RAD || fabs(theta) > FW_MAX_TILT_RAD
+        || acc_tilt_frames >= FW_ACC_TILT_FRAMES) {
         f |= FW_STATUS_TILT;
     }
     return f;

@@ -17,7 +17,7 @@
 #define FW_STATUS_CONTROLLER     (1u << 19)   /* the step returned <NAME>_STATUS_NONFINITE */
 #define FW_STATUS_SATURATED      (1u << 20)
 #define FW_STATUS_CUTOUT         (1u << 21)   /* GPIO 176: the motor board cut the motors */
-#define FW_STATUS_TILT           (1u << 22)   /* |phi| or |theta| beyond FW_MAX_TILT_RAD */
+#define FW_STATUS_TILT           (1u << 22)   /* tilted beyond the limits: on its side */
 #define FW_STATUS_CALIBRATING    (1u << 23)   /* no measurement yet: biases being averaged */
 #define FW_STATUS_LANDING        (1u << 24)   /* the flight sequence is ramping down */
 #define FW_STATUS_FAULTS (FW_STATUS_STALE_NAVDATA | FW_STATUS_NONFINITE | FW_STATUS_CONTROLLER \
@@ -44,8 +44,10 @@ int failsafe_request(failsafe *s, int requested);
 int failsafe_check(failsafe *s, uint32_t faults);
 
 /* The fault bits of a tick's sensor state: stale navdata after FW_STALE_TICKS ticks without a
- * fresh frame, a tilt beyond the limit. */
-uint32_t failsafe_sensor_faults(unsigned stale_ticks, double phi, double theta);
+ * fresh frame; a tilt estimate beyond FW_MAX_TILT_RAD, or FW_ACC_TILT_FRAMES frames in a row of
+ * an accelerometer far from body z. */
+uint32_t failsafe_sensor_faults(unsigned stale_ticks, double phi, double theta,
+                                unsigned acc_tilt_frames);
 
 /* 1 if every value is finite. */
 int failsafe_all_finite(const double *v, int n);

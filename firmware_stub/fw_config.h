@@ -22,6 +22,16 @@
 #define FW_MAX_TILT_RAD 1.0
 #endif
 
+/* Failsafe: a specific force more than this (rad) from body z for this many frames in a row
+ * means the vehicle lies on its side or tumbles (in steady flight a quadrotor's accelerometer
+ * reads along its thrust, whatever its attitude). */
+#ifndef FW_ACC_TILT_RAD
+#define FW_ACC_TILT_RAD 1.2f
+#endif
+#ifndef FW_ACC_TILT_FRAMES
+#define FW_ACC_TILT_FRAMES 5u
+#endif
+
 /* Motor command limits while armed (9-bit PWM; the cap comes with the thrust curve). */
 #ifndef FW_PWM_MIN
 #define FW_PWM_MIN 0

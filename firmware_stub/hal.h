@@ -23,6 +23,7 @@ typedef struct {
     op_commands ops;    /* !has_reference: the operator's commands of this tick */
     int ready;          /* y holds a measurement (the estimator has calibrated) */
     unsigned stale_ticks;   /* control ticks since the last fresh sensor frame */
+    unsigned acc_tilt_frames;   /* frames in a row with the accelerometer far from body z */
     uint32_t faults;    /* FW_STATUS_* faults the HAL saw itself (the cut-out line) */
     int sonar_valid;    /* sonar_m holds a height */
     double sonar_m;     /* the newest usable sonar height, m */

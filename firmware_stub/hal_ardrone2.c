@@ -296,6 +296,7 @@ static int ard_read(hal *h, hal_inputs *in)
     in->has_reference = 0;
     in->ready = est.calibrated >= FW_CALIBRATION_SAMPLES;
     in->stale_ticks = stale_ticks;
+    in->acc_tilt_frames = est.acc_tilt_frames;
     cut_tripped = cut != 0;
     in->faults = cut ? FW_STATUS_CUTOUT : 0u;
     in->sonar_valid = est.sonar_valid;

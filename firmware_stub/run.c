@@ -160,7 +160,8 @@ int fw_run(hal *h, const hal_devices *d, const fw_options *o)
                 fly = 0;
                 fprintf(stderr, "asmc-firmware: landed, disarmed\n");
             }
-            faults |= failsafe_sensor_faults(in.stale_ticks, in.y[1], in.y[2]);
+            faults |= failsafe_sensor_faults(in.stale_ticks, in.y[1], in.y[2],
+                                             in.ready ? in.acc_tilt_frames : 0u);
         }
         faults |= in.faults;
         if (!failsafe_all_finite(in.y, FW_N_MEASUREMENT) || !failsafe_all_finite(r, FW_N_REFERENCE)) {

@@ -38,7 +38,8 @@ int failsafe_request(failsafe *s, int requested);
 int failsafe_check(failsafe *s, uint32_t faults);
 typedef struct {
     float phi, theta, psi; float dphi, dtheta, dpsi; float z, dz;
-    float gyro_bias[3]; float acc_bias[3]; unsigned calibrated; float sonar_m; int sonar_valid;
+    float gyro_bias[3]; float acc_bias[3]; unsigned calibrated; unsigned acc_tilt_frames;
+    float sonar_m; int sonar_valid;
 } estimator;
 typedef struct { uint16_t last; int have; uint32_t repeats; } nav_seq;
 void nav_seq_init(nav_seq *s);
@@ -663,7 +664,8 @@ def _status(log):
 FLYING = CALIBRATION + 60
 
 
-@pytest.mark.parametrize("fault", ["silence", "frozen", "garbage", "checksum", "cutout"])
+@pytest.mark.parametrize("fault", ["silence", "frozen", "garbage", "checksum", "cutout",
+                                   "on its side"])
 def test_faults_stop_the_motors_within_10_ticks_latched_until_d_then_a(fake, tmp_path, fault):
     at = FLYING + 20          # frame index (= tick, both at 200 Hz) where the fault begins
     until = at + 40
@@ -673,7 +675,10 @@ def test_faults_stop_the_motors_within_10_ticks_latched_until_d_then_a(fake, tmp
             return nav_bytes(k & 0xFFFF, **LEVEL)
         return {"silence": None, "frozen": nav_bytes((at - 1) & 0xFFFF, **LEVEL),
                 "garbage": bytes((k * 7 + i * 13) % 256 for i in range(60)),
-                "checksum": nav_bytes(k & 0xFFFF, checksum_delta=1, **LEVEL)}[fault]
+                "checksum": nav_bytes(k & 0xFFFF, checksum_delta=1, **LEVEL),
+                # gravity along raw x (+1 g on the nose-up axis): the vehicle on its tail
+                "on its side": nav_bytes(k & 0xFFFF, acc=(2048 + 512, 2048, 2048),
+                                         ultrasound=LEVEL["ultrasound"])}[fault]
     b = Boards(fake, frame=frame, operator={ARM_TICK: b"a", until + 20: b"d", until + 25: b"a"},
                cutout_at=at if fault == "cutout" else None)
     log = tmp_path / "log.csv"
