@@ -52,8 +52,11 @@ int estimator_update(estimator *e, const nav_frame *f, float dt)
     e->dpsi = (sp * w[1] + cp * w[2]) / ct;
     /* gravity seen in the body frame: g (-sin theta, sin phi cos theta, cos phi cos theta) */
     float horizontal = sqrtf(a[0] * a[0] + a[1] * a[1]);
-    /* the angle of the specific force from body z beyond FW_ACC_TILT_RAD (NaN counts too) */
-    e->acc_tilt_frames = !(atan2f(horizontal, a[2]) <= FW_ACC_TILT_RAD) ? e->acc_tilt_frames + 1 : 0;
+    /* the angle of the specific force from body z beyond FW_ACC_TILT_RAD, counted only while
+     * the force is large enough (above 0.5 g) to have a direction: not in a free fall */
+    int sideways = horizontal * horizontal + a[2] * a[2] > 0.25f * G * G
+                   && atan2f(horizontal, a[2]) > FW_ACC_TILT_RAD;
+    e->acc_tilt_frames = sideways ? e->acc_tilt_frames + 1 : 0;
     float phi_acc = atan2f(a[1], a[2]);
     float theta_acc = atan2f(-a[0], sqrtf(a[1] * a[1] + a[2] * a[2]));
     e->phi = FW_COMPLEMENTARY_ALPHA * (e->phi + dt * e->dphi)
