@@ -26,7 +26,7 @@ class Target:
 
 # The drone's Cortex-A8 runs ARMv7-A with VFPv3. Linked statically, a hard-float (armhf) binary
 # depends on none of the drone's armel libraries, and its float math runs on the VFP instead of
-# armel libm's soft-float double emulation (264 against 873 instructions per ASMC step of
+# armel libm's soft-float double emulation (260 against 867 instructions per ASMC step of
 # ardrone2.toml, measured by `asmcgen build`). -mfpu=vfpv3, not neon: NEON flushes subnormals to zero, and gcc would use
 # it for vectorized float code, so host and target results could differ.
 _CORTEX_A8 = ("-march=armv7-a", "-mtune=cortex-a8", "-mfpu=vfpv3")

@@ -78,14 +78,20 @@ static int bench(long steps, int with_step)
     CTRL(measurement) y;
     CTRL(reference) ref;
     CTRL(command) u;
+    double m[FW_N_MEASUREMENT] = {0}, d[FW_N_REFERENCE] = {0};
     double sum = 0.0;
-    memset(&y, 0, sizeof y);
-    memset(&ref, 0, sizeof ref);
-    ref.z = (real)1.0; ref.phi = (real)0.1; ref.theta = (real)0.1; ref.psi = (real)0.1;
+    d[0] = 1.0; d[1] = 0.1; d[2] = 0.1; d[3] = 0.1;
     CTRL(initialize)(&state);
     for (long k = 0; k < steps; ++k) {
-        y.z = (real)(0.001 * (double)(k % 97));
-        y.phi = (real)(0.0005 * (double)(k % 89));
+        m[0] = 0.001 * (double)(k % 97);
+        m[1] = 0.0005 * (double)(k % 89);
+        /* every field converted each step, as the flight loop does */
+        y.z = (real)m[0]; y.phi = (real)m[1]; y.theta = (real)m[2]; y.psi = (real)m[3];
+        y.dz = (real)m[4]; y.dphi = (real)m[5]; y.dtheta = (real)m[6]; y.dpsi = (real)m[7];
+        ref.z = (real)d[0]; ref.phi = (real)d[1]; ref.theta = (real)d[2]; ref.psi = (real)d[3];
+        ref.dz = (real)d[4]; ref.dphi = (real)d[5]; ref.dtheta = (real)d[6];
+        ref.dpsi = (real)d[7]; ref.ddz = (real)d[8]; ref.ddphi = (real)d[9];
+        ref.ddtheta = (real)d[10]; ref.ddpsi = (real)d[11];
         if (with_step) {
             (void)CTRL(step)(&state, &y, &ref, &u);
         } else {
