@@ -57,6 +57,14 @@ class FirmwareBuild:
         """How to run the firmware on this machine (under qemu-arm for the drone)."""
         return [*self.target.runner, str(self.binary), *args]
 
+    @property
+    def obj_dir(self) -> Path:
+        return self.build_dir / "obj"
+
+    def objects(self) -> list[Path]:
+        """The object files the binary was linked from (for `relink_wrapped`)."""
+        return sorted(self.obj_dir.glob("*.o"))
+
     def text_size(self, path: Path) -> int:
         """Bytes of .text of an object or binary (Berkeley `size`)."""
         out = tools.run([self.target.tool("size"), str(path)], what="section sizes"
@@ -64,17 +72,17 @@ class FirmwareBuild:
         return int(out[1].split()[0])
 
     def controller_text(self) -> int:
-        return self.text_size(self.build_dir / f"{self.name}.o")
+        return self.text_size(self.obj_dir / f"{self.name}.o")
 
     def firmware_text(self) -> int:
         return self.text_size(self.binary)
 
     def step_stack(self) -> int:
         """Bytes of stack of NAME_step, from gcc's -fstack-usage."""
-        su = (self.build_dir / f"{self.name}.su").read_text()
+        su = (self.obj_dir / f"{self.name}.su").read_text()
         m = re.search(rf":{self.name}_step\t(\d+)\t", su)
         if m is None:
-            raise RuntimeError(f"no {self.name}_step in {self.build_dir / self.name}.su")
+            raise RuntimeError(f"no {self.name}_step in {self.obj_dir / self.name}.su")
         return int(m.group(1))
 
     def instructions_per_step(self, steps: int = 200) -> float:
@@ -95,11 +103,26 @@ class FirmwareBuild:
         return (counts[0] - counts[1]) / steps
 
 
+def motor_defines(cfg: Config) -> list[str]:
+    """The configuration's [motors] table as the firmware's -D flags: its one thrust curve."""
+    if cfg.motors is None:
+        raise UserError(f"{cfg.source}: [motors]: missing section; the firmware needs the rotors' "
+                        f"thrust curve and PWM cap (see asmcgen/configs/ardrone2.toml)")
+    m = cfg.motors
+    return [f"-DFW_THRUST_K2={m.thrust_k2!r}", f"-DFW_THRUST_K1={m.thrust_k1!r}",
+            f"-DFW_PWM_MAX={int(m.pwm_max)}"]
+
+
 def build(cfg: Config, target_name: str, out_dir: Path) -> FirmwareBuild:
-    """Generate `cfg`, then make the firmware for `target_name` into `out_dir`."""
+    """Generate `cfg`, then make the firmware for `target_name` into `out_dir`: the binary
+    `out_dir/asmc-firmware`, its objects in `out_dir/obj/`."""
     target = TARGETS[target_name]
     require(target)
     out_dir = Path(out_dir)
+    defines = motor_defines(cfg)
+    # Recorded beside the objects. Every build makes all of them afresh (below), so none built
+    # with other -D flags can be reused.
+    flags = " ".join([target.cc, *target.cflags, *defines]) + "\n"
     _, files = generate(cfg)
     # make cannot name paths with spaces or its special characters, so the firmware is made in
     # a private folder of the system's temporary directory, then put in place as one folder.
@@ -113,11 +136,33 @@ def build(cfg: Config, target_name: str, out_dir: Path) -> FirmwareBuild:
         cmd = ["make", "-s", "-C", str(firmware_dir()), f"CC={target.cc}", f"NAME={cfg.name}",
                f"CONTROLLER_DIR={src}", f"BUILD={work}",
                f"TARGET_CFLAGS={' '.join(target.cflags)}",
-               f"TARGET_LDFLAGS={' '.join(target.ldflags)}"]
+               f"TARGET_LDFLAGS={' '.join(target.ldflags)}", f"FW_DEFS={' '.join(defines)}"]
         tools.run(cmd, what=f"firmware build for {target.name}")
+        (work / "obj" / "defines.txt").write_text(flags)
         replace_folder(out_dir, lambda folder: shutil.copytree(work, folder,
                                                                dirs_exist_ok=True))
     return FirmwareBuild(target, cfg.name, out_dir)
 
 
 _MAKE_SAFE = re.compile(r"[A-Za-z0-9_./+-]+\Z")
+
+
+DEFAULT_WRAPPED = ("ioctl", "clock_gettime", "clock_nanosleep", "poll")
+
+
+def relink_wrapped(build: FirmwareBuild, shim_objects: list[Path], out: Path,
+                   wrapped: tuple[str, ...] = DEFAULT_WRAPPED) -> Path:
+    """Link the objects of `build` a second time with `-Wl,--wrap=SYM` for each of `wrapped`,
+    against `shim_objects` (which define `__wrap_SYM` and may call `__real_SYM`), with the
+    build's own compiler and flags. A test link for the virtual drone only: the binary that
+    flies is `build.binary`."""
+    objects = build.objects()
+    if not objects:
+        raise RuntimeError(f"{build.obj_dir}: no object files to relink")
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    cmd = [build.target.cc, *build.target.cflags, *build.target.ldflags, "-o", str(out),
+           *map(str, objects), *map(str, shim_objects), *(f"-Wl,--wrap={s}" for s in wrapped),
+           "-lm"]
+    tools.run(cmd, what=f"relink of {build.binary}")
+    return out
