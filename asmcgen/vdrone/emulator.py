@@ -1,0 +1,385 @@
+"""The virtual AR.Drone 2.0: its boards on pseudo-terminals, its GPIO and clock behind the
+interposer (shim.c), and the firmware run as a child process on them, unchanged.
+
+Virtual time: the firmware's clock moves only when it waits (clock_nanosleep, or poll with a
+timeout). Each wait reaches the emulator as "advance to T"; the emulator first takes every byte
+the firmware wrote, then runs the plant and writes every frame and reply due up to T (or up to
+the first one, for a poll), and answers with the time reached. The run is deterministic and
+costs no real time for the 2 s cut-out reset or the calibration.
+"""
+
+from __future__ import annotations
+
+import heapq
+import os
+import signal
+import socket
+import struct
+import subprocess
+import time
+import tty
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import facts
+from .gpio import Gpio
+from .motorboard import MotorBoard
+from .navboard import FLOOD_FACTOR, NavBoard
+from .plant import Bench, Plant
+
+OP_HELLO, OP_GPIO_DIR, OP_GPIO_READ, OP_GPIO_WRITE, OP_ADVANCE = 1, 2, 3, 4, 5
+FLAG_VIRTUAL_CLOCK, FLAG_STRIP_NONBLOCK = 1, 2
+REQUEST = struct.Struct("<iiiiq")
+REPLY = struct.Struct("<iiq")
+T0_NS = 1_000 * 1_000_000_000          # the virtual clock starts at 1000 s
+PLANT_DT_NS = 2_500_000                # 2.5 ms steps of the plant (RK4), two per frame
+FRAME_NS = int(facts.FRAME_PERIOD_S * 1e9)
+SAMPLE_EVERY_NS = 5_000_000            # the record of the plant, at 200 Hz
+
+
+class EmulatorError(RuntimeError):
+    pass
+
+
+@dataclass
+class Event:
+    """Something the scenario does at a virtual time: operator bytes, a fault, a push."""
+    t: float                 # s since the start of the run
+    kind: str                # "stdin", "nav-fault", "block-motor", "kick", "wind"
+    value: object = None
+
+
+@dataclass
+class Run:
+    """What a flight left behind."""
+    returncode: int
+    stderr: str
+    samples: dict
+    packets: list
+    gpio: Gpio
+    motor: MotorBoard
+    nav: NavBoard
+    errors: list
+    speed_packet_times: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    def pwm(self):
+        """(times s, 4 PWMs) of the speed packets the firmware sent."""
+        if not self.packets:
+            return np.zeros(0), np.zeros((0, 4))
+        t = np.array([p[0] for p in self.packets]) * 1e-9 - T0_NS * 1e-9
+        return t, np.array([p[1] for p in self.packets], dtype=float)
+
+
+class VirtualDrone:
+    def __init__(self, vehicle, workdir: Path, *, bench: Bench | None = None, seed: int = 1,
+                 events: list[Event] = (), duration: float = 10.0, realtime: bool = False,
+                 strip_nonblock: bool = False, seq_start: int = 0,
+                 wind_torque=None, hang_timeout: float = 30.0):
+        self.vehicle = vehicle
+        self.work = Path(workdir)
+        self.work.mkdir(parents=True, exist_ok=True)
+        self.plant = Plant(vehicle, bench=bench)
+        self.gpio = Gpio()
+        self.motor = MotorBoard(self.gpio)
+        self.nav = NavBoard(seed=seed, seq=seq_start & 0xFFFF)
+        self.gpio.cutout_line = self.motor.cutout_line
+        self.gpio.on_change = self._on_gpio
+        self.events = sorted(events, key=lambda e: e.t)
+        self.duration = duration
+        self.realtime = realtime
+        self.strip_nonblock = strip_nonblock
+        self.wind_torque = wind_torque       # t -> body torque (N m), or None
+        self.hang_timeout = hang_timeout
+        self.now = T0_NS
+        self.plant_t = T0_NS
+        self.next_frame = T0_NS + FRAME_NS
+        self.next_sample = T0_NS
+        self.deliveries: list[tuple[int, int, int, bytes]] = []   # heap (t, order, fd, data)
+        self._order = 0
+        self.samples = {k: [] for k in ("t", "x", "y", "z", "roll", "pitch", "yaw", "p", "q",
+                                         "r", "pwm1", "pwm2", "pwm3", "pwm4", "wind_torque")}
+        self.errors: list[str] = []
+        self.stdin_log: list[tuple[int, bytes]] = []
+        self.frame_times: list[int] = []
+        self._open_devices()
+
+    # -- devices -----------------------------------------------------------------------------------
+    def _pty(self, name: str):
+        master, slave = os.openpty()
+        tty.setraw(master)
+        tty.setraw(slave)
+        os.set_blocking(master, False)
+        link = self.work / name
+        if link.is_symlink() or link.exists():
+            link.unlink()
+        link.symlink_to(os.ttyname(slave))
+        return master, slave, link
+
+    def _open_devices(self):
+        self.motor_m, self.motor_s, self.motor_path = self._pty("ttyO0")
+        self.nav_m, self.nav_s, self.nav_path = self._pty("ttyO1")
+        self.gpio_path = self.work / "gpio"
+        self.gpio_path.write_bytes(b"")
+        self.lock_path = self.work / "asmc-firmware.lock"
+        self.stdin_r, self.stdin_w = os.pipe()
+        os.set_blocking(self.stdin_w, False)
+        self.sock, self.child_sock = socket.socketpair()
+
+    def device_args(self) -> list[str]:
+        return ["--motors", str(self.motor_path), "--navboard", str(self.nav_path),
+                "--gpio", str(self.gpio_path), "--lock", str(self.lock_path)]
+
+    def close(self):
+        for fd in (self.motor_m, self.motor_s, self.nav_m, self.nav_s, self.stdin_r,
+                   self.stdin_w):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+        self.sock.close()
+        try:
+            self.child_sock.close()
+        except OSError:
+            pass
+
+    def _on_gpio(self, pin: int, t: int) -> None:
+        self.motor.on_gpio(pin, t)
+        if pin == facts.PIN_NAV_RESET:
+            self.nav.set_reset(self.gpio.driven(pin) == 0)
+
+    # -- time ------------------------------------------------------------------------------------
+    def _deliver(self, t: int, fd: int, data: bytes):
+        heapq.heappush(self.deliveries, (t, self._order, fd, data))
+        self._order += 1
+
+    def _take_firmware_bytes(self):
+        """Every byte the firmware has written, to its board, at the time now."""
+        for fd, board in ((self.motor_m, self.motor), (self.nav_m, self.nav)):
+            while True:
+                try:
+                    data = os.read(fd, 4096)
+                except (BlockingIOError, OSError):
+                    break
+                if not data:
+                    break
+                board.receive(self.now, data)
+        for board, fd in ((self.motor, self.motor_m), (self.nav, self.nav_m)):
+            for due, data in board.replies:
+                self._deliver(due, fd, data)
+            board.replies.clear()
+
+    def _write(self, fd: int, data: bytes) -> bool:
+        try:
+            os.write(fd, data)
+            return True
+        except BlockingIOError:
+            return False          # the port's buffer is full: an overrun, the bytes are lost
+
+    def _apply_event(self, ev: Event):
+        if ev.kind == "stdin":
+            self.stdin_log.append((self.now, ev.value))
+            os.write(self.stdin_w, ev.value)
+        elif ev.kind == "nav-fault":
+            self.nav.fault = ev.value
+        elif ev.kind == "block-motor":
+            self.motor.block(ev.value)
+        elif ev.kind == "kick":
+            self.plant.w = self.plant.w + np.asarray(ev.value, dtype=float)
+        elif ev.kind == "call":
+            ev.value(self)
+        else:
+            raise ValueError(ev.kind)
+
+    def _next_event_ns(self):
+        return T0_NS + int(round(self.events[0].t * 1e9)) if self.events else None
+
+    def advance(self, target: int, until_delivery: bool) -> None:
+        """Run the boards and the plant from now to `target`, or to the first delivery."""
+        delivered = False
+        while True:
+            candidates = [target, self.plant_t + PLANT_DT_NS, self.next_frame]
+            if self.deliveries:
+                candidates.append(self.deliveries[0][0])
+            ev_t = self._next_event_ns()
+            if ev_t is not None:
+                candidates.append(ev_t)
+            t = max(min(candidates), self.now)
+            self.now = t
+            while self.plant_t + PLANT_DT_NS <= t:
+                self._plant_step()
+            while self.events and self._next_event_ns() <= t:
+                ev = self.events.pop(0)
+                self._apply_event(ev)
+                delivered = delivered or ev.kind == "stdin"
+            while self.deliveries and self.deliveries[0][0] <= t:
+                _, _, fd, data = heapq.heappop(self.deliveries)
+                delivered = self._write(fd, data) or delivered
+            if self.next_frame <= t:
+                delivered = self._frames(t) or delivered
+            if t >= target or (until_delivery and delivered):
+                return
+
+    def _frames(self, t: int) -> bool:
+        nav = self.nav
+        period = FRAME_NS // FLOOD_FACTOR if nav.fault == "flood" else FRAME_NS
+        sent = False
+        while self.next_frame <= t:
+            self.next_frame += period
+            if nav.in_reset or not nav.streaming or nav.fault == "silence":
+                continue
+            frame = nav.frame(self.plant)
+            self.frame_times.append(t)
+            sent = self._write(self.nav_m, frame) or sent
+        return sent
+
+    def _plant_step(self):
+        dt = PLANT_DT_NS * 1e-9
+        pwm = self.motor.pwm_at(self.plant_t)
+        tsec = (self.plant_t - T0_NS) * 1e-9
+        wind = np.zeros(3) if self.wind_torque is None else np.asarray(self.wind_torque(tsec))
+        self.plant.disturbance_torque = wind
+        self.plant.step(dt, np.array(pwm, dtype=float))
+        self.plant_t += PLANT_DT_NS
+        if self.plant_t >= self.next_sample:
+            self.next_sample += SAMPLE_EVERY_NS
+            s = self.samples
+            s["t"].append((self.plant_t - T0_NS) * 1e-9)
+            for k, v in zip("xyz", self.plant.p):
+                s[k].append(v)
+            for k, v in zip(("roll", "pitch", "yaw"), self.plant.attitude()):
+                s[k].append(v)
+            for k, v in zip("pqr", self.plant.w):
+                s[k].append(v)
+            for i, v in enumerate(pwm):
+                s[f"pwm{i + 1}"].append(v)
+            s["wind_torque"].append(float(np.linalg.norm(wind)))
+
+    # -- the link to the shim --------------------------------------------------------------------
+    def _answer(self, data: bytes) -> bytes:
+        op, a, b, _, t = REQUEST.unpack(data)
+        if not self.realtime:
+            self._take_firmware_bytes()
+        status, value = 0, 0
+        if op == OP_HELLO:
+            value = (0 if self.realtime else FLAG_VIRTUAL_CLOCK) | (
+                FLAG_STRIP_NONBLOCK if self.strip_nonblock else 0)
+        elif op == OP_GPIO_DIR:
+            status = self.gpio.direction(self.now, a, b)
+        elif op == OP_GPIO_WRITE:
+            status = self.gpio.write(self.now, a, b)
+        elif op == OP_GPIO_READ:
+            status, value = self.gpio.read(self.now, a)
+        elif op == OP_ADVANCE and not self.realtime:
+            self.advance(max(t, self.now), bool(a))
+        else:
+            status = -22
+        return REPLY.pack(status, value, self.now)
+
+    def _recv_request(self, timeout: float) -> bytes | None:
+        self.sock.settimeout(timeout)
+        buf = b""
+        while len(buf) < REQUEST.size:
+            try:
+                chunk = self.sock.recv(REQUEST.size - len(buf))
+            except socket.timeout:
+                if buf:
+                    continue
+                return None
+            if not chunk:
+                return b""
+            buf += chunk
+        return buf
+
+    # -- running the firmware ----------------------------------------------------------------------
+    def fly(self, command: list[str], env_extra: dict | None = None, preload: Path | None = None,
+            stop_at_end: bool = True) -> Run:
+        env = dict(os.environ)
+        env["VDRONE_FD"] = str(self.child_sock.fileno())
+        if preload is not None:
+            env["LD_PRELOAD"] = str(preload)
+        if self.strip_nonblock:
+            env["VDRONE_STRIP_PATH"] = str(self.nav_path)
+        env.update(env_extra or {})
+        err_path = self.work / "firmware.stderr"
+        with open(err_path, "wb") as err:
+            proc = subprocess.Popen(command, stdin=self.stdin_r, stdout=subprocess.DEVNULL,
+                                    stderr=err, env=env, pass_fds=(self.child_sock.fileno(),),
+                                    cwd=self.work)
+        self.child_sock.close()
+        try:
+            if self.realtime:
+                self._serve_realtime(proc, stop_at_end)
+            else:
+                self._serve_virtual(proc, stop_at_end)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        self._take_firmware_bytes()
+        stderr = err_path.read_text(errors="replace")
+        errors = [f"motor board: {e}" for e in self.motor.errors] + \
+                 [f"navboard: {e}" for e in self.nav.errors] + \
+                 [f"gpio: {e}" for e in self.gpio.errors] + self.errors
+        return Run(proc.returncode, stderr, {k: np.array(v) for k, v in self.samples.items()},
+                   list(self.motor.packets), self.gpio, self.motor, self.nav, errors)
+
+    def _serve_virtual(self, proc, stop_at_end: bool):
+        end = T0_NS + int(self.duration * 1e9)
+        stopping = False
+        while True:
+            data = self._recv_request(self.hang_timeout)
+            if data is None:
+                self.errors.append(f"firmware hung: no system call for {self.hang_timeout:g} s "
+                                   f"of real time at t={(self.now - T0_NS) * 1e-9:.3f} s")
+                proc.kill()
+                return
+            if data == b"":
+                proc.wait()
+                return
+            reply = self._answer(data)
+            if self.now >= end and not stopping:
+                if proc.poll() is None and stop_at_end:
+                    proc.send_signal(signal.SIGTERM)
+                stopping = True
+            self.sock.sendall(reply)
+            if stopping and self.now >= end + 2_000_000_000:
+                self.errors.append("firmware did not exit 2 s after SIGTERM")
+                proc.kill()
+                return
+
+    def _serve_realtime(self, proc, stop_at_end: bool):
+        import select
+        start = time.monotonic_ns()
+        end = start + int(self.duration * 1e9)
+        self.sock.setblocking(False)
+        buf = b""
+        stopping = False
+        while True:
+            real = time.monotonic_ns()
+            if real >= end and not stopping:
+                if proc.poll() is None and stop_at_end:
+                    proc.send_signal(signal.SIGTERM)
+                stopping = True
+            if stopping and (proc.poll() is not None or real >= end + 3_000_000_000):
+                return
+            self.now = T0_NS + (real - start)
+            self._take_firmware_bytes()
+            self.advance(self.now, False)
+            ready, _, _ = select.select([self.sock, self.motor_m, self.nav_m], [], [], 0.0005)
+            if self.sock in ready:
+                try:
+                    chunk = self.sock.recv(4096)
+                except BlockingIOError:
+                    chunk = None
+                if chunk == b"":
+                    proc.wait()
+                    return
+                buf += chunk or b""
+                while len(buf) >= REQUEST.size:
+                    data, buf = buf[:REQUEST.size], buf[REQUEST.size:]
+                    self._take_firmware_bytes()
+                    self.sock.setblocking(True)
+                    self.sock.sendall(self._answer(data))
+                    self.sock.setblocking(False)
