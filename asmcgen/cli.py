@@ -278,6 +278,15 @@ def cmd_fuzz(args) -> int:
     return 0 if ok else 1
 
 
+def cmd_vdrone(args) -> int:
+    from .vdrone import report
+
+    for line in report.run(_drone_config(args.config), args.target, args.scenario,
+                           Path(args.output or f"out/vdrone-{args.scenario}")):
+        print(line)
+    return 0
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="asmcgen", description=(
         "Compile the adaptive sliding mode control of Huang et al. (2021), and its LQR and ADRC "
@@ -366,6 +375,14 @@ def _parser() -> argparse.ArgumentParser:
     q.add_argument("--scenario", choices=sorted(SCENARIOS), default="paper")
     q.add_argument("--plant", choices=("paper", "rigid"), default="paper")
     q.set_defaults(func=cmd_pil)
+
+    v = sub.add_parser("vdrone", help="fly the firmware, unchanged, on the virtual AR.Drone 2.0: "
+                                      "its boards on pseudo-terminals, a virtual clock")
+    v.add_argument("config", nargs="?", help=drone_help)
+    v.add_argument("--target", choices=sorted(TARGETS), default="host")
+    v.add_argument("--scenario", choices=("bench", "hover"), default="hover")
+    v.add_argument("-o", "--output", help="output folder (default: out/vdrone-<scenario>)")
+    v.set_defaults(func=cmd_vdrone)
 
     d = sub.add_parser("deploy", help="FTP the firmware to the drone and start it over telnet")
     d.add_argument("--host", default="192.168.1.1", help="the drone (default 192.168.1.1)")

@@ -46,9 +46,10 @@ class EmulatorError(RuntimeError):
 @dataclass
 class Event:
     """Something the scenario does at a virtual time: operator bytes, a fault, a push."""
-    t: float                 # s since the start of the run
-    kind: str                # "stdin", "nav-fault", "block-motor", "kick", "wind"
+    t: float                 # s since the start of the run, or since `after`
+    kind: str                # "stdin", "nav-fault", "block-motor", "kick", "call"
     value: object = None
+    after: str | None = None  # "init": t counts from the firmware's first speed packet
 
 
 @dataclass
@@ -62,6 +63,9 @@ class Run:
     motor: MotorBoard
     nav: NavBoard
     errors: list
+    applied: list = field(default_factory=list)
+    firmware_log: object = None
+    init_end: float | None = None        # s: the first speed packet
     speed_packet_times: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def pwm(self):
@@ -76,7 +80,7 @@ class VirtualDrone:
     def __init__(self, vehicle, workdir: Path, *, bench: Bench | None = None, seed: int = 1,
                  events: list[Event] = (), duration: float = 10.0, realtime: bool = False,
                  strip_nonblock: bool = False, seq_start: int = 0,
-                 wind_torque=None, hang_timeout: float = 30.0):
+                 wind_torque=None, hang_timeout: float = 30.0, after_init: bool = False):
         self.vehicle = vehicle
         self.work = Path(workdir)
         self.work.mkdir(parents=True, exist_ok=True)
@@ -86,8 +90,9 @@ class VirtualDrone:
         self.nav = NavBoard(seed=seed, seq=seq_start & 0xFFFF)
         self.gpio.cutout_line = self.motor.cutout_line
         self.gpio.on_change = self._on_gpio
-        self.events = sorted(events, key=lambda e: e.t)
+        self.events = list(events)
         self.duration = duration
+        self.after_init = after_init         # the duration counts from the first speed packet
         self.realtime = realtime
         self.strip_nonblock = strip_nonblock
         self.wind_torque = wind_torque       # t -> body torque (N m), or None
@@ -102,6 +107,7 @@ class VirtualDrone:
                                          "r", "pwm1", "pwm2", "pwm3", "pwm4", "wind_torque")}
         self.errors: list[str] = []
         self.stdin_log: list[tuple[int, bytes]] = []
+        self.applied: list[tuple[int, Event]] = []
         self.frame_times: list[int] = []
         self._open_devices()
 
@@ -178,6 +184,7 @@ class VirtualDrone:
             return False          # the port's buffer is full: an overrun, the bytes are lost
 
     def _apply_event(self, ev: Event):
+        self.applied.append((self.now, ev))
         if ev.kind == "stdin":
             self.stdin_log.append((self.now, ev.value))
             os.write(self.stdin_w, ev.value)
@@ -192,8 +199,28 @@ class VirtualDrone:
         else:
             raise ValueError(ev.kind)
 
+    def event_time(self, ev: Event) -> int | None:
+        if ev.after is None:
+            base = T0_NS
+        elif ev.after == "init":
+            if not self.motor.packets:
+                return None
+            base = self.motor.packets[0][0]
+        else:
+            raise ValueError(ev.after)
+        return base + int(round(ev.t * 1e9))
+
     def _next_event_ns(self):
-        return T0_NS + int(round(self.events[0].t * 1e9)) if self.events else None
+        times = [t for t in map(self.event_time, self.events) if t is not None]
+        return min(times) if times else None
+
+    def _due_events(self, t: int) -> list[Event]:
+        due = [(et, i, ev) for i, ev in enumerate(self.events)
+               if (et := self.event_time(ev)) is not None and et <= t]
+        due.sort(key=lambda x: (x[0], x[1]))
+        for _, _, ev in due:
+            self.events.remove(ev)
+        return [ev for _, _, ev in due]
 
     def advance(self, target: int, until_delivery: bool) -> None:
         """Run the boards and the plant from now to `target`, or to the first delivery."""
@@ -209,8 +236,7 @@ class VirtualDrone:
             self.now = t
             while self.plant_t + PLANT_DT_NS <= t:
                 self._plant_step()
-            while self.events and self._next_event_ns() <= t:
-                ev = self.events.pop(0)
+            for ev in self._due_events(t):
                 self._apply_event(ev)
                 delivered = delivered or ev.kind == "stdin"
             while self.deliveries and self.deliveries[0][0] <= t:
@@ -323,12 +349,19 @@ class VirtualDrone:
                  [f"navboard: {e}" for e in self.nav.errors] + \
                  [f"gpio: {e}" for e in self.gpio.errors] + self.errors
         return Run(proc.returncode, stderr, {k: np.array(v) for k, v in self.samples.items()},
-                   list(self.motor.packets), self.gpio, self.motor, self.nav, errors)
+                   list(self.motor.packets), self.gpio, self.motor, self.nav, errors,
+                   [((t - T0_NS) * 1e-9, ev) for t, ev in self.applied],
+                   init_end=(self.motor.packets[0][0] - T0_NS) * 1e-9 if self.motor.packets
+                   else None)
 
     def _serve_virtual(self, proc, stop_at_end: bool):
-        end = T0_NS + int(self.duration * 1e9)
         stopping = False
         while True:
+            end = T0_NS + int(self.duration * 1e9)
+            if self.after_init:
+                # At most 10 s for the init; then the duration from the first speed packet.
+                end = (self.motor.packets[0][0] if self.motor.packets else T0_NS + 10**10) + \
+                    int(self.duration * 1e9)
             data = self._recv_request(self.hang_timeout)
             if data is None:
                 self.errors.append(f"firmware hung: no system call for {self.hang_timeout:g} s "
@@ -344,7 +377,7 @@ class VirtualDrone:
                     proc.send_signal(signal.SIGTERM)
                 stopping = True
             self.sock.sendall(reply)
-            if stopping and self.now >= end + 2_000_000_000:
+            if stopping and self.now >= end + 2_000_000_000 and proc.poll() is None:
                 self.errors.append("firmware did not exit 2 s after SIGTERM")
                 proc.kill()
                 return

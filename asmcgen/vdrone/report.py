@@ -1,0 +1,69 @@
+"""`asmcgen vdrone`: build the firmware of each law on the drone's vehicle, fly a scenario on
+the virtual drone, write the CSVs, figures and metrics table, and say what was flown."""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+from .. import firmware, laws
+from ..errors import UserError
+from . import scenarios
+from .fly import prepare
+
+BENCH_LAWS = ("asmc", "lqr", "adrc")
+
+
+def law_config(cfg, law: str):
+    """The configuration's vehicle and step under `law` (its own section, or the law's defaults)."""
+    return cfg if law == cfg.law else laws.with_law(cfg, law, name=f"{cfg.name}_{law}")
+
+
+def run(cfg, target: str, scenario: str, out: Path) -> list[str]:
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise UserError(f"{out}: exists and is not a folder")
+    firmware.require(firmware.TARGETS[target], run=True)
+    out.mkdir(parents=True, exist_ok=True)
+    lines = []
+    with tempfile.TemporaryDirectory(prefix="asmcgen-vdrone-") as work:
+        work = Path(work)
+
+        def flyable(c):
+            b = firmware.build(c, target, work / c.name / target)
+            f = prepare(b, work / c.name)
+            lines.append(f"{c.name} ({c.law}): flew {f.binary} (sha256 {f.sha256()[:16]})"
+                         + ("" if f.binary == f.shipped else ", the test link of the shipped "
+                            f"objects with the GPIO shim"))
+            return f
+        if scenario == "hover":
+            f = scenarios.fly_hover(flyable(cfg), cfg.vehicle, work / "hover")
+            scenarios.write_csv(f, out / "hover.csv")
+            scenarios.plot_hover(f, out)
+            rows = [("hover", scenarios.hover_metrics(f))]
+            _board_errors(f, lines)
+        else:
+            rows = []
+            fl = {law: flyable(law_config(cfg, law)) for law in BENCH_LAWS}
+            for case in scenarios.WINDS:
+                flights = {}
+                for law in BENCH_LAWS:
+                    f = scenarios.fly_bench(fl[law], cfg.vehicle, work / f"{law}-{case}", case)
+                    flights[law] = f
+                    scenarios.write_csv(f, out / f"bench-{case}-{law}.csv")
+                    rows.append((f"{law} {case}", scenarios.bench_metrics(f)))
+                    _board_errors(f, lines, f"{law} {case}")
+                scenarios.plot_bench(flights, cfg.vehicle, out, case)
+        table = scenarios.metrics_table(rows)
+        (out / "metrics.md").write_text(table)
+    lines.append(table.rstrip())
+    lines.append(f"CSV, figures and metrics.md in {out}/")
+    return lines
+
+
+def _board_errors(f, lines, label=""):
+    for e in f.run.errors[:20]:
+        lines.append(f"  {label} {e}".rstrip())
+    if f.run.returncode not in (0, None):
+        lines.append(f"  {label} firmware exit status {f.run.returncode}: "
+                     f"{f.run.stderr.strip().splitlines()[-1:]}")
