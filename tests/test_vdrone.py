@@ -153,3 +153,75 @@ def test_emulator_imports_nothing_from_the_firmware():
             assert not any("firmware_stub" in n or n == "pil" for n in names), path
     text = (ROOT / "asmcgen" / "vdrone" / "shim.c").read_text()
     assert "firmware_stub" not in text and '#include "' not in text
+
+
+# -- the interposer, with a probe making the contract's system calls -----------------------------
+def probe_flight(tmp_path, binary, preload=None, strip=False, runner=(), extra=(), hang=30.0):
+    drone = VirtualDrone(VEHICLE, tmp_path, duration=30.0, strip_nonblock=strip,
+                         hang_timeout=hang)
+    out_path = tmp_path / "probe.txt"
+    cmd = [*runner, str(binary), str(drone.motor_path), str(drone.nav_path), str(drone.gpio_path),
+           *extra]
+    run = drone.fly(["sh", "-c", f'exec "$0" "$@" > {out_path}', *cmd], preload=preload,
+                    stop_at_end=False)
+    drone.close()
+    text = out_path.read_text().split() if out_path.is_file() else []
+    return run, dict(kv.split("=") for kv in text)
+
+
+def check_probe(run, out):
+    assert run.returncode == 0, run.stderr
+    assert int(out["write"]) == 0
+    assert float(out["slept"]) == pytest.approx(2.0, abs=1e-9)     # a virtual 2 s
+    assert int(out["reply_poll"]) == 1 and out["reply"] == "e000" and int(out["n"]) == 2
+    # the reply came after the board's latency, not after the poll's timeout
+    assert 0 < float(out["reply_wait"]) < 0.005
+    # 175 held low 2 s then high: the flip-flop is reset, 176 reads "not tripped"
+    assert int(out["rd"]) == 0 and int(out["cutout"]) == 1 - facts.CUTOUT_TRIPPED_LEVEL
+    assert int(out["idle_poll"]) == 0
+    assert float(out["idle_wait"]) == pytest.approx(0.030, abs=1e-6)
+    assert [e.pin for e in run.gpio.events[:6]] == [175, 175, 171, 172, 173, 174]
+
+
+@pytest.fixture(scope="module")
+def probe_host(tmp_path_factory):
+    out = tmp_path_factory.mktemp("probe") / "probe"
+    subprocess.run(["gcc", "-O1", "-o", str(out), str(Path(__file__).with_name("vdrone_probe.c"))],
+                   check=True)
+    return out
+
+
+def test_interposer_virtualises_clock_poll_and_gpio(tmp_path, probe_host):
+    from asmcgen.vdrone import shim
+    run, out = probe_flight(tmp_path, probe_host, preload=shim.host_preload())
+    check_probe(run, out)
+    assert int(out["nonblock"]) == 1
+
+
+def test_interposer_strips_nonblock_from_the_navboard(tmp_path, probe_host):
+    from asmcgen.vdrone import shim
+    run, out = probe_flight(tmp_path, probe_host, preload=shim.host_preload(), strip=True)
+    check_probe(run, out)
+    assert int(out["nonblock"]) == 0
+
+
+def test_a_read_loop_without_poll_hangs_on_the_stripped_port(tmp_path, probe_host):
+    """Issue 10, item 3: `while (read(...) > 0)` on a port that ignores O_NONBLOCK never ends;
+    the emulator sees the firmware stop making system calls."""
+    from asmcgen.vdrone import shim
+    run, _ = probe_flight(tmp_path, probe_host, preload=shim.host_preload(), strip=True,
+                          extra=("naive",), hang=1.0)
+    assert any("firmware hung" in e for e in run.errors)
+
+
+def test_interposer_wraps_a_static_arm_link_under_qemu(tmp_path):
+    from asmcgen.targets import TARGETS
+    from asmcgen.vdrone import shim
+    t = TARGETS["ardrone2"]
+    exe = tmp_path / "probe-arm"
+    wrap = ",".join(f"--wrap={s}" for s in shim.WRAPPED)
+    subprocess.run([t.cc, *t.cflags, "-O1", "-static", f"-Wl,{wrap}", "-o", str(exe),
+                    str(Path(__file__).with_name("vdrone_probe.c")), str(shim.wrap_object(t))],
+                   check=True)
+    run, out = probe_flight(tmp_path, exe, runner=t.runner)
+    check_probe(run, out)
