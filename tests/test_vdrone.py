@@ -22,7 +22,8 @@ from asmcgen.vdrone.plant import Bench, Plant
 
 ROOT = Path(__file__).resolve().parents[1]
 CLIENT = Path(__file__).with_name("vdrone_client.py")
-VEHICLE = laws.load_config(shipped_config_path("ardrone2")).vehicle
+CFG = laws.load_config(shipped_config_path("ardrone2"))
+VEHICLE = CFG.vehicle
 
 
 def client_flight(tmp_path, mode="ok", pwm=(330, 330, 330, 330), events=(), ticks=200,
@@ -225,3 +226,239 @@ def test_interposer_wraps_a_static_arm_link_under_qemu(tmp_path):
                    check=True)
     run, out = probe_flight(tmp_path, exe, runner=t.runner)
     check_probe(run, out)
+
+
+# -- the firmware, unchanged, on the virtual drone -----------------------------------------------
+# Each flight starts with the firmware's init; events count from its first speed packet ("init").
+# PWM 0 "within 10 control ticks" of a fault: at most 10 speed packets with a non-zero PWM go
+# out after the fault begins (the loop sends one per tick).
+from asmcgen.vdrone import scenarios  # noqa: E402
+from asmcgen.vdrone.fly import fly, prepare  # noqa: E402
+
+import vdrone_firmware  # noqa: E402
+
+ARM = scenarios.ARM_AFTER_INIT_S
+FAULT_TICKS = 10
+
+
+@pytest.fixture(scope="module")
+def host_build(tmp_path_factory):
+    return vdrone_firmware.build("asmc", "host", tmp_path_factory.mktemp("fw"))
+
+
+@pytest.fixture(scope="module")
+def host_fw(host_build, tmp_path_factory):
+    return prepare(host_build, tmp_path_factory.mktemp("fly"))
+
+
+def stdin(t, data):
+    return Event(t, "stdin", data, after="init")
+
+
+def pwm_between(run, t0, t1):
+    t, pwm = run.pwm()
+    return pwm[(t >= t0) & (t < t1)]
+
+
+def nonzero_packets_after(run, t_fault):
+    """Speed packets with a non-zero PWM from the fault on, up to the first all-zero one."""
+    t, pwm = run.pwm()
+    after = pwm[t >= t_fault]
+    zero = np.flatnonzero(~after.any(axis=1))
+    return int(zero[0]) if zero.size else len(after)
+
+
+@pytest.fixture(scope="module")
+def hover(host_fw, tmp_path_factory):
+    return scenarios.fly_hover(host_fw, CFG, tmp_path_factory.mktemp("hover"))
+
+
+def test_firmware_init_follows_the_facts(hover):
+    run = hover.run
+    assert run.errors == [], run.errors[:5]
+    assert run.motor.init_log == ["cut-out reset", *[x for m in range(1, 5) for x in (
+        f"motor {m} 0xE0", f"motor {m} address {m}")], *["0xA0"] * 5, "start pulse"]
+
+
+def test_firmware_gpio_modes_and_levels(hover):
+    """Issue 10, item 1: mode 0 is input. Directions only 1 or 2, once per pin; the cut-out
+    reset held low ~2 s; 176 read every tick (item 6); the navboard never held in reset."""
+    ev = run_events = hover.run.gpio.events
+    dirs = [(e.pin, e.value) for e in ev if e.op == "dir"]
+    assert all(mode in (1, 2) for _, mode in dirs)
+    assert len({p for p, _ in dirs}) == len(dirs)
+    w175 = [e for e in run_events if e.op == "write" and e.pin == 175]
+    assert w175[0].value == 0 and w175[1].value == 1 and w175[1].t - w175[0].t >= 1.0e9
+    assert all(e.value == 1 for e in ev if e.pin == 177 and e.op == "write")
+    reads = [e for e in ev if e.op == "read" and e.pin == 176]
+    assert len(reads) >= 0.95 * len(hover.run.packets)
+
+
+def test_firmware_navboard_start_sequence(hover):
+    """Item 6: 0x02 stop, drain, then 0x01 start (0x17 calibration allowed in between)."""
+    cmds = [b for _, b in hover.run.nav.commands]
+    assert cmds and cmds[0] == 0x02 and 0x01 in cmds
+    assert set(cmds[:cmds.index(0x01)]) <= {0x02, 0x17}
+
+
+def test_the_binary_flown_is_the_shipped_build(hover, host_build):
+    import hashlib
+    assert hover.run.exe_sha256 == hashlib.sha256(host_build.binary.read_bytes()).hexdigest()
+
+
+def test_hover_takes_off_holds_lands_and_disarms(hover):
+    """Items 2, 4, 7 together: flown from the firmware's own estimator on raw frames."""
+    m = scenarios.hover_metrics(hover)
+    assert m["max |z - 1 m| in hold (m)"] < scenarios.HOVER_BOUND_M
+    assert m["max |roll|, |pitch| in hold (rad)"] < 0.05
+    assert m["height at the end (m)"] == 0.0 and m["PWM at the end"] == 0.0
+
+
+@pytest.fixture(scope="module")
+def bench(host_fw, tmp_path_factory):
+    return scenarios.fly_bench(host_fw, CFG, tmp_path_factory.mktemp("bench"), "case1",
+                               duration=scenarios.BENCH_SETTLE_S + 3.0)
+
+
+def test_bench_case1_holds_the_attitude(bench):
+    assert bench.run.errors == []
+    m = scenarios.bench_metrics(bench)
+    assert m["max |roll| (rad)"] < scenarios.BENCH_BOUND_RAD
+    assert m["max |pitch| (rad)"] < scenarios.BENCH_BOUND_RAD
+
+
+KICKS = {"roll right wing down": (0, (1.0, 0.0, 0.0)),
+         "pitch nose up": (1, (0.0, -1.0, 0.0)),
+         "yaw nose right": (2, (0.0, 0.0, -1.0))}
+
+
+@pytest.fixture(scope="module")
+def kicked(host_fw, tmp_path_factory):
+    events = [stdin(ARM, b"a")]
+    for i, (_, rate) in enumerate(KICKS.values()):
+        events.append(Event(ARM + 2.0 + 1.5 * i, "kick", rate, after="init"))
+    run = fly(host_fw, CFG, tmp_path_factory.mktemp("kick"), duration=ARM + 6.5,
+              events=events, bench=Bench(height=1.0, free=(0, 1, 2)))
+    return run
+
+
+@pytest.mark.parametrize("name", list(KICKS))
+def test_signed_response_on_the_board_motors(kicked, name):
+    """Items 2 and 7: a right-wing-down roll rate raises 2 and 3, lowers 1 and 4; a nose-up
+    pitch rate raises 3 and 4; a nose-right yaw rate speeds up the clockwise 1 and 3; each
+    response dominates the other two axes."""
+    axis, _ = KICKS[name]
+    t_kick = next(t for t, ev in kicked.applied if ev.kind == "kick" and
+                  tuple(ev.value) == KICKS[name][1])
+    before = pwm_between(kicked, t_kick - 0.1, t_kick).mean(axis=0)
+    after = pwm_between(kicked, t_kick, t_kick + 0.015).mean(axis=0)
+    d = after - before
+    roll = d[1] + d[2] - d[0] - d[3]        # right side up
+    pitch = d[2] + d[3] - d[0] - d[1]       # rear up
+    yaw = d[0] + d[2] - d[1] - d[3]         # clockwise pair up
+    resp = np.array([roll, pitch, yaw])
+    assert resp[axis] > 0, resp
+    assert abs(resp[axis]) > 2 * np.delete(np.abs(resp), axis).max(), resp
+
+
+def test_props_off_motor_test_runs_each_motor_in_order(host_fw, tmp_path):
+    run = fly(host_fw, CFG, tmp_path, duration=8.0, args=("--motor-test",))
+    assert run.returncode == 0 and run.errors == []
+    _, pwm = run.pwm()
+    on = pwm > 0
+    assert not (on.sum(axis=1) > 1).any()          # never two motors at once
+    spinning = [int(np.flatnonzero(row)[0]) + 1 for row in on if row.any()]
+    order = [m for i, m in enumerate(spinning) if i == 0 or spinning[i - 1] != m]
+    assert order == [1, 2, 3, 4]
+    for m in range(4):
+        ticks = int(on[:, m].sum())
+        assert 190 <= ticks <= 210                 # about 1 s at 200 Hz each
+        assert pwm[on[:, m], m].max() < 100        # a low PWM: props off, but still
+    assert not pwm[-1].any()
+
+
+# The failsafe, one flight: each fault in turn, then a fresh arm ("d" then "a"); the cut-out
+# last (the flip-flop stays tripped until the next init).
+FAULTS = [("silence", "nav-fault", "silence"), ("frozen", "nav-fault", "frozen"),
+          ("garbage", "nav-fault", "garbage"), ("badsum", "nav-fault", "badsum")]
+SEGMENT = 2.5     # s per fault: 0.5 s of fault, 1 s latched, then d, a and 1 s armed
+FIRST_FAULT = ARM + 1.5
+# The first frame after the start command carries this sequence number: the wrap 65535 -> 0
+# comes 500 frames (2.5 s) later, 0.5 s after the arm.
+SEQ_AT_START = 65536 - 500
+
+
+@pytest.fixture(scope="module")
+def failsafe(host_fw, tmp_path_factory):
+    events = [stdin(ARM, b"a")]
+    for i, (_, kind, value) in enumerate(FAULTS):
+        t = FIRST_FAULT + SEGMENT * i
+        events += [Event(t, kind, value, after="init"), Event(t + 0.5, kind, None, after="init"),
+                   stdin(t + 1.5, b"d"), stdin(t + 1.6, b"a")]
+    t_cut = FIRST_FAULT + SEGMENT * len(FAULTS)
+    events.append(Event(t_cut, "block-motor", 2, after="init"))
+    return fly(host_fw, CFG, tmp_path_factory.mktemp("failsafe"), duration=t_cut + 1.0,
+               events=events, bench=Bench(height=1.0), seq_start=SEQ_AT_START)
+
+
+def fault_time(run, value):
+    return next(t for t, ev in run.applied if ev.value == value)
+
+
+@pytest.mark.parametrize("name", [f[0] for f in FAULTS])
+def test_failsafe_stops_the_motors_within_10_ticks_and_latches(failsafe, name):
+    """Item 9 (frozen sequence), silence, garbage, bad checksums."""
+    run = failsafe
+    t0 = fault_time(run, name)
+    assert pwm_between(run, t0 - 0.3, t0 - 0.01).all(), "armed and flying before the fault"
+    assert nonzero_packets_after(run, t0) <= FAULT_TICKS
+    # latched: the fault ends at t0 + 0.5, the motors stay off until "d" "a" at t0 + 1.5/1.6
+    assert not pwm_between(run, t0 + 0.1, t0 + 1.55).any()
+    assert pwm_between(run, t0 + 2.0, t0 + 2.4).all(), "a fresh arm restarts the motors"
+
+
+def test_failsafe_on_the_cutout_line(failsafe):
+    """Item 6: a blocked motor trips the cut-out; the firmware reads 176 and stops."""
+    run = failsafe
+    t0 = next(t for t, ev in run.applied if ev.kind == "block-motor")
+    assert pwm_between(run, t0 - 0.3, t0 - 0.01).all()
+    assert nonzero_packets_after(run, t0) <= FAULT_TICKS
+    assert not pwm_between(run, t0 + 0.1, t0 + 1.0).any()
+
+
+def test_sequence_wrap_is_not_a_fault(failsafe):
+    t, seq = failsafe.frames
+    wraps = t[1:][np.diff(seq.astype(int)) < 0]
+    t_arm = next(tt for tt, ev in failsafe.applied if ev.kind == "stdin")
+    assert wraps.size == 1 and t_arm + 0.2 < wraps[0] < t_arm + 1.4, (wraps, t_arm)
+    assert pwm_between(failsafe, t_arm + 0.2, t_arm + 1.5).all()
+
+
+def firmware_log(run):
+    rows = [line.split(",") for line in Path(run.firmware_log).read_text().splitlines()]
+    head = rows[0]
+    return {k: np.array([float(r[i]) for r in rows[1:]]) for i, k in enumerate(head)
+            if k != "status"}
+
+
+@pytest.fixture(scope="module")
+def tilted(host_fw, tmp_path_factory):
+    events = [stdin(ARM, b"a"), Event(ARM + 1.5, "nav-fault", "tilt90", after="init")]
+    return fly(host_fw, CFG, tmp_path_factory.mktemp("tilt90"), duration=ARM + 3.0,
+               events=events, bench=Bench(height=1.0))
+
+
+def test_failsafe_on_a_tilt_of_90_degrees(tilted):
+    """Raw frames of a nose straight up: once the firmware's own estimate reaches 90 degrees
+    (or stops being finite), every PWM is 0 within 10 ticks, and stays 0."""
+    log = firmware_log(tilted)
+    armed = log["armed"] > 0
+    tilt = np.maximum(np.abs(log["phi"]), np.abs(log["theta"]))
+    bad = armed & (~np.isfinite(tilt) | (tilt >= np.pi / 2))
+    assert bad.any(), "the raw data drove the estimate to 90 degrees"
+    k = int(np.flatnonzero(bad)[0])
+    pwm = np.stack([log[f"pwm{i}"] for i in range(1, 5)], axis=1)
+    assert not pwm[k + FAULT_TICKS:].any()
+    # the firmware's log says what the speed packets say
+    _, sent = tilted.pwm()
+    assert np.array_equal(sent[-len(pwm):][-50:], pwm[-50:])

@@ -43,6 +43,15 @@ class EmulatorError(RuntimeError):
     pass
 
 
+def _exe_sha256(pid: int) -> str | None:
+    """The hash of the file a process runs: what flew, whatever path it was started by."""
+    import hashlib
+    try:
+        return hashlib.sha256(Path(f"/proc/{pid}/exe").read_bytes()).hexdigest()
+    except OSError:
+        return None
+
+
 @dataclass
 class Event:
     """Something the scenario does at a virtual time: operator bytes, a fault, a push."""
@@ -66,6 +75,8 @@ class Run:
     applied: list = field(default_factory=list)
     firmware_log: object = None
     init_end: float | None = None        # s: the first speed packet
+    exe_sha256: str | None = None        # of the program that connected (/proc/PID/exe)
+    frames: tuple = ()                   # (times s, sequence numbers) of the frames sent
     speed_packet_times: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def pwm(self):
@@ -79,15 +90,16 @@ class Run:
 class VirtualDrone:
     def __init__(self, vehicle, workdir: Path, *, bench: Bench | None = None, seed: int = 1,
                  events: list[Event] = (), duration: float = 10.0, realtime: bool = False,
-                 strip_nonblock: bool = False, seq_start: int = 0,
-                 wind_torque=None, hang_timeout: float = 30.0, after_init: bool = False):
+                 strip_nonblock: bool = False, seq_start: int | None = None,
+                 wind_torque=None, hang_timeout: float = 30.0, after_init: bool = False,
+                 motors=None):
         self.vehicle = vehicle
         self.work = Path(workdir)
         self.work.mkdir(parents=True, exist_ok=True)
-        self.plant = Plant(vehicle, bench=bench)
+        self.plant = Plant(vehicle, bench=bench, motors=motors)
         self.gpio = Gpio()
         self.motor = MotorBoard(self.gpio)
-        self.nav = NavBoard(seed=seed, seq=seq_start & 0xFFFF)
+        self.nav = NavBoard(seed=seed, seq_at_start=seq_start)
         self.gpio.cutout_line = self.motor.cutout_line
         self.gpio.on_change = self._on_gpio
         self.events = list(events)
@@ -108,7 +120,9 @@ class VirtualDrone:
         self.errors: list[str] = []
         self.stdin_log: list[tuple[int, bytes]] = []
         self.applied: list[tuple[int, Event]] = []
+        self.exe_sha256: str | None = None
         self.frame_times: list[int] = []
+        self.frame_seqs: list[int] = []
         self._open_devices()
 
     # -- devices -----------------------------------------------------------------------------------
@@ -257,6 +271,7 @@ class VirtualDrone:
                 continue
             frame = nav.frame(self.plant)
             self.frame_times.append(t)
+            self.frame_seqs.append(nav.seq)
             sent = self._write(self.nav_m, frame) or sent
         return sent
 
@@ -289,6 +304,7 @@ class VirtualDrone:
             self._take_firmware_bytes()
         status, value = 0, 0
         if op == OP_HELLO:
+            self.exe_sha256 = _exe_sha256(a)
             value = (0 if self.realtime else FLAG_VIRTUAL_CLOCK) | (
                 FLAG_STRIP_NONBLOCK if self.strip_nonblock else 0)
         elif op == OP_GPIO_DIR:
@@ -352,7 +368,8 @@ class VirtualDrone:
                    list(self.motor.packets), self.gpio, self.motor, self.nav, errors,
                    [((t - T0_NS) * 1e-9, ev) for t, ev in self.applied],
                    init_end=(self.motor.packets[0][0] - T0_NS) * 1e-9 if self.motor.packets
-                   else None)
+                   else None, exe_sha256=self.exe_sha256,
+                   frames=((np.array(self.frame_times) - T0_NS) * 1e-9, np.array(self.frame_seqs)))
 
     def _serve_virtual(self, proc, stop_at_end: bool):
         stopping = False

@@ -28,7 +28,7 @@ class Flyable:
         return hashlib.sha256(self.binary.read_bytes()).hexdigest()
 
 
-def prepare(build, workdir: Path) -> Flyable:
+def prepare(build, workdir: Path, relink=None) -> Flyable:
     """`build` is an `asmcgen.firmware.FirmwareBuild`. On the host the shipped binary itself
     flies (LD_PRELOAD reaches it); on the drone's target its objects are linked a second time
     with -Wl,--wrap to the shim: a test link, for the virtual drone only."""
@@ -36,7 +36,7 @@ def prepare(build, workdir: Path) -> Flyable:
     if not build.target.runner:
         binary, preload = build.binary, shim.host_preload()
     else:
-        relink = getattr(firmware, "relink_wrapped", None)
+        relink = relink or getattr(firmware, "relink_wrapped", None)
         if relink is None:
             raise UserError("this firmware has no relink_wrapped(): the ARM build cannot be "
                             "linked to the virtual drone's GPIO shim")
@@ -50,15 +50,18 @@ def prepare(build, workdir: Path) -> Flyable:
                    "--log" in help_text.stdout + help_text.stderr)
 
 
-def fly(flyable: Flyable, vehicle, workdir: Path, *, duration: float, events=(),
+def fly(flyable: Flyable, cfg, workdir: Path, *, duration: float, events=(),
         bench: Bench | None = None, args=(), seed: int = 1, wind_torque=None,
-        strip_nonblock: bool = False, seq_start: int = 0, realtime: bool = False,
-        initial_attitude=None, log: bool = True, after_init: bool = True) -> Run:
-    """One flight of `duration` virtual seconds (real ones when `realtime`)."""
-    drone = VirtualDrone(vehicle, Path(workdir), bench=bench, seed=seed, events=list(events),
+        strip_nonblock: bool = False, seq_start: int | None = None, realtime: bool = False,
+        initial_attitude=None, log: bool = True, after_init: bool = True,
+        ) -> Run:
+    """One flight of `duration` virtual seconds (real ones when `realtime`) of the vehicle of
+    configuration `cfg` (its [motors] thrust curve, when it has one)."""
+    drone = VirtualDrone(cfg.vehicle, Path(workdir), bench=bench, seed=seed, events=list(events),
                          duration=duration, realtime=realtime, strip_nonblock=strip_nonblock,
                          seq_start=seq_start, wind_torque=wind_torque,
-                         after_init=after_init)
+                         after_init=after_init,
+                         motors=getattr(cfg, "motors", None))
     if initial_attitude is not None:
         from .plant import from_euler
         drone.plant.q = from_euler(*initial_attitude)

@@ -51,6 +51,9 @@ class NavBoard:
     fault: str | None = None
     frames_sent: int = 0
     sonar_raw: int = facts.SONAR_OFFSET
+    # The sequence number of the first frame after the first start command (None: the count
+    # simply goes on). Lets a test place the 65535 -> 0 wrap where it wants it.
+    seq_at_start: int | None = None
 
     def __post_init__(self):
         self.rng = np.random.default_rng(self.seed)
@@ -82,6 +85,9 @@ class NavBoard:
                 if not self.seen_stop:
                     self.errors.append(f"{when}: start 0x01 without a stop 0x02 first")
                 self.streaming = True
+                if self.seq_at_start is not None:
+                    self.seq = (self.seq_at_start - 1) & 0xFFFF
+                    self.seq_at_start = None
             else:
                 self.errors.append(f"{when}: unknown navboard command 0x{b:02X}")
 

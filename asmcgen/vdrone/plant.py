@@ -23,16 +23,26 @@ import numpy as np
 from . import facts
 
 
-def thrust_curve(vehicle):
-    """PWM -> steady rotor speed (rad/s) and thrust (N): one curve, from the configuration's
-    kf and mass and the fact that the vehicle hovers at about PWM 330 (see facts.py)."""
+def thrust_curve(vehicle, motors=None):
+    """PWM -> steady rotor speed (rad/s), and the thrust coefficient kf (N per (rad/s)^2).
+
+    One curve: the configuration's [motors] table when it has one (F = thrust_k2 pwm^2 +
+    thrust_k1 pwm, read by the firmware too; unverified: from the configuration), else rotor
+    speed proportional to PWM (unverified: chosen) through the fact that the vehicle hovers at
+    about PWM 330 (fact: ardrone2.md), with the configuration's kf and mass."""
+    kf = vehicle.kf
+    if motors is not None:
+        def speed(pwm):
+            f = np.maximum(motors.thrust_k2 * np.square(pwm) + motors.thrust_k1 * np.asarray(pwm),
+                           0.0)
+            return np.sqrt(f / kf)
+        return speed, kf
     hover_thrust = vehicle.m * vehicle.g / 4.0
-    omega_hover = float(np.sqrt(hover_thrust / vehicle.kf))
-    omega_per_pwm = omega_hover / facts.PWM_HOVER
+    omega_per_pwm = float(np.sqrt(hover_thrust / kf)) / facts.PWM_HOVER
 
     def speed(pwm):
         return omega_per_pwm * np.asarray(pwm, dtype=float)
-    return speed, vehicle.kf
+    return speed, kf
 
 
 def quat_mul(a, b):
@@ -71,16 +81,24 @@ def from_euler(roll, pitch, yaw):
 
 @dataclass
 class Bench:
-    """The test bench of the paper's section 4.2: position and altitude held at `height`,
-    rotation free about the axes in `free` (0 roll, 1 pitch, 2 yaw)."""
+    """The test bench of the paper's section 4.2: position held, altitude held at `height` by
+    a stiff mount, rotation free about the axes in `free` (0 roll, 1 pitch, 2 yaw).
+
+    The mount is a spring and a damper (unverified: chosen; the paper gives no figures): a
+    rigid one would leave the firmware's altitude loop, which keeps running on the bench, an
+    error it can never remove, and its adaptation would wind up. At 300 N/m a newton of thrust
+    moves the drone 3 mm."""
     height: float = 1.0
     free: tuple[int, ...] = (0, 1)
+    stiffness: float = 300.0        # N/m
+    damping: float = 15.0           # N s/m: about 0.7 of critical for 0.42 kg
 
 
 @dataclass
 class Plant:
     vehicle: object
     bench: Bench | None = None
+    motors: object = None          # the configuration's [motors] table, if it has one
     p: np.ndarray = field(default_factory=lambda: np.zeros(3))
     v: np.ndarray = field(default_factory=lambda: np.zeros(3))
     q: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0, 0.0]))
@@ -92,7 +110,7 @@ class Plant:
 
     def __post_init__(self):
         veh = self.vehicle
-        self.speed_of_pwm, self.kf = thrust_curve(veh)
+        self.speed_of_pwm, self.kf = thrust_curve(veh, self.motors)
         self.J = np.diag([veh.Jx, veh.Jy, veh.Jz])
         self.J_inv = np.linalg.inv(self.J)
         a = veh.L / np.sqrt(2.0)     # L is centre to rotor axis; the rotors sit on the diagonals
@@ -130,6 +148,10 @@ class Plant:
         fx = 2 * (qx * qz + qw * qy) * T - self.drag[0] * vx
         fy = 2 * (qy * qz - qw * qx) * T - self.drag[1] * vy
         fz = (1 - 2 * (qx * qx + qy * qy)) * T - self.drag[2] * vz
+        if self.bench is not None:      # the mount: x and y held, z on its spring
+            b = self.bench
+            fx = fy = 0.0
+            fz -= b.stiffness * (s[2] - b.height) + b.damping * vz
         m = veh.m
         ax, ay, az = fx / m, fy / m, fz / m - veh.g
         tx, ty, tz = self._rotor_torque
@@ -183,9 +205,9 @@ class Plant:
         q = q / np.linalg.norm(q)
         acc = (v - self.v) / dt
         if self.bench is not None:
-            p = np.array([0.0, 0.0, self.bench.height])
-            v = np.zeros(3)
-            acc = np.zeros(3)
+            p = np.array([0.0, 0.0, p[2]])
+            v = np.array([0.0, 0.0, v[2]])
+            acc = np.array([0.0, 0.0, acc[2]])
             held = [i for i in range(3) if i not in self.bench.free]
             if held:
                 w = w.copy()

@@ -37,7 +37,7 @@ def run(cfg, target: str, scenario: str, out: Path) -> list[str]:
                             f"objects with the GPIO shim"))
             return f
         if scenario == "hover":
-            f = scenarios.fly_hover(flyable(cfg), cfg.vehicle, work / "hover")
+            f = scenarios.fly_hover(flyable(cfg), cfg, work / "hover")
             scenarios.write_csv(f, out / "hover.csv")
             scenarios.plot_hover(f, out)
             rows = [("hover", scenarios.hover_metrics(f))]
@@ -48,12 +48,12 @@ def run(cfg, target: str, scenario: str, out: Path) -> list[str]:
             for case in scenarios.WINDS:
                 flights = {}
                 for law in BENCH_LAWS:
-                    f = scenarios.fly_bench(fl[law], cfg.vehicle, work / f"{law}-{case}", case)
+                    f = scenarios.fly_bench(fl[law], cfg, work / f"{law}-{case}", case)
                     flights[law] = f
                     scenarios.write_csv(f, out / f"bench-{case}-{law}.csv")
                     rows.append((f"{law} {case}", scenarios.bench_metrics(f)))
                     _board_errors(f, lines, f"{law} {case}")
-                scenarios.plot_bench(flights, cfg.vehicle, out, case)
+                scenarios.plot_bench(flights, cfg, out, case)
         table = scenarios.metrics_table(rows)
         (out / "metrics.md").write_text(table)
     lines.append(table.rstrip())

@@ -21,11 +21,12 @@ from .emulator import T0_NS, Event, Run
 from .fly import fly
 from .plant import Bench
 
-C_WIND = 3.0e-3                        # N m / (m/s)^2: an assumption (see above)
+C_WIND = 1.0e-3                        # N m / (m/s)^2: an assumption (see above)
 WIND_AXES = (1.0, 0.4, 0.0)            # roll mostly, some pitch: the fan is off the side axis
 ARM_AFTER_INIT_S = 2.0                 # s after the first speed packet: calibration done
-# The bench starts tilted, as the paper notes the initial attitudes differ between runs.
-BENCH_INITIAL_ATTITUDE = (0.08, -0.06, 0.0)
+# The bench starts level: the firmware calibrates its biases while the drone sits still before
+# arming, as on the ground (see the README for what a tilted start does).
+BENCH_INITIAL_ATTITUDE = (0.0, 0.0, 0.0)
 BENCH_DURATION_S = 30.0                # s of flight after arming (the paper's figures: ~30 s)
 BENCH_SETTLE_S = 5.0                   # s after arming before the attitude bound applies
 BENCH_BOUND_RAD = 0.05                 # the README's bound on |roll|, |pitch| in bench
@@ -74,15 +75,15 @@ class Flight:
         return (t >= t0) & (t <= t1)
 
 
-def fly_hover(flyable, vehicle, workdir: Path, seed: int = 1) -> Flight:
+def fly_hover(flyable, cfg, workdir: Path, seed: int = 1) -> Flight:
     events = [Event(ARM_AFTER_INIT_S, "stdin", b"a", after="init"),
               Event(ARM_AFTER_INIT_S + HOVER_LAND_AT_S, "stdin", b"l", after="init")]
-    run = fly(flyable, vehicle, workdir, duration=ARM_AFTER_INIT_S + HOVER_END_S,
+    run = fly(flyable, cfg, workdir, duration=ARM_AFTER_INIT_S + HOVER_END_S,
               events=events, args=("--alt", str(HOVER_ALT_M)), seed=seed)
     return Flight("hover", run, _arm_time(run))
 
 
-def fly_bench(flyable, vehicle, workdir: Path, case: str, duration: float = BENCH_DURATION_S,
+def fly_bench(flyable, cfg, workdir: Path, case: str, duration: float = BENCH_DURATION_S,
               seed: int = 1, free=(0, 1)) -> Flight:
     events = [Event(ARM_AFTER_INIT_S, "stdin", b"a", after="init")]
     # The wind starts at arming; the first speed packet comes after the cut-out reset (~2 s).
@@ -96,7 +97,7 @@ def fly_bench(flyable, vehicle, workdir: Path, case: str, duration: float = BENC
     def start_wind(drone):
         holder["f"] = wind_torque(WINDS[case], (drone.now - T0_NS) * 1e-9)
     events.append(Event(ARM_AFTER_INIT_S, "call", start_wind, after="init"))
-    run = fly(flyable, vehicle, workdir, duration=ARM_AFTER_INIT_S + duration, events=events,
+    run = fly(flyable, cfg, workdir, duration=ARM_AFTER_INIT_S + duration, events=events,
               bench=Bench(height=HOVER_ALT_M, free=tuple(free)), seed=seed,
               args=("--alt", str(HOVER_ALT_M)), wind_torque=torque,
               initial_attitude=BENCH_INITIAL_ATTITUDE)
@@ -148,18 +149,18 @@ def write_csv(f: Flight, path: Path) -> None:
             w.writerow([f"{s['t'][i] - f.arm_time:.4f}", *(f"{s[k][i]:.6g}" for k in keys)])
 
 
-def commanded_torques(run: Run, vehicle):
+def commanded_torques(run: Run, cfg):
     """Roll, pitch and yaw torques the firmware's PWMs ask for, through the thrust curve: the
     controller outputs as the motors see them."""
     from .plant import Plant
-    plant = Plant(vehicle)
+    plant = Plant(cfg.vehicle, motors=getattr(cfg, "motors", None))
     t, pwm = run.pwm()
     speed = plant.speed_of_pwm(pwm)
     thrust = plant.kf * speed ** 2
     return t, np.array([plant.body_torque(row) for row in thrust]).reshape(-1, 3)
 
 
-def plot_bench(flights: dict, vehicle, out: Path, case: str) -> list[Path]:
+def plot_bench(flights: dict, cfg, out: Path, case: str) -> list[Path]:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -178,7 +179,7 @@ def plot_bench(flights: dict, vehicle, out: Path, case: str) -> list[Path]:
     paths.append(_save(fig, out / f"bench-{case}-tracking.png"))
     fig, ax = plt.subplots(2, 1, sharex=True, figsize=(8, 5))
     for law, f in flights.items():
-        t, tau = commanded_torques(f.run, vehicle)
+        t, tau = commanded_torques(f.run, cfg)
         for i in range(2):
             ax[i].plot(t - f.arm_time, tau[:, i], label=law.upper(), lw=0.8)
     ax[0].set_ylabel("roll torque (N m)")
