@@ -462,3 +462,104 @@ def test_failsafe_on_a_tilt_of_90_degrees(tilted):
     # the firmware's log says what the speed packets say
     _, sent = tilted.pwm()
     assert np.array_equal(sent[-len(pwm):][-50:], pwm[-50:])
+
+
+def test_a_navboard_that_never_pauses_with_nonblock_stripped(host_fw, tmp_path):
+    """Item 3: the port ignores O_NONBLOCK (the interposer strips it) and the stream never
+    pauses; the loop keeps its 200 Hz and the failsafe still runs."""
+    events = [stdin(ARM, b"a"), Event(ARM + 1.0, "nav-fault", "flood", after="init"),
+              Event(ARM + 2.5, "block-motor", 1, after="init")]
+    run = fly(host_fw, CFG, tmp_path, duration=ARM + 3.0, events=events, bench=Bench(),
+              strip_nonblock=True)
+    assert not any("hung" in e for e in run.errors), run.errors
+    assert run.nav_overruns > 0                     # the port's buffer stayed full
+    t, pwm = run.pwm()
+    t_flood = ARM + 1.0 + run.init_end
+    t_cut = next(tt for tt, ev in run.applied if ev.kind == "block-motor")
+    n = np.count_nonzero((t >= t_flood) & (t < t_cut))
+    assert n / (t_cut - t_flood) == pytest.approx(1 / CFG.sample_time, rel=0.02)
+    assert nonzero_packets_after(run, t_cut) <= FAULT_TICKS
+
+
+def test_the_firmware_reads_the_sonar_as_published(hover):
+    """Item 4: 880 counts read 0 m, 0.47 mm per count: the firmware's altitude on the ground
+    and in the hover agrees with the plant's height."""
+    log = firmware_log(hover.run)
+    s = hover.run.samples
+    # the log's ticks and the plant's samples are both at 200 Hz from their starts; compare by
+    # time since the arm, found in each from the armed column and the arm event
+    k_arm = int(np.flatnonzero(log["armed"] > 0)[0])
+    on_ground = log["z"][k_arm - 100:k_arm]
+    assert np.all(np.abs(on_ground) < 0.02), on_ground[:5]
+    hold = slice(k_arm + 200 * 5, k_arm + 200 * 10)
+    truth = s["z"][hover.window(5.0, 10.0)]
+    assert abs(np.mean(log["z"][hold]) - np.mean(truth)) < 0.02
+
+
+ARMING = [(b"a\n", "echo a"), (b"d", None), (b"x", None), (b"a\r\n", "printf 'a\\r\\n'"),
+          (b"d\n", None), (b"a", "echo -n a"), (b" d ", None)]
+
+
+@pytest.fixture(scope="module")
+def arming(host_fw, tmp_path_factory):
+    second = {}
+
+    def start_second(drone):
+        """A second firmware on the same devices and lock, while the first runs."""
+        proc = subprocess.run([*host_fw.command, *drone.device_args()], capture_output=True,
+                              text=True, timeout=20, stdin=subprocess.DEVNULL)
+        second["rc"], second["stderr"] = proc.returncode, proc.stderr
+    events = [stdin(ARM + 0.6 * i, data) for i, (data, _) in enumerate(ARMING)]
+    events.append(Event(ARM + 0.3, "call", start_second, after="init"))
+    run = fly(host_fw, CFG, tmp_path_factory.mktemp("arming"), events=events,
+              duration=ARM + 0.6 * len(ARMING))
+    return run, second
+
+
+@pytest.mark.parametrize("i", range(len(ARMING)))
+def test_arming_bytes(arming, i):
+    """Item 8: `a` arms, `d` disarms; newline, carriage return, space ignored; other bytes
+    ignored and logged. `echo a`, `printf 'a\\r\\n'` and `echo -n a` all arm."""
+    run, _ = arming
+    data, _ = ARMING[i]
+    t0 = next(t for t, ev in run.applied if ev.kind == "stdin" and ev.value == data)
+    armed_before = pwm_between(run, t0 - 0.1, t0 - 0.01).any()
+    after = pwm_between(run, t0 + 0.3, t0 + 0.55)
+    if b"a" in data:
+        assert after.any(axis=1).all()            # armed: the motors run (each packet)
+    elif b"d" in data:
+        assert not after.any()
+    else:                                     # "x": nothing changes, and it is logged
+        assert after.any() == armed_before
+        assert "x" in run.stderr or "0x78" in run.stderr
+
+
+def test_a_second_instance_refuses(arming):
+    """Item 10: a second start while the first runs exits 2 with one line, touching nothing."""
+    run, second = arming
+    assert second["rc"] == 2
+    assert len(second["stderr"].strip().splitlines()) == 1
+    assert run.errors == []
+
+
+def test_the_arm_build_flies_under_qemu(tmp_path):
+    """The ARM build's objects, linked a second time with the GPIO shim (a test link), under
+    qemu-arm -r 2.6.32.9 on the same pseudo-terminals."""
+    build = vdrone_firmware.build("asmc", "ardrone2", tmp_path / "fw")
+    fl = prepare(build, tmp_path / "fly", relink=vdrone_firmware.relink)
+    assert fl.command[:3] == ("qemu-arm", "-r", "2.6.32.9")
+    run = fly(fl, CFG, tmp_path / "run", duration=ARM + 1.5, events=[stdin(ARM, b"a")],
+              bench=Bench())
+    assert run.errors == [], run.errors[:5]
+    assert run.motor.started
+    assert pwm_between(run, run.init_end + ARM + 0.5, run.init_end + ARM + 1.4).all()
+
+
+def test_real_time_smoke(host_fw, tmp_path):
+    """One short run on the real clock: the 2 s cut-out reset, the init, and speed packets
+    at the loop's rate."""
+    run = fly(host_fw, CFG, tmp_path, duration=3.5, realtime=True, after_init=False)
+    assert run.motor.started and run.errors == []
+    t, _ = run.pwm()
+    late = t[t > t[-1] - 0.5]
+    assert len(late) / 0.5 == pytest.approx(1 / CFG.sample_time, rel=0.1)

@@ -77,6 +77,7 @@ class Run:
     init_end: float | None = None        # s: the first speed packet
     exe_sha256: str | None = None        # of the program that connected (/proc/PID/exe)
     frames: tuple = ()                   # (times s, sequence numbers) of the frames sent
+    nav_overruns: int = 0                # frames the port had no room for
     speed_packet_times: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def pwm(self):
@@ -123,6 +124,7 @@ class VirtualDrone:
         self.exe_sha256: str | None = None
         self.frame_times: list[int] = []
         self.frame_seqs: list[int] = []
+        self.nav_overruns = 0             # frames lost to a full port buffer
         self._open_devices()
 
     # -- devices -----------------------------------------------------------------------------------
@@ -272,7 +274,9 @@ class VirtualDrone:
             frame = nav.frame(self.plant)
             self.frame_times.append(t)
             self.frame_seqs.append(nav.seq)
-            sent = self._write(self.nav_m, frame) or sent
+            ok = self._write(self.nav_m, frame)
+            self.nav_overruns += not ok
+            sent = ok or sent
         return sent
 
     def _plant_step(self):
@@ -368,7 +372,7 @@ class VirtualDrone:
                    list(self.motor.packets), self.gpio, self.motor, self.nav, errors,
                    [((t - T0_NS) * 1e-9, ev) for t, ev in self.applied],
                    init_end=(self.motor.packets[0][0] - T0_NS) * 1e-9 if self.motor.packets
-                   else None, exe_sha256=self.exe_sha256,
+                   else None, exe_sha256=self.exe_sha256, nav_overruns=self.nav_overruns,
                    frames=((np.array(self.frame_times) - T0_NS) * 1e-9, np.array(self.frame_seqs)))
 
     def _serve_virtual(self, proc, stop_at_end: bool):
