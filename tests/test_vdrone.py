@@ -79,7 +79,8 @@ def frames_of(hexdata: str) -> list[dict]:
 
 
 def test_navboard_frames_follow_the_table(tmp_path):
-    run, out = client_flight(tmp_path, pwm=(0, 0, 0, 0), ticks=60)
+    # At the hover PWM the bench's mount carries no load: the drone sits at its 1 m.
+    run, out = client_flight(tmp_path, pwm=(facts.PWM_HOVER,) * 4, ticks=60)
     frames = frames_of(out["frames"])
     assert len(frames) >= 50
     assert all(f["size"] == 0x3A and f["checksum_ok"] for f in frames)
@@ -301,6 +302,20 @@ def test_firmware_navboard_start_sequence(hover):
     assert set(cmds[:cmds.index(0x01)]) <= {0x02, 0x17}
 
 
+def test_firmware_sets_the_ports_raw_at_their_baud_rates(hover):
+    """Item 6: raw mode, CLOCAL | CREAD, 115200 baud on the motors, 460800 on the navboard
+    (fact: ardrone2.md), as read back from the pseudo-terminals after the init."""
+    import termios
+    ports = hover.run.port_termios
+    for name, baud in (("motors", termios.B115200), ("navboard", termios.B460800)):
+        iflag, oflag, cflag, lflag, ispeed, ospeed, _ = ports[name]
+        assert cflag & termios.CLOCAL and cflag & termios.CREAD, name
+        assert not lflag & (termios.ICANON | termios.ECHO | termios.ISIG), name
+        assert not iflag & (termios.ICRNL | termios.IXON | termios.ISTRIP), name
+        assert not oflag & termios.OPOST, name
+        assert (ispeed, ospeed) == (baud, baud), name
+
+
 def test_the_binary_flown_is_the_shipped_build(hover, host_build):
     import hashlib
     assert hover.run.exe_sha256 == hashlib.sha256(host_build.binary.read_bytes()).hexdigest()
@@ -309,8 +324,8 @@ def test_the_binary_flown_is_the_shipped_build(hover, host_build):
 def test_hover_takes_off_holds_lands_and_disarms(hover):
     """Items 2, 4, 7 together: flown from the firmware's own estimator on raw frames."""
     m = scenarios.hover_metrics(hover)
-    assert m["max |z - 1 m| in hold (m)"] < scenarios.HOVER_BOUND_M
-    assert m["max |roll|, |pitch| in hold (rad)"] < 0.05
+    assert m["max abs(z - 1 m) in hold (m)"] < scenarios.HOVER_BOUND_M
+    assert m["max abs roll, pitch in hold (rad)"] < 0.05
     assert m["height at the end (m)"] == 0.0 and m["PWM at the end"] == 0.0
 
 
@@ -323,8 +338,8 @@ def bench(host_fw, tmp_path_factory):
 def test_bench_case1_holds_the_attitude(bench):
     assert bench.run.errors == []
     m = scenarios.bench_metrics(bench)
-    assert m["max |roll| (rad)"] < scenarios.BENCH_BOUND_RAD
-    assert m["max |pitch| (rad)"] < scenarios.BENCH_BOUND_RAD
+    assert m["max abs roll (rad)"] < scenarios.BENCH_BOUND_RAD
+    assert m["max abs pitch (rad)"] < scenarios.BENCH_BOUND_RAD
 
 
 KICKS = {"roll right wing down": (0, (1.0, 0.0, 0.0)),

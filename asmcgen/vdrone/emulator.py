@@ -16,6 +16,7 @@ import signal
 import socket
 import struct
 import subprocess
+import termios
 import time
 import tty
 from dataclasses import dataclass, field
@@ -78,6 +79,7 @@ class Run:
     exe_sha256: str | None = None        # of the program that connected (/proc/PID/exe)
     frames: tuple = ()                   # (times s, sequence numbers) of the frames sent
     nav_overruns: int = 0                # frames the port had no room for
+    port_termios: dict | None = None     # tcgetattr of each port after the firmware's init
     speed_packet_times: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def pwm(self):
@@ -122,6 +124,7 @@ class VirtualDrone:
         self.stdin_log: list[tuple[int, bytes]] = []
         self.applied: list[tuple[int, Event]] = []
         self.exe_sha256: str | None = None
+        self.port_termios: dict | None = None
         self.frame_times: list[int] = []
         self.frame_seqs: list[int] = []
         self.nav_overruns = 0             # frames lost to a full port buffer
@@ -187,6 +190,10 @@ class VirtualDrone:
                 if not data:
                     break
                 board.receive(self.now, data)
+        if self.motor.packets and self.port_termios is None:
+            # The ports as the firmware set them up, once its init is over.
+            self.port_termios = {name: termios.tcgetattr(fd) for name, fd in
+                                 (("motors", self.motor_s), ("navboard", self.nav_s))}
         for board, fd in ((self.motor, self.motor_m), (self.nav, self.nav_m)):
             for due, data in board.replies:
                 self._deliver(due, fd, data)
@@ -373,6 +380,7 @@ class VirtualDrone:
                    [((t - T0_NS) * 1e-9, ev) for t, ev in self.applied],
                    init_end=(self.motor.packets[0][0] - T0_NS) * 1e-9 if self.motor.packets
                    else None, exe_sha256=self.exe_sha256, nav_overruns=self.nav_overruns,
+                   port_termios=self.port_termios,
                    frames=((np.array(self.frame_times) - T0_NS) * 1e-9, np.array(self.frame_seqs)))
 
     def _serve_virtual(self, proc, stop_at_end: bool):

@@ -19,7 +19,9 @@ def law_config(cfg, law: str):
     return cfg if law == cfg.law else laws.with_law(cfg, law, name=f"{cfg.name}_{law}")
 
 
-def run(cfg, target: str, scenario: str, out: Path) -> list[str]:
+def run(cfg, target: str, scenario: str, out: Path, build=None, relink=None) -> list[str]:
+    """`build(cfg, target, folder) -> FirmwareBuild` (default `asmcgen.firmware.build`)."""
+    build = build or firmware.build
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise UserError(f"{out}: exists and is not a folder")
@@ -30,8 +32,8 @@ def run(cfg, target: str, scenario: str, out: Path) -> list[str]:
         work = Path(work)
 
         def flyable(c):
-            b = firmware.build(c, target, work / c.name / target)
-            f = prepare(b, work / c.name)
+            b = build(c, target, work / c.name / target)
+            f = prepare(b, work / c.name, relink=relink)
             lines.append(f"{c.name} ({c.law}): flew {f.binary} (sha256 {f.sha256()[:16]})"
                          + ("" if f.binary == f.shipped else ", the test link of the shipped "
                             f"objects with the GPIO shim"))

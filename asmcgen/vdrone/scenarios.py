@@ -118,8 +118,8 @@ def hover_metrics(f: Flight) -> dict:
     t_pwm, pwm = f.run.pwm()
     after_end = t_pwm > f.arm_time + HOVER_END_S - 1.0
     return {
-        "max |z - 1 m| in hold (m)": float(np.max(np.abs(s["z"][hold] - HOVER_ALT_M))),
-        "max |roll|, |pitch| in hold (rad)": float(np.max(np.abs(
+        "max abs(z - 1 m) in hold (m)": float(np.max(np.abs(s["z"][hold] - HOVER_ALT_M))),
+        "max abs roll, pitch in hold (rad)": float(np.max(np.abs(
             np.concatenate([s["roll"][hold], s["pitch"][hold]])))),
         "height at the end (m)": float(s["z"][-1]),
         "PWM at the end": float(np.max(pwm[after_end])) if after_end.any() else float("nan"),
@@ -132,9 +132,9 @@ def bench_metrics(f: Flight) -> dict:
     roll, pitch = s["roll"][w], s["pitch"][w]
     return {
         "rms roll (rad)": float(np.sqrt(np.mean(roll ** 2))),
-        "max |roll| (rad)": float(np.max(np.abs(roll))),
+        "max abs roll (rad)": float(np.max(np.abs(roll))),
         "rms pitch (rad)": float(np.sqrt(np.mean(pitch ** 2))),
-        "max |pitch| (rad)": float(np.max(np.abs(pitch))),
+        "max abs pitch (rad)": float(np.max(np.abs(pitch))),
     }
 
 
