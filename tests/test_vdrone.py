@@ -28,7 +28,9 @@ VEHICLE = CFG.vehicle
 
 def client_flight(tmp_path, mode="ok", pwm=(330, 330, 330, 330), events=(), ticks=200,
                   bench=True):
-    drone = VirtualDrone(VEHICLE, tmp_path, bench=Bench() if bench else None, events=events,
+    # A stiff mount: the drone stays within 0.2 mm of 1 m whatever the rotors do.
+    stiff = Bench(stiffness=2e4, damping=130.0)
+    drone = VirtualDrone(VEHICLE, tmp_path, bench=stiff if bench else None, events=events,
                          duration=10.0)
     cmd = [sys.executable, str(CLIENT), str(drone.motor_path), str(drone.nav_path), mode,
            *map(str, pwm)]
@@ -79,8 +81,7 @@ def frames_of(hexdata: str) -> list[dict]:
 
 
 def test_navboard_frames_follow_the_table(tmp_path):
-    # At the hover PWM the bench's mount carries no load: the drone sits at its 1 m.
-    run, out = client_flight(tmp_path, pwm=(facts.PWM_HOVER,) * 4, ticks=60)
+    run, out = client_flight(tmp_path, pwm=(0, 0, 0, 0), ticks=60)
     frames = frames_of(out["frames"])
     assert len(frames) >= 50
     assert all(f["size"] == 0x3A and f["checksum_ok"] for f in frames)
