@@ -547,7 +547,7 @@ def test_arming_bytes(arming, i):
         assert not after.any()
     else:                                     # "x": nothing changes, and it is logged
         assert after.any() == armed_before
-        assert "x" in run.stderr or "0x78" in run.stderr
+        assert "0x78" in run.stderr or "'x'" in run.stderr
 
 
 def test_a_second_instance_refuses(arming):
@@ -579,3 +579,27 @@ def test_real_time_smoke(host_fw, tmp_path):
     t, _ = run.pwm()
     late = t[t > t[-1] - 0.5]
     assert len(late) / 0.5 == pytest.approx(1 / CFG.sample_time, rel=0.1)
+
+
+def test_cli_vdrone_refuses_a_bad_output_path(tmp_path):
+    f = tmp_path / "a-file"
+    f.write_text("")
+    proc = subprocess.run([sys.executable, "-m", "asmcgen", "vdrone", "-o", str(f)],
+                          capture_output=True, text=True, cwd=ROOT)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().count("\n") == 0 and "a-file" in proc.stderr
+
+
+def test_cli_vdrone_hover(tmp_path):
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-m", "asmcgen", "vdrone", "--scenario", "hover",
+                           "-o", str(out)], capture_output=True, text=True, cwd=ROOT,
+                          timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert "flew" in proc.stdout and "sha256" in proc.stdout
+    rows = (out / "hover.csv").read_text().splitlines()
+    assert rows[0].startswith("t_since_arm,t,x,y,z,roll,pitch,yaw")
+    assert (out / "hover.png").stat().st_size > 10_000
+    table = (out / "metrics.md").read_text()
+    z_err = float(table.splitlines()[2].split("|")[2])
+    assert z_err < scenarios.HOVER_BOUND_M

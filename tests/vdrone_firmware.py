@@ -35,11 +35,14 @@ def build(law: str, target: str, out: Path):
     out.mkdir(parents=True, exist_ok=True)
     cfg_path = config_file(law, out)
     repo = os.environ.get("VDRONE_FIRMWARE_REPO")
-    env = {**os.environ, "PYTHONPATH": repo or str(ROOT)}
+    name = "ardrone2" if law == "asmc" else f"ardrone2_{law}"
+    if not repo:
+        from asmcgen import laws
+        return firmware.build(laws.load_config(cfg_path), target, out / target)
+    env = {**os.environ, "PYTHONPATH": repo}
     subprocess.run([sys.executable, "-m", "asmcgen", "build", str(cfg_path), "--target", target,
                     "-o", str(out)], check=True, capture_output=True, env=env,
                    cwd=repo or ROOT)
-    name = "ardrone2" if law == "asmc" else f"ardrone2_{law}"
     return firmware.FirmwareBuild(TARGETS[target], name, out / target)
 
 
