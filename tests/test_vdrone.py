@@ -34,15 +34,11 @@ def client_flight(tmp_path, mode="ok", pwm=(330, 330, 330, 330), events=(), tick
                          duration=10.0)
     cmd = [sys.executable, str(CLIENT), str(drone.motor_path), str(drone.nav_path), mode,
            *map(str, pwm)]
-    import os
     out_path = tmp_path / "client.json"
-    with open(out_path, "w") as out:
-        env = {**os.environ, "CLIENT_TICKS": str(ticks)}
-        drone_fly = drone.fly
-        # The client prints its JSON on stdout; the emulator sends the firmware's to /dev/null,
-        # so it writes through a shell redirection.
-        run = drone_fly(["sh", "-c", f'exec "$0" "$@" > {out_path}', *cmd], env_extra=env,
-                        stop_at_end=False)
+    # The client prints its JSON on stdout; the emulator sends a firmware's to /dev/null, so it
+    # writes through a shell redirection.
+    run = drone.fly(["sh", "-c", f'exec "$0" "$@" > {out_path}', *cmd],
+                    env_extra={"CLIENT_TICKS": str(ticks)}, stop_at_end=False)
     drone.close()
     return run, json.loads(out_path.read_text())
 

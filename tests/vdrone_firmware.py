@@ -56,8 +56,9 @@ def relink(build, shim_objects, out, wrapped):
             "from asmcgen.targets import TARGETS; "
             f"b = firmware.FirmwareBuild(TARGETS[{build.target.name!r}], {build.name!r}, "
             f"Path({str(build.build_dir)!r})); "
-            f"print(firmware.relink_wrapped(b, [Path(p) for p in {[str(p) for p in shim_objects]!r}], "
-            f"Path({str(out)!r}), wrapped={tuple(wrapped)!r}))")
+            f"objs = [Path(p) for p in {[str(p) for p in shim_objects]!r}]; "
+            f"print(firmware.relink_wrapped(b, objs, Path({str(out)!r}), "
+            f"wrapped={tuple(wrapped)!r}))")
     res = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
                          text=True, env={**os.environ, "PYTHONPATH": repo}, cwd=repo)
     return Path(res.stdout.strip().splitlines()[-1])

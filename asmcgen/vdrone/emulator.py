@@ -40,10 +40,6 @@ FRAME_NS = int(facts.FRAME_PERIOD_S * 1e9)
 SAMPLE_EVERY_NS = 5_000_000            # the record of the plant, at 200 Hz
 
 
-class EmulatorError(RuntimeError):
-    pass
-
-
 def _exe_sha256(pid: int) -> str | None:
     """The hash of the file a process runs: what flew, whatever path it was started by."""
     import hashlib

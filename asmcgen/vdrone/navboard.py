@@ -91,7 +91,7 @@ class NavBoard:
             else:
                 self.errors.append(f"{when}: unknown navboard command 0x{b:02X}")
 
-    # -- frames -------------------------------------------------------------------------------------
+    # -- frames ------------------------------------------------------------------------------
     def frame(self, plant) -> bytes:
         """One 60-byte frame of the plant's state now."""
         rng = self.rng

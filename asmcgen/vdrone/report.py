@@ -36,7 +36,7 @@ def run(cfg, target: str, scenario: str, out: Path, build=None, relink=None) -> 
             f = prepare(b, work / c.name, relink=relink)
             lines.append(f"{c.name} ({c.law}): flew {f.binary} (sha256 {f.sha256()[:16]})"
                          + ("" if f.binary == f.shipped else ", the test link of the shipped "
-                            f"objects with the GPIO shim"))
+                            "objects with the GPIO shim"))
             return f
         if scenario == "hover":
             f = scenarios.fly_hover(flyable(cfg), cfg, work / "hover")
