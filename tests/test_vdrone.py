@@ -138,6 +138,35 @@ def test_plant_hovers_at_the_pwm_of_the_facts():
     assert abs(p.p[2] - 1.0) < 1e-6 and np.all(np.abs(p.w) < 1e-9)
 
 
+def test_the_plant_flies_the_configurations_thrust_curve():
+    """One thrust curve: with a [motors] table, the rotors' steady thrust is the table's."""
+    motors = getattr(CFG, "motors", None)
+    if motors is None:
+        pytest.skip("ardrone2.toml has no [motors] table")
+    p = Plant(VEHICLE, motors=motors)
+    for pwm in (50, 330, 500):
+        assert p.kf * p.speed_of_pwm(pwm) ** 2 == pytest.approx(motors.thrust(pwm), rel=1e-12)
+
+
+def test_gpio_refuses_mode_0_on_an_output_and_a_floating_select_addresses_nobody():
+    """Item 1 as the boards see it: mode 0 turns select 171 into an undriven input; the 0xE0
+    sent then reaches no motor and gets no reply."""
+    from asmcgen.vdrone.gpio import Gpio
+    from asmcgen.vdrone.motorboard import MotorBoard
+    gpio = Gpio()
+    board = MotorBoard(gpio)
+    gpio.on_change = board.on_gpio
+    gpio.write(0, 175, 0)
+    gpio.write(int(2e9), 175, 1)
+    for pin in (172, 173, 174):
+        gpio.write(int(2e9), pin, 1)
+    assert gpio.direction(int(2e9), 171, facts.MODE_INPUT) == 0
+    assert any("mode 0 makes it an undriven input" in e for e in gpio.errors)
+    gpio.write(int(2e9), 171, 0)
+    board.receive(int(2e9), bytes((facts.CMD_MOTOR_INIT,)))
+    assert board.replies == [] and any("no motor selected" in e for e in board.errors)
+
+
 def test_emulator_imports_nothing_from_the_firmware():
     for path in (ROOT / "asmcgen" / "vdrone").glob("*.py"):
         tree = ast.parse(path.read_text())
