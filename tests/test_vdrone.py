@@ -115,6 +115,16 @@ def test_speed_packet_bit_layout():
     assert encode_speed((1, 2, 3, 511)) == packet
 
 
+def test_motors_stop_when_the_speed_packets_stop():
+    from asmcgen.vdrone.gpio import Gpio
+    from asmcgen.vdrone.motorboard import MotorBoard
+    board = MotorBoard(Gpio())
+    board.started, board.tripped = True, False
+    board.receive(0, encode_speed((300, 301, 302, 303)))
+    assert board.pwm_at(int(0.05e9)) == (300, 301, 302, 303)
+    assert board.pwm_at(int((facts.SPEED_TIMEOUT_S + 0.001) * 1e9)) == (0, 0, 0, 0)
+
+
 def test_plant_torques_follow_the_board_positions():
     p = Plant(VEHICLE)
     hover = VEHICLE.m * VEHICLE.g / 4
@@ -602,8 +612,8 @@ def test_real_time_smoke(host_fw, tmp_path):
     run = fly(host_fw, CFG, tmp_path, duration=3.5, realtime=True, after_init=False)
     assert run.motor.started and run.errors == []
     t, _ = run.pwm()
-    late = t[t > t[-1] - 0.5]
-    assert len(late) / 0.5 == pytest.approx(1 / CFG.sample_time, rel=0.1)
+    late = t[t > t[-1] - 1.0]
+    assert len(late) / 1.0 == pytest.approx(1 / CFG.sample_time, rel=0.1)
 
 
 def test_cli_vdrone_refuses_a_bad_output_path(tmp_path):

@@ -3,6 +3,8 @@ the virtual drone, write the CSVs, figures and metrics table, and say what was f
 
 from __future__ import annotations
 
+import os
+import shutil
 import tempfile
 from pathlib import Path
 
@@ -26,10 +28,11 @@ def run(cfg, target: str, scenario: str, out: Path, build=None, relink=None) -> 
     if out.exists() and not out.is_dir():
         raise UserError(f"{out}: exists and is not a folder")
     firmware.require(firmware.TARGETS[target], run=True)
-    out.mkdir(parents=True, exist_ok=True)
     lines = []
     with tempfile.TemporaryDirectory(prefix="asmcgen-vdrone-") as work:
         work = Path(work)
+        final, out = out, work / "out"     # written here, moved into place at the end
+        out.mkdir()
 
         def flyable(c):
             b = build(c, target, work / c.name / target)
@@ -58,8 +61,15 @@ def run(cfg, target: str, scenario: str, out: Path, build=None, relink=None) -> 
                 scenarios.plot_bench(flights, cfg, out, case)
         table = scenarios.metrics_table(rows)
         (out / "metrics.md").write_text(table)
+        final.parent.mkdir(parents=True, exist_ok=True)
+        staged = final.with_name(f".{final.name}.new")
+        shutil.rmtree(staged, ignore_errors=True)
+        shutil.move(str(out), staged)
+        if final.exists():
+            shutil.rmtree(final)
+        os.replace(staged, final)
     lines.append(table.rstrip())
-    lines.append(f"CSV, figures and metrics.md in {out}/")
+    lines.append(f"CSV, figures and metrics.md in {final}/")
     return lines
 
 
