@@ -486,10 +486,9 @@ def test_sequence_wrap_is_not_a_fault(failsafe):
 
 
 def firmware_log(run):
-    rows = [line.split(",") for line in Path(run.firmware_log).read_text().splitlines()]
-    head = rows[0]
-    return {k: np.array([float(r[i]) for r in rows[1:]]) for i, k in enumerate(head)
-            if k != "status"}
+    log = scenarios.firmware_log(run)
+    assert log is not None, "the firmware writes --log"
+    return log
 
 
 @pytest.fixture(scope="module")
@@ -537,14 +536,13 @@ def test_the_firmware_reads_the_sonar_as_published(hover):
     and in the hover agrees with the plant's height."""
     log = firmware_log(hover.run)
     s = hover.run.samples
-    # the log's ticks and the plant's samples are both at 200 Hz from their starts; compare by
-    # time since the arm, found in each from the armed column and the arm event
-    k_arm = int(np.flatnonzero(log["armed"] > 0)[0])
-    on_ground = log["z"][k_arm - 100:k_arm]
-    assert np.all(np.abs(on_ground) < 0.02), on_ground[:5]
-    hold = slice(k_arm + 200 * 5, k_arm + 200 * 10)
-    truth = s["z"][hover.window(5.0, 10.0)]
-    assert abs(np.mean(log["z"][hold]) - np.mean(truth)) < 0.02
+    truth = np.interp(log["t"], s["t"], s["z"])
+    since_arm = log["t"] - hover.arm_time
+    on_ground = (since_arm > -0.5) & (since_arm < 0)
+    hold = (since_arm > 5.0) & (since_arm < 10.0)
+    assert on_ground.sum() > 50 and hold.sum() > 900
+    assert np.all(np.abs(log["z"][on_ground]) < 0.02)
+    assert np.max(np.abs(log["z"][hold] - truth[hold])) < 0.02
 
 
 ARMING = [(b"a\n", "echo a"), (b"d", None), (b"x", None), (b"a\r\n", "printf 'a\\r\\n'"),

@@ -198,7 +198,46 @@ def plot_bench(flights: dict, cfg, out: Path, case: str) -> list[Path]:
     ax.set_xlabel("time since arming (s)")
     fig.suptitle(f"Wind, {case} (cf. Fig. 14)")
     paths.append(_save(fig, out / f"bench-{case}-wind.png"))
-    return paths
+    return paths + plot_estimates(flights, out, case)
+
+
+def firmware_log(run: Run) -> dict | None:
+    """The firmware's `--log` (its own view: measured states, U1..U4, PWMs), column by column,
+    with `t`, the virtual time of each tick: one tick per speed packet from the first one."""
+    if run.firmware_log is None:
+        return None
+    rows = [line.split(",") for line in Path(run.firmware_log).read_text().splitlines()]
+    log = {k: np.array([float(r[i]) for r in rows[1:]]) for i, k in enumerate(rows[0])
+           if k != "status"}
+    t_pwm, _ = run.pwm()
+    n = min(len(t_pwm), len(log["tick"]))
+    log = {k: v[-n:] for k, v in log.items()}
+    log["t"] = t_pwm[-n:]
+    return log
+
+
+def plot_estimates(flights: dict, out: Path, case: str) -> list[Path]:
+    """The firmware's attitude estimate (from its log) against the plant's (cf. Figs. 10, 15:
+    the paper's adaptive estimates are not in the log; these are the estimator's)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(2, 1, sharex=True, figsize=(8, 5))
+    for law, f in flights.items():
+        log = firmware_log(f.run)
+        if log is None:
+            continue
+        s = f.run.samples
+        for i, (k, lk) in enumerate((("roll", "phi"), ("pitch", "theta"))):
+            line, = ax[i].plot(s["t"] - f.arm_time, s[k], lw=0.8, label=f"{law.upper()} plant")
+            ax[i].plot(log["t"] - f.arm_time, log[lk], lw=0.8, ls="--", color=line.get_color(),
+                       label=f"{law.upper()} firmware's estimate")
+    ax[0].set_ylabel("roll (rad)")
+    ax[1].set_ylabel("pitch (rad)")
+    ax[1].set_xlabel("time since arming (s)")
+    ax[0].legend(fontsize=7, ncol=3)
+    fig.suptitle(f"The firmware's attitude estimate against the plant, {case}")
+    return [_save(fig, out / f"bench-{case}-estimates.png")]
 
 
 def plot_hover(f: Flight, out: Path) -> list[Path]:
