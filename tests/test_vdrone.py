@@ -363,6 +363,9 @@ def test_hover_takes_off_holds_lands_and_disarms(hover):
     assert m["max abs(z - 1 m) in hold (m)"] < scenarios.HOVER_BOUND_M
     assert m["max abs roll, pitch in hold (rad)"] < 0.05
     assert m["height at the end (m)"] == 0.0 and m["PWM at the end"] == 0.0
+    log = firmware_log(hover.run)
+    assert log["armed"][-1] == 0                   # disarmed by the landing, not by us
+    assert not any(ev.value == b"d" for _, ev in hover.run.applied if ev.kind == "stdin")
 
 
 @pytest.fixture(scope="module")
