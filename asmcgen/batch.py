@@ -65,6 +65,8 @@ def plant_lines(kind: str, sample_time: float, substeps: int
     U = ca.vertcat(*[ca.SX.sym(f"U[{i}]") for i in range(4)])
     t = ca.SX.sym("t")
     v = Vehicle(*[ca.SX.sym(f"v[{i}]") for i in range(len(VEHICLE_FIELDS))])
+    # One symbol per channel and stage time. A mutant that makes more of them is equivalent:
+    # `dist` below picks only the stages RK4 evaluates, so extra symbols are never printed.
     dv = [ca.SX.sym(f"dv[{i}]") for i in range((2 * substeps + 1) * nd)]
     half = sample_time / (2 * substeps)
 

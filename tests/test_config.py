@@ -1,6 +1,8 @@
 """Configuration: the shipped default reproduces Tables 1-2; every malformed file is refused with
 one message naming the file and the key, exit status 2, and nothing written."""
 
+import re
+
 import pytest
 
 from asmcgen import cli, laws
@@ -128,3 +130,19 @@ def test_refusal_from_a_real_process(tmp_path):
     assert proc.returncode == 2
     assert proc.stderr.startswith(f"asmcgen: error: {bad}: asmc.k: expected a list of 4 finite positive numbers")
     assert proc.stdout == ""
+
+
+@pytest.mark.parametrize("old,new,choices", [
+    ('law = "asmc"', 'law = "pid"', ("asmc", "lqr", "adrc")),
+    ('precision = "double"', 'precision = "half"', ("double", "float")),
+    ('switching = "sat"', 'switching = "signum"', ("sign", "sat", "tanh")),
+], ids=["law", "precision", "switching"])
+def test_a_bad_choice_is_refused_naming_every_allowed_value(tmp_path, capsys, old, new, choices):
+    """The allowed values are those the README documents for the key."""
+    path = tmp_path / "bad.toml"
+    path.write_text(_replace(old, new))
+    assert cli.main(["generate", str(path), "-o", str(tmp_path / "out")]) == 2
+    line = capsys.readouterr().err.strip()
+    for choice in choices:
+        assert re.search(rf"[\"']{choice}[\"']", line), (choice, line)
+    assert "None" not in line

@@ -171,3 +171,37 @@ def test_bad_campaign_arguments_are_refused(tmp_path):
                          (["--scheduler", "tcp://127.0.0.1:1"], "Dask scheduler")):
         proc = run_cli("montecarlo", "--runs", 10, "--duration", 0.1, *args)
         assert proc.returncode == 2 and needle in proc.stderr, proc.stderr
+
+
+def test_batch_inputs_of_any_layout_and_type_give_the_same_results(runners):
+    """The runner hands raw pointers to C: strided views, Fortran order, float32 and lists must
+    read the same numbers as contiguous float64 (every value below is exact in float32)."""
+    cfg, r = runners
+    vehicles, dist = montecarlo.sample(cfg, montecarlo.Campaign(3, 1.0, seed=5))
+    bounds = np.array(montecarlo.DIVERGENCE)
+    assert np.array_equal(bounds.astype(np.float32), bounds)
+    expected = r["paper"].run(500, 100, vehicles, dist, REF, bounds)
+    wide = np.zeros((vehicles.shape[0], 2 * vehicles.shape[1]))
+    wide[:, ::2] = vehicles                                         # a strided view
+    ref_wide = np.zeros(2 * len(REF))
+    ref_wide[::2] = REF
+    got = r["paper"].run(500, 100, wide[:, ::2], np.asfortranarray(dist), ref_wide[::2],
+                         bounds.astype(np.float32))
+    np.testing.assert_array_equal(got, expected)
+    got = r["paper"].run(500, 100, vehicles.tolist(), dist, list(REF), list(bounds))
+    np.testing.assert_array_equal(got, expected)
+    sigma = np.full(8, 0.01)
+    want = r["paper"].trajectory(500, vehicles[0], dist[0], REF, 8, sigma=sigma, seed=3)
+    sig_wide = np.zeros(16)
+    sig_wide[::2] = sigma
+    got = r["paper"].trajectory(500, wide[0, ::2], np.asfortranarray(dist[0]), ref_wide[::2], 8,
+                                sigma=sig_wide[::2], seed=3)
+    for a, b in zip(got, want):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_the_runner_takes_one_rk4_step_per_sample_by_default():
+    """One substep unless told otherwise (`montecarlo --substeps`'s default)."""
+    cfg = make_config()
+    assert batch.runner_source(cfg) == batch.runner_source(cfg, "paper", 1)
+    assert batch.sources(cfg).key() == batch.sources(cfg, "paper", 1).key()

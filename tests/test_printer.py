@@ -117,3 +117,11 @@ def test_literals_round_trip_exactly():
         assert float(p.literal(v)) == v
     assert Printer(real="r", precision="float").literal(0.05) == "0.05f"
     assert p.literal(4.0) == "4.0"
+
+
+def test_an_operation_without_a_c_spelling_is_refused():
+    """erfinv has no C99 function: the printer must refuse it, not emit something else."""
+    a = ca.SX.sym("a")
+    p = Printer(real="r", precision="double")
+    with pytest.raises(NotImplementedError):
+        p.assignments([("o", ca.erfinv(a) + a, False)])

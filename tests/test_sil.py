@@ -8,7 +8,7 @@ import pytest
 from asmcgen import pipeline
 from asmcgen.laws.base import REFERENCE_FIELDS, ReferenceController
 from asmcgen.sil import (CLOSED_LOOP_TOL, DOUBLE_REL_TOL, FLOAT_ULP_TOL, closed_loop_agreement,
-                         step_agreement)
+                         magnitude_function, random_samples, step_agreement)
 from asmcgen.sim import SCENARIOS, make_plant
 
 from conftest import make_config, run_cli
@@ -139,3 +139,56 @@ def test_two_instances_do_not_share_state(compiled):
         r = np.array([getattr(refs[i], f) for f in REFERENCE_FIELDS])
         expected = [alone.step(y, r) for y in ys]
         np.testing.assert_array_equal(np.array(interleaved[i]), np.array(expected))
+
+
+class _ExactFromFloatInputs:
+    """A controller of float precision whose arithmetic is exact: it keeps its inputs and state
+    as float structs do (rounded to float32) and evaluates the law in double. Only the rounding
+    of the inputs separates it from the reference, so a check that rounds them first must find
+    no error at all, and one that evaluates the reference at the unrounded doubles must not."""
+
+    dtype = np.float32
+
+    def __init__(self, program):
+        self.f, self.p = program.function(), program.parameter_values()
+        self.x = np.zeros(program.state_size(), np.float32)
+
+    def set_state(self, x):
+        self.x = np.asarray(x, np.float32)
+
+    def step(self, y, ref):
+        u, x_next = self.f(np.float32(y), np.float32(ref), self.x.astype(float), self.p)
+        self.x_next = np.asarray(x_next, float).ravel()
+        return np.asarray(u, float).ravel()
+
+    def state(self):
+        return self.x_next
+
+
+def test_float_check_rounds_its_inputs_to_float_first():
+    program, _ = pipeline.generate(make_config(precision="float"))
+    exact = step_agreement(program, _ExactFromFloatInputs(program), n=500, seed=5)
+    assert exact.passed and exact.max_ulps == 0.0, exact
+    # and the rounding is what makes the difference: at the unrounded doubles the reference
+    # disagrees with the same controller
+    f, p = program.function(), program.parameter_values()
+    y, ref, x = random_samples(500, program.state_size(), seed=5)
+    c = _ExactFromFloatInputs(program)
+    worst = 0.0
+    for k in range(500):
+        c.set_state(x[k])
+        u_ref = np.asarray(f(y[k], ref[k], x[k], p)[0], float).ravel()
+        worst = max(worst, float(np.max(np.abs(c.step(y[k], ref[k]) - u_ref)
+                                        / np.maximum(np.abs(u_ref), 1e-300))))
+    assert worst > 1e3 * DOUBLE_REL_TOL
+
+
+def test_copysign_carries_the_magnitude_of_its_first_operand():
+    """copysign(a, b) is exact and as large as a: its rounding-error magnitude is that of a, and
+    what uses it sees its value. M(copysign(a, b) * c) = |c| M(a) + |copysign(a, b)| M(c)
+    = 2 |a| |c| for inputs a, b, c (M of an input is its magnitude)."""
+    a, b, c = (ca.SX.sym(n) for n in "abc")
+    f = ca.Function("f", [a, b, c], [ca.copysign(a, b) * c, ca.copysign(a, b) + 0 * c])
+    m_prod, m_sum, conditioned = magnitude_function(f)(-3.0, 2.0, 5.0)
+    assert float(m_prod) == 2 * 3.0 * 5.0
+    assert float(m_sum) == 3.0 and float(conditioned) == 1.0
