@@ -4,7 +4,7 @@ ASMCGEN = $(PYTHON) -m asmcgen
 # The shipped configurations, each committed as generated/<name>/.
 SHIPPED = asmc lqr adrc ardrone2
 
-.PHONY: demo generate check paper firmware pil fuzz test clean
+.PHONY: demo generate check paper firmware pil fuzz test mutate clean
 
 # The main job on the default configuration (the paper's Tables 1-2).
 demo: generate
@@ -36,6 +36,12 @@ fuzz:
 
 test:
 	$(PYTHON) -m pytest -q
+
+# Mutation testing (not in CI: about 40 minutes on two cores): a seeded sample of mutants of the
+# files of asmcgen/mutation/targets.toml, each against the tests that cover its file, in copies
+# of the tree. Fails under the threshold kept in that file.
+mutate:
+	$(PYTHON) -m asmcgen.mutation
 
 clean:
 	rm -rf out build .pytest_cache

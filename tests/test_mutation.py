@@ -1,0 +1,123 @@
+"""The mutation-testing harness (`make mutate`): its operators, and a smoke campaign of three
+mutants whose fates are known, so that the harness itself stays working."""
+
+import re
+from pathlib import Path
+
+import pytest
+
+from asmcgen.mutation import c_operators, campaign, python_operators
+
+from conftest import ROOT
+
+C_SNIPPET = """\
+#include <math.h>
+#define TWICE(x) (2 * (x))
+/* a comment: a + b, x < y */
+static const double K = 1.5; /* K */
+uint32_t f(double a, double b, double *out, const char *s)
+{
+    uint32_t flags = 0u;
+    const {{ real }} t = {{ a + b }};
+    if (!(a < b) && a >= 0.0 || b == 2.0) {
+        flags |= 4u;
+    }
+    out[0] = a*b - K;
+    out[1] = -a / b;
+    g("x - y");
+    return flags | 1u;
+}
+"""
+
+
+def _mutants(text):
+    return {(s.operator, s.apply(text)) for s in c_operators.sites(text)}
+
+
+def test_c_mutants_cover_every_operator_and_only_code():
+    muts = _mutants(C_SNIPPET)
+    assert {op for op, _ in muts} == set(c_operators.OPERATORS)
+    expect = [
+        ("arithmetic", "out[0] = a/b - K;"), ("arithmetic", "out[0] = a*b + K;"),
+        ("arithmetic", "out[1] = -a * b;"),
+        ("comparison", "if (!(a <= b) &&"), ("comparison", "a > 0.0"), ("comparison", "b != 2.0"),
+        ("boolean", "if ((a < b) &&"), ("boolean", "a >= 0.0 && b == 2.0"),
+        ("boolean", "if (!(a < b) || a >= 0.0"),
+        ("bitwise", "return flags & 1u;"), ("bitwise", "flags &= 4u;"),
+        ("constant", "flags |= 5u;"), ("constant", "K = 2.5;"), ("constant", "b == 3.0"),
+        ("sign", "out[1] = a / b;"), ("sign", "out[0] = -(a*b - K);"),
+        ("statement", "    ;\n    out[1]"), ("statement", "    ;\n    return"),
+    ]
+    for op, fragment in expect:
+        assert any(o == op and fragment in t for o, t in muts), (op, fragment)
+    for o, t in muts:       # comments, strings, directives and Jinja tags are left alone
+        assert "/* a comment: a + b, x < y */" in t and ('"x - y"' in t or o == "statement")
+        assert "#define TWICE(x) (2 * (x))" in t and "{{ a + b }}" in t and "<math.h>" in t
+    # declarations and returns are not deleted (they would not build, or not be a statement)
+    assert not any("uint32_t flags" not in t for o, t in muts if o == "statement")
+    assert not any(re.search(r"^\s*;\s*\}\s*$", t, re.M) and "return" not in t for _, t in muts)
+
+
+def test_python_mutants_cover_every_operator():
+    src = ("def f(a, b):\n    c = a + b\n    if a < b and not c:\n        return -a\n"
+           "    g(c)\n    return 2\n")
+    got = {(s.operator, s.apply(src)) for s in python_operators.sites(src)}
+    expect = [("arithmetic", "c = a - b"), ("comparison", "if a <= b"), ("boolean", "a < b or"),
+              ("boolean", "and  c:"), ("constant", "return 3"), ("sign", "return +a"),
+              ("statement", "    pass\n    if"), ("statement", "    pass\n    return 2")]
+    for op, fragment in expect:
+        assert any(o == op and fragment in t for o, t in got), (op, fragment)
+    for _, t in got:
+        compile(t, "<mutant>", "exec")
+
+
+def _site(path, operator, fragment):
+    text = (ROOT / path).read_text()
+    sites = python_operators.sites(text) if path.endswith(".py") else c_operators.sites(text)
+    return next(s for s in sites if s.operator == operator and fragment in s.describe(text))
+
+
+def test_a_smoke_campaign_of_three_mutants():
+    """In copies of the tree: deleting `*u = state->held;` from law.c.j2 is killed by the test
+    that a non-finite input returns the last command (so the copy's tests ran the copy's
+    template: the working tree's would pass); the printer's refusal of an unknown operation
+    deleted, run against a test of the configuration only, survives; a template that no longer
+    compiles is not viable."""
+    held = "tests/test_guard_semantics.py::" \
+           "test_a_non_finite_input_anywhere_returns_the_last_valid_command[asmc]"
+    choice = "tests/test_config.py::test_a_bad_choice_is_refused_naming_every_allowed_value"
+    template = campaign.Target("templates/law.c.j2", (held,), "template")
+    printer = campaign.Target("asmcgen/codegen/printer.py", (choice,), "python")
+    text = (ROOT / template.path).read_text()
+    broken = c_operators.Site(text.index("uint32_t status"), text.index("uint32_t status") + 15,
+                              "uint32_t status status", "statement")
+    mutants = [campaign.Mutant(t, s, 0, "") for t, s in (
+        (template, _site(template.path, "statement", "*u = state->held; -> ;")),
+        (printer, _site(printer.path, "statement", "raise NotImplementedError")),
+        (template, broken))]
+    report = campaign.run(ROOT, mutants, (), threshold=0.5, jobs=1)
+    assert [r.outcome for r in report.results] == ["killed", "survived", "not viable"], \
+        [(r.outcome, r.detail) for r in report.results]
+    assert held in report.results[0].detail
+    assert report.score == 0.5 and report.passed
+    assert "asmcgen/codegen/printer.py" in report.text().split("survivors:")[1]
+    assert (ROOT / template.path).read_text() == text     # the working tree is untouched
+
+
+def test_a_red_baseline_stops_the_campaign():
+    t = campaign.Target("asmcgen/config.py", ("tests/test_config.py::no_such_test",), "python")
+    site = python_operators.sites((ROOT / t.path).read_text())[0]
+    with pytest.raises(campaign.CampaignError, match="fail without any mutant"):
+        campaign.run(ROOT, [campaign.Mutant(t, site, 0, "")], (), threshold=0.5)
+
+
+def test_settings_name_existing_files_and_tests():
+    s = campaign.load_settings()
+    assert 0 < s.threshold <= 1 and s.sample >= 120 and s.jobs >= 1
+    for t in s.targets:
+        assert (ROOT / t.path).is_file(), t.path
+        for test in t.tests:
+            assert (ROOT / test.split("::")[0]).is_file(), test
+    for d in s.deselect:
+        path, name = d.split("::")
+        assert re.search(rf"^def {re.escape(name)}\(", (ROOT / path).read_text(), re.M), d
