@@ -143,6 +143,10 @@ class Printer:
                 v = _Value(names[ins[0]], _ATOM, simple=True)
             elif op == ca.OP_CONST:
                 x = fn.instruction_constant(k)
+                # A negative literal binds like a sum, so it is parenthesized as an operand of
+                # +, -, * and /: `a + (-2.5)`, not `a + -2.5`. Only readability: any precedence
+                # between _ADD and _MUL (a mutant's `_ADD + 1`) computes the same, since C
+                # parses `a - -2.5` as `a - (-2.5)` and the products still get parentheses.
                 v = _Value(self.literal(x), _ADD - 1 if x < 0 else _ATOM, simple=True)
             else:
                 operands = [vals[a] for a in args[k]]
