@@ -153,3 +153,13 @@ def test_lqr_with_integral_action_keeps_the_integral_in_c(tmp_path):
     c.initialize()
     c.step(y, ref)
     np.testing.assert_allclose(c.state(), cfg.sample_time * ref[:4])
+
+
+def test_a_design_is_a_value():
+    """The gains computed at generate time cannot be changed afterwards by whoever holds them
+    (the same design serves the code, the reference and the checks)."""
+    import dataclasses
+    gains = lqr.design(make_config(law="lqr"))[0]
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        gains.kp = 0.0
+    assert hash(gains) == hash(dataclasses.replace(gains))

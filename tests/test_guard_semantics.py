@@ -129,3 +129,16 @@ def test_status_bits_combine_and_survive_an_overflow(limited, law):
     assert c.last_status & (NONFINITE | TILT_FLOOR) == NONFINITE | TILT_FLOOR, c.last_status
     np.testing.assert_array_equal(u, u1)
     np.testing.assert_array_equal(c.state(), x1)
+
+
+def test_the_tilt_floor_flags_only_when_it_acts(tmp_path):
+    """At |cos phi cos theta| equal to the floor the clamp changes nothing, so no TILT_FLOOR;
+    just below it, it does. (theta = 0, so the tilt is cos(phi) itself, and C's cos is the same
+    libm as Python's math.cos.)"""
+    floor = math.cos(0.7)
+    _, c = poisoned_controller(make_config(**{"guards.cos_floor": floor}), tmp_path)
+    ref = np.r_[1.0, np.zeros(11)]
+    for phi, flagged in ((0.7, False), (0.7 + 1e-9, True), (0.7 - 1e-9, False)):
+        c.initialize()
+        c.step(np.r_[0.0, phi, np.zeros(6)], ref)
+        assert bool(c.last_status & TILT_FLOOR) == flagged, phi
