@@ -205,3 +205,8 @@ def test_the_runner_takes_one_rk4_step_per_sample_by_default():
     cfg = make_config()
     assert batch.runner_source(cfg) == batch.runner_source(cfg, "paper", 1)
     assert batch.sources(cfg).key() == batch.sources(cfg, "paper", 1).key()
+
+
+def test_the_runner_source_ends_with_a_newline():
+    """C99 (5.1.1.2) requires a non-empty source file to end in a new-line character."""
+    assert batch.runner_source(make_config()).endswith("}\n")

@@ -192,3 +192,17 @@ def test_copysign_carries_the_magnitude_of_its_first_operand():
     m_prod, m_sum, conditioned = magnitude_function(f)(-3.0, 2.0, 5.0)
     assert float(m_prod) == 2 * 3.0 * 5.0
     assert float(m_sum) == 3.0 and float(conditioned) == 1.0
+
+
+def test_closed_loop_check_catches_a_controller_that_flies_differently(compiled, tmp_path):
+    """The closed-loop check can fail: over 1 s of the paper scenario, C built from a law with
+    gamma7 wrong by 1e-3 relative flies finitely but apart from the reference."""
+    import dataclasses
+    cfg, program, _ = compiled("double", "sat")
+    wrong = make_config(**{"asmc.gamma": [4, 0.005, 3.2, 10, 3.2, 15, 220 * (1 + 1e-3), 1]})
+    _, c_wrong = pipeline.c_controller(wrong, tmp_path)
+    sc = dataclasses.replace(SCENARIOS["paper"], duration=1.0)
+    loop, tc, _ = closed_loop_agreement(program, c_wrong, make_plant(cfg, sc), sc,
+                                        cfg.sample_time, CLOSED_LOOP_TOL["double"])
+    assert np.all(np.isfinite(tc.x)) and loop.max_estimate_error > CLOSED_LOOP_TOL["double"]
+    assert not loop.passed, loop
