@@ -85,6 +85,8 @@ def plant_lines(kind: str, sample_time: float, substeps: int
 def runner_source(cfg: Config, kind: str = "paper", substeps: int = 1) -> str:
     title, states, _, _, channels = PLANTS[kind]
     step, meas, helpers = plant_lines(kind, cfg.sample_time, substeps)
+    # trim_blocks and lstrip_blocks only spare the reader the blank and indented lines left by
+    # the template's tags: a mutant without them compiles to the same runner (equivalent).
     env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(templates_dir())),
                              undefined=jinja2.StrictUndefined, trim_blocks=True,
                              lstrip_blocks=True, keep_trailing_newline=True)
