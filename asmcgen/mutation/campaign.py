@@ -240,7 +240,11 @@ class Workspace:
                 return Result(mutant, "survived", time.monotonic() - t0)
             if status == 1:
                 return Result(mutant, "killed", time.monotonic() - t0, _failed(text))
-            # 2: interrupted (a test module no longer imports), 3-5: pytest could not run
+            if status < 0:       # the tests crashed (a signal, e.g. SIGSEGV in the C)
+                return Result(mutant, "killed", time.monotonic() - t0, f"signal {-status}")
+            if status == 2 and "error" not in text.lower():
+                return Result(mutant, "killed", time.monotonic() - t0, text[-2000:])
+            # 2: a test module no longer imports (collection errors); 3-5: pytest could not run
             return Result(mutant, "not viable", time.monotonic() - t0, text[-2000:])
         finally:
             path.write_text(original)
