@@ -132,6 +132,8 @@ def _binary(text: str, mask: list[bool], start: int, end: int) -> bool:
     `T *p`, `(T *)x` and `*u` are not taken for products)."""
     p, space_before = _prev(text, mask, start)
     q, space_after = _next(text, mask, end)
+    if p == ")" and re.search(r"\*\s*\)\s*$", text[:start]):
+        return False                    # after a pointer cast: `(T *)&x`, `(T *)*p`
     return bool(p and q and _OPERAND_END.match(p) and (_OPERAND_START.match(q) or q == "-")
                 and space_before == space_after)
 
