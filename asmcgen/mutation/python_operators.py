@@ -116,10 +116,14 @@ def sites(text: str) -> list[PySite]:
     ops = [(name, op, cosmic_ray.plugins.get_operator(name)())
            for op, names in COSMIC_RAY.items() for name in names]
     ops.append((STATEMENT, STATEMENT, _delete_statement_operator()))
+    lines = text.splitlines()
     for name, op, operator in ops:
         k = 0
         for node in nodes:
             for start, _ in operator.mutation_positions(node):
-                out.append(PySite(name, k, op, start[0]))
+                # Decorator arguments are left alone: `@dataclass(frozen=False)` makes a value
+                # mutable that nothing mutates, which changes nothing that runs.
+                if not lines[start[0] - 1].lstrip().startswith("@"):
+                    out.append(PySite(name, k, op, start[0]))
                 k += 1
     return out
