@@ -163,3 +163,17 @@ def test_a_design_is_a_value():
     with pytest.raises(dataclasses.FrozenInstanceError):
         gains.kp = 0.0
     assert hash(gains) == hash(dataclasses.replace(gains))
+
+
+def test_a_design_with_a_pole_on_the_unit_circle_is_refused(monkeypatch):
+    """Marginal stability is not stability: |z| = 1 exactly is refused, as is |z| > 1."""
+    import dataclasses
+    cfg = make_config(law="lqr")
+    gains = lqr.design(cfg)
+    for radius in (1.0, 1.5):
+        bad = tuple(dataclasses.replace(g, poles=(complex(radius), 0.5)) for g in gains)
+        monkeypatch.setattr(lqr, "design", lambda c, bad=bad: bad)
+        assert [f.key for f in lqr.check(cfg)] == [f"lqr.q_error[{i}]" for i in range(4)]
+    monkeypatch.setattr(lqr, "design", lambda c: tuple(
+        dataclasses.replace(g, poles=(complex(1 - 1e-12), 0.5)) for g in gains))
+    assert lqr.check(cfg) == []
