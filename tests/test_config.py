@@ -7,7 +7,7 @@ import pytest
 
 from asmcgen import cli, laws
 
-from conftest import DEFAULT_TOML, run_cli
+from conftest import DEFAULT_TOML, make_config, run_cli
 
 DEFAULT_TEXT = DEFAULT_TOML.read_text()
 
@@ -146,3 +146,19 @@ def test_a_bad_choice_is_refused_naming_every_allowed_value(tmp_path, capsys, ol
     for choice in choices:
         assert re.search(rf"[\"']{choice}[\"']", line), (choice, line)
     assert "None" not in line
+
+
+def test_a_name_of_twenty_characters_fits_and_one_more_does_not(tmp_path, capsys):
+    """C99 guarantees 31 significant characters of an external identifier, and the longest
+    symbol is NAME_initialize (11 more): 20 characters fit, 21 do not."""
+    for name, status in (("a" * 20, 0), ("a" * 21, 2)):
+        path = tmp_path / f"{len(name)}.toml"
+        path.write_text(_replace('name = "asmc"', f'name = "{name}"'))
+        assert cli.main(["generate", str(path), "-o", str(tmp_path / name)]) == status, name
+    assert "20 characters" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("value", [True, False])
+def test_explicit_booleans_mean_what_they_say(value):
+    cfg = make_config(strict=value, **{"guards.nonfinite": value})
+    assert cfg.strict is value and cfg.guards.nonfinite is value

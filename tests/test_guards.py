@@ -152,3 +152,12 @@ def test_other_unstable_designs_are_refused(changes, key):
 def test_shipped_and_default_designs_pass_their_checks():
     for law in ("asmc", "lqr", "adrc"):
         assert laws.check(make_config(law=law)) == []
+
+
+def test_a_reaching_law_on_the_edge_of_stability_is_refused():
+    """Ts k1/beta1 = 0.001 * 4660 / 2.33 = 2 exactly: the sampled sliding dynamics 1 - 2 = -1
+    oscillate without contracting, which is not stability; just below the edge is accepted."""
+    assert 0.001 * 4660.0 / 2.33 == 2.0
+    with pytest.raises(UserError, match=re.escape("asmc.k[0]")):
+        pipeline.generate(make_config(**{"asmc.k": [4660.0, 20, 20, 1000]}))
+    assert laws.check(make_config(**{"asmc.k": [4659.0, 20, 20, 1000]})) == []

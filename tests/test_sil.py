@@ -206,3 +206,13 @@ def test_closed_loop_check_catches_a_controller_that_flies_differently(compiled,
                                         cfg.sample_time, CLOSED_LOOP_TOL["double"])
     assert np.all(np.isfinite(tc.x)) and loop.max_estimate_error > CLOSED_LOOP_TOL["double"]
     assert not loop.passed, loop
+
+
+def test_a_quotient_carries_the_relative_magnitudes_of_both_operands():
+    """First-order propagation through q = a / b: M(q) = M(a)/|b| + |q| M(b)/|b|, which for
+    inputs is 2 |a|/|b|; and what uses q sees its value: M(q c) = |c| M(q) + |q| |c|."""
+    a, b, c = (ca.SX.sym(n) for n in "abc")
+    f = ca.Function("f", [a, b, c], [a / b, (a / b) * c])
+    m_q, m_qc, _ = magnitude_function(f)(-3.0, 2.0, 5.0)
+    assert float(m_q) == 2 * 3.0 / 2.0
+    assert float(m_qc) == 5.0 * 3.0 + 1.5 * 5.0

@@ -24,7 +24,8 @@ from dataclasses import dataclass, field
 
 import casadi as ca
 
-# C precedence levels, higher binds tighter.
+# C precedence levels, higher binds tighter. Only their order matters (a mutant that moves one
+# without passing another prints the same C).
 _ATOM, _UNARY, _MUL, _ADD, _REL, _EQ, _AND, _OR, _COND = 100, 90, 80, 70, 60, 55, 40, 35, 20
 
 _BINARY = {
