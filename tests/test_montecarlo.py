@@ -210,3 +210,11 @@ def test_the_runner_takes_one_rk4_step_per_sample_by_default():
 def test_the_runner_source_ends_with_a_newline():
     """C99 (5.1.1.2) requires a non-empty source file to end in a new-line character."""
     assert batch.runner_source(make_config()).endswith("}\n")
+
+
+def test_a_runner_that_does_not_compile_says_why_in_words(tmp_path):
+    src = batch.Sources("broken", {"broken_batch.c": "int broken(void) { return }\n"})
+    with pytest.raises(RuntimeError, match="compiling the batch runner failed") as e:
+        batch.BatchRunner(src, tmp_path)
+    assert "error: expected expression" in str(e.value)
+    assert "b'" not in str(e.value) and "\\n" not in str(e.value)

@@ -216,3 +216,15 @@ def test_a_quotient_carries_the_relative_magnitudes_of_both_operands():
     m_q, m_qc, _ = magnitude_function(f)(-3.0, 2.0, 5.0)
     assert float(m_q) == 2 * 3.0 / 2.0
     assert float(m_qc) == 5.0 * 3.0 + 1.5 * 5.0
+
+
+def test_a_comparison_is_exact_and_what_uses_it_sees_its_value():
+    """A comparison is 0 or 1 exactly (no rounding error of its own); a product with it has the
+    magnitude of the other factor where the comparison holds, and none where it does not."""
+    a, b, c = (ca.SX.sym(n) for n in "abc")
+    ops = (a < b, a <= b, a == b, a != b)
+    f = ca.Function("f", [a, b, c], [op * c for op in ops])
+    for x, y in ((1.0, 2.0), (2.0, 2.0), (3.0, 2.0)):
+        *m, _ = magnitude_function(f)(x, y, 5.0)
+        truth = (x < y, x <= y, x == y, x != y)
+        assert [float(v) for v in m] == [5.0 * t for t in truth], (x, y)
