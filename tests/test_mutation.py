@@ -53,6 +53,9 @@ def test_c_mutants_cover_every_operator_and_only_code():
     for o, t in muts:       # comments, strings, directives and Jinja tags are left alone
         assert "/* a comment: a + b, x < y */" in t and ('"x - y"' in t or o == "statement")
         assert "#define TWICE(x) (2 * (x))" in t and "{{ a + b }}" in t and "<math.h>" in t
+    # negating a zero changes nothing; negating anything else does
+    assert "sign" not in {op for op, _ in _mutants("x = 0u;\ny = 0.0f;\n")}
+    assert ("sign", "x = -(1u);\n") in _mutants("x = 1u;\n")
     # declarations and returns are not deleted (they would not build, or not be a statement)
     assert not any("uint32_t flags" not in t for o, t in muts if o == "statement")
     assert not any(re.search(r"^\s*;\s*\}\s*$", t, re.M) and "return" not in t for _, t in muts)

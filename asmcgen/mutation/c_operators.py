@@ -233,7 +233,8 @@ def _line_sites(text: str, mask: list[bool]) -> set[Site]:
             continue
         out.add(Site(s, e, ";", "statement"))
         m = re.match(r"([^=]*[^=!<>+\-*/%&|^])=(?!=)\s*(.*);$", body)
-        if m and re.search(r"[+*/(]|-(?!>)|\d", m.group(2)):
+        zero = re.fullmatch(r"\(?\s*0*\.?0*(?:[eE][-+]?\d+)?[uUlLfF]*\s*\)?", m.group(2)) if m else None
+        if m and not zero and re.search(r"[+*/(]|-(?!>)|\d", m.group(2)):   # -(0) is 0
             eq = s + len(m.group(1))
             if mask[eq]:
                 out.add(Site(eq, semi, f"= -({m.group(2)})", "sign"))
