@@ -2,7 +2,7 @@
 PYTHON ?= python3
 ASMCGEN = $(PYTHON) -m asmcgen
 # The shipped configurations, each committed as generated/<name>/.
-SHIPPED = asmc lqr adrc ardrone2
+SHIPPED = asmc lqr adrc ardrone2 lqr_integral lqr_bandwidth adrc_bandwidth
 
 .PHONY: demo generate check paper firmware pil fuzz test clean
 

@@ -138,21 +138,21 @@ def cmd_paper(args) -> int:
     base = laws.load_config(args.config)
     scenario = SCENARIOS["paper"]
     out = Path(args.output)
-    configs = study.controllers(base)
     start = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="asmcgen-paper-") as work:
-        print(f"compiling {', '.join(configs)} and flying {len(study.RUNS)} runs of "
-              f"{scenario.duration:g} s", file=sys.stderr, flush=True)
-        runs, noise = study.fly(base, scenario, args.plant, args.seed, Path(work),
-                                lambda line: print(line, file=sys.stderr, flush=True))
+        print(f"sweeping every law's front{' (quick)' if args.quick else ''}, matching the "
+              f"baselines to ASMC and flying {len(study.RUNS)} runs of {scenario.duration:g} s",
+              file=sys.stderr, flush=True)
+        st = study.fly(base, scenario, args.plant, args.seed, Path(work),
+                       lambda line: print(line, file=sys.stderr, flush=True), quick=args.quick)
         results = Path(work) / "results"
         results.mkdir()
-        metrics = study.write_outputs(runs, noise, configs, scenario, args.plant, args.seed,
-                                      results)
+        metrics = study.write_outputs(st, scenario, args.plant, args.seed, results)
         write_atomically({p.name: p.read_bytes() for p in sorted(results.iterdir())}, out)
-    for claim in study.claims(metrics, scenario.window):
-        print(f"{claim.verdict:>16}: {claim.text}")
-    print(f"{out}/report.md, {len(runs)} CSV files and {len(study.FIGURES)} figures in "
+    for tuning in study.TUNINGS:
+        for claim in study.claims(metrics, scenario.window, tuning):
+            print(f"{claim.verdict:>16}: {claim.text}")
+    print(f"{out}/report.md, {len(st.runs) + 2} CSV files and {len(study.FIGURES)} figures in "
           f"{time.perf_counter() - start:.1f} s")
     return 0
 
@@ -318,6 +318,8 @@ def _parser() -> argparse.ArgumentParser:
                    "laws, each with its section of the file or its defaults")
     r.add_argument("--plant", choices=("paper", "rigid"), default="paper")
     r.add_argument("--seed", type=int, default=1, help="seed of the measurement noise")
+    r.add_argument("--quick", action="store_true",
+                   help="a few points per front instead of the full sweep")
     r.add_argument("-o", "--output", default="out/paper", help="output folder (default: out/paper)")
     r.set_defaults(func=cmd_paper)
 

@@ -136,3 +136,37 @@ def montecarlo_figures(iae, success, diverged, worst: dict[str, tuple], out: Pat
     axs[0].legend(fontsize=7)
     paths.append(_save(fig, out / "mc_worst.png"))
     return paths
+
+
+def tradeoff_figure(fronts: dict[str, dict[str, np.ndarray]],
+                    marks: dict[str, tuple[np.ndarray, np.ndarray]], title: str,
+                    path: Path) -> Path:
+    """Each law's trade-off front per channel: tracking (max |e|) against effort (total
+    variation of the command), both on log axes. `fronts`: label -> {"tv": (n, 4), "max_e":
+    (n, 4)} in the order of the knob; `marks`: label -> (tv (4,), max_e (4,)) of the operating
+    points to mark."""
+    fig, axs = plt.subplots(2, 2, figsize=(10, 7.5), squeeze=False)
+    fig.suptitle(title)
+    axs = axs.ravel()
+    markers = "o*sDv^P"
+    for i, (ax, (axis, unit)) in enumerate(zip(axs, AXES)):
+        for label, f in fronts.items():
+            ok = np.isfinite(f["tv"][:, i]) & np.isfinite(f["max_e"][:, i]) \
+                & (f["max_e"][:, i] > 0)
+            ax.plot(f["tv"][ok, i], f["max_e"][ok, i], ".-", label=label, alpha=0.8)
+        for j, (label, (tv, e)) in enumerate(marks.items()):
+            ax.plot(tv[i], e[i], markers[j % len(markers)], color="k", mfc="none", ms=9,
+                    label=label)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_title(f"{axis}: U{i + 1}", fontsize=9)
+        ax.set_xlabel(f"effort under noise: total variation of U{i + 1} [N]", fontsize=8)
+        ax.set_ylabel(f"max |e_{axis}| under sin(t) [{unit}]", fontsize=8)
+    handles, labels = axs[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=7)
+    for ax in fig.axes:
+        ax.grid(True, which="both", alpha=0.3)
+    fig.tight_layout(rect=(0, 0.09, 1, 1))
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

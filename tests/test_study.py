@@ -1,10 +1,11 @@
-"""`asmcgen paper`: the study runs end to end, every figure and table is written, the report's
-numbers recompute from its CSVs, and the runs behave as the theory of each loop predicts."""
+"""`asmcgen paper --quick`: the study runs end to end, every figure and table is written, the
+report's numbers recompute from its CSVs, the fronts are monotone where theory says, the matched
+points match, and the runs behave as the theory of each loop predicts."""
 
 import numpy as np
 import pytest
 
-from asmcgen import study
+from asmcgen import fronts, study
 from asmcgen.laws import hover, lqr
 from asmcgen.laws.base import MEASUREMENT_FIELDS
 from asmcgen.sim import SCENARIOS
@@ -17,7 +18,7 @@ WINDOW = SCENARIOS["paper"].window
 @pytest.fixture(scope="module")
 def paper(tmp_path_factory):
     out = tmp_path_factory.mktemp("paper") / "out"
-    proc = run_cli("paper", "-o", out, "--seed", "3")
+    proc = run_cli("paper", "--quick", "-o", out, "--seed", "3")
     assert proc.returncode == 0, proc.stdout + proc.stderr
     return out, proc
 
@@ -32,11 +33,12 @@ def test_every_file_is_written(paper):
     out, proc = paper
     names = {p.name for p in out.iterdir()}
     assert names == ({f"{e}-{c}.csv" for e, c in study.RUNS} | {n for n, _ in study.FIGURES}
-                     | {"report.md"})
+                     | {"report.md", "fronts.csv", "matched.csv"})
     for name, _ in study.FIGURES:
         data = (out / name).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 20_000, name
     assert f"[{len(study.RUNS)}/{len(study.RUNS)}]" in proc.stderr   # progress was shown
+    assert "fronts: " in proc.stderr and "matched in" in proc.stderr
 
 
 def test_report_numbers_recompute_from_the_csvs(paper):
@@ -50,10 +52,75 @@ def test_report_numbers_recompute_from_the_csvs(paper):
         metrics[key] = study.metrics_of(study.read_csv(out / f"{key}.csv"), WINDOW)
         rows = study.table_rows(key, study.LABELS[controller], metrics[key])
         assert rows == [r for r in table if r[0] == key]
-    verdicts = study.claims(metrics, WINDOW)
-    assert len(verdicts) == 6
-    for c in verdicts:
+    for tuning, (where, _, _) in study.TUNINGS.items():
+        verdicts = study.claims(metrics, WINDOW, tuning)
+        assert len(verdicts) == (5 if tuning == "effort" else 6)
+        section = report.split(f"### {where[0].upper()}{where[1:]}\n", 1)[1].split("###")[0]
+        for c in verdicts:
+            assert f"- **{c.verdict.capitalize()}:** {c.text} {c.evidence}" in section
+            assert "matched" in c.text or tuning == "bandwidth"
+    for c in (study.sat_claim(metrics, WINDOW), study.offset_claim(metrics, WINDOW)):
         assert f"- **{c.verdict.capitalize()}:** {c.text} {c.evidence}" in report
+    # the fronts' and the matched points' tables, from their CSVs
+    front = fronts.read_front_csv(out / "fronts.csv")
+    for row in study.front_table(front):
+        assert "| " + " | ".join(row) + " |" in report
+    asmc, *matched = fronts.read_front_csv(out / "matched.csv")
+    base = study.laws.load_config()
+    for row in study.match_table(matched, asmc, base):
+        assert "| " + " | ".join(row) + " |" in report
+    # the matched rows are the runs: the same configuration flown again in the same loop
+    for r in matched:
+        for i, axis in enumerate(hover.AXES):
+            assert metrics[f"nominal-{r['name']}"][axis][0].steady_state_error == \
+                pytest.approx(r[f"max_e_{axis}"], rel=1e-12)
+            assert metrics[f"noise-{r['name']}"][axis][1].chattering == \
+                pytest.approx(r[f"tv_U{i + 1}"], rel=1e-12)
+
+
+def test_matched_points_match_asmc_per_channel(paper):
+    """At matched effort the total variation under noise, at matched tracking the max |e| under
+    sin(t), each within 10 % of ASMC's at the paper's gains, in every channel."""
+    out, _ = paper
+    asmc, *matched = fronts.read_front_csv(out / "matched.csv")
+    kinds = {r["name"]: r["quantity"] for r in matched}
+    assert kinds == {"lqr": "tv", "adrc": "tv", "lqr_int": "tv", "lqr_trk": "max_e",
+                     "adrc_trk": "max_e", "lqr_bw": "bandwidth", "adrc_bw": "bandwidth"}
+    m = {k: study.metrics_of(study.read_csv(out / f"noise-{k}.csv"), WINDOW)
+         for k in ("asmc", "lqr", "adrc", "lqr_int")}
+    for r in matched:
+        for i, axis in enumerate(hover.AXES):
+            if r["quantity"] == "tv":
+                assert r[f"reached_{axis}"] == 1.0
+                assert r[f"tv_U{i + 1}"] == pytest.approx(asmc[f"tv_U{i + 1}"], rel=0.10)
+                # and in the run's CSV, against ASMC's noisy run
+                assert m[r["name"]][axis][1].chattering == pytest.approx(
+                    m["asmc"][axis][1].chattering, rel=0.10)
+            elif r["quantity"] == "max_e":
+                assert r[f"max_e_{axis}"] == pytest.approx(asmc[f"max_e_{axis}"], rel=0.10)
+
+
+def test_fronts_are_monotone_where_theory_says(paper):
+    """Where the hover linearization holds (every angle within 0.1 rad of its reference), a
+    linear loop with a larger bandwidth (LQR, with and without integral action, and ADRC) has a
+    smaller sensitivity at 1 rad/s and a larger noise gain: less error under sin(t), more effort
+    under noise, in every channel, within 5 %. So does ASMC with a thinner boundary layer (the
+    gain inside it, (k + delta) / Phi, grows). Not ASMC's k: delta_hat * sat(s / Phi) is a
+    second, adaptive gain, and the report shows that front as it is."""
+    out, _ = paper
+    rows = fronts.read_front_csv(out / "fronts.csv")
+    for name in ("lqr", "lqr_int", "adrc", "asmc_phi"):
+        knob = fronts.KNOBS[name]
+        pts = sorted((r for r in rows if r["knob"] == name and r["stable"]
+                      and max(r[f"max_e_{a}"] for a in hover.AXES[1:]) < 0.1),
+                     key=lambda r: knob.aggressive * r["scale_z"])
+        assert len(pts) >= 3, name
+        for i, axis in enumerate(hover.AXES):
+            e = np.array([r[f"max_e_{axis}"] for r in pts])
+            tv = np.array([r[f"tv_U{i + 1}"] for r in pts])
+            assert np.all(e[1:] <= 1.05 * e[:-1]), (name, axis, e)
+            assert np.all(tv[1:] >= 0.95 * tv[:-1]), (name, axis, tv)
+        assert pts[-1]["max_e_phi"] < pts[0]["max_e_phi"] and pts[-1]["tv_U2"] > pts[0]["tv_U2"]
 
 
 def test_noise_is_the_documented_seeded_gaussian_and_common_to_all_controllers(paper):
@@ -76,16 +143,29 @@ def test_noise_is_the_documented_seeded_gaussian_and_common_to_all_controllers(p
 
 def test_asmc_holds_the_paper_bounds_and_lqr_follows_its_linear_theory(paper):
     """ASMC's nominal run stays within the scenario's bounds. The LQR loop is linear about hover,
-    so its steady oscillation under d = sin(t) is |1 / (s^2 + (a + b Kd) s + b Kp)| at s = j."""
+    so its steady oscillation under d = sin(t) is |1 / (s^2 + (a + b Kd) s + b Kp)| at s = j,
+    and under a constant d = 1 its offset is 1 / (b Kp): for the bandwidth rule and for the
+    matched point alike. With integral action the offset goes."""
     out, _ = paper
     m = study.metrics_of(study.read_csv(out / "nominal-asmc.csv"), WINDOW)
     for axis, bound in zip(hover.AXES, SCENARIOS["paper"].bounds):
         assert m[axis][0].steady_state_error <= bound
-    m = study.metrics_of(study.read_csv(out / "nominal-lqr.csv"), WINDOW)
-    cfg = make_config(law="lqr")
+    _, *matched = fronts.read_front_csv(out / "matched.csv")
+    scales = {r["name"]: [r[f"scale_{a}"] for a in hover.AXES] for r in matched}
+    base = study.laws.load_config()
+    for run in ("lqr_bw", "lqr"):
+        cfg = fronts.KNOBS["lqr"].config(base, scales[run])
+        m = study.metrics_of(study.read_csv(out / f"nominal-{run}.csv"), WINDOW)
+        for ch, g in zip(hover.channels(cfg.vehicle), lqr.design(cfg)):
+            amplitude = 1 / abs(-1 + 1j * (ch.a + ch.b * g.kd) + ch.b * g.kp)
+            assert m[ch.axis][0].steady_state_error == pytest.approx(amplitude, rel=0.01), ch.axis
+    assert make_config(law="lqr").params == fronts.KNOBS["lqr"].config(base, 1.0).params
+    offset = study.metrics_of(study.read_csv(out / "offset-lqr.csv"), WINDOW)
+    integral = study.metrics_of(study.read_csv(out / "offset-lqr_int.csv"), WINDOW)
+    cfg = fronts.KNOBS["lqr"].config(base, scales["lqr"])
     for ch, g in zip(hover.channels(cfg.vehicle), lqr.design(cfg)):
-        amplitude = 1 / abs(-1 + 1j * (ch.a + ch.b * g.kd) + ch.b * g.kp)
-        assert m[ch.axis][0].steady_state_error == pytest.approx(amplitude, rel=0.01), ch.axis
+        assert offset[ch.axis][0].steady_state_error == pytest.approx(1 / (ch.b * g.kp), rel=0.02)
+        assert integral[ch.axis][0].steady_state_error < 1e-3 * offset[ch.axis][0].steady_state_error
 
 
 def test_sign_chatters_more_than_sat(paper):
