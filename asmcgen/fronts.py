@@ -235,7 +235,7 @@ KNOBS = {k.name: k for k in (
     Knob("lqr_int", "LQR + integral", "lqr", "bandwidth w = s c: q_error = w^4, "
          "q_integral = w^6, r = 1", +1, (-0.5, 2.5, 13), (0.0, 2.5, 3)),
     Knob("adrc", "ADRC", "adrc", "omega_c = s c / sqrt(sqrt(2) - 1), omega_o = 10 omega_c", +1,
-         (-0.5, 2.0, 11), (0.0, 2.0, 3)),
+         (-0.5, 2.0, 11), (-0.5, 2.0, 3)),
     Knob("asmc_k", "ASMC, scale of k", "asmc", "k = s k_paper (Table 2), while Ts k / beta < "
          f"{2 * ASMC_STABLE_MARGIN:g} in every channel", +1, (-2.0, 0.6, 11), (-2.0, 0.6, 3)),
     Knob("asmc_phi", "ASMC, boundary layer", "asmc", "Phi = s 0.05 in every channel", -1,

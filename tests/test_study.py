@@ -90,8 +90,8 @@ def test_matched_points_match_asmc_per_channel(paper):
          for k in ("asmc", "lqr", "adrc", "lqr_int")}
     for r in matched:
         for i, axis in enumerate(hover.AXES):
+            assert r[f"reached_{axis}"] == 1.0    # on the front, not its closest end
             if r["quantity"] == "tv":
-                assert r[f"reached_{axis}"] == 1.0
                 assert r[f"tv_U{i + 1}"] == pytest.approx(asmc[f"tv_U{i + 1}"], rel=0.10)
                 # and in the run's CSV, against ASMC's noisy run
                 assert m[r["name"]][axis][1].chattering == pytest.approx(
