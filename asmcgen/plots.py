@@ -148,15 +148,15 @@ def tradeoff_figure(fronts: dict[str, dict[str, np.ndarray]],
     fig, axs = plt.subplots(2, 2, figsize=(10, 7.5), squeeze=False)
     fig.suptitle(title)
     axs = axs.ravel()
-    markers = "o*sDv^P"
+    markers = "o*sDv^PXh<>"
     for i, (ax, (axis, unit)) in enumerate(zip(axs, AXES)):
         for label, f in fronts.items():
             ok = np.isfinite(f["tv"][:, i]) & np.isfinite(f["max_e"][:, i]) \
                 & (f["max_e"][:, i] > 0)
             ax.plot(f["tv"][ok, i], f["max_e"][ok, i], ".-", label=label, alpha=0.8)
         for j, (label, (tv, e)) in enumerate(marks.items()):
-            ax.plot(tv[i], e[i], markers[j % len(markers)], color="k", mfc="none", ms=9,
-                    label=label)
+            ax.plot(tv[i], e[i], markers[j % len(markers)], color="k",
+                    mfc="k" if j == 0 else "none", ms=9, label=label)   # the first filled
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_title(f"{axis}: U{i + 1}", fontsize=9)

@@ -235,21 +235,32 @@ def claims(m: dict[str, dict[str, tuple[StepMetrics, CommandMetrics]]],
         return Claim(f"{where[0].upper()}{where[1:]}: {text}", _verdict(flags), evidence)
 
     out = []
+    # At matched tracking the oscillation under sin(t) is the matched quantity: equal by
+    # construction (the matched-points table gives it), so no verdict rests on it there.
+    matched_oscillation = tuning == "tracking"
     # Fig. 6 text: "the oscillation produced by LQR and ADRC is indeed larger than ASMC".
     flags, parts = [], []
     for axis in hover.AXES:
         a, l, d = (ess(f"nominal-{c}", axis) for c in trio)
         flags.append(a < min(l, d))
         parts.append(f"{axis}: ASMC {fmt(a)}, LQR {fmt(l)}, ADRC {fmt(d)}")
-    out.append(claim("under the sin(t) disturbances ASMC tracks with less oscillation than LQR "
-                     "and ADRC (Fig. 6).", flags, f"max |e| {during}: " + "; ".join(parts) + "."))
+    if not matched_oscillation:
+        out.append(claim("under the sin(t) disturbances ASMC tracks with less oscillation than "
+                         "LQR and ADRC (Fig. 6).", flags,
+                         f"max |e| {during}: " + "; ".join(parts) + "."))
     # "Although the tracking speed of LQR is faster, it produces a larger oscillation in altitude."
     la, ll = step("nominal-asmc", "z", "rise_time"), step(f"nominal-{lqr}", "z", "rise_time")
     ea, el = ess("nominal-asmc", "z"), ess(f"nominal-{lqr}", "z")
-    out.append(claim("LQR tracks faster than ASMC but oscillates more in altitude (Fig. 6).",
-                     [ll < la, el > ea],
-                     f"altitude rise time: LQR {fmt(ll)} s, ASMC {fmt(la)} s; max |e_z| "
-                     f"{during}: LQR {fmt(el)} m, ASMC {fmt(ea)} m."))
+    if matched_oscillation:
+        out.append(claim("LQR tracks faster than ASMC (Fig. 6); its oscillation in altitude is "
+                         "the matched quantity.", [ll < la],
+                         f"altitude rise time: LQR {fmt(ll)} s, ASMC {fmt(la)} s; max |e_z| "
+                         f"{during}, matched: LQR {fmt(el)} m, ASMC {fmt(ea)} m."))
+    else:
+        out.append(claim("LQR tracks faster than ASMC but oscillates more in altitude (Fig. 6).",
+                         [ll < la, el > ea],
+                         f"altitude rise time: LQR {fmt(ll)} s, ASMC {fmt(la)} s; max |e_z| "
+                         f"{during}: LQR {fmt(el)} m, ASMC {fmt(ea)} m."))
     # "the tracking speed of ASMC is faster than that of ADRC."
     flags, parts = [], []
     for axis in hover.AXES:
@@ -481,6 +492,10 @@ def report(st: Study, scenario: Scenario, plant_kind: str, seed: int,
         *bandwidth_lines(configs),
         "",
         "## Verdicts on the paper's claims",
+        "",
+        "Each claim judged once per tuning of the baselines. At matched effort the total "
+        "variation under noise, and at matched tracking the max |e| under sin(t), are equal by "
+        "construction (the table of matched points gives them): no verdict rests on them.",
         "",
     ]
     for tuning, (where, _, _) in TUNINGS.items():

@@ -54,7 +54,7 @@ def test_report_numbers_recompute_from_the_csvs(paper):
         assert rows == [r for r in table if r[0] == key]
     for tuning, (where, _, _) in study.TUNINGS.items():
         verdicts = study.claims(metrics, WINDOW, tuning)
-        assert len(verdicts) == (5 if tuning == "effort" else 6)
+        assert len(verdicts) == (6 if tuning == "bandwidth" else 5)   # none on a matched number
         section = report.split(f"### {where[0].upper()}{where[1:]}\n", 1)[1].split("###")[0]
         for c in verdicts:
             assert f"- **{c.verdict.capitalize()}:** {c.text} {c.evidence}" in section
