@@ -295,14 +295,11 @@ def sweep(base: Config, work: Path, plant: str, seed: int, quick: bool,
 @dataclass(frozen=True)
 class Match:
     knob: str
-    quantity: str                  # "tv" (matched effort) or "max_e" (matched tracking)
+    quantity: str                  # "tv" (matched effort), "max_e" (matched tracking) or
+                                   # "bandwidth" (the old rule, s = 1)
     target: tuple[float, ...]      # ASMC's value per channel
     point: Point                   # the flown matched configuration
     reached: tuple[bool, ...]      # per channel: within the front, not its closest end
-
-    def error(self) -> np.ndarray:
-        got = np.asarray(getattr(self.point, self.quantity))
-        return got / np.asarray(self.target) - 1
 
 
 def _interpolate(points: list[Point], quantity: str, channel: int, target: float
