@@ -22,8 +22,9 @@ from typing import Callable
 
 import numpy as np
 
-from . import fronts, laws
+from . import fronts, laws, pipeline
 from .config import Config
+from .errors import UserError
 from .fronts import NOISE_SIGMA, Flyer, Match, Point, measurement_noise
 from .laws import hover
 from .laws.adrc import BANDWIDTH_RATIO
@@ -127,7 +128,12 @@ def fly(base: Config, scenario: Scenario, plant_kind: str, seed: int, workdir: P
     work = Path(workdir)
     flyer = Flyer(work, plant_kind, seed)
     asmc = laws.with_law(base, "asmc", "asmc")
+    pipeline.generate(asmc)    # a design that fails its checks is refused here, as by generate
     asmc_point = fronts.evaluate(flyer, "asmc", 1.0, asmc)
+    if not asmc_point.stable:
+        raise UserError(f"{base.source}: ASMC with these gains does not fly the paper scenario "
+                        "(or fails its design checks at this sample_time): there is no effort "
+                        "to match the baselines to")
     sweep = fronts.sweep(base, work, plant_kind, seed, quick, progress)
     t1 = time.perf_counter()
     progress(f"fronts flown in {t1 - t0:.1f} s; matching {', '.join(MATCHED)}")
@@ -453,8 +459,9 @@ def report(st: Study, scenario: Scenario, plant_kind: str, seed: int,
         f"tracking (max |e| for t in [{w[0]:g}, {w[1]:g}] s under the paper's sin(t) "
         "disturbances, no noise; IAE over the same window beside it) and effort (the total "
         "variation of the channel's command over the same window under the measurement noise "
-        "above; the RMS of its fluctuation beside it). Effort under noise is mostly each law's "
-        "noise gain: how much of the sensor noise reaches the actuators, which is what wears "
+        "above; the RMS of its fluctuation beside it, which at the lowest gains is mostly the "
+        "slow answer to sin(t) and to large angle errors). Effort under noise is mostly each "
+        "law's noise gain: how much of the sensor noise reaches the actuators, which is what wears "
         "motors and excites the frame; it says little about the effort of tracking itself.",
         "",
         "The knobs, each a common scale s of every channel (`fronts.csv` holds every point, all "

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from asmcgen import fronts, study
+from asmcgen.config import shipped_config_path
 from asmcgen.laws import hover, lqr
 from asmcgen.laws.base import MEASUREMENT_FIELDS
 from asmcgen.sim import SCENARIOS
@@ -165,7 +166,8 @@ def test_asmc_holds_the_paper_bounds_and_lqr_follows_its_linear_theory(paper):
     cfg = fronts.KNOBS["lqr"].config(base, scales["lqr"])
     for ch, g in zip(hover.channels(cfg.vehicle), lqr.design(cfg)):
         assert offset[ch.axis][0].steady_state_error == pytest.approx(1 / (ch.b * g.kp), rel=0.02)
-        assert integral[ch.axis][0].steady_state_error < 1e-3 * offset[ch.axis][0].steady_state_error
+        kept = offset[ch.axis][0].steady_state_error
+        assert integral[ch.axis][0].steady_state_error < 1e-3 * kept
 
 
 def test_sign_chatters_more_than_sat(paper):
@@ -179,4 +181,15 @@ def test_sign_chatters_more_than_sat(paper):
 def test_a_bad_configuration_writes_nothing(tmp_path):
     proc = run_cli("paper", tmp_path / "missing.toml", "-o", tmp_path / "out")
     assert proc.returncode == 2 and "missing.toml" in proc.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_an_unstable_asmc_design_is_refused_before_any_sweep(tmp_path):
+    """k1 = 5000 at 1 kHz: Ts k1 / m = 2.15 > 2, the sampled reaching dynamics diverge."""
+    bad = tmp_path / "bad.toml"
+    bad.write_text(shipped_config_path("asmc").read_text()
+                   .replace("k = [1000, 20, 20, 1000]", "k = [5000, 20, 20, 1000]"))
+    proc = run_cli("paper", bad, "--quick", "-o", tmp_path / "out")
+    assert proc.returncode == 2 and "asmc.k[0]" in proc.stderr, proc.stderr
+    assert len(proc.stderr.strip().splitlines()) <= 2     # the progress line, then the error
     assert not (tmp_path / "out").exists()

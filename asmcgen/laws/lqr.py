@@ -51,8 +51,9 @@ def bandwidth_weights(omega, integral: bool = False) -> dict[str, tuple[float, .
     r = 1, a Butterworth pair at omega: the symmetric root locus of the double integrator is
     Delta(s) Delta(-s) = s^4 + q_error / r. With it (the first-class variant for constant
     disturbances), q_integral = omega^6 and q_error = omega^4, so that Delta(s) Delta(-s) =
-    -s^6 - omega^4 s^2 + omega^6: the same shape of poles at every omega: -0.83 omega and a pair of magnitude 1.10 omega
-    with damping 0.60 (the roots of x^6 + x^2 - 1 = 0 in the left half plane)."""
+    -s^6 - omega^4 s^2 + omega^6: the same shape of poles at every omega, -0.83 omega and a
+    pair of magnitude 1.10 omega with damping 0.60 (the roots of x^6 + x^2 - 1 = 0, x = s/omega,
+    in the left half plane)."""
     w = np.asarray(omega, dtype=float)
     return {"q_error": tuple(w ** 4), "q_rate": (0.0,) * w.size,
             "q_integral": tuple(w ** 6) if integral else (0.0,) * w.size,
