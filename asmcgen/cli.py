@@ -314,8 +314,8 @@ def _parser() -> argparse.ArgumentParser:
 
     r = sub.add_parser("paper", help="section 4.1 with ASMC, LQR and ADRC as generated C: "
                                      "figures, CSVs and report.md")
-    r.add_argument("config", nargs="?", help=cfg_help + "; its vehicle and step serve all three "
-                   "laws, each with its section of the file or its defaults")
+    r.add_argument("config", nargs="?", help=cfg_help + "; its vehicle, step and ASMC gains "
+                   "serve all three laws, the baselines' gains coming from their fronts")
     r.add_argument("--plant", choices=("paper", "rigid"), default="paper")
     r.add_argument("--seed", type=int, default=1, help="seed of the measurement noise")
     r.add_argument("--quick", action="store_true",
