@@ -28,7 +28,7 @@ from .codegen.render import C_OPTIMIZE, C_STANDARD, C_WARNINGS, templates_dir
 from .config import Config, Vehicle
 from .laws.base import MEASUREMENT_FIELDS, REFERENCE_FIELDS
 from .model import (PAPER_STATES, RIGID_STATES, paper_measurement, paper_xdot,
-                    rigid_body_measurement, rigid_body_xdot, rk4_expr)
+                    rigid_body_measurement, rigid_body_xdot, rk4_expr, rotor_saturation)
 from .pipeline import generate
 
 VEHICLE_FIELDS = tuple(f.name for f in fields(Vehicle))
@@ -72,7 +72,10 @@ def plant_lines(kind: str, sample_time: float, substeps: int
         offset = float(ca.evalf(ca.substitute(tt, t, 0)))   # tt = t + offset, a stage time
         j = int(round(offset / half))
         return ca.vertcat(*dv[j * nd:(j + 1) * nd])
-    x_next = rk4_expr(lambda xx, tt: xdot(v, xx, U, dist(tt)), x, t, sample_time, substeps)
+    # The rotors saturate at the vehicle's [thrust_min, thrust_max], a run-time parameter: an
+    # infinite thrust_max passes U through unchanged.
+    Usat = rotor_saturation(v, U)
+    x_next = rk4_expr(lambda xx, tt: xdot(v, xx, Usat, dist(tt)), x, t, sample_time, substeps)
     printer = Printer(real="double", precision="double", helper_prefix="plant_")
     step = printer.assignments([(f"x_next[{i}]", x_next[i], False) for i in range(x.numel())])
     y = measure(x)

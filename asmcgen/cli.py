@@ -85,9 +85,12 @@ def cmd_sil(args) -> int:
         print(f"    {a.samples} random samples (seed {args.seed}); worst output {a.worst_output}"
               + (f"; {a.excluded} at a sign() discontinuity left out" if a.excluded else ""))
         print(f"{'(b) closed loop, max |x_C - x_Python|':<48} {loop.max_state_error:12.3e} "
-              f"{loop.tolerance:12.1e}  {mark[loop.passed]}")
-        print(f"{'    max |U_C - U_Python| / max |U|':<48} {loop.max_command_error:12.3e}")
-        print(f"{'    max |estimate_C - estimate_Python|':<48} {loop.max_estimate_error:12.3e}")
+              f"{loop.tolerance:12.1e}  {mark[loop.state_passed]}")
+        print(f"{'    max |U_C - U_Python| / max |U|':<48} {loop.max_command_error:12.3e} "
+              f"{loop.tolerance:12.1e}  {mark[loop.command_passed]}")
+        print(f"{'    max |est_C - est_Python| / max |est|':<48} "
+              f"{loop.max_estimate_rel_error:12.3e} {loop.tolerance:12.1e}  "
+              f"{mark[loop.estimate_passed]}")
         print(f"    {loop.steps} steps of scenario '{scenario.name}' on the {plant.name} plant")
         w = scenario.window
         for axis, e, b in zip(AXES, err, scenario.bounds):
@@ -127,9 +130,64 @@ def cmd_simulate(args) -> int:
         print(f"  max |U| = {', '.join(f'{v:.4g}' for v in np.abs(tr.u).max(axis=0))} N")
         for name in files:
             print(out / name)
+        gone = _diverged(tr)
+        if gone:
+            axis, t = gone
+            print(f"simulate: the flight diverged in {axis} at t = {t:g} s", file=sys.stderr)
+            return 1
+        # The scenario's bounds are what the paper claims for ASMC; a baseline's are reported.
+        missed = [a for a, e, b in zip(AXES, err, scenario.bounds) if not e <= b]
+        if cfg.law == "asmc" and missed:
+            print(f"simulate: the flight leaves the scenario's bounds in {', '.join(missed)} "
+                  f"for t in [{w[0]:g}, {w[1]:g}] s", file=sys.stderr)
+            return 1
         return 0
 
     return _with_controller(cfg, run)
+
+
+# |e| beyond which a flight has diverged: the Monte Carlo's limits (m, rad)
+DIVERGED = (50.0, 1.5, 1.5, 1.5)
+
+
+def _diverged(tr) -> tuple[str, float] | None:
+    """(channel, first time) of a non-finite or runaway tracking error, or None."""
+    e = tr.tracking_error()
+    bad = ~(np.abs(e) <= np.asarray(DIVERGED))     # NaN compares false: counted as diverged
+    bad |= ~np.isfinite(tr.u)
+    if not bad.any():
+        return None
+    k, i = np.argwhere(bad)[0]
+    return AXES[i], float(tr.t[k])
+
+
+def cmd_tune(args) -> int:
+    from . import tune
+
+    text = tune.tune_file(args.input)
+    out = Path(args.output)
+    if not out.parent.is_dir():
+        raise UserError(f"-o {out}: no folder {out.parent}")
+    # The tuned file must load and pass every design check before it is written.
+    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".toml", dir=out.parent)
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        cfg = laws.load_config(tmp)
+        warnings: list[str] = []
+        pipeline.generate(cfg, warn=warnings.append)
+        os.replace(tmp, out)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    for w in warnings:
+        print(f"asmcgen: warning: {w}", file=sys.stderr)
+    p = cfg.params
+    print(f"{out}: ASMC of {cfg.name} at Ts = {cfg.sample_time:g} s, rotors "
+          f"[{cfg.vehicle.thrust_min:g}, {cfg.vehicle.thrust_max:g}] N")
+    for key in ("c", "k", "gamma", "lambda"):
+        print(f"  {key} = {', '.join(f'{x:.4g}' for x in p[key])}")
+    return 0
 
 
 def cmd_paper(args) -> int:
@@ -311,6 +369,13 @@ def _parser() -> argparse.ArgumentParser:
     m.add_argument("--plant", choices=("paper", "rigid"), default="paper")
     m.add_argument("-o", "--output", help="output folder (default: out/<name>-<scenario>)")
     m.set_defaults(func=cmd_simulate)
+
+    tu = sub.add_parser("tune", help="every ASMC gain, bound and limit from [vehicle], its "
+                                     "rotors (thrust_max) and the step, each with its derivation")
+    tu.add_argument("input", help="configuration with [vehicle] (thrust_max required), "
+                    "name, sample_time; [asmc] and [tuning] optional")
+    tu.add_argument("-o", "--output", required=True, help="the tuned configuration to write")
+    tu.set_defaults(func=cmd_tune)
 
     r = sub.add_parser("paper", help="section 4.1 with ASMC, LQR and ADRC as generated C: "
                                      "figures, CSVs and report.md")

@@ -177,6 +177,12 @@ VEHICLE_SCHEMA: dict[str, Field] = {
                 domain="nonnegative", default=6.0e-5),
     "kf": Field("real", "N/(rad/s)^2, rotor thrust coefficient F = kf*Omega^2; not given by "
                 "the paper", domain="positive", default=3.13e-5),
+    # The rotors' range, not in the paper: absent means no saturation anywhere.
+    "thrust_max": Field("real", "N, the most thrust one rotor delivers; gives the default "
+                        "command limits and saturates the plants' rotors", domain="positive",
+                        default=math.inf),
+    "thrust_min": Field("real", "N, the least thrust one rotor delivers (with thrust_max)",
+                        domain="nonnegative", default=0.0),
 }
 
 
@@ -221,6 +227,20 @@ class Vehicle:
     f: float
     Jr: float
     kf: float
+    thrust_max: float = math.inf   # N per rotor; inf: no rotor range given
+    thrust_min: float = 0.0
+
+    @property
+    def has_rotor_range(self) -> bool:
+        return self.thrust_max != math.inf
+
+    def rotor_limits(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """(u_min, u_max) of U1..U4 that four rotors in [thrust_min, thrust_max] can deliver:
+        U1 = F1+F2+F3+F4 in [4 Fmin, 4 Fmax]; U2, U3, U4, each two rotors minus two others
+        (eq. 5), in +-2 (Fmax - Fmin)."""
+        span = 2 * (self.thrust_max - self.thrust_min)
+        return ((4 * self.thrust_min, -span, -span, -span),
+                (4 * self.thrust_max, span, span, span))
 
 
 @dataclass(frozen=True)
@@ -247,6 +267,8 @@ class Config:
         top = {f.name: getattr(self, f.name) for f in fields(self)
                if f.name not in ("vehicle", "guards", "law_sections", "source")}
         top["vehicle"] = {f.name: getattr(self.vehicle, f.name) for f in fields(self.vehicle)}
+        if not self.vehicle.has_rotor_range:   # absent keys keep the hash of older files
+            del top["vehicle"]["thrust_max"], top["vehicle"]["thrust_min"]
         top["guards"] = {f.name: list(v) if isinstance(v := getattr(self.guards, f.name), tuple)
                          else v for f in fields(self.guards)}
         for law, section in sorted(self.law_sections.items()):
@@ -271,7 +293,15 @@ def parse(raw: Mapping[str, Any], source: str, law_schemas: Mapping[str, Schema]
     if "vehicle" not in raw:
         raise UserError(f"{source}: [vehicle]: missing section (Table 1 parameters)")
     vehicle = parse_section(raw["vehicle"], VEHICLE_SCHEMA, "vehicle.", source)
+    if "thrust_min" in raw["vehicle"] and "thrust_max" not in raw["vehicle"]:
+        raise UserError(f"{source}: vehicle.thrust_max: missing; thrust_min needs thrust_max")
+    if not vehicle["thrust_min"] < vehicle["thrust_max"]:
+        raise UserError(f"{source}: vehicle.thrust_max: {vehicle['thrust_max']:g} is not above "
+                        f"thrust_min = {vehicle['thrust_min']:g}")
     guards = parse_section(raw.get("guards", {}), GUARDS_SCHEMA, "guards.", source)
+    if vehicle["thrust_max"] != math.inf and not guards["u_min"] and not guards["u_max"]:
+        # the default command limits: what the rotors can deliver
+        guards["u_min"], guards["u_max"] = Vehicle(**vehicle).rotor_limits()
     if bool(guards["u_min"]) != bool(guards["u_max"]):
         missing = "u_max" if guards["u_min"] else "u_min"
         raise UserError(f"{source}: guards.{missing}: missing; u_min and u_max come together")

@@ -69,6 +69,22 @@ def rotor_speeds(v: Vehicle, U: ca.SX) -> ca.SX:
     return ca.sqrt(ca.fmax(F, 0) / v.kf)
 
 
+def rotor_saturation(v: Vehicle, U):
+    """U as the rotors deliver it: each rotor's share F = A^-1 U clamped to
+    [thrust_min, thrust_max], then U = A F (eq. 5). Unchanged when thrust_max is infinite (no
+    rotor range given); the vehicle's fields may be numbers or symbols (then the range is
+    switched at run time, and an infinite thrust_max passes U through exactly)."""
+    if isinstance(v.thrust_max, (int, float)) and v.thrust_max == float("inf"):
+        return U
+    A = ca.DM(ALLOCATION)
+    F = ca.mtimes(ca.DM(ALLOCATION.T / 4.0), U)
+    delivered = ca.mtimes(A, ca.fmin(v.thrust_max, ca.fmax(v.thrust_min, F)))
+    if isinstance(v.thrust_max, (int, float)):
+        return delivered
+    on = v.thrust_max < 1e300
+    return U + on * (delivered - U)
+
+
 def rigid_body_model(v: Vehicle) -> ca.Function:
     """(x[12], U[4], d[6]) -> dx/dt[12]: eqs. (9), (12)-(14), with the rotor inertia Jr."""
     x = ca.SX.sym("x", 12)

@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 from typing import Callable
 
-from . import laws
+from . import laws, nominal
 from .build import CController
 from .codegen.render import render, write_atomically
 from .config import Config
@@ -22,14 +22,18 @@ def generate(cfg: Config, warn: Callable[[str], None] | None = None
     """The law's program and the text of every generated file. The design checks run first: with
     `strict` (the default) a failing one refuses the configuration; otherwise each is passed to
     `warn` (stderr by default) and the code is generated anyway."""
+    program = laws.build(cfg)
     findings = laws.check(cfg)
-    if findings and cfg.strict:
-        more = f" ({len(findings) - 1} more check(s) fail too)" if len(findings) > 1 else ""
-        raise UserError(f"{cfg.source}: {findings[0].key}: {findings[0].message}{more}; "
-                        f"set strict = false to generate it anyway")
+    if not findings:   # the per-channel checks pass: fly the whole loop, adaptation included
+        findings = nominal.findings(cfg, program)
+    errors = [f for f in findings if f.severity == "error"]
+    if errors and cfg.strict:
+        listed = "; ".join(f"{f.key}: {f.message}" for f in errors)
+        count = f"{len(errors)} design checks fail: " if len(errors) > 1 else ""
+        raise UserError(f"{cfg.source}: {count}{listed}; set strict = false to generate it "
+                        f"anyway")
     for f in findings:
         (warn or _stderr)(f"{cfg.source}: {f.key}: {f.message}")
-    program = laws.build(cfg)
     return program, render(cfg, program)
 
 

@@ -168,12 +168,20 @@ def step_agreement(program: Program, controller, n: int = 10_000, seed: int = 1)
 
 @dataclass
 class LoopAgreement:
+    """Each of the three measures is held to `tolerance`: the state absolutely (m, rad), the
+    commands relative to max |U| of their channel, the estimates relative to their own scale
+    (max |estimate| over the flight), since beta_hat1 is kilograms and delta_hat1 newtons."""
+
     steps: int
     max_state_error: float        # max |x_C - x_Python| over the trajectory
     max_command_error: float      # relative to max |U| of the channel
-    max_estimate_error: float
+    max_estimate_error: float     # absolute, max |estimate_C - estimate_Python|
     tolerance: float
     passed: bool
+    max_estimate_rel_error: float = 0.0   # relative to each estimate's max |value|
+    state_passed: bool = True
+    command_passed: bool = True
+    estimate_passed: bool = True
 
 
 def closed_loop_agreement(program: Program, controller, plant: Plant, scenario: Scenario,
@@ -185,6 +193,12 @@ def closed_loop_agreement(program: Program, controller, plant: Plant, scenario: 
     scale_u = np.maximum(np.abs(tr.u).max(axis=0), 1e-300)
     dx = float(np.abs(tc.x - tr.x).max())
     du = float((np.abs(tc.u - tr.u) / scale_u).max())
-    de = float(np.abs(tc.estimates - tr.estimates).max())
-    passed = bool(np.all(np.isfinite(tc.x))) and max(dx, du, de) <= tolerance
-    return LoopAgreement(len(tc.t), dx, du, de, tolerance, passed), tc, tr
+    diff_e = np.abs(tc.estimates - tr.estimates)
+    de = float(diff_e.max()) if diff_e.size else 0.0
+    scale_e = np.abs(tr.estimates).max(axis=0) if diff_e.size else np.ones(1)
+    # an estimate that stays at zero has no scale of its own: its error counts absolutely
+    de_rel = float((diff_e / np.where(scale_e > 0, scale_e, 1.0)).max()) if diff_e.size else 0.0
+    finite = bool(np.all(np.isfinite(tc.x)))
+    ok_x, ok_u, ok_e = finite and dx <= tolerance, du <= tolerance, de_rel <= tolerance
+    return LoopAgreement(len(tc.t), dx, du, de, tolerance, ok_x and ok_u and ok_e, de_rel,
+                         ok_x, ok_u, ok_e), tc, tr

@@ -17,7 +17,7 @@ import numpy as np
 from .config import Config
 from .laws.base import COMMAND_FIELDS, MEASUREMENT_FIELDS, REFERENCE_FIELDS
 from .model import (PAPER_STATES, RIGID_STATES, paper_measurement, paper_model,
-                    rigid_body_measurement, rigid_body_model, rk4_step)
+                    rigid_body_measurement, rigid_body_model, rk4_step, rotor_saturation)
 
 
 class Controller(Protocol):
@@ -73,6 +73,9 @@ def make_plant(cfg: Config, scenario: Scenario, kind: str = "paper", substeps: i
         dist = ca.Function("d", [t], [ca.vertcat(*d)])
     else:
         raise ValueError(f"unknown plant {kind!r}")
+    if cfg.vehicle.has_rotor_range:   # each rotor delivers only its range
+        xs, Us, ds = ca.SX.sym("x", f.size1_in(0)), ca.SX.sym("U", 4), ca.SX.sym("d", f.size1_in(2))
+        f = ca.Function(f.name(), [xs, Us, ds], [f(xs, rotor_saturation(cfg.vehicle, Us), ds)])
     x = ca.SX.sym("x", len(states))
     return Plant(kind, states, rk4_step(f, dist, cfg.sample_time, substeps),
                  ca.Function("measure", [x], [meas(x)]))

@@ -103,6 +103,7 @@ class Finding:
 
     key: str
     message: str
+    severity: str = "error"    # "error": refuses a strict configuration; "warning": only warns
 
 
 class Program:

@@ -1,0 +1,190 @@
+"""`asmcgen tune`: gains from the vehicle, its rotors and the step; the rotors' range in the
+configuration and in the plants.
+
+The acceptance test flies a vehicle that is not shipped, with numbers from its datasheet chosen
+without the tuning rule in view: a 650 mm hexa-class frame flown as a quad."""
+
+import math
+import tomllib
+
+import numpy as np
+import pytest
+import casadi as ca
+
+from asmcgen import batch, laws, pipeline
+from asmcgen import config as cfgmod
+from asmcgen.model import ALLOCATION, rotor_saturation
+from asmcgen.sim import Scenario, make_plant, simulate
+
+from conftest import DEFAULT_TOML, run_cli
+
+HEXA = """\
+name = "hexa650"
+sample_time = 0.002          # 500 Hz
+[vehicle]
+m = 1.9
+g = 9.81
+L = 0.325
+Jx = 0.031
+Jy = 0.033
+Jz = 0.058
+kx = 0.01
+ky = 0.01
+kz = 0.015
+f = 0.018
+thrust_max = 9.0             # N per rotor
+[tuning]
+step = [1.0, 0.2, 0.2, 0.2]  # the steps of the scenario below
+"""
+STEPS = (1.0, 0.2, 0.2, 0.2)     # m, rad: a 1 m climb and 0.2 rad on every angle
+
+
+def _tuned(tmp_path, text=HEXA):
+    src = tmp_path / "in.toml"
+    src.write_text(text)
+    out = tmp_path / "tuned.toml"
+    r = run_cli("tune", src, "-o", out)
+    assert r.returncode == 0, r.stderr
+    return out
+
+
+def _parse(raw):
+    return cfgmod.parse(raw, "<test>", {n: law.SCHEMA for n, law in laws.LAWS.items()})
+
+
+def test_a_tuned_vehicle_not_shipped_holds_its_scenario_30_percent_heavier(tmp_path):
+    """Rigid-body plant, rotors saturated at [0, 9] N, true mass 1.3 x nominal, the paper's
+    disturbances sin(t) on every channel: within 0.02 m and 0.01 rad over the second half."""
+    cfg = laws.load_config(_tuned(tmp_path))
+    runner = batch.BatchRunner(batch.sources(cfg, "rigid"), tmp_path / "runner")
+    v = np.array([getattr(cfg.vehicle, f) for f in batch.VEHICLE_FIELDS])
+    v[batch.VEHICLE_FIELDS.index("m")] *= 1.3
+    dist = np.tile([1.0, 1.0, 0.0], (6, 1))                # A sin(w t + p): sin(t)
+    ref = np.zeros(12)
+    ref[:4] = STEPS
+    duration = 20.0
+    steps = int(round(duration / cfg.sample_time))
+    xs, us, _ = runner.trajectory(steps, v, dist, ref, 12)
+    states = batch.PLANTS["rigid"][1]
+    e = ref[:4] - xs[:, [states.index(n) for n in ("z", "phi", "theta", "psi")]]
+    half = np.arange(steps + 1) * cfg.sample_time >= duration / 2 - 1e-12
+    worst = np.abs(e[half]).max(axis=0)
+    assert worst[0] <= 0.02 and np.all(worst[1:] <= 0.01), worst
+    # the commands stayed within what four 9 N rotors deliver, and used it
+    assert us[:, 0].max() <= 36.0 and us[:, 0].min() >= 0.0
+    assert np.abs(us[:, 3]).max() == pytest.approx(18.0)
+
+
+def test_every_tuned_value_says_how_it_was_derived(tmp_path):
+    text = _tuned(tmp_path).read_text()
+    lines = text.splitlines()
+    section = None
+    for i, line in enumerate(lines):
+        if line.startswith("["):
+            section = line.split("]")[0][1:]
+        elif section in ("asmc", "guards") and "=" in line and not line.lstrip().startswith("#"):
+            nxt = lines[i + 1] if i + 1 < len(lines) else ""
+            assert "#" in line or nxt.lstrip().startswith("#"), line
+    raw = tomllib.loads(text)
+    assert set(raw["asmc"]) >= {"c", "k", "gamma", "lambda", "boundary_layer", "beta0",
+                                "beta_min", "beta_max", "delta_max"}
+
+
+def test_the_tuned_values_follow_the_rule_of_the_sampled_dynamics(tmp_path):
+    """Against the vehicle's own numbers: beta0 the nominal lumped parameters (Sec. 3); the
+    command limits what four rotors deliver (eq. 5); the sampled reaching dynamics contract by
+    1 - Ts k/beta in [0, 1) at the nominal beta, and with the boundary layer's gain stay in
+    [-0.5, 1) for every beta the projection allows."""
+    cfg = laws.load_config(_tuned(tmp_path))
+    p, v, Ts = cfg.params, cfg.vehicle, cfg.sample_time
+    betas = [1.9, 0.015, 0.031 / 0.325, (0.033 - 0.058) / 0.325, 0.033 / 0.325,
+             (0.058 - 0.031) / 0.325, 0.058 / 0.018, (0.031 - 0.033) / 0.018]
+    np.testing.assert_allclose(p["beta0"], betas, rtol=1e-5)
+    assert cfg.guards.u_max == (36.0, 18.0, 18.0, 18.0)
+    assert cfg.guards.u_min == (0.0, -18.0, -18.0, -18.0)
+    for i, j in enumerate((0, 2, 4, 6)):
+        factor = 1 - Ts * p["k"][i] / betas[j]
+        assert 0 <= factor < 1
+        assert p["beta_min"][j] <= betas[j] <= p["beta_max"][j]
+        assert p["beta_max"][j] >= 1.3 * betas[j]            # room for the heavier vehicle
+        gain = p["k"][i] + p["delta_max"][i] / p["boundary_layer"][i]
+        for b in (p["beta_min"][j], p["beta_max"][j]):
+            assert -0.5 - 1e-9 <= 1 - Ts * gain / b < 1
+        assert Ts * p["c"][i] < 0.1
+    # and it passes every design check, the nominal flight included
+    assert pipeline.generate(cfg)[1]
+
+
+def test_values_given_in_the_input_are_kept(tmp_path):
+    text = HEXA + '[asmc]\nc = [0.5, 3, 3, 2]\n'
+    raw = tomllib.loads(_tuned(tmp_path, text.replace("[tuning]\nstep = [1.0, 0.2, 0.2, 0.2]"
+                                                      "  # the steps of the scenario below\n",
+                                                      "")).read_text())
+    assert raw["asmc"]["c"] == [0.5, 3, 3, 2]
+
+
+@pytest.mark.parametrize("edit, words", [
+    (lambda t: t.replace("thrust_max = 9.0             # N per rotor\n", ""),
+     "vehicle.thrust_max: missing"),
+    (lambda t: t.replace("thrust_max = 9.0", "thrust_max = 4.0"), "cannot hover"),
+    (lambda t: t + "contraktion = 0.4\n", "did you mean 'contraction'"),
+    (lambda t: t.replace('sample_time = 0.002', 'sample_time = -1'), "sample_time"),
+])
+def test_a_bad_input_gives_one_line_and_writes_nothing(tmp_path, edit, words):
+    src = tmp_path / "in.toml"
+    src.write_text(edit(HEXA))
+    out = tmp_path / "tuned.toml"
+    r = run_cli("tune", src, "-o", out)
+    assert r.returncode == 2 and words in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert not out.exists() and list(tmp_path.iterdir()) == [src]
+
+
+def test_the_rotor_range_in_the_configuration():
+    raw = cfgmod.read_toml(DEFAULT_TOML)
+    plain = _parse(raw)
+    assert "thrust_max" not in plain.normalized()["vehicle"]     # older files keep their hash
+    assert math.isinf(plain.vehicle.thrust_max) and plain.guards.u_min == ()
+    raw["vehicle"]["thrust_max"] = 12.0
+    cfg = _parse(raw)
+    assert cfg.guards.u_min == (0.0, -24.0, -24.0, -24.0)         # limits follow the rotors
+    assert cfg.guards.u_max == (48.0, 24.0, 24.0, 24.0)
+    raw["vehicle"]["thrust_min"] = 13.0
+    with pytest.raises(cfgmod.UserError, match="not above thrust_min"):
+        _parse(raw)
+    del raw["vehicle"]["thrust_max"]
+    with pytest.raises(cfgmod.UserError, match="thrust_min needs thrust_max"):
+        _parse(raw)
+
+
+def test_rotor_saturation_clamps_each_rotor_and_nothing_else():
+    v = _parse({**cfgmod.read_toml(DEFAULT_TOML),
+                "vehicle": {**cfgmod.read_toml(DEFAULT_TOML)["vehicle"],
+                            "thrust_max": 9.0, "thrust_min": 1.0}}).vehicle
+    within = ca.DM([20.0, 1.0, -2.0, 0.5])      # rotor forces 4.875..5.375 N
+    np.testing.assert_allclose(np.array(rotor_saturation(v, within)).ravel(), within.full().ravel(),
+                               rtol=1e-14)
+    np.testing.assert_allclose(np.array(rotor_saturation(v, ca.DM([100, 0, 0, 0]))).ravel(),
+                               [36, 0, 0, 0], atol=1e-12)
+    # rotor 1 asked for 15 N, rotor 2 for -3 N: each clamped, then summed by eq. (5)
+    U = ALLOCATION @ np.array([15.0, -3.0, 5.0, 5.0])
+    np.testing.assert_allclose(np.array(rotor_saturation(v, ca.DM(U))).ravel(),
+                               ALLOCATION @ np.array([9.0, 1.0, 5.0, 5.0]), atol=1e-12)
+
+
+def test_the_batch_plant_saturates_as_the_python_plant_does(tmp_path):
+    """The rotors' range in the C plant of the batch loop against the CasADi plant of `sim`,
+    over 0.4 s of the hexa's climb, where U1 sits at 4 thrust_max."""
+    cfg = laws.load_config(_tuned(tmp_path))
+    runner = batch.BatchRunner(batch.sources(cfg, "rigid"), tmp_path / "runner")
+    ref = np.zeros(12)
+    ref[:4] = STEPS
+    scen = Scenario("climb", 0.4, lambda t: ref, lambda t: [ca.sin(t)] * 6, (0.0, 0.4),
+                    (0.02, 0.01, 0.01, 0.01))
+    steps = 200
+    v = np.array([getattr(cfg.vehicle, f) for f in batch.VEHICLE_FIELDS])
+    xs, us, _ = runner.trajectory(steps, v, np.tile([1.0, 1.0, 0.0], (6, 1)), ref, 12)
+    program, c = pipeline.c_controller(cfg, tmp_path / "c")
+    tr = simulate(c, make_plant(cfg, scen, "rigid"), scen, cfg.sample_time,
+                  program.state_names())
+    assert us[:, 0].max() == pytest.approx(36.0)
+    np.testing.assert_allclose(xs, tr.x, atol=1e-9)
