@@ -118,7 +118,8 @@ def cmd_simulate(args) -> int:
         with tempfile.TemporaryDirectory(prefix="asmcgen-plots-") as tmp:
             csv_path = Path(tmp) / f"{scenario.name}.csv"
             tr.write_csv(csv_path)
-            paths = [csv_path] + paper_figures(tr, Path(tmp), f"{cfg.name} ({cfg.law}, C)")
+            paths = [csv_path] + paper_figures(tr, Path(tmp), f"{cfg.name} ({cfg.law}, C)",
+                                                   cfg.vehicle if cfg.law == "asmc" else None)
             files = {p.name: p.read_bytes() for p in paths}
         write_atomically(files, out)
         err = tr.max_tracking_error(scenario.window)
@@ -220,10 +221,23 @@ def _drone_config(path):
     return laws.load_config(path if path else shipped_config_path("ardrone2"))
 
 
+# The rate at which each target's sensors deliver a measurement: the AR.Drone 2.0's navigation
+# board sends its frames at 200 Hz (../shared/target/ardrone2.md). A controller stepped at another
+# rate would integrate its adaptation with the wrong Ts.
+SENSOR_RATES = {"ardrone2": 200.0, "ardrone2-armel": 200.0}
+INSTRUCTIONS_TARGET = 300    # per ASMC step on the drone
+
+
 def cmd_build(args) -> int:
     from . import firmware
 
     cfg = _drone_config(args.config)
+    from .targets import TARGETS
+    rate = getattr(TARGETS[args.target], "sensor_rate", None) or SENSOR_RATES.get(args.target)
+    if rate and not args.any_rate and abs(cfg.sample_time * rate - 1) > 1e-9:
+        raise UserError(f"{cfg.source}: sample_time: {cfg.sample_time:g} s ({1 / cfg.sample_time:g}"
+                        f" Hz) does not match the {rate:g} Hz of the {args.target}'s sensors; "
+                        f"set sample_time = {1 / rate:g}, or pass --any-rate to build it anyway")
     out = Path(args.output) / args.target
     b = firmware.build(cfg, args.target, out)
     print(f"{b.binary}: firmware of controller '{cfg.name}' ({cfg.law}, {cfg.precision}, "
@@ -234,8 +248,9 @@ def cmd_build(args) -> int:
     if b.target.runner:
         firmware.require(b.target, run=True)
         n = b.instructions_per_step()
+        verdict = "met" if n <= INSTRUCTIONS_TARGET else "NOT MET"
         print(f"  instructions per controller step:     {n:.0f} (libm included; "
-              f"qemu-arm -singlestep, target <= 300)")
+              f"qemu-arm -singlestep, target <= {INSTRUCTIONS_TARGET}: {verdict})")
     return 0
 
 
@@ -421,6 +436,8 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--target", choices=sorted(TARGETS), default="ardrone2")
     b.add_argument("-o", "--output", default="build",
                    help="parent folder; the firmware goes to OUTPUT/<target>/ (default: build)")
+    b.add_argument("--any-rate", action="store_true",
+                   help="build even when sample_time does not match the target's sensor rate")
     b.set_defaults(func=cmd_build)
 
     q = sub.add_parser("pil", help="processor-in-the-loop: the ARM firmware under qemu-arm flies "

@@ -10,15 +10,22 @@ import numpy as np
 matplotlib.use("Agg")  # files only: no display on the machines this runs on
 import matplotlib.pyplot as plt  # noqa: E402
 
+from .config import Vehicle  # noqa: E402
 from .sim import Trajectory  # noqa: E402
+from .tune import lumped  # noqa: E402
 
 AXES = (("z", "m"), ("phi", "rad"), ("theta", "rad"), ("psi", "rad"))
+# The units of the estimates (Sec. 3): beta1 = m, beta2 = kz, beta3..beta8 inertias over a
+# length; the disturbance bounds are forces, d~ = beta * d (NOTES.md).
+ESTIMATE_UNITS = {"beta1_hat": "kg", "beta2_hat": "N s/m",
+                  **{f"beta{i}_hat": "kg m" for i in range(3, 9)},
+                  **{f"delta{i}_hat": "N" for i in range(1, 5)}}
 
 
-def _grid(n: int, title: str):
+def _grid(n: int, title: str, sharex: bool = True):
     cols = 2 if n <= 4 else 4
     rows = (n + cols - 1) // cols
-    fig, axs = plt.subplots(rows, cols, figsize=(4.2 * cols, 2.6 * rows), sharex=True,
+    fig, axs = plt.subplots(rows, cols, figsize=(4.2 * cols, 2.6 * rows), sharex=sharex,
                             squeeze=False)
     fig.suptitle(title)
     return fig, axs.ravel()
@@ -33,16 +40,33 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
-def estimates_figure(tr: Trajectory, prefix: str, title: str, path: Path) -> Path:
-    """Figs. 3 and 4: the estimates whose names start with `prefix`."""
+def estimates_figure(tr: Trajectory, prefix: str, title: str, path: Path,
+                     vehicle: Vehicle | None = None) -> Path:
+    """Figs. 3 and 4: the estimates whose names start with `prefix`, in their units; with
+    `vehicle`, the nominal beta each estimate of beta1..beta8 would approach (dashed). Remark 4:
+    the estimates need not converge to them."""
     idx = [i for i, n in enumerate(tr.estimate_names) if n.startswith(prefix)]
     fig, axs = _grid(len(idx), title)
+    nominal = dict(zip((f"beta{i}_hat" for i in range(1, 9)), lumped(vehicle))) if vehicle \
+        else {}
     for ax, i in zip(axs, idx):
-        ax.plot(tr.t, tr.estimates[:, i])
-        ax.set_title(tr.estimate_names[i].replace("_hat", " estimate"), fontsize=9)
+        name = tr.estimate_names[i]
+        ax.plot(tr.t, tr.estimates[:, i], label="estimate")
+        if name in nominal:
+            ax.axhline(nominal[name], color="k", ls="--", lw=1,
+                       label=f"nominal {nominal[name]:.4g}")
+            ax.legend(fontsize=7)
+        unit = ESTIMATE_UNITS.get(name)
+        ax.set_title(name.replace("_hat", " estimate") + (f" [{unit}]" if unit else ""),
+                     fontsize=9)
     for ax in axs[-min(len(idx), 4):]:
         ax.set_xlabel("t [s]")
     return _save(fig, path)
+
+
+# s: the command axes fit the signals from this time on (the initial peak is in the title), in
+# `simulate` as in `paper`
+COMMANDS_SCALE_AFTER = 0.5
 
 
 def commands_figure(runs: dict[str, Trajectory], title: str, path: Path,
@@ -59,10 +83,12 @@ def commands_figure(runs: dict[str, Trajectory], title: str, path: Path,
         name = f"U{i + 1} [N]"
         if scale_after:
             late = np.concatenate([tr.u[tr.t >= scale_after, i] for tr in runs.values()])
+            late = late[np.isfinite(late)]     # a diverged run leaves gaps, not a NaN axis
             peak = max(float(np.abs(tr.u[:, i]).max()) for tr in runs.values())
-            lo, hi = float(late.min()), float(late.max())
-            pad = 0.1 * (hi - lo) + 1e-9
-            ax.set_ylim(lo - pad, hi + pad)
+            if late.size:
+                lo, hi = float(late.min()), float(late.max())
+                pad = 0.1 * (hi - lo) + 1e-9
+                ax.set_ylim(lo - pad, hi + pad)
             name += f", axis from t = {scale_after:g} s (peak |U| {peak:.4g})"
         ax.set_title(name, fontsize=9)
         ax.set_xlabel("t [s]")
@@ -72,16 +98,31 @@ def commands_figure(runs: dict[str, Trajectory], title: str, path: Path,
 
 
 def tracking_figure(runs: dict[str, Trajectory], title: str, path: Path) -> Path:
-    """Figs. 6 and 8: altitude and attitude of one or more runs against the reference."""
-    fig, axs = _grid(4, title)
+    """Figs. 6 and 8: altitude and attitude of one or more runs against the reference (top
+    row), and the tracking errors e = x_d - x on their own axes (bottom row): an 8 m step and a
+    millimetre error do not share a scale."""
+    fig, grid = plt.subplots(2, 4, figsize=(16.8, 5.6), sharex=True, squeeze=False)
+    fig.suptitle(title)
     first = next(iter(runs.values()))
-    for i, (ax, (name, unit)) in enumerate(zip(axs, AXES)):
+    for i, (name, unit) in enumerate(AXES):
+        ax, ex = grid[0, i], grid[1, i]
         ax.plot(first.t, first.ref[:, i], "k--", lw=1, label="reference")
         for label, tr in runs.items():
             ax.plot(tr.t, tr.y[:, i], lw=1, label=label)
+            ex.plot(tr.t, tr.tracking_error()[:, i], lw=0.8, label=label)
         ax.set_title(f"{name} [{unit}]", fontsize=9)
-        ax.set_xlabel("t [s]")
-    axs[0].legend(fontsize=8)
+        ex.set_title(f"error e_{name} [{unit}]", fontsize=9)
+        late = np.concatenate([tr.tracking_error()[tr.t >= 0.25 * tr.t[-1], i]
+                               for tr in runs.values()])
+        late = late[np.isfinite(late)]
+        if late.size:   # the initial step would flatten the rest: fit the last three quarters
+            lo, hi = float(late.min()), float(late.max())
+            pad = 0.1 * (hi - lo) + 1e-12
+            ex.set_ylim(lo - pad, hi + pad)
+            ex.set_title(f"error e_{name} [{unit}], axis from t = {0.25 * first.t[-1]:g} s",
+                         fontsize=9)
+        ex.set_xlabel("t [s]")
+    grid[0, 0].legend(fontsize=8)
     return _save(fig, path)
 
 
@@ -96,14 +137,16 @@ def noise_figure(t, noise, names: tuple[str, ...], title: str, path: Path) -> Pa
     return _save(fig, path)
 
 
-def paper_figures(tr: Trajectory, out: Path, label: str) -> list[Path]:
+def paper_figures(tr: Trajectory, out: Path, label: str, vehicle: Vehicle | None = None
+                  ) -> list[Path]:
+    """The figures of `asmcgen simulate`; the commands zoomed as `asmcgen paper` zooms them."""
     return [
         estimates_figure(tr, "beta", f"{label}: estimates of beta1..beta8 (cf. Fig. 3)",
-                         out / "fig3_beta_estimates.png"),
+                         out / "fig3_beta_estimates.png", vehicle),
         estimates_figure(tr, "delta", f"{label}: estimates of delta1..delta4 (cf. Fig. 4)",
-                         out / "fig4_delta_estimates.png"),
+                         out / "fig4_delta_estimates.png", vehicle),
         commands_figure({label: tr}, f"{label}: control inputs (cf. Fig. 5)",
-                        out / "fig5_commands.png"),
+                        out / "fig5_commands.png", scale_after=COMMANDS_SCALE_AFTER),
         tracking_figure({label: tr}, f"{label}: tracking (cf. Fig. 6)", out / "fig6_tracking.png"),
     ]
 
@@ -119,7 +162,7 @@ def montecarlo_figures(iae, success, diverged, worst: dict[str, tuple], out: Pat
                                                                        "tab:red"])
     ax.set_title(f"{n} runs: {100 * success.mean():.1f} % success", fontsize=10)
     paths.append(_save(fig, out / "mc_success.png"))
-    fig, axs = _grid(4, "IAE per channel over the runs")
+    fig, axs = _grid(4, "IAE per channel over the runs", sharex=False)  # m s against rad s
     for i, (ax, (name, unit)) in enumerate(zip(axs, AXES)):
         ax.hist(iae[~diverged, i], bins=40)
         ax.set_title(f"IAE of {name} [{unit} s]", fontsize=9)
@@ -133,6 +176,7 @@ def montecarlo_figures(iae, success, diverged, worst: dict[str, tuple], out: Pat
             ax.axhline(next(iter(worst.values()))[2][i], color="k", ls="--", lw=1)
         ax.set_title(f"{name} [{unit}]", fontsize=9)
         ax.set_xlabel("t [s]")
-    axs[0].legend(fontsize=7)
+    if worst:
+        axs[0].legend(fontsize=7)
     paths.append(_save(fig, out / "mc_worst.png"))
     return paths

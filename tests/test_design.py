@@ -160,3 +160,11 @@ def _value(v) -> str:
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(_value(x) for x in v) + "]"
     return repr(float(v)) if not isinstance(v, bool) else str(v).lower()
+
+
+def test_build_refuses_a_step_that_is_not_the_targets_sensor_rate(tmp_path):
+    # the paper's 1 ms controller into the AR.Drone, whose navigation board sends 200 Hz
+    r = run_cli("build", DEFAULT_TOML, "--target", "ardrone2", "-o", tmp_path / "build")
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+    assert "200 Hz" in r.stderr and "--any-rate" in r.stderr
+    assert not (tmp_path / "build").exists()

@@ -188,3 +188,19 @@ def test_the_batch_plant_saturates_as_the_python_plant_does(tmp_path):
                   program.state_names())
     assert us[:, 0].max() == pytest.approx(36.0)
     np.testing.assert_allclose(xs, tr.x, atol=1e-9)
+
+
+def test_the_float_sil_of_a_tuned_vehicle_has_a_limit_and_a_true_verdict_on_every_row(tmp_path):
+    """No FAIL beside a value under its limit, no ok beside one above it; the estimates are
+    compared relative to their own scale (beta_hat1 in kg, delta_hat4 in N)."""
+    tuned = _tuned(tmp_path).read_text().replace('law = "asmc"',
+                                                 'law = "asmc"\nprecision = "float"')
+    path = tmp_path / "float.toml"
+    path.write_text(tuned)
+    r = run_cli("sil", path, "--samples", "300")
+    rows = [ln for ln in r.stdout.splitlines() if ln.rstrip().endswith((" ok", " FAIL"))]
+    assert len(rows) == 8, r.stdout
+    for row in rows:
+        *_, measured, limit, verdict = row.split()
+        assert (verdict == "ok") == (float(measured) <= float(limit)), row
+    assert r.returncode == 0 and "SIL passed" in r.stdout
