@@ -17,7 +17,7 @@ from .config import shipped_config_path
 from .errors import UserError
 from .model import PAPER_STATES, RIGID_STATES
 from .sil import CLOSED_LOOP_TOL, DOUBLE_REL_TOL, FLOAT_ULP_TOL, closed_loop_agreement, step_agreement
-from .sim import SCENARIOS, make_plant, simulate
+from .sim import SCENARIOS, make_plant, scenario_of, simulate
 
 AXES = ("z", "phi", "theta", "psi")
 
@@ -58,7 +58,7 @@ def _with_controller(cfg, fn):
 
 def cmd_sil(args) -> int:
     cfg = laws.load_config(args.config)
-    scenario = SCENARIOS[args.scenario]
+    scenario = scenario_of(cfg, args.scenario)
 
     def run(program, controller):
         a = step_agreement(program, controller, n=args.samples, seed=args.seed)
@@ -107,7 +107,7 @@ def cmd_simulate(args) -> int:
     from .plots import paper_figures  # matplotlib is slow to import; only this command needs it
 
     cfg = laws.load_config(args.config)
-    scenario = SCENARIOS[args.scenario]
+    scenario = scenario_of(cfg, args.scenario)
     out = Path(args.output) if args.output else Path("out") / f"{cfg.name}-{scenario.name}"
 
     def run(program, controller):
@@ -258,7 +258,7 @@ def cmd_pil(args) -> int:
     from . import firmware, pil
 
     cfg = _drone_config(args.config)
-    scenario = SCENARIOS[args.scenario]
+    scenario = scenario_of(cfg, args.scenario)
     target = firmware.TARGETS[args.target]
     firmware.require(target, run=True)
     with tempfile.TemporaryDirectory(prefix="asmcgen-pil-") as work:
@@ -351,6 +351,10 @@ def cmd_fuzz(args) -> int:
     return 0 if ok else 1
 
 
+SCENARIO_HELP = ("paper (section 4.1), or the name of the configuration's [scenario]; default: "
+                 "the configuration's [scenario] if it has one, else paper")
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="asmcgen", description=(
         "Compile the adaptive sliding mode control of Huang et al. (2021), and its LQR and ADRC "
@@ -372,7 +376,7 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--samples", type=_positive_int, default=10_000,
                    help="random samples of the per-step check (default 10000)")
     s.add_argument("--seed", type=int, default=1, help="seed of the random samples")
-    s.add_argument("--scenario", choices=sorted(SCENARIOS), default="paper")
+    s.add_argument("--scenario", default=None, help=SCENARIO_HELP)
     s.add_argument("--plant", choices=("paper", "rigid"), default="paper",
                    help=f"paper: eqs. (9), (15), states {','.join(PAPER_STATES)}; rigid: eqs. "
                         f"(9), (12)-(14), states {','.join(RIGID_STATES)}")
@@ -380,7 +384,7 @@ def _parser() -> argparse.ArgumentParser:
 
     m = sub.add_parser("simulate", help="fly a scenario with the generated C; CSV and plots")
     m.add_argument("config", nargs="?", help=cfg_help)
-    m.add_argument("--scenario", choices=sorted(SCENARIOS), default="paper")
+    m.add_argument("--scenario", default=None, help=SCENARIO_HELP)
     m.add_argument("--plant", choices=("paper", "rigid"), default="paper")
     m.add_argument("-o", "--output", help="output folder (default: out/<name>-<scenario>)")
     m.set_defaults(func=cmd_simulate)
@@ -445,7 +449,7 @@ def _parser() -> argparse.ArgumentParser:
     q.add_argument("config", nargs="?", help=drone_help)
     q.add_argument("--target", choices=[t for t in sorted(TARGETS) if TARGETS[t].runner],
                    default="ardrone2")
-    q.add_argument("--scenario", choices=sorted(SCENARIOS), default="paper")
+    q.add_argument("--scenario", default=None, help=SCENARIO_HELP)
     q.add_argument("--plant", choices=("paper", "rigid"), default="paper")
     q.set_defaults(func=cmd_pil)
 

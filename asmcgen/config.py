@@ -197,6 +197,32 @@ GUARDS_SCHEMA: dict[str, Field] = {
 }
 
 
+# The configuration's own scenario (`[scenario]`, optional): per channel z, phi, theta, psi the
+# reference x_d(t) = step + ramp t + amplitude sin(frequency t); per disturbance channel x, y, z,
+# phi, theta, psi the acceleration d(t) = disturbance sin(disturbance_frequency t).
+SCENARIO_SCHEMA: dict[str, Field] = {
+    "name": Field("identifier", "the scenario's name (`--scenario NAME`)", default="custom"),
+    "duration": Field("real", "s, the flight's length", domain="positive", default=20.0),
+    "step": Field("reals", "constant part of the reference of z (m), phi, theta, psi (rad)",
+                  length=4, default=(0.0,) * 4),
+    "ramp": Field("reals", "slope of the reference, m/s and rad/s (0: none)", length=4,
+                  default=(0.0,) * 4),
+    "amplitude": Field("reals", "amplitude of a sinusoid in the reference, m and rad", length=4,
+                       domain="nonnegative", default=(0.0,) * 4),
+    "frequency": Field("reals", "rad/s, its angular frequency", length=4, domain="nonnegative",
+                       default=(0.0,) * 4),
+    "disturbance": Field("reals", "amplitudes of the disturbance accelerations of x, y, z "
+                         "(m/s^2), phi, theta, psi (rad/s^2)", length=6, domain="nonnegative",
+                         default=(0.0,) * 6),
+    "disturbance_frequency": Field("reals", "rad/s, their angular frequencies", length=6,
+                                   domain="nonnegative", default=(1.0,) * 6),
+    "window": Field("reals", "s, [start, end] of the time the bounds apply (default: the "
+                    "second half)", length=2, domain="nonnegative", default=()),
+    "bounds": Field("reals", "max |e| of z (m), phi, theta, psi (rad) over the window",
+                    length=4, domain="positive", default=(0.02, 0.01, 0.01, 0.01)),
+}
+
+
 @dataclass(frozen=True)
 class Guards:
     """What the generated step checks beyond the paper's law (all off: exactly the law)."""
@@ -256,6 +282,7 @@ class Config:
     guards: Guards = Guards()
     law_sections: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     source: str = "<defaults>"
+    scenario: Mapping[str, Any] | None = None     # [scenario], when the file has one
 
     @property
     def params(self) -> Mapping[str, Any]:
@@ -265,12 +292,15 @@ class Config:
     def normalized(self) -> dict[str, Any]:
         """Every resolved value (defaults filled in), independent of the file it came from."""
         top = {f.name: getattr(self, f.name) for f in fields(self)
-               if f.name not in ("vehicle", "guards", "law_sections", "source")}
+               if f.name not in ("vehicle", "guards", "law_sections", "source", "scenario")}
         top["vehicle"] = {f.name: getattr(self.vehicle, f.name) for f in fields(self.vehicle)}
         if not self.vehicle.has_rotor_range:   # absent keys keep the hash of older files
             del top["vehicle"]["thrust_max"], top["vehicle"]["thrust_min"]
         top["guards"] = {f.name: list(v) if isinstance(v := getattr(self.guards, f.name), tuple)
                          else v for f in fields(self.guards)}
+        if self.scenario is not None:   # absent: the hash of older files is unchanged
+            top["scenario"] = {k: list(v) if isinstance(v, tuple) else v
+                               for k, v in self.scenario.items()}
         for law, section in sorted(self.law_sections.items()):
             top[law] = {k: list(v) if isinstance(v, tuple) else v for k, v in section.items()}
         return top
@@ -284,7 +314,8 @@ def parse(raw: Mapping[str, Any], source: str, law_schemas: Mapping[str, Schema]
     """Validate a configuration table. `law_schemas` maps each known law to its section schema."""
     top_schema = dict(TOP_SCHEMA)
     top_schema["law"] = Field("choice", "the control law", choices=tuple(law_schemas))
-    sections = {"vehicle": VEHICLE_SCHEMA, "guards": GUARDS_SCHEMA, **law_schemas}
+    sections = {"vehicle": VEHICLE_SCHEMA, "guards": GUARDS_SCHEMA, "scenario": SCENARIO_SCHEMA,
+                **law_schemas}
     flat = {k: v for k, v in raw.items() if k not in sections}
     for key, value in flat.items():
         if key not in top_schema:
@@ -311,8 +342,19 @@ def parse(raw: Mapping[str, Any], source: str, law_schemas: Mapping[str, Schema]
                             f"{lo:g}")
     law_sections = {law: parse_section(raw[law], schema, f"{law}.", source)
                     for law, schema in law_schemas.items() if law in raw}
+    scenario = None
+    if "scenario" in raw:
+        scenario = parse_section(raw["scenario"], SCENARIO_SCHEMA, "scenario.", source)
+        if scenario["name"] == "paper":
+            raise UserError(f"{source}: scenario.name: 'paper' is the paper's scenario; give "
+                            f"yours another name")
+        w = scenario["window"] or (scenario["duration"] / 2, scenario["duration"])
+        if not 0 <= w[0] < w[1] <= scenario["duration"]:
+            raise UserError(f"{source}: scenario.window: expected 0 <= start < end <= duration "
+                            f"= {scenario['duration']:g}, got {list(w)}")
+        scenario["window"] = tuple(w)
     cfg = Config(vehicle=Vehicle(**vehicle), guards=Guards(**guards), law_sections=law_sections,
-                 source=source, **top)
+                 source=source, scenario=scenario, **top)
     return with_law(cfg, top["law"], law_schemas[top["law"]])
 
 

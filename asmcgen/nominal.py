@@ -38,7 +38,7 @@ from .codegen.render import C_STANDARD
 from .config import Config, Vehicle
 from .laws.base import Finding, Program
 from .model import paper_measurement, paper_xdot, rk4_expr, rotor_saturation
-from .sim import SCENARIOS, Scenario
+from .sim import Scenario, scenario_of
 
 AXES = ("z", "phi", "theta", "psi")
 UNITS = ("m", "rad", "rad", "rad")
@@ -204,7 +204,9 @@ _SOURCES: dict[tuple, str] = {}
 def _structure_key(program: Program, scenario: Scenario) -> tuple:
     """What the printed flight depends on besides the constants' values: the law's statements
     (constants are symbols in them), its constants' names, and the scenario's disturbance."""
-    return (tuple(c.name for c in program.constants), program.state_size(), scenario.name,
+    t = ca.SX.sym("t")
+    return (tuple(c.name for c in program.constants), program.state_size(),
+            str(ca.vertcat(*scenario.disturbance(t))),
             tuple((type(st).__name__, str(getattr(st, "lvalue", getattr(st, "sym", ""))),
                    str(getattr(st, "expr", ""))) for st in program.statements))
 
@@ -214,7 +216,9 @@ _REFERENCES: dict[tuple, np.ndarray] = {}
 
 def _reference(scenario: Scenario, sample_time: float) -> np.ndarray:
     """The scenario's reference at every sample, (steps + 1, 12), computed once per step."""
-    key = (scenario.name, scenario.duration, sample_time)
+    key = (scenario.name, scenario.duration, sample_time,
+           # the references of scenarios that share a name differ somewhere among these
+           tuple(v for j in range(9) for v in scenario.reference(scenario.duration * j / 8.3)))
     if key not in _REFERENCES:
         steps = int(round(scenario.duration / sample_time))
         _REFERENCES[key] = np.ascontiguousarray(
@@ -223,9 +227,10 @@ def _reference(scenario: Scenario, sample_time: float) -> np.ndarray:
 
 
 def fly(cfg: Config, program: Program, scenario: Scenario | None = None) -> Flight:
-    """The nominal flight of `program` through `scenario` (default: the paper's) at the
-    configured step, on the paper's model with the nominal [vehicle]."""
-    scenario = scenario or SCENARIOS["paper"]
+    """The nominal flight of `program` through `scenario` (default: the configuration's own, the
+    paper's if it has none) at the configured step, on the paper's model with the nominal
+    [vehicle]."""
+    scenario = scenario or scenario_of(cfg)
     key = _structure_key(program, scenario)
     if key not in _SOURCES:
         _SOURCES[key] = _source(program, scenario)
@@ -262,7 +267,7 @@ def findings(cfg: Config, program: Program, scenario: Scenario | None = None
              ) -> list[Finding]:
     """The nominal flight's objections: an error if it diverges, warnings for commands the
     rotors cannot deliver."""
-    scenario = scenario or SCENARIOS["paper"]
+    scenario = scenario or scenario_of(cfg)
     gains = {i: channel_keys(cfg.law, i) for i in range(4)}
     fl = fly(cfg, program, scenario)
     out: list[Finding] = []

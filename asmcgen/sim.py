@@ -15,6 +15,7 @@ import casadi as ca
 import numpy as np
 
 from .config import Config
+from .errors import UserError
 from .laws.base import COMMAND_FIELDS, MEASUREMENT_FIELDS, REFERENCE_FIELDS
 from .model import (PAPER_STATES, RIGID_STATES, paper_measurement, paper_model,
                     rigid_body_measurement, rigid_body_model, rk4_step, rotor_saturation)
@@ -48,6 +49,48 @@ SCENARIOS = {
     "paper": Scenario("paper", 20.0, _paper_reference, lambda t: [ca.sin(t)] * 6,
                       window=(10.0, 20.0), bounds=(0.02, 0.01, 0.01, 0.01)),
 }
+
+
+def scenario_from(section) -> Scenario:
+    """The Scenario of a validated `[scenario]` table: per channel the reference
+    x_d = step + ramp t + A sin(w t) with its two derivatives, per disturbance channel
+    D sin(W t)."""
+    step, ramp = np.asarray(section["step"]), np.asarray(section["ramp"])
+    amp, freq = np.asarray(section["amplitude"]), np.asarray(section["frequency"])
+    dist, dfreq = section["disturbance"], section["disturbance_frequency"]
+
+    def reference(t: float) -> np.ndarray:
+        ref = np.zeros(len(REFERENCE_FIELDS))
+        s, c = np.sin(freq * t), np.cos(freq * t)
+        ref[0:4] = step + ramp * t + amp * s
+        ref[4:8] = ramp + amp * freq * c
+        ref[8:12] = -amp * freq ** 2 * s
+        return ref
+
+    return Scenario(section["name"], float(section["duration"]), reference,
+                    lambda t: [a * ca.sin(w * t) for a, w in zip(dist, dfreq)],
+                    tuple(section["window"]), tuple(section["bounds"]))
+
+
+def scenarios_of(cfg: Config) -> dict[str, Scenario]:
+    """The scenarios a configuration can fly: the paper's, and its own `[scenario]`."""
+    out = dict(SCENARIOS)
+    if cfg.scenario is not None:
+        own = scenario_from(cfg.scenario)
+        out[own.name] = own
+    return out
+
+
+def scenario_of(cfg: Config, name: str | None = None) -> Scenario:
+    """The scenario named `name`, or by default the configuration's own (the paper's when it
+    has none)."""
+    known = scenarios_of(cfg)
+    if name is None:
+        return known[cfg.scenario["name"]] if cfg.scenario is not None else SCENARIOS["paper"]
+    if name not in known:
+        raise UserError(f"--scenario {name}: unknown; {cfg.source} has "
+                        + ", ".join(sorted(known)))
+    return known[name]
 
 
 @dataclass(frozen=True)

@@ -40,8 +40,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .config import (GUARDS_SCHEMA, TOP_SCHEMA, VEHICLE_SCHEMA, Field, Vehicle, parse_section,
-                     read_toml)
+from .config import (GUARDS_SCHEMA, SCENARIO_SCHEMA, TOP_SCHEMA, VEHICLE_SCHEMA, Field, Vehicle,
+                     parse_section, read_toml)
 from .errors import UserError
 
 AXES = ("z", "phi", "theta", "psi")
@@ -62,6 +62,9 @@ TUNING_SCHEMA: dict[str, Field] = {
     "adaptation": Field("real", "alpha: the estimates converge at alpha c", domain="positive",
                         default=0.5),
 }
+
+# The least `tuning.step` taken from a [scenario]: m, rad, rad, rad.
+STEP_FLOOR = (1.0, 0.2, 0.2, 0.2)
 
 # How much larger than its scale a regressor may get with the adaptation's sampled loop still
 # real (step 4 of the rule).
@@ -213,7 +216,8 @@ def _comment(key: str, value: str, why: str) -> list[str]:
 
 def tune(raw: dict[str, Any], source: str) -> str:
     """The text of the tuned configuration of `raw` (a TOML table that may omit [asmc])."""
-    unknown = set(raw) - set(TOP_SCHEMA) - {"vehicle", "guards", "asmc", "tuning", "lqr", "adrc"}
+    unknown = set(raw) - set(TOP_SCHEMA) - {"vehicle", "guards", "asmc", "tuning", "lqr", "adrc",
+                                            "scenario"}
     if unknown:
         raise UserError(f"{source}: {sorted(unknown)[0]}: unknown key for `asmcgen tune`")
     if "vehicle" not in raw:
@@ -230,7 +234,16 @@ def tune(raw: dict[str, Any], source: str) -> str:
     if raw.get("law", "asmc") != "asmc":
         raise UserError(f"{source}: law: `asmcgen tune` tunes law = \"asmc\", got "
                         f"{raw['law']!r}")
-    t = parse_section(raw.get("tuning", {}), TUNING_SCHEMA, "tuning.", source)
+    tuning_raw = dict(raw.get("tuning", {})) if isinstance(raw.get("tuning", {}), dict) \
+        else raw["tuning"]
+    if "scenario" in raw and isinstance(tuning_raw, dict) and "step" not in tuning_raw:
+        # the largest excursion of the configuration's own scenario, at least 1 m and 0.2 rad
+        # (the regressor scales of step 4 must not collapse for a hover)
+        sc = parse_section(raw["scenario"], SCENARIO_SCHEMA, "scenario.", source)
+        reach = [abs(a) + abs(b) + abs(r) * sc["duration"]
+                 for a, b, r in zip(sc["step"], sc["amplitude"], sc["ramp"])]
+        tuning_raw["step"] = [max(x, floor) for x, floor in zip(reach, STEP_FLOOR)]
+    t = parse_section(tuning_raw, TUNING_SCHEMA, "tuning.", source)
     Ts = float(raw["sample_time"])
     given = raw.get("asmc", {})
     if not isinstance(given, dict):
@@ -273,7 +286,7 @@ def tune(raw: dict[str, Any], source: str) -> str:
         elif key == "u_max":
             out += _comment(key, _fmt(list(hi)), "U1 <= 4 thrust_max; U2, U3, U4 <= "
                             "2 (thrust_max - thrust_min)")
-    for section in ("lqr", "adrc"):
+    for section in ("scenario", "lqr", "adrc"):
         if section in raw:
             out += ["", f"[{section}]"] + [f"{k} = {_fmt(x)}" for k, x in raw[section].items()]
     return "\n".join(out) + "\n"

@@ -33,8 +33,10 @@ ky = 0.01
 kz = 0.015
 f = 0.018
 thrust_max = 9.0             # N per rotor
-[tuning]
-step = [1.0, 0.2, 0.2, 0.2]  # the steps of the scenario below
+[scenario]                   # a 1 m climb and 0.2 rad on every angle, the paper's sin(t)
+name = "climb"
+step = [1.0, 0.2, 0.2, 0.2]
+disturbance = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]
 """
 STEPS = (1.0, 0.2, 0.2, 0.2)     # m, rad: a 1 m climb and 0.2 rad on every angle
 
@@ -56,6 +58,7 @@ def test_a_tuned_vehicle_not_shipped_holds_its_scenario_30_percent_heavier(tmp_p
     """Rigid-body plant, rotors saturated at [0, 9] N, true mass 1.3 x nominal, the paper's
     disturbances sin(t) on every channel: within 0.02 m and 0.01 rad over the second half."""
     cfg = laws.load_config(_tuned(tmp_path))
+    assert cfg.scenario["name"] == "climb" and cfg.scenario["window"] == (10.0, 20.0)
     runner = batch.BatchRunner(batch.sources(cfg, "rigid"), tmp_path / "runner")
     v = np.array([getattr(cfg.vehicle, f) for f in batch.VEHICLE_FIELDS])
     v[batch.VEHICLE_FIELDS.index("m")] *= 1.3
@@ -117,9 +120,7 @@ def test_the_tuned_values_follow_the_rule_of_the_sampled_dynamics(tmp_path):
 
 def test_values_given_in_the_input_are_kept(tmp_path):
     text = HEXA + '[asmc]\nc = [0.5, 3, 3, 2]\n'
-    raw = tomllib.loads(_tuned(tmp_path, text.replace("[tuning]\nstep = [1.0, 0.2, 0.2, 0.2]"
-                                                      "  # the steps of the scenario below\n",
-                                                      "")).read_text())
+    raw = tomllib.loads(_tuned(tmp_path, text).read_text())
     assert raw["asmc"]["c"] == [0.5, 3, 3, 2]
 
 
@@ -127,7 +128,7 @@ def test_values_given_in_the_input_are_kept(tmp_path):
     (lambda t: t.replace("thrust_max = 9.0             # N per rotor\n", ""),
      "vehicle.thrust_max: missing"),
     (lambda t: t.replace("thrust_max = 9.0", "thrust_max = 4.0"), "cannot hover"),
-    (lambda t: t + "contraktion = 0.4\n", "did you mean 'contraction'"),
+    (lambda t: t + "[tuning]\ncontraktion = 0.4\n", "did you mean 'contraction'"),
     (lambda t: t.replace('sample_time = 0.002', 'sample_time = -1'), "sample_time"),
 ])
 def test_a_bad_input_gives_one_line_and_writes_nothing(tmp_path, edit, words):
@@ -204,3 +205,4 @@ def test_the_float_sil_of_a_tuned_vehicle_has_a_limit_and_a_true_verdict_on_ever
         *_, measured, limit, verdict = row.split()
         assert (verdict == "ok") == (float(measured) <= float(limit)), row
     assert r.returncode == 0 and "SIL passed" in r.stdout
+    assert "scenario 'climb'" in r.stdout          # the configuration's own scenario
