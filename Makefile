@@ -2,14 +2,20 @@
 PYTHON ?= python3
 ASMCGEN = $(PYTHON) -m asmcgen
 # The shipped configurations, each committed as generated/<name>/.
-SHIPPED = asmc lqr adrc ardrone2
+SHIPPED = asmc lqr adrc ardrone2 crazyflie f450 ardrone2_tuned paper_tuned
+# The fleet: configurations written by `asmcgen tune` from asmcgen/configs/vehicles/<name>.toml.
+FLEET = crazyflie f450 ardrone2_tuned paper_tuned
 
-.PHONY: demo generate check paper firmware pil fuzz test clean
+.PHONY: demo generate check tune paper firmware pil fuzz test clean
 
 # The main job on the default configuration (the paper's Tables 1-2).
 demo: generate
 	$(ASMCGEN) sil
 	$(ASMCGEN) simulate --scenario paper -o out/asmc-paper
+
+# Re-tune the fleet from its vehicles (then `make generate`).
+tune:
+	for c in $(FLEET); do $(ASMCGEN) tune asmcgen/configs/vehicles/$$c.toml -o asmcgen/configs/$$c.toml || exit 1; done
 
 # Refresh the committed generated code.
 generate:

@@ -206,3 +206,41 @@ def test_the_float_sil_of_a_tuned_vehicle_has_a_limit_and_a_true_verdict_on_ever
         assert (verdict == "ok") == (float(measured) <= float(limit)), row
     assert r.returncode == 0 and "SIL passed" in r.stdout
     assert "scenario 'climb'" in r.stdout          # the configuration's own scenario
+
+
+FLEET = ("crazyflie", "f450", "ardrone2_tuned", "paper_tuned")
+
+
+@pytest.mark.parametrize("name", FLEET)
+def test_the_fleet_is_tuned_from_its_vehicles_and_flies_its_own_scenario(tmp_path, name):
+    """Each shipped tuned configuration is what `tune` writes from its vehicle, its generated
+    code is committed, and it holds its scenario's bounds over the second half on the
+    rigid-body plant with its rotors saturated."""
+    from asmcgen import tune as tunemod
+    from asmcgen.codegen.render import stale_diff
+    from asmcgen.sim import scenario_of
+
+    from conftest import ROOT
+
+    vehicle = cfgmod.shipped_config_path("vehicles/" + name)
+    assert tunemod.tune_file(vehicle) == cfgmod.shipped_config_path(name).read_text(), \
+        "stale: run `make tune`"
+    cfg = laws.load_config(cfgmod.shipped_config_path(name))
+    assert not stale_diff(pipeline.generate(cfg)[1], ROOT / "generated" / name)
+    sc = scenario_of(cfg)
+    runner = batch.BatchRunner(batch.sources(cfg, "rigid"), tmp_path / "runner")
+    v = np.array([getattr(cfg.vehicle, f) for f in batch.VEHICLE_FIELDS])
+    amp = cfg.scenario["disturbance"] if cfg.scenario else (1.0,) * 6
+    freq = cfg.scenario["disturbance_frequency"] if cfg.scenario else (1.0,) * 6
+    dist = np.array([[a, w, 0.0] for a, w in zip(amp, freq)])
+    ref = sc.reference(0.0)
+    steps = int(round(sc.duration / cfg.sample_time))
+    xs, us, _ = runner.trajectory(steps, v, dist, ref, 12)
+    states = batch.PLANTS["rigid"][1]
+    e = ref[:4] - xs[:, [states.index(n) for n in ("z", "phi", "theta", "psi")]]
+    t = np.arange(steps + 1) * cfg.sample_time
+    w = (t >= sc.window[0] - 1e-12) & (t <= sc.window[1] + 1e-12)
+    worst = np.abs(e[w]).max(axis=0)
+    assert np.all(worst <= np.asarray(sc.bounds)), worst
+    lo, hi = cfg.vehicle.rotor_limits()
+    assert np.all(us <= np.asarray(hi) * (1 + 1e-6)) and np.all(us >= np.asarray(lo) - 1e-6)
