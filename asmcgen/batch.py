@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import platform
 import shutil
 import subprocess
 import tempfile
@@ -26,7 +27,8 @@ from .build import host_compiler
 from .codegen.printer import Printer
 from .codegen.render import C_OPTIMIZE, C_STANDARD, C_WARNINGS, templates_dir
 from .config import Config, Vehicle
-from .laws.base import MEASUREMENT_FIELDS, REFERENCE_FIELDS
+from .errors import UserError
+from .laws.base import MEASUREMENT_FIELDS, REFERENCE_FIELDS, STATE_ARG, Assign, Program
 from .model import (PAPER_STATES, RIGID_STATES, paper_measurement, paper_xdot,
                     rigid_body_measurement, rigid_body_xdot, rk4_expr, rotor_saturation)
 from .pipeline import generate
@@ -47,25 +49,22 @@ PLANTS = {
 _CDEF = """
 void {name}_batch(long n, long steps, long window_start, const double *vehicles,
                   const double *dist, const double *ref, const double *bounds, double *out);
+void {name}_lanes(long n, long steps, long window_start, const double *vehicles,
+                  const double *dist, const double *ref, const double *bounds, double *out);
 void {name}_trajectory(long steps, long every, const double *v, const double *d,
                        const double *ref, const double *sigma, unsigned long long seed,
                        long nest, double *xs, double *us, double *est);
 """
 
 
-def plant_lines(kind: str, sample_time: float, substeps: int
-                ) -> tuple[list[str], list[str], list[str]]:
-    """C statements of x_next = RK4 step and of y = measure(x), over the symbols x[i], U[i],
-    v[i] (the vehicle's fields) and dv[j*ND + i], disturbance channel i at the j-th of the
-    2*substeps + 1 stage times t + j*h/(2*substeps). The runner computes those values, so the
-    printed step calls no sine."""
-    _, states, xdot, measure, channels = PLANTS[kind]
+def plant_expr(kind: str, sample_time: float, substeps: int, x: ca.SX, U: ca.SX, v: Vehicle,
+               dv: list[ca.SX]) -> ca.SX:
+    """x_next, one sample of the plant by RK4 with U held, over symbols chosen by the caller:
+    x the state, U the command, v the vehicle's fields and dv[j*ND + i] disturbance channel i at
+    the j-th of the 2*substeps + 1 stage times t + j*h/(2*substeps)."""
+    _, _, xdot, _, channels = PLANTS[kind]
     nd = len(channels)
-    x = ca.vertcat(*[ca.SX.sym(f"x[{i}]") for i in range(len(states))])
-    U = ca.vertcat(*[ca.SX.sym(f"U[{i}]") for i in range(4)])
     t = ca.SX.sym("t")
-    v = Vehicle(*[ca.SX.sym(f"v[{i}]") for i in range(len(VEHICLE_FIELDS))])
-    dv = [ca.SX.sym(f"dv[{i}]") for i in range((2 * substeps + 1) * nd)]
     half = sample_time / (2 * substeps)
 
     def dist(tt):
@@ -75,7 +74,22 @@ def plant_lines(kind: str, sample_time: float, substeps: int
     # The rotors saturate at the vehicle's [thrust_min, thrust_max], a run-time parameter: an
     # infinite thrust_max passes U through unchanged.
     Usat = rotor_saturation(v, U)
-    x_next = rk4_expr(lambda xx, tt: xdot(v, xx, Usat, dist(tt)), x, t, sample_time, substeps)
+    return rk4_expr(lambda xx, tt: xdot(v, xx, Usat, dist(tt)), x, t, sample_time, substeps)
+
+
+def plant_lines(kind: str, sample_time: float, substeps: int
+                ) -> tuple[list[str], list[str], list[str]]:
+    """C statements of x_next = RK4 step and of y = measure(x), over the symbols x[i], U[i],
+    v[i] (the vehicle's fields) and dv[j*ND + i], disturbance channel i at the j-th of the
+    2*substeps + 1 stage times t + j*h/(2*substeps). The runner computes those values, so the
+    printed step calls no sine."""
+    _, states, _, measure, channels = PLANTS[kind]
+    nd = len(channels)
+    x = ca.vertcat(*[ca.SX.sym(f"x[{i}]") for i in range(len(states))])
+    U = ca.vertcat(*[ca.SX.sym(f"U[{i}]") for i in range(4)])
+    v = Vehicle(*[ca.SX.sym(f"v[{i}]") for i in range(len(VEHICLE_FIELDS))])
+    dv = [ca.SX.sym(f"dv[{i}]") for i in range((2 * substeps + 1) * nd)]
+    x_next = plant_expr(kind, sample_time, substeps, x, U, v, dv)
     printer = Printer(real="double", precision="double", helper_prefix="plant_")
     step = printer.assignments([(f"x_next[{i}]", x_next[i], False) for i in range(x.numel())])
     y = measure(x)
@@ -100,25 +114,145 @@ def runner_source(cfg: Config, kind: str = "paper", substeps: int = 1) -> str:
         casadi_version=ca.__version__, config_sha256=cfg.sha256())
 
 
+# The lane loop's instruction sets: name -> (lanes per group, gcc flags, the CPU flag of
+# /proc/cpuinfo that the machine needs). "off" is the portable scalar path.
+ISAS = {
+    "off": (1, (), None),
+    "sse2": (2, ("-msse2",), "sse2"),
+    "avx2": (4, ("-mavx2",), "avx2"),
+    "avx512": (8, ("-mavx512f", "-mprefer-vector-width=512"), "avx512f"),
+}
+SIMD_CHOICES = ("auto",) + tuple(ISAS)
+# No -ffast-math: the lanes compute the scalar loop's arithmetic operation for operation.
+# -fno-math-errno only lets gcc treat cos as a pure function (computed once where the controller
+# and the plant ask for the same value, and vectorizable); no fused multiply-add changes a result.
+LANE_FLAGS = ("-fno-math-errno", "-fno-trapping-math", "-fno-tree-pre", "-ffp-contract=off")
+
+
+def cpu_flags() -> set[str]:
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return set()
+    for line in text.splitlines():
+        if line.startswith("flags"):
+            return set(line.split(":", 1)[1].split())
+    return set()
+
+
+def machine_isa() -> str:
+    """The widest lane loop this machine runs: AVX-512, AVX2, SSE2 on x86-64; scalar elsewhere."""
+    if platform.machine().lower() not in ("x86_64", "amd64"):
+        return "off"
+    have = cpu_flags()
+    for isa in ("avx512", "avx2", "sse2"):
+        if ISAS[isa][2] in have:
+            return isa
+    return "off"
+
+
+def resolve_simd(simd: str) -> str:
+    """`auto` -> the machine's widest instruction set; any other choice must run here."""
+    if simd not in SIMD_CHOICES:
+        raise UserError(f"--simd {simd!r}: choose one of {', '.join(SIMD_CHOICES)}")
+    if simd == "auto":
+        return machine_isa()
+    need = ISAS[simd][2]
+    if need is not None and (platform.machine().lower() not in ("x86_64", "amd64")
+                             or need not in cpu_flags()):
+        raise UserError(f"--simd {simd}: this machine has no {need}")
+    return simd
+
+
+def lanes_source(cfg: Config, program: Program, kind: str, substeps: int, isa: str) -> str:
+    """The lane loop (`templates/batch_lanes.c.j2`): the law's program and the plant's RK4 step
+    printed over structure-of-arrays lanes, W = ISAS[isa][0] vehicles per group."""
+    title, states, _, measure, channels = PLANTS[kind]
+    nd, nx = len(channels), len(states)
+    lanes = ISAS[isa][0]
+    X = ca.vertcat(*[ca.SX.sym(f"X[{i}][l]") for i in range(nx)])
+    y = measure(X)
+    f = program.function()
+    nb = program.state_size()
+    Bs = ca.vertcat(*[ca.SX.sym(f"B[{j}][l]") for j in range(nb)]) if nb else ca.SX(0, 1)
+    ref = ca.vertcat(*[ca.SX.sym(f"ref[{i}]") for i in range(len(REFERENCE_FIELDS))])
+    K = ca.vertcat(*[ca.SX.sym(f"K_{c.name}") for c in program.constants])
+    u, b_next = f(y, ref, Bs, K)
+    printer = Printer(real="double", precision="double", helper_prefix="lane_")
+    controller = printer.assignments(
+        [(f"y{i}", y[i], True) for i in range(len(MEASUREMENT_FIELDS))]
+        + [(f"cmd{i}", u[i], True) for i in range(4)]
+        + [(f"nb{j}", b_next[j], True) for j in range(nb)])
+    U = ca.vertcat(*[ca.SX.sym(f"u{i}") for i in range(4)])
+    v = Vehicle(*[ca.SX.sym(f"V[{i}][l]") for i in range(len(VEHICLE_FIELDS))])
+    dv = [ca.SX.sym(f"dv{i}") for i in range((2 * substeps + 1) * nd)]
+    x_next = plant_expr(kind, cfg.sample_time, substeps, X, U, v, dv)
+    plant = printer.assignments([(f"xn{i}", x_next[i], True) for i in range(nx)])
+    # The law commits its results in statement order; the guard sums them in that order.
+    names = program.state_names()
+    index = {f"{STATE_ARG}->{a.name}[{i}]": names.index(n)
+             for a in program.states for i, n in enumerate(a.element_names)}
+    commits = [index[st.lvalue] for st in program.statements
+               if isinstance(st, Assign) and st.lvalue.startswith(f"{STATE_ARG}->")]
+    env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(templates_dir())),
+                             undefined=jinja2.StrictUndefined, trim_blocks=True,
+                             lstrip_blocks=True, keep_trailing_newline=True)
+    isa_doc = {"off": "scalar, portable C", "sse2": "x86-64 SSE2", "avx2": "x86-64 AVX2",
+               "avx512": "x86-64 AVX-512"}[isa]
+    return env.get_template("batch_lanes.c.j2").render(
+        name=cfg.name, law_title=program.title, plant_title=title, substeps=substeps,
+        lanes=lanes, isa_doc=isa_doc,
+        sample_time=repr(float(cfg.sample_time)), sample_time_doc=repr(cfg.sample_time),
+        nx=nx, nd=nd, nv=len(VEHICLE_FIELDS), nb=nb, states=states,
+        law_states=names or ("none",), stages=2 * substeps + 1, vehicle_fields=VEHICLE_FIELDS,
+        nout=len(OUT_FIELDS),
+        constants=[{"name": f"K_{c.name}", "value": printer.literal(c.value)}
+                   for c in program.constants],
+        law_initial=[printer.literal(x) for x in program.initial_state()],
+        controller_lines=controller, plant_lines=plant, helpers=printer.helpers(),
+        guarded=cfg.guards.nonfinite,
+        inputs=[f"y{i}" for i in range(len(MEASUREMENT_FIELDS))]
+               + [f"ref[{i}]" for i in range(len(REFERENCE_FIELDS))],
+        results=[f"cmd{i}" for i in range(4)] + [f"nb{j}" for j in commits],
+        generator_version=__version__, casadi_version=ca.__version__,
+        config_sha256=cfg.sha256())
+
+
 @dataclass(frozen=True)
 class Sources:
-    """Everything a worker needs to build the runner: file name -> text."""
+    """Everything a worker needs to build the runner: file name -> text, and the instruction set
+    of the lane loop (`isa`, a key of ISAS; None: no lane loop, the scalar `_batch` only)."""
 
     name: str
     files: dict[str, str]
+    isa: str | None = None
 
     def key(self) -> str:
         h = hashlib.sha256()
         for k in sorted(self.files):
             h.update(k.encode() + b"\0" + self.files[k].encode() + b"\0")
+        h.update(repr(self.flags()).encode())
         return h.hexdigest()[:16]
 
+    def flags(self) -> tuple[str, ...]:
+        if self.isa is None:
+            return ()
+        return LANE_FLAGS + ISAS[self.isa][1] + (("-fopenmp-simd",) if ISAS[self.isa][0] > 1
+                                                 else ())
 
-def sources(cfg: Config, kind: str = "paper", substeps: int = 1) -> Sources:
-    _, files = generate(cfg)
+
+def sources(cfg: Config, kind: str = "paper", substeps: int = 1,
+            simd: str | None = None) -> Sources:
+    """The runner's files; with `simd` (a choice of SIMD_CHOICES) also the lane loop, which
+    `BatchRunner.run` then flies. Lane loops need a double-precision law."""
+    program, files = generate(cfg)
     out = {k: v for k, v in files.items() if k.endswith((".c", ".h"))}
     out[f"{cfg.name}_batch.c"] = runner_source(cfg, kind, substeps)
-    return Sources(cfg.name, out)
+    isa = None
+    if simd is not None and cfg.precision == "double":
+        isa = resolve_simd(simd)
+        out[f"{cfg.name}_lanes.c"] = lanes_source(cfg, program, kind, substeps, isa)
+    return Sources(cfg.name, out, isa)
 
 
 class BatchRunner:
@@ -138,14 +272,15 @@ class BatchRunner:
                 for fname, text in src.files.items():
                     (own / fname).write_text(text)
                 cs = [str(own / f) for f in src.files if f.endswith(".c")]
-                cmd = [host_compiler(), C_STANDARD, *C_WARNINGS, C_OPTIMIZE, "-fPIC", "-shared",
-                       *cs, "-o", str(own / lib.name), "-lm"]
+                cmd = [host_compiler(), C_STANDARD, *C_WARNINGS, C_OPTIMIZE, *src.flags(),
+                       "-fPIC", "-shared", *cs, "-o", str(own / lib.name), "-lm"]
                 proc = subprocess.run(cmd, capture_output=True, text=True)
                 if proc.returncode != 0:
                     raise RuntimeError(f"compiling the batch runner failed:\n{proc.stderr}")
                 os.replace(own / lib.name, lib)
             finally:
                 shutil.rmtree(own, ignore_errors=True)
+        self.isa = src.isa
         self.ffi = cffi.FFI()
         self.ffi.cdef(_CDEF.format(name=src.name))
         self.lib = self.ffi.dlopen(str(lib))
@@ -154,15 +289,18 @@ class BatchRunner:
         return self.ffi.cast("double *", a.ctypes.data)
 
     def run(self, steps: int, window_start: int, vehicles: np.ndarray, dist: np.ndarray,
-            ref: np.ndarray, bounds: np.ndarray) -> np.ndarray:
-        """(n, len(OUT_FIELDS)) results of n runs; max |e| is taken from sample window_start on."""
+            ref: np.ndarray, bounds: np.ndarray, loop: str | None = None) -> np.ndarray:
+        """(n, len(OUT_FIELDS)) results of n runs; max |e| is taken from sample window_start on.
+        Flown by the lane loop when the sources have one, else (or with loop="batch") by the
+        one-vehicle-at-a-time loop."""
         vehicles = np.ascontiguousarray(vehicles, dtype=float)
         dist = np.ascontiguousarray(dist, dtype=float)
         ref = np.ascontiguousarray(ref, dtype=float)
         bounds = np.ascontiguousarray(bounds, dtype=float)
         n = len(vehicles)
         out = np.empty((n, len(OUT_FIELDS)))
-        getattr(self.lib, f"{self.name}_batch")(n, steps, window_start, self._ptr(vehicles),
+        fn = "batch" if loop == "batch" or self.isa is None else "lanes"
+        getattr(self.lib, f"{self.name}_{fn}")(n, steps, window_start, self._ptr(vehicles),
                                                 self._ptr(dist),
                                                 self._ptr(ref), self._ptr(bounds),
                                                 self._ptr(out))
