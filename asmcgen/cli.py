@@ -292,7 +292,7 @@ def cmd_deploy(args) -> int:
 
 
 def cmd_montecarlo(args) -> int:
-    from . import montecarlo
+    from . import batch, montecarlo
     from .plots import montecarlo_figures
 
     cfg = laws.load_config(args.config)
@@ -304,7 +304,7 @@ def cmd_montecarlo(args) -> int:
     if not out.parent.is_dir():
         raise UserError(f"--out {out}: no folder {out.parent}")
     c = montecarlo.Campaign(args.runs, args.duration, args.seed, args.spread,
-                            substeps=args.substeps)
+                            substeps=args.substeps, simd=batch.resolve_simd(args.simd))
     where = f"the Dask cluster at {args.scheduler}" if args.scheduler else \
         f"{args.workers} worker{'s' if args.workers > 1 else ''}"
     print(f"Monte Carlo: {c.runs} runs of {cfg.name} ({cfg.law}, Ts = {cfg.sample_time} s) on "
@@ -415,6 +415,9 @@ def _parser() -> argparse.ArgumentParser:
                     help="relative spread of every Table 1 parameter (default 0.5: +-50 %%)")
     mc.add_argument("--substeps", type=_positive_int, default=1,
                     help="RK4 steps of the plant per controller sample (default 1)")
+    mc.add_argument("--simd", default="auto",
+                    help="the batch loop's instruction set: auto (the widest this machine has), "
+                         "off (scalar, portable), sse2, avx2, avx512 (default auto)")
     mc.add_argument("--out", default="results.npz", help="results file (default results.npz)")
     mc.add_argument("--plots", help="folder of the figures (default: --out without .npz)")
     mc.add_argument("--workers", type=_positive_int, default=os.cpu_count() or 1,

@@ -31,7 +31,7 @@ AMPLITUDE = (0.0, 2.0)        # m/s^2 or rad/s^2
 FREQUENCY = (0.5, 2.0)        # rad/s
 # A run has diverged once |e| exceeds these (m, rad; Assumption 2 needs |phi|, |theta| < pi/2).
 DIVERGENCE = (50.0, 1.5, 1.5, 1.5)
-BLOCK = 100                   # runs per call of the batch runner
+BLOCK = 128                   # runs per call of the batch runner (a multiple of every lane width)
 
 
 @dataclass(frozen=True)
@@ -42,6 +42,7 @@ class Campaign:
     spread: float = 0.5
     plant: str = "paper"
     substeps: int = 1            # RK4 steps of the plant per sample
+    simd: str = "auto"           # the lane loop's instruction set (batch.SIMD_CHOICES)
 
     def steps(self, cfg: Config) -> int:
         return int(round(self.duration / cfg.sample_time))
@@ -79,6 +80,7 @@ class Results:
     out: np.ndarray
     seconds: float
     config_sha256: str
+    isa: str = "off"             # the instruction set the lane loop flew (batch.ISAS)
 
     def column(self, name: str) -> np.ndarray:
         return self.out[:, batch.OUT_FIELDS.index(name)]
@@ -108,7 +110,7 @@ class Results:
             diverged=self.diverged, success=self.success(),
             steps_flown=self.column("steps_flown").astype(np.int64),
             runs=c.runs, duration=c.duration, seed=c.seed, spread=c.spread, plant=c.plant,
-            substeps=c.substeps,
+            substeps=c.substeps, isa=self.isa,
             config_sha256=self.config_sha256)
         os.replace(tmp, path)
 
@@ -124,7 +126,7 @@ def run(cfg: Config, c: Campaign, workers: int = 1, scheduler: str | None = None
     if c.plant != "paper":
         raise UserError(f"plant {c.plant!r}: Monte Carlo campaigns fly the paper plant only")
     vehicles, dist = sample(cfg, c)
-    src = batch.sources(cfg, c.plant, c.substeps)
+    src = batch.sources(cfg, c.plant, c.substeps, c.simd)
     steps = c.steps(cfg)
     window_start = int(math.ceil(SCENARIOS["paper"].window[0] / cfg.sample_time - 1e-9))
     blocks = [(vehicles[i:i + BLOCK], dist[i:i + BLOCK]) for i in range(0, c.runs, BLOCK)]
@@ -142,7 +144,7 @@ def run(cfg: Config, c: Campaign, workers: int = 1, scheduler: str | None = None
                 if progress:
                     progress(done / len(blocks))
     return Results(c, vehicles, dist, np.vstack(results), time.perf_counter() - start,
-                   cfg.sha256())
+                   cfg.sha256(), src.isa or "off")
 
 
 def _on_cluster(address: str, src: batch.Sources, steps: int, window_start: int, blocks,
@@ -178,7 +180,7 @@ def worst_runs(cfg: Config, r: Results, work: Path, n: int = 3) -> dict[str, tup
     """label -> (t, z/phi/theta/psi per sample, reference) of the n worst runs, re-flown by the
     runner that `run` compiled into `work`."""
     c = r.campaign
-    runner = batch.BatchRunner(batch.sources(cfg, c.plant, c.substeps), work)
+    runner = batch.BatchRunner(batch.sources(cfg, c.plant, c.substeps, r.isa), work)
     t = np.arange(c.steps(cfg) + 1) * cfg.sample_time
     ref = SCENARIOS["paper"].reference(0.0)
     out = {}
@@ -196,7 +198,8 @@ def summary(r: Results, worst: int = 5) -> list[str]:
     steps = int(r.column("steps_flown").sum())
     lines = [
         f"{c.runs} runs x {c.duration:g} s ({steps:.3g} steps) in {r.seconds:.1f} s: "
-        f"{steps / r.seconds:.3g} steps/s",
+        f"{steps / r.seconds:.3g} steps/s (batch loop: {r.isa}, "
+        f"{batch.ISAS[r.isa][0]} vehicle{'s' if batch.ISAS[r.isa][0] > 1 else ''} per lane group)",
         f"parameters within +-{100 * c.spread:g} % of [vehicle]; disturbances A in "
         f"{list(AMPLITUDE)}, w in {list(FREQUENCY)} rad/s, phase in [0, 2 pi); seed {c.seed}",
         f"success (no divergence, max |e| within the scenario's bounds for t >= "

@@ -1,0 +1,79 @@
+"""The lane loop (W vehicles in lockstep, structure of arrays) against the one-vehicle-at-a-time
+batch loop, the second implementation of the same closed loop: the scalar lanes exactly, the
+vector lanes identical from call to call and within a measured tolerance, with the same runs
+diverging at the same sample."""
+
+import numpy as np
+import pytest
+
+from asmcgen import batch, montecarlo
+from asmcgen.errors import UserError
+
+from conftest import make_config
+
+REF = montecarlo.SCENARIOS["paper"].reference(0.0)
+BOUNDS = np.array(montecarlo.DIVERGENCE)
+VECTOR = [isa for isa in ("sse2", "avx2", "avx512") if isa in batch.ISAS
+          and batch.ISAS[isa][2] in batch.cpu_flags()]
+
+
+def _runs(cfg, n, seed):
+    """n sampled runs (n not a multiple of any lane width), the last one violently disturbed
+    so that it diverges part way."""
+    vehicles, dist = montecarlo.sample(cfg, montecarlo.Campaign(n, 1.0, seed=seed, spread=0.5))
+    dist[-1, :, 0] = 1e4
+    return vehicles, dist
+
+
+@pytest.fixture(scope="module")
+def cases(tmp_path_factory):
+    cfg = make_config()
+    work = tmp_path_factory.mktemp("lanes")
+    vehicles, dist = _runs(cfg, 21, 5)
+    scalar = batch.BatchRunner(batch.sources(cfg, "paper", 1, "off"), work)
+    reference = scalar.run(1000, 300, vehicles, dist, REF, BOUNDS, loop="batch")
+    assert reference[-1, 16] == 1 and reference[-1, 17] < 1000      # the last run diverges
+    assert reference[:-1, 16].sum() == 0
+    return cfg, work, vehicles, dist, scalar, reference
+
+
+def test_scalar_lanes_are_bit_identical_to_the_batch_loop(cases):
+    _, _, vehicles, dist, scalar, reference = cases
+    np.testing.assert_array_equal(scalar.run(1000, 300, vehicles, dist, REF, BOUNDS), reference)
+
+
+def test_scalar_lanes_of_the_rigid_plant_and_of_an_unguarded_law(tmp_path):
+    cfg = make_config()
+    vehicles, _ = _runs(cfg, 5, 6)
+    dist = np.tile([1.0, 1.0, 0.3], (5, 6, 1))
+    r = batch.BatchRunner(batch.sources(cfg, "rigid", 1, "off"), tmp_path)
+    np.testing.assert_array_equal(r.run(500, 100, vehicles, dist, REF, BOUNDS),
+                                  r.run(500, 100, vehicles, dist, REF, BOUNDS, loop="batch"))
+    cfg = make_config(**{"guards.nonfinite": False, "guards.cos_floor": 0.0})
+    vehicles, dist = _runs(cfg, 5, 7)
+    r = batch.BatchRunner(batch.sources(cfg, "paper", 2, "off"), tmp_path)
+    np.testing.assert_array_equal(r.run(500, 100, vehicles, dist, REF, BOUNDS),
+                                  r.run(500, 100, vehicles, dist, REF, BOUNDS, loop="batch"))
+
+
+@pytest.mark.skipif(not VECTOR, reason="no x86-64 vector unit")
+@pytest.mark.parametrize("isa", VECTOR)
+def test_vector_lanes_agree_with_the_scalar_loop(cases, isa):
+    cfg, work, vehicles, dist, _, reference = cases
+    r = batch.BatchRunner(batch.sources(cfg, "paper", 1, isa), work)
+    out = r.run(1000, 300, vehicles, dist, REF, BOUNDS)
+    np.testing.assert_array_equal(r.run(1000, 300, vehicles[::-1], dist[::-1], REF, BOUNDS),
+                                  out[::-1])   # a run's figures do not depend on its lane
+    np.testing.assert_array_equal(out[:, 16:], reference[:, 16:])   # diverged, steps flown
+    ok = reference[:, 16] == 0
+    scale = np.maximum(np.abs(reference[ok]), 1e-300)
+    rel = np.abs(out[ok] - reference[ok]) / scale
+    print(f"{isa}: max relative difference from the scalar loop {rel.max():.3g}")
+    assert rel.max() <= 1e-9
+
+
+def test_a_choice_this_machine_cannot_run_is_refused():
+    assert batch.resolve_simd("off") == "off"
+    assert batch.resolve_simd("auto") in batch.ISAS
+    with pytest.raises(UserError, match="--simd 'neon'"):
+        batch.resolve_simd("neon")
