@@ -123,10 +123,14 @@ ISAS = {
     "avx512": (8, ("-mavx512f", "-mprefer-vector-width=512"), "avx512f"),
 }
 SIMD_CHOICES = ("auto",) + tuple(ISAS)
-# No -ffast-math: the lanes compute the scalar loop's arithmetic operation for operation.
-# -fno-math-errno only lets gcc treat cos as a pure function (computed once where the controller
-# and the plant ask for the same value, and vectorizable); no fused multiply-add changes a result.
-LANE_FLAGS = ("-fno-math-errno", "-fno-trapping-math", "-fno-tree-pre", "-ffp-contract=off")
+# No -ffast-math: the lanes compute the scalar loop's arithmetic operation for operation, and
+# none of these flags changes a value. -fno-math-errno lets gcc treat cos as a pure function
+# (computed once where the controller and the plant ask for the same value, and vectorizable);
+# -fno-trapping-math (no floating-point trap is ever enabled) and -fallow-store-data-races (the
+# lane arrays are the function's own locals, no other thread sees them) let it turn the selects
+# into blends; -ffp-contract=off: no fused multiply-add changes a result unseen.
+LANE_FLAGS = ("-fno-math-errno", "-fno-trapping-math", "-fallow-store-data-races",
+              "-ffp-contract=off")
 
 
 def cpu_flags() -> set[str]:

@@ -3,6 +3,9 @@ batch loop, the second implementation of the same closed loop: the scalar lanes 
 vector lanes identical from call to call and within a measured tolerance, with the same runs
 diverging at the same sample."""
 
+import re
+import subprocess
+
 import numpy as np
 import pytest
 
@@ -13,6 +16,7 @@ from conftest import make_config
 
 REF = montecarlo.SCENARIOS["paper"].reference(0.0)
 BOUNDS = np.array(montecarlo.DIVERGENCE)
+MANGLING = {"sse2": "bN2", "avx2": "dN4", "avx512": "eN8"}   # the x86-64 vector ABI's names
 VECTOR = [isa for isa in ("sse2", "avx2", "avx512") if isa in batch.ISAS
           and batch.ISAS[isa][2] in batch.cpu_flags()]
 
@@ -61,6 +65,9 @@ def test_scalar_lanes_of_the_rigid_plant_and_of_an_unguarded_law(tmp_path):
 def test_vector_lanes_agree_with_the_scalar_loop(cases, isa):
     cfg, work, vehicles, dist, _, reference = cases
     r = batch.BatchRunner(batch.sources(cfg, "paper", 1, isa), work)
+    lib = next(work.glob(f"lib{cfg.name}_batch-{batch.sources(cfg, 'paper', 1, isa).key()}.so"))
+    symbols = subprocess.run(["nm", "-D", str(lib)], capture_output=True, text=True).stdout
+    assert re.search(rf"_ZGV{MANGLING[isa]}v_cos", symbols)   # vectorized: libmvec's cos
     out = r.run(1000, 300, vehicles, dist, REF, BOUNDS)
     np.testing.assert_array_equal(r.run(1000, 300, vehicles[::-1], dist[::-1], REF, BOUNDS),
                                   out[::-1])   # a run's figures do not depend on its lane
