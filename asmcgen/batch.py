@@ -288,6 +288,7 @@ class BatchRunner:
         self.ffi = cffi.FFI()
         self.ffi.cdef(_CDEF.format(name=src.name))
         self.lib = self.ffi.dlopen(str(lib))
+        self.library = lib
 
     def _ptr(self, a: np.ndarray):
         return self.ffi.cast("double *", a.ctypes.data)

@@ -13,6 +13,8 @@ peers.
 
 from __future__ import annotations
 
+import math
+import os
 import re
 import shutil
 import subprocess
@@ -25,7 +27,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from .. import batch, laws, pipeline
+from .. import batch, laws, montecarlo, pipeline
 from ..build import compile_shared, host_compiler
 from ..codegen.render import C_OPTIMIZE, C_STANDARD, write_atomically
 from ..config import Guards, shipped_config_path
@@ -35,8 +37,12 @@ from ..sim import SCENARIOS, make_plant, simulate
 
 SHIPPED = ("asmc", "lqr", "adrc", "ardrone2")
 IMPLEMENTATIONS = ("generated", "casadi", "hand")
+IMPLEMENTATIONS_C = ("generated", "hand", "casadi")   # harness.c's IMPL 0, 1, 2
 TARGETS = {"generated/hand instructions": 1.05, "generated/casadi instructions": 0.7,
-           "batch steps/s (one core)": 5e6, "batch / Python reference": 300.0}
+           "batch steps/s (one core)": 5e6, "batch / Python reference": 300.0,
+           "batch scalar lanes/scalar loop instructions": 1.0,
+           "batch AVX2/scalar loop instructions": 0.25,
+           "batch widest/scalar loop vehicle-steps/s": 3.0}
 
 
 def _here() -> Path:
@@ -71,12 +77,13 @@ def build_harness(work: Path, guards: bool = False) -> Path:
     write_atomically(files, src)
     (work / "law.c").write_text(casadi_source(program))
     exe = work / "harness"
-    cmd = [host_compiler(), C_STANDARD, C_OPTIMIZE, f"-I{src}", str(_here() / "harness.c"),
-           str(_here() / "asmc_hand.c"), str(src / "asmc.c"), str(work / "law.c"), "-o",
-           str(exe), "-lm"]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise RuntimeError(f"building the benchmark harness failed:\n{proc.stderr}")
+    for k, impl in enumerate(IMPLEMENTATIONS_C):
+        cmd = [host_compiler(), C_STANDARD, C_OPTIMIZE, f"-DIMPL={k}", f"-I{src}",
+               str(_here() / "harness.c"), str(_here() / "asmc_hand.c"), str(src / "asmc.c"),
+               str(work / "law.c"), "-o", f"{exe}-{impl}", "-lm"]
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise RuntimeError(f"building the benchmark harness failed:\n{proc.stderr}")
     return exe
 
 
@@ -85,7 +92,7 @@ def instructions(exe: Path, impl: str, steps: int = 2000) -> float:
     totals = []
     for n in (steps, 0):
         proc = subprocess.run(["valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null",
-                               str(exe), impl, str(n)], capture_output=True, text=True)
+                               f"{exe}-{impl}", str(n)], capture_output=True, text=True)
         m = re.search(r"Collected\s*:\s*(\d+)", proc.stderr)
         if proc.returncode != 0 or m is None:
             raise RuntimeError(f"callgrind failed:\n{proc.stderr}")
@@ -94,12 +101,15 @@ def instructions(exe: Path, impl: str, steps: int = 2000) -> float:
 
 
 def checksum(exe: Path, impl: str, steps: int = 20000) -> str:
-    return subprocess.run([str(exe), impl, str(steps)], capture_output=True, text=True,
+    return subprocess.run([f"{exe}-{impl}", str(steps)], capture_output=True, text=True,
                           check=True).stdout.strip()
 
 
 def ns_per_step(exe: Path, impl: str, steps: int = 1_000_000, repeats: int = 7) -> float:
-    out = subprocess.run([str(exe), impl, str(steps), "time", str(repeats)], capture_output=True,
+    """The fastest of `repeats` runs of `steps` steps, on one core."""
+    core = _one_core()
+    out = subprocess.run([f"{exe}-{impl}", str(steps), "time", str(repeats)],
+                         preexec_fn=lambda: os.sched_setaffinity(0, {core}), capture_output=True,
                          text=True, check=True).stdout
     return float(out)
 
@@ -117,19 +127,102 @@ def closed_loop_rates(work: Path) -> dict[str, float]:
         start = time.perf_counter()
         simulate(ctrl, plant, short, cfg.sample_time, program.state_names())
         rates[name] = (int(short.duration / cfg.sample_time) + 1) / (time.perf_counter() - start)
-    n, steps = 20, 20000
-    v = np.tile([getattr(cfg.vehicle, f) for f in batch.VEHICLE_FIELDS], (n, 1))
-    d = np.tile([1.0, 1.0, 0.0], (n, 4, 1))
-    for name, law_cfg in (("batch C loop", paper_law(cfg)),
-                          ("batch C loop, default guards", cfg)):
-        runner = batch.BatchRunner(batch.sources(law_cfg), work / "batch")
-        times = []
-        for _ in range(5):
-            start = time.perf_counter()
-            runner.run(steps, 10000, v, d, sc.reference(0.0), np.array([50.0, 1.5, 1.5, 1.5]))
-            times.append(time.perf_counter() - start)
-        rates[name] = n * (steps + 1) / float(np.median(times))
     return rates
+
+
+def _one_core() -> int:
+    return min(os.sched_getaffinity(0))
+
+
+def batch_loops() -> tuple[str, ...]:
+    """The batch loops measured: the one-vehicle-at-a-time loop ("scalar loop"), the scalar
+    lanes ("off", the portable path) and every vector width this machine runs."""
+    have = batch.cpu_flags() if batch.machine_isa() != "off" else set()
+    return ("scalar loop", "off") + tuple(i for i in ("sse2", "avx2", "avx512")
+                                          if batch.ISAS[i][2] in have)
+
+
+def _campaign_data(cfg, n: int, steps: int):
+    vehicles, dist = montecarlo.sample(
+        cfg, montecarlo.Campaign(n, steps * cfg.sample_time, seed=1))
+    return vehicles, dist, SCENARIOS["paper"].reference(0.0), np.array(montecarlo.DIVERGENCE)
+
+
+def batch_runners(cfg, work: Path) -> dict[str, tuple[batch.BatchRunner, str | None]]:
+    """loop -> (its runner, the `loop` argument of BatchRunner.run)."""
+    out = {}
+    for loop in batch_loops():
+        isa = "off" if loop == "scalar loop" else loop
+        runner = batch.BatchRunner(batch.sources(cfg, "paper", 1, isa), work)
+        out[loop] = (runner, "batch" if loop == "scalar loop" else None)
+    return out
+
+
+def batch_rates(cfg, work: Path, n: int = 96, steps: int = 5000, repeats: int = 5) -> dict:
+    """Vehicle-steps per second of each batch loop on the same n sampled Monte Carlo runs, this
+    process pinned to one core, each the fastest of `repeats` runs taken in turn (so that load
+    from elsewhere falls on every loop alike); and each loop's largest relative difference from
+    the scalar loop's results."""
+    vehicles, dist, ref, bounds = _campaign_data(cfg, n, steps)
+    runners = batch_runners(cfg, work)
+    best = {k: math.inf for k in runners}
+    outs = {}
+    old = os.sched_getaffinity(0)
+    os.sched_setaffinity(0, {_one_core()})
+    try:
+        for _ in range(repeats):
+            for k, (runner, loop) in runners.items():
+                start = time.perf_counter()
+                outs[k] = runner.run(steps, steps // 2, vehicles, dist, ref, bounds, loop)
+                best[k] = min(best[k], time.perf_counter() - start)
+    finally:
+        os.sched_setaffinity(0, old)
+    scalar = outs["scalar loop"]
+    vehicle_steps = float((scalar[:, 17] + 1).sum())
+    ok = scalar[:, 16] == 0
+    rel = {k: float((np.abs(o[ok] - scalar[ok]) / np.maximum(np.abs(scalar[ok]), 1e-300)).max())
+           for k, o in outs.items()}
+    same_fate = {k: bool(np.array_equal(o[:, 16:], scalar[:, 16:])) for k, o in outs.items()}
+    return {"vehicle_steps_per_s": {k: vehicle_steps / t for k, t in best.items()},
+            "max_relative_difference": rel, "same_divergence": same_fate,
+            "runs": n, "steps": steps, "repeats": repeats, "core": _one_core()}
+
+
+def build_batch_driver(work: Path) -> Path:
+    exe = work / "batch-driver"
+    proc = subprocess.run([host_compiler(), C_STANDARD, C_OPTIMIZE, str(_here() / "batch_driver.c"),
+                           "-o", str(exe), "-ldl"], capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise RuntimeError(f"building the batch driver failed:\n{proc.stderr}")
+    return exe
+
+
+def batch_instructions(cfg, work: Path, n: int = 16, steps: int = 400) -> dict[str, float]:
+    """Instructions per vehicle-step (callgrind, libm and libmvec included) of the scalar loop,
+    the scalar lanes and the AVX2 lanes; valgrind 3.19 stops at AVX-512 instructions, so that
+    width is timed only."""
+    vehicles, dist, ref, bounds = _campaign_data(cfg, n, steps)
+    work.mkdir(parents=True, exist_ok=True)
+    data = work / "batch-data.bin"
+    np.concatenate([[n, vehicles.shape[1], dist.shape[1]], vehicles.ravel(), dist.ravel(), ref,
+                    bounds]).astype(float).tofile(data)
+    exe = build_batch_driver(work)
+    runners = batch_runners(cfg, work)
+    out = {}
+    for loop in [k for k in runners if k in ("scalar loop", "off", "avx2")]:
+        runner, how = runners[loop]
+        fn = f"{cfg.name}_{'batch' if how == 'batch' else 'lanes'}"
+        totals, sums = [], []
+        for s in (steps, 0):
+            proc = subprocess.run(["valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null",
+                                   str(exe), str(runner.library), fn, str(data), str(s)],
+                                  capture_output=True, text=True)
+            m = re.search(r"Collected\s*:\s*(\d+)", proc.stderr)
+            if proc.returncode != 0 or m is None:
+                raise RuntimeError(f"callgrind failed:\n{proc.stderr}")
+            totals.append(int(m.group(1)))
+        out[loop] = (totals[0] - totals[1]) / (n * steps)
+    return out
 
 
 def generate_compile_times(work: Path) -> dict[str, float]:
@@ -163,12 +256,31 @@ def run(progress=lambda what: None) -> dict:
         ns = {i: ns_per_step(exe, i) for i in IMPLEMENTATIONS}
         progress("timing closed loops")
         rates = closed_loop_rates(work)
+        cfg = laws.load_config()
+        progress("counting the batch loops' instructions (callgrind)")
+        batch_instr = batch_instructions(cfg, work / "batch")
+        progress("timing the batch loops, pinned to one core")
+        loops = batch_rates(cfg, work / "batch")
+        rates.update({f"batch C loop: {k}": v for k, v in loops["vehicle_steps_per_s"].items()})
         progress("generating and compiling the shipped configurations")
         times = generate_compile_times(work)
+    vs = loops["vehicle_steps_per_s"]
+    widest = batch_loops()[-1]
+    rates["batch C loop"] = vs[widest]
+    ratios = {}
+    if "avx2" in batch_instr:
+        ratios["batch AVX2/scalar loop instructions"] = \
+            batch_instr["avx2"] / batch_instr["scalar loop"]
     return {
         "instructions_per_step": instr, "ns_per_step": ns, "checksum": sums["generated"],
         "closed_loop_steps_per_s": rates, "generate_compile_s": times,
+        "batch_instructions_per_vehicle_step": batch_instr, "batch_loops": loops,
+        "batch_widest": widest,
         "ratios": {
+            "batch scalar lanes/scalar loop instructions":
+                batch_instr["off"] / batch_instr["scalar loop"],
+            **ratios,
+            "batch widest/scalar loop vehicle-steps/s": vs[widest] / vs["scalar loop"],
             "generated/hand instructions": instr["generated"] / instr["hand"],
             "generated/casadi instructions": instr["generated"] / instr["casadi"],
             "batch steps/s (one core)": rates["batch C loop"],
@@ -192,6 +304,21 @@ def table(r: dict) -> list[str]:
     lines.append(f"{'closed loop, paper scenario, one core':<44} {'steps/s':>12}")
     for k, v in rates.items():
         lines.append(f"  {k:<42} {v:12.4g}")
+    b = r["batch_loops"]
+    lines.append(f"{'batch loop, paper scenario (asmc.toml)':<44} {'vehicle-steps/s':>15} "
+                 f"{'ratio':>6} {'instr/step':>10} {'max rel diff':>12}")
+    scalar = b["vehicle_steps_per_s"]["scalar loop"]
+    for k, v in b["vehicle_steps_per_s"].items():
+        n = r["batch_instructions_per_vehicle_step"].get(k)
+        label = {"scalar loop": "scalar loop (one vehicle at a time)",
+                 "off": "scalar lanes (--simd off, W = 1)"}.get(
+            k, f"{k} lanes (W = {batch.ISAS[k][0]})")
+        lines.append(f"  {label:<42} {v:15.4g} {v / scalar:6.2f} "
+                     f"{(f'{n:10.1f}' if n else '   (timed)'):>10} "
+                     f"{b['max_relative_difference'][k]:12.3g}")
+    lines.append(f"  ({b['runs']} sampled runs x {b['steps']} steps, one process pinned to core "
+                 f"{b['core']}, fastest of {b['repeats']} runs taken in turn; max rel diff: "
+                 f"largest relative difference of any figure from the scalar loop's)")
     lines.append(f"{'generate + compile':<44} {'s':>12}")
     for k, v in r["generate_compile_s"].items():
         lines.append(f"  {k:<42} {v:12.2f}")

@@ -1,7 +1,9 @@
 /*
- * Steps one implementation of the ASMC law many times on moving inputs:
- *   harness generated|hand|casadi N           N steps (for callgrind: run N and 0, subtract)
- *   harness generated|hand|casadi N time R    R repeats of N steps, median ns per step
+ * Steps one implementation of the ASMC law many times on moving inputs; the implementation is
+ * chosen when compiling (-DIMPL=0 generated, 1 hand-written, 2 CasADi's), one binary each, so
+ * that no per-step dispatch is timed with it:
+ *   harness-IMPL N           N steps (for callgrind: run N and 0, subtract)
+ *   harness-IMPL N time R    R repeats of N steps, the fastest's ns per step
  * Prints a checksum of the commands so that no implementation's work can be optimized away,
  * and so that the three can be checked to compute the same.
  */
@@ -34,7 +36,15 @@ static void casadi_step(asmc_state *st, const asmc_measurement *y, const asmc_re
     memcpy(st->delta, xn + 8, sizeof st->delta);
 }
 
-static double run(int impl, long n)
+#if IMPL == 0
+#define STEP asmc_step
+#elif IMPL == 1
+#define STEP hand_step
+#else
+#define STEP casadi_step
+#endif
+
+static double run(long n)
 {
     asmc_state st;
     asmc_measurement y;
@@ -49,13 +59,7 @@ static double run(int impl, long n)
         y.z = 0.001 * (double)(k & 1023);
         y.phi = 0.0005 * (double)(k & 511);
         y.dpsi = 0.01 * (double)(k & 7);
-        if (impl == 0) {
-            asmc_step(&st, &y, &r, &u);
-        } else if (impl == 1) {
-            hand_step(&st, &y, &r, &u);
-        } else {
-            casadi_step(&st, &y, &r, &u);
-        }
+        STEP(&st, &y, &r, &u);
         sum += u.U1 + u.U2 + u.U3 + u.U4;
     }
     return sum;
@@ -69,27 +73,26 @@ static int cmp(const void *a, const void *b)
 
 int main(int argc, char **argv)
 {
-    if (argc < 3) {
-        fprintf(stderr, "usage: %s generated|hand|casadi N [time R]\n", argv[0]);
+    if (argc < 2) {
+        fprintf(stderr, "usage: %s N [time R]\n", argv[0]);
         return 2;
     }
-    int impl = strcmp(argv[1], "generated") == 0 ? 0 : strcmp(argv[1], "hand") == 0 ? 1 : 2;
-    long n = atol(argv[2]);
-    if (argc >= 5 && strcmp(argv[3], "time") == 0) {
-        int reps = atoi(argv[4]);
+    long n = atol(argv[1]);
+    if (argc >= 4 && strcmp(argv[2], "time") == 0) {
+        int reps = atoi(argv[3]);
         double t[64];
         for (int i = 0; i < reps && i < 64; ++i) {
             struct timespec a, b;
             clock_gettime(CLOCK_MONOTONIC, &a);
-            volatile double s = run(impl, n);
+            volatile double s = run(n);
             (void)s;
             clock_gettime(CLOCK_MONOTONIC, &b);
             t[i] = ((double)(b.tv_sec - a.tv_sec) * 1e9 + (double)(b.tv_nsec - a.tv_nsec)) / (double)n;
         }
         qsort(t, (size_t)reps, sizeof t[0], cmp);
-        printf("%.3f\n", t[reps / 2]);
+        printf("%.3f\n", t[0]);   /* the minimum: the least disturbed by other work */
         return 0;
     }
-    printf("%.17g\n", run(impl, n));
+    printf("%.17g\n", run(n));
     return 0;
 }
