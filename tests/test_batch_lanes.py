@@ -12,7 +12,7 @@ import pytest
 from asmcgen import batch, montecarlo
 from asmcgen.errors import UserError
 
-from conftest import make_config
+from conftest import make_config, run_cli
 
 REF = montecarlo.SCENARIOS["paper"].reference(0.0)
 BOUNDS = np.array(montecarlo.DIVERGENCE)
@@ -65,8 +65,7 @@ def test_scalar_lanes_of_the_rigid_plant_and_of_an_unguarded_law(tmp_path):
 def test_vector_lanes_agree_with_the_scalar_loop(cases, isa):
     cfg, work, vehicles, dist, _, reference = cases
     r = batch.BatchRunner(batch.sources(cfg, "paper", 1, isa), work)
-    lib = next(work.glob(f"lib{cfg.name}_batch-{batch.sources(cfg, 'paper', 1, isa).key()}.so"))
-    symbols = subprocess.run(["nm", "-D", str(lib)], capture_output=True, text=True).stdout
+    symbols = subprocess.run(["nm", "-D", str(r.library)], capture_output=True, text=True).stdout
     assert re.search(rf"_ZGV{MANGLING[isa]}v_cos", symbols)   # vectorized: libmvec's cos
     out = r.run(1000, 300, vehicles, dist, REF, BOUNDS)
     np.testing.assert_array_equal(r.run(1000, 300, vehicles[::-1], dist[::-1], REF, BOUNDS),
@@ -84,3 +83,11 @@ def test_a_choice_this_machine_cannot_run_is_refused():
     assert batch.resolve_simd("auto") in batch.ISAS
     with pytest.raises(UserError, match="--simd 'neon'"):
         batch.resolve_simd("neon")
+
+
+def test_montecarlo_refuses_an_unknown_simd_choice_in_one_line(tmp_path):
+    proc = run_cli("montecarlo", "--runs", 8, "--duration", 0.1, "--simd", "neon",
+                   "--out", tmp_path / "r.npz")
+    assert proc.returncode == 2
+    assert proc.stderr.strip().count("\n") == 0 and "--simd 'neon'" in proc.stderr
+    assert not (tmp_path / "r.npz").exists()

@@ -10,7 +10,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from asmcgen import benchmarks
+from asmcgen import benchmarks, laws
 from asmcgen.build import CController
 from asmcgen.codegen.render import render, write_atomically
 from asmcgen.laws.base import Program, ReferenceController, StateArray
@@ -39,6 +39,19 @@ def test_instruction_targets(harness):
     n = {i: benchmarks.instructions(harness, i) for i in benchmarks.IMPLEMENTATIONS}
     assert n["generated"] <= benchmarks.TARGETS["generated/hand instructions"] * n["hand"], n
     assert n["generated"] <= benchmarks.TARGETS["generated/casadi instructions"] * n["casadi"], n
+
+
+@needs_valgrind
+@pytest.mark.skipif("avx2" not in benchmarks.batch_loops(), reason="no AVX2 on this machine")
+def test_batch_instruction_targets(tmp_path):
+    """Callgrind's counts per vehicle-step: the scalar lanes do no more than the scalar loop,
+    the AVX2 lanes (four vehicles per instruction) at most a quarter of it."""
+    cfg = laws.load_config()
+    n = benchmarks.batch_instructions(cfg, tmp_path, n=8, steps=200)
+    assert n["off"] <= benchmarks.TARGETS["batch scalar lanes/scalar loop instructions"] \
+        * n["scalar loop"], n
+    assert n["avx2"] <= benchmarks.TARGETS["batch AVX2/scalar loop instructions"] \
+        * n["scalar loop"], n
 
 
 @needs_valgrind
