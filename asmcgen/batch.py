@@ -264,6 +264,8 @@ class BatchRunner:
 
     def __init__(self, src: Sources, work: Path):
         self.name = src.name
+        if src.isa is not None:
+            resolve_simd(src.isa)   # a cluster worker without the instruction set says so
         work = Path(work)
         lib = work / f"lib{src.name}_batch-{src.key()}.so"
         if not lib.is_file():
