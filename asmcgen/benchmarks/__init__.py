@@ -161,20 +161,23 @@ def batch_runners(cfg, work: Path) -> dict[str, tuple[batch.BatchRunner, str | N
 def batch_rates(cfg, work: Path, n: int = 96, steps: int = 5000, repeats: int = 5) -> dict:
     """Vehicle-steps per second of each batch loop on the same n sampled Monte Carlo runs, this
     process pinned to one core, each the fastest of `repeats` runs taken in turn (so that load
-    from elsewhere falls on every loop alike); and each loop's largest relative difference from
-    the scalar loop's results."""
+    from elsewhere falls on every loop alike): per second of the thread's CPU time (what a core
+    delivers, whatever else shares it) and, also recorded, per wall-clock second; and each
+    loop's largest relative difference from the scalar loop's results."""
     vehicles, dist, ref, bounds = _campaign_data(cfg, n, steps)
     runners = batch_runners(cfg, work)
     best = {k: math.inf for k in runners}
+    wall = {k: math.inf for k in runners}
     outs = {}
     old = os.sched_getaffinity(0)
     os.sched_setaffinity(0, {_one_core()})
     try:
         for _ in range(repeats):
             for k, (runner, loop) in runners.items():
-                start = time.perf_counter()
+                start, cpu = time.perf_counter(), time.thread_time()
                 outs[k] = runner.run(steps, steps // 2, vehicles, dist, ref, bounds, loop)
-                best[k] = min(best[k], time.perf_counter() - start)
+                best[k] = min(best[k], time.thread_time() - cpu)
+                wall[k] = min(wall[k], time.perf_counter() - start)
     finally:
         os.sched_setaffinity(0, old)
     scalar = outs["scalar loop"]
@@ -184,6 +187,7 @@ def batch_rates(cfg, work: Path, n: int = 96, steps: int = 5000, repeats: int = 
            for k, o in outs.items()}
     same_fate = {k: bool(np.array_equal(o[:, 16:], scalar[:, 16:])) for k, o in outs.items()}
     return {"vehicle_steps_per_s": {k: vehicle_steps / t for k, t in best.items()},
+            "vehicle_steps_per_wall_s": {k: vehicle_steps / t for k, t in wall.items()},
             "max_relative_difference": rel, "same_divergence": same_fate,
             "runs": n, "steps": steps, "repeats": repeats, "core": _one_core()}
 
@@ -311,14 +315,15 @@ def table(r: dict) -> list[str]:
     for k, v in b["vehicle_steps_per_s"].items():
         n = r["batch_instructions_per_vehicle_step"].get(k)
         label = {"scalar loop": "scalar loop (one vehicle at a time)",
-                 "off": "scalar lanes (--simd off, W = 1)"}.get(
-            k, f"{k} lanes (W = {batch.ISAS[k][0]})")
+                 "off": "scalar lanes (--simd off, W = 1)"}.get(k) \
+            or f"{k} lanes (W = {batch.ISAS[k][0]})"
         lines.append(f"  {label:<42} {v:15.4g} {v / scalar:6.2f} "
                      f"{(f'{n:10.1f}' if n else '   (timed)'):>10} "
                      f"{b['max_relative_difference'][k]:12.3g}")
     lines.append(f"  ({b['runs']} sampled runs x {b['steps']} steps, one process pinned to core "
-                 f"{b['core']}, fastest of {b['repeats']} runs taken in turn; max rel diff: "
-                 f"largest relative difference of any figure from the scalar loop's)")
+                 f"{b['core']}, fastest of {b['repeats']} runs taken in turn, per second of its "
+                 f"CPU time; max rel diff: largest relative difference of any figure from the "
+                 f"scalar loop's)")
     lines.append(f"{'generate + compile':<44} {'s':>12}")
     for k, v in r["generate_compile_s"].items():
         lines.append(f"  {k:<42} {v:12.2f}")
