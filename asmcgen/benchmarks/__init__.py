@@ -115,7 +115,8 @@ def ns_per_step(exe: Path, impl: str, steps: int = 1_000_000, repeats: int = 7) 
 
 
 def closed_loop_rates(work: Path) -> dict[str, float]:
-    """Steps per second of the three ways to fly the paper scenario, on one core."""
+    """Steps per second of CPU time of the Python reference loop and of the generated C called
+    per step through cffi, flying the paper scenario."""
     cfg = laws.load_config()
     sc = SCENARIOS["paper"]
     plant = make_plant(cfg, sc)
@@ -124,9 +125,9 @@ def closed_loop_rates(work: Path) -> dict[str, float]:
     rates = {}
     for name, ctrl in (("Python reference", ReferenceController(program)),
                        ("per-step cffi", controller)):
-        start = time.perf_counter()
+        start = time.thread_time()   # CPU time, as for the batch loops
         simulate(ctrl, plant, short, cfg.sample_time, program.state_names())
-        rates[name] = (int(short.duration / cfg.sample_time) + 1) / (time.perf_counter() - start)
+        rates[name] = (int(short.duration / cfg.sample_time) + 1) / (time.thread_time() - start)
     return rates
 
 
