@@ -23,7 +23,7 @@ import numpy as np
 from . import batch
 from .config import Config
 from .errors import UserError
-from .sim import SCENARIOS
+from .sim import SCENARIOS, scenario_of
 
 # Table 1's parameters that a run perturbs; g (and Jr, kf, which only the rigid plant uses) stay.
 PERTURBED = ("m", "L", "Jx", "Jy", "Jz", "kx", "ky", "kz", "f")
@@ -63,12 +63,15 @@ def sample(cfg: Config, c: Campaign) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _fly_block(src: batch.Sources, cache: str, steps: int, window_start: int,
-               vehicles: np.ndarray, dist: np.ndarray) -> np.ndarray:
+               vehicles: np.ndarray, dist: np.ndarray, ref=None) -> np.ndarray:
     """One block of runs, in whatever process or cluster worker runs it (the runner is compiled
-    from `src` into `cache` there if it is not already)."""
-    ref = SCENARIOS["paper"].reference(0.0)
+    from `src` into `cache` there if it is not already). `ref`: the constant reference, by
+    default the paper's steps."""
+    if ref is None:
+        ref = SCENARIOS["paper"].reference(0.0)
     runner = batch.BatchRunner(src, Path(cache))
-    return runner.run(steps, window_start, vehicles, dist, ref, np.array(DIVERGENCE))
+    return runner.run(steps, window_start, vehicles, dist, np.asarray(ref),
+                      np.array(DIVERGENCE))
 
 
 @dataclass
@@ -79,6 +82,8 @@ class Results:
     out: np.ndarray
     seconds: float
     config_sha256: str
+    bounds: tuple = SCENARIOS["paper"].bounds     # of the scenario flown
+    window: tuple = SCENARIOS["paper"].window
 
     def column(self, name: str) -> np.ndarray:
         return self.out[:, batch.OUT_FIELDS.index(name)]
@@ -93,7 +98,7 @@ class Results:
 
     def success(self) -> np.ndarray:
         """Not diverged, and within the scenario's tracking bounds over its window."""
-        bounds = np.asarray(SCENARIOS["paper"].bounds)
+        bounds = np.asarray(self.bounds)
         return ~self.diverged & np.all(self.block("max_e") <= bounds, axis=1)
 
     def save(self, path: Path) -> None:
@@ -126,27 +131,40 @@ def run(cfg: Config, c: Campaign, workers: int = 1, scheduler: str | None = None
     vehicles, dist = sample(cfg, c)
     src = batch.sources(cfg, c.plant, c.substeps)
     steps = c.steps(cfg)
-    window_start = int(math.ceil(SCENARIOS["paper"].window[0] / cfg.sample_time - 1e-9))
+    sc, ref = _constant_scenario(cfg)
+    window_start = int(math.ceil(sc.window[0] / cfg.sample_time - 1e-9))
     blocks = [(vehicles[i:i + BLOCK], dist[i:i + BLOCK]) for i in range(0, c.runs, BLOCK)]
     start = time.perf_counter()
     batch.BatchRunner(src, work)   # compile once, before the workers start
     results: list[np.ndarray | None] = [None] * len(blocks)
     if scheduler:
-        results = _on_cluster(scheduler, src, steps, window_start, blocks, progress)
+        results = _on_cluster(scheduler, src, steps, window_start, blocks, progress, ref)
     else:
         with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = {pool.submit(_fly_block, src, str(work), steps, window_start, v, d): i
+            futures = {pool.submit(_fly_block, src, str(work), steps, window_start, v, d, ref): i
                        for i, (v, d) in enumerate(blocks)}
             for done, fut in enumerate(as_completed(futures), 1):
                 results[futures[fut]] = fut.result()
                 if progress:
                     progress(done / len(blocks))
     return Results(c, vehicles, dist, np.vstack(results), time.perf_counter() - start,
-                   cfg.sha256())
+                   cfg.sha256(), tuple(sc.bounds), tuple(sc.window))
+
+
+def _constant_scenario(cfg: Config):
+    """The configuration's scenario (the paper's without [scenario]) and its constant
+    reference: the batch loop holds the reference constant."""
+    sc = scenario_of(cfg)
+    ref = sc.reference(0.0)
+    for key in ("ramp", "amplitude"):
+        if cfg.scenario is not None and any(cfg.scenario[key]):
+            raise UserError(f"{cfg.source}: scenario.{key}: Monte Carlo campaigns fly constant "
+                            f"references (steps) only")
+    return sc, ref
 
 
 def _on_cluster(address: str, src: batch.Sources, steps: int, window_start: int, blocks,
-                progress) -> list[np.ndarray]:
+                progress, ref=None) -> list[np.ndarray]:
     try:
         from distributed import Client
         from distributed import as_completed as completed_on_cluster
@@ -158,7 +176,8 @@ def _on_cluster(address: str, src: batch.Sources, steps: int, window_start: int,
         raise UserError(f"--scheduler {address}: cannot reach the Dask scheduler: {exc}") from None
     with client:
         cache = os.path.join(tempfile.gettempdir(), "asmcgen-mc-cache")
-        futures = [client.submit(_fly_block, src, cache, steps, window_start, v, d, pure=False)
+        futures = [client.submit(_fly_block, src, cache, steps, window_start, v, d, ref,
+                                 pure=False)
                    for v, d in blocks]
         index = {f.key: i for i, f in enumerate(futures)}
         results: list[np.ndarray | None] = [None] * len(blocks)
@@ -180,7 +199,7 @@ def worst_runs(cfg: Config, r: Results, work: Path, n: int = 3) -> dict[str, tup
     c = r.campaign
     runner = batch.BatchRunner(batch.sources(cfg, c.plant, c.substeps), work)
     t = np.arange(c.steps(cfg) + 1) * cfg.sample_time
-    ref = SCENARIOS["paper"].reference(0.0)
+    _, ref = _constant_scenario(cfg)
     out = {}
     for k in worst_indices(r, n):
         xs, _, _ = runner.trajectory(c.steps(cfg), r.vehicles[k], r.dist[k], ref,
@@ -200,7 +219,7 @@ def summary(r: Results, worst: int = 5) -> list[str]:
         f"parameters within +-{100 * c.spread:g} % of [vehicle]; disturbances A in "
         f"{list(AMPLITUDE)}, w in {list(FREQUENCY)} rad/s, phase in [0, 2 pi); seed {c.seed}",
         f"success (no divergence, max |e| within the scenario's bounds for t >= "
-        f"{SCENARIOS['paper'].window[0]:g} s): {ok.sum()} of {c.runs} ({100 * ok.mean():.1f} %); "
+        f"{r.window[0]:g} s): {ok.sum()} of {c.runs} ({100 * ok.mean():.1f} %); "
         f"diverged: {r.diverged.sum()}",
         "IAE per channel, median / 95th percentile / max:",
     ]
