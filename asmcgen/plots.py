@@ -31,6 +31,22 @@ def _grid(n: int, title: str, sharex: bool = True):
     return fig, axs.ravel()
 
 
+def _fit(ax, values: np.ndarray) -> bool:
+    """Fit the y axis to the finite values, with a margin; False (axis left alone) when there
+    is nothing finite to fit or the range is too wide for a float axis."""
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    if not v.size:
+        return False
+    lo, hi = float(v.min()), float(v.max())
+    scale = max(abs(lo), abs(hi), 1e-12)
+    if scale > 1e300:
+        return False
+    pad = 0.1 * (hi - lo) + 1e-6 * scale
+    ax.set_ylim(lo - pad, hi + pad)
+    return True
+
+
 def _save(fig, path: Path) -> Path:
     for ax in fig.axes:
         ax.grid(True, alpha=0.3)
@@ -85,10 +101,7 @@ def commands_figure(runs: dict[str, Trajectory], title: str, path: Path,
             late = np.concatenate([tr.u[tr.t >= scale_after, i] for tr in runs.values()])
             late = late[np.isfinite(late)]     # a diverged run leaves gaps, not a NaN axis
             peak = max(float(np.abs(tr.u[:, i]).max()) for tr in runs.values())
-            if late.size:
-                lo, hi = float(late.min()), float(late.max())
-                pad = 0.1 * (hi - lo) + 1e-9
-                ax.set_ylim(lo - pad, hi + pad)
+            _fit(ax, late)
             name += f", axis from t = {scale_after:g} s (peak |U| {peak:.4g})"
         ax.set_title(name, fontsize=9)
         ax.set_xlabel("t [s]")
@@ -114,11 +127,7 @@ def tracking_figure(runs: dict[str, Trajectory], title: str, path: Path) -> Path
         ex.set_title(f"error e_{name} [{unit}]", fontsize=9)
         late = np.concatenate([tr.tracking_error()[tr.t >= 0.25 * tr.t[-1], i]
                                for tr in runs.values()])
-        late = late[np.isfinite(late)]
-        if late.size:   # the initial step would flatten the rest: fit the last three quarters
-            lo, hi = float(late.min()), float(late.max())
-            pad = 0.1 * (hi - lo) + 1e-12
-            ex.set_ylim(lo - pad, hi + pad)
+        if _fit(ex, late):   # the initial step would flatten the rest: fit the last 3 quarters
             ex.set_title(f"error e_{name} [{unit}], axis from t = {0.25 * first.t[-1]:g} s",
                          fontsize=9)
         ex.set_xlabel("t [s]")

@@ -168,3 +168,19 @@ def test_build_refuses_a_step_that_is_not_the_targets_sensor_rate(tmp_path):
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
     assert "200 Hz" in r.stderr and "--any-rate" in r.stderr
     assert not (tmp_path / "build").exists()
+
+
+def test_simulate_of_a_diverging_design_exits_1_naming_the_channel_without_a_warning(tmp_path):
+    """The paper's gains at 200 Hz with strict = false: generated with a warning, flown to
+    overflow; no Python warning of any kind on the way."""
+    import subprocess
+    import sys
+
+    path = tmp_path / "p200.toml"
+    path.write_text(DEFAULT_TOML.read_text().replace("sample_time = 0.001",
+                                                     "sample_time = 0.005\nstrict = false"))
+    r = subprocess.run([sys.executable, "-W", "error", "-m", "asmcgen.cli", "simulate", path,
+                        "-o", tmp_path / "out"], capture_output=True, text=True)
+    assert r.returncode == 1, r.stderr
+    assert "the flight diverged in z at t = " in r.stderr
+    assert "Traceback" not in r.stderr and "Warning" not in r.stderr.replace("warning:", "")
