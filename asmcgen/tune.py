@@ -202,11 +202,11 @@ def _fmt(x: Any) -> str:
 
 
 def _comment(key: str, value: str, why: str) -> list[str]:
-    """`key = value  # why`, the comment wrapped onto further lines at 100 columns."""
+    """`key = value`, then its derivation as comment lines wrapped at 100 columns."""
     head = f"{key} = {value}"
     words, lines, line = why.split(), [], "#"
     for w in words:
-        if len(line) + len(w) + 1 > 99 - 0:
+        if len(line) + len(w) + 1 > 97:
             lines.append(line)
             line = "#"
         line += " " + w
@@ -252,9 +252,9 @@ def tune(raw: dict[str, Any], source: str) -> str:
 
     out = [f"# Tuned by `asmcgen tune` from {Path(source).name}: every value of [asmc] and",
            "# [guards] says how it was derived (the rule is in the README, \"Bringing your own",
-           "# vehicle\"). Values given in the input are kept as given.",
-           f"# tuning: " + ", ".join(f"{k} = {_fmt(list(x) if isinstance(x, tuple) else x)}"
-                                     for k, x in t.items())]
+           "# vehicle\"). Values given in the input are kept as given."]
+    out += [ln.lstrip() for ln in _comment("#", "", "tuning: " + ", ".join(
+        f"{k} = {_fmt(list(x) if isinstance(x, tuple) else x)}" for k, x in t.items()))[1:]]
     for key in ("name", "law", "precision", "sample_time", "strict"):
         if key == "law":
             out.append('law = "asmc"')
