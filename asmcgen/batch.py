@@ -46,7 +46,8 @@ PLANTS = {
 
 _CDEF = """
 void {name}_batch(long n, long steps, long window_start, const double *vehicles,
-                  const double *dist, const double *ref, const double *bounds, double *out);
+                  const double *dist, const double *ref, const double *bounds, double *out,
+                  const double *sigma, unsigned long long seed);
 void {name}_trajectory(long steps, long every, const double *v, const double *d,
                        const double *ref, const double *sigma, unsigned long long seed,
                        long nest, double *xs, double *us, double *est);
@@ -154,18 +155,23 @@ class BatchRunner:
         return self.ffi.cast("double *", a.ctypes.data)
 
     def run(self, steps: int, window_start: int, vehicles: np.ndarray, dist: np.ndarray,
-            ref: np.ndarray, bounds: np.ndarray) -> np.ndarray:
-        """(n, len(OUT_FIELDS)) results of n runs; max |e| is taken from sample window_start on."""
+            ref: np.ndarray, bounds: np.ndarray, sigma: np.ndarray | None = None,
+            seed: int = 0) -> np.ndarray:
+        """(n, len(OUT_FIELDS)) results of n runs; max |e| is taken from sample window_start on.
+        With `sigma` (8 values) each run's controller reads seeded Gaussian measurement noise of
+        those deviations, run r from the stream seed + r."""
         vehicles = np.ascontiguousarray(vehicles, dtype=float)
         dist = np.ascontiguousarray(dist, dtype=float)
         ref = np.ascontiguousarray(ref, dtype=float)
         bounds = np.ascontiguousarray(bounds, dtype=float)
         n = len(vehicles)
         out = np.empty((n, len(OUT_FIELDS)))
+        sig = None if sigma is None else np.ascontiguousarray(sigma, dtype=float)
+        noise = self.ffi.NULL if sig is None else self._ptr(sig)
         getattr(self.lib, f"{self.name}_batch")(n, steps, window_start, self._ptr(vehicles),
                                                 self._ptr(dist),
                                                 self._ptr(ref), self._ptr(bounds),
-                                                self._ptr(out))
+                                                self._ptr(out), noise, seed)
         return out
 
     def trajectory(self, steps: int, vehicle: np.ndarray, dist: np.ndarray, ref: np.ndarray,

@@ -303,8 +303,13 @@ def cmd_montecarlo(args) -> int:
     out = Path(args.out)
     if not out.parent.is_dir():
         raise UserError(f"--out {out}: no folder {out.parent}")
+    noise = ()
+    if args.noise:   # the measurement noise of the paper study (Fig. 7)
+        from .laws.base import MEASUREMENT_FIELDS
+        from .study import NOISE_SIGMA
+        noise = tuple(NOISE_SIGMA[f] for f in MEASUREMENT_FIELDS)
     c = montecarlo.Campaign(args.runs, args.duration, args.seed, args.spread,
-                            substeps=args.substeps)
+                            substeps=args.substeps, noise=noise)
     where = f"the Dask cluster at {args.scheduler}" if args.scheduler else \
         f"{args.workers} worker{'s' if args.workers > 1 else ''}"
     print(f"Monte Carlo: {c.runs} runs of {cfg.name} ({cfg.law}, Ts = {cfg.sample_time} s) on "
@@ -415,6 +420,8 @@ def _parser() -> argparse.ArgumentParser:
                     help="relative spread of every Table 1 parameter (default 0.5: +-50 %%)")
     mc.add_argument("--substeps", type=_positive_int, default=1,
                     help="RK4 steps of the plant per controller sample (default 1)")
+    mc.add_argument("--noise", action="store_true",
+                    help="the controller reads the measurement noise of `asmcgen paper` (Fig. 7)")
     mc.add_argument("--out", default="results.npz", help="results file (default results.npz)")
     mc.add_argument("--plots", help="folder of the figures (default: --out without .npz)")
     mc.add_argument("--workers", type=_positive_int, default=os.cpu_count() or 1,

@@ -32,6 +32,7 @@ FREQUENCY = (0.5, 2.0)        # rad/s
 # A run has diverged once |e| exceeds these (m, rad; Assumption 2 needs |phi|, |theta| < pi/2).
 DIVERGENCE = (50.0, 1.5, 1.5, 1.5)
 BLOCK = 100                   # runs per call of the batch runner
+_GOLDEN = 0x9E3779B97F4A7C15  # the noise stream of run r starts at seed + r * this (mod 2^64)
 
 
 @dataclass(frozen=True)
@@ -42,6 +43,11 @@ class Campaign:
     spread: float = 0.5
     plant: str = "paper"
     substeps: int = 1            # RK4 steps of the plant per sample
+    noise: tuple = ()            # 8 deviations of the measurement noise; (): none
+
+    def noise_seed(self, first_run: int) -> int:
+        """The noise stream of run `first_run` (the C loop adds the golden step per run)."""
+        return (self.seed + _GOLDEN * first_run) % 2 ** 64
 
     def steps(self, cfg: Config) -> int:
         return int(round(self.duration / cfg.sample_time))
@@ -63,7 +69,8 @@ def sample(cfg: Config, c: Campaign) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _fly_block(src: batch.Sources, cache: str, steps: int, window_start: int,
-               vehicles: np.ndarray, dist: np.ndarray, ref=None) -> np.ndarray:
+               vehicles: np.ndarray, dist: np.ndarray, ref=None, sigma=None,
+               noise_seed: int = 0) -> np.ndarray:
     """One block of runs, in whatever process or cluster worker runs it (the runner is compiled
     from `src` into `cache` there if it is not already). `ref`: the constant reference, by
     default the paper's steps."""
@@ -71,7 +78,7 @@ def _fly_block(src: batch.Sources, cache: str, steps: int, window_start: int,
         ref = SCENARIOS["paper"].reference(0.0)
     runner = batch.BatchRunner(src, Path(cache))
     return runner.run(steps, window_start, vehicles, dist, np.asarray(ref),
-                      np.array(DIVERGENCE))
+                      np.array(DIVERGENCE), sigma, noise_seed)
 
 
 @dataclass
@@ -133,16 +140,20 @@ def run(cfg: Config, c: Campaign, workers: int = 1, scheduler: str | None = None
     steps = c.steps(cfg)
     sc, ref = _constant_scenario(cfg)
     window_start = int(math.ceil(sc.window[0] / cfg.sample_time - 1e-9))
-    blocks = [(vehicles[i:i + BLOCK], dist[i:i + BLOCK]) for i in range(0, c.runs, BLOCK)]
+    blocks = [(vehicles[i:i + BLOCK], dist[i:i + BLOCK], c.noise_seed(i))
+              for i in range(0, c.runs, BLOCK)]
+    sigma = np.asarray(c.noise, dtype=float) if c.noise else None
     start = time.perf_counter()
     batch.BatchRunner(src, work)   # compile once, before the workers start
     results: list[np.ndarray | None] = [None] * len(blocks)
     if scheduler:
-        results = _on_cluster(scheduler, src, steps, window_start, blocks, progress, ref)
+        results = _on_cluster(scheduler, src, steps, window_start, blocks, progress, ref,
+                              sigma)
     else:
         with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = {pool.submit(_fly_block, src, str(work), steps, window_start, v, d, ref): i
-                       for i, (v, d) in enumerate(blocks)}
+            futures = {pool.submit(_fly_block, src, str(work), steps, window_start, v, d, ref,
+                                   sigma, ns): i
+                       for i, (v, d, ns) in enumerate(blocks)}
             for done, fut in enumerate(as_completed(futures), 1):
                 results[futures[fut]] = fut.result()
                 if progress:
@@ -164,7 +175,7 @@ def _constant_scenario(cfg: Config):
 
 
 def _on_cluster(address: str, src: batch.Sources, steps: int, window_start: int, blocks,
-                progress, ref=None) -> list[np.ndarray]:
+                progress, ref=None, sigma=None) -> list[np.ndarray]:
     try:
         from distributed import Client
         from distributed import as_completed as completed_on_cluster
@@ -177,8 +188,8 @@ def _on_cluster(address: str, src: batch.Sources, steps: int, window_start: int,
     with client:
         cache = os.path.join(tempfile.gettempdir(), "asmcgen-mc-cache")
         futures = [client.submit(_fly_block, src, cache, steps, window_start, v, d, ref,
-                                 pure=False)
-                   for v, d in blocks]
+                                 sigma, ns, pure=False)
+                   for v, d, ns in blocks]
         index = {f.key: i for i, f in enumerate(futures)}
         results: list[np.ndarray | None] = [None] * len(blocks)
         for done, fut in enumerate(completed_on_cluster(futures), 1):
@@ -203,7 +214,9 @@ def worst_runs(cfg: Config, r: Results, work: Path, n: int = 3) -> dict[str, tup
     out = {}
     for k in worst_indices(r, n):
         xs, _, _ = runner.trajectory(c.steps(cfg), r.vehicles[k], r.dist[k], ref,
-                                     len(batch.PLANTS[c.plant][1]))
+                                     len(batch.PLANTS[c.plant][1]),
+                                     np.asarray(c.noise) if c.noise else None,
+                                     c.noise_seed(int(k)))
         out[f"run {k}"] = (t, xs[:, [0, 2, 4, 6]], ref[:4])
     return out
 
@@ -217,7 +230,9 @@ def summary(r: Results, worst: int = 5) -> list[str]:
         f"{c.runs} runs x {c.duration:g} s ({steps:.3g} steps) in {r.seconds:.1f} s: "
         f"{steps / r.seconds:.3g} steps/s",
         f"parameters within +-{100 * c.spread:g} % of [vehicle]; disturbances A in "
-        f"{list(AMPLITUDE)}, w in {list(FREQUENCY)} rad/s, phase in [0, 2 pi); seed {c.seed}",
+        f"{list(AMPLITUDE)}, w in {list(FREQUENCY)} rad/s, phase in [0, 2 pi); seed {c.seed}"
+        + (f"; measurement noise sigma {', '.join(f'{x:g}' for x in c.noise)}" if c.noise
+           else ""),
         f"success (no divergence, max |e| within the scenario's bounds for t >= "
         f"{r.window[0]:g} s): {ok.sum()} of {c.runs} ({100 * ok.mean():.1f} %); "
         f"diverged: {r.diverged.sum()}",

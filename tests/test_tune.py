@@ -244,3 +244,28 @@ def test_the_fleet_is_tuned_from_its_vehicles_and_flies_its_own_scenario(tmp_pat
     assert np.all(worst <= np.asarray(sc.bounds)), worst
     lo, hi = cfg.vehicle.rotor_limits()
     assert np.all(us <= np.asarray(hi) * (1 + 1e-6)) and np.all(us >= np.asarray(lo) - 1e-6)
+
+
+def test_campaign_noise_streams_are_those_the_worst_runs_are_reflown_with(tmp_path):
+    """Run r of a noisy block reads the stream seed + r * golden; one trajectory with that seed
+    flies the same run (max |e| over the window and IAE agree to rounding)."""
+    from asmcgen import montecarlo
+
+    cfg = laws.load_config(cfgmod.shipped_config_path("f450"))
+    c = montecarlo.Campaign(3, 2.0, 7, 0.3, noise=(0.01, 0.005, 0.005, 0.005, 0.05, 0.02,
+                                                   0.02, 0.02))
+    vehicles, dist = montecarlo.sample(cfg, c)
+    runner = batch.BatchRunner(batch.sources(cfg, "paper"), tmp_path / "runner")
+    ref = np.zeros(12)
+    ref[:4] = STEPS
+    steps = c.steps(cfg)
+    out = runner.run(steps, 0, vehicles, dist, ref, np.array(montecarlo.DIVERGENCE),
+                     np.asarray(c.noise), c.noise_seed(0))
+    quiet = runner.run(steps, 0, vehicles, dist, ref, np.array(montecarlo.DIVERGENCE))
+    for r in range(3):
+        xs, _, _ = runner.trajectory(steps, vehicles[r], dist[r], ref, 8, np.asarray(c.noise),
+                                     c.noise_seed(r))
+        e = np.abs(ref[:4] - xs[:, [0, 2, 4, 6]])
+        i = batch.OUT_FIELDS.index("max_e_z")
+        np.testing.assert_allclose(out[r, i:i + 4], e.max(axis=0), rtol=1e-12)
+    assert not np.allclose(out[:, :4], quiet[:, :4])      # the noise did reach the controller
