@@ -176,7 +176,7 @@ def batch_rates(cfg, work: Path, n: int = 96, steps: int = 5000, repeats: int = 
         for _ in range(repeats):
             for k, (runner, loop) in runners.items():
                 start, cpu = time.perf_counter(), time.thread_time()
-                outs[k] = runner.run(steps, steps // 2, vehicles, dist, ref, bounds, loop)
+                outs[k] = runner.run(steps, steps // 2, vehicles, dist, ref, bounds, loop=loop)
                 best[k] = min(best[k], time.thread_time() - cpu)
                 wall[k] = min(wall[k], time.perf_counter() - start)
     finally:
