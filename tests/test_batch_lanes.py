@@ -91,3 +91,14 @@ def test_montecarlo_refuses_an_unknown_simd_choice_in_one_line(tmp_path):
     assert proc.returncode == 2
     assert proc.stderr.strip().count("\n") == 0 and "--simd 'neon'" in proc.stderr
     assert not (tmp_path / "r.npz").exists()
+
+
+def test_noisy_runs_fly_the_one_vehicle_loop(cases):
+    """The lane loop has no noise generator: with measurement noise the runner flies the
+    one-vehicle-at-a-time loop, whose noise streams the campaigns record."""
+    _, _, vehicles, dist, scalar, reference = cases
+    sigma = np.full(8, 1e-3)
+    noisy = scalar.run(1000, 300, vehicles[:4], dist[:4], REF, BOUNDS, sigma, 7)
+    np.testing.assert_array_equal(
+        noisy, scalar.run(1000, 300, vehicles[:4], dist[:4], REF, BOUNDS, sigma, 7, loop="batch"))
+    assert not np.array_equal(noisy, reference[:4])
