@@ -323,7 +323,7 @@ class Config:
         """Every resolved value (defaults filled in), independent of the file it came from."""
         top = {f.name: getattr(self, f.name) for f in fields(self)
                if f.name not in ("vehicle", "guards", "law_sections", "source", "scenario",
-                                 "motors")}
+                            "motors")}
         top["vehicle"] = {f.name: getattr(self.vehicle, f.name) for f in fields(self.vehicle)}
         if not self.vehicle.has_rotor_range:   # absent keys keep the hash of older files
             del top["vehicle"]["thrust_max"], top["vehicle"]["thrust_min"]
