@@ -17,7 +17,7 @@ from .config import shipped_config_path
 from .errors import UserError
 from .model import PAPER_STATES, RIGID_STATES
 from .sil import CLOSED_LOOP_TOL, DOUBLE_REL_TOL, FLOAT_ULP_TOL, closed_loop_agreement, step_agreement
-from .sim import SCENARIOS, make_plant, simulate
+from .sim import SCENARIOS, make_plant, scenario_of, simulate
 
 AXES = ("z", "phi", "theta", "psi")
 
@@ -58,7 +58,7 @@ def _with_controller(cfg, fn):
 
 def cmd_sil(args) -> int:
     cfg = laws.load_config(args.config)
-    scenario = SCENARIOS[args.scenario]
+    scenario = scenario_of(cfg, args.scenario)
 
     def run(program, controller):
         a = step_agreement(program, controller, n=args.samples, seed=args.seed)
@@ -85,9 +85,12 @@ def cmd_sil(args) -> int:
         print(f"    {a.samples} random samples (seed {args.seed}); worst output {a.worst_output}"
               + (f"; {a.excluded} at a sign() discontinuity left out" if a.excluded else ""))
         print(f"{'(b) closed loop, max |x_C - x_Python|':<48} {loop.max_state_error:12.3e} "
-              f"{loop.tolerance:12.1e}  {mark[loop.passed]}")
-        print(f"{'    max |U_C - U_Python| / max |U|':<48} {loop.max_command_error:12.3e}")
-        print(f"{'    max |estimate_C - estimate_Python|':<48} {loop.max_estimate_error:12.3e}")
+              f"{loop.tolerance:12.1e}  {mark[loop.state_passed]}")
+        print(f"{'    max |U_C - U_Python| / max |U|':<48} {loop.max_command_error:12.3e} "
+              f"{loop.tolerance:12.1e}  {mark[loop.command_passed]}")
+        print(f"{'    max |est_C - est_Python| / max |est|':<48} "
+              f"{loop.max_estimate_rel_error:12.3e} {loop.tolerance:12.1e}  "
+              f"{mark[loop.estimate_passed]}")
         print(f"    {loop.steps} steps of scenario '{scenario.name}' on the {plant.name} plant")
         w = scenario.window
         for axis, e, b in zip(AXES, err, scenario.bounds):
@@ -104,7 +107,7 @@ def cmd_simulate(args) -> int:
     from .plots import paper_figures  # matplotlib is slow to import; only this command needs it
 
     cfg = laws.load_config(args.config)
-    scenario = SCENARIOS[args.scenario]
+    scenario = scenario_of(cfg, args.scenario)
     out = Path(args.output) if args.output else Path("out") / f"{cfg.name}-{scenario.name}"
 
     def run(program, controller):
@@ -115,7 +118,8 @@ def cmd_simulate(args) -> int:
         with tempfile.TemporaryDirectory(prefix="asmcgen-plots-") as tmp:
             csv_path = Path(tmp) / f"{scenario.name}.csv"
             tr.write_csv(csv_path)
-            paths = [csv_path] + paper_figures(tr, Path(tmp), f"{cfg.name} ({cfg.law}, C)")
+            paths = [csv_path] + paper_figures(tr, Path(tmp), f"{cfg.name} ({cfg.law}, C)",
+                                                   cfg.vehicle if cfg.law == "asmc" else None)
             files = {p.name: p.read_bytes() for p in paths}
         write_atomically(files, out)
         err = tr.max_tracking_error(scenario.window)
@@ -127,9 +131,64 @@ def cmd_simulate(args) -> int:
         print(f"  max |U| = {', '.join(f'{v:.4g}' for v in np.abs(tr.u).max(axis=0))} N")
         for name in files:
             print(out / name)
+        gone = _diverged(tr)
+        if gone:
+            axis, t = gone
+            print(f"simulate: the flight diverged in {axis} at t = {t:g} s", file=sys.stderr)
+            return 1
+        # The scenario's bounds are what the paper claims for ASMC; a baseline's are reported.
+        missed = [a for a, e, b in zip(AXES, err, scenario.bounds) if not e <= b]
+        if cfg.law == "asmc" and missed:
+            print(f"simulate: the flight leaves the scenario's bounds in {', '.join(missed)} "
+                  f"for t in [{w[0]:g}, {w[1]:g}] s", file=sys.stderr)
+            return 1
         return 0
 
     return _with_controller(cfg, run)
+
+
+# |e| beyond which a flight has diverged: the Monte Carlo's limits (m, rad)
+DIVERGED = (50.0, 1.5, 1.5, 1.5)
+
+
+def _diverged(tr) -> tuple[str, float] | None:
+    """(channel, first time) of a non-finite or runaway tracking error, or None."""
+    e = tr.tracking_error()
+    bad = ~(np.abs(e) <= np.asarray(DIVERGED))     # NaN compares false: counted as diverged
+    bad |= ~np.isfinite(tr.u)
+    if not bad.any():
+        return None
+    k, i = np.argwhere(bad)[0]
+    return AXES[i], float(tr.t[k])
+
+
+def cmd_tune(args) -> int:
+    from . import tune
+
+    text = tune.tune_file(args.input)
+    out = Path(args.output)
+    if not out.parent.is_dir():
+        raise UserError(f"-o {out}: no folder {out.parent}")
+    # The tuned file must load and pass every design check before it is written.
+    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".toml", dir=out.parent)
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        cfg = laws.load_config(tmp)
+        warnings: list[str] = []
+        pipeline.generate(cfg, warn=warnings.append)
+        os.replace(tmp, out)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    for w in warnings:
+        print(f"asmcgen: warning: {w}", file=sys.stderr)
+    p = cfg.params
+    print(f"{out}: ASMC of {cfg.name} at Ts = {cfg.sample_time:g} s, rotors "
+          f"[{cfg.vehicle.thrust_min:g}, {cfg.vehicle.thrust_max:g}] N")
+    for key in ("c", "k", "gamma", "lambda"):
+        print(f"  {key} = {', '.join(f'{x:.4g}' for x in p[key])}")
+    return 0
 
 
 def cmd_paper(args) -> int:
@@ -162,10 +221,23 @@ def _drone_config(path):
     return laws.load_config(path if path else shipped_config_path("ardrone2"))
 
 
+# The rate at which each target's sensors deliver a measurement: the AR.Drone 2.0's navigation
+# board sends its frames at 200 Hz (../shared/target/ardrone2.md). A controller stepped at another
+# rate would integrate its adaptation with the wrong Ts.
+SENSOR_RATES = {"ardrone2": 200.0, "ardrone2-armel": 200.0}
+INSTRUCTIONS_TARGET = 300    # per ASMC step on the drone
+
+
 def cmd_build(args) -> int:
     from . import firmware
 
     cfg = _drone_config(args.config)
+    from .targets import TARGETS
+    rate = getattr(TARGETS[args.target], "sensor_rate", None) or SENSOR_RATES.get(args.target)
+    if rate and not args.any_rate and abs(cfg.sample_time * rate - 1) > 1e-9:
+        raise UserError(f"{cfg.source}: sample_time: {cfg.sample_time:g} s ({1 / cfg.sample_time:g}"
+                        f" Hz) does not match the {rate:g} Hz of the {args.target}'s sensors; "
+                        f"set sample_time = {1 / rate:g}, or pass --any-rate to build it anyway")
     out = Path(args.output) / args.target
     b = firmware.build(cfg, args.target, out)
     print(f"{b.binary}: firmware of controller '{cfg.name}' ({cfg.law}, {cfg.precision}, "
@@ -176,8 +248,9 @@ def cmd_build(args) -> int:
     if b.target.runner:
         firmware.require(b.target, run=True)
         n = b.instructions_per_step()
+        verdict = "met" if n <= INSTRUCTIONS_TARGET else "NOT MET"
         print(f"  instructions per controller step:     {n:.0f} (libm included; "
-              f"qemu-arm -singlestep, target <= 300)")
+              f"qemu-arm -singlestep, target <= {INSTRUCTIONS_TARGET}: {verdict})")
     return 0
 
 
@@ -185,7 +258,7 @@ def cmd_pil(args) -> int:
     from . import firmware, pil
 
     cfg = _drone_config(args.config)
-    scenario = SCENARIOS[args.scenario]
+    scenario = scenario_of(cfg, args.scenario)
     target = firmware.TARGETS[args.target]
     firmware.require(target, run=True)
     with tempfile.TemporaryDirectory(prefix="asmcgen-pil-") as work:
@@ -219,7 +292,7 @@ def cmd_deploy(args) -> int:
 
 
 def cmd_montecarlo(args) -> int:
-    from . import montecarlo
+    from . import batch, montecarlo
     from .plots import montecarlo_figures
 
     cfg = laws.load_config(args.config)
@@ -230,8 +303,14 @@ def cmd_montecarlo(args) -> int:
     out = Path(args.out)
     if not out.parent.is_dir():
         raise UserError(f"--out {out}: no folder {out.parent}")
+    noise = ()
+    if args.noise:   # the measurement noise of the paper study (Fig. 7)
+        from .laws.base import MEASUREMENT_FIELDS
+        from .study import NOISE_SIGMA
+        noise = tuple(NOISE_SIGMA[f] for f in MEASUREMENT_FIELDS)
     c = montecarlo.Campaign(args.runs, args.duration, args.seed, args.spread,
-                            substeps=args.substeps)
+                            substeps=args.substeps, noise=noise,
+                            simd=batch.resolve_simd(args.simd))
     where = f"the Dask cluster at {args.scheduler}" if args.scheduler else \
         f"{args.workers} worker{'s' if args.workers > 1 else ''}"
     print(f"Monte Carlo: {c.runs} runs of {cfg.name} ({cfg.law}, Ts = {cfg.sample_time} s) on "
@@ -287,6 +366,10 @@ def cmd_vdrone(args) -> int:
     return 0
 
 
+SCENARIO_HELP = ("paper (section 4.1), or the name of the configuration's [scenario]; default: "
+                 "the configuration's [scenario] if it has one, else paper")
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="asmcgen", description=(
         "Compile the adaptive sliding mode control of Huang et al. (2021), and its LQR and ADRC "
@@ -308,7 +391,7 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--samples", type=_positive_int, default=10_000,
                    help="random samples of the per-step check (default 10000)")
     s.add_argument("--seed", type=int, default=1, help="seed of the random samples")
-    s.add_argument("--scenario", choices=sorted(SCENARIOS), default="paper")
+    s.add_argument("--scenario", default=None, help=SCENARIO_HELP)
     s.add_argument("--plant", choices=("paper", "rigid"), default="paper",
                    help=f"paper: eqs. (9), (15), states {','.join(PAPER_STATES)}; rigid: eqs. "
                         f"(9), (12)-(14), states {','.join(RIGID_STATES)}")
@@ -316,10 +399,17 @@ def _parser() -> argparse.ArgumentParser:
 
     m = sub.add_parser("simulate", help="fly a scenario with the generated C; CSV and plots")
     m.add_argument("config", nargs="?", help=cfg_help)
-    m.add_argument("--scenario", choices=sorted(SCENARIOS), default="paper")
+    m.add_argument("--scenario", default=None, help=SCENARIO_HELP)
     m.add_argument("--plant", choices=("paper", "rigid"), default="paper")
     m.add_argument("-o", "--output", help="output folder (default: out/<name>-<scenario>)")
     m.set_defaults(func=cmd_simulate)
+
+    tu = sub.add_parser("tune", help="every ASMC gain, bound and limit from [vehicle], its "
+                                     "rotors (thrust_max) and the step, each with its derivation")
+    tu.add_argument("input", help="configuration with [vehicle] (thrust_max required), "
+                    "name, sample_time; [asmc] and [tuning] optional")
+    tu.add_argument("-o", "--output", required=True, help="the tuned configuration to write")
+    tu.set_defaults(func=cmd_tune)
 
     r = sub.add_parser("paper", help="section 4.1 with ASMC, LQR and ADRC as generated C: "
                                      "figures, CSVs and report.md")
@@ -342,6 +432,11 @@ def _parser() -> argparse.ArgumentParser:
                     help="relative spread of every Table 1 parameter (default 0.5: +-50 %%)")
     mc.add_argument("--substeps", type=_positive_int, default=1,
                     help="RK4 steps of the plant per controller sample (default 1)")
+    mc.add_argument("--simd", default="auto",
+                    help="the batch loop's instruction set: auto (the widest this machine has), "
+                         "off (scalar, portable), sse2, avx2, avx512 (default auto)")
+    mc.add_argument("--noise", action="store_true",
+                    help="the controller reads the measurement noise of `asmcgen paper` (Fig. 7)")
     mc.add_argument("--out", default="results.npz", help="results file (default results.npz)")
     mc.add_argument("--plots", help="folder of the figures (default: --out without .npz)")
     mc.add_argument("--workers", type=_positive_int, default=os.cpu_count() or 1,
@@ -367,6 +462,8 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--target", choices=sorted(TARGETS), default="ardrone2")
     b.add_argument("-o", "--output", default="build",
                    help="parent folder; the firmware goes to OUTPUT/<target>/ (default: build)")
+    b.add_argument("--any-rate", action="store_true",
+                   help="build even when sample_time does not match the target's sensor rate")
     b.set_defaults(func=cmd_build)
 
     q = sub.add_parser("pil", help="processor-in-the-loop: the ARM firmware under qemu-arm flies "
@@ -374,7 +471,7 @@ def _parser() -> argparse.ArgumentParser:
     q.add_argument("config", nargs="?", help=drone_help)
     q.add_argument("--target", choices=[t for t in sorted(TARGETS) if TARGETS[t].runner],
                    default="ardrone2")
-    q.add_argument("--scenario", choices=sorted(SCENARIOS), default="paper")
+    q.add_argument("--scenario", default=None, help=SCENARIO_HELP)
     q.add_argument("--plant", choices=("paper", "rigid"), default="paper")
     q.set_defaults(func=cmd_pil)
 

@@ -177,6 +177,12 @@ VEHICLE_SCHEMA: dict[str, Field] = {
                 domain="nonnegative", default=6.0e-5),
     "kf": Field("real", "N/(rad/s)^2, rotor thrust coefficient F = kf*Omega^2; not given by "
                 "the paper", domain="positive", default=3.13e-5),
+    # The rotors' range, not in the paper: absent means no saturation anywhere.
+    "thrust_max": Field("real", "N, the most thrust one rotor delivers; gives the default "
+                        "command limits and saturates the plants' rotors", domain="positive",
+                        default=math.inf),
+    "thrust_min": Field("real", "N, the least thrust one rotor delivers (with thrust_max)",
+                        domain="nonnegative", default=0.0),
 }
 
 
@@ -188,6 +194,32 @@ GUARDS_SCHEMA: dict[str, Field] = {
                        default=0.1),
     "u_min": Field("reals", "lower limits of U1..U4; absent: no limits", length=4, default=()),
     "u_max": Field("reals", "upper limits of U1..U4; absent: no limits", length=4, default=()),
+}
+
+
+# The configuration's own scenario (`[scenario]`, optional): per channel z, phi, theta, psi the
+# reference x_d(t) = step + ramp t + amplitude sin(frequency t); per disturbance channel x, y, z,
+# phi, theta, psi the acceleration d(t) = disturbance sin(disturbance_frequency t).
+SCENARIO_SCHEMA: dict[str, Field] = {
+    "name": Field("identifier", "the scenario's name (`--scenario NAME`)", default="custom"),
+    "duration": Field("real", "s, the flight's length", domain="positive", default=20.0),
+    "step": Field("reals", "constant part of the reference of z (m), phi, theta, psi (rad)",
+                  length=4, default=(0.0,) * 4),
+    "ramp": Field("reals", "slope of the reference, m/s and rad/s (0: none)", length=4,
+                  default=(0.0,) * 4),
+    "amplitude": Field("reals", "amplitude of a sinusoid in the reference, m and rad", length=4,
+                       domain="nonnegative", default=(0.0,) * 4),
+    "frequency": Field("reals", "rad/s, its angular frequency", length=4, domain="nonnegative",
+                       default=(0.0,) * 4),
+    "disturbance": Field("reals", "amplitudes of the disturbance accelerations of x, y, z "
+                         "(m/s^2), phi, theta, psi (rad/s^2)", length=6, domain="nonnegative",
+                         default=(0.0,) * 6),
+    "disturbance_frequency": Field("reals", "rad/s, their angular frequencies", length=6,
+                                   domain="nonnegative", default=(1.0,) * 6),
+    "window": Field("reals", "s, [start, end] of the time the bounds apply (default: the "
+                    "second half)", length=2, domain="nonnegative", default=()),
+    "bounds": Field("reals", "max |e| of z (m), phi, theta, psi (rad) over the window",
+                    length=4, domain="positive", default=(0.02, 0.01, 0.01, 0.01)),
 }
 
 
@@ -250,6 +282,20 @@ class Vehicle:
     f: float
     Jr: float
     kf: float
+    thrust_max: float = math.inf   # N per rotor; inf: no rotor range given
+    thrust_min: float = 0.0
+
+    @property
+    def has_rotor_range(self) -> bool:
+        return self.thrust_max != math.inf
+
+    def rotor_limits(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """(u_min, u_max) of U1..U4 that four rotors in [thrust_min, thrust_max] can deliver:
+        U1 = F1+F2+F3+F4 in [4 Fmin, 4 Fmax]; U2, U3, U4, each two rotors minus two others
+        (eq. 5), in +-2 (Fmax - Fmin)."""
+        span = 2 * (self.thrust_max - self.thrust_min)
+        return ((4 * self.thrust_min, -span, -span, -span),
+                (4 * self.thrust_max, span, span, span))
 
 
 @dataclass(frozen=True)
@@ -265,6 +311,7 @@ class Config:
     guards: Guards = Guards()
     law_sections: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     source: str = "<defaults>"
+    scenario: Mapping[str, Any] | None = None     # [scenario], when the file has one
     motors: Motors | None = None   # the optional [motors] table
 
     @property
@@ -275,10 +322,16 @@ class Config:
     def normalized(self) -> dict[str, Any]:
         """Every resolved value (defaults filled in), independent of the file it came from."""
         top = {f.name: getattr(self, f.name) for f in fields(self)
-               if f.name not in ("vehicle", "guards", "law_sections", "source", "motors")}
+               if f.name not in ("vehicle", "guards", "law_sections", "source", "scenario",
+                            "motors")}
         top["vehicle"] = {f.name: getattr(self.vehicle, f.name) for f in fields(self.vehicle)}
+        if not self.vehicle.has_rotor_range:   # absent keys keep the hash of older files
+            del top["vehicle"]["thrust_max"], top["vehicle"]["thrust_min"]
         top["guards"] = {f.name: list(v) if isinstance(v := getattr(self.guards, f.name), tuple)
                          else v for f in fields(self.guards)}
+        if self.scenario is not None:   # absent: the hash of older files is unchanged
+            top["scenario"] = {k: list(v) if isinstance(v, tuple) else v
+                               for k, v in self.scenario.items()}
         if self.motors is not None:
             top["motors"] = {f.name: getattr(self.motors, f.name) for f in fields(self.motors)}
         for law, section in sorted(self.law_sections.items()):
@@ -294,7 +347,8 @@ def parse(raw: Mapping[str, Any], source: str, law_schemas: Mapping[str, Schema]
     """Validate a configuration table. `law_schemas` maps each known law to its section schema."""
     top_schema = dict(TOP_SCHEMA)
     top_schema["law"] = Field("choice", "the control law", choices=tuple(law_schemas))
-    sections = {"vehicle": VEHICLE_SCHEMA, "guards": GUARDS_SCHEMA, "motors": MOTORS_SCHEMA,
+    sections = {"vehicle": VEHICLE_SCHEMA, "guards": GUARDS_SCHEMA, "scenario": SCENARIO_SCHEMA,
+                "motors": MOTORS_SCHEMA,
                 **law_schemas}
     flat = {k: v for k, v in raw.items() if k not in sections}
     for key, value in flat.items():
@@ -304,7 +358,15 @@ def parse(raw: Mapping[str, Any], source: str, law_schemas: Mapping[str, Schema]
     if "vehicle" not in raw:
         raise UserError(f"{source}: [vehicle]: missing section (Table 1 parameters)")
     vehicle = parse_section(raw["vehicle"], VEHICLE_SCHEMA, "vehicle.", source)
+    if "thrust_min" in raw["vehicle"] and "thrust_max" not in raw["vehicle"]:
+        raise UserError(f"{source}: vehicle.thrust_max: missing; thrust_min needs thrust_max")
+    if not vehicle["thrust_min"] < vehicle["thrust_max"]:
+        raise UserError(f"{source}: vehicle.thrust_max: {vehicle['thrust_max']:g} is not above "
+                        f"thrust_min = {vehicle['thrust_min']:g}")
     guards = parse_section(raw.get("guards", {}), GUARDS_SCHEMA, "guards.", source)
+    if vehicle["thrust_max"] != math.inf and not guards["u_min"] and not guards["u_max"]:
+        # the default command limits: what the rotors can deliver
+        guards["u_min"], guards["u_max"] = Vehicle(**vehicle).rotor_limits()
     if bool(guards["u_min"]) != bool(guards["u_max"]):
         missing = "u_max" if guards["u_min"] else "u_min"
         raise UserError(f"{source}: guards.{missing}: missing; u_min and u_max come together")
@@ -314,13 +376,24 @@ def parse(raw: Mapping[str, Any], source: str, law_schemas: Mapping[str, Schema]
                             f"{lo:g}")
     law_sections = {law: parse_section(raw[law], schema, f"{law}.", source)
                     for law, schema in law_schemas.items() if law in raw}
+    scenario = None
+    if "scenario" in raw:
+        scenario = parse_section(raw["scenario"], SCENARIO_SCHEMA, "scenario.", source)
+        if scenario["name"] == "paper":
+            raise UserError(f"{source}: scenario.name: 'paper' is the paper's scenario; give "
+                            f"yours another name")
+        w = scenario["window"] or (scenario["duration"] / 2, scenario["duration"])
+        if not 0 <= w[0] < w[1] <= scenario["duration"]:
+            raise UserError(f"{source}: scenario.window: expected 0 <= start < end <= duration "
+                            f"= {scenario['duration']:g}, got {list(w)}")
+        scenario["window"] = tuple(w)
     motors = (Motors(**parse_section(raw["motors"], MOTORS_SCHEMA, "motors.", source))
               if "motors" in raw else None)
     if motors is not None and not (motors.pwm_max.is_integer() and motors.pwm_max <= 511):
         raise UserError(f"{source}: motors.pwm_max: expected a whole number up to 511 (a 9-bit "
                         f"speed command), got {motors.pwm_max:g}")
     cfg = Config(vehicle=Vehicle(**vehicle), guards=Guards(**guards), law_sections=law_sections,
-                 source=source, motors=motors, **top)
+                 source=source, scenario=scenario, motors=motors, **top)
     return with_law(cfg, top["law"], law_schemas[top["law"]])
 
 
