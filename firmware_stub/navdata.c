@@ -62,7 +62,11 @@ void nav_decode(const uint8_t frame[NAV_FRAME_SIZE], nav_frame *out)
     out->mag[2] = s16_at(frame, 28);
 }
 
-/* Drop the held bytes up to the next position that could start a frame. */
+/* Drop the held bytes up to the next position that could start a frame.
+ * Equivalent mutant: stopping earlier (e.g. `&&` -> `||` in the condition, at any 0x3A or 0x00)
+ * changes nothing that can be observed, because every caller calls resync again while
+ * bad_start() holds; the repeated calls end at the same position and skip the same bytes in
+ * total (only the number of memmove calls grows). */
 static void resync(nav_parser *p)
 {
     size_t i = 1;

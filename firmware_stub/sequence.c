@@ -34,6 +34,9 @@ void flight_init(flight *f, double target_m, double dt)
     f->dt = dt;
 }
 
+/* Equivalent mutant: the counters' values here are never read (flight_step reads them only
+ * in FLIGHT_LAND, reached only through flight_start and flight_land, which both zero them);
+ * they are cleared so that the struct of an idle flight reads plainly. */
 void flight_reset(flight *f)
 {
     f->phase = FLIGHT_IDLE;
@@ -43,6 +46,9 @@ void flight_reset(flight *f)
 
 void flight_start(flight *f, double z, double psi)
 {
+    /* Equivalent mutant: `<` -> `<=` in either line. At z == target the reference is target
+     * either way, and a climb that starts there is clamped to the hold, with a rate of 0, on
+     * its first step. */
     f->phase = z < f->target ? FLIGHT_CLIMB : FLIGHT_HOLD;
     f->z_ref = z < f->target ? z : f->target;
     f->psi_ref = psi;

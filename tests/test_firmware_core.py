@@ -537,6 +537,7 @@ def test_faults_latch_until_a_fresh_arm_and_other_bits_do_not(fw):
     lib.failsafe_init(s)
     assert (s.armed, s.faults) == (0, 0)
     assert lib.failsafe_arm(s) == 1 and lib.failsafe_check(s, 0) == 1
+    assert s.armed == 1                       # the --log "armed" column prints it: 0 or 1
     assert lib.failsafe_check(s, SATURATED | ARMED | 0xFFFF) == 1    # not faults
     assert s.faults == 0
     for fault in (STALE, NONFINITE, CONTROLLER, CUTOUT, TILT):
@@ -546,6 +547,8 @@ def test_faults_latch_until_a_fresh_arm_and_other_bits_do_not(fw):
         assert lib.failsafe_check(s, 0) == 0                          # disarmed
         assert lib.failsafe_arm(s) == 1 and lib.failsafe_check(s, 0) == 1
     assert lib.failsafe_request(s, 0) == 0 and lib.failsafe_check(s, 0) == 0
+    assert s.armed == 0
+    assert lib.failsafe_request(s, 1) == 1 and s.armed == 1
 
 
 # --- operator and flight sequence --------------------------------------------------------------
