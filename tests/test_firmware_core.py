@@ -646,3 +646,17 @@ def test_speed_packet_headers_other_than_001_are_refused(fw):
     bits = int("001" + "".join(format(v, "09b") for v in (511, 1, 256, 85)) + "0", 2)
     assert lib.mb_parse_speed_packet(bits.to_bytes(5, "big"), pwm) == 0
     assert list(pwm) == [511, 1, 256, 85]
+
+
+def test_only_a_new_echo_within_range_corrects_the_height(fw):
+    ffi, lib = fw
+    e = calibrated(fw)                                     # no echo while calibrating
+    assert not e.sonar_valid and e.z == 0.0
+    for word in (880 + 2128,                               # bit 15 clear: an old echo
+                 0x8000 | (880 + 5000)):                   # 2.35 m: beyond the sonar's range
+        lib.estimator_update(e, raw_frame(ffi, ultrasound=word), DT)
+        assert not e.sonar_valid and e.z == pytest.approx(0.0, abs=1e-6)
+    lib.estimator_update(e, raw_frame(ffi, ultrasound=0x8000 | (880 + 2128)), DT)
+    assert e.sonar_valid and e.sonar_m == pytest.approx(2128 * 0.00047, rel=1e-6)
+    assert e.z == pytest.approx(0.1 * 2128 * 0.00047, rel=1e-3)   # the gain 0.1 on z
+    assert e.dz == pytest.approx(1.0 * 2128 * 0.00047, rel=1e-3)  # and 1.0 on dz
