@@ -74,7 +74,7 @@ int flight_step(flight *f, int sonar_valid, double sonar_m, double ref[12])
         if (f->z_ref >= f->target) {
             f->z_ref = f->target;
             f->phase = FLIGHT_HOLD;
-            dz = 0.0;
+            dz = 0.0;   /* equivalent mutant: -0.0 compares and computes as 0 in every use */
         }
     } else if (f->phase == FLIGHT_LAND) {
         if (f->z_ref > FW_LAND_FLOOR_M) {

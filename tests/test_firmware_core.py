@@ -660,3 +660,17 @@ def test_only_a_new_echo_within_range_corrects_the_height(fw):
     assert e.sonar_valid and e.sonar_m == pytest.approx(2128 * 0.00047, rel=1e-6)
     assert e.z == pytest.approx(0.1 * 2128 * 0.00047, rel=1e-3)   # the gain 0.1 on z
     assert e.dz == pytest.approx(1.0 * 2128 * 0.00047, rel=1e-3)  # and 1.0 on dz
+
+
+def test_a_reading_exactly_1_2_rad_from_body_z_is_not_more_than_1_2_rad(fw):
+    """README: counted when MORE than 1.2 rad from body z. Raw x + 1016 and z - 117 counts
+    from the level reading give, in float, an angle atan2(1016, 512 - 117) equal to 1.2f (found
+    by evaluating the angle in float32 over every 12-bit pair); one count less on z is beyond."""
+    ffi, lib = fw
+    np32 = np.float32
+    a = lambda c: (np32(c) / np32(512)) * np32(G)       # noqa: E731
+    assert np32(np.arctan2(a(1016), a(-117) + np32(G))) == np32(1.2)
+    for z, counted in ((2560 - 117, 0), (2560 - 118, 1)):
+        e = calibrated(fw)
+        lib.estimator_update(e, raw_frame(ffi, acc=(2048 + 1016, 2048, z)), DT)
+        assert e.acc_tilt_frames == counted
