@@ -65,6 +65,8 @@ def plant_lines(kind: str, sample_time: float, substeps: int
     U = ca.vertcat(*[ca.SX.sym(f"U[{i}]") for i in range(4)])
     t = ca.SX.sym("t")
     v = Vehicle(*[ca.SX.sym(f"v[{i}]") for i in range(len(VEHICLE_FIELDS))])
+    # One symbol per channel and stage time. A mutant that makes more of them is equivalent:
+    # `dist` below picks only the stages RK4 evaluates, so extra symbols are never printed.
     dv = [ca.SX.sym(f"dv[{i}]") for i in range((2 * substeps + 1) * nd)]
     half = sample_time / (2 * substeps)
 
@@ -83,6 +85,8 @@ def plant_lines(kind: str, sample_time: float, substeps: int
 def runner_source(cfg: Config, kind: str = "paper", substeps: int = 1) -> str:
     title, states, _, _, channels = PLANTS[kind]
     step, meas, helpers = plant_lines(kind, cfg.sample_time, substeps)
+    # trim_blocks and lstrip_blocks only spare the reader the blank and indented lines left by
+    # the template's tags: a mutant without them compiles to the same runner (equivalent).
     env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(templates_dir())),
                              undefined=jinja2.StrictUndefined, trim_blocks=True,
                              lstrip_blocks=True, keep_trailing_newline=True)

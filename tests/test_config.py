@@ -1,11 +1,13 @@
 """Configuration: the shipped default reproduces Tables 1-2; every malformed file is refused with
 one message naming the file and the key, exit status 2, and nothing written."""
 
+import re
+
 import pytest
 
 from asmcgen import cli, laws
 
-from conftest import DEFAULT_TOML, run_cli
+from conftest import DEFAULT_TOML, make_config, run_cli
 
 DEFAULT_TEXT = DEFAULT_TOML.read_text()
 
@@ -128,3 +130,35 @@ def test_refusal_from_a_real_process(tmp_path):
     assert proc.returncode == 2
     assert proc.stderr.startswith(f"asmcgen: error: {bad}: asmc.k: expected a list of 4 finite positive numbers")
     assert proc.stdout == ""
+
+
+@pytest.mark.parametrize("old,new,choices", [
+    ('law = "asmc"', 'law = "pid"', ("asmc", "lqr", "adrc")),
+    ('precision = "double"', 'precision = "half"', ("double", "float")),
+    ('switching = "sat"', 'switching = "signum"', ("sign", "sat", "tanh")),
+], ids=["law", "precision", "switching"])
+def test_a_bad_choice_is_refused_naming_every_allowed_value(tmp_path, capsys, old, new, choices):
+    """The allowed values are those the README documents for the key."""
+    path = tmp_path / "bad.toml"
+    path.write_text(_replace(old, new))
+    assert cli.main(["generate", str(path), "-o", str(tmp_path / "out")]) == 2
+    line = capsys.readouterr().err.strip()
+    for choice in choices:
+        assert re.search(rf"[\"']{choice}[\"']", line), (choice, line)
+    assert "None" not in line
+
+
+def test_a_name_of_twenty_characters_fits_and_one_more_does_not(tmp_path, capsys):
+    """C99 guarantees 31 significant characters of an external identifier, and the longest
+    symbol is NAME_initialize (11 more): 20 characters fit, 21 do not."""
+    for name, status in (("a" * 20, 0), ("a" * 21, 2)):
+        path = tmp_path / f"{len(name)}.toml"
+        path.write_text(_replace('name = "asmc"', f'name = "{name}"'))
+        assert cli.main(["generate", str(path), "-o", str(tmp_path / name)]) == status, name
+    assert "20 characters" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("value", [True, False])
+def test_explicit_booleans_mean_what_they_say(value):
+    cfg = make_config(strict=value, **{"guards.nonfinite": value})
+    assert cfg.strict is value and cfg.guards.nonfinite is value
