@@ -24,7 +24,8 @@ from dataclasses import dataclass, field
 
 import casadi as ca
 
-# C precedence levels, higher binds tighter.
+# C precedence levels, higher binds tighter. Only their order matters (a mutant that moves one
+# without passing another prints the same C).
 _ATOM, _UNARY, _MUL, _ADD, _REL, _EQ, _AND, _OR, _COND = 100, 90, 80, 70, 60, 55, 40, 35, 20
 
 _BINARY = {
@@ -143,6 +144,10 @@ class Printer:
                 v = _Value(names[ins[0]], _ATOM, simple=True)
             elif op == ca.OP_CONST:
                 x = fn.instruction_constant(k)
+                # A negative literal binds like a sum, so it is parenthesized as an operand of
+                # +, -, * and /: `a + (-2.5)`, not `a + -2.5`. Only readability: any precedence
+                # between _ADD and _MUL (a mutant's `_ADD + 1`) computes the same, since C
+                # parses `a - -2.5` as `a - (-2.5)` and the products still get parentheses.
                 v = _Value(self.literal(x), _ADD - 1 if x < 0 else _ATOM, simple=True)
             else:
                 operands = [vals[a] for a in args[k]]
