@@ -434,6 +434,8 @@ def _check_float_range(source: str, sections: Mapping[str, Mapping[str, Any]]) -
             for where, v in items:
                 if isinstance(v, bool) or not isinstance(v, float) or v == 0:
                     continue
+                if where == "vehicle.thrust_max" and v == math.inf:
+                    continue    # no rotor range given (the default): never a C literal
                 if abs(v) > FLT_MAX:
                     raise UserError(f"{source}: {where}: {v:g} overflows a float (largest "
                                     f"{FLT_MAX:.7g}); precision = \"float\" needs smaller values")
