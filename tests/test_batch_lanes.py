@@ -86,7 +86,7 @@ def test_a_choice_this_machine_cannot_run_is_refused():
 
 
 def test_montecarlo_refuses_an_unknown_simd_choice_in_one_line(tmp_path):
-    proc = run_cli("montecarlo", "--runs", 8, "--duration", 0.1, "--simd", "neon",
+    proc = run_cli("montecarlo", "--runs", 8, "--duration", 12, "--simd", "neon",
                    "--out", tmp_path / "r.npz")
     assert proc.returncode == 2
     assert proc.stderr.strip().count("\n") == 0 and "--simd 'neon'" in proc.stderr
