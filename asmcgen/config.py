@@ -434,6 +434,8 @@ def _check_float_range(source: str, sections: Mapping[str, Mapping[str, Any]]) -
             for where, v in items:
                 if isinstance(v, bool) or not isinstance(v, float) or v == 0:
                     continue
+                if math.isinf(v):   # an absent vehicle.thrust_max: no rotor range, no literal
+                    continue
                 if abs(v) > FLT_MAX:
                     raise UserError(f"{source}: {where}: {v:g} overflows a float (largest "
                                     f"{FLT_MAX:.7g}); precision = \"float\" needs smaller values")

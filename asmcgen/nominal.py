@@ -307,6 +307,6 @@ def findings(cfg: Config, program: Program, scenario: Scenario | None = None
     if fl.min_thrust < 0:
         out.append(Finding("guards.u_min", (
             f"{where}: U1 goes negative ({fl.min_thrust:.4g} N): rotors cannot pull "
-            f"(limit U1 with guards.u_min, or lower the reaching gain k[0])"),
+            f"(give vehicle.thrust_max or guards.u_min, or lower the altitude gains)"),
             severity="warning"))
     return out
