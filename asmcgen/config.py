@@ -432,7 +432,9 @@ def _check_float_range(source: str, sections: Mapping[str, Mapping[str, Any]]) -
             items = ([(f"{prefix}{key}[{i}]", v) for i, v in enumerate(value)]
                      if isinstance(value, tuple) else [(f"{prefix}{key}", value)])
             for where, v in items:
-                if isinstance(v, bool) or not isinstance(v, float) or v == 0:
+                # Configured numbers are finite; an infinite default means "not given".
+                if isinstance(v, bool) or not isinstance(v, float) or v == 0 or \
+                        not math.isfinite(v):
                     continue
                 if abs(v) > FLT_MAX:
                     raise UserError(f"{source}: {where}: {v:g} overflows a float (largest "

@@ -136,12 +136,15 @@ uint32_t crazyflie_step(crazyflie_state *state, const crazyflie_measurement *y,
     const crazyflie_real U1_limited = crazyflie_min(U1_max, crazyflie_max(U1_min, U1_raw));
     if (U1_limited != U1_raw) status |= CRAZYFLIE_STATUS_SATURATED; /* U1 was outside its limits */
     cmd.U1 = U1_limited;
+    const crazyflie_real beta1_hat_raw = state->beta[0] + Ts*gamma1*s1*w1; /* before its projection */
     /* forward Euler of eq. (19) */
-    next.beta[0] = crazyflie_min(beta1_max, crazyflie_max(beta1_min, state->beta[0] + Ts*gamma1*s1*w1));
+    next.beta[0] = crazyflie_min(beta1_max, crazyflie_max(beta1_min, beta1_hat_raw));
+    const crazyflie_real beta2_hat_raw = state->beta[1] + Ts*gamma2*s1*y->dz; /* before its projection */
     /* forward Euler of eq. (19) */
-    next.beta[1] = crazyflie_min(beta2_max, crazyflie_max(beta2_min, state->beta[1] + Ts*gamma2*s1*y->dz));
+    next.beta[1] = crazyflie_min(beta2_max, crazyflie_max(beta2_min, beta2_hat_raw));
+    const crazyflie_real delta1_hat_raw = state->delta[0] + Ts*lambda1*fabs(s1); /* before its projection */
     /* forward Euler of eq. (19) */
-    next.delta[0] = crazyflie_min(delta1_max, crazyflie_max(delta1_min, state->delta[0] + Ts*lambda1*fabs(s1)));
+    next.delta[0] = crazyflie_min(delta1_max, crazyflie_max(delta1_min, delta1_hat_raw));
 
     /* ---- Roll channel: sliding surface eq. (28), control eq. (29), adaptation eq. (30) ---- */
     const crazyflie_real e_phi = ref->phi - y->phi;         /* tracking error (Sec. 2.2) */
@@ -156,12 +159,15 @@ uint32_t crazyflie_step(crazyflie_state *state, const crazyflie_measurement *y,
     const crazyflie_real U2_limited = crazyflie_min(U2_max, crazyflie_max(U2_min, U2_raw));
     if (U2_limited != U2_raw) status |= CRAZYFLIE_STATUS_SATURATED; /* U2 was outside its limits */
     cmd.U2 = U2_limited;
+    const crazyflie_real beta3_hat_raw = state->beta[2] + Ts*gamma3*s2*w2; /* before its projection */
     /* forward Euler of eq. (30) */
-    next.beta[2] = crazyflie_min(beta3_max, crazyflie_max(beta3_min, state->beta[2] + Ts*gamma3*s2*w2));
+    next.beta[2] = crazyflie_min(beta3_max, crazyflie_max(beta3_min, beta3_hat_raw));
+    const crazyflie_real beta4_hat_raw = state->beta[3] - Ts*gamma4*s2*r2; /* before its projection */
     /* forward Euler of eq. (30) */
-    next.beta[3] = crazyflie_min(beta4_max, crazyflie_max(beta4_min, state->beta[3] - Ts*gamma4*s2*r2));
+    next.beta[3] = crazyflie_min(beta4_max, crazyflie_max(beta4_min, beta4_hat_raw));
+    const crazyflie_real delta2_hat_raw = state->delta[1] + Ts*lambda2*fabs(s2); /* before its projection */
     /* forward Euler of eq. (30) */
-    next.delta[1] = crazyflie_min(delta2_max, crazyflie_max(delta2_min, state->delta[1] + Ts*lambda2*fabs(s2)));
+    next.delta[1] = crazyflie_min(delta2_max, crazyflie_max(delta2_min, delta2_hat_raw));
 
     /* ---- Pitch channel: sliding surface below eq. (42), control eq. (39), adaptation eq. (40) ---- */
     const crazyflie_real e_theta = ref->theta - y->theta;   /* tracking error (Sec. 2.2) */
@@ -176,12 +182,15 @@ uint32_t crazyflie_step(crazyflie_state *state, const crazyflie_measurement *y,
     const crazyflie_real U3_limited = crazyflie_min(U3_max, crazyflie_max(U3_min, U3_raw));
     if (U3_limited != U3_raw) status |= CRAZYFLIE_STATUS_SATURATED; /* U3 was outside its limits */
     cmd.U3 = U3_limited;
+    const crazyflie_real beta5_hat_raw = state->beta[4] + Ts*gamma5*s3*w3; /* before its projection */
     /* forward Euler of eq. (40) */
-    next.beta[4] = crazyflie_min(beta5_max, crazyflie_max(beta5_min, state->beta[4] + Ts*gamma5*s3*w3));
+    next.beta[4] = crazyflie_min(beta5_max, crazyflie_max(beta5_min, beta5_hat_raw));
+    const crazyflie_real beta6_hat_raw = state->beta[5] - Ts*gamma6*s3*r3; /* before its projection */
     /* forward Euler of eq. (40) */
-    next.beta[5] = crazyflie_min(beta6_max, crazyflie_max(beta6_min, state->beta[5] - Ts*gamma6*s3*r3));
+    next.beta[5] = crazyflie_min(beta6_max, crazyflie_max(beta6_min, beta6_hat_raw));
+    const crazyflie_real delta3_hat_raw = state->delta[2] + Ts*lambda3*fabs(s3); /* before its projection */
     /* forward Euler of eq. (40) */
-    next.delta[2] = crazyflie_min(delta3_max, crazyflie_max(delta3_min, state->delta[2] + Ts*lambda3*fabs(s3)));
+    next.delta[2] = crazyflie_min(delta3_max, crazyflie_max(delta3_min, delta3_hat_raw));
 
     /* ---- Yaw channel: sliding surface below eq. (42), control eq. (41), adaptation eq. (42) ---- */
     const crazyflie_real e_psi = ref->psi - y->psi;         /* tracking error (Sec. 2.2) */
@@ -196,18 +205,22 @@ uint32_t crazyflie_step(crazyflie_state *state, const crazyflie_measurement *y,
     const crazyflie_real U4_limited = crazyflie_min(U4_max, crazyflie_max(U4_min, U4_raw));
     if (U4_limited != U4_raw) status |= CRAZYFLIE_STATUS_SATURATED; /* U4 was outside its limits */
     cmd.U4 = U4_limited;
+    const crazyflie_real beta7_hat_raw = state->beta[6] + Ts*gamma7*s4*w4; /* before its projection */
     /* forward Euler of eq. (42) */
-    next.beta[6] = crazyflie_min(beta7_max, crazyflie_max(beta7_min, state->beta[6] + Ts*gamma7*s4*w4));
+    next.beta[6] = crazyflie_min(beta7_max, crazyflie_max(beta7_min, beta7_hat_raw));
+    const crazyflie_real beta8_hat_raw = state->beta[7] - Ts*gamma8*s4*r4; /* before its projection */
     /* forward Euler of eq. (42) */
-    next.beta[7] = crazyflie_min(beta8_max, crazyflie_max(beta8_min, state->beta[7] - Ts*gamma8*s4*r4));
+    next.beta[7] = crazyflie_min(beta8_max, crazyflie_max(beta8_min, beta8_hat_raw));
+    const crazyflie_real delta4_hat_raw = state->delta[3] + Ts*lambda4*fabs(s4); /* before its projection */
     /* forward Euler of eq. (42) */
-    next.delta[3] = crazyflie_min(delta4_max, crazyflie_max(delta4_min, state->delta[3] + Ts*lambda4*fabs(s4)));
+    next.delta[3] = crazyflie_min(delta4_max, crazyflie_max(delta4_min, delta4_hat_raw));
 
-    /* ---- Commit: only a finite command and state leave this step ---- */
-    const crazyflie_real results = cmd.U1 + cmd.U2 + cmd.U3 + cmd.U4 + next.beta[0] + next.beta[1] +
-        next.delta[0] + next.beta[2] + next.beta[3] + next.delta[1] +
-        next.beta[4] + next.beta[5] + next.delta[2] + next.beta[6] +
-        next.beta[7] + next.delta[3];
+    /* ---- Commit: only a finite command and state leave this step. The test is on the
+     * results before any clamp or projection, so that no clamp can hide an overflow. ---- */
+    const crazyflie_real results = U1_raw + U2_raw + U3_raw + U4_raw + beta1_hat_raw + beta2_hat_raw +
+        delta1_hat_raw + beta3_hat_raw + beta4_hat_raw + delta2_hat_raw +
+        beta5_hat_raw + beta6_hat_raw + delta3_hat_raw + beta7_hat_raw +
+        beta8_hat_raw + delta4_hat_raw;
     if (!isfinite(results)) {
         *u = state->held;
         return status | CRAZYFLIE_STATUS_NONFINITE;

@@ -94,7 +94,8 @@ uint32_t lqr_bandwidth_step(lqr_bandwidth_state *state, const lqr_bandwidth_meas
     const lqr_bandwidth_real u_psi = inertia4*ref->ddpsi + (Kp4*e_psi + Kd4*de_psi);
     cmd.U4 = u_psi;
 
-    /* ---- Commit: only a finite command and state leave this step ---- */
+    /* ---- Commit: only a finite command and state leave this step. The test is on the
+     * results before any clamp or projection, so that no clamp can hide an overflow. ---- */
     const lqr_bandwidth_real results = cmd.U1 + cmd.U2 + cmd.U3 + cmd.U4;
     if (!isfinite(results)) {
         *u = state->held;

@@ -104,7 +104,8 @@ uint32_t lqr_integral_step(lqr_integral_state *state, const lqr_integral_measure
     const lqr_integral_real u_psi = inertia4*ref->ddpsi + (Kp4*e_psi + Kd4*de_psi + Ki4*state->xi[3]);
     cmd.U4 = u_psi;
 
-    /* ---- Commit: only a finite command and state leave this step ---- */
+    /* ---- Commit: only a finite command and state leave this step. The test is on the
+     * results before any clamp or projection, so that no clamp can hide an overflow. ---- */
     const lqr_integral_real results = cmd.U1 + cmd.U2 + cmd.U3 + cmd.U4 + next.xi[0] + next.xi[1] + next.xi[2]
         + next.xi[3];
     if (!isfinite(results)) {
