@@ -111,8 +111,8 @@ CORPUS = [
     ("name hiding <math.h>'s guard", _replace('name = "asmc"', 'name = "_MATH"'), "name"),
     ("name with a double underscore", _replace('name = "asmc"', 'name = "my__law"'), "name"),
     ("name making a generated constant collide",
-     _replace('name = "asmc"', 'name = "U1"') + "\n[guards]\nu_min = [0, -1, -1, -1]\n"
-     "u_max = [10, 1, 1, 1]\n", "U1_min"),
+     _replace('name = "asmc"', 'name = "U1"') + "\n[guards]\nu_min = [-1e5, -1e5, -1e5, -1e5]\n"
+     "u_max = [1e5, 1e5, 1e5, 1e5]\n", "U1_min"),
     ("cosine floor above 1", DEFAULT_TEXT + "\n[guards]\ncos_floor = 5\n", "guards.cos_floor"),
     ("cosine floor of 1", DEFAULT_TEXT + "\n[guards]\ncos_floor = 1\n", "guards.cos_floor"),
     ("a typo in case only", _replace("Jx = 0.16", "jx = 0.16"), "did you mean 'Jx'"),

@@ -58,7 +58,7 @@ def test_no_clamp_or_projection_hides_an_overflow(work, seed):
     bmin = -rng.uniform(1, 100, 8)
     bmax = rng.uniform(1, 100, 8)
     dmax = rng.uniform(1, 100, 4)
-    cfg = make_config(name=f"prop{seed}", precision="float", **{
+    cfg = make_config(name=f"prop{seed}", precision="float", strict=False, **{
         "guards.u_min": lo.tolist(), "guards.u_max": hi.tolist(),
         "asmc.beta_min": bmin.tolist(), "asmc.beta_max": bmax.tolist(),
         "asmc.delta_max": dmax.tolist()})

@@ -215,7 +215,8 @@ def test_the_runner_source_ends_with_a_newline():
 
 def test_a_runner_that_does_not_compile_says_why_in_words(tmp_path):
     src = batch.Sources("broken", {"broken_batch.c": "int broken(void) { return }\n"})
-    with pytest.raises(RuntimeError, match="compiling the batch runner failed") as e:
+    from asmcgen.errors import ToolError
+    with pytest.raises(ToolError, match=r"gcc exited with status 1 \(compiling the batch runner\)") as e:
         batch.BatchRunner(src, tmp_path)
     assert "error: expected expression" in str(e.value)
     assert "b'" not in str(e.value) and "\\n" not in str(e.value)

@@ -104,7 +104,7 @@ class Reproduction:
         base = laws.with_law(laws.load_config(), "asmc", self.name)
         params = dict(base.law_sections["asmc"], **self.asmc)
         return replace(base, precision="float", guards=replace(base.guards, **self.guards),
-                       law_sections={**base.law_sections, "asmc": params})
+                       law_sections={**base.law_sections, "asmc": params}, strict=False)
 
 
 REPRODUCTIONS = (
