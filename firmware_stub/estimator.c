@@ -12,6 +12,20 @@
 void estimator_init(estimator *e)
 {
     memset(e, 0, sizeof *e);
+    e->sonar_age = FW_SONAR_LOST_FRAMES;   /* no echo yet */
+    e->echo_age = FW_SONAR_LOST_FRAMES;
+}
+
+void estimator_reseed_altitude(estimator *e)
+{
+    if (e->echo_age >= FW_SONAR_LOST_FRAMES) {
+        return;
+    }
+    e->z = e->echo_m * cosf(e->phi) * cosf(e->theta);
+    e->dz = 0.0f;
+    e->sonar_m = e->echo_m;
+    e->sonar_valid = 1;
+    e->sonar_age = e->echo_age;
 }
 
 void estimator_body(const estimator *e, const nav_frame *f, float rates[3], float acc[3])
@@ -28,11 +42,19 @@ void estimator_body(const estimator *e, const nav_frame *f, float rates[3], floa
 
 int estimator_update(estimator *e, const nav_frame *f, float dt)
 {
-    if (nav_sonar_usable(f->ultrasound)) {
-        e->sonar_m = nav_sonar_height(f->ultrasound);
-        e->sonar_valid = 1;
+    int echo = nav_sonar_usable(f->ultrasound);
+    if (echo) {
+        e->echo_m = nav_sonar_height(f->ultrasound);
+        e->echo_age = 0;
+    } else if (e->echo_age < 0xFFFF0000u) {
+        e->echo_age++;
     }
-    if (e->calibrated < FW_CALIBRATION_SAMPLES) {   /* running mean of the samples at rest */
+    if (e->calibrated < FW_CALIBRATION_SAMPLES) {
+        if (echo) {
+            e->sonar_m = nav_sonar_height(f->ultrasound);
+            e->sonar_valid = 1;
+            e->sonar_age = 0;
+        }   /* running mean of the samples at rest */
         float n = (float)(++e->calibrated);
         for (int i = 0; i < 3; ++i) {
             e->gyro_bias[i] += ((float)f->gyro[i] - e->gyro_bias[i]) / n;
@@ -69,10 +91,24 @@ int estimator_update(estimator *e, const nav_frame *f, float dt)
                + cosf(e->phi) * cosf(e->theta) * a[2] - G;
     e->z += dt * e->dz + 0.5f * dt * dt * az;
     e->dz += dt * az;
-    if (nav_sonar_usable(f->ultrasound)) {
-        float r = e->sonar_m * cosf(e->phi) * cosf(e->theta) - e->z;
-        e->z += FW_ALT_GAIN_Z * r;
-        e->dz += FW_ALT_GAIN_DZ * r;
+    /* frames since the last accepted echo, counted in navboard periods (saturating) */
+    unsigned periods = (unsigned)(dt / FW_NAV_PERIOD_S + 0.5f);
+    e->sonar_age = e->sonar_age > 0xFFFF0000u ? e->sonar_age : e->sonar_age + periods;
+    if (echo) {
+        float h = nav_sonar_height(f->ultrasound);
+        float r = h * cosf(e->phi) * cosf(e->theta) - e->z;
+        /* innovation gate: an echo farther than FW_SONAR_GATE_M from the estimate is a wrong
+         * reading (a second echo, a surface passing under, a glitch), not a correction; it is
+         * counted and changes nothing, so a short burst of them cannot drive the estimate */
+        if (fabsf(r) <= FW_SONAR_GATE_M) {
+            e->z += FW_ALT_GAIN_Z * r;
+            e->dz += FW_ALT_GAIN_DZ * r;
+            e->sonar_m = h;
+            e->sonar_valid = 1;
+            e->sonar_age = 0;
+        } else {
+            e->sonar_gated++;
+        }
     }
     return 1;
 }

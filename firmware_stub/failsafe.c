@@ -63,3 +63,8 @@ int failsafe_all_finite(const double *v, int n)
     }
     return 1;
 }
+
+int failsafe_altitude_lost(unsigned sonar_age, double z)
+{
+    return sonar_age >= FW_SONAR_LOST_FRAMES || !(z <= FW_SONAR_MAX_ALT_M);
+}

@@ -49,6 +49,11 @@ int failsafe_check(failsafe *s, uint32_t faults);
 uint32_t failsafe_sensor_faults(unsigned stale_ticks, double phi, double theta,
                                 unsigned acc_tilt_frames);
 
+/* 1 if the altitude can no longer be trusted: FW_SONAR_LOST_FRAMES navboard frames without an
+ * accepted sonar echo, or an estimate above the sonar's range (FW_SONAR_MAX_ALT_M) or not a
+ * number. The caller lands (a motor cut would drop the vehicle from the air). */
+int failsafe_altitude_lost(unsigned sonar_age, double z);
+
 /* 1 if every value is finite. */
 int failsafe_all_finite(const double *v, int n);
 

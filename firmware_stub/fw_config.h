@@ -64,8 +64,26 @@
 #ifndef FW_ALT_GAIN_Z
 #define FW_ALT_GAIN_Z 0.1f
 #endif
+/* Velocity gain per echo: at the 25 Hz echo rate, with the position gain 0.1, 0.1 places the
+ * observer's poles at about 1.6 rad/s, damping 0.8 (1.0 gave damping 0.25 and put a wrong
+ * echo's whole error into the velocity). */
 #ifndef FW_ALT_GAIN_DZ
-#define FW_ALT_GAIN_DZ 1.0f
+#define FW_ALT_GAIN_DZ 0.1f
+#endif
+/* Sonar innovation gate (m): an echo farther than this from the altitude estimate (tilt
+ * compensated) is rejected. 0.25 m is 12 frames of the 0.5 m/s climb between two echoes. */
+#ifndef FW_SONAR_GATE_M
+#define FW_SONAR_GATE_M 0.25f
+#endif
+/* While flying (climb or hold): this many navboard frame periods (one per control tick, 5 ms)
+ * without an accepted echo, or an altitude estimate above the sonar's 2.2 m, starts the
+ * landing; an arm without an accepted echo this recent does not take off. 100 frames: 0.5 s,
+ * 12 echoes missed. */
+#ifndef FW_SONAR_LOST_FRAMES
+#define FW_SONAR_LOST_FRAMES 100u
+#endif
+#ifndef FW_SONAR_MAX_ALT_M
+#define FW_SONAR_MAX_ALT_M 2.2
 #endif
 /* Frames averaged after the navboard starts streaming (vehicle at rest, level) for the gyro
  * and accelerometer biases: 1 s. */

@@ -26,7 +26,8 @@ typedef struct {
     unsigned acc_tilt_frames;   /* frames in a row with the accelerometer far from body z */
     uint32_t faults;    /* FW_STATUS_* faults the HAL saw itself (the cut-out line) */
     int sonar_valid;    /* sonar_m holds a height */
-    double sonar_m;     /* the newest usable sonar height, m */
+    double sonar_m;     /* the newest accepted sonar height, m */
+    unsigned sonar_age; /* navboard frame periods since the last accepted echo */
 } hal_inputs;
 
 typedef struct {

@@ -301,6 +301,7 @@ static int ard_read(hal *h, hal_inputs *in)
     in->faults = cut ? FW_STATUS_CUTOUT : 0u;
     in->sonar_valid = est.sonar_valid;
     in->sonar_m = est.sonar_m;
+    in->sonar_age = est.sonar_age;
     return 1;
 }
 
@@ -319,6 +320,7 @@ static int ard_armed(hal *h, uint32_t *faults)
 {
     int cut = 0;
     (void)h;
+    estimator_reseed_altitude(&est);   /* a fresh arm: on the ground, disarmed until now */
     if (!cut_tripped) {
         return 0;
     }

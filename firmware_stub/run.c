@@ -143,15 +143,29 @@ int fw_run(hal *h, const hal_devices *d, const fw_options *o)
             }
             memcpy(r, in.ref, sizeof r);
         } else {                  /* the drone: the operator and the flight sequence */
-            if (apply_commands(&in.ops, &fs, &fl)) {
+            int fresh = apply_commands(&in.ops, &fs, &fl);
+            if (fresh) {
                 CTRL(initialize)(&state);
                 if (h->armed(h, &in.faults) < 0) {
                     status = 1;
                     break;
                 }
             }
-            if (fs.armed && in.ready && fs.faults == 0 && fl.phase == FLIGHT_IDLE) {
-                flight_start(&fl, in.y[0], in.y[3]);
+            int alt_lost = in.ready && failsafe_altitude_lost(in.sonar_age, in.y[0]);
+            /* the take-off waits one tick after a fresh arm: the HAL re-seeds the altitude then */
+            if (fs.armed && !fresh && in.ready && fs.faults == 0 && fl.phase == FLIGHT_IDLE) {
+                if (alt_lost) {   /* no trusted altitude on the ground: do not take off */
+                    failsafe_disarm(&fs);
+                    fprintf(stderr, "asmc-firmware: no sonar echo accepted for %u frames: "
+                            "not taking off, disarmed\n", in.sonar_age);
+                } else {
+                    flight_start(&fl, in.y[0], in.y[3]);
+                }
+            } else if (alt_lost && (fl.phase == FLIGHT_CLIMB || fl.phase == FLIGHT_HOLD)) {
+                flight_land(&fl);
+                fprintf(stderr, "asmc-firmware: tick %u: altitude lost (%u frames without an "
+                        "accepted sonar echo, estimate %.2f m): landing\n", (unsigned)tick,
+                        in.sonar_age, in.y[0]);
             }
             memset(r, 0, sizeof r);
             fly = fl.phase != FLIGHT_IDLE;

@@ -37,8 +37,10 @@ int nav_sonar_usable(uint16_t ultrasound);
 typedef struct {
     float phi, theta, psi; float dphi, dtheta, dpsi; float z, dz;
     float gyro_bias[3]; float acc_bias[3]; unsigned calibrated; unsigned acc_tilt_frames;
-    float sonar_m; int sonar_valid;
+    float sonar_m; int sonar_valid; unsigned sonar_age; unsigned sonar_gated;
+    float echo_m; unsigned echo_age;
 } estimator;
+void estimator_reseed_altitude(estimator *e);
 void estimator_init(estimator *e);
 int estimator_update(estimator *e, const nav_frame *f, float dt);
 void estimator_body(const estimator *e, const nav_frame *f, float rates[3], float acc[3]);
@@ -58,6 +60,7 @@ int failsafe_check(failsafe *s, uint32_t faults);
 uint32_t failsafe_sensor_faults(unsigned stale_ticks, double phi, double theta,
                                 unsigned acc_tilt_frames);
 int failsafe_all_finite(const double *v, int n);
+int failsafe_altitude_lost(unsigned sonar_age, double z);
 
 typedef struct { char commands[8]; int count; int ignored; uint8_t first_ignored; } op_commands;
 void op_parse(const uint8_t *bytes, size_t n, op_commands *out);
@@ -235,7 +238,11 @@ def test_sonar_range_limit_and_zero(fw):
     assert lib.nav_sonar_usable(0x8000 | below)
     assert not lib.nav_sonar_usable(0x8000 | (below + 1))      # 2.2002 m
     assert lib.nav_sonar_height(0x8000 | 800) == pytest.approx(-80 * 0.00047, rel=1e-6)
-    assert lib.nav_sonar_usable(0x8000 | 800)      # below its zero: still a new, near echo
+    # below its zero the height is negative: no surface is there (README "Estimator")
+    assert lib.nav_sonar_usable(0x8000 | 880)
+    assert not lib.nav_sonar_usable(0x8000 | 879)
+    assert not lib.nav_sonar_usable(0x8000 | 0)     # -0.41 m
+    assert not lib.nav_sonar_usable(880 + 100)      # no new-echo bit
 
 
 # --- estimator ---------------------------------------------------------------------------------
@@ -390,7 +397,62 @@ def test_sonar_height_is_tilt_compensated(fw):
         lib.estimator_update(e, f, DT)
     assert e.z == pytest.approx((raw - 880) * 0.00047 * math.cos(phi) * math.cos(theta),
                                 abs=2e-3)
-    assert abs(e.dz) < 1e-3
+    # the rounded counts leave a vertical acceleration b = |a| - g once the attitude has
+    # settled along the specific force; the observer's steady velocity is then b GAIN_Z/GAIN_DZ
+    rates, acc = ffi.new("float[3]"), ffi.new("float[3]")
+    lib.estimator_body(e, f, rates, acc)
+    b = math.sqrt(sum(a * a for a in acc)) - G
+    assert e.dz == pytest.approx(b * GAIN_Z / GAIN_DZ, abs=1e-3)
+
+
+SONAR_GATE_M, SONAR_LOST_FRAMES = 0.25, 100     # README "Altitude failsafe"
+GAIN_Z, GAIN_DZ = 0.1, 0.1                        # README "Estimator"
+
+
+def test_a_sonar_echo_beyond_the_gate_changes_nothing_and_ages(fw):
+    """Hovering at 1 m: an echo 0.7 m off (0.3 m) is rejected and the estimate keeps its value;
+    one 0.2 m off is taken with the gains of the README; the age counts frames since an
+    accepted echo."""
+    ffi, lib = fw
+    one = 880 + 2128                                   # 1.00016 m
+    e = calibrated(fw, ultrasound=0x8000 | one)
+    h1 = (one - 880) * 0.00047
+    assert e.z == pytest.approx(h1, abs=1e-6) and e.sonar_age == 0
+    wrong = raw_frame(ffi, ultrasound=0x8000 | (880 + 638))         # 0.2999 m
+    for k in range(1, 41):
+        lib.estimator_update(e, wrong, DT)
+        assert e.sonar_age == k and e.sonar_gated == k
+    assert e.z == pytest.approx(h1, abs=1e-5) and abs(e.dz) < 1e-5
+    assert e.sonar_m == pytest.approx(h1, abs=1e-6)
+    near = 880 + 2128 - 426                            # 0.8 m: 0.2 m off, inside the gate
+    lib.estimator_update(e, raw_frame(ffi, ultrasound=0x8000 | near), DT)
+    r = (near - 880) * 0.00047 - h1
+    assert e.z == pytest.approx(h1 + GAIN_Z * r, abs=1e-5)
+    assert e.dz == pytest.approx(GAIN_DZ * r, abs=1e-5)
+    assert e.sonar_age == 0 and e.sonar_gated == 40
+    # before a take-off the newest echo in range re-seeds the estimate, gate or not
+    for _ in range(3):
+        lib.estimator_update(e, wrong, DT)
+    lib.estimator_update(e, raw_frame(ffi), DT)       # no new echo: one frame old
+    lib.estimator_reseed_altitude(e)
+    assert e.z == pytest.approx(638 * 0.00047, abs=1e-4) and e.dz == 0.0
+    assert e.sonar_age == 1 and e.sonar_m == pytest.approx(638 * 0.00047, abs=1e-6)
+
+
+def test_the_altitude_is_lost_after_100_frames_or_above_the_sonar_range(fw):
+    _, lib = fw
+    assert not lib.failsafe_altitude_lost(SONAR_LOST_FRAMES - 1, 1.0)
+    assert lib.failsafe_altitude_lost(SONAR_LOST_FRAMES, 1.0)
+    assert not lib.failsafe_altitude_lost(0, 2.2)
+    assert lib.failsafe_altitude_lost(0, 2.21)
+    assert lib.failsafe_altitude_lost(0, float("nan"))
+
+
+def test_no_echo_yet_counts_as_lost(fw):
+    ffi, lib = fw
+    e = ffi.new("estimator *")
+    lib.estimator_init(e)
+    assert lib.failsafe_altitude_lost(e.sonar_age, 0.0)
 
 
 @pytest.mark.parametrize("angle, counts", [(math.pi / 2, True), (math.radians(75), True),
@@ -656,10 +718,10 @@ def test_only_a_new_echo_within_range_corrects_the_height(fw):
                  0x8000 | (880 + 5000)):                   # 2.35 m: beyond the sonar's range
         lib.estimator_update(e, raw_frame(ffi, ultrasound=word), DT)
         assert not e.sonar_valid and e.z == pytest.approx(0.0, abs=1e-6)
-    lib.estimator_update(e, raw_frame(ffi, ultrasound=0x8000 | (880 + 2128)), DT)
-    assert e.sonar_valid and e.sonar_m == pytest.approx(2128 * 0.00047, rel=1e-6)
-    assert e.z == pytest.approx(0.1 * 2128 * 0.00047, rel=1e-3)   # the gain 0.1 on z
-    assert e.dz == pytest.approx(1.0 * 2128 * 0.00047, rel=1e-3)  # and 1.0 on dz
+    lib.estimator_update(e, raw_frame(ffi, ultrasound=0x8000 | (880 + 426)), DT)  # 0.2 m
+    assert e.sonar_valid and e.sonar_m == pytest.approx(426 * 0.00047, rel=1e-6)
+    assert e.z == pytest.approx(GAIN_Z * 426 * 0.00047, rel=1e-3)   # the gain 0.1 on z
+    assert e.dz == pytest.approx(GAIN_DZ * 426 * 0.00047, rel=1e-3)  # and 0.1 on dz
 
 
 def test_a_reading_exactly_1_2_rad_from_body_z_is_not_more_than_1_2_rad(fw):

@@ -517,6 +517,74 @@ def test_failsafe_on_a_tilt_of_90_degrees(tilted):
     assert np.array_equal(sent[-len(pwm):][-50:], pwm[-50:])
 
 
+# Wrong sensor readings while hovering at 1 m (a reviewer's reproductions): the sonar reads
+# 0.3 m for 1 s; the sonar's raw range is 0 with the new-echo bit (-0.41 m) from then on; the
+# accelerometer's z is at full scale (4095) for 0.1 s. README "Altitude failsafe": the firmware
+# holds the altitude or lands, and never climbs beyond the sonar's range.
+def _sonar_03(w):
+    if w[facts.W_SONAR] & facts.SONAR_NEW_ECHO:
+        w[facts.W_SONAR] = facts.SONAR_NEW_ECHO | (facts.SONAR_OFFSET + 638)
+    return w
+
+
+def _sonar_0(w):
+    if w[facts.W_SONAR] & facts.SONAR_NEW_ECHO:
+        w[facts.W_SONAR] = facts.SONAR_NEW_ECHO
+    return w
+
+
+def _acc_z_full(w):
+    w[facts.W_ACC + 2] = 4095
+    return w
+
+
+WRONG_READINGS = {"sonar 0.3 m for 1 s": (_sonar_03, 200), "sonar raw 0": (_sonar_0, None),
+                  "accelerometer z full scale 0.1 s": (_acc_z_full, 20)}
+WRONG_AT = ARM + 4.0      # hovering at 1 m by then
+HOLD_BOUND_M = 0.3        # held: within 0.3 m of 1 m
+
+
+def _corrupt(mod, frames):
+    import struct
+    from asmcgen.vdrone.navboard import NavBoard, checksum
+
+    def install(drone):
+        nav, left = drone.nav, [frames]
+
+        def frame(plant):
+            out = NavBoard.frame(nav, plant)
+            if left[0] is not None:
+                if left[0] <= 0:
+                    return out
+                left[0] -= 1
+            w = mod(list(struct.unpack("<30H", out)))
+            w[facts.W_CHECKSUM] = checksum(w)
+            return struct.pack("<30H", *w)
+        nav.frame = frame
+    return install
+
+
+@pytest.fixture(scope="module", params=list(WRONG_READINGS))
+def wrong_reading(request, host_fw, tmp_path_factory):
+    mod, frames = WRONG_READINGS[request.param]
+    events = [stdin(ARM, b"a"), Event(WRONG_AT, "call", _corrupt(mod, frames), after="init")]
+    return fly(host_fw, CFG, tmp_path_factory.mktemp("wrong"), duration=WRONG_AT + 8.0,
+               events=events)
+
+
+def test_a_wrong_altitude_reading_holds_or_lands(wrong_reading):
+    run = wrong_reading
+    s = run.samples
+    after = s["t"] > run.init_end + WRONG_AT
+    assert abs(s["z"][after][0] - 1.0) < 0.05, "hovering at 1 m when the reading goes wrong"
+    assert s["z"][after].max() < 1.0 + HOLD_BOUND_M        # never climbs away
+    _, pwm = run.pwm()
+    held = abs(s["z"][-1] - 1.0) < HOLD_BOUND_M and pwm[-1].all()
+    landed = s["z"][-1] < 0.05 and not pwm[-1].any() and "landed, disarmed" in run.stderr
+    assert held or landed, (s["z"][-1], pwm[-1])
+    assert run.errors == []
+
+
 def test_a_navboard_that_never_pauses_with_nonblock_stripped(host_fw, tmp_path):
     """Item 3: the port ignores O_NONBLOCK (the interposer strips it) and the stream never
     pauses; the loop keeps its 200 Hz and the failsafe still runs."""
