@@ -39,7 +39,8 @@ int failsafe_check(failsafe *s, uint32_t faults);
 typedef struct {
     float phi, theta, psi; float dphi, dtheta, dpsi; float z, dz;
     float gyro_bias[3]; float acc_bias[3]; unsigned calibrated; unsigned acc_tilt_frames;
-    float sonar_m; int sonar_valid;
+    float sonar_m; int sonar_valid; unsigned sonar_age; unsigned sonar_gated;
+    float echo_m; unsigned echo_age;
 } estimator;
 typedef struct { uint16_t last; int have; uint32_t repeats; } nav_seq;
 void nav_seq_init(nav_seq *s);
