@@ -115,6 +115,11 @@
 #define FW_DEFAULT_ALT_M 1.0
 #endif
 
+/* Operator channel: ignored tokens are reported at most once per this many ticks (1 s). */
+#ifndef FW_OP_LOG_TICKS
+#define FW_OP_LOG_TICKS 200u
+#endif
+
 /* Props-off motor test: each board motor in turn at this PWM for this many ticks (1 s). */
 #ifndef FW_MOTOR_TEST_PWM
 #define FW_MOTOR_TEST_PWM 50

@@ -35,6 +35,7 @@ static int motor_fd = -1, nav_fd = -1, gpio_fd = -1;
 static int stdin_open = 1;
 static nav_parser parser;
 static nav_seq seq;
+static op_parser op_parser_state;
 static estimator est;
 static unsigned stale_ticks = 0;
 static int cut_tripped = 0;   /* the last reading of GPIO 176 */
@@ -196,6 +197,7 @@ static int ard_open(hal *h, const hal_devices *d)
     nav_parser_init(&parser);
     nav_seq_init(&seq);
     estimator_init(&est);
+    op_parser_init(&op_parser_state);
     stale_ticks = 0;
     cut_tripped = 0;
     if (gpio_set(GPIO_NAVBOARD_RESET, 1) < 0) {   /* high: running (never a low pulse) */
@@ -253,27 +255,43 @@ static int read_navboard(void)
     return fresh;
 }
 
+/* Ignored operator tokens are reported at most once per FW_OP_LOG_TICKS ticks, with a count,
+ * so that garbage on the FIFO cannot fill the log's disk. */
+static void report_ignored(const op_commands *ops)
+{
+    static unsigned pending = 0, since = 0xFFFFu;
+    static uint8_t first = 0;
+    if (ops->ignored > 0 && pending == 0) {
+        first = ops->first_ignored;
+    }
+    pending += (unsigned)ops->ignored;
+    since = since < 0xFFFFu ? since + 1 : since;
+    if (pending > 0 && since >= FW_OP_LOG_TICKS) {
+        fprintf(stderr, "hal_ardrone2: ignored %u token(s) on standard input, the first "
+                "starting 0x%02x; a arms, d disarms, l lands\n", pending, first);
+        pending = 0;
+        since = 0;
+    }
+}
+
 static void read_operator(op_commands *ops)
 {
     uint8_t buf[OP_BYTES_PER_TICK];
     op_clear(ops);
-    if (!stdin_open || plat_wait_readable(PLAT_STDIN, 0) != 1) {
+    if (!stdin_open) {
         return;
     }
-    long n = plat_read(PLAT_STDIN, buf, sizeof buf);
-    if (n == -2) {
-        return;
-    }
-    if (n <= 0) {   /* end of file: no operator any more (the motors stay as they are) */
+    long n = plat_wait_readable(PLAT_STDIN, 0) == 1 ? plat_read(PLAT_STDIN, buf, sizeof buf) : -2;
+    if (n == -2) {   /* no byte on this tick: a token left open by the last read is complete */
+        op_end_of_input(&op_parser_state, ops);
+    } else if (n <= 0) {   /* end of file: no operator any more (the motors stay as they are) */
+        op_end_of_input(&op_parser_state, ops);
         stdin_open = 0;
         fprintf(stderr, "hal_ardrone2: standard input closed; no more operator commands\n");
-        return;
+    } else {
+        op_parse(&op_parser_state, buf, (size_t)n, ops);
     }
-    op_parse(buf, (size_t)n, ops);
-    if (ops->ignored > 0) {
-        fprintf(stderr, "hal_ardrone2: ignored %d byte(s) on standard input, the first 0x%02x; "
-                "a arms, d disarms, l lands\n", ops->ignored, ops->first_ignored);
-    }
+    report_ignored(ops);
 }
 
 static int ard_read(hal *h, hal_inputs *in)

@@ -9,20 +9,55 @@ void op_clear(op_commands *out)
     memset(out, 0, sizeof *out);
 }
 
-void op_parse(const uint8_t *bytes, size_t n, op_commands *out)
+void op_parser_init(op_parser *p)
+{
+    memset(p, 0, sizeof *p);
+}
+
+static void ignore(op_commands *out, uint8_t first)
+{
+    if (out->ignored++ == 0) {
+        out->first_ignored = first;
+    }
+}
+
+static void push(op_commands *out, char c)
+{
+    if (out->count < OP_MAX_COMMANDS) {
+        out->commands[out->count++] = c;
+    } else {
+        ignore(out, (uint8_t)c);
+    }
+}
+
+void op_end_of_input(op_parser *p, op_commands *out)
+{
+    if (p->len == 1 && !p->had_d && (p->first == OP_ARM || p->first == OP_LAND)) {
+        push(out, (char)p->first);
+    } else if (p->len > 0 && !p->had_d) {
+        ignore(out, p->first);
+    }
+    p->len = 0;
+    p->had_d = 0;
+}
+
+void op_parse(op_parser *p, const uint8_t *bytes, size_t n, op_commands *out)
 {
     for (size_t i = 0; i < n; ++i) {
         uint8_t b = bytes[i];
-        if (b == OP_ARM || b == OP_DISARM || b == OP_LAND) {
-            if (out->count < OP_MAX_COMMANDS) {
-                out->commands[out->count++] = (char)b;
-                continue;
-            }
+        if (b == OP_DISARM) {
+            /* whatever came before in this tick ends disarmed anyway: the list restarts, so
+             * the disarm is never the command that finds the list full */
+            out->count = 0;
+            out->commands[out->count++] = OP_DISARM;
+            p->had_d = 1;
         } else if (b == ' ' || b == '\n' || b == '\r') {
-            continue;
-        }
-        if (out->ignored++ == 0) {
-            out->first_ignored = b;
+            op_end_of_input(p, out);
+        } else {
+            if (p->len == 0) {
+                p->first = b;
+            }
+            p->len = p->len < 0xFFFFu ? p->len + 1 : p->len;
         }
     }
 }

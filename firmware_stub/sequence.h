@@ -1,9 +1,12 @@
 /*
  * The operator's commands and the flight sequence of the drone HAL. No OS calls.
  *
- * Operator channel (standard input, a FIFO on the drone): 'a' arms, 'd' disarms, 'l' lands;
- * space, '\n' and '\r' are ignored silently; any other byte is ignored and reported, so
- * `echo a`, `echo -n a` and `printf 'a\r\n'` all arm.
+ * Operator channel (standard input, a FIFO on the drone): a `d` byte anywhere disarms at once,
+ * never dropped nor limited (`disarm`, `dd`, `aaaaaaaad` all disarm). `a` arms and `l` lands
+ * only as a whole token: delimited by space, '\n', '\r', or the end of the input (the end of
+ * the bytes read when no byte follows on the next tick, or the end of file), so `echo a`,
+ * `echo -n a` and `printf 'a\r\n'` arm and `disarm`, `land`, `abort` never arm. Any other
+ * token is ignored and counted (the HAL reports the count at most once a second).
  *
  * Flight: after the arm (and once the biases are calibrated) the altitude reference ramps
  * from the measured altitude up to the target at FW_CLIMB_RATE, level, with the heading
@@ -21,17 +24,29 @@
 #define OP_ARM 'a'
 #define OP_DISARM 'd'
 #define OP_LAND 'l'
-#define OP_MAX_COMMANDS 8   /* commands kept per tick; more are dropped (and reported) */
+#define OP_MAX_COMMANDS 8   /* commands kept per tick; more `a`/`l` are dropped (and counted);
+                               a `d` clears the list and always has a place */
 
 typedef struct {
     char commands[OP_MAX_COMMANDS];   /* OP_* in the order they came */
     int count;
-    int ignored;                      /* bytes that were not a command, space, \n or \r */
-    uint8_t first_ignored;
+    int ignored;                      /* tokens that were not a command (and dropped ones) */
+    uint8_t first_ignored;            /* the first byte of the first of them */
 } op_commands;
 
+/* The token being read, across ticks. */
+typedef struct {
+    unsigned len;       /* bytes in it so far (saturating), `d` excluded */
+    uint8_t first;
+    int had_d;          /* a `d` was in it: it disarmed, and is nothing else */
+} op_parser;
+
+void op_parser_init(op_parser *p);
+
 /* Parse the operator bytes of a tick, appending to `out` (call op_clear first each tick). */
-void op_parse(const uint8_t *bytes, size_t n, op_commands *out);
+void op_parse(op_parser *p, const uint8_t *bytes, size_t n, op_commands *out);
+/* No byte came on this tick (or the input ended): the token being read is complete. */
+void op_end_of_input(op_parser *p, op_commands *out);
 void op_clear(op_commands *out);
 
 enum { FLIGHT_IDLE = 0, FLIGHT_CLIMB, FLIGHT_HOLD, FLIGHT_LAND };

@@ -48,7 +48,10 @@ unsigned nav_seq_advance(nav_seq *s, uint16_t seq);
 float nav_sonar_height(uint16_t ultrasound);
 int nav_sonar_usable(uint16_t ultrasound);
 typedef struct { char commands[8]; int count; int ignored; uint8_t first_ignored; } op_commands;
-void op_parse(const uint8_t *bytes, size_t n, op_commands *out);
+typedef struct { unsigned len; uint8_t first; int had_d; } op_parser;
+void op_parser_init(op_parser *p);
+void op_parse(op_parser *p, const uint8_t *bytes, size_t n, op_commands *out);
+void op_end_of_input(op_parser *p, op_commands *out);
 void op_clear(op_commands *out);
 
 void estimator_init(estimator *e);
@@ -202,19 +205,23 @@ def test_a_repeated_sequence_number_is_dropped_and_the_wrap_is_not(fw):
 
 @pytest.mark.parametrize("text", [b"a\n", b"a", b"a\r\n", b" a \n"])
 def test_every_usual_way_of_sending_a_arms(fw, text):
+    """`echo a`, `echo -n a` (ended by the next tick bringing nothing), `printf 'a\\r\\n'`."""
     ffi, lib = fw
-    ops = ffi.new("op_commands *")
+    ops, p = ffi.new("op_commands *"), ffi.new("op_parser *")
     lib.op_clear(ops)
-    lib.op_parse(text, len(text), ops)
+    lib.op_parser_init(p)
+    lib.op_parse(p, text, len(text), ops)
+    lib.op_end_of_input(p, ops)
     assert ops.count == 1 and ops.commands[0] == b"a" and ops.ignored == 0
 
 
-def test_other_bytes_are_ignored_and_counted(fw):
+def test_other_tokens_are_ignored_and_counted(fw):
     ffi, lib = fw
-    ops = ffi.new("op_commands *")
+    ops, p = ffi.new("op_commands *"), ffi.new("op_parser *")
     lib.op_clear(ops)
-    lib.op_parse(b"xd\tl", 4, ops)
-    assert b"".join(ops.commands[0:ops.count]) == b"dl" and ops.ignored == 2
+    lib.op_parser_init(p)
+    lib.op_parse(p, b"x d \tl\n", 7, ops)      # "x", then a d, then the token "\tl"
+    assert b"".join(ops.commands[0:ops.count]) == b"d" and ops.ignored == 2
     assert ops.first_ignored == ord("x")
 
 

@@ -63,7 +63,10 @@ int failsafe_all_finite(const double *v, int n);
 int failsafe_altitude_lost(unsigned sonar_age, double z);
 
 typedef struct { char commands[8]; int count; int ignored; uint8_t first_ignored; } op_commands;
-void op_parse(const uint8_t *bytes, size_t n, op_commands *out);
+typedef struct { unsigned len; uint8_t first; int had_d; } op_parser;
+void op_parser_init(op_parser *p);
+void op_parse(op_parser *p, const uint8_t *bytes, size_t n, op_commands *out);
+void op_end_of_input(op_parser *p, op_commands *out);
 void op_clear(op_commands *out);
 typedef struct {
     int phase; double target; double dt; double z_ref, psi_ref;
@@ -615,15 +618,47 @@ def test_faults_latch_until_a_fresh_arm_and_other_bits_do_not(fw):
 
 # --- operator and flight sequence --------------------------------------------------------------
 
-def test_at_most_8_commands_a_tick_and_the_rest_reported(fw):
+def _ops(fw, *reads, end=True):
+    """The commands of one tick that reads each of `reads` in turn, then (end) no more."""
     ffi, lib = fw
-    ops = ffi.new("op_commands *")
+    ops, p = ffi.new("op_commands *"), ffi.new("op_parser *")
     lib.op_clear(ops)
-    lib.op_parse(b"adladlad" + b"l?", 10, ops)
-    assert ops.count == 8 and b"".join(ops.commands) == b"adladlad"
-    assert ops.ignored == 2 and ops.first_ignored == ord("l")
-    lib.op_clear(ops)
-    assert ops.count == 0 and ops.ignored == 0
+    lib.op_parser_init(p)
+    for r in reads:
+        lib.op_parse(p, r, len(r), ops)
+    if end:
+        lib.op_end_of_input(p, ops)
+    return b"".join(ops.commands[0:ops.count]), ops
+
+
+def test_at_most_8_commands_a_tick_and_the_rest_reported(fw):
+    cmds, ops = _ops(fw, b"a\nl\na\nl\na\nl\na\nl\n" + b"l\na\n")
+    assert cmds == b"alalalal" and ops.ignored == 2 and ops.first_ignored == ord("l")
+
+
+@pytest.mark.parametrize("text", [b"aaaaaaaad", b"a a a a a a a a a a d", b"d", b"ad\n",
+                                  b"a\nd", b"disarm\n", b"land\n"])
+def test_a_d_anywhere_disarms_and_is_never_dropped(fw, text):
+    """README "Operator": a `d` byte disarms at once, whatever comes before it in the read; it
+    is the last command of the tick, so nothing after the list's 8 places can drop it."""
+    cmds, _ = _ops(fw, text)
+    assert cmds == b"d"
+
+
+@pytest.mark.parametrize("text", [b"disarm\n", b"abort\n", b"land", b"la\n", b"aa\n", b"A\n",
+                                  b"\ta\n", b"a\tx"])
+def test_a_arms_only_as_a_whole_token(fw, text):
+    cmds, _ = _ops(fw, text)
+    assert b"a" not in cmds
+
+
+def test_a_token_split_across_reads_is_one_token(fw):
+    assert _ops(fw, b"a", b"b")[0] == b""                  # "ab": nothing
+    assert _ops(fw, b"a", end=False)[0] == b""             # not complete until no byte follows
+    assert _ops(fw, b"a")[0] == b"a"                       # `echo -n a`, then a quiet tick
+    assert _ops(fw, b"l")[0] == b"l"
+    cmds, ops = _ops(fw, b"xyz\n")
+    assert cmds == b"" and ops.ignored == 1 and ops.first_ignored == ord("x")
 
 
 def ref_of(fw):

@@ -654,6 +654,32 @@ def test_arming_bytes(arming, i):
         assert "0x78" in run.stderr or "'x'" in run.stderr
 
 
+@pytest.fixture(scope="module")
+def operator_words(host_fw, tmp_path_factory):
+    """`echo disarm` on the ground, an arm, `aaaaaaaad` in flight, then 10000 garbage tokens."""
+    events = [stdin(ARM, b"disarm\n"), stdin(ARM + 1.0, b"a\n"),
+              stdin(ARM + 4.0, b"aaaaaaaad"), stdin(ARM + 4.5, b"x\n" * 10000)]
+    return fly(host_fw, CFG, tmp_path_factory.mktemp("words"), duration=ARM + 7.0,
+               events=events)
+
+
+def test_disarm_never_arms_and_a_d_is_never_dropped(operator_words):
+    run = operator_words
+    t = {ev.value[:9]: tt for tt, ev in run.applied if ev.kind == "stdin"}
+    assert not pwm_between(run, t[b"disarm\n"], t[b"a\n"]).any(), "`echo disarm` armed"
+    assert pwm_between(run, t[b"aaaaaaaad"] - 0.5, t[b"aaaaaaaad"] - 0.01).all(), "flying"
+    assert nonzero_packets_after(run, t[b"aaaaaaaad"]) <= FAULT_TICKS
+    assert not pwm_between(run, t[b"aaaaaaaad"] + 0.1, t[b"aaaaaaaad"] + 3.0).any()
+
+
+def test_garbage_on_the_operator_channel_is_reported_once_a_second(operator_words):
+    run = operator_words
+    lines = [ln for ln in run.stderr.splitlines() if "ignored" in ln]
+    # 10000 tokens, 64 bytes a tick: over 1.6 s, at most one report a second (and the first)
+    assert 1 <= len(lines) <= 4, lines
+    assert "0x78" in run.stderr
+
+
 def test_a_second_instance_refuses(arming):
     """Item 10: a second start while the first runs exits 2 with one line, touching nothing."""
     run, second = arming
