@@ -23,7 +23,8 @@ static const char USAGE[] =
     "  --hal sim: one input frame per tick on stdin, one output frame on stdout (PIL)\n"
     "  --motors, --navboard, --gpio, --lock: default /dev/ttyO0, /dev/ttyO1, /dev/gpio,\n"
     "      /tmp/asmc-firmware.lock\n"
-    "  --ticks N: stop after N ticks (default: run until SIGTERM or SIGINT)\n"
+    "  --ticks N: stop after N ticks; 0 or none: run until SIGTERM, SIGINT, SIGHUP,\n"
+    "             SIGQUIT or SIGPIPE\n"
     "  --alt METRES: the altitude the flight sequence climbs to after the arm (default 1.0,\n"
     "      at most 2.0: the sonar is used below 2.2 m)\n"
     "  --log PATH: one CSV line per tick (tick, armed, status, 8 measured states, U1..U4,\n"
@@ -199,14 +200,17 @@ int main(int argc, char **argv)
         }
         return fw_motor_test(h, &dev);
     }
-    if (log_path && (opt.log = fopen(log_path, "w")) == NULL) {
+    /* checked here without truncating ("a"): the running instance may be writing this file;
+     * fw_run truncates it only once it holds the lock */
+    FILE *probe = log_path ? fopen(log_path, "a") : NULL;
+    if (log_path && probe == NULL) {
         fprintf(stderr, "asmc-firmware: --log %s: cannot open it\n", log_path);
         return 2;
     }
-    opt.max_ticks = (uint64_t)ticks;
-    int status = fw_run(h, &dev, &opt);
-    if (opt.log) {
-        fclose(opt.log);
+    if (probe) {
+        fclose(probe);
     }
-    return status;
+    opt.log_path = log_path;
+    opt.max_ticks = (uint64_t)ticks;
+    return fw_run(h, &dev, &opt);
 }

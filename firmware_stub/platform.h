@@ -7,7 +7,7 @@
  * platform_linux.c implements it on Linux with a deliberately small set of system calls:
  * open/close/read/write, termios (ioctl), poll, ioctl for the GPIO driver, flock,
  * clock_gettime(CLOCK_MONOTONIC) and clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME), and
- * sigaction for SIGTERM/SIGINT. All timing and waiting goes through plat_now, plat_sleep_until
+ * sigaction for SIGTERM/SIGINT/SIGHUP/SIGQUIT/SIGPIPE. All timing and waiting goes through plat_now, plat_sleep_until
  * and plat_wait_readable (poll with a finite timeout); nothing sleeps any other way.
  * platform_fake.c implements it for the host tests: a virtual clock and scripted devices.
  */
@@ -57,7 +57,7 @@ int plat_gpio_read(int fd, int pin, int *value);
  * Returns 0 when held, 1 when another process holds it, -1 on an error. */
 int plat_lock(const char *path);
 
-/* SIGTERM and SIGINT only raise a flag, read by plat_stop_requested. */
+/* SIGTERM, SIGINT, SIGHUP, SIGQUIT and SIGPIPE only raise a flag, read by plat_stop_requested. */
 void plat_catch_stop_signals(void);
 int plat_stop_requested(void);
 

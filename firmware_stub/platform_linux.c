@@ -190,8 +190,13 @@ void plat_catch_stop_signals(void)
     memset(&a, 0, sizeof a);
     a.sa_handler = on_stop;   /* no SA_RESTART: a wait returns at once */
     sigemptyset(&a.sa_mask);
-    sigaction(SIGTERM, &a, NULL);
-    sigaction(SIGINT, &a, NULL);
+    /* SIGHUP (the telnet session that started it ends), SIGQUIT and SIGPIPE (a reader of
+     * stderr or of the log went away) would kill the process with the last speed packet
+     * still non-zero; like SIGTERM they stop the loop, which sends zeros and exits */
+    const int sigs[] = {SIGTERM, SIGINT, SIGHUP, SIGQUIT, SIGPIPE};
+    for (size_t i = 0; i < sizeof sigs / sizeof sigs[0]; ++i) {
+        sigaction(sigs[i], &a, NULL);
+    }
 }
 
 int plat_stop_requested(void)

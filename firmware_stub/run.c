@@ -115,11 +115,18 @@ int fw_run(hal *h, const hal_devices *d, const fw_options *o)
         h->close(h);
         return open_status(rc);
     }
+    FILE *log = NULL;   /* opened after the lock: a refused second instance truncates nothing */
+    if (o->log_path && (log = fopen(o->log_path, "w")) == NULL) {
+        fprintf(stderr, "asmc-firmware: --log %s: cannot open it: %s\n", o->log_path,
+                plat_error());
+        h->close(h);
+        return 2;
+    }
     CTRL(initialize)(&state);
     failsafe_init(&fs);
     flight_init(&fl, o->alt, (double)CTRL_CONST(SAMPLE_TIME));
-    if (o->log) {
-        fprintf(o->log, "tick,armed,status,z,phi,theta,psi,dz,dphi,dtheta,dpsi,"
+    if (log) {
+        fprintf(log, "tick,armed,status,z,phi,theta,psi,dz,dphi,dtheta,dpsi,"
                 "U1,U2,U3,U4,pwm1,pwm2,pwm3,pwm4\n");
     }
     loop_start(&loop, period());
@@ -222,14 +229,17 @@ int fw_run(hal *h, const hal_devices *d, const fw_options *o)
             status = 1;
             break;
         }
-        if (o->log) {
-            log_tick(o->log, &in, &out, fs.armed);
+        if (log) {
+            log_tick(log, &in, &out, fs.armed);
         }
         if (h->paced) {
             loop_wait(&loop);
         }
     }
     h->close(h);
+    if (log) {
+        fclose(log);
+    }
     return status;
 }
 

@@ -14,7 +14,8 @@
 typedef struct {
     uint64_t max_ticks;   /* 0: run until stopped */
     double alt;           /* m, the altitude the flight sequence climbs to */
-    FILE *log;            /* one line per tick, or NULL */
+    const char *log_path; /* one CSV line per tick into this file, or NULL; opened (and
+                             truncated) only once the HAL holds the lock */
 } fw_options;
 
 /* The flight loop; returns the process's exit status (0, 1 device error, 2 lock held). */

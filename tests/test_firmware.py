@@ -824,13 +824,16 @@ def test_controller_frame_rates_raise_the_opposing_board_motors(host_firmware, i
     assert min(d[m - 1] for m in raised) > 0 and max(d[m - 1] for m in lowered) < 0
 
 
-def test_sigterm_ends_the_run_with_status_0(host_firmware):
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGHUP", "SIGPIPE", "SIGQUIT"])
+def test_stop_signals_end_the_run_with_status_0(host_firmware, sig):
+    """SIGHUP (the telnet session ends), SIGPIPE (a reader went away) and SIGQUIT stop the
+    loop like SIGTERM (zeros sent, exit 0) instead of killing it mid-flight."""
     import signal
     import time
     p = subprocess.Popen(host_firmware.command("--hal", "sim"), stdin=subprocess.PIPE,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     time.sleep(0.2)                      # waiting in its first read
-    p.send_signal(signal.SIGTERM)
+    p.send_signal(getattr(signal, sig))
     assert p.wait(timeout=5) == 0
     p.stdin.close()
     p.stdout.close()

@@ -626,9 +626,13 @@ def arming(host_fw, tmp_path_factory):
 
     def start_second(drone):
         """A second firmware on the same devices and lock, while the first runs."""
-        proc = subprocess.run([*host_fw.command, *drone.device_args()], capture_output=True,
-                              text=True, timeout=20, stdin=subprocess.DEVNULL)
+        log = drone.work / "firmware-log.txt"     # the running instance's --log
+        second["log_before"] = log.read_bytes()
+        proc = subprocess.run([*host_fw.command, *drone.device_args(), "--log", str(log)],
+                              capture_output=True, text=True, timeout=20,
+                              stdin=subprocess.DEVNULL)
         second["rc"], second["stderr"] = proc.returncode, proc.stderr
+        second["log_after"] = log.read_bytes()
     events = [stdin(ARM + 0.6 * i, data) for i, (data, _) in enumerate(ARMING)]
     events.append(Event(ARM + 0.3, "call", start_second, after="init"))
     run = fly(host_fw, CFG, tmp_path_factory.mktemp("arming"), events=events,
@@ -685,6 +689,9 @@ def test_a_second_instance_refuses(arming):
     run, second = arming
     assert second["rc"] == 2
     assert len(second["stderr"].strip().splitlines()) == 1
+    # the running instance's --log is not truncated by the refused one (lock before the log)
+    before, after = second["log_before"], second["log_after"]
+    assert before.startswith(b"tick,") and after.startswith(before)
     assert run.errors == []
 
 
