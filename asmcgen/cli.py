@@ -360,8 +360,17 @@ def cmd_fuzz(args) -> int:
 def cmd_vdrone(args) -> int:
     from .vdrone import report
 
-    for line in report.run(_drone_config(args.config), args.target, args.scenario,
-                           Path(args.output or f"out/vdrone-{args.scenario}")):
+    try:
+        lines = report.run(_drone_config(args.config), args.target, args.scenario,
+                           Path(f"out/vdrone-{args.scenario}" if args.output is None
+                                else args.output))
+    except report.FlightFailed as exc:
+        print(f"asmcgen vdrone: {exc}; nothing written", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("asmcgen vdrone: interrupted; nothing written", file=sys.stderr)
+        return 130
+    for line in lines:
         print(line)
     return 0
 

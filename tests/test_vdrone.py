@@ -729,6 +729,54 @@ def test_cli_vdrone_refuses_a_bad_output_path(tmp_path):
     assert proc.stderr.strip().count("\n") == 0 and "a-file" in proc.stderr
 
 
+def _vdrone_cli(*args, cwd=ROOT):
+    return subprocess.run([sys.executable, "-m", "asmcgen", "vdrone", *args],
+                          capture_output=True, text=True, cwd=cwd, timeout=60,
+                          env={**__import__("os").environ, "PYTHONPATH": str(ROOT)})
+
+
+@pytest.mark.parametrize("name", [".", "..", "", "sub/.."])
+def test_cli_vdrone_refuses_dot_dotdot_and_empty_before_flying(tmp_path, name):
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "keep.txt").write_text("user data")
+    proc = _vdrone_cli("-o", name, cwd=tmp_path)
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
+    assert "flew" not in proc.stdout
+    assert (tmp_path / "keep.txt").read_text() == "user data"
+
+
+def test_cli_vdrone_refuses_a_folder_that_is_not_its_output(tmp_path):
+    """A non-empty folder without the marker of an earlier output is left alone (exit 2)."""
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "thesis.tex").write_text("user data")
+    proc = _vdrone_cli("-o", str(out))
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
+    assert "not an asmcgen vdrone output" in proc.stderr
+    assert (out / "thesis.tex").read_text() == "user data"
+
+
+def test_a_flight_cut_short_is_one_line_naming_the_exit_status(tmp_path):
+    """The firmware exits early: report.run raises FlightFailed (the CLI prints it, exit 1)
+    with the firmware's exit status, and writes nothing."""
+    from asmcgen.vdrone import report
+    import types
+    from asmcgen.vdrone.fly import Flyable
+    script = tmp_path / "dies"
+    script.write_text("#!/bin/sh\necho 'asmc-firmware: no devices' >&2\nexit 3\n")
+    script.chmod(0o755)
+    out = tmp_path / "out"
+    orig = report.prepare
+    try:
+        report.prepare = lambda build, work, relink=None: Flyable(
+            "host", (str(script),), script, script, None, False)
+        with pytest.raises(report.FlightFailed, match="status 3: asmc-firmware: no devices"):
+            report.run(CFG, "host", "hover", out, build=lambda c, t, d: types.SimpleNamespace())
+    finally:
+        report.prepare = orig
+    assert not out.exists()
+
+
 def test_cli_vdrone_hover(tmp_path):
     out = tmp_path / "out"
     proc = subprocess.run([sys.executable, "-m", "asmcgen", "vdrone", "--scenario", "hover",

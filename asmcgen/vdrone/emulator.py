@@ -401,7 +401,11 @@ class VirtualDrone:
                 if proc.poll() is None and stop_at_end:
                     proc.send_signal(signal.SIGTERM)
                 stopping = True
-            self.sock.sendall(reply)
+            try:
+                self.sock.sendall(reply)
+            except (BrokenPipeError, ConnectionResetError):   # the firmware has exited
+                proc.wait()
+                return
             if stopping and self.now >= end + 2_000_000_000 and proc.poll() is None:
                 self.errors.append("firmware did not exit 2 s after SIGTERM")
                 proc.kill()

@@ -21,12 +21,67 @@ def law_config(cfg, law: str):
     return cfg if law == cfg.law else laws.with_law(cfg, law, name=f"{cfg.name}_{law}")
 
 
+MARKER = ".asmcgen-vdrone"   # in every output folder: what may be replaced by the next run
+
+
+class FlightFailed(Exception):
+    """The firmware exited early or with a non-zero status: one line, exit status 1."""
+
+
+def check_output(out: Path) -> None:
+    """Refuse, before flying, an output path that is not ours to replace: an empty name, `.`
+    or `..`, a file in the way, a folder that is not writable, or a non-empty folder without
+    the marker of a previous `asmcgen vdrone` output."""
+    text = str(out)
+    if not text or os.path.basename(os.path.normpath(text)) in ("", ".", ".."):
+        raise UserError(f"-o {text!r}: name a folder of its own (not '.', '..' or empty)")
+    if out.exists() and not out.is_dir():
+        raise UserError(f"-o {out}: a file is in the way")
+    if out.is_dir() and any(out.iterdir()) and not (out / MARKER).is_file():
+        raise UserError(f"-o {out}: a non-empty folder that is not an asmcgen vdrone output "
+                        f"(no {MARKER}); name a new or empty folder")
+    parent = out.resolve().parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK) or \
+            (out.is_dir() and not os.access(out, os.W_OK | os.X_OK)):
+        raise UserError(f"-o {out}: not writable")
+
+
+def _check_flight(f, label: str) -> None:
+    rc = f.run.returncode
+    last = (f.run.stderr.strip().splitlines() or ["(nothing on stderr)"])[-1]
+    if rc not in (0, None):
+        raise FlightFailed(f"{label}: the firmware exited with status {rc}: {last}")
+    if not len(f.run.samples.get("t", ())):
+        raise FlightFailed(f"{label}: the firmware stopped before the flight "
+                           f"(exit status {rc}): {last}")
+
+
+def _metrics(metrics, f, label):
+    _check_flight(f, label)
+    try:
+        return metrics(f)
+    except ValueError:   # a flight cut short: no sample in the phase the metric reads
+        raise FlightFailed(f"{label}: the firmware stopped before the flight's end (exit status "
+                           f"{f.run.returncode})") from None
+
+
+def _install(staged: Path, final: Path) -> None:
+    """Replace `final` (absent, empty, or a previous output) by `staged`, a sibling."""
+    old = final.with_name(f".{final.name}.old")
+    shutil.rmtree(old, ignore_errors=True)
+    if final.exists():
+        os.replace(final, old)
+    os.replace(staged, final)
+    shutil.rmtree(old, ignore_errors=True)
+
+
 def run(cfg, target: str, scenario: str, out: Path, build=None, relink=None) -> list[str]:
     """`build(cfg, target, folder) -> FirmwareBuild` (default `asmcgen.firmware.build`)."""
     build = build or firmware.build
     out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise UserError(f"{out}: exists and is not a folder")
+    check_output(out)
     firmware.require(firmware.TARGETS[target], run=True)
     lines = []
     with tempfile.TemporaryDirectory(prefix="asmcgen-vdrone-") as work:
@@ -45,7 +100,7 @@ def run(cfg, target: str, scenario: str, out: Path, build=None, relink=None) -> 
             f = scenarios.fly_hover(flyable(cfg), cfg, work / "hover")
             scenarios.write_csv(f, out / "hover.csv")
             scenarios.plot_hover(f, out)
-            rows = [("hover", scenarios.hover_metrics(f))]
+            rows = [("hover", _metrics(scenarios.hover_metrics, f, "hover"))]
             _board_errors(f, lines)
         else:
             rows = []
@@ -56,18 +111,19 @@ def run(cfg, target: str, scenario: str, out: Path, build=None, relink=None) -> 
                     f = scenarios.fly_bench(fl[law], cfg, work / f"{law}-{case}", case)
                     flights[law] = f
                     scenarios.write_csv(f, out / f"bench-{case}-{law}.csv")
-                    rows.append((f"{law} {case}", scenarios.bench_metrics(f)))
+                    rows.append((f"{law} {case}",
+                                 _metrics(scenarios.bench_metrics, f, f"{law} {case}")))
                     _board_errors(f, lines, f"{law} {case}")
                 scenarios.plot_bench(flights, cfg, out, case)
         table = scenarios.metrics_table(rows)
         (out / "metrics.md").write_text(table)
+        (out / MARKER).write_text("written by asmcgen vdrone; the next run may replace this "
+                                  "folder\n")
         final.parent.mkdir(parents=True, exist_ok=True)
-        staged = final.with_name(f".{final.name}.new")
+        staged = final.with_name(f".{final.name}.new")   # same file system: renames are atomic
         shutil.rmtree(staged, ignore_errors=True)
         shutil.move(str(out), staged)
-        if final.exists():
-            shutil.rmtree(final)
-        os.replace(staged, final)
+        _install(staged, final)
     lines.append(table.rstrip())
     lines.append(f"CSV, figures and metrics.md in {final}/")
     return lines
