@@ -487,8 +487,12 @@ def _parser() -> argparse.ArgumentParser:
     v = sub.add_parser("vdrone", help="fly the firmware, unchanged, on the virtual AR.Drone 2.0: "
                                       "its boards on pseudo-terminals, a virtual clock")
     v.add_argument("config", nargs="?", help=drone_help)
-    v.add_argument("--target", choices=sorted(TARGETS), default="host")
-    v.add_argument("--scenario", choices=("bench", "hover"), default="hover")
+    # ardrone2-armel is not offered: the virtual drone flies the hard-float build's test link
+    v.add_argument("--target", choices=("host", "ardrone2"), default="host",
+                   help="host: the host build of the firmware's sources (the file `asmcgen build "
+                        "--target host` writes); ardrone2: the ARM objects linked a second time "
+                        "with the GPIO shim, under qemu-arm (a test link, not the file you flash)")
+    v.add_argument("--scenario", choices=("bench", "hover", "motor-test"), default="hover")
     v.add_argument("-o", "--output", help="output folder (default: out/vdrone-<scenario>)")
     v.set_defaults(func=cmd_vdrone)
 

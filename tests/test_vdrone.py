@@ -777,6 +777,19 @@ def test_a_flight_cut_short_is_one_line_naming_the_exit_status(tmp_path):
     assert not out.exists()
 
 
+def test_cli_vdrone_motor_test(tmp_path):
+    out = tmp_path / "mt"
+    proc = _vdrone_cli("--scenario", "motor-test", "-o", str(out))
+    assert proc.returncode == 0, proc.stderr
+    table = (out / "metrics.md").read_text().splitlines()
+    assert [row.split("|")[1].strip() for row in table[2:]] == \
+        [f"board motor {m}" for m in (1, 2, 3, 4)]
+    assert [float(row.split("|")[2]) for row in table[2:]] == [1, 2, 3, 4]
+    assert (out / ".asmcgen-vdrone").is_file() and (out / "motor-test.csv").is_file()
+    # a second run replaces its own earlier output
+    assert _vdrone_cli("--scenario", "motor-test", "-o", str(out)).returncode == 0
+
+
 def test_cli_vdrone_hover(tmp_path):
     out = tmp_path / "out"
     proc = subprocess.run([sys.executable, "-m", "asmcgen", "vdrone", "--scenario", "hover",

@@ -11,7 +11,7 @@ from pathlib import Path
 from .. import firmware, laws
 from ..errors import UserError
 from . import scenarios
-from .fly import prepare
+from .fly import fly, prepare
 
 BENCH_LAWS = ("asmc", "lqr", "adrc")
 
@@ -67,6 +67,35 @@ def _metrics(metrics, f, label):
                            f"{f.run.returncode})") from None
 
 
+MOTOR_TEST_S = 8.0   # the firmware's test: 4 motors x 1 s after the init, then exit
+
+
+def _motor_test(f, cfg, work: Path, out: Path):
+    """The props-off motor test (`--motor-test`) on the virtual drone: each board motor alone
+    in turn, in the order 1, 2, 3, 4 (FlightFailed otherwise)."""
+    import numpy as np
+    run = fly(f, cfg, work, duration=MOTOR_TEST_S, args=("--motor-test",))
+    if run.returncode not in (0, None):
+        last = (run.stderr.strip().splitlines() or ["(nothing on stderr)"])[-1]
+        raise FlightFailed(f"motor-test: the firmware exited with status {run.returncode}: "
+                           f"{last}")
+    t, pwm = run.pwm()
+    with open(out / "motor-test.csv", "w") as fh:
+        fh.write("t,pwm1,pwm2,pwm3,pwm4\n")
+        for ti, row in zip(t, pwm):
+            fh.write(f"{ti:.4f}," + ",".join(f"{int(v)}" for v in row) + "\n")
+    on = pwm > 0
+    spinning = [int(np.flatnonzero(r)[0]) + 1 for r in on if r.any()]
+    order = [m for i, m in enumerate(spinning) if i == 0 or spinning[i - 1] != m]
+    if order != [1, 2, 3, 4] or (on.sum(axis=1) > 1).any():
+        raise FlightFailed(f"motor-test: the board motors turned in the order {order}"
+                           + (", two at once" if (on.sum(axis=1) > 1).any() else "")
+                           + "; expected 1, 2, 3, 4, one at a time")
+    return [(f"board motor {m + 1}", {"turn in the order": float(order.index(m + 1) + 1),
+                                       "ticks on": float(on[:, m].sum()),
+                                       "max PWM": float(pwm[:, m].max())}) for m in range(4)]
+
+
 def _install(staged: Path, final: Path) -> None:
     """Replace `final` (absent, empty, or a previous output) by `staged`, a sibling."""
     old = final.with_name(f".{final.name}.old")
@@ -96,7 +125,9 @@ def run(cfg, target: str, scenario: str, out: Path, build=None, relink=None) -> 
                          + ("" if f.binary == f.shipped else ", the test link of the shipped "
                             "objects with the GPIO shim"))
             return f
-        if scenario == "hover":
+        if scenario == "motor-test":
+            rows = _motor_test(flyable(cfg), cfg, work / "motor-test", out)
+        elif scenario == "hover":
             f = scenarios.fly_hover(flyable(cfg), cfg, work / "hover")
             scenarios.write_csv(f, out / "hover.csv")
             scenarios.plot_hover(f, out)
