@@ -181,15 +181,21 @@ static int ard_open(hal *h, const hal_devices *d)
     (void)h;
     lock = plat_lock(d->lock);
     if (lock != 0) {
-        fprintf(stderr, lock > 0 ? "asmc-firmware: another instance holds %s\n"
-                                 : "asmc-firmware: cannot lock %s\n", d->lock);
+        if (lock > 0) {
+            fprintf(stderr, "asmc-firmware: another instance holds %s\n", d->lock);
+        } else {
+            fprintf(stderr, "asmc-firmware: cannot lock %s: %s\n", d->lock, plat_error());
+        }
         return lock > 0 ? HAL_BUSY : HAL_DEVICE_ERROR;
     }
     if ((gpio_fd = plat_gpio_open(d->gpio)) < 0
         || (motor_fd = plat_serial_open(d->motors, 115200)) < 0
         || (nav_fd = plat_serial_open(d->navboard, 460800)) < 0) {
         const char *which = gpio_fd < 0 ? d->gpio : motor_fd < 0 ? d->motors : d->navboard;
-        fprintf(stderr, "hal_ardrone2: cannot open %s: %s\n", which, plat_error());
+        int setup = gpio_fd >= 0 && (motor_fd == -2 || (motor_fd >= 0 && nav_fd == -2));
+        fprintf(stderr, setup ? "hal_ardrone2: %s opened, but setting it up as a serial port "
+                                "failed: %s\n"
+                              : "hal_ardrone2: cannot open %s: %s\n", which, plat_error());
         close_all();
         return HAL_DEVICE_ERROR;
     }

@@ -128,6 +128,7 @@ int main(int argc, char **argv)
     long ticks = 0, bench_steps = -1, loop_ticks = -1, work_us = 0;
     int with_step = 1, motor_test = 0;
     const char *log_path = NULL;
+    const char *not_for_test = NULL;   /* a flag the motor test would ignore */
     for (int i = 1; i < argc; ++i) {
         const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
         if (strcmp(a, "--help") == 0 || strcmp(a, "-h") == 0) {
@@ -136,6 +137,7 @@ int main(int argc, char **argv)
         }
         if (strcmp(a, "--no-step") == 0) {
             with_step = 0;
+            not_for_test = a;
             continue;
         }
         if (strcmp(a, "--motor-test") == 0) {
@@ -149,6 +151,10 @@ int main(int argc, char **argv)
             return bad("missing value after", a);
         }
         ++i;
+        if (strcmp(a, "--motors") != 0 && strcmp(a, "--navboard") != 0
+            && strcmp(a, "--gpio") != 0 && strcmp(a, "--lock") != 0 && strcmp(a, "--hal") != 0) {
+            not_for_test = a;
+        }
         if (strcmp(a, "--hal") == 0) {
             h = strcmp(v, "sim") == 0 ? &hal_sim : strcmp(v, "ardrone2") == 0 ? &hal_ardrone2 : NULL;
             if (h == NULL) {
@@ -187,6 +193,10 @@ int main(int argc, char **argv)
         } else {   /* --log */
             log_path = v;
         }
+    }
+    if (motor_test && not_for_test) {
+        return bad("--motor-test takes only --motors, --navboard, --gpio, --lock; not",
+                   not_for_test);
     }
     if (bench_steps >= 0) {
         return bench(bench_steps, with_step);

@@ -29,7 +29,8 @@ plat_ns plat_now(void);
 void plat_sleep_until(plat_ns deadline);
 
 /* A serial port, raw (no input or output processing), CLOCAL | CREAD, 8N1, at `baud`
- * (115200 or 460800). Returns a descriptor, or -1. */
+ * (115200 or 460800). Returns a descriptor; -1 if the open failed, -2 if the file opened but
+ * could not be set up as a serial port (not a terminal, or a speed it refuses); errno says why. */
 int plat_serial_open(const char *path, long baud);
 
 /* Wait at most `timeout_ms` (0: do not wait) for `fd` to have bytes to read (or an end of

@@ -55,9 +55,11 @@ int plat_serial_open(const char *path, long baud)
     if (fd < 0) {
         return -1;
     }
-    if (tcgetattr(fd, &t) < 0) {
+    if (tcgetattr(fd, &t) < 0) {   /* opened, but not a terminal (e.g. /dev/null) */
+        int e = errno;
         close(fd);
-        return -1;
+        errno = e;
+        return -2;
     }
     cfmakeraw(&t);                  /* no input or output processing, 8 bits */
     t.c_cflag |= CLOCAL | CREAD;    /* ignore the modem lines; enable the receiver */
@@ -65,8 +67,10 @@ int plat_serial_open(const char *path, long baud)
     t.c_cc[VTIME] = 0;
     if (cfsetispeed(&t, speed) < 0 || cfsetospeed(&t, speed) < 0
         || tcsetattr(fd, TCSANOW, &t) < 0) {
+        int e = errno;
         close(fd);
-        return -1;
+        errno = e;
+        return -2;
     }
     return fd;
 }

@@ -735,7 +735,7 @@ def test_echo_a_arms_and_stays_armed(fake, tmp_path, text):
 def test_land_disarms_on_the_ground(fake, tmp_path):
     ground = dict(acc=LEVEL["acc"], ultrasound=0x8000 | (880 + 100))      # 4.7 cm
     b = Boards(fake, frame=lambda k: nav_bytes(k & 0xFFFF, **ground),
-               operator={ARM_TICK: b"a", FLYING: b"l"})
+               operator={ARM_TICK: b"a", FLYING: b"l\n"})
     log = tmp_path / "log.csv"
     assert b.run(b"--ticks", str(FLYING + 80).encode(), log=log) == 0
     status, pwm = _status(log)
@@ -778,6 +778,32 @@ def test_a_held_lock_refuses_a_second_instance(host_firmware, tmp_path):
                            capture_output=True, text=True, stdin=subprocess.DEVNULL)
     assert p.returncode == 2 and "another instance" in p.stderr
     assert len(p.stderr.splitlines()) == 1
+
+
+def test_a_lock_that_cannot_be_taken_says_why(host_firmware, tmp_path):
+    p = subprocess.run(host_firmware.command("--lock", str(tmp_path / "no" / "lock")),
+                       capture_output=True, text=True, stdin=subprocess.DEVNULL, timeout=10)
+    assert p.returncode == 1 and len(p.stderr.splitlines()) == 1
+    assert "cannot lock" in p.stderr and "No such file or directory" in p.stderr
+
+
+def test_a_motor_port_that_is_not_a_terminal_says_the_setup_failed(host_firmware, tmp_path):
+    gpio = tmp_path / "gpio"
+    gpio.write_bytes(b"")
+    p = subprocess.run(host_firmware.command("--motors", "/dev/null", "--gpio", str(gpio),
+                                             "--lock", str(tmp_path / "l")),
+                       capture_output=True, text=True, stdin=subprocess.DEVNULL, timeout=10)
+    assert p.returncode == 1
+    assert "/dev/null opened, but setting it up as a serial port failed" in p.stderr
+
+
+@pytest.mark.parametrize("flag", [["--ticks", "5"], ["--alt", "1.5"], ["--log", "x.csv"],
+                                  ["--no-step"]])
+def test_the_motor_test_refuses_flags_it_would_ignore(host_firmware, tmp_path, flag):
+    p = subprocess.run(host_firmware.command("--motor-test", *flag), capture_output=True,
+                       text=True, stdin=subprocess.DEVNULL, timeout=10, cwd=tmp_path)
+    assert p.returncode == 2 and len(p.stderr.splitlines()) == 1 and flag[0] in p.stderr
+    assert not (tmp_path / "x.csv").exists()
 
 
 def test_ports_are_raw_with_clocal_and_cread(host_firmware, tmp_path):
