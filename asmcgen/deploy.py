@@ -17,7 +17,7 @@ from .errors import UserError
 
 DEFAULT_HOST = "192.168.1.1"
 REMOTE_DIR = "/data/video"        # the FTP server's root on the drone
-ARM_FIFO = "/tmp/asmc-arm"        # write 'a' to arm, any other byte to disarm
+ARM_FIFO = "/tmp/asmc-arm"        # the firmware's stdin: token `a` arms, `l` lands; a `d` byte disarms
 
 IAC, DONT, DO, WONT, WILL, SB, SE = 255, 254, 253, 252, 251, 250, 240
 
