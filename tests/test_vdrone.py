@@ -416,7 +416,7 @@ def test_signed_response_on_the_board_motors(kicked, name):
 
 
 def test_props_off_motor_test_runs_each_motor_in_order(host_fw, tmp_path):
-    run = fly(host_fw, CFG, tmp_path, duration=8.0, args=("--motor-test",))
+    run = fly(host_fw, CFG, tmp_path, duration=8.0, args=("--motor-test",), log=False)
     assert run.returncode == 0 and run.errors == []
     _, pwm = run.pwm()
     on = pwm > 0

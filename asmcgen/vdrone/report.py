@@ -74,7 +74,7 @@ def _motor_test(f, cfg, work: Path, out: Path):
     """The props-off motor test (`--motor-test`) on the virtual drone: each board motor alone
     in turn, in the order 1, 2, 3, 4 (FlightFailed otherwise)."""
     import numpy as np
-    run = fly(f, cfg, work, duration=MOTOR_TEST_S, args=("--motor-test",))
+    run = fly(f, cfg, work, duration=MOTOR_TEST_S, args=("--motor-test",), log=False)
     if run.returncode not in (0, None):
         last = (run.stderr.strip().splitlines() or ["(nothing on stderr)"])[-1]
         raise FlightFailed(f"motor-test: the firmware exited with status {run.returncode}: "
