@@ -8,9 +8,7 @@ of the normalized configuration, and no timestamp, so regenerating gives identic
 from __future__ import annotations
 
 import difflib
-import os
-import shutil
-import tempfile
+import re
 from importlib import resources
 from pathlib import Path
 
@@ -18,7 +16,8 @@ import casadi as ca
 import jinja2
 
 from .. import __version__
-from ..config import Config
+from ..config import FLT_MAX, FLT_MIN, Config
+from ..atomic import replace_folder
 from ..errors import UserError
 from ..laws.base import (COMMAND_ARG, COMMAND_FIELDS, MEASUREMENT_ARG, MEASUREMENT_FIELDS,
                          REFERENCE_ARG, REFERENCE_FIELDS, STATE_ARG, STATUS_BITS, Assign, Flag,
@@ -78,8 +77,63 @@ def _with_comment(code: str, doc: str) -> list[str]:
     return [f"/* {doc} */", code]
 
 
-def _body(program: Program, printer: Printer, status_prefix: str, guarded: bool
-          ) -> list[dict]:
+def _clamp_chain(expr: ca.SX, constants: set[str]) -> tuple[ca.SX, list[tuple[int, ca.SX]]]:
+    """`expr` without the clamps around it: fmin/fmax of a value with a constant (a command
+    limit, a projection bound). Returns (the raw value, the clamps from the inside out)."""
+    chain = []
+    while expr.n_dep() == 2 and expr.op() in (ca.OP_FMIN, ca.OP_FMAX):
+        a, b = expr.dep(0), expr.dep(1)
+        is_const = [d.is_constant() or (d.is_symbolic() and d.name() in constants) for d in (a, b)]
+        if is_const == [True, False]:
+            chain.append((expr.op(), a))
+            expr = b
+        elif is_const == [False, True]:
+            chain.append((expr.op(), b))
+            expr = a
+        else:
+            break
+    return expr, chain[::-1]
+
+
+def _unclamped(program: Program) -> tuple[list, list[str]]:
+    """The statements of a guarded step with the raw value of every clamped result named, and
+    the C names of every result as it is before any clamp or projection. The non-finite guard
+    tests those, so that no clamp can turn an overflow into a finite command or estimate."""
+    constants = {c.name for c in program.constants}
+    lets = {st.sym.name(): st.expr for st in program.statements if isinstance(st, Let)}
+    element = {f"{STATE_ARG}->{a.name}[{i}]": n for a in program.states
+               for i, n in enumerate(a.element_names)}
+    out, raw_commands, raw_states = [], [], []
+    for st in program.statements:
+        if not isinstance(st, Assign):
+            out.append(st)
+            continue
+        is_state = st.lvalue.startswith(f"{STATE_ARG}->")
+        raw_names = raw_states if is_state else raw_commands
+        expr = st.expr
+        if expr.is_symbolic() and expr.name() in lets:      # a command's `U1_limited`
+            raw, chain = _clamp_chain(lets[expr.name()], constants)
+        else:
+            raw, chain = _clamp_chain(expr, constants)
+        if not chain:
+            out.append(st)
+            raw_names.append(st.lvalue.replace(f"{STATE_ARG}->", "next.")
+                             .replace(f"{COMMAND_ARG}->", "cmd."))
+        elif raw.is_symbolic():
+            out.append(st)
+            raw_names.append(raw.name())
+        else:       # a projection: name the value before it
+            sym = ca.SX.sym(f"{element[st.lvalue] if is_state else st.lvalue}_raw")
+            rebuilt = sym
+            for op, bound in chain:
+                rebuilt = ca.fmin(bound, rebuilt) if op == ca.OP_FMIN else ca.fmax(bound, rebuilt)
+            out += [Let(sym, raw, "before its projection"), Assign(st.lvalue, rebuilt, st.doc)]
+            raw_names.append(sym.name())
+    return out, raw_commands + raw_states
+
+
+def _body(program: Program, printer: Printer, status_prefix: str, guarded: bool,
+          all_statements: list | None = None) -> list[dict]:
     """The step function's statements, grouped under the program's section headings.
 
     Unguarded, a state value that no statement reads after its own update is spelled as the
@@ -91,7 +145,8 @@ def _body(program: Program, printer: Printer, status_prefix: str, guarded: bool
     Guarded (the non-finite guard), the step writes its command and new state into the locals
     `cmd` and `next`, committed only when every value is finite; every read of the state is then
     of the struct, which still holds this step's values."""
-    statements = [st for st in program.statements if not isinstance(st, Section)]
+    all_statements = program.statements if all_statements is None else all_statements
+    statements = [st for st in all_statements if not isinstance(st, Section)]
     readers: dict[str, list[int]] = {}
     for k, st in enumerate(statements):
         for v in ca.symvar(st.expr):
@@ -116,7 +171,7 @@ def _body(program: Program, printer: Printer, status_prefix: str, guarded: bool
         return lvalue.replace(f"{STATE_ARG}->", "next.").replace(f"{COMMAND_ARG}->", "cmd.")
 
     blocks: list[dict] = [{"title": "", "lines": []}]
-    for st in program.statements:
+    for st in all_statements:
         if isinstance(st, Section):
             blocks.append({"title": st.title, "lines": []})
             continue
@@ -149,12 +204,54 @@ def _guards_doc(cfg: Config) -> list[str]:
     return out
 
 
+# The C API's identifiers per configuration, and the step function's own locals.
+_API_SUFFIXES = ("real", "measurement", "reference", "command", "state", "step", "initialize")
+_STEP_LOCALS = ("state", "y", "ref", "u", "status", "inputs", "cmd", "next", "results")
+
+
+def _check_names(cfg: Config, program: Program, printer: Printer) -> None:
+    """Refuse a `name` that makes two identifiers of the generated C the same, such as the
+    inline helper `U1_min` of name = "U1" and the command limit `U1_min`."""
+    owners: dict[str, str] = {}
+    declared = [(f"{cfg.name}_{s}", "the C API") for s in _API_SUFFIXES]
+    declared += [(re.search(r"(\w+)\(", h.split("static inline", 1)[1]).group(1),
+                  "an inline helper") for h in printer.helpers()]
+    declared += [(c.name, "a parameter of the law") for c in program.constants]
+    declared += [(st.sym.name(), "a value of the step") for st in program.statements
+                 if isinstance(st, Let)]
+    declared += [(n, "a local of the step") for n in _STEP_LOCALS]
+    for ident, what in declared:
+        if ident in owners and owners[ident] != what:
+            raise UserError(f"{cfg.source}: name: {cfg.name!r} makes {what} and "
+                            f"{owners[ident]} both '{ident}' in the generated C; choose "
+                            f"another name")
+        owners.setdefault(ident, what)
+
+
+def _check_float_literals(cfg: Config, program: Program) -> None:
+    """With precision = "float", every constant the law computed (a baseline's designed gains,
+    not only the configured values, which `config.parse` checks) must be a normal float."""
+    if cfg.precision != "float":
+        return
+    values = [(c.name, c.value) for c in program.constants]
+    values += [(f"the initial {a.name}[{i}]", v) for a in program.states
+               for i, v in enumerate(a.initial)]
+    for what, v in values:
+        if v != 0 and not FLT_MIN <= abs(v) <= FLT_MAX:
+            raise UserError(f"{cfg.source}: {what} = {v:g} is not a normal float (its magnitude "
+                            f"must lie in [{FLT_MIN:.7g}, {FLT_MAX:.7g}]); precision = "
+                            f"\"float\" cannot hold this configuration")
+
+
 def context(cfg: Config, program: Program) -> dict:
     """The plain-data context every template renders from."""
     real = f"{cfg.name}_real"
     printer = Printer(real=real, precision=cfg.precision, helper_prefix=f"{cfg.name}_")
     guarded = cfg.guards.nonfinite
-    body = _body(program, printer, f"{cfg.name.upper()}_STATUS_", guarded)
+    statements, checked = _unclamped(program) if guarded else (program.statements, [])
+    body = _body(program, printer, f"{cfg.name.upper()}_STATUS_", guarded, statements)
+    _check_names(cfg, program, printer)
+    _check_float_literals(cfg, program)
     updates = [st.lvalue for st in program.statements
                if isinstance(st, Assign) and st.lvalue.startswith(f"{STATE_ARG}->")]
     state_used = guarded or bool(set(program.state_names()) & program.symbols_used()) or updates
@@ -182,6 +279,7 @@ def context(cfg: Config, program: Program) -> dict:
         "inputs": [f"{MEASUREMENT_ARG}->{f}" for f in MEASUREMENT_FIELDS]
                   + [f"{REFERENCE_ARG}->{f}" for f in REFERENCE_FIELDS],
         "commits": [(lv, lv.replace(f"{STATE_ARG}->", "next.")) for lv in updates],
+        "checked": checked,
         "status_bits": [(b, v, d) for b, (v, d) in STATUS_BITS.items()],
         "guards_doc": _guards_doc(cfg),
         "body": body,
@@ -202,30 +300,16 @@ def render(cfg: Config, program: Program) -> dict[str, str]:
 
 
 def write_atomically(files: dict[str, str | bytes], target: Path) -> None:
-    """Replace directory `target` by exactly `files`; on any failure `target` is left as it was."""
-    target = Path(target)
-    parent = target.parent
-    try:
-        parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=parent))
-    except OSError as exc:
-        raise UserError(f"{parent}: cannot write there: {exc.strerror}") from None
-    try:
+    """Replace the folder `target` by exactly `files`. At every instant, whatever happens to this
+    process (an error, Ctrl-C, SIGKILL) and however many write the same folder at once, `target`
+    is either the old complete folder or the new one. See `atomic.replace_folder`."""
+    def fill(folder: Path) -> None:
         for name, content in files.items():
             if isinstance(content, bytes):
-                (tmp / name).write_bytes(content)
+                (folder / name).write_bytes(content)
             else:
-                (tmp / name).write_text(content, encoding="utf-8", newline="\n")
-        if target.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old.", dir=parent))
-            os.replace(target, old / target.name)
-            os.replace(tmp, target)
-            shutil.rmtree(old)
-        else:
-            os.replace(tmp, target)
-    except OSError as exc:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise UserError(f"{target}: cannot write: {exc.strerror}") from None
+                (folder / name).write_text(content, encoding="utf-8", newline="\n")
+    replace_folder(Path(target), fill)
 
 
 def stale_diff(files: dict[str, str], target: Path) -> str:
