@@ -384,9 +384,18 @@ def cmd_fuzz(args) -> int:
 def cmd_vdrone(args) -> int:
     from .vdrone import report
 
-    out = Path(args.output or f"out/vdrone-{args.scenario}")
+    out = Path(f"out/vdrone-{args.scenario}" if args.output is None else args.output)
+    report.check_output(out)
     check_folder_target(out)
-    for line in report.run(_drone_config(args.config), args.target, args.scenario, out):
+    try:
+        lines = report.run(_drone_config(args.config), args.target, args.scenario, out)
+    except report.FlightFailed as exc:
+        print(f"asmcgen vdrone: {exc}; nothing written", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("asmcgen vdrone: interrupted; nothing written", file=sys.stderr)
+        return 130
+    for line in lines:
         print(line)
     return 0
 
@@ -503,8 +512,12 @@ def _parser() -> argparse.ArgumentParser:
     v = sub.add_parser("vdrone", help="fly the firmware, unchanged, on the virtual AR.Drone 2.0: "
                                       "its boards on pseudo-terminals, a virtual clock")
     v.add_argument("config", nargs="?", help=drone_help)
-    v.add_argument("--target", choices=sorted(TARGETS), default="host")
-    v.add_argument("--scenario", choices=("bench", "hover"), default="hover")
+    # ardrone2-armel is not offered: the virtual drone flies the hard-float build's test link
+    v.add_argument("--target", choices=("host", "ardrone2"), default="host",
+                   help="host: the host build of the firmware's sources (the file `asmcgen build "
+                        "--target host` writes); ardrone2: the ARM objects linked a second time "
+                        "with the GPIO shim, under qemu-arm (a test link, not the file you flash)")
+    v.add_argument("--scenario", choices=("bench", "hover", "motor-test"), default="hover")
     v.add_argument("-o", "--output", help="output folder (default: out/vdrone-<scenario>)")
     v.set_defaults(func=cmd_vdrone)
 

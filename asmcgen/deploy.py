@@ -32,7 +32,7 @@ from .errors import UserError
 
 DEFAULT_HOST = "192.168.1.1"
 REMOTE_DIR = "/data/video"        # the FTP server's root on the drone
-ARM_FIFO = "/tmp/asmc-arm"        # write 'a' to arm, any other byte to disarm
+ARM_FIFO = "/tmp/asmc-arm"        # the firmware's stdin: token `a` arms, `l` lands; a `d` byte disarms
 MAX_REPLY = 64 * 1024             # bytes: a shell greeting or a command's reply is far smaller
 UPLOAD_RATE = 50e3                # bytes/s the deadline of the upload allows, on top of `timeout`
 STOP_WAIT = 5                     # s the old firmware gets to exit before SIGKILL

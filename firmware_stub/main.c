@@ -23,7 +23,8 @@ static const char USAGE[] =
     "  --hal sim: one input frame per tick on stdin, one output frame on stdout (PIL)\n"
     "  --motors, --navboard, --gpio, --lock: default /dev/ttyO0, /dev/ttyO1, /dev/gpio,\n"
     "      /tmp/asmc-firmware.lock\n"
-    "  --ticks N: stop after N ticks (default: run until SIGTERM or SIGINT)\n"
+    "  --ticks N: stop after N ticks; 0 or none: run until SIGTERM, SIGINT, SIGHUP,\n"
+    "             SIGQUIT or SIGPIPE\n"
     "  --alt METRES: the altitude the flight sequence climbs to after the arm (default 1.0,\n"
     "      at most 2.0: the sonar is used below 2.2 m)\n"
     "  --log PATH: one CSV line per tick (tick, armed, status, 8 measured states, U1..U4,\n"
@@ -127,6 +128,7 @@ int main(int argc, char **argv)
     long ticks = 0, bench_steps = -1, loop_ticks = -1, work_us = 0;
     int with_step = 1, motor_test = 0;
     const char *log_path = NULL;
+    const char *not_for_test = NULL;   /* a flag the motor test would ignore */
     for (int i = 1; i < argc; ++i) {
         const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
         if (strcmp(a, "--help") == 0 || strcmp(a, "-h") == 0) {
@@ -135,6 +137,7 @@ int main(int argc, char **argv)
         }
         if (strcmp(a, "--no-step") == 0) {
             with_step = 0;
+            not_for_test = a;
             continue;
         }
         if (strcmp(a, "--motor-test") == 0) {
@@ -148,6 +151,10 @@ int main(int argc, char **argv)
             return bad("missing value after", a);
         }
         ++i;
+        if (strcmp(a, "--motors") != 0 && strcmp(a, "--navboard") != 0
+            && strcmp(a, "--gpio") != 0 && strcmp(a, "--lock") != 0 && strcmp(a, "--hal") != 0) {
+            not_for_test = a;
+        }
         if (strcmp(a, "--hal") == 0) {
             h = strcmp(v, "sim") == 0 ? &hal_sim : strcmp(v, "ardrone2") == 0 ? &hal_ardrone2 : NULL;
             if (h == NULL) {
@@ -187,6 +194,10 @@ int main(int argc, char **argv)
             log_path = v;
         }
     }
+    if (motor_test && not_for_test) {
+        return bad("--motor-test takes only --motors, --navboard, --gpio, --lock; not",
+                   not_for_test);
+    }
     if (bench_steps >= 0) {
         return bench(bench_steps, with_step);
     }
@@ -199,14 +210,17 @@ int main(int argc, char **argv)
         }
         return fw_motor_test(h, &dev);
     }
-    if (log_path && (opt.log = fopen(log_path, "w")) == NULL) {
+    /* checked here without truncating ("a"): the running instance may be writing this file;
+     * fw_run truncates it only once it holds the lock */
+    FILE *probe = log_path ? fopen(log_path, "a") : NULL;
+    if (log_path && probe == NULL) {
         fprintf(stderr, "asmc-firmware: --log %s: cannot open it\n", log_path);
         return 2;
     }
-    opt.max_ticks = (uint64_t)ticks;
-    int status = fw_run(h, &dev, &opt);
-    if (opt.log) {
-        fclose(opt.log);
+    if (probe) {
+        fclose(probe);
     }
-    return status;
+    opt.log_path = log_path;
+    opt.max_ticks = (uint64_t)ticks;
+    return fw_run(h, &dev, &opt);
 }

@@ -55,9 +55,11 @@ int plat_serial_open(const char *path, long baud)
     if (fd < 0) {
         return -1;
     }
-    if (tcgetattr(fd, &t) < 0) {
+    if (tcgetattr(fd, &t) < 0) {   /* opened, but not a terminal (e.g. /dev/null) */
+        int e = errno;
         close(fd);
-        return -1;
+        errno = e;
+        return -2;
     }
     cfmakeraw(&t);                  /* no input or output processing, 8 bits */
     t.c_cflag |= CLOCAL | CREAD;    /* ignore the modem lines; enable the receiver */
@@ -65,8 +67,10 @@ int plat_serial_open(const char *path, long baud)
     t.c_cc[VTIME] = 0;
     if (cfsetispeed(&t, speed) < 0 || cfsetospeed(&t, speed) < 0
         || tcsetattr(fd, TCSANOW, &t) < 0) {
+        int e = errno;
         close(fd);
-        return -1;
+        errno = e;
+        return -2;
     }
     return fd;
 }
@@ -190,8 +194,13 @@ void plat_catch_stop_signals(void)
     memset(&a, 0, sizeof a);
     a.sa_handler = on_stop;   /* no SA_RESTART: a wait returns at once */
     sigemptyset(&a.sa_mask);
-    sigaction(SIGTERM, &a, NULL);
-    sigaction(SIGINT, &a, NULL);
+    /* SIGHUP (the telnet session that started it ends), SIGQUIT and SIGPIPE (a reader of
+     * stderr or of the log went away) would kill the process with the last speed packet
+     * still non-zero; like SIGTERM they stop the loop, which sends zeros and exits */
+    const int sigs[] = {SIGTERM, SIGINT, SIGHUP, SIGQUIT, SIGPIPE};
+    for (size_t i = 0; i < sizeof sigs / sizeof sigs[0]; ++i) {
+        sigaction(sigs[i], &a, NULL);
+    }
 }
 
 int plat_stop_requested(void)

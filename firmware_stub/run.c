@@ -115,11 +115,18 @@ int fw_run(hal *h, const hal_devices *d, const fw_options *o)
         h->close(h);
         return open_status(rc);
     }
+    FILE *log = NULL;   /* opened after the lock: a refused second instance truncates nothing */
+    if (o->log_path && (log = fopen(o->log_path, "w")) == NULL) {
+        fprintf(stderr, "asmc-firmware: --log %s: cannot open it: %s\n", o->log_path,
+                plat_error());
+        h->close(h);
+        return 2;
+    }
     CTRL(initialize)(&state);
     failsafe_init(&fs);
     flight_init(&fl, o->alt, (double)CTRL_CONST(SAMPLE_TIME));
-    if (o->log) {
-        fprintf(o->log, "tick,armed,status,z,phi,theta,psi,dz,dphi,dtheta,dpsi,"
+    if (log) {
+        fprintf(log, "tick,armed,status,z,phi,theta,psi,dz,dphi,dtheta,dpsi,"
                 "U1,U2,U3,U4,pwm1,pwm2,pwm3,pwm4\n");
     }
     loop_start(&loop, period());
@@ -143,15 +150,29 @@ int fw_run(hal *h, const hal_devices *d, const fw_options *o)
             }
             memcpy(r, in.ref, sizeof r);
         } else {                  /* the drone: the operator and the flight sequence */
-            if (apply_commands(&in.ops, &fs, &fl)) {
+            int fresh = apply_commands(&in.ops, &fs, &fl);
+            if (fresh) {
                 CTRL(initialize)(&state);
                 if (h->armed(h, &in.faults) < 0) {
                     status = 1;
                     break;
                 }
             }
-            if (fs.armed && in.ready && fs.faults == 0 && fl.phase == FLIGHT_IDLE) {
-                flight_start(&fl, in.y[0], in.y[3]);
+            int alt_lost = in.ready && failsafe_altitude_lost(in.sonar_age, in.y[0]);
+            /* the take-off waits one tick after a fresh arm: the HAL re-seeds the altitude then */
+            if (fs.armed && !fresh && in.ready && fs.faults == 0 && fl.phase == FLIGHT_IDLE) {
+                if (alt_lost) {   /* no trusted altitude on the ground: do not take off */
+                    failsafe_disarm(&fs);
+                    fprintf(stderr, "asmc-firmware: no sonar echo accepted for %u frames: "
+                            "not taking off, disarmed\n", in.sonar_age);
+                } else {
+                    flight_start(&fl, in.y[0], in.y[3]);
+                }
+            } else if (alt_lost && (fl.phase == FLIGHT_CLIMB || fl.phase == FLIGHT_HOLD)) {
+                flight_land(&fl);
+                fprintf(stderr, "asmc-firmware: tick %u: altitude lost (%u frames without an "
+                        "accepted sonar echo, estimate %.2f m): landing\n", (unsigned)tick,
+                        in.sonar_age, in.y[0]);
             }
             memset(r, 0, sizeof r);
             fly = fl.phase != FLIGHT_IDLE;
@@ -208,14 +229,17 @@ int fw_run(hal *h, const hal_devices *d, const fw_options *o)
             status = 1;
             break;
         }
-        if (o->log) {
-            log_tick(o->log, &in, &out, fs.armed);
+        if (log) {
+            log_tick(log, &in, &out, fs.armed);
         }
         if (h->paced) {
             loop_wait(&loop);
         }
     }
     h->close(h);
+    if (log) {
+        fclose(log);
+    }
     return status;
 }
 

@@ -39,7 +39,8 @@ int failsafe_check(failsafe *s, uint32_t faults);
 typedef struct {
     float phi, theta, psi; float dphi, dtheta, dpsi; float z, dz;
     float gyro_bias[3]; float acc_bias[3]; unsigned calibrated; unsigned acc_tilt_frames;
-    float sonar_m; int sonar_valid;
+    float sonar_m; int sonar_valid; unsigned sonar_age; unsigned sonar_gated;
+    float echo_m; unsigned echo_age;
 } estimator;
 typedef struct { uint16_t last; int have; uint32_t repeats; } nav_seq;
 void nav_seq_init(nav_seq *s);
@@ -47,7 +48,10 @@ unsigned nav_seq_advance(nav_seq *s, uint16_t seq);
 float nav_sonar_height(uint16_t ultrasound);
 int nav_sonar_usable(uint16_t ultrasound);
 typedef struct { char commands[8]; int count; int ignored; uint8_t first_ignored; } op_commands;
-void op_parse(const uint8_t *bytes, size_t n, op_commands *out);
+typedef struct { unsigned len; uint8_t first; int had_d; } op_parser;
+void op_parser_init(op_parser *p);
+void op_parse(op_parser *p, const uint8_t *bytes, size_t n, op_commands *out);
+void op_end_of_input(op_parser *p, op_commands *out);
 void op_clear(op_commands *out);
 
 void estimator_init(estimator *e);
@@ -201,19 +205,23 @@ def test_a_repeated_sequence_number_is_dropped_and_the_wrap_is_not(fw):
 
 @pytest.mark.parametrize("text", [b"a\n", b"a", b"a\r\n", b" a \n"])
 def test_every_usual_way_of_sending_a_arms(fw, text):
+    """`echo a`, `echo -n a` (ended by the next tick bringing nothing), `printf 'a\\r\\n'`."""
     ffi, lib = fw
-    ops = ffi.new("op_commands *")
+    ops, p = ffi.new("op_commands *"), ffi.new("op_parser *")
     lib.op_clear(ops)
-    lib.op_parse(text, len(text), ops)
+    lib.op_parser_init(p)
+    lib.op_parse(p, text, len(text), ops)
+    lib.op_end_of_input(p, ops)
     assert ops.count == 1 and ops.commands[0] == b"a" and ops.ignored == 0
 
 
-def test_other_bytes_are_ignored_and_counted(fw):
+def test_other_tokens_are_ignored_and_counted(fw):
     ffi, lib = fw
-    ops = ffi.new("op_commands *")
+    ops, p = ffi.new("op_commands *"), ffi.new("op_parser *")
     lib.op_clear(ops)
-    lib.op_parse(b"xd\tl", 4, ops)
-    assert b"".join(ops.commands[0:ops.count]) == b"dl" and ops.ignored == 2
+    lib.op_parser_init(p)
+    lib.op_parse(p, b"x d \tl\n", 7, ops)      # "x", then a d, then the token "\tl"
+    assert b"".join(ops.commands[0:ops.count]) == b"d" and ops.ignored == 2
     assert ops.first_ignored == ord("x")
 
 
@@ -727,7 +735,7 @@ def test_echo_a_arms_and_stays_armed(fake, tmp_path, text):
 def test_land_disarms_on_the_ground(fake, tmp_path):
     ground = dict(acc=LEVEL["acc"], ultrasound=0x8000 | (880 + 100))      # 4.7 cm
     b = Boards(fake, frame=lambda k: nav_bytes(k & 0xFFFF, **ground),
-               operator={ARM_TICK: b"a", FLYING: b"l"})
+               operator={ARM_TICK: b"a", FLYING: b"l\n"})
     log = tmp_path / "log.csv"
     assert b.run(b"--ticks", str(FLYING + 80).encode(), log=log) == 0
     status, pwm = _status(log)
@@ -770,6 +778,32 @@ def test_a_held_lock_refuses_a_second_instance(host_firmware, tmp_path):
                            capture_output=True, text=True, stdin=subprocess.DEVNULL)
     assert p.returncode == 2 and "another instance" in p.stderr
     assert len(p.stderr.splitlines()) == 1
+
+
+def test_a_lock_that_cannot_be_taken_says_why(host_firmware, tmp_path):
+    p = subprocess.run(host_firmware.command("--lock", str(tmp_path / "no" / "lock")),
+                       capture_output=True, text=True, stdin=subprocess.DEVNULL, timeout=10)
+    assert p.returncode == 1 and len(p.stderr.splitlines()) == 1
+    assert "cannot lock" in p.stderr and "No such file or directory" in p.stderr
+
+
+def test_a_motor_port_that_is_not_a_terminal_says_the_setup_failed(host_firmware, tmp_path):
+    gpio = tmp_path / "gpio"
+    gpio.write_bytes(b"")
+    p = subprocess.run(host_firmware.command("--motors", "/dev/null", "--gpio", str(gpio),
+                                             "--lock", str(tmp_path / "l")),
+                       capture_output=True, text=True, stdin=subprocess.DEVNULL, timeout=10)
+    assert p.returncode == 1
+    assert "/dev/null opened, but setting it up as a serial port failed" in p.stderr
+
+
+@pytest.mark.parametrize("flag", [["--ticks", "5"], ["--alt", "1.5"], ["--log", "x.csv"],
+                                  ["--no-step"]])
+def test_the_motor_test_refuses_flags_it_would_ignore(host_firmware, tmp_path, flag):
+    p = subprocess.run(host_firmware.command("--motor-test", *flag), capture_output=True,
+                       text=True, stdin=subprocess.DEVNULL, timeout=10, cwd=tmp_path)
+    assert p.returncode == 2 and len(p.stderr.splitlines()) == 1 and flag[0] in p.stderr
+    assert not (tmp_path / "x.csv").exists()
 
 
 def test_ports_are_raw_with_clocal_and_cread(host_firmware, tmp_path):
@@ -816,13 +850,16 @@ def test_controller_frame_rates_raise_the_opposing_board_motors(host_firmware, i
     assert min(d[m - 1] for m in raised) > 0 and max(d[m - 1] for m in lowered) < 0
 
 
-def test_sigterm_ends_the_run_with_status_0(host_firmware):
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGHUP", "SIGPIPE", "SIGQUIT"])
+def test_stop_signals_end_the_run_with_status_0(host_firmware, sig):
+    """SIGHUP (the telnet session ends), SIGPIPE (a reader went away) and SIGQUIT stop the
+    loop like SIGTERM (zeros sent, exit 0) instead of killing it mid-flight."""
     import signal
     import time
     p = subprocess.Popen(host_firmware.command("--hal", "sim"), stdin=subprocess.PIPE,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     time.sleep(0.2)                      # waiting in its first read
-    p.send_signal(signal.SIGTERM)
+    p.send_signal(getattr(signal, sig))
     assert p.wait(timeout=5) == 0
     p.stdin.close()
     p.stdout.close()

@@ -416,7 +416,7 @@ def test_signed_response_on_the_board_motors(kicked, name):
 
 
 def test_props_off_motor_test_runs_each_motor_in_order(host_fw, tmp_path):
-    run = fly(host_fw, CFG, tmp_path, duration=8.0, args=("--motor-test",))
+    run = fly(host_fw, CFG, tmp_path, duration=8.0, args=("--motor-test",), log=False)
     assert run.returncode == 0 and run.errors == []
     _, pwm = run.pwm()
     on = pwm > 0
@@ -517,6 +517,74 @@ def test_failsafe_on_a_tilt_of_90_degrees(tilted):
     assert np.array_equal(sent[-len(pwm):][-50:], pwm[-50:])
 
 
+# Wrong sensor readings while hovering at 1 m (a reviewer's reproductions): the sonar reads
+# 0.3 m for 1 s; the sonar's raw range is 0 with the new-echo bit (-0.41 m) from then on; the
+# accelerometer's z is at full scale (4095) for 0.1 s. README "Altitude failsafe": the firmware
+# holds the altitude or lands, and never climbs beyond the sonar's range.
+def _sonar_03(w):
+    if w[facts.W_SONAR] & facts.SONAR_NEW_ECHO:
+        w[facts.W_SONAR] = facts.SONAR_NEW_ECHO | (facts.SONAR_OFFSET + 638)
+    return w
+
+
+def _sonar_0(w):
+    if w[facts.W_SONAR] & facts.SONAR_NEW_ECHO:
+        w[facts.W_SONAR] = facts.SONAR_NEW_ECHO
+    return w
+
+
+def _acc_z_full(w):
+    w[facts.W_ACC + 2] = 4095
+    return w
+
+
+WRONG_READINGS = {"sonar 0.3 m for 1 s": (_sonar_03, 200), "sonar raw 0": (_sonar_0, None),
+                  "accelerometer z full scale 0.1 s": (_acc_z_full, 20)}
+WRONG_AT = ARM + 4.0      # hovering at 1 m by then
+HOLD_BOUND_M = 0.3        # held: within 0.3 m of 1 m
+
+
+def _corrupt(mod, frames):
+    import struct
+    from asmcgen.vdrone.navboard import NavBoard, checksum
+
+    def install(drone):
+        nav, left = drone.nav, [frames]
+
+        def frame(plant):
+            out = NavBoard.frame(nav, plant)
+            if left[0] is not None:
+                if left[0] <= 0:
+                    return out
+                left[0] -= 1
+            w = mod(list(struct.unpack("<30H", out)))
+            w[facts.W_CHECKSUM] = checksum(w)
+            return struct.pack("<30H", *w)
+        nav.frame = frame
+    return install
+
+
+@pytest.fixture(scope="module", params=list(WRONG_READINGS))
+def wrong_reading(request, host_fw, tmp_path_factory):
+    mod, frames = WRONG_READINGS[request.param]
+    events = [stdin(ARM, b"a"), Event(WRONG_AT, "call", _corrupt(mod, frames), after="init")]
+    return fly(host_fw, CFG, tmp_path_factory.mktemp("wrong"), duration=WRONG_AT + 8.0,
+               events=events)
+
+
+def test_a_wrong_altitude_reading_holds_or_lands(wrong_reading):
+    run = wrong_reading
+    s = run.samples
+    after = s["t"] > run.init_end + WRONG_AT
+    assert abs(s["z"][after][0] - 1.0) < 0.05, "hovering at 1 m when the reading goes wrong"
+    assert s["z"][after].max() < 1.0 + HOLD_BOUND_M        # never climbs away
+    _, pwm = run.pwm()
+    held = abs(s["z"][-1] - 1.0) < HOLD_BOUND_M and pwm[-1].all()
+    landed = s["z"][-1] < 0.05 and not pwm[-1].any() and "landed, disarmed" in run.stderr
+    assert held or landed, (s["z"][-1], pwm[-1])
+    assert run.errors == []
+
+
 def test_a_navboard_that_never_pauses_with_nonblock_stripped(host_fw, tmp_path):
     """Item 3: the port ignores O_NONBLOCK (the interposer strips it) and the stream never
     pauses; the loop keeps its 200 Hz and the failsafe still runs."""
@@ -558,9 +626,13 @@ def arming(host_fw, tmp_path_factory):
 
     def start_second(drone):
         """A second firmware on the same devices and lock, while the first runs."""
-        proc = subprocess.run([*host_fw.command, *drone.device_args()], capture_output=True,
-                              text=True, timeout=20, stdin=subprocess.DEVNULL)
+        log = drone.work / "firmware-log.txt"     # the running instance's --log
+        second["log_before"] = log.read_bytes()
+        proc = subprocess.run([*host_fw.command, *drone.device_args(), "--log", str(log)],
+                              capture_output=True, text=True, timeout=20,
+                              stdin=subprocess.DEVNULL)
         second["rc"], second["stderr"] = proc.returncode, proc.stderr
+        second["log_after"] = log.read_bytes()
     events = [stdin(ARM + 0.6 * i, data) for i, (data, _) in enumerate(ARMING)]
     events.append(Event(ARM + 0.3, "call", start_second, after="init"))
     run = fly(host_fw, CFG, tmp_path_factory.mktemp("arming"), events=events,
@@ -586,11 +658,40 @@ def test_arming_bytes(arming, i):
         assert "0x78" in run.stderr or "'x'" in run.stderr
 
 
+@pytest.fixture(scope="module")
+def operator_words(host_fw, tmp_path_factory):
+    """`echo disarm` on the ground, an arm, `aaaaaaaad` in flight, then 10000 garbage tokens."""
+    events = [stdin(ARM, b"disarm\n"), stdin(ARM + 1.0, b"a\n"),
+              stdin(ARM + 4.0, b"aaaaaaaad"), stdin(ARM + 4.5, b"x\n" * 10000)]
+    return fly(host_fw, CFG, tmp_path_factory.mktemp("words"), duration=ARM + 7.0,
+               events=events)
+
+
+def test_disarm_never_arms_and_a_d_is_never_dropped(operator_words):
+    run = operator_words
+    t = {ev.value[:9]: tt for tt, ev in run.applied if ev.kind == "stdin"}
+    assert not pwm_between(run, t[b"disarm\n"], t[b"a\n"]).any(), "`echo disarm` armed"
+    assert pwm_between(run, t[b"aaaaaaaad"] - 0.5, t[b"aaaaaaaad"] - 0.01).all(), "flying"
+    assert nonzero_packets_after(run, t[b"aaaaaaaad"]) <= FAULT_TICKS
+    assert not pwm_between(run, t[b"aaaaaaaad"] + 0.1, t[b"aaaaaaaad"] + 3.0).any()
+
+
+def test_garbage_on_the_operator_channel_is_reported_once_a_second(operator_words):
+    run = operator_words
+    lines = [ln for ln in run.stderr.splitlines() if "ignored" in ln]
+    # 10000 tokens, 64 bytes a tick: over 1.6 s, at most one report a second (and the first)
+    assert 1 <= len(lines) <= 4, lines
+    assert "0x78" in run.stderr
+
+
 def test_a_second_instance_refuses(arming):
     """Item 10: a second start while the first runs exits 2 with one line, touching nothing."""
     run, second = arming
     assert second["rc"] == 2
     assert len(second["stderr"].strip().splitlines()) == 1
+    # the running instance's --log is not truncated by the refused one (lock before the log)
+    before, after = second["log_before"], second["log_after"]
+    assert before.startswith(b"tick,") and after.startswith(before)
     assert run.errors == []
 
 
@@ -626,6 +727,67 @@ def test_cli_vdrone_refuses_a_bad_output_path(tmp_path):
                           capture_output=True, text=True, cwd=ROOT)
     assert proc.returncode == 2
     assert proc.stderr.strip().count("\n") == 0 and "a-file" in proc.stderr
+
+
+def _vdrone_cli(*args, cwd=ROOT):
+    return subprocess.run([sys.executable, "-m", "asmcgen", "vdrone", *args],
+                          capture_output=True, text=True, cwd=cwd, timeout=60,
+                          env={**__import__("os").environ, "PYTHONPATH": str(ROOT)})
+
+
+@pytest.mark.parametrize("name", [".", "..", "", "sub/.."])
+def test_cli_vdrone_refuses_dot_dotdot_and_empty_before_flying(tmp_path, name):
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "keep.txt").write_text("user data")
+    proc = _vdrone_cli("-o", name, cwd=tmp_path)
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
+    assert "flew" not in proc.stdout
+    assert (tmp_path / "keep.txt").read_text() == "user data"
+
+
+def test_cli_vdrone_refuses_a_folder_that_is_not_its_output(tmp_path):
+    """A non-empty folder without the marker of an earlier output is left alone (exit 2)."""
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "thesis.tex").write_text("user data")
+    proc = _vdrone_cli("-o", str(out))
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
+    assert "not an asmcgen vdrone output" in proc.stderr
+    assert (out / "thesis.tex").read_text() == "user data"
+
+
+def test_a_flight_cut_short_is_one_line_naming_the_exit_status(tmp_path):
+    """The firmware exits early: report.run raises FlightFailed (the CLI prints it, exit 1)
+    with the firmware's exit status, and writes nothing."""
+    from asmcgen.vdrone import report
+    import types
+    from asmcgen.vdrone.fly import Flyable
+    script = tmp_path / "dies"
+    script.write_text("#!/bin/sh\necho 'asmc-firmware: no devices' >&2\nexit 3\n")
+    script.chmod(0o755)
+    out = tmp_path / "out"
+    orig = report.prepare
+    try:
+        report.prepare = lambda build, work, relink=None: Flyable(
+            "host", (str(script),), script, script, None, False)
+        with pytest.raises(report.FlightFailed, match="status 3: asmc-firmware: no devices"):
+            report.run(CFG, "host", "hover", out, build=lambda c, t, d: types.SimpleNamespace())
+    finally:
+        report.prepare = orig
+    assert not out.exists()
+
+
+def test_cli_vdrone_motor_test(tmp_path):
+    out = tmp_path / "mt"
+    proc = _vdrone_cli("--scenario", "motor-test", "-o", str(out))
+    assert proc.returncode == 0, proc.stderr
+    table = (out / "metrics.md").read_text().splitlines()
+    assert [row.split("|")[1].strip() for row in table[2:]] == \
+        [f"board motor {m}" for m in (1, 2, 3, 4)]
+    assert [float(row.split("|")[2]) for row in table[2:]] == [1, 2, 3, 4]
+    assert (out / ".asmcgen-vdrone").is_file() and (out / "motor-test.csv").is_file()
+    # a second run replaces its own earlier output
+    assert _vdrone_cli("--scenario", "motor-test", "-o", str(out)).returncode == 0
 
 
 def test_cli_vdrone_hover(tmp_path):
