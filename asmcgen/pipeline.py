@@ -23,6 +23,9 @@ def generate(cfg: Config, warn: Callable[[str], None] | None = None
     `strict` (the default) a failing one refuses the configuration; otherwise each is passed to
     `warn` (stderr by default) and the code is generated anyway."""
     program = laws.build(cfg)
+    # Rendering first: a configuration that cannot be printed (a name collision) says so before
+    # any flight is judged. Nothing is written here either way.
+    files = render(cfg, program)
     findings = laws.check(cfg)
     if not findings:   # the per-channel checks pass: fly the whole loop, adaptation included
         findings = nominal.findings(cfg, program)
@@ -34,7 +37,7 @@ def generate(cfg: Config, warn: Callable[[str], None] | None = None
                         f"anyway")
     for f in findings:
         (warn or _stderr)(f"{cfg.source}: {f.key}: {f.message}")
-    return program, render(cfg, program)
+    return program, files
 
 
 def _stderr(message: str) -> None:

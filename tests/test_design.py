@@ -124,10 +124,12 @@ def test_negative_thrust_and_commands_beyond_the_rotors_are_warned_about():
     assert any("peak |U1|" in w and "24 N" in w for w in warnings)
 
 
-def test_the_shipped_configurations_fly_their_nominal_loop_without_a_finding():
+def test_the_shipped_configurations_fly_their_nominal_loop_without_an_error():
+    # (lqr.toml and adrc.toml do get the negative-thrust warning: no rotor range is given)
     for name in ("asmc", "lqr", "adrc", "ardrone2"):
         cfg = laws.load_config(cfgmod.shipped_config_path(name))
-        assert nominal.findings(cfg, laws.build(cfg)) == [], name
+        found = nominal.findings(cfg, laws.build(cfg))
+        assert [f for f in found if f.severity == "error"] == [], name
 
 
 def test_the_flight_check_costs_little_once_its_structure_is_compiled():
