@@ -14,6 +14,12 @@ from asmcgen.laws.base import ReferenceController
 README = Path(__file__).resolve().parents[1] / "README.md"
 
 
+@pytest.fixture(scope="module")
+def ctl(default_config):
+    """One compiled controller; each test starts it from its initial state."""
+    return asmcgen.compile(default_config)
+
+
 def _readme_example() -> str:
     text = README.read_text(encoding="utf-8")
     section = text[text.index("## The Python API"):]
@@ -31,10 +37,10 @@ def test_readme_example_flies_the_controller_to_its_set_point(capsys):
     assert all(x == 0.0 for xs in ctl.state.values() for x in xs)
 
 
-def test_named_fields_reach_the_c_struct_members(default_config):
+def test_named_fields_reach_the_c_struct_members(ctl):
     """A measurement given by name, in any order, gives the command of the reference law fed
     the same values in the C order; so does the dataclass form."""
-    ctl = asmcgen.compile(default_config)
+    ctl.reset()
     ref_law = ReferenceController(ctl.program)
     rng = np.random.default_rng(3)
     for _ in range(20):
@@ -48,8 +54,8 @@ def test_named_fields_reach_the_c_struct_members(default_config):
     assert ctl.state["beta"] == tuple(ref_law.state()[:8])
 
 
-def test_status_bits_by_name(default_config):
-    ctl = asmcgen.compile(default_config)
+def test_status_bits_by_name(ctl):
+    ctl.reset()
     level = asmcgen.Measurement(*[0.0] * 8)
     tilted = dict(vars(level), phi=1.5, theta=1.5)   # |cos phi cos theta| = 5e-3 < cos_floor
     _, status = ctl.step(tilted, {"z": 1.0})
@@ -63,8 +69,8 @@ def test_status_bits_by_name(default_config):
     assert ctl.state == after   # ... a non-finite one leaves it and holds the command
 
 
-def test_state_can_be_set_by_name(default_config):
-    ctl = asmcgen.compile(default_config)
+def test_state_can_be_set_by_name(ctl):
+    ctl.reset()
     ctl.state = {"delta": [1.0, 2.0, 3.0, 4.0]}
     assert ctl.state["delta"] == (1.0, 2.0, 3.0, 4.0) and ctl.state["beta"] == (0.0,) * 8
     ctl.reset()
@@ -78,8 +84,8 @@ def test_state_can_be_set_by_name(default_config):
     ({**dict.fromkeys(asmcgen.Controller.measurement_fields, 0.0), "zz": 1.0},
      "unknown field 'zz'; did you mean 'z'"),
 ])
-def test_bad_fields_are_named(default_config, measurement, message):
-    ctl = asmcgen.compile(default_config)
+def test_bad_fields_are_named(ctl, measurement, message):
+    ctl.reset()
     with pytest.raises(ValueError, match=re.escape(message)):
         ctl.step(measurement, {})
 
