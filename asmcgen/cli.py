@@ -11,12 +11,11 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__, laws, pipeline
+from . import __version__, laws, pipeline, sil
 from .codegen.render import stale_diff, write_atomically
 from .config import shipped_config_path
 from .errors import UserError
 from .model import PAPER_STATES, RIGID_STATES
-from .sil import CLOSED_LOOP_TOL, DOUBLE_REL_TOL, FLOAT_ULP_TOL, closed_loop_agreement, step_agreement
 from .sim import SCENARIOS, make_plant, simulate
 
 AXES = ("z", "phi", "theta", "psi")
@@ -61,41 +60,11 @@ def cmd_sil(args) -> int:
     scenario = SCENARIOS[args.scenario]
 
     def run(program, controller):
-        a = step_agreement(program, controller, n=args.samples, seed=args.seed)
-        plant = make_plant(cfg, scenario, args.plant)
-        tol = CLOSED_LOOP_TOL[cfg.precision]
-        loop, tc, _ = closed_loop_agreement(program, controller, plant, scenario,
-                                            cfg.sample_time, tol, _progress("closed loop"))
-        err = tc.max_tracking_error(scenario.window)
-        # The scenario's bounds are what the paper claims for ASMC; a baseline's tracking is
-        # reported, not required (`asmcgen paper` compares the three).
-        bounded = cfg.law == "asmc"
-        tracking_ok = not bounded or bool(np.all(err <= np.asarray(scenario.bounds)))
-        ok = a.passed and loop.passed and tracking_ok
-        mark = {True: "ok", False: "FAIL"}
-        print(f"SIL of {cfg.name} ({cfg.law}, {cfg.precision}, Ts = {cfg.sample_time} s) "
-              f"from {cfg.source}")
-        print(f"{'check':<48} {'measured':>12} {'limit':>12}  result")
-        if cfg.precision == "double":
-            print(f"{'(a) per step, max relative error':<48} {a.max_rel_error:12.3e} "
-                  f"{DOUBLE_REL_TOL:12.1e}  {mark[a.passed]}")
-        else:
-            print(f"{'(a) per step, max error [ulps of terms]':<48} {a.max_ulps:12.3f} "
-                  f"{FLOAT_ULP_TOL:12.1f}  {mark[a.passed]}")
-        print(f"    {a.samples} random samples (seed {args.seed}); worst output {a.worst_output}"
-              + (f"; {a.excluded} at a sign() discontinuity left out" if a.excluded else ""))
-        print(f"{'(b) closed loop, max |x_C - x_Python|':<48} {loop.max_state_error:12.3e} "
-              f"{loop.tolerance:12.1e}  {mark[loop.passed]}")
-        print(f"{'    max |U_C - U_Python| / max |U|':<48} {loop.max_command_error:12.3e}")
-        print(f"{'    max |estimate_C - estimate_Python|':<48} {loop.max_estimate_error:12.3e}")
-        print(f"    {loop.steps} steps of scenario '{scenario.name}' on the {plant.name} plant")
-        w = scenario.window
-        for axis, e, b in zip(AXES, err, scenario.bounds):
-            result = mark[bool(e <= b)] if bounded else "(reported)"
-            print(f"{f'(c) C loop, max |e_{axis}| for t in [{w[0]:g}, {w[1]:g}] s':<48} "
-                  f"{e:12.3e} {b:12.1e}  {result}")
-        print("SIL passed" if ok else "SIL FAILED")
-        return 0 if ok else 1
+        report = sil.run(cfg, program, controller, make_plant(cfg, scenario, args.plant),
+                         scenario, args.samples, args.seed, _progress("closed loop"))
+        for line in report.lines():
+            print(line)
+        return 0 if report.passed else 1
 
     return _with_controller(cfg, run)
 

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from .config import Config
 from .laws.base import COMMAND_FIELDS, REFERENCE_FIELDS, Program, ReferenceController
 from .sim import Plant, Scenario, simulate
 
@@ -188,3 +189,74 @@ def closed_loop_agreement(program: Program, controller, plant: Plant, scenario: 
     de = float(np.abs(tc.estimates - tr.estimates).max())
     passed = bool(np.all(np.isfinite(tc.x))) and max(dx, du, de) <= tolerance
     return LoopAgreement(len(tc.t), dx, du, de, tolerance, passed), tc, tr
+
+
+@dataclass
+class SilReport:
+    """The verdict of `asmcgen sil`: (a) per step, (b) in closed loop, (c) the tracking of the
+    generated C against the scenario's bounds, which only a law that claims them must meet."""
+
+    name: str
+    law: str
+    precision: str
+    sample_time: float
+    source: str
+    seed: int
+    step: StepAgreement
+    loop: LoopAgreement
+    scenario: Scenario
+    plant: str
+    tracking_error: np.ndarray     # max |e| of z, phi, theta, psi in the scenario's window
+    bounded: bool                  # must the tracking meet the scenario's bounds?
+
+    @property
+    def tracking_passed(self) -> bool:
+        return not self.bounded or bool(np.all(self.tracking_error <= np.asarray(
+            self.scenario.bounds)))
+
+    @property
+    def passed(self) -> bool:
+        return self.step.passed and self.loop.passed and self.tracking_passed
+
+    def lines(self) -> list[str]:
+        """The printed table."""
+        a, loop, sc = self.step, self.loop, self.scenario
+        mark = {True: "ok", False: "FAIL"}
+        out = [f"SIL of {self.name} ({self.law}, {self.precision}, Ts = {self.sample_time} s) "
+               f"from {self.source}",
+               f"{'check':<48} {'measured':>12} {'limit':>12}  result"]
+        if self.precision == "double":
+            out.append(f"{'(a) per step, max relative error':<48} {a.max_rel_error:12.3e} "
+                       f"{DOUBLE_REL_TOL:12.1e}  {mark[a.passed]}")
+        else:
+            out.append(f"{'(a) per step, max error [ulps of terms]':<48} {a.max_ulps:12.3f} "
+                       f"{FLOAT_ULP_TOL:12.1f}  {mark[a.passed]}")
+        out.append(f"    {a.samples} random samples (seed {self.seed}); worst output "
+                   f"{a.worst_output}" + (f"; {a.excluded} at a sign() discontinuity left out"
+                                          if a.excluded else ""))
+        out += [f"{'(b) closed loop, max |x_C - x_Python|':<48} {loop.max_state_error:12.3e} "
+                f"{loop.tolerance:12.1e}  {mark[loop.passed]}",
+                f"{'    max |U_C - U_Python| / max |U|':<48} {loop.max_command_error:12.3e}",
+                f"{'    max |estimate_C - estimate_Python|':<48} "
+                f"{loop.max_estimate_error:12.3e}",
+                f"    {loop.steps} steps of scenario '{sc.name}' on the {self.plant} plant"]
+        w = sc.window
+        for axis, e, b in zip(REFERENCE_FIELDS[:4], self.tracking_error, sc.bounds):
+            result = mark[bool(e <= b)] if self.bounded else "(reported)"
+            out.append(f"{f'(c) C loop, max |e_{axis}| for t in [{w[0]:g}, {w[1]:g}] s':<48} "
+                       f"{e:12.3e} {b:12.1e}  {result}")
+        out.append("SIL passed" if self.passed else "SIL FAILED")
+        return out
+
+
+def run(cfg: Config, program: Program, controller, plant: Plant, scenario: Scenario,
+        samples: int = 10_000, seed: int = 1, progress=None) -> SilReport:
+    """(a), (b) and (c) of one compiled controller of `cfg`."""
+    a = step_agreement(program, controller, n=samples, seed=seed)
+    loop, tc, _ = closed_loop_agreement(program, controller, plant, scenario, cfg.sample_time,
+                                        CLOSED_LOOP_TOL[cfg.precision], progress)
+    # The scenario's bounds are what the paper claims for ASMC; a baseline's tracking is
+    # reported, not required (`asmcgen paper` compares the three).
+    bounded = cfg.law == "asmc"
+    return SilReport(cfg.name, cfg.law, cfg.precision, cfg.sample_time, cfg.source, seed, a, loop,
+                     scenario, plant.name, tc.max_tracking_error(scenario.window), bounded)

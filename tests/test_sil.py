@@ -1,11 +1,13 @@
 """Software-in-the-loop: the generated C, compiled with gcc and loaded through cffi, against the
 Python reference evaluation of the same law."""
 
+import dataclasses
+
 import casadi as ca
 import numpy as np
 import pytest
 
-from asmcgen import pipeline
+from asmcgen import pipeline, sil
 from asmcgen.laws.base import REFERENCE_FIELDS, ReferenceController
 from asmcgen.sil import (CLOSED_LOOP_TOL, DOUBLE_REL_TOL, FLOAT_ULP_TOL, closed_loop_agreement,
                          step_agreement)
@@ -62,20 +64,35 @@ def test_closed_loop_agreement_in_double(compiled):
     assert np.abs(tc.x[-1] - tc.x[0]).max() > 1  # it flew: an identity would also "agree"
 
 
-def test_closed_loop_in_float_stays_near_double(compiled):
+def test_sil_report_in_float_passes_with_the_tracking_the_paper_claims(compiled):
     cfg, program, c = compiled("float", "sat")
     sc = SCENARIOS["paper"]
-    loop, tc, _ = closed_loop_agreement(program, c, make_plant(cfg, sc), sc, cfg.sample_time,
-                                        CLOSED_LOOP_TOL["float"])
-    assert loop.passed, loop
-    assert np.all(tc.max_tracking_error(sc.window) <= np.asarray(sc.bounds))
+    r = sil.run(cfg, program, c, make_plant(cfg, sc), sc, samples=2000, seed=12)
+    assert r.passed and r.bounded, r.lines()
+    # (c) is the paper's claim for section 4.1: 0.02 m and 0.01 rad for t in [10, 20] s
+    assert sc.bounds == (0.02, 0.01, 0.01, 0.01) and sc.window == (10.0, 20.0)
+    assert r.lines()[-1] == "SIL passed"
+    assert any(line.startswith("(a) per step, max error [ulps of terms]") for line in r.lines())
 
 
-def test_sil_command_prints_a_table_and_passes():
+def test_sil_report_fails_on_tracking_that_misses_the_scenario_bounds(compiled):
+    """Held to the paper's bounds over t in [1, 2] s, where the step to 8 m is still settling
+    (the sliding surface decays as exp(-c1 t), c1 = 1 1/s), the C still agrees with the
+    reference step for step and in closed loop, but the report fails on (c) alone."""
+    cfg, program, c = compiled("double", "sat")
+    sc = dataclasses.replace(SCENARIOS["paper"], duration=2.0, window=(1.0, 2.0))
+    r = sil.run(cfg, program, c, make_plant(cfg, sc), sc, samples=500)
+    assert r.step.passed and r.loop.passed and not r.tracking_passed and not r.passed
+    assert r.tracking_error[0] > 1.0   # metres: exp(-1) of the 8 m step is still to go
+    assert r.lines()[-1] == "SIL FAILED" and any(
+        line.startswith("(c) C loop, max |e_z|") and line.endswith("FAIL") for line in r.lines())
+
+
+def test_sil_command_prints_the_report_and_passes():
     proc = run_cli("sil", "--samples", "2000")
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "(a) per step, max relative error" in proc.stdout
-    assert "(b) closed loop" in proc.stdout and "SIL passed" in proc.stdout
+    assert "(b) closed loop" in proc.stdout and proc.stdout.rstrip().endswith("SIL passed")
 
 
 def test_generated_c_agrees_with_casadis_own_code_generation(compiled, tmp_path):
