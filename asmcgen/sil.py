@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from .codegen.operations import operation
 from .config import Config
 from .laws.base import COMMAND_FIELDS, REFERENCE_FIELDS, Program, ReferenceController
 from .sim import Plant, Scenario, simulate
@@ -38,10 +39,11 @@ def magnitude_function(f: ca.Function) -> ca.Function:
 
     M is the magnitude of the terms an output is made of: |a| + |b| for a sum, |a| M(b) + M(a) |b|
     for a product, and through a function its value plus the derivative times its argument's M
-    (the first-order propagation of a relative perturbation of every input and intermediate).
-    A float evaluation of a depth-d graph errs by at most about d ulps of M. `conditioned` is 0
-    where a discontinuous operation (sign) has its argument within 4 * FLOAT_ULP_TOL ulps of M of
-    its jump, where no tolerance can hold."""
+    (the first-order propagation of a relative perturbation of every input and intermediate);
+    each operation's rule is in `codegen.operations`. A float evaluation of a depth-d graph errs
+    by at most about d ulps of M. `conditioned` is 0 where a discontinuous operation (sign, a
+    comparison) has its argument within 4 * FLOAT_ULP_TOL ulps of M of a jump, where no
+    tolerance can hold."""
     ins = [ca.SX.sym(f.name_in(i), f.sparsity_in(i)) for i in range(f.n_in())]
     flat = ca.vertcat(*[ca.vec(x) for x in ins])
     offsets = np.cumsum([0] + [f.nnz_in(i) for i in range(f.n_in())])
@@ -64,47 +66,9 @@ def magnitude_function(f: ca.Function) -> ca.Function:
             continue
         x, mx = val[a[0]], mag[a[0]]
         y, my = (val[a[1]], mag[a[1]]) if len(a) > 1 and a[1] >= 0 else (None, None)
-        if op in (ca.OP_ADD, ca.OP_SUB):
-            v = x + y if op == ca.OP_ADD else x - y
-            m = mx + my
-        elif op == ca.OP_MUL:
-            v = x * y
-            m = ca.fabs(y) * mx + ca.fabs(x) * my
-        elif op == ca.OP_DIV:
-            v = x / y
-            m = mx / ca.fabs(y) + ca.fabs(v) * my / ca.fabs(y)
-        elif op == ca.OP_NEG:
-            v, m = -x, mx
-        elif op == ca.OP_FABS:
-            v, m = ca.fabs(x), mx
-        elif op in (ca.OP_FMIN, ca.OP_FMAX):
-            v = ca.fmin(x, y) if op == ca.OP_FMIN else ca.fmax(x, y)
-            m = ca.fmax(mx, my)
-        elif op == ca.OP_SIN:
-            v = ca.sin(x)
-            m = ca.fmax(ca.fabs(ca.cos(x)) * mx, ca.fabs(v))
-        elif op == ca.OP_COS:
-            v = ca.cos(x)
-            m = ca.fmax(ca.fabs(ca.sin(x)) * mx, ca.fabs(v))
-        elif op == ca.OP_TANH:
-            v = ca.tanh(x)
-            m = ca.fmax((1 - v * v) * mx, ca.fabs(v))
-        elif op == ca.OP_SQ:
-            v = x * x
-            m = 2 * ca.fabs(x) * mx
-        elif op in (ca.OP_LT, ca.OP_LE, ca.OP_EQ, ca.OP_NE):
-            # a comparison is exact but jumps: where its operands are within rounding of each
-            # other (a dead zone's edge) no tolerance can hold
-            v = {ca.OP_LT: x < y, ca.OP_LE: x <= y, ca.OP_EQ: x == y, ca.OP_NE: x != y}[op]
-            m = ca.SX(0)
-            conditioned = conditioned * (ca.fabs(x - y) > 4 * FLOAT_ULP_TOL * FLOAT_EPS * (mx + my))
-        elif op == ca.OP_COPYSIGN:
-            v, m = ca.copysign(x, y), mx
-        elif op == ca.OP_SIGN:
-            v, m = ca.sign(x), ca.SX(0)
-            conditioned = conditioned * (ca.fabs(x) > 4 * FLOAT_ULP_TOL * FLOAT_EPS * mx)
-        else:
-            raise NotImplementedError(f"no rounding-error rule for CasADi operation {op}")
+        # the operation's rounding rule, from the table the printer spells it from
+        v, m, ok = operation(op).rounding(x, mx, y, my, 4 * FLOAT_ULP_TOL * FLOAT_EPS)
+        conditioned = conditioned * ok
         val[o[0]], mag[o[0]] = v, m
     outs = [ca.vertcat(*col) for col in outs_m]
     return ca.Function("magnitude", ins, outs + [conditioned])

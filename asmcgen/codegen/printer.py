@@ -24,34 +24,9 @@ from dataclasses import dataclass, field
 
 import casadi as ca
 
-# C precedence levels, higher binds tighter.
-_ATOM, _UNARY, _MUL, _ADD, _REL, _EQ, _AND, _OR, _COND = 100, 90, 80, 70, 60, 55, 40, 35, 20
-
-_BINARY = {
-    ca.OP_ADD: ("+", _ADD), ca.OP_SUB: ("-", _ADD), ca.OP_MUL: ("*", _MUL),
-    ca.OP_DIV: ("/", _MUL),
-}
-_COMPARE = {
-    ca.OP_LT: ("<", _REL), ca.OP_LE: ("<=", _REL), ca.OP_EQ: ("==", _EQ),
-    ca.OP_NE: ("!=", _EQ), ca.OP_AND: ("&&", _AND), ca.OP_OR: ("||", _OR),
-}
-_MATH1 = {
-    ca.OP_SIN: "sin", ca.OP_COS: "cos", ca.OP_TAN: "tan", ca.OP_ASIN: "asin",
-    ca.OP_ACOS: "acos", ca.OP_ATAN: "atan", ca.OP_EXP: "exp", ca.OP_LOG: "log",
-    ca.OP_SQRT: "sqrt", ca.OP_FABS: "fabs", ca.OP_FLOOR: "floor", ca.OP_CEIL: "ceil",
-    ca.OP_TANH: "tanh", ca.OP_SINH: "sinh", ca.OP_COSH: "cosh", ca.OP_ASINH: "asinh",
-    ca.OP_ACOSH: "acosh", ca.OP_ATANH: "atanh", ca.OP_ERF: "erf", ca.OP_LOG1P: "log1p",
-    ca.OP_EXPM1: "expm1",
-}
-_MATH2 = {
-    ca.OP_POW: "pow", ca.OP_CONSTPOW: "pow", ca.OP_ATAN2: "atan2", ca.OP_FMOD: "fmod",
-    ca.OP_COPYSIGN: "copysign", ca.OP_HYPOT: "hypot",
-}
-_HELPER2 = {ca.OP_FMIN: "min", ca.OP_FMAX: "max"}
-# Operations whose operand is referred to twice in the emitted C: it must be a name, not an
-# expression, or the work would be done twice.
-_NEEDS_NAMED_OPERAND = (ca.OP_SQ,)
-
+# How each operation is spelled and how tightly it binds come from the table that the SIL's
+# rounding-error bound reads too.
+from .operations import ADD, ATOM, MUL, NEEDS_NAMED_OPERAND, OR, UNARY, operation
 
 @dataclass
 class _Value:
@@ -84,9 +59,6 @@ class Printer:
         if "e" not in text and "." not in text:
             text += ".0"
         return text + ("f" if self.precision == "float" else "")
-
-    def math(self, fn: str) -> str:
-        return fn + "f" if self.precision == "float" else fn
 
     def _temp(self) -> str:
         self._temps += 1
@@ -140,13 +112,13 @@ class Printer:
                 output(outs[0], vals[args[k][0]], lines)
                 continue
             if op == ca.OP_INPUT:
-                v = _Value(names[ins[0]], _ATOM, simple=True)
+                v = _Value(names[ins[0]], ATOM, simple=True)
             elif op == ca.OP_CONST:
                 x = fn.instruction_constant(k)
-                v = _Value(self.literal(x), _ADD - 1 if x < 0 else _ATOM, simple=True)
+                v = _Value(self.literal(x), ADD - 1 if x < 0 else ATOM, simple=True)
             else:
                 operands = [vals[a] for a in args[k]]
-                if op in _NEEDS_NAMED_OPERAND and not operands[0].simple:
+                if op in NEEDS_NAMED_OPERAND and not operands[0].simple:
                     operands = [self._name(operands[0], lines)]
                 v = self._expr(op, operands)
             if uses[k] > 1 and not v.simple:
@@ -157,7 +129,7 @@ class Printer:
     def _name(self, v: _Value, lines: list[str]) -> _Value:
         t = self._temp()
         lines.append(f"const {self.real} {t} = {v.text};")
-        return _Value(t, _ATOM, simple=True)
+        return _Value(t, ATOM, simple=True)
 
     def _expr(self, op: int, a: list[_Value]) -> _Value:
         def wrap(v: _Value, prec: int, right: bool = False) -> str:
@@ -165,41 +137,35 @@ class Printer:
             # and floating-point arithmetic is not associative.
             return f"({v.text})" if v.prec < prec or (right and v.prec == prec) else v.text
 
-        real = self.real
-        if op in _BINARY:
-            sym, prec = _BINARY[op]
-            return _Value(f"{wrap(a[0], prec)}{sym}{wrap(a[1], prec, True)}"
-                          if prec == _MUL else
-                          f"{wrap(a[0], prec)} {sym} {wrap(a[1], prec, True)}", prec)
-        if op == ca.OP_NEG:
-            return _Value(f"-{wrap(a[0], _UNARY, True)}", _UNARY)
-        if op == ca.OP_ASSIGN:
+        o = operation(op)
+        form, name, prec = o.form, o.c_name(self.precision), o.precedence
+        if form == "infix":
+            # products and quotients bind tighter than sums: written without spaces
+            space = "" if prec == MUL else " "
+            return _Value(f"{wrap(a[0], prec)}{space}{name}{space}{wrap(a[1], prec, True)}", prec)
+        if form == "prefix":
+            if op == ca.OP_NOT:
+                return _Value(f"({self.real}){name}{wrap(a[0], UNARY)}", UNARY)
+            return _Value(f"{name}{wrap(a[0], UNARY, True)}", UNARY)
+        if form == "identity":
             return a[0]
-        if op == ca.OP_SQ:
-            return _Value(f"{a[0].text}*{a[0].text}", _MUL)
-        if op == ca.OP_TWICE:
-            return _Value(f"{self.literal(2.0)}*{wrap(a[0], _MUL, True)}", _MUL)
-        if op == ca.OP_INV:
-            return _Value(f"{self.literal(1.0)}/{wrap(a[0], _MUL, True)}", _MUL)
-        if op in _MATH1:
-            return _Value(f"{self.math(_MATH1[op])}({a[0].text})", _ATOM)
-        if op in _MATH2:
-            return _Value(f"{self.math(_MATH2[op])}({a[0].text}, {a[1].text})", _ATOM)
-        if op == ca.OP_SIGN:
-            self.helpers_used.add("sign")
-            return _Value(f"{self.helper_prefix}sign({a[0].text})", _ATOM)
-        if op in _HELPER2:
-            self.helpers_used.add(_HELPER2[op])
-            return _Value(f"{self.helper_prefix}{_HELPER2[op]}({a[0].text}, {a[1].text})", _ATOM)
-        if op in _COMPARE:
-            sym, prec = _COMPARE[op]
-            bare = f"{wrap(a[0], prec)} {sym} {wrap(a[1], prec, True)}"
-            return _Value(f"({real})({bare})", _UNARY, bare=bare)
-        if op == ca.OP_NOT:
-            return _Value(f"({real})!{wrap(a[0], _UNARY)}", _UNARY)
-        if op == ca.OP_IF_ELSE_ZERO:
-            return _Value(f"({wrap(a[0], _OR)} ? {a[1].text} : {self.literal(0.0)})", _ATOM)
-        raise NotImplementedError(f"CasADi operation {op} has no C spelling in this printer")
+        if form == "square":
+            return _Value(f"{a[0].text}*{a[0].text}", MUL)
+        if form == "twice":
+            return _Value(f"{self.literal(2.0)}*{wrap(a[0], MUL, True)}", MUL)
+        if form == "inverse":
+            return _Value(f"{self.literal(1.0)}/{wrap(a[0], MUL, True)}", MUL)
+        if form == "call":
+            return _Value(f"{name}({', '.join(v.text for v in a)})", ATOM)
+        if form == "helper":
+            self.helpers_used.add(name)
+            return _Value(f"{self.helper_prefix}{name}({', '.join(v.text for v in a)})", ATOM)
+        if form == "compare":
+            bare = f"{wrap(a[0], prec)} {name} {wrap(a[1], prec, True)}"
+            return _Value(f"({self.real})({bare})", UNARY, bare=bare)
+        if form == "select":
+            return _Value(f"({wrap(a[0], OR)} ? {a[1].text} : {self.literal(0.0)})", ATOM)
+        raise NotImplementedError(f"operation form {form!r} has no printer")
 
     def helpers(self) -> list[str]:
         """Definitions of the helper functions the printed statements call."""
