@@ -2,7 +2,7 @@
 PYTHON ?= python3
 ASMCGEN = $(PYTHON) -m asmcgen
 # The shipped configurations, each committed as generated/<name>/.
-SHIPPED = asmc lqr adrc ardrone2
+SHIPPED = $(basename $(notdir $(wildcard asmcgen/configs/*.toml)))
 
 .PHONY: demo generate check paper firmware pil fuzz test clean
 

@@ -27,23 +27,15 @@ from .codegen.printer import Printer
 from .codegen.render import C_OPTIMIZE, C_STANDARD, C_WARNINGS, templates_dir
 from .config import Config, Vehicle
 from .laws.base import MEASUREMENT_FIELDS, REFERENCE_FIELDS
-from .model import (PAPER_STATES, RIGID_STATES, paper_measurement, paper_xdot,
-                    rigid_body_measurement, rigid_body_xdot, rk4_expr)
+from .model import rk4_expr
 from .pipeline import generate
+from .plants import PLANTS
 
 VEHICLE_FIELDS = tuple(f.name for f in fields(Vehicle))
 OUT_FIELDS = ("iae_z", "iae_phi", "iae_theta", "iae_psi",
               "final_e_z", "final_e_phi", "final_e_theta", "final_e_psi",
               "max_U1", "max_U2", "max_U3", "max_U4",
               "max_e_z", "max_e_phi", "max_e_theta", "max_e_psi", "diverged", "steps_flown")
-PLANTS = {
-    # kind: (title, states, dynamics, measurement, disturbance channels)
-    "paper": ("paper's model, eqs. (9) and (15)", PAPER_STATES, paper_xdot, paper_measurement,
-              ("z", "phi", "theta", "psi")),
-    "rigid": ("rigid-body model, eqs. (9) and (12)-(14)", RIGID_STATES, rigid_body_xdot,
-              rigid_body_measurement, ("x", "y", "z", "phi", "theta", "psi")),
-}
-
 _CDEF = """
 void {name}_batch(long n, long steps, long window_start, const double *vehicles,
                   const double *dist, const double *ref, const double *bounds, double *out);
@@ -59,8 +51,9 @@ def plant_lines(kind: str, sample_time: float, substeps: int
     v[i] (the vehicle's fields) and dv[j*ND + i], disturbance channel i at the j-th of the
     2*substeps + 1 stage times t + j*h/(2*substeps). The runner computes those values, so the
     printed step calls no sine."""
-    _, states, xdot, measure, channels = PLANTS[kind]
-    nd = len(channels)
+    plant = PLANTS[kind]
+    states, xdot, measure = plant.states, plant.xdot, plant.measurement
+    nd = len(plant.disturbances)
     x = ca.vertcat(*[ca.SX.sym(f"x[{i}]") for i in range(len(states))])
     U = ca.vertcat(*[ca.SX.sym(f"U[{i}]") for i in range(4)])
     t = ca.SX.sym("t")
@@ -81,7 +74,8 @@ def plant_lines(kind: str, sample_time: float, substeps: int
 
 
 def runner_source(cfg: Config, kind: str = "paper", substeps: int = 1) -> str:
-    title, states, _, _, channels = PLANTS[kind]
+    plant = PLANTS[kind]
+    title, states, channels = plant.title, plant.states, plant.disturbances
     step, meas, helpers = plant_lines(kind, cfg.sample_time, substeps)
     env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(templates_dir())),
                              undefined=jinja2.StrictUndefined, trim_blocks=True,

@@ -15,7 +15,7 @@ from . import __version__, laws, pipeline, sil
 from .codegen.render import stale_diff, write_atomically
 from .config import shipped_config_path
 from .errors import UserError
-from .model import PAPER_STATES, RIGID_STATES
+from .plants import PLANTS
 from .sim import SCENARIOS, make_plant, simulate
 
 AXES = ("z", "phi", "theta", "psi")
@@ -269,15 +269,13 @@ def _parser() -> argparse.ArgumentParser:
                    help="random samples of the per-step check (default 10000)")
     s.add_argument("--seed", type=int, default=1, help="seed of the random samples")
     s.add_argument("--scenario", choices=sorted(SCENARIOS), default="paper")
-    s.add_argument("--plant", choices=("paper", "rigid"), default="paper",
-                   help=f"paper: eqs. (9), (15), states {','.join(PAPER_STATES)}; rigid: eqs. "
-                        f"(9), (12)-(14), states {','.join(RIGID_STATES)}")
+    _plant_argument(s)
     s.set_defaults(func=cmd_sil)
 
     m = sub.add_parser("simulate", help="fly a scenario with the generated C; CSV and plots")
     m.add_argument("config", nargs="?", help=cfg_help)
     m.add_argument("--scenario", choices=sorted(SCENARIOS), default="paper")
-    m.add_argument("--plant", choices=("paper", "rigid"), default="paper")
+    _plant_argument(m)
     m.add_argument("-o", "--output", help="output folder (default: out/<name>-<scenario>)")
     m.set_defaults(func=cmd_simulate)
 
@@ -285,7 +283,7 @@ def _parser() -> argparse.ArgumentParser:
                                      "figures, CSVs and report.md")
     r.add_argument("config", nargs="?", help=cfg_help + "; its vehicle and step serve all three "
                    "laws, each with its section of the file or its defaults")
-    r.add_argument("--plant", choices=("paper", "rigid"), default="paper")
+    _plant_argument(r)
     r.add_argument("--seed", type=int, default=1, help="seed of the measurement noise")
     r.add_argument("-o", "--output", default="out/paper", help="output folder (default: out/paper)")
     r.set_defaults(func=cmd_paper)
@@ -333,7 +331,7 @@ def _parser() -> argparse.ArgumentParser:
     q.add_argument("--target", choices=[t for t in sorted(TARGETS) if TARGETS[t].runner],
                    default="ardrone2")
     q.add_argument("--scenario", choices=sorted(SCENARIOS), default="paper")
-    q.add_argument("--plant", choices=("paper", "rigid"), default="paper")
+    _plant_argument(q)
     q.set_defaults(func=cmd_pil)
 
     d = sub.add_parser("deploy", help="FTP the firmware to the drone and start it over telnet")
@@ -344,6 +342,12 @@ def _parser() -> argparse.ArgumentParser:
                    help="the firmware (default: build/ardrone2/asmc-firmware)")
     d.set_defaults(func=cmd_deploy)
     return p
+
+
+def _plant_argument(p: argparse.ArgumentParser) -> None:
+    """--plant, one of the registered plants."""
+    p.add_argument("--plant", choices=PLANTS.names(), default="paper",
+                   help="; ".join(f"{m.name}: {m.doc}" for m in PLANTS.values()))
 
 
 def _positive_int(text: str) -> int:

@@ -23,6 +23,7 @@ import numpy as np
 from . import batch
 from .config import Config
 from .errors import UserError
+from .plants import PLANTS
 from .sim import SCENARIOS
 
 # Table 1's parameters that a run perturbs; g (and Jr, kf, which only the rigid plant uses) stay.
@@ -54,7 +55,7 @@ def sample(cfg: Config, c: Campaign) -> tuple[np.ndarray, np.ndarray]:
     vehicles = np.tile(nominal, (c.runs, 1))
     idx = [batch.VEHICLE_FIELDS.index(f) for f in PERTURBED]
     vehicles[:, idx] *= rng.uniform(1 - c.spread, 1 + c.spread, (c.runs, len(idx)))
-    nd = len(batch.PLANTS[c.plant][4])
+    nd = len(PLANTS[c.plant].disturbances)
     dist = np.empty((c.runs, nd, 3))
     dist[:, :, 0] = rng.uniform(*AMPLITUDE, (c.runs, nd))
     dist[:, :, 1] = rng.uniform(*FREQUENCY, (c.runs, nd))
@@ -101,7 +102,8 @@ class Results:
         tmp = Path(path).with_name(f".{Path(path).name}.tmp.npz")
         np.savez_compressed(
             tmp, vehicles=self.vehicles, vehicle_fields=np.array(batch.VEHICLE_FIELDS),
-            disturbances=self.dist, disturbance_channels=np.array(batch.PLANTS[c.plant][4]),
+            disturbances=self.dist, disturbance_channels=np.array(
+                PLANTS[c.plant].disturbances),
             iae=self.block("iae"), final_error=self.block("final_e"),
             max_error=self.block("max_e"),
             max_U=np.stack([self.column(f"max_U{i}") for i in range(1, 5)], axis=1),
@@ -184,7 +186,7 @@ def worst_runs(cfg: Config, r: Results, work: Path, n: int = 3) -> dict[str, tup
     out = {}
     for k in worst_indices(r, n):
         xs, _, _ = runner.trajectory(c.steps(cfg), r.vehicles[k], r.dist[k], ref,
-                                     len(batch.PLANTS[c.plant][1]))
+                                     len(PLANTS[c.plant].states))
         out[f"run {k}"] = (t, xs[:, [0, 2, 4, 6]], ref[:4])
     return out
 

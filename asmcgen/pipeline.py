@@ -12,7 +12,7 @@ from typing import Callable
 from . import laws
 from .build import CController
 from .codegen.render import render, write_atomically
-from .config import Config
+from .config import Config, shipped_config_path
 from .errors import UserError
 from .laws.base import Program
 
@@ -31,6 +31,12 @@ def generate(cfg: Config, warn: Callable[[str], None] | None = None
         (warn or _stderr)(f"{cfg.source}: {f.key}: {f.message}")
     program = laws.build(cfg)
     return program, render(cfg, program)
+
+
+def shipped_configs() -> tuple[str, ...]:
+    """The names of the configurations shipped in `asmcgen/configs/`, each committed as
+    `generated/<name>/`."""
+    return tuple(sorted(p.stem for p in shipped_config_path("asmc").parent.glob("*.toml")))
 
 
 def _stderr(message: str) -> None:

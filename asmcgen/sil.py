@@ -19,6 +19,7 @@ import numpy as np
 
 from .codegen.operations import operation
 from .config import Config
+from .laws import LAWS
 from .laws.base import COMMAND_FIELDS, REFERENCE_FIELDS, Program, ReferenceController
 from .sim import Plant, Scenario, simulate
 
@@ -221,6 +222,6 @@ def run(cfg: Config, program: Program, controller, plant: Plant, scenario: Scena
                                         CLOSED_LOOP_TOL[cfg.precision], progress)
     # The scenario's bounds are what the paper claims for ASMC; a baseline's tracking is
     # reported, not required (`asmcgen paper` compares the three).
-    bounded = cfg.law == "asmc"
+    bounded = LAWS[cfg.law].meets_scenario_bounds
     return SilReport(cfg.name, cfg.law, cfg.precision, cfg.sample_time, cfg.source, seed, a, loop,
                      scenario, plant.name, tc.max_tracking_error(scenario.window), bounded)

@@ -16,8 +16,8 @@ import numpy as np
 
 from .config import Config
 from .laws.base import COMMAND_FIELDS, MEASUREMENT_FIELDS, REFERENCE_FIELDS
-from .model import (PAPER_STATES, RIGID_STATES, paper_measurement, paper_model,
-                    rigid_body_measurement, rigid_body_model, rk4_step)
+from .model import rk4_step
+from .plants import PLANTS
 
 
 class Controller(Protocol):
@@ -62,20 +62,15 @@ class Plant:
 
 
 def make_plant(cfg: Config, scenario: Scenario, kind: str = "paper", substeps: int = 1) -> Plant:
-    """The paper's control model (eqs. 9, 15) or the rigid-body model (eqs. 9, 12-14)."""
+    """The registered plant `kind` (`plants.PLANTS`: the paper's model, eqs. 9 and 15, or the
+    rigid body, eqs. 9 and 12-14) with the vehicle of `cfg`, stepped by RK4 at its sample time."""
+    model = PLANTS[kind]
     t = ca.SX.sym("t")
-    d = scenario.disturbance(t)
-    if kind == "paper":
-        f, states, meas = paper_model(cfg.vehicle), PAPER_STATES, paper_measurement
-        dist = ca.Function("d", [t], [ca.vertcat(*d[2:])])   # dz, dphi, dtheta, dpsi
-    elif kind == "rigid":
-        f, states, meas = rigid_body_model(cfg.vehicle), RIGID_STATES, rigid_body_measurement
-        dist = ca.Function("d", [t], [ca.vertcat(*d)])
-    else:
-        raise ValueError(f"unknown plant {kind!r}")
-    x = ca.SX.sym("x", len(states))
-    return Plant(kind, states, rk4_step(f, dist, cfg.sample_time, substeps),
-                 ca.Function("measure", [x], [meas(x)]))
+    dist = ca.Function("d", [t], [ca.vertcat(*model.disturbance(scenario.disturbance(t)))])
+    x = ca.SX.sym("x", len(model.states))
+    return Plant(kind, model.states, rk4_step(model.model(cfg.vehicle), dist, cfg.sample_time,
+                                              substeps),
+                 ca.Function("measure", [x], [model.measurement(x)]))
 
 
 @dataclass

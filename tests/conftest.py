@@ -25,7 +25,7 @@ def make_config(**changes):
         for part in path:
             table = table.setdefault(part, {})
         table[last] = value
-    return cfgmod.parse(raw, "<test>", {n: law.SCHEMA for n, law in laws.LAWS.items()})
+    return cfgmod.parse(raw, "<test>", laws.sections())
 
 
 @pytest.fixture(scope="session")

@@ -18,6 +18,10 @@ from conftest import DEFAULT_TOML, make_config, run_cli
 INTEGRAL = {"law": "lqr", "lqr.q_integral": [0.5, 20, 20, 20], "lqr.q_rate": [0.1, 1, 1, 2]}
 
 
+# The laws that are compared against ASMC rather than held to the paper's claims.
+BASELINES = [n for n, law in laws.LAWS.items() if not law.meets_scenario_bounds]
+
+
 def _evaluate(program, y, ref, x):
     f = program.function().map(len(y))
     u, xn = f(y.T, ref.T, x.T, program.parameter_values())
@@ -118,10 +122,10 @@ def test_law_switch_on_any_configuration(tmp_path):
         path.write_text(text.replace('law = "asmc"', f'law = "{law}"'))
         proc = run_cli("generate", path, "-o", tmp_path / "out")
         assert proc.returncode == 0, proc.stderr
-        assert f"{laws.LAWS[law].TITLE}" in (tmp_path / "out" / "asmc" / "asmc.c").read_text()
+        assert f"{laws.LAWS[law].title}" in (tmp_path / "out" / "asmc" / "asmc.c").read_text()
 
 
-@pytest.mark.parametrize("law", ["lqr", "adrc"])
+@pytest.mark.parametrize("law", BASELINES)
 @pytest.mark.parametrize("precision", ["double", "float"])
 def test_generated_c_per_step(compiled_law, law, precision):
     _, program, c = compiled_law(law, precision)
@@ -132,7 +136,7 @@ def test_generated_c_per_step(compiled_law, law, precision):
         assert a.passed and a.max_ulps <= FLOAT_ULP_TOL, a
 
 
-@pytest.mark.parametrize("law", ["lqr", "adrc"])
+@pytest.mark.parametrize("law", BASELINES)
 def test_generated_c_in_closed_loop(compiled_law, law):
     cfg, program, c = compiled_law(law)
     sc = SCENARIOS["paper"]

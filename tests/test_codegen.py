@@ -20,7 +20,7 @@ from conftest import ROOT, make_config, run_cli
 COMMITTED = ROOT / "generated" / "asmc"
 
 
-@pytest.mark.parametrize("shipped", ["asmc", "lqr", "adrc"])
+@pytest.mark.parametrize("shipped", pipeline.shipped_configs())
 def test_committed_generated_code_is_fresh(shipped):
     cfg = laws.load_config(cfgmod.shipped_config_path(shipped))
     assert cfg.name == shipped
@@ -80,7 +80,7 @@ def _toml(table: dict, reverse: bool) -> str:
     return "\n".join(flat) + "\n\n" + "\n\n".join(tables) + "\n"
 
 
-@pytest.mark.parametrize("shipped", ["asmc", "lqr", "adrc", "ardrone2"])
+@pytest.mark.parametrize("shipped", pipeline.shipped_configs())
 def test_generation_is_deterministic(tmp_path, shipped):
     """Byte-identical output whatever the working directory, locale, hash seed, time zone, the
     file's path and the order of its keys and tables."""

@@ -31,7 +31,7 @@ def _hover():
     return y, ref
 
 
-@pytest.mark.parametrize("law", ["asmc", "lqr", "adrc"])
+@pytest.mark.parametrize("law", laws.LAWS.names())
 def test_a_non_finite_input_holds_the_last_command_and_the_state(tmp_path, law):
     _, _, c = _controller(tmp_path, law)
     y, ref = _hover()
@@ -150,5 +150,5 @@ def test_other_unstable_designs_are_refused(changes, key):
 
 
 def test_shipped_and_default_designs_pass_their_checks():
-    for law in ("asmc", "lqr", "adrc"):
+    for law in laws.LAWS:
         assert laws.check(make_config(law=law)) == []

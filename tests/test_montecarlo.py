@@ -10,6 +10,7 @@ import pytest
 from asmcgen import batch, laws, montecarlo
 from asmcgen.config import Vehicle
 from asmcgen.laws.base import ReferenceController
+from asmcgen.plants import PLANTS
 from asmcgen.sim import SCENARIOS, Scenario, make_plant, simulate
 
 from conftest import make_config, run_cli
@@ -38,15 +39,15 @@ def _reference_run(cfg, vehicle_row, dist, duration, plant="paper"):
 def runners(tmp_path_factory):
     cfg = make_config()
     work = tmp_path_factory.mktemp("batch")
-    return cfg, {k: batch.BatchRunner(batch.sources(cfg, k), work) for k in batch.PLANTS}
+    return cfg, {k: batch.BatchRunner(batch.sources(cfg, k), work) for k in PLANTS}
 
 
-@pytest.mark.parametrize("plant", ["paper", "rigid"])
+@pytest.mark.parametrize("plant", PLANTS.names())
 def test_batch_loop_reproduces_the_python_reference(runners, plant):
     cfg, r = runners
     rng = np.random.default_rng(4)
     nominal = np.array([getattr(cfg.vehicle, f) for f in batch.VEHICLE_FIELDS])
-    nd = len(batch.PLANTS[plant][4])
+    nd = len(PLANTS[plant].disturbances)
     cases = [(nominal, np.tile([1.0, 1.0, 0.0], (nd, 1)))]       # the paper's sin(t)
     perturbed = nominal.copy()
     perturbed[:10] *= rng.uniform(0.6, 1.4, 10)

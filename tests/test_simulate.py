@@ -5,12 +5,13 @@ import csv
 import numpy as np
 import pytest
 
+from asmcgen.plants import PLANTS
 from asmcgen.sim import SCENARIOS, make_plant, simulate
 
 from conftest import run_cli
 
 
-@pytest.mark.parametrize("plant", ["paper", "rigid"])
+@pytest.mark.parametrize("plant", PLANTS.names())
 def test_paper_scenario_tracks_within_bounds_with_the_c_controller(compiled, plant):
     cfg, program, c = compiled("double", "sat")
     sc = SCENARIOS["paper"]

@@ -75,7 +75,7 @@ def configurations() -> list[Config]:
     """Every law in both precisions, and the shipped drone configuration."""
     base = laws.load_config()
     out = []
-    for law in ("asmc", "lqr", "adrc"):
+    for law in laws.LAWS:
         for precision in ("double", "float"):
             cfg = laws.with_law(base, law, f"{law}_{precision[0]}")
             out.append(replace(cfg, precision=precision))

@@ -1,41 +1,48 @@
-"""The control laws, one module each, and the configuration loader that knows all their sections.
+"""The registry of control laws, and the configuration loader that knows all their sections.
 
-Adding a law means adding one module with `TITLE`, `SCHEMA` (its configuration section),
-`build(config) -> Program` and `check(config) -> list[Finding]` (its design checks at the
-configured step), and naming it in `LAWS`.
+Adding a law means adding one module that defines a `base.Law` (its name, title, configuration
+section, `build(config) -> Program`, `check(config) -> list[Finding]` and whether it must meet the
+scenario's bounds) and registering it in `LAWS`. The configuration's `law` key, the command line
+and the tests iterate `LAWS`; `LAWS.temporarily(law)` plugs in a law for a `with` block.
 """
 
 from __future__ import annotations
 
 from dataclasses import replace
 from pathlib import Path
-from types import ModuleType
 
 from .. import config as _config
+from ..registry import Registry
 from . import adrc, asmc, lqr
+from .base import Finding, Law, Program
 
-LAWS: dict[str, ModuleType] = {"asmc": asmc, "lqr": lqr, "adrc": adrc}
+LAWS: Registry[Law] = Registry("law", (asmc.LAW, lqr.LAW, adrc.LAW))
+
+
+def sections() -> dict[str, _config.Schema]:
+    """The configuration section of every registered law."""
+    return {law.name: law.section for law in LAWS.values()}
 
 
 def load_config(path: str | Path | None = None) -> _config.Config:
     """Read and validate a configuration file; None means the shipped default (Tables 1-2)."""
     p = Path(path) if path is not None else _config.shipped_config_path("asmc")
     raw = _config.read_toml(p)
-    return _config.parse(raw, str(p), {name: law.SCHEMA for name, law in LAWS.items()})
+    return _config.parse(raw, str(p), sections())
 
 
 def with_law(cfg: _config.Config, law: str, name: str | None = None) -> _config.Config:
     """The same vehicle and step under another law (its section's defaults if the file has none),
     optionally under another C name."""
-    out = _config.with_law(cfg, law, LAWS[law].SCHEMA)
+    out = _config.with_law(cfg, law, LAWS[law].section)
     return replace(out, name=name) if name else out
 
 
-def build(cfg: _config.Config):
+def build(cfg: _config.Config) -> Program:
     """The configured law as a `Program`."""
     return LAWS[cfg.law].build(cfg)
 
 
-def check(cfg: _config.Config):
+def check(cfg: _config.Config) -> list[Finding]:
     """The design checks of the configured law: an empty list when it is stable at its step."""
     return LAWS[cfg.law].check(cfg)

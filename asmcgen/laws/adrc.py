@@ -28,7 +28,7 @@ import numpy as np
 
 from ..config import Config, Field
 from . import hover
-from .base import Finding, Program, StateArray
+from .base import Finding, Law, Program, StateArray
 
 TITLE = "Linear ADRC with a discrete extended state observer (baseline [36] of Huang et al. 2021)"
 
@@ -142,3 +142,6 @@ def check(config: Config) -> list[Finding]:
                 f"sampled loop (observer omega_o = {wo:g}, controller omega_c = {wc:g} rad/s) "
                 f"has a pole of magnitude {r:.4g}; lower omega_c[{i}] or shorten sample_time")))
     return out
+
+
+LAW = Law("adrc", TITLE, SCHEMA, build, check)

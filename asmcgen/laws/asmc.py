@@ -15,7 +15,7 @@ import casadi as ca
 
 from ..config import Config, Field
 from ..errors import UserError
-from .base import Finding, Program, StateArray
+from .base import Finding, Law, Program, StateArray
 
 TITLE = "Adaptive sliding mode control (Huang et al. 2021, eqs. 17-42)"
 
@@ -216,3 +216,7 @@ class _Bounded:
             hi = self.prog.constant(f"{name}_max", bounds[1], "projection bound")
             new = ca.fmin(hi, ca.fmax(lo, new))
         return new
+
+
+# The paper's section 4.1 claims its tracking bounds for this law: `asmcgen sil` requires them.
+LAW = Law("asmc", TITLE, SCHEMA, build, check, meets_scenario_bounds=True)

@@ -13,10 +13,13 @@ The same `Program` serves two readers:
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Sequence, Union
+from typing import TYPE_CHECKING, Callable, Sequence, Union
 
 import casadi as ca
 import numpy as np
+
+if TYPE_CHECKING:
+    from ..config import Config, Schema
 
 # The public C API, shared by every law. Units: m, rad and their time derivatives (Euler-angle
 # rates, as in eq. 15); U1 in N, U2..U4 as in eqs. (11), (15).
@@ -103,6 +106,21 @@ class Finding:
 
     key: str
     message: str
+
+
+@dataclass(frozen=True)
+class Law:
+    """A control law as the registry (`laws.LAWS`) knows it: adding a law means one module that
+    defines one of these, and its registration."""
+
+    name: str                                      # `law = "NAME"`, and its section [NAME]
+    title: str                                     # the first line of the emitted C
+    section: "Schema"                              # the keys of [NAME], with their defaults
+    build: "Callable[[Config], Program]"           # the configured law as a Program
+    check: "Callable[[Config], list[Finding]]"     # design checks at the configured step
+    # whether the closed loop must meet the scenario's tracking bounds (`asmcgen sil`, (c)):
+    # they are what the paper claims for ASMC; a baseline's tracking is only reported
+    meets_scenario_bounds: bool = False
 
 
 class Program:

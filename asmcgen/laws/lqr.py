@@ -27,7 +27,7 @@ from scipy.linalg import solve_discrete_are
 
 from ..config import Config, Field
 from . import hover
-from .base import Finding, Program, StateArray
+from .base import Finding, Law, Program, StateArray
 
 TITLE = "Discrete LQR per channel about hover (baseline [35] of Huang et al. 2021)"
 
@@ -130,3 +130,6 @@ def check(config: Config) -> list[Finding]:
                 f"{ch.title.lower()} channel: the sampled closed loop has a pole of magnitude "
                 f"{r:.6g} at sample_time = {config.sample_time:g} s")))
     return out
+
+
+LAW = Law("lqr", TITLE, SCHEMA, build, check)
