@@ -99,8 +99,8 @@ def test_a_toy_law_and_plant_flow_through_generate_and_sil(tmp_path, capsys):
         assert 0.2 * 0.9 < float(e_z.split()[-3]) < 0.5
         with pytest.raises(SystemExit):   # argparse refuses an unregistered plant
             cli.main(["sil", str(path), "--plant", "rigidd"])
-    # Outside the block neither exists any more.
-    with pytest.raises(UserError, match="toy.toml: law"):
+    # Outside the block neither exists any more: [pd] is an unknown section again.
+    with pytest.raises(UserError, match="toy.toml: pd: unknown key 'pd'"):
         asmcgen.load_config(path)
     assert "decoupled" not in PLANTS
 
