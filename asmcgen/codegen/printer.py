@@ -45,6 +45,9 @@ class Printer:
     precision: str                 # "double" | "float"
     helper_prefix: str = ""        # of the emitted helpers: PREFIXsign, PREFIXmin, PREFIXmax
     temp_prefix: str = "t"
+    # How free symbols are spelled in C, by symbol name (`y->z` for a measurement field); a
+    # symbol not in it is spelled by its name.
+    spelling: dict[str, str] = field(default_factory=dict)
     _temps: int = 0
     helpers_used: set[str] = field(default_factory=set)
 
@@ -67,7 +70,8 @@ class Printer:
     # --- the walk ----------------------------------------------------------------------------
     def assignments(self, targets: list[tuple[str, ca.SX, bool]]) -> list[str]:
         """C statements computing each (lvalue, expression, declare) in order; `declare` makes
-        the target a new `const REAL` local. Free symbols are spelled by their SX names."""
+        the target a new `const REAL` local. Free symbols are spelled by `spelling`, else by their
+        SX names."""
         def output(i: int, v: _Value, lines: list[str]) -> None:
             lvalue, _, declare = targets[i]
             lines.append(f"const {self.real} {lvalue} = {v.text};" if declare
@@ -112,7 +116,7 @@ class Printer:
                 output(outs[0], vals[args[k][0]], lines)
                 continue
             if op == ca.OP_INPUT:
-                v = _Value(names[ins[0]], ATOM, simple=True)
+                v = _Value(self.spelling.get(names[ins[0]], names[ins[0]]), ATOM, simple=True)
             elif op == ca.OP_CONST:
                 x = fn.instruction_constant(k)
                 v = _Value(self.literal(x), ADD - 1 if x < 0 else ATOM, simple=True)

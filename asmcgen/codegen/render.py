@@ -20,9 +20,9 @@ import jinja2
 from .. import __version__
 from ..config import Config
 from ..errors import UserError
-from ..laws.base import (COMMAND_ARG, COMMAND_FIELDS, MEASUREMENT_ARG, MEASUREMENT_FIELDS,
-                         REFERENCE_ARG, REFERENCE_FIELDS, STATE_ARG, STATUS_BITS, Assign, Flag,
-                         Let, Program, Section)
+from ..laws.base import (COMMAND_FIELDS, MEASUREMENT_FIELDS, REFERENCE_FIELDS, STATUS_BITS,
+                         Assign, CommandField, Flag, Let, MeasurementField, Program,
+                         ReferenceField, Section, StateElement, Target)
 from ..targets import TARGETS
 from .printer import Printer
 
@@ -50,6 +50,15 @@ COMMAND_DOCS = {
     "U3": "pitch input F3+F4-F1-F2, N; pitch moment L*U3 (eq. 11)",
     "U4": "yaw input F1+F4-F2-F3, N; yaw moment f*U4 (eq. 11)",
 }
+# The step function's pointer arguments, through which the law's inputs and outputs are spelled.
+MEASUREMENT_ARG = "y"
+REFERENCE_ARG = "ref"
+COMMAND_ARG = "u"
+STATE_ARG = "state"
+# With the non-finite guard the step computes into these locals and commits them at the end.
+GUARDED_COMMAND = "cmd"
+GUARDED_STATE = "next"
+
 _COMMENT_COLUMN = 56
 _LINE_LIMIT = 110
 
@@ -78,6 +87,26 @@ def _with_comment(code: str, doc: str) -> list[str]:
     return [f"/* {doc} */", code]
 
 
+def state_member(e: StateElement, struct: str = f"{STATE_ARG}->") -> str:
+    return f"{struct}{e.array}[{e.index}]"
+
+
+def spell_input(ref: MeasurementField | ReferenceField | StateElement) -> str:
+    """A law's input as the step function reads it from its arguments."""
+    if isinstance(ref, MeasurementField):
+        return f"{MEASUREMENT_ARG}->{ref.field}"
+    if isinstance(ref, ReferenceField):
+        return f"{REFERENCE_ARG}->{ref.field}"
+    return state_member(ref)
+
+
+def spell_target(target: Target, guarded: bool) -> str:
+    """Where an assignment writes: the caller's structs, or the guard's locals."""
+    if isinstance(target, CommandField):
+        return f"{GUARDED_COMMAND}.{target.field}" if guarded else f"{COMMAND_ARG}->{target.field}"
+    return state_member(target, f"{GUARDED_STATE}." if guarded else f"{STATE_ARG}->")
+
+
 def _body(program: Program, printer: Printer, status_prefix: str, guarded: bool
           ) -> list[dict]:
     """The step function's statements, grouped under the program's section headings.
@@ -96,24 +125,17 @@ def _body(program: Program, printer: Printer, status_prefix: str, guarded: bool
     for k, st in enumerate(statements):
         for v in ca.symvar(st.expr):
             readers.setdefault(v.name(), []).append(k)
-    updated_at = {st.lvalue: k for k, st in enumerate(statements) if isinstance(st, Assign)}
-    direct, pending = {}, {}
-    for a in program.states:
-        for i, n in enumerate(a.element_names):
-            member = f"{STATE_ARG}->{a.name}[{i}]"
-            last_read = max(readers.get(n, [-1]))
-            if guarded or last_read <= updated_at.get(member, len(statements)):
-                direct[n] = ca.SX.sym(member)
-            else:
-                pending[n] = member
-    state_syms = [s for a in program.states for s in program.state[a.name]]
-    olds = [s for s in state_syms if s.name() in direct]
-    news = [direct[s.name()] for s in olds]
-
-    def target(lvalue: str) -> str:
-        if not guarded:
-            return lvalue
-        return lvalue.replace(f"{STATE_ARG}->", "next.").replace(f"{COMMAND_ARG}->", "cmd.")
+    updated_at = {st.target: k for k, st in enumerate(statements) if isinstance(st, Assign)}
+    pending: dict[str, str] = {}
+    for name, ref in program.inputs.items():
+        if not isinstance(ref, StateElement):
+            printer.spelling[name] = spell_input(ref)
+            continue
+        last_read = max(readers.get(name, [-1]))
+        if guarded or last_read <= updated_at.get(ref, len(statements)):
+            printer.spelling[name] = spell_input(ref)
+        else:
+            pending[name] = spell_input(ref)
 
     blocks: list[dict] = [{"title": "", "lines": []}]
     for st in program.statements:
@@ -123,15 +145,14 @@ def _body(program: Program, printer: Printer, status_prefix: str, guarded: bool
         used = {v.name() for v in ca.symvar(st.expr)}
         for n in [n for n in pending if n in used]:
             blocks[-1]["lines"].append(f"const {printer.real} {n} = {pending.pop(n)};")
-        expr = ca.substitute([st.expr], olds, news)[0] if olds else st.expr
         if isinstance(st, Flag):
-            temps, cond = printer.condition(expr)
+            temps, cond = printer.condition(st.expr)
             code = f"if ({cond}) status |= {status_prefix}{st.bit};"
             blocks[-1]["lines"] += temps + _with_comment(code, st.doc)
             continue
         lvalue, declare = ((st.sym.name(), True) if isinstance(st, Let)
-                           else (target(st.lvalue), False))
-        lines = printer.assignments([(lvalue, expr, declare)])
+                           else (spell_target(st.target, guarded), False))
+        lines = printer.assignments([(lvalue, st.expr, declare)])
         blocks[-1]["lines"] += lines[:-1] + _with_comment(lines[-1], st.doc)
     return [b for b in blocks if b["lines"]]
 
@@ -155,8 +176,8 @@ def context(cfg: Config, program: Program) -> dict:
     printer = Printer(real=real, precision=cfg.precision, helper_prefix=f"{cfg.name}_")
     guarded = cfg.guards.nonfinite
     body = _body(program, printer, f"{cfg.name.upper()}_STATUS_", guarded)
-    updates = [st.lvalue for st in program.statements
-               if isinstance(st, Assign) and st.lvalue.startswith(f"{STATE_ARG}->")]
+    updates = [st.target for st in program.statements
+               if isinstance(st, Assign) and isinstance(st.target, StateElement)]
     state_used = guarded or bool(set(program.state_names()) & program.symbols_used()) or updates
     return {
         "name": cfg.name,
@@ -181,7 +202,7 @@ def context(cfg: Config, program: Program) -> dict:
         "zero": printer.literal(0.0),
         "inputs": [f"{MEASUREMENT_ARG}->{f}" for f in MEASUREMENT_FIELDS]
                   + [f"{REFERENCE_ARG}->{f}" for f in REFERENCE_FIELDS],
-        "commits": [(lv, lv.replace(f"{STATE_ARG}->", "next.")) for lv in updates],
+        "commits": [(state_member(e), state_member(e, f"{GUARDED_STATE}.")) for e in updates],
         "status_bits": [(b, v, d) for b, (v, d) in STATUS_BITS.items()],
         "guards_doc": _guards_doc(cfg),
         "body": body,

@@ -27,12 +27,33 @@ MEASUREMENT_FIELDS = ("z", "phi", "theta", "psi", "dz", "dphi", "dtheta", "dpsi"
 REFERENCE_FIELDS = MEASUREMENT_FIELDS + ("ddz", "ddphi", "ddtheta", "ddpsi")
 COMMAND_FIELDS = ("U1", "U2", "U3", "U4")
 
-# Names of the step function's pointer arguments in C; the symbols of measurement and reference
-# fields are spelled through them (`y->z`, `ref->ddz`).
-MEASUREMENT_ARG = "y"
-REFERENCE_ARG = "ref"
-COMMAND_ARG = "u"
-STATE_ARG = "state"
+
+
+# Typed references to what a law reads and writes. The law layer knows no C: the renderer alone
+# spells them (`y->z`, `state->beta[0]`, or the locals of the non-finite guard).
+@dataclass(frozen=True)
+class MeasurementField:
+    field: str
+
+
+@dataclass(frozen=True)
+class ReferenceField:
+    field: str
+
+
+@dataclass(frozen=True)
+class CommandField:
+    field: str
+
+
+@dataclass(frozen=True)
+class StateElement:
+    array: str
+    index: int
+
+
+Input = Union[MeasurementField, ReferenceField, StateElement]
+Target = Union[CommandField, StateElement]
 
 
 @dataclass(frozen=True)
@@ -74,9 +95,9 @@ class Let:
 
 @dataclass(frozen=True)
 class Assign:
-    """A write to the command (`u->U1 = ...`) or to the next state (`state->beta[0] = ...`)."""
+    """A write to a command field or to an element of the next state."""
 
-    lvalue: str
+    target: Target
     expr: ca.SX
     doc: str
 
@@ -132,9 +153,13 @@ class Program:
         self.constants: list[Constant] = []
         self.statements: list[Statement] = []
         self._names: set[str] = set()
-        self.y = {f: self._sym(f"{MEASUREMENT_ARG}->{f}") for f in MEASUREMENT_FIELDS}
-        self.ref = {f: self._sym(f"{REFERENCE_ARG}->{f}") for f in REFERENCE_FIELDS}
-        self.state = {a.name: [self._sym(n) for n in a.element_names] for a in self.states}
+        # Every free symbol a statement may read, by its name: the renderer spells each.
+        self.inputs: dict[str, Input] = {}
+        self.y = {f: self._input(f"measurement:{f}", MeasurementField(f))
+                  for f in MEASUREMENT_FIELDS}
+        self.ref = {f: self._input(f"reference:{f}", ReferenceField(f)) for f in REFERENCE_FIELDS}
+        self.state = {a.name: [self._input(n, StateElement(a.name, i))
+                               for i, n in enumerate(a.element_names)] for a in self.states}
         self._command: dict[str, ca.SX] = {}
         self._next: dict[tuple[str, int], ca.SX] = {}
 
@@ -143,6 +168,10 @@ class Program:
             raise ValueError(f"name {name!r} used twice in one program")
         self._names.add(name)
         return ca.SX.sym(name)
+
+    def _input(self, name: str, ref: Input) -> ca.SX:
+        self.inputs[name] = ref
+        return self._sym(name)
 
     # --- building ---------------------------------------------------------------------------
     def constant(self, name: str, value: float, doc: str) -> ca.SX:
@@ -162,7 +191,7 @@ class Program:
         if field not in COMMAND_FIELDS or field in self._command:
             raise ValueError(f"command {field!r} unknown or assigned twice")
         self._command[field] = ca.SX(expr)
-        self.statements.append(Assign(f"{COMMAND_ARG}->{field}", ca.SX(expr), doc))
+        self.statements.append(Assign(CommandField(field), ca.SX(expr), doc))
 
     def flag(self, bit: str, condition: ca.SX, doc: str = "") -> None:
         """Set status bit `bit` (a key of STATUS_BITS) when `condition` is nonzero."""
@@ -176,11 +205,10 @@ class Program:
             return
         out: list[Statement] = []
         for st in self.statements:
-            field = st.lvalue.split("->")[1] if isinstance(st, Assign) and \
-                st.lvalue.startswith(f"{COMMAND_ARG}->") else None
-            if field is None:
+            if not (isinstance(st, Assign) and isinstance(st.target, CommandField)):
                 out.append(st)
                 continue
+            field = st.target.field
             i = COMMAND_FIELDS.index(field)
             lo = self.constant(f"{field}_min", limits[i][0], "command limit (guards.u_min)")
             hi = self.constant(f"{field}_max", limits[i][1], "command limit (guards.u_max)")
@@ -189,16 +217,16 @@ class Program:
             out += [Let(raw, st.expr, st.doc),
                     Let(clamped, ca.fmin(hi, ca.fmax(lo, raw)), "within its limits"),
                     Flag("SATURATED", clamped != raw, f"{field} was outside its limits"),
-                    Assign(st.lvalue, clamped, "")]
+                    Assign(st.target, clamped, "")]
             self._command[field] = clamped
         self.statements = out
 
     def update(self, array: str, index: int, expr: ca.SX, doc: str = "") -> None:
-        """The value `state->array[index]` holds at the next step."""
+        """The value element `index` of state array `array` holds at the next step."""
         if (array, index) in self._next:
             raise ValueError(f"state {array}[{index}] updated twice")
         self._next[(array, index)] = ca.SX(expr)
-        self.statements.append(Assign(f"{STATE_ARG}->{array}[{index}]", ca.SX(expr), doc))
+        self.statements.append(Assign(StateElement(array, index), ca.SX(expr), doc))
 
     # --- reading ----------------------------------------------------------------------------
     def state_names(self) -> tuple[str, ...]:
