@@ -1,8 +1,7 @@
 """The law layer is free of C: its symbols are typed references (measurement field, reference
 field, state element, command field) that only the renderer spells."""
 
-import io
-import tokenize
+import ast
 from pathlib import Path
 
 import casadi as ca
@@ -19,10 +18,12 @@ LAWS_DIR = Path(laws.__file__).parent
 
 @pytest.mark.parametrize("module", sorted(p.name for p in LAWS_DIR.glob("*.py")))
 def test_no_c_syntax_in_the_law_layer(module):
-    """No string in laws/ spells a C access: no `->`, no `state.`/`next.`/`cmd.` member."""
-    source = (LAWS_DIR / module).read_text(encoding="utf-8")
-    strings = [t.string for t in tokenize.generate_tokens(io.StringIO(source).readline)
-               if t.type == tokenize.STRING]
+    """No string the code of laws/ uses spells a C access: no `->`, no `next.`/`cmd.` member
+    (docstrings, which may write `f(x) -> y`, aside)."""
+    tree = ast.parse((LAWS_DIR / module).read_text(encoding="utf-8"))
+    docstrings = {id(node.value) for node in ast.walk(tree) if isinstance(node, ast.Expr)}
+    strings = [node.value for node in ast.walk(tree) if isinstance(node, ast.Constant)
+               and isinstance(node.value, str) and id(node) not in docstrings]
     for s in strings:
         assert "->" not in s and "next." not in s and "cmd." not in s, (module, s)
 
