@@ -23,8 +23,8 @@ import numpy as np
 
 from . import __version__
 from .build import host_compiler
-from .codegen.printer import Printer
-from .codegen.render import C_OPTIMIZE, C_STANDARD, C_WARNINGS, templates_dir
+from .codegen.printer import Printer, wrap
+from .codegen.render import C_OPTIMIZE, C_STANDARD, C_WARNINGS, LINE_LIMIT, templates_dir
 from .config import Config, Vehicle
 from .laws.base import MEASUREMENT_FIELDS, REFERENCE_FIELDS
 from .model import rk4_expr
@@ -70,7 +70,9 @@ def plant_lines(kind: str, sample_time: float, substeps: int
     step = printer.assignments([(f"x_next[{i}]", x_next[i], False) for i in range(x.numel())])
     y = measure(x)
     meas = printer.assignments([(f"y[{i}]", y[i], False) for i in range(len(MEASUREMENT_FIELDS))])
-    return step, meas, printer.helpers()
+    width = LINE_LIMIT - 4   # the template indents each statement by 4
+    return ([w for line in step for w in wrap(line, width)],
+            [w for line in meas for w in wrap(line, width)], printer.helpers())
 
 
 def runner_source(cfg: Config, kind: str = "paper", substeps: int = 1) -> str:

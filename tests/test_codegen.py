@@ -40,8 +40,8 @@ def test_generate_check_reports_a_stale_copy_with_a_diff(tmp_path):
     c.write_text(c.read_text().replace("k1 = 1000.0", "k1 = 999.0"))
     stale = run_cli("generate", "--check", "-o", tmp_path)
     assert stale.returncode == 1
-    assert "-static const asmc_real k1 = 999.0;" in stale.stdout
-    assert "+static const asmc_real k1 = 1000.0;" in stale.stdout
+    assert "-static const asmc_real asmc_k1 = 999.0;" in stale.stdout
+    assert "+static const asmc_real asmc_k1 = 1000.0;" in stale.stdout
     assert "stale" in stale.stderr
 
 

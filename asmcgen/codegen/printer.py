@@ -189,3 +189,30 @@ class Printer:
                     f"static inline {r} {pre}{name}({r} a, {r} b)\n"
                     f"{{\n    return a {cmp} b ? a : b;\n}}")
         return out
+
+
+# A long statement is broken before a binary operator or after a comma, never inside a name,
+# a literal or a call's name, so every piece still reads as C.
+_BREAK_BEFORE = frozenset(("+", "-", "*", "/", "<", "<=", ">", ">=", "==", "!=", "&&", "||",
+                           "?", ":"))
+
+
+def wrap(code: str, width: int, indent: str = "    ") -> list[str]:
+    """`code` as lines of at most `width` characters where it can be broken: continuation
+    lines are indented by `indent` and start with the operator they continue with."""
+    if len(code) <= width:
+        return [code]
+    tokens = code.split(" ")
+    chunks = [tokens[0]]
+    for prev, tok in zip(tokens, tokens[1:]):
+        if tok in _BREAK_BEFORE or prev.endswith(","):
+            chunks.append(tok)
+        else:
+            chunks[-1] += " " + tok
+    lines = [chunks[0]]
+    for chunk in chunks[1:]:
+        if len(lines[-1]) + 1 + len(chunk) <= width:
+            lines[-1] += " " + chunk
+        else:
+            lines.append(indent + chunk)
+    return lines

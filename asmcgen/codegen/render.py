@@ -11,6 +11,7 @@ import difflib
 import os
 import shutil
 import tempfile
+import textwrap
 from importlib import resources
 from pathlib import Path
 
@@ -21,10 +22,10 @@ from .. import __version__
 from ..config import Config
 from ..errors import UserError
 from ..laws.base import (COMMAND_FIELDS, MEASUREMENT_FIELDS, REFERENCE_FIELDS, STATUS_BITS,
-                         Assign, CommandField, Flag, Let, MeasurementField, Program,
+                         Assign, CommandField, Constant, Flag, Let, MeasurementField, Program,
                          ReferenceField, Section, StateElement, Target)
 from ..targets import TARGETS
-from .printer import Printer
+from .printer import Printer, wrap
 
 # The C dialect of every generated file, shared by the generated Makefile and the Python harness.
 C_STANDARD = "-std=c99"
@@ -60,7 +61,8 @@ GUARDED_COMMAND = "cmd"
 GUARDED_STATE = "next"
 
 _COMMENT_COLUMN = 56
-_LINE_LIMIT = 110
+LINE_LIMIT = 110      # of every generated line
+_INDENT = 4           # of a statement in a function body
 
 
 def templates_dir() -> Path:
@@ -78,13 +80,22 @@ def _environment() -> jinja2.Environment:
         trim_blocks=True, lstrip_blocks=True, autoescape=False)
 
 
-def _with_comment(code: str, doc: str) -> list[str]:
-    if not doc:
-        return [code]
-    column = max(_COMMENT_COLUMN, len(code) + 1)
-    if column + len(doc) + 6 <= _LINE_LIMIT:
-        return [f"{code.ljust(column)}/* {doc} */"]
-    return [f"/* {doc} */", code]
+def comment(doc: str, width: int) -> list[str]:
+    """A C comment of `doc` in lines of at most `width` characters."""
+    text = textwrap.wrap(doc, width - 6) or [""]
+    if len(text) == 1:
+        return [f"/* {text[0]} */"]
+    return [f"/* {text[0]}"] + [f" * {t}" for t in text[1:-1]] + [f" * {text[-1]} */"]
+
+
+def _with_comment(code: str, doc: str, width: int = LINE_LIMIT - _INDENT) -> list[str]:
+    """`code` with `doc` beside it at the comment column when both fit on one line, else the
+    comment above; a statement longer than the line is broken (`printer.wrap`)."""
+    if doc and len(code) < width:
+        column = max(_COMMENT_COLUMN, len(code) + 1)
+        if column + len(doc) + 6 <= width:
+            return [f"{code.ljust(column)}/* {doc} */"]
+    return (comment(doc, width) if doc else []) + wrap(code, width)
 
 
 def state_member(e: StateElement, struct: str = f"{STATE_ARG}->") -> str:
@@ -148,12 +159,15 @@ def _body(program: Program, printer: Printer, status_prefix: str, guarded: bool
         if isinstance(st, Flag):
             temps, cond = printer.condition(st.expr)
             code = f"if ({cond}) status |= {status_prefix}{st.bit};"
-            blocks[-1]["lines"] += temps + _with_comment(code, st.doc)
+            blocks[-1]["lines"] += [w for t in temps for w in wrap(t, LINE_LIMIT - _INDENT)]
+            blocks[-1]["lines"] += _with_comment(code, st.doc)
             continue
         lvalue, declare = ((st.sym.name(), True) if isinstance(st, Let)
                            else (spell_target(st.target, guarded), False))
         lines = printer.assignments([(lvalue, st.expr, declare)])
-        blocks[-1]["lines"] += lines[:-1] + _with_comment(lines[-1], st.doc)
+        width = LINE_LIMIT - _INDENT
+        blocks[-1]["lines"] += [w for line in lines[:-1] for w in wrap(line, width)]
+        blocks[-1]["lines"] += _with_comment(lines[-1], st.doc)
     return [b for b in blocks if b["lines"]]
 
 
@@ -170,10 +184,45 @@ def _guards_doc(cfg: Config) -> list[str]:
     return out
 
 
+# The names after the prefix that the C API and the printer's helpers already use.
+_PREFIXED_API = frozenset(("real", "measurement", "reference", "command", "state", "initialize",
+                           "step", "sign", "min", "max", "batch", "trajectory"))
+
+
+def _status_lines(cfg: Config) -> list[str]:
+    """The header's status bits: each #define with its meaning beside it or above it."""
+    NAME = cfg.name.upper()
+    # each guard's description kept on one line: its spaces do not break while wrapping
+    guards = "; ".join(g.replace(" ", "\0") for g in _guards_doc(cfg))
+    out = [line.replace("\0", " ") for line in comment(
+        f"Status bits of {cfg.name}_step. Guards of this configuration: {guards}.", LINE_LIMIT)]
+    out.append(f"#define {NAME}_STATUS_OK 0u /* nothing unusual */")
+    for bit, (value, doc) in STATUS_BITS.items():
+        line = f"#define {NAME}_STATUS_{bit} {value}u"
+        out += ([f"{line} /* {doc} */"] if len(line) + len(doc) + 7 <= LINE_LIMIT
+                else comment(doc, LINE_LIMIT) + [line])
+    return out
+
+
+def _constant_line(printer: Printer, c: Constant) -> str:
+    code = (f"static const {printer.real} {printer.spelling[c.name]} = "
+            f"{printer.literal(c.value)};")
+    if len(code) + len(c.doc) + 7 <= LINE_LIMIT:
+        return f"{code} /* {c.doc} */"
+    return "\n".join(comment(c.doc, LINE_LIMIT) + wrap(code, LINE_LIMIT))
+
+
 def context(cfg: Config, program: Program) -> dict:
     """The plain-data context every template renders from."""
     real = f"{cfg.name}_real"
     printer = Printer(real=real, precision=cfg.precision, helper_prefix=f"{cfg.name}_")
+    # File-scope constants carry the configuration's prefix, like the helpers and the types,
+    # so that no two generated files linked together clash.
+    for c in program.constants:
+        if c.name in _PREFIXED_API:
+            raise ValueError(f"constant {c.name!r} would be spelled like {cfg.name}_{c.name} of "
+                             f"the C API")
+        printer.spelling[c.name] = f"{cfg.name}_{c.name}"
     guarded = cfg.guards.nonfinite
     body = _body(program, printer, f"{cfg.name.upper()}_STATUS_", guarded)
     updates = [st.target for st in program.statements
@@ -195,8 +244,7 @@ def context(cfg: Config, program: Program) -> dict:
         "command": [(f, COMMAND_DOCS[f]) for f in COMMAND_FIELDS],
         "states": [{"name": a.name, "size": len(a.element_names), "doc": a.doc,
                     "initial": [printer.literal(v) for v in a.initial]} for a in program.states],
-        "constants": [{"name": c.name, "value": printer.literal(c.value), "doc": c.doc}
-                      for c in program.constants],
+        "constants": [_constant_line(printer, c) for c in program.constants],
         "state_unused": not state_used,
         "guarded": guarded,
         "zero": printer.literal(0.0),
@@ -204,6 +252,7 @@ def context(cfg: Config, program: Program) -> dict:
                   + [f"{REFERENCE_ARG}->{f}" for f in REFERENCE_FIELDS],
         "commits": [(state_member(e), state_member(e, f"{GUARDED_STATE}.")) for e in updates],
         "status_bits": [(b, v, d) for b, (v, d) in STATUS_BITS.items()],
+        "status_lines": _status_lines(cfg),
         "guards_doc": _guards_doc(cfg),
         "body": body,
         "helpers": printer.helpers(),

@@ -115,8 +115,9 @@ Statement = Union[Section, Let, Assign, Flag]
 
 # The status bits a step can return, named NAME_STATUS_<bit> in the generated header.
 STATUS_BITS = {
-    "NONFINITE": (1, "a non-finite input or result: state untouched, last valid command held"),
-    "TILT_FLOOR": (2, "|cos(phi) cos(theta)| was below the floor and was clamped (Assumption 2)"),
+    # (kept short enough to sit beside their #define within the line limit)
+    "NONFINITE": (1, "a non-finite input or result: state untouched, last command held"),
+    "TILT_FLOOR": (2, "|cos(phi) cos(theta)| below the floor was clamped (Assumption 2)"),
     "SATURATED": (4, "a command was clamped to its limits"),
 }
 

@@ -10,5 +10,6 @@ project(adrc C)
 add_library(adrc STATIC adrc.c)
 target_include_directories(adrc PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 set_target_properties(adrc PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF)
-target_compile_options(adrc PRIVATE -Wall -Wextra -Wpedantic -Wconversion -Wdouble-promotion -Wshadow -Werror -O2)
+target_compile_options(adrc PRIVATE
+                       -Wall -Wextra -Wpedantic -Wconversion -Wdouble-promotion -Wshadow -Werror -O2)
 target_link_libraries(adrc PUBLIC m)

@@ -3,7 +3,8 @@
 #
 # Builds the adrc controller as a static library (and a shared one for host tests).
 # For the AR.Drone 2.0:
-#   make CC=arm-linux-gnueabihf-gcc AR=arm-linux-gnueabihf-ar CFLAGS="-O2 -march=armv7-a -mtune=cortex-a8 -mfpu=vfpv3 -mfloat-abi=hard"
+#   make CC=arm-linux-gnueabihf-gcc AR=arm-linux-gnueabihf-ar \
+#        CFLAGS="-O2 -march=armv7-a -mtune=cortex-a8 -mfpu=vfpv3 -mfloat-abi=hard"
 
 CC ?= cc
 AR ?= ar

@@ -10,41 +10,41 @@
 #include <math.h>
 
 /* Parameters of the law. */
-static const adrc_real T = 0.001; /* s, sample time */
-static const adrc_real T2_2 = 5e-07; /* s^2, T^2/2 of the sampled model */
-static const adrc_real cos_floor = 0.1; /* floor of |cos(phi) cos(theta)| (guards) */
-static const adrc_real b0_1 = 0.4291845493562232; /* nominal input gain of the hover linearization */
-static const adrc_real g1_1 = 2.145922746781116e-07; /* Gamma(1) = b0 T^2/2 */
-static const adrc_real g2_1 = 0.0004291845493562232; /* Gamma(2) = b0 T */
-static const adrc_real l1_1 = 0.04554998030470825; /* observer gain Lc(1), poles at exp(-15.54 T) */
-static const adrc_real l2_1 = 0.707818205587321; /* observer gain Lc(2), poles at exp(-15.54 T) */
-static const adrc_real l3_1 = 3.6664245210123143; /* observer gain Lc(3), poles at exp(-15.54 T) */
-static const adrc_real kp1 = 2.4149160000000003; /* omega_c^2, omega_c = 1.554 rad/s */
-static const adrc_real kd1 = 3.108; /* 2 omega_c */
-static const adrc_real b0_2 = 2.5; /* nominal input gain of the hover linearization */
-static const adrc_real g1_2 = 1.25e-06; /* Gamma(1) = b0 T^2/2 */
-static const adrc_real g2_2 = 0.0025; /* Gamma(2) = b0 T */
-static const adrc_real l1_2 = 0.17009994408321605; /* observer gain Lc(1), poles at exp(-62.15 T) */
-static const adrc_real l2_2 = 10.564911460433851; /* observer gain Lc(2), poles at exp(-62.15 T) */
-static const adrc_real l3_2 = 218.7993253557759; /* observer gain Lc(3), poles at exp(-62.15 T) */
-static const adrc_real kp2 = 38.626225; /* omega_c^2, omega_c = 6.215 rad/s */
-static const adrc_real kd2 = 12.43; /* 2 omega_c */
-static const adrc_real b0_3 = 2.5; /* nominal input gain of the hover linearization */
-static const adrc_real g1_3 = 1.25e-06; /* Gamma(1) = b0 T^2/2 */
-static const adrc_real g2_3 = 0.0025; /* Gamma(2) = b0 T */
-static const adrc_real l1_3 = 0.17009994408321605; /* observer gain Lc(1), poles at exp(-62.15 T) */
-static const adrc_real l2_3 = 10.564911460433851; /* observer gain Lc(2), poles at exp(-62.15 T) */
-static const adrc_real l3_3 = 218.7993253557759; /* observer gain Lc(3), poles at exp(-62.15 T) */
-static const adrc_real kp3 = 38.626225; /* omega_c^2, omega_c = 6.215 rad/s */
-static const adrc_real kd3 = 12.43; /* 2 omega_c */
-static const adrc_real b0_4 = 0.15625; /* nominal input gain of the hover linearization */
-static const adrc_real g1_4 = 7.8125e-08; /* Gamma(1) = b0 T^2/2 */
-static const adrc_real g2_4 = 0.00015625; /* Gamma(2) = b0 T */
-static const adrc_real l1_4 = 0.17009994408321605; /* observer gain Lc(1), poles at exp(-62.15 T) */
-static const adrc_real l2_4 = 10.564911460433851; /* observer gain Lc(2), poles at exp(-62.15 T) */
-static const adrc_real l3_4 = 218.7993253557759; /* observer gain Lc(3), poles at exp(-62.15 T) */
-static const adrc_real kp4 = 38.626225; /* omega_c^2, omega_c = 6.215 rad/s */
-static const adrc_real kd4 = 12.43; /* 2 omega_c */
+static const adrc_real adrc_T = 0.001; /* s, sample time */
+static const adrc_real adrc_T2_2 = 5e-07; /* s^2, T^2/2 of the sampled model */
+static const adrc_real adrc_cos_floor = 0.1; /* floor of |cos(phi) cos(theta)| (guards) */
+static const adrc_real adrc_b0_1 = 0.4291845493562232; /* nominal input gain of the hover linearization */
+static const adrc_real adrc_g1_1 = 2.145922746781116e-07; /* Gamma(1) = b0 T^2/2 */
+static const adrc_real adrc_g2_1 = 0.0004291845493562232; /* Gamma(2) = b0 T */
+static const adrc_real adrc_l1_1 = 0.04554998030470825; /* observer gain Lc(1), poles at exp(-15.54 T) */
+static const adrc_real adrc_l2_1 = 0.707818205587321; /* observer gain Lc(2), poles at exp(-15.54 T) */
+static const adrc_real adrc_l3_1 = 3.6664245210123143; /* observer gain Lc(3), poles at exp(-15.54 T) */
+static const adrc_real adrc_kp1 = 2.4149160000000003; /* omega_c^2, omega_c = 1.554 rad/s */
+static const adrc_real adrc_kd1 = 3.108; /* 2 omega_c */
+static const adrc_real adrc_b0_2 = 2.5; /* nominal input gain of the hover linearization */
+static const adrc_real adrc_g1_2 = 1.25e-06; /* Gamma(1) = b0 T^2/2 */
+static const adrc_real adrc_g2_2 = 0.0025; /* Gamma(2) = b0 T */
+static const adrc_real adrc_l1_2 = 0.17009994408321605; /* observer gain Lc(1), poles at exp(-62.15 T) */
+static const adrc_real adrc_l2_2 = 10.564911460433851; /* observer gain Lc(2), poles at exp(-62.15 T) */
+static const adrc_real adrc_l3_2 = 218.7993253557759; /* observer gain Lc(3), poles at exp(-62.15 T) */
+static const adrc_real adrc_kp2 = 38.626225; /* omega_c^2, omega_c = 6.215 rad/s */
+static const adrc_real adrc_kd2 = 12.43; /* 2 omega_c */
+static const adrc_real adrc_b0_3 = 2.5; /* nominal input gain of the hover linearization */
+static const adrc_real adrc_g1_3 = 1.25e-06; /* Gamma(1) = b0 T^2/2 */
+static const adrc_real adrc_g2_3 = 0.0025; /* Gamma(2) = b0 T */
+static const adrc_real adrc_l1_3 = 0.17009994408321605; /* observer gain Lc(1), poles at exp(-62.15 T) */
+static const adrc_real adrc_l2_3 = 10.564911460433851; /* observer gain Lc(2), poles at exp(-62.15 T) */
+static const adrc_real adrc_l3_3 = 218.7993253557759; /* observer gain Lc(3), poles at exp(-62.15 T) */
+static const adrc_real adrc_kp3 = 38.626225; /* omega_c^2, omega_c = 6.215 rad/s */
+static const adrc_real adrc_kd3 = 12.43; /* 2 omega_c */
+static const adrc_real adrc_b0_4 = 0.15625; /* nominal input gain of the hover linearization */
+static const adrc_real adrc_g1_4 = 7.8125e-08; /* Gamma(1) = b0 T^2/2 */
+static const adrc_real adrc_g2_4 = 0.00015625; /* Gamma(2) = b0 T */
+static const adrc_real adrc_l1_4 = 0.17009994408321605; /* observer gain Lc(1), poles at exp(-62.15 T) */
+static const adrc_real adrc_l2_4 = 10.564911460433851; /* observer gain Lc(2), poles at exp(-62.15 T) */
+static const adrc_real adrc_l3_4 = 218.7993253557759; /* observer gain Lc(3), poles at exp(-62.15 T) */
+static const adrc_real adrc_kp4 = 38.626225; /* omega_c^2, omega_c = 6.215 rad/s */
+static const adrc_real adrc_kd4 = 12.43; /* 2 omega_c */
 
 /* fmax(a, b) inlined; a NaN in b passes through. */
 static inline adrc_real adrc_max(adrc_real a, adrc_real b)
@@ -94,20 +94,23 @@ uint32_t adrc_step(adrc_state *state, const adrc_measurement *y,
 
     /* cos(phi) cos(theta), the vertical share of the thrust (eqs. 9, 18) */
     const adrc_real tilt = cos(y->phi)*cos(y->theta);
-    if (fabs(tilt) < cos_floor) status |= ADRC_STATUS_TILT_FLOOR; /* Assumption 2 violated */
+    if (fabs(tilt) < adrc_cos_floor) status |= ADRC_STATUS_TILT_FLOOR; /* Assumption 2 violated */
     /* the tilt, at least cos_floor in magnitude */
-    const adrc_real tilt_floored = copysign(adrc_max(fabs(tilt), cos_floor), tilt);
+    const adrc_real tilt_floored = copysign(adrc_max(fabs(tilt), adrc_cos_floor), tilt);
 
     /* ---- Altitude channel: extended state observer, then the control law ---- */
     /* predicted output */
-    const adrc_real p1_z = state->x1[0] + T*state->x2[0] + T2_2*state->x3[0] + g1_1*state->u_last[0];
-    const adrc_real p2_z = state->x2[0] + T*state->x3[0] + g2_1*state->u_last[0]; /* predicted rate */
+    const adrc_real p1_z = state->x1[0] + adrc_T*state->x2[0] + adrc_T2_2*state->x3[0]
+        + adrc_g1_1*state->u_last[0];
+    /* predicted rate */
+    const adrc_real p2_z = state->x2[0] + adrc_T*state->x3[0] + adrc_g2_1*state->u_last[0];
     const adrc_real eo_z = y->z - p1_z;                     /* innovation */
-    const adrc_real z1_z = p1_z + l1_1*eo_z;                /* corrected output estimate */
-    const adrc_real z2_z = p2_z + l2_1*eo_z;                /* corrected rate estimate */
-    const adrc_real z3_z = state->x3[0] + l3_1*eo_z;        /* corrected total disturbance */
-    const adrc_real u0_z = kp1*(ref->z - z1_z) + kd1*(ref->dz - z2_z) + ref->ddz; /* PD law on the estimates */
-    const adrc_real u_z = (u0_z - z3_z)/b0_1;               /* cancel the total disturbance */
+    const adrc_real z1_z = p1_z + adrc_l1_1*eo_z;           /* corrected output estimate */
+    const adrc_real z2_z = p2_z + adrc_l2_1*eo_z;           /* corrected rate estimate */
+    const adrc_real z3_z = state->x3[0] + adrc_l3_1*eo_z;   /* corrected total disturbance */
+    /* PD law on the estimates */
+    const adrc_real u0_z = adrc_kp1*(ref->z - z1_z) + adrc_kd1*(ref->dz - z2_z) + ref->ddz;
+    const adrc_real u_z = (u0_z - z3_z)/adrc_b0_1;          /* cancel the total disturbance */
     cmd.U1 = u_z/tilt_floored;                              /* u = U1 cos(phi) cos(theta) */
     next.x1[0] = z1_z;
     next.x2[0] = z2_z;
@@ -116,15 +119,17 @@ uint32_t adrc_step(adrc_state *state, const adrc_measurement *y,
 
     /* ---- Roll channel: extended state observer, then the control law ---- */
     /* predicted output */
-    const adrc_real p1_phi = state->x1[1] + T*state->x2[1] + T2_2*state->x3[1] + g1_2*state->u_last[1];
-    const adrc_real p2_phi = state->x2[1] + T*state->x3[1] + g2_2*state->u_last[1]; /* predicted rate */
+    const adrc_real p1_phi = state->x1[1] + adrc_T*state->x2[1] + adrc_T2_2*state->x3[1]
+        + adrc_g1_2*state->u_last[1];
+    /* predicted rate */
+    const adrc_real p2_phi = state->x2[1] + adrc_T*state->x3[1] + adrc_g2_2*state->u_last[1];
     const adrc_real eo_phi = y->phi - p1_phi;               /* innovation */
-    const adrc_real z1_phi = p1_phi + l1_2*eo_phi;          /* corrected output estimate */
-    const adrc_real z2_phi = p2_phi + l2_2*eo_phi;          /* corrected rate estimate */
-    const adrc_real z3_phi = state->x3[1] + l3_2*eo_phi;    /* corrected total disturbance */
+    const adrc_real z1_phi = p1_phi + adrc_l1_2*eo_phi;     /* corrected output estimate */
+    const adrc_real z2_phi = p2_phi + adrc_l2_2*eo_phi;     /* corrected rate estimate */
+    const adrc_real z3_phi = state->x3[1] + adrc_l3_2*eo_phi; /* corrected total disturbance */
     /* PD law on the estimates */
-    const adrc_real u0_phi = kp2*(ref->phi - z1_phi) + kd2*(ref->dphi - z2_phi) + ref->ddphi;
-    const adrc_real u_phi = (u0_phi - z3_phi)/b0_2;         /* cancel the total disturbance */
+    const adrc_real u0_phi = adrc_kp2*(ref->phi - z1_phi) + adrc_kd2*(ref->dphi - z2_phi) + ref->ddphi;
+    const adrc_real u_phi = (u0_phi - z3_phi)/adrc_b0_2;    /* cancel the total disturbance */
     cmd.U2 = u_phi;
     next.x1[1] = z1_phi;
     next.x2[1] = z2_phi;
@@ -133,15 +138,18 @@ uint32_t adrc_step(adrc_state *state, const adrc_measurement *y,
 
     /* ---- Pitch channel: extended state observer, then the control law ---- */
     /* predicted output */
-    const adrc_real p1_theta = state->x1[2] + T*state->x2[2] + T2_2*state->x3[2] + g1_3*state->u_last[2];
-    const adrc_real p2_theta = state->x2[2] + T*state->x3[2] + g2_3*state->u_last[2]; /* predicted rate */
+    const adrc_real p1_theta = state->x1[2] + adrc_T*state->x2[2] + adrc_T2_2*state->x3[2]
+        + adrc_g1_3*state->u_last[2];
+    /* predicted rate */
+    const adrc_real p2_theta = state->x2[2] + adrc_T*state->x3[2] + adrc_g2_3*state->u_last[2];
     const adrc_real eo_theta = y->theta - p1_theta;         /* innovation */
-    const adrc_real z1_theta = p1_theta + l1_3*eo_theta;    /* corrected output estimate */
-    const adrc_real z2_theta = p2_theta + l2_3*eo_theta;    /* corrected rate estimate */
-    const adrc_real z3_theta = state->x3[2] + l3_3*eo_theta; /* corrected total disturbance */
+    const adrc_real z1_theta = p1_theta + adrc_l1_3*eo_theta; /* corrected output estimate */
+    const adrc_real z2_theta = p2_theta + adrc_l2_3*eo_theta; /* corrected rate estimate */
+    const adrc_real z3_theta = state->x3[2] + adrc_l3_3*eo_theta; /* corrected total disturbance */
     /* PD law on the estimates */
-    const adrc_real u0_theta = kp3*(ref->theta - z1_theta) + kd3*(ref->dtheta - z2_theta) + ref->ddtheta;
-    const adrc_real u_theta = (u0_theta - z3_theta)/b0_3;   /* cancel the total disturbance */
+    const adrc_real u0_theta = adrc_kp3*(ref->theta - z1_theta) + adrc_kd3*(ref->dtheta - z2_theta)
+        + ref->ddtheta;
+    const adrc_real u_theta = (u0_theta - z3_theta)/adrc_b0_3; /* cancel the total disturbance */
     cmd.U3 = u_theta;
     next.x1[2] = z1_theta;
     next.x2[2] = z2_theta;
@@ -150,15 +158,17 @@ uint32_t adrc_step(adrc_state *state, const adrc_measurement *y,
 
     /* ---- Yaw channel: extended state observer, then the control law ---- */
     /* predicted output */
-    const adrc_real p1_psi = state->x1[3] + T*state->x2[3] + T2_2*state->x3[3] + g1_4*state->u_last[3];
-    const adrc_real p2_psi = state->x2[3] + T*state->x3[3] + g2_4*state->u_last[3]; /* predicted rate */
+    const adrc_real p1_psi = state->x1[3] + adrc_T*state->x2[3] + adrc_T2_2*state->x3[3]
+        + adrc_g1_4*state->u_last[3];
+    /* predicted rate */
+    const adrc_real p2_psi = state->x2[3] + adrc_T*state->x3[3] + adrc_g2_4*state->u_last[3];
     const adrc_real eo_psi = y->psi - p1_psi;               /* innovation */
-    const adrc_real z1_psi = p1_psi + l1_4*eo_psi;          /* corrected output estimate */
-    const adrc_real z2_psi = p2_psi + l2_4*eo_psi;          /* corrected rate estimate */
-    const adrc_real z3_psi = state->x3[3] + l3_4*eo_psi;    /* corrected total disturbance */
+    const adrc_real z1_psi = p1_psi + adrc_l1_4*eo_psi;     /* corrected output estimate */
+    const adrc_real z2_psi = p2_psi + adrc_l2_4*eo_psi;     /* corrected rate estimate */
+    const adrc_real z3_psi = state->x3[3] + adrc_l3_4*eo_psi; /* corrected total disturbance */
     /* PD law on the estimates */
-    const adrc_real u0_psi = kp4*(ref->psi - z1_psi) + kd4*(ref->dpsi - z2_psi) + ref->ddpsi;
-    const adrc_real u_psi = (u0_psi - z3_psi)/b0_4;         /* cancel the total disturbance */
+    const adrc_real u0_psi = adrc_kp4*(ref->psi - z1_psi) + adrc_kd4*(ref->dpsi - z2_psi) + ref->ddpsi;
+    const adrc_real u_psi = (u0_psi - z3_psi)/adrc_b0_4;    /* cancel the total disturbance */
     cmd.U4 = u_psi;
     next.x1[3] = z1_psi;
     next.x2[3] = z2_psi;

@@ -10,5 +10,6 @@ project(ardrone2 C)
 add_library(ardrone2 STATIC ardrone2.c)
 target_include_directories(ardrone2 PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 set_target_properties(ardrone2 PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF)
-target_compile_options(ardrone2 PRIVATE -Wall -Wextra -Wpedantic -Wconversion -Wdouble-promotion -Wshadow -Werror -O2)
+target_compile_options(ardrone2 PRIVATE
+                       -Wall -Wextra -Wpedantic -Wconversion -Wdouble-promotion -Wshadow -Werror -O2)
 target_link_libraries(ardrone2 PUBLIC m)

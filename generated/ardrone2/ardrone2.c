@@ -10,33 +10,33 @@
 #include <math.h>
 
 /* Parameters of the law. */
-static const ardrone2_real g = 9.8f; /* m/s^2, gravity (Table 1) */
-static const ardrone2_real Ts = 0.005f; /* s, sample time of the forward-Euler adaptation */
-static const ardrone2_real c1 = 1.0f; /* sliding-surface slope (Table 2) */
-static const ardrone2_real c2 = 4.0f; /* sliding-surface slope (Table 2) */
-static const ardrone2_real c3 = 4.0f; /* sliding-surface slope (Table 2) */
-static const ardrone2_real c4 = 4.0f; /* sliding-surface slope (Table 2) */
-static const ardrone2_real k1 = 42.0f; /* reaching gain (Table 2) */
-static const ardrone2_real k2 = 1.2f; /* reaching gain (Table 2) */
-static const ardrone2_real k3 = 1.6f; /* reaching gain (Table 2) */
-static const ardrone2_real k4 = 30.0f; /* reaching gain (Table 2) */
-static const ardrone2_real gamma1 = 4.0f; /* learning gain of beta (Table 2) */
-static const ardrone2_real gamma2 = 0.005f; /* learning gain of beta (Table 2) */
-static const ardrone2_real gamma3 = 0.1f; /* learning gain of beta (Table 2) */
-static const ardrone2_real gamma4 = 0.1f; /* learning gain of beta (Table 2) */
-static const ardrone2_real gamma5 = 0.1f; /* learning gain of beta (Table 2) */
-static const ardrone2_real gamma6 = 0.1f; /* learning gain of beta (Table 2) */
-static const ardrone2_real gamma7 = 5.0f; /* learning gain of beta (Table 2) */
-static const ardrone2_real gamma8 = 0.1f; /* learning gain of beta (Table 2) */
-static const ardrone2_real lambda1 = 1.2f; /* learning gain of delta (Table 2) */
-static const ardrone2_real lambda2 = 1.0f; /* learning gain of delta (Table 2) */
-static const ardrone2_real lambda3 = 1.0f; /* learning gain of delta (Table 2) */
-static const ardrone2_real lambda4 = 1.2f; /* learning gain of delta (Table 2) */
-static const ardrone2_real Phi1 = 0.05f; /* boundary-layer width (Remark 1) */
-static const ardrone2_real Phi2 = 0.05f; /* boundary-layer width (Remark 1) */
-static const ardrone2_real Phi3 = 0.05f; /* boundary-layer width (Remark 1) */
-static const ardrone2_real Phi4 = 0.05f; /* boundary-layer width (Remark 1) */
-static const ardrone2_real cos_floor = 0.1f; /* floor of |cos(phi) cos(theta)| (guards) */
+static const ardrone2_real ardrone2_g = 9.8f; /* m/s^2, gravity (Table 1) */
+static const ardrone2_real ardrone2_Ts = 0.005f; /* s, sample time of the forward-Euler adaptation */
+static const ardrone2_real ardrone2_c1 = 1.0f; /* sliding-surface slope (Table 2) */
+static const ardrone2_real ardrone2_c2 = 4.0f; /* sliding-surface slope (Table 2) */
+static const ardrone2_real ardrone2_c3 = 4.0f; /* sliding-surface slope (Table 2) */
+static const ardrone2_real ardrone2_c4 = 4.0f; /* sliding-surface slope (Table 2) */
+static const ardrone2_real ardrone2_k1 = 42.0f; /* reaching gain (Table 2) */
+static const ardrone2_real ardrone2_k2 = 1.2f; /* reaching gain (Table 2) */
+static const ardrone2_real ardrone2_k3 = 1.6f; /* reaching gain (Table 2) */
+static const ardrone2_real ardrone2_k4 = 30.0f; /* reaching gain (Table 2) */
+static const ardrone2_real ardrone2_gamma1 = 4.0f; /* learning gain of beta (Table 2) */
+static const ardrone2_real ardrone2_gamma2 = 0.005f; /* learning gain of beta (Table 2) */
+static const ardrone2_real ardrone2_gamma3 = 0.1f; /* learning gain of beta (Table 2) */
+static const ardrone2_real ardrone2_gamma4 = 0.1f; /* learning gain of beta (Table 2) */
+static const ardrone2_real ardrone2_gamma5 = 0.1f; /* learning gain of beta (Table 2) */
+static const ardrone2_real ardrone2_gamma6 = 0.1f; /* learning gain of beta (Table 2) */
+static const ardrone2_real ardrone2_gamma7 = 5.0f; /* learning gain of beta (Table 2) */
+static const ardrone2_real ardrone2_gamma8 = 0.1f; /* learning gain of beta (Table 2) */
+static const ardrone2_real ardrone2_lambda1 = 1.2f; /* learning gain of delta (Table 2) */
+static const ardrone2_real ardrone2_lambda2 = 1.0f; /* learning gain of delta (Table 2) */
+static const ardrone2_real ardrone2_lambda3 = 1.0f; /* learning gain of delta (Table 2) */
+static const ardrone2_real ardrone2_lambda4 = 1.2f; /* learning gain of delta (Table 2) */
+static const ardrone2_real ardrone2_Phi1 = 0.05f; /* boundary-layer width (Remark 1) */
+static const ardrone2_real ardrone2_Phi2 = 0.05f; /* boundary-layer width (Remark 1) */
+static const ardrone2_real ardrone2_Phi3 = 0.05f; /* boundary-layer width (Remark 1) */
+static const ardrone2_real ardrone2_Phi4 = 0.05f; /* boundary-layer width (Remark 1) */
+static const ardrone2_real ardrone2_cos_floor = 0.1f; /* floor of |cos(phi) cos(theta)| (guards) */
 
 /* fmin(a, b) inlined; a NaN in b passes through. */
 static inline ardrone2_real ardrone2_min(ardrone2_real a, ardrone2_real b)
@@ -75,55 +75,64 @@ uint32_t ardrone2_step(ardrone2_state *state, const ardrone2_measurement *y,
 
     /* cos(phi) cos(theta), the vertical share of the thrust (eqs. 9, 18) */
     const ardrone2_real tilt = cosf(y->phi)*cosf(y->theta);
-    if (fabsf(tilt) < cos_floor) status |= ARDRONE2_STATUS_TILT_FLOOR; /* Assumption 2 violated */
+    if (fabsf(tilt) < ardrone2_cos_floor) status |= ARDRONE2_STATUS_TILT_FLOOR; /* Assumption 2 violated */
     /* the tilt, at least cos_floor in magnitude */
-    const ardrone2_real tilt_floored = copysignf(ardrone2_max(fabsf(tilt), cos_floor), tilt);
+    const ardrone2_real tilt_floored = copysignf(ardrone2_max(fabsf(tilt), ardrone2_cos_floor), tilt);
 
     /* ---- Altitude channel: sliding surface eq. (17), control eq. (18), adaptation eq. (19) ---- */
     const ardrone2_real e_z = ref->z - y->z;                /* tracking error (Sec. 2.2) */
     const ardrone2_real de_z = ref->dz - y->dz;             /* its rate */
-    const ardrone2_real s1 = c1*e_z + de_z;                 /* sliding surface, eq. (17) */
-    const ardrone2_real w1 = c1*de_z + ref->ddz + g;        /* regressor of beta1 in (18), (19) */
-    const ardrone2_real sw1 = ardrone2_min(1.0f, ardrone2_max(-1.0f, s1/Phi1)); /* sat(s/Phi), Remark 1 */
-    u->U1 = (state->beta[0]*w1 + state->beta[1]*y->dz + state->delta[0]*sw1 + k1*s1)/tilt_floored; /* eq. (18) */
-    state->beta[0] = state->beta[0] + Ts*gamma1*s1*w1;      /* forward Euler of eq. (19) */
-    state->beta[1] = state->beta[1] + Ts*gamma2*s1*y->dz;   /* forward Euler of eq. (19) */
-    state->delta[0] = state->delta[0] + Ts*lambda1*fabsf(s1); /* forward Euler of eq. (19) */
+    const ardrone2_real s1 = ardrone2_c1*e_z + de_z;        /* sliding surface, eq. (17) */
+    const ardrone2_real w1 = ardrone2_c1*de_z + ref->ddz + ardrone2_g; /* regressor of beta1 in (18), (19) */
+    /* sat(s/Phi), Remark 1 */
+    const ardrone2_real sw1 = ardrone2_min(1.0f, ardrone2_max(-1.0f, s1/ardrone2_Phi1));
+    /* eq. (18) */
+    u->U1 = (state->beta[0]*w1 + state->beta[1]*y->dz + state->delta[0]*sw1 + ardrone2_k1*s1)/tilt_floored;
+    state->beta[0] = state->beta[0] + ardrone2_Ts*ardrone2_gamma1*s1*w1; /* forward Euler of eq. (19) */
+    state->beta[1] = state->beta[1] + ardrone2_Ts*ardrone2_gamma2*s1*y->dz; /* forward Euler of eq. (19) */
+    /* forward Euler of eq. (19) */
+    state->delta[0] = state->delta[0] + ardrone2_Ts*ardrone2_lambda1*fabsf(s1);
 
     /* ---- Roll channel: sliding surface eq. (28), control eq. (29), adaptation eq. (30) ---- */
     const ardrone2_real e_phi = ref->phi - y->phi;          /* tracking error (Sec. 2.2) */
     const ardrone2_real de_phi = ref->dphi - y->dphi;       /* its rate */
-    const ardrone2_real s2 = c2*e_phi + de_phi;             /* sliding surface, eq. (28) */
-    const ardrone2_real w2 = c2*de_phi + ref->ddphi;        /* regressor of beta3 in (29), (30) */
+    const ardrone2_real s2 = ardrone2_c2*e_phi + de_phi;    /* sliding surface, eq. (28) */
+    const ardrone2_real w2 = ardrone2_c2*de_phi + ref->ddphi; /* regressor of beta3 in (29), (30) */
     const ardrone2_real r2 = y->dtheta*y->dpsi;             /* regressor of beta4: the coupling rates */
-    const ardrone2_real sw2 = ardrone2_min(1.0f, ardrone2_max(-1.0f, s2/Phi2)); /* sat(s/Phi), Remark 1 */
-    u->U2 = state->delta[1]*sw2 + k2*s2 + state->beta[2]*w2 - state->beta[3]*r2; /* eq. (29) */
-    state->beta[2] = state->beta[2] + Ts*gamma3*s2*w2;      /* forward Euler of eq. (30) */
-    state->beta[3] = state->beta[3] - Ts*gamma4*s2*r2;      /* forward Euler of eq. (30) */
-    state->delta[1] = state->delta[1] + Ts*lambda2*fabsf(s2); /* forward Euler of eq. (30) */
+    /* sat(s/Phi), Remark 1 */
+    const ardrone2_real sw2 = ardrone2_min(1.0f, ardrone2_max(-1.0f, s2/ardrone2_Phi2));
+    u->U2 = state->delta[1]*sw2 + ardrone2_k2*s2 + state->beta[2]*w2 - state->beta[3]*r2; /* eq. (29) */
+    state->beta[2] = state->beta[2] + ardrone2_Ts*ardrone2_gamma3*s2*w2; /* forward Euler of eq. (30) */
+    state->beta[3] = state->beta[3] - ardrone2_Ts*ardrone2_gamma4*s2*r2; /* forward Euler of eq. (30) */
+    /* forward Euler of eq. (30) */
+    state->delta[1] = state->delta[1] + ardrone2_Ts*ardrone2_lambda2*fabsf(s2);
 
     /* ---- Pitch channel: sliding surface below eq. (42), control eq. (39), adaptation eq. (40) ---- */
     const ardrone2_real e_theta = ref->theta - y->theta;    /* tracking error (Sec. 2.2) */
     const ardrone2_real de_theta = ref->dtheta - y->dtheta; /* its rate */
-    const ardrone2_real s3 = c3*e_theta + de_theta;         /* sliding surface, below eq. (42) */
-    const ardrone2_real w3 = c3*de_theta + ref->ddtheta;    /* regressor of beta5 in (39), (40) */
+    const ardrone2_real s3 = ardrone2_c3*e_theta + de_theta; /* sliding surface, below eq. (42) */
+    const ardrone2_real w3 = ardrone2_c3*de_theta + ref->ddtheta; /* regressor of beta5 in (39), (40) */
     const ardrone2_real r3 = y->dphi*y->dpsi;               /* regressor of beta6: the coupling rates */
-    const ardrone2_real sw3 = ardrone2_min(1.0f, ardrone2_max(-1.0f, s3/Phi3)); /* sat(s/Phi), Remark 1 */
-    u->U3 = state->delta[2]*sw3 + k3*s3 + state->beta[4]*w3 - state->beta[5]*r3; /* eq. (39) */
-    state->beta[4] = state->beta[4] + Ts*gamma5*s3*w3;      /* forward Euler of eq. (40) */
-    state->beta[5] = state->beta[5] - Ts*gamma6*s3*r3;      /* forward Euler of eq. (40) */
-    state->delta[2] = state->delta[2] + Ts*lambda3*fabsf(s3); /* forward Euler of eq. (40) */
+    /* sat(s/Phi), Remark 1 */
+    const ardrone2_real sw3 = ardrone2_min(1.0f, ardrone2_max(-1.0f, s3/ardrone2_Phi3));
+    u->U3 = state->delta[2]*sw3 + ardrone2_k3*s3 + state->beta[4]*w3 - state->beta[5]*r3; /* eq. (39) */
+    state->beta[4] = state->beta[4] + ardrone2_Ts*ardrone2_gamma5*s3*w3; /* forward Euler of eq. (40) */
+    state->beta[5] = state->beta[5] - ardrone2_Ts*ardrone2_gamma6*s3*r3; /* forward Euler of eq. (40) */
+    /* forward Euler of eq. (40) */
+    state->delta[2] = state->delta[2] + ardrone2_Ts*ardrone2_lambda3*fabsf(s3);
 
     /* ---- Yaw channel: sliding surface below eq. (42), control eq. (41), adaptation eq. (42) ---- */
     const ardrone2_real e_psi = ref->psi - y->psi;          /* tracking error (Sec. 2.2) */
     const ardrone2_real de_psi = ref->dpsi - y->dpsi;       /* its rate */
-    const ardrone2_real s4 = c4*e_psi + de_psi;             /* sliding surface, below eq. (42) */
-    const ardrone2_real w4 = c4*de_psi + ref->ddpsi;        /* regressor of beta7 in (41), (42) */
+    const ardrone2_real s4 = ardrone2_c4*e_psi + de_psi;    /* sliding surface, below eq. (42) */
+    const ardrone2_real w4 = ardrone2_c4*de_psi + ref->ddpsi; /* regressor of beta7 in (41), (42) */
     const ardrone2_real r4 = y->dphi*y->dtheta;             /* regressor of beta8: the coupling rates */
-    const ardrone2_real sw4 = ardrone2_min(1.0f, ardrone2_max(-1.0f, s4/Phi4)); /* sat(s/Phi), Remark 1 */
-    u->U4 = state->delta[3]*sw4 + k4*s4 + state->beta[6]*w4 - state->beta[7]*r4; /* eq. (41) */
-    state->beta[6] = state->beta[6] + Ts*gamma7*s4*w4;      /* forward Euler of eq. (42) */
-    state->beta[7] = state->beta[7] - Ts*gamma8*s4*r4;      /* forward Euler of eq. (42) */
-    state->delta[3] = state->delta[3] + Ts*lambda4*fabsf(s4); /* forward Euler of eq. (42) */
+    /* sat(s/Phi), Remark 1 */
+    const ardrone2_real sw4 = ardrone2_min(1.0f, ardrone2_max(-1.0f, s4/ardrone2_Phi4));
+    u->U4 = state->delta[3]*sw4 + ardrone2_k4*s4 + state->beta[6]*w4 - state->beta[7]*r4; /* eq. (41) */
+    state->beta[6] = state->beta[6] + ardrone2_Ts*ardrone2_gamma7*s4*w4; /* forward Euler of eq. (42) */
+    state->beta[7] = state->beta[7] - ardrone2_Ts*ardrone2_gamma8*s4*r4; /* forward Euler of eq. (42) */
+    /* forward Euler of eq. (42) */
+    state->delta[3] = state->delta[3] + ardrone2_Ts*ardrone2_lambda4*fabsf(s4);
     return status;
 }

@@ -23,10 +23,11 @@ typedef float ardrone2_real;
 
 #define ARDRONE2_SAMPLE_TIME 0.005f /* s */
 
-/* Status bits of ardrone2_step. Guards of this configuration: non-finite guard: off; floor of |cos(phi) cos(theta)|: 0.1; command limits: none. */
+/* Status bits of ardrone2_step. Guards of this configuration: non-finite guard: off;
+ * floor of |cos(phi) cos(theta)|: 0.1; command limits: none. */
 #define ARDRONE2_STATUS_OK 0u /* nothing unusual */
-#define ARDRONE2_STATUS_NONFINITE 1u /* a non-finite input or result: state untouched, last valid command held */
-#define ARDRONE2_STATUS_TILT_FLOOR 2u /* |cos(phi) cos(theta)| was below the floor and was clamped (Assumption 2) */
+#define ARDRONE2_STATUS_NONFINITE 1u /* a non-finite input or result: state untouched, last command held */
+#define ARDRONE2_STATUS_TILT_FLOOR 2u /* |cos(phi) cos(theta)| below the floor was clamped (Assumption 2) */
 #define ARDRONE2_STATUS_SATURATED 4u /* a command was clamped to its limits */
 
 /* Measured altitude and attitude, with their rates. */

@@ -10,5 +10,6 @@ project(asmc C)
 add_library(asmc STATIC asmc.c)
 target_include_directories(asmc PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 set_target_properties(asmc PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF)
-target_compile_options(asmc PRIVATE -Wall -Wextra -Wpedantic -Wconversion -Wdouble-promotion -Wshadow -Werror -O2)
+target_compile_options(asmc PRIVATE
+                       -Wall -Wextra -Wpedantic -Wconversion -Wdouble-promotion -Wshadow -Werror -O2)
 target_link_libraries(asmc PUBLIC m)

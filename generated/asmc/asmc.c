@@ -10,33 +10,33 @@
 #include <math.h>
 
 /* Parameters of the law. */
-static const asmc_real g = 9.8; /* m/s^2, gravity (Table 1) */
-static const asmc_real Ts = 0.001; /* s, sample time of the forward-Euler adaptation */
-static const asmc_real c1 = 1.0; /* sliding-surface slope (Table 2) */
-static const asmc_real c2 = 4.0; /* sliding-surface slope (Table 2) */
-static const asmc_real c3 = 4.0; /* sliding-surface slope (Table 2) */
-static const asmc_real c4 = 4.0; /* sliding-surface slope (Table 2) */
-static const asmc_real k1 = 1000.0; /* reaching gain (Table 2) */
-static const asmc_real k2 = 20.0; /* reaching gain (Table 2) */
-static const asmc_real k3 = 20.0; /* reaching gain (Table 2) */
-static const asmc_real k4 = 1000.0; /* reaching gain (Table 2) */
-static const asmc_real gamma1 = 4.0; /* learning gain of beta (Table 2) */
-static const asmc_real gamma2 = 0.005; /* learning gain of beta (Table 2) */
-static const asmc_real gamma3 = 3.2; /* learning gain of beta (Table 2) */
-static const asmc_real gamma4 = 10.0; /* learning gain of beta (Table 2) */
-static const asmc_real gamma5 = 3.2; /* learning gain of beta (Table 2) */
-static const asmc_real gamma6 = 15.0; /* learning gain of beta (Table 2) */
-static const asmc_real gamma7 = 220.0; /* learning gain of beta (Table 2) */
-static const asmc_real gamma8 = 1.0; /* learning gain of beta (Table 2) */
-static const asmc_real lambda1 = 1.2; /* learning gain of delta (Table 2) */
-static const asmc_real lambda2 = 1.0; /* learning gain of delta (Table 2) */
-static const asmc_real lambda3 = 1.0; /* learning gain of delta (Table 2) */
-static const asmc_real lambda4 = 1.2; /* learning gain of delta (Table 2) */
-static const asmc_real Phi1 = 0.05; /* boundary-layer width (Remark 1) */
-static const asmc_real Phi2 = 0.05; /* boundary-layer width (Remark 1) */
-static const asmc_real Phi3 = 0.05; /* boundary-layer width (Remark 1) */
-static const asmc_real Phi4 = 0.05; /* boundary-layer width (Remark 1) */
-static const asmc_real cos_floor = 0.1; /* floor of |cos(phi) cos(theta)| (guards) */
+static const asmc_real asmc_g = 9.8; /* m/s^2, gravity (Table 1) */
+static const asmc_real asmc_Ts = 0.001; /* s, sample time of the forward-Euler adaptation */
+static const asmc_real asmc_c1 = 1.0; /* sliding-surface slope (Table 2) */
+static const asmc_real asmc_c2 = 4.0; /* sliding-surface slope (Table 2) */
+static const asmc_real asmc_c3 = 4.0; /* sliding-surface slope (Table 2) */
+static const asmc_real asmc_c4 = 4.0; /* sliding-surface slope (Table 2) */
+static const asmc_real asmc_k1 = 1000.0; /* reaching gain (Table 2) */
+static const asmc_real asmc_k2 = 20.0; /* reaching gain (Table 2) */
+static const asmc_real asmc_k3 = 20.0; /* reaching gain (Table 2) */
+static const asmc_real asmc_k4 = 1000.0; /* reaching gain (Table 2) */
+static const asmc_real asmc_gamma1 = 4.0; /* learning gain of beta (Table 2) */
+static const asmc_real asmc_gamma2 = 0.005; /* learning gain of beta (Table 2) */
+static const asmc_real asmc_gamma3 = 3.2; /* learning gain of beta (Table 2) */
+static const asmc_real asmc_gamma4 = 10.0; /* learning gain of beta (Table 2) */
+static const asmc_real asmc_gamma5 = 3.2; /* learning gain of beta (Table 2) */
+static const asmc_real asmc_gamma6 = 15.0; /* learning gain of beta (Table 2) */
+static const asmc_real asmc_gamma7 = 220.0; /* learning gain of beta (Table 2) */
+static const asmc_real asmc_gamma8 = 1.0; /* learning gain of beta (Table 2) */
+static const asmc_real asmc_lambda1 = 1.2; /* learning gain of delta (Table 2) */
+static const asmc_real asmc_lambda2 = 1.0; /* learning gain of delta (Table 2) */
+static const asmc_real asmc_lambda3 = 1.0; /* learning gain of delta (Table 2) */
+static const asmc_real asmc_lambda4 = 1.2; /* learning gain of delta (Table 2) */
+static const asmc_real asmc_Phi1 = 0.05; /* boundary-layer width (Remark 1) */
+static const asmc_real asmc_Phi2 = 0.05; /* boundary-layer width (Remark 1) */
+static const asmc_real asmc_Phi3 = 0.05; /* boundary-layer width (Remark 1) */
+static const asmc_real asmc_Phi4 = 0.05; /* boundary-layer width (Remark 1) */
+static const asmc_real asmc_cos_floor = 0.1; /* floor of |cos(phi) cos(theta)| (guards) */
 
 /* fmin(a, b) inlined; a NaN in b passes through. */
 static inline asmc_real asmc_min(asmc_real a, asmc_real b)
@@ -88,56 +88,57 @@ uint32_t asmc_step(asmc_state *state, const asmc_measurement *y,
 
     /* cos(phi) cos(theta), the vertical share of the thrust (eqs. 9, 18) */
     const asmc_real tilt = cos(y->phi)*cos(y->theta);
-    if (fabs(tilt) < cos_floor) status |= ASMC_STATUS_TILT_FLOOR; /* Assumption 2 violated */
+    if (fabs(tilt) < asmc_cos_floor) status |= ASMC_STATUS_TILT_FLOOR; /* Assumption 2 violated */
     /* the tilt, at least cos_floor in magnitude */
-    const asmc_real tilt_floored = copysign(asmc_max(fabs(tilt), cos_floor), tilt);
+    const asmc_real tilt_floored = copysign(asmc_max(fabs(tilt), asmc_cos_floor), tilt);
 
     /* ---- Altitude channel: sliding surface eq. (17), control eq. (18), adaptation eq. (19) ---- */
     const asmc_real e_z = ref->z - y->z;                    /* tracking error (Sec. 2.2) */
     const asmc_real de_z = ref->dz - y->dz;                 /* its rate */
-    const asmc_real s1 = c1*e_z + de_z;                     /* sliding surface, eq. (17) */
-    const asmc_real w1 = c1*de_z + ref->ddz + g;            /* regressor of beta1 in (18), (19) */
-    const asmc_real sw1 = asmc_min(1.0, asmc_max(-1.0, s1/Phi1)); /* sat(s/Phi), Remark 1 */
-    cmd.U1 = (state->beta[0]*w1 + state->beta[1]*y->dz + state->delta[0]*sw1 + k1*s1)/tilt_floored; /* eq. (18) */
-    next.beta[0] = state->beta[0] + Ts*gamma1*s1*w1;        /* forward Euler of eq. (19) */
-    next.beta[1] = state->beta[1] + Ts*gamma2*s1*y->dz;     /* forward Euler of eq. (19) */
-    next.delta[0] = state->delta[0] + Ts*lambda1*fabs(s1);  /* forward Euler of eq. (19) */
+    const asmc_real s1 = asmc_c1*e_z + de_z;                /* sliding surface, eq. (17) */
+    const asmc_real w1 = asmc_c1*de_z + ref->ddz + asmc_g;  /* regressor of beta1 in (18), (19) */
+    const asmc_real sw1 = asmc_min(1.0, asmc_max(-1.0, s1/asmc_Phi1)); /* sat(s/Phi), Remark 1 */
+    /* eq. (18) */
+    cmd.U1 = (state->beta[0]*w1 + state->beta[1]*y->dz + state->delta[0]*sw1 + asmc_k1*s1)/tilt_floored;
+    next.beta[0] = state->beta[0] + asmc_Ts*asmc_gamma1*s1*w1; /* forward Euler of eq. (19) */
+    next.beta[1] = state->beta[1] + asmc_Ts*asmc_gamma2*s1*y->dz; /* forward Euler of eq. (19) */
+    next.delta[0] = state->delta[0] + asmc_Ts*asmc_lambda1*fabs(s1); /* forward Euler of eq. (19) */
 
     /* ---- Roll channel: sliding surface eq. (28), control eq. (29), adaptation eq. (30) ---- */
     const asmc_real e_phi = ref->phi - y->phi;              /* tracking error (Sec. 2.2) */
     const asmc_real de_phi = ref->dphi - y->dphi;           /* its rate */
-    const asmc_real s2 = c2*e_phi + de_phi;                 /* sliding surface, eq. (28) */
-    const asmc_real w2 = c2*de_phi + ref->ddphi;            /* regressor of beta3 in (29), (30) */
+    const asmc_real s2 = asmc_c2*e_phi + de_phi;            /* sliding surface, eq. (28) */
+    const asmc_real w2 = asmc_c2*de_phi + ref->ddphi;       /* regressor of beta3 in (29), (30) */
     const asmc_real r2 = y->dtheta*y->dpsi;                 /* regressor of beta4: the coupling rates */
-    const asmc_real sw2 = asmc_min(1.0, asmc_max(-1.0, s2/Phi2)); /* sat(s/Phi), Remark 1 */
-    cmd.U2 = state->delta[1]*sw2 + k2*s2 + state->beta[2]*w2 - state->beta[3]*r2; /* eq. (29) */
-    next.beta[2] = state->beta[2] + Ts*gamma3*s2*w2;        /* forward Euler of eq. (30) */
-    next.beta[3] = state->beta[3] - Ts*gamma4*s2*r2;        /* forward Euler of eq. (30) */
-    next.delta[1] = state->delta[1] + Ts*lambda2*fabs(s2);  /* forward Euler of eq. (30) */
+    const asmc_real sw2 = asmc_min(1.0, asmc_max(-1.0, s2/asmc_Phi2)); /* sat(s/Phi), Remark 1 */
+    cmd.U2 = state->delta[1]*sw2 + asmc_k2*s2 + state->beta[2]*w2 - state->beta[3]*r2; /* eq. (29) */
+    next.beta[2] = state->beta[2] + asmc_Ts*asmc_gamma3*s2*w2; /* forward Euler of eq. (30) */
+    next.beta[3] = state->beta[3] - asmc_Ts*asmc_gamma4*s2*r2; /* forward Euler of eq. (30) */
+    next.delta[1] = state->delta[1] + asmc_Ts*asmc_lambda2*fabs(s2); /* forward Euler of eq. (30) */
 
     /* ---- Pitch channel: sliding surface below eq. (42), control eq. (39), adaptation eq. (40) ---- */
     const asmc_real e_theta = ref->theta - y->theta;        /* tracking error (Sec. 2.2) */
     const asmc_real de_theta = ref->dtheta - y->dtheta;     /* its rate */
-    const asmc_real s3 = c3*e_theta + de_theta;             /* sliding surface, below eq. (42) */
-    const asmc_real w3 = c3*de_theta + ref->ddtheta;        /* regressor of beta5 in (39), (40) */
+    const asmc_real s3 = asmc_c3*e_theta + de_theta;        /* sliding surface, below eq. (42) */
+    const asmc_real w3 = asmc_c3*de_theta + ref->ddtheta;   /* regressor of beta5 in (39), (40) */
     const asmc_real r3 = y->dphi*y->dpsi;                   /* regressor of beta6: the coupling rates */
-    const asmc_real sw3 = asmc_min(1.0, asmc_max(-1.0, s3/Phi3)); /* sat(s/Phi), Remark 1 */
-    cmd.U3 = state->delta[2]*sw3 + k3*s3 + state->beta[4]*w3 - state->beta[5]*r3; /* eq. (39) */
-    next.beta[4] = state->beta[4] + Ts*gamma5*s3*w3;        /* forward Euler of eq. (40) */
-    next.beta[5] = state->beta[5] - Ts*gamma6*s3*r3;        /* forward Euler of eq. (40) */
-    next.delta[2] = state->delta[2] + Ts*lambda3*fabs(s3);  /* forward Euler of eq. (40) */
+    const asmc_real sw3 = asmc_min(1.0, asmc_max(-1.0, s3/asmc_Phi3)); /* sat(s/Phi), Remark 1 */
+    cmd.U3 = state->delta[2]*sw3 + asmc_k3*s3 + state->beta[4]*w3 - state->beta[5]*r3; /* eq. (39) */
+    next.beta[4] = state->beta[4] + asmc_Ts*asmc_gamma5*s3*w3; /* forward Euler of eq. (40) */
+    next.beta[5] = state->beta[5] - asmc_Ts*asmc_gamma6*s3*r3; /* forward Euler of eq. (40) */
+    next.delta[2] = state->delta[2] + asmc_Ts*asmc_lambda3*fabs(s3); /* forward Euler of eq. (40) */
 
     /* ---- Yaw channel: sliding surface below eq. (42), control eq. (41), adaptation eq. (42) ---- */
     const asmc_real e_psi = ref->psi - y->psi;              /* tracking error (Sec. 2.2) */
     const asmc_real de_psi = ref->dpsi - y->dpsi;           /* its rate */
-    const asmc_real s4 = c4*e_psi + de_psi;                 /* sliding surface, below eq. (42) */
-    const asmc_real w4 = c4*de_psi + ref->ddpsi;            /* regressor of beta7 in (41), (42) */
+    const asmc_real s4 = asmc_c4*e_psi + de_psi;            /* sliding surface, below eq. (42) */
+    const asmc_real w4 = asmc_c4*de_psi + ref->ddpsi;       /* regressor of beta7 in (41), (42) */
     const asmc_real r4 = y->dphi*y->dtheta;                 /* regressor of beta8: the coupling rates */
-    const asmc_real sw4 = asmc_min(1.0, asmc_max(-1.0, s4/Phi4)); /* sat(s/Phi), Remark 1 */
-    cmd.U4 = state->delta[3]*sw4 + k4*s4 + state->beta[6]*w4 - state->beta[7]*r4; /* eq. (41) */
-    next.beta[6] = state->beta[6] + Ts*gamma7*s4*w4;        /* forward Euler of eq. (42) */
-    next.beta[7] = state->beta[7] - Ts*gamma8*s4*r4;        /* forward Euler of eq. (42) */
-    next.delta[3] = state->delta[3] + Ts*lambda4*fabs(s4);  /* forward Euler of eq. (42) */
+    const asmc_real sw4 = asmc_min(1.0, asmc_max(-1.0, s4/asmc_Phi4)); /* sat(s/Phi), Remark 1 */
+    cmd.U4 = state->delta[3]*sw4 + asmc_k4*s4 + state->beta[6]*w4 - state->beta[7]*r4; /* eq. (41) */
+    next.beta[6] = state->beta[6] + asmc_Ts*asmc_gamma7*s4*w4; /* forward Euler of eq. (42) */
+    next.beta[7] = state->beta[7] - asmc_Ts*asmc_gamma8*s4*r4; /* forward Euler of eq. (42) */
+    next.delta[3] = state->delta[3] + asmc_Ts*asmc_lambda4*fabs(s4); /* forward Euler of eq. (42) */
 
     /* ---- Commit: only a finite command and state leave this step ---- */
     const asmc_real results = cmd.U1 + cmd.U2 + cmd.U3 + cmd.U4 + next.beta[0] + next.beta[1] +

@@ -23,10 +23,11 @@ typedef double asmc_real;
 
 #define ASMC_SAMPLE_TIME 0.001 /* s */
 
-/* Status bits of asmc_step. Guards of this configuration: non-finite guard: on; floor of |cos(phi) cos(theta)|: 0.1; command limits: none. */
+/* Status bits of asmc_step. Guards of this configuration: non-finite guard: on;
+ * floor of |cos(phi) cos(theta)|: 0.1; command limits: none. */
 #define ASMC_STATUS_OK 0u /* nothing unusual */
-#define ASMC_STATUS_NONFINITE 1u /* a non-finite input or result: state untouched, last valid command held */
-#define ASMC_STATUS_TILT_FLOOR 2u /* |cos(phi) cos(theta)| was below the floor and was clamped (Assumption 2) */
+#define ASMC_STATUS_NONFINITE 1u /* a non-finite input or result: state untouched, last command held */
+#define ASMC_STATUS_TILT_FLOOR 2u /* |cos(phi) cos(theta)| below the floor was clamped (Assumption 2) */
 #define ASMC_STATUS_SATURATED 4u /* a command was clamped to its limits */
 
 /* Measured altitude and attitude, with their rates. */

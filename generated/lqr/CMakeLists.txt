@@ -10,5 +10,6 @@ project(lqr C)
 add_library(lqr STATIC lqr.c)
 target_include_directories(lqr PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 set_target_properties(lqr PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF)
-target_compile_options(lqr PRIVATE -Wall -Wextra -Wpedantic -Wconversion -Wdouble-promotion -Wshadow -Werror -O2)
+target_compile_options(lqr PRIVATE
+                       -Wall -Wextra -Wpedantic -Wconversion -Wdouble-promotion -Wshadow -Werror -O2)
 target_link_libraries(lqr PUBLIC m)

@@ -10,21 +10,21 @@
 #include <math.h>
 
 /* Parameters of the law. */
-static const lqr_real g = 9.8; /* m/s^2, gravity (Table 1) */
-static const lqr_real cos_floor = 0.1; /* floor of |cos(phi) cos(theta)| (guards) */
-static const lqr_real Kp1 = 2.3283590084459913; /* DARE gain at Ts = 0.001 s, on e_z */
-static const lqr_real Kd1 = 3.2819831071741032; /* DARE gain at Ts = 0.001 s, on de_z */
-static const lqr_real inertia1 = 2.33; /* 1/b of the hover linearization: m */
-static const lqr_real drag1 = 0.012; /* N/(m/s), kz (Table 1) */
-static const lqr_real Kp2 = 6.381923648304211; /* DARE gain at Ts = 0.001 s, on e_phi */
-static const lqr_real Kd2 = 2.259543962538881; /* DARE gain at Ts = 0.001 s, on de_phi */
-static const lqr_real inertia2 = 0.4; /* 1/b of the hover linearization */
-static const lqr_real Kp3 = 6.381923648304211; /* DARE gain at Ts = 0.001 s, on e_theta */
-static const lqr_real Kd3 = 2.259543962538881; /* DARE gain at Ts = 0.001 s, on de_theta */
-static const lqr_real inertia3 = 0.4; /* 1/b of the hover linearization */
-static const lqr_real Kp4 = 102.1107783727911; /* DARE gain at Ts = 0.001 s, on e_psi */
-static const lqr_real Kd4 = 36.15270340058179; /* DARE gain at Ts = 0.001 s, on de_psi */
-static const lqr_real inertia4 = 6.4; /* 1/b of the hover linearization */
+static const lqr_real lqr_g = 9.8; /* m/s^2, gravity (Table 1) */
+static const lqr_real lqr_cos_floor = 0.1; /* floor of |cos(phi) cos(theta)| (guards) */
+static const lqr_real lqr_Kp1 = 2.3283590084459913; /* DARE gain at Ts = 0.001 s, on e_z */
+static const lqr_real lqr_Kd1 = 3.2819831071741032; /* DARE gain at Ts = 0.001 s, on de_z */
+static const lqr_real lqr_inertia1 = 2.33; /* 1/b of the hover linearization: m */
+static const lqr_real lqr_drag1 = 0.012; /* N/(m/s), kz (Table 1) */
+static const lqr_real lqr_Kp2 = 6.381923648304211; /* DARE gain at Ts = 0.001 s, on e_phi */
+static const lqr_real lqr_Kd2 = 2.259543962538881; /* DARE gain at Ts = 0.001 s, on de_phi */
+static const lqr_real lqr_inertia2 = 0.4; /* 1/b of the hover linearization */
+static const lqr_real lqr_Kp3 = 6.381923648304211; /* DARE gain at Ts = 0.001 s, on e_theta */
+static const lqr_real lqr_Kd3 = 2.259543962538881; /* DARE gain at Ts = 0.001 s, on de_theta */
+static const lqr_real lqr_inertia3 = 0.4; /* 1/b of the hover linearization */
+static const lqr_real lqr_Kp4 = 102.1107783727911; /* DARE gain at Ts = 0.001 s, on e_psi */
+static const lqr_real lqr_Kd4 = 36.15270340058179; /* DARE gain at Ts = 0.001 s, on de_psi */
+static const lqr_real lqr_inertia4 = 6.4; /* 1/b of the hover linearization */
 
 /* fmax(a, b) inlined; a NaN in b passes through. */
 static inline lqr_real lqr_max(lqr_real a, lqr_real b)
@@ -61,37 +61,37 @@ uint32_t lqr_step(lqr_state *state, const lqr_measurement *y,
 
     /* cos(phi) cos(theta), the vertical share of the thrust (eqs. 9, 18) */
     const lqr_real tilt = cos(y->phi)*cos(y->theta);
-    if (fabs(tilt) < cos_floor) status |= LQR_STATUS_TILT_FLOOR; /* Assumption 2 violated */
+    if (fabs(tilt) < lqr_cos_floor) status |= LQR_STATUS_TILT_FLOOR; /* Assumption 2 violated */
     /* the tilt, at least cos_floor in magnitude */
-    const lqr_real tilt_floored = copysign(lqr_max(fabs(tilt), cos_floor), tilt);
+    const lqr_real tilt_floored = copysign(lqr_max(fabs(tilt), lqr_cos_floor), tilt);
 
     /* ---- Altitude channel: u = u_ff + Kp e + Kd e' ---- */
     const lqr_real e_z = ref->z - y->z;                     /* tracking error */
     const lqr_real de_z = ref->dz - y->dz;                  /* its rate */
     /* feed-forward of the nominal channel + feedback */
-    const lqr_real u_z = inertia1*ref->ddz + drag1*ref->dz + (Kp1*e_z + Kd1*de_z);
+    const lqr_real u_z = lqr_inertia1*ref->ddz + lqr_drag1*ref->dz + (lqr_Kp1*e_z + lqr_Kd1*de_z);
     /* hover thrust m g plus u, tilt-compensated as eq. (18) */
-    cmd.U1 = (inertia1*g + u_z)/tilt_floored;
+    cmd.U1 = (lqr_inertia1*lqr_g + u_z)/tilt_floored;
 
     /* ---- Roll channel: u = u_ff + Kp e + Kd e' ---- */
     const lqr_real e_phi = ref->phi - y->phi;               /* tracking error */
     const lqr_real de_phi = ref->dphi - y->dphi;            /* its rate */
     /* feed-forward of the nominal channel + feedback */
-    const lqr_real u_phi = inertia2*ref->ddphi + (Kp2*e_phi + Kd2*de_phi);
+    const lqr_real u_phi = lqr_inertia2*ref->ddphi + (lqr_Kp2*e_phi + lqr_Kd2*de_phi);
     cmd.U2 = u_phi;
 
     /* ---- Pitch channel: u = u_ff + Kp e + Kd e' ---- */
     const lqr_real e_theta = ref->theta - y->theta;         /* tracking error */
     const lqr_real de_theta = ref->dtheta - y->dtheta;      /* its rate */
     /* feed-forward of the nominal channel + feedback */
-    const lqr_real u_theta = inertia3*ref->ddtheta + (Kp3*e_theta + Kd3*de_theta);
+    const lqr_real u_theta = lqr_inertia3*ref->ddtheta + (lqr_Kp3*e_theta + lqr_Kd3*de_theta);
     cmd.U3 = u_theta;
 
     /* ---- Yaw channel: u = u_ff + Kp e + Kd e' ---- */
     const lqr_real e_psi = ref->psi - y->psi;               /* tracking error */
     const lqr_real de_psi = ref->dpsi - y->dpsi;            /* its rate */
     /* feed-forward of the nominal channel + feedback */
-    const lqr_real u_psi = inertia4*ref->ddpsi + (Kp4*e_psi + Kd4*de_psi);
+    const lqr_real u_psi = lqr_inertia4*ref->ddpsi + (lqr_Kp4*e_psi + lqr_Kd4*de_psi);
     cmd.U4 = u_psi;
 
     /* ---- Commit: only a finite command and state leave this step ---- */
