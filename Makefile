@@ -4,7 +4,7 @@ ASMCGEN = $(PYTHON) -m asmcgen
 # The shipped configurations, each committed as generated/<name>/.
 SHIPPED = $(basename $(notdir $(wildcard asmcgen/configs/*.toml)))
 
-.PHONY: demo generate check paper firmware pil fuzz test clean
+.PHONY: demo generate check paper firmware pil fuzz lint test clean
 
 # The main job on the default configuration (the paper's Tables 1-2).
 demo: generate
@@ -34,7 +34,12 @@ pil:
 fuzz:
 	$(ASMCGEN) fuzz --iterations 1000000
 
-test:
+# ruff (lint) and mypy (types) as configured in pyproject.toml: clean, or the tests do not run.
+lint:
+	$(PYTHON) -m ruff check asmcgen tests
+	$(PYTHON) -m mypy
+
+test: lint
 	$(PYTHON) -m pytest -q
 
 clean:

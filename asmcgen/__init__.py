@@ -10,7 +10,17 @@ emitted as fixed-step, allocation-free C. The public Python API (`asmcgen.api`):
 
 __version__ = "0.1.0"
 
-from .api import Command, Controller, Measurement, Reference, Status, compile, load_config  # noqa: E402
+# `compile` shadows the builtin inside this namespace only: it is the API's name for the step
+# from a configuration to a loaded controller.
+from .api import (  # noqa: E402
+    Command,
+    Controller,
+    Measurement,
+    Reference,
+    Status,
+    compile,  # noqa: A004
+    load_config,
+)
 from .errors import UserError  # noqa: E402
 
 __all__ = ["Command", "Controller", "Measurement", "Reference", "Status", "UserError",

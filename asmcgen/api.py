@@ -17,9 +17,10 @@ import dataclasses
 import difflib
 import tempfile
 import weakref
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping, Union
+from typing import Any
 
 import numpy as np
 
@@ -103,7 +104,7 @@ class Status:
         return tuple(name for name, (value, _) in STATUS_BITS.items() if self.bits & value)
 
 
-Fields = Union[Mapping[str, float], Measurement, Reference]
+Fields = Mapping[str, float] | Measurement | Reference
 
 
 def _values(given: Fields, names: tuple[str, ...], what: str, required: bool) -> np.ndarray:

@@ -24,7 +24,14 @@ import numpy as np
 from . import __version__
 from .build import host_compiler
 from .codegen.printer import Printer, wrap
-from .codegen.render import C_OPTIMIZE, C_STANDARD, C_WARNINGS, LINE_LIMIT, templates_dir
+from .codegen.render import (
+    C_OPTIMIZE,
+    C_STANDARD,
+    C_WARNINGS,
+    CASADI_VERSION,
+    LINE_LIMIT,
+    templates_dir,
+)
 from .config import Config, Vehicle
 from .laws.base import MEASUREMENT_FIELDS, REFERENCE_FIELDS
 from .model import rk4_expr
@@ -57,7 +64,8 @@ def plant_lines(kind: str, sample_time: float, substeps: int
     x = ca.vertcat(*[ca.SX.sym(f"x[{i}]") for i in range(len(states))])
     U = ca.vertcat(*[ca.SX.sym(f"U[{i}]") for i in range(4)])
     t = ca.SX.sym("t")
-    v = Vehicle(*[ca.SX.sym(f"v[{i}]") for i in range(len(VEHICLE_FIELDS))])
+    # the vehicle's fields as symbols: the models are written for numbers and symbols alike
+    v = Vehicle(*[ca.SX.sym(f"v[{i}]") for i in range(len(VEHICLE_FIELDS))])  # type: ignore[arg-type]
     dv = [ca.SX.sym(f"dv[{i}]") for i in range((2 * substeps + 1) * nd)]
     half = sample_time / (2 * substeps)
 
@@ -90,7 +98,7 @@ def runner_source(cfg: Config, kind: str = "paper", substeps: int = 1) -> str:
         vehicle_fields=VEHICLE_FIELDS, nout=len(OUT_FIELDS), out_fields=OUT_FIELDS,
         plant_lines=step, measure_lines=meas, helpers=helpers, measurement=MEASUREMENT_FIELDS,
         reference=REFERENCE_FIELDS, generator_version=__version__,
-        casadi_version=ca.__version__, config_sha256=cfg.sha256())
+        casadi_version=CASADI_VERSION, config_sha256=cfg.sha256())
 
 
 @dataclass(frozen=True)

@@ -13,10 +13,10 @@ import math
 import os
 import tempfile
 import time
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -132,9 +132,10 @@ def run(cfg: Config, c: Campaign, workers: int = 1, scheduler: str | None = None
     blocks = [(vehicles[i:i + BLOCK], dist[i:i + BLOCK]) for i in range(0, c.runs, BLOCK)]
     start = time.perf_counter()
     batch.BatchRunner(src, work)   # compile once, before the workers start
-    results: list[np.ndarray | None] = [None] * len(blocks)
+    results: dict[int, np.ndarray] = {}
     if scheduler:
-        results = _on_cluster(scheduler, src, steps, window_start, blocks, progress)
+        results = dict(enumerate(_on_cluster(scheduler, src, steps, window_start, blocks,
+                                             progress)))
     else:
         with ProcessPoolExecutor(max_workers=workers) as pool:
             futures = {pool.submit(_fly_block, src, str(work), steps, window_start, v, d): i
@@ -143,7 +144,8 @@ def run(cfg: Config, c: Campaign, workers: int = 1, scheduler: str | None = None
                 results[futures[fut]] = fut.result()
                 if progress:
                     progress(done / len(blocks))
-    return Results(c, vehicles, dist, np.vstack(results), time.perf_counter() - start,
+    return Results(c, vehicles, dist, np.vstack([results[i] for i in range(len(blocks))]),
+                   time.perf_counter() - start,
                    cfg.sha256())
 
 
@@ -163,12 +165,12 @@ def _on_cluster(address: str, src: batch.Sources, steps: int, window_start: int,
         futures = [client.submit(_fly_block, src, cache, steps, window_start, v, d, pure=False)
                    for v, d in blocks]
         index = {f.key: i for i, f in enumerate(futures)}
-        results: list[np.ndarray | None] = [None] * len(blocks)
+        results: dict[int, np.ndarray] = {}
         for done, fut in enumerate(completed_on_cluster(futures), 1):
             results[index[fut.key]] = fut.result()
             if progress:
                 progress(done / len(blocks))
-    return results
+    return [results[i] for i in range(len(blocks))]
 
 
 def worst_indices(r: Results, n: int) -> np.ndarray:

@@ -6,8 +6,8 @@ The command line and the tests both go through here, so what is tested is what a
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 from . import laws
 from .build import CController

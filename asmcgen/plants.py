@@ -7,14 +7,20 @@ simulator (`sim.make_plant`) evaluates it with the numbers of [vehicle], and the
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import casadi as ca
 
 from .config import Vehicle
-from .model import (PAPER_STATES, RIGID_STATES, paper_measurement, paper_xdot,
-                    rigid_body_measurement, rigid_body_xdot)
+from .model import (
+    PAPER_STATES,
+    RIGID_STATES,
+    paper_measurement,
+    paper_xdot,
+    rigid_body_measurement,
+    rigid_body_xdot,
+)
 from .registry import Registry
 
 # The disturbance channels of a scenario, in its order: accelerations along x, y, z and of the

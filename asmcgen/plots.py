@@ -125,7 +125,7 @@ def montecarlo_figures(iae, success, diverged, worst: dict[str, tuple], out: Pat
         ax.set_title(f"IAE of {name} [{unit} s]", fontsize=9)
     paths.append(_save(fig, out / "mc_iae.png"))
     fig, axs = _grid(4, "Worst runs by total IAE")
-    for label, (t, y, ref) in worst.items():
+    for label, (t, y, _ref) in worst.items():
         for i, ax in enumerate(axs):
             ax.plot(t, y[:, i], lw=0.8, label=label)
     for i, (ax, (name, unit)) in enumerate(zip(axs, AXES)):

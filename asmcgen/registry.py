@@ -8,8 +8,9 @@ duration of a `with` block, which is how the tests plug in toy ones.
 from __future__ import annotations
 
 import difflib
+from collections.abc import Iterator
 from contextlib import contextmanager
-from typing import Generic, Iterator, Protocol, TypeVar
+from typing import Generic, Protocol, TypeVar
 
 
 class Named(Protocol):

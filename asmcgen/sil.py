@@ -21,7 +21,7 @@ from .codegen.operations import operation
 from .config import Config
 from .laws import LAWS
 from .laws.base import COMMAND_FIELDS, REFERENCE_FIELDS, Program, ReferenceController
-from .sim import Plant, Scenario, simulate
+from .sim import Plant, Scenario, Trajectory, simulate
 
 DOUBLE_REL_TOL = 1e-12
 # Float ulps of the terms' magnitude. The deepest output of a step is about a dozen operations,
@@ -50,7 +50,7 @@ def magnitude_function(f: ca.Function) -> ca.Function:
     offsets = np.cumsum([0] + [f.nnz_in(i) for i in range(f.n_in())])
     val: dict[int, ca.SX] = {}
     mag: dict[int, ca.SX] = {}
-    outs_m = [[None] * f.nnz_out(i) for i in range(f.n_out())]
+    outs_m = [[ca.SX(0)] * f.nnz_out(i) for i in range(f.n_out())]
     conditioned = ca.SX(1)
     for k in range(f.n_instructions()):
         op, a, o = f.instruction_id(k), f.instruction_input(k), f.instruction_output(k)
@@ -143,7 +143,8 @@ class LoopAgreement:
 
 
 def closed_loop_agreement(program: Program, controller, plant: Plant, scenario: Scenario,
-                          sample_time: float, tolerance: float, progress=None) -> tuple[LoopAgreement, object, object]:
+                          sample_time: float, tolerance: float, progress=None
+                          ) -> tuple[LoopAgreement, Trajectory, Trajectory]:
     """(b): the C and the reference controller fly the same plant and scenario."""
     names = program.state_names()
     tc = simulate(controller, plant, scenario, sample_time, names, progress)

@@ -7,9 +7,10 @@ reference of a law or its generated C loaded through cffi.
 from __future__ import annotations
 
 import csv
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Protocol
+from typing import Protocol
 
 import casadi as ca
 import numpy as np
@@ -31,7 +32,7 @@ class Scenario:
     name: str
     duration: float                               # s
     reference: Callable[[float], np.ndarray]      # t -> the 12 reference fields
-    disturbance: Callable[[ca.SX], list]          # t -> accelerations dx, dy, dz, dphi, dtheta, dpsi
+    disturbance: Callable[[ca.SX], list]          # t -> accelerations of x, y, z, phi, theta, psi
     window: tuple[float, float]                   # s, where the tracking bounds apply
     bounds: tuple[float, float, float, float]     # max |e| of z (m), phi, theta, psi (rad) there
 

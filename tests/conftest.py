@@ -17,7 +17,8 @@ DEFAULT_TOML = cfgmod.shipped_config_path("asmc")
 
 
 def make_config(**changes):
-    """The shipped default with dotted-key changes, e.g. make_config(**{"asmc.switching": "sign"})."""
+    """The shipped default with dotted-key changes, e.g.
+    make_config(**{"asmc.switching": "sign"})."""
     raw = copy.deepcopy(cfgmod.read_toml(DEFAULT_TOML))
     for key, value in changes.items():
         *path, last = key.split(".")

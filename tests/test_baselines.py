@@ -8,8 +8,14 @@ import pytest
 
 from asmcgen import laws, pipeline
 from asmcgen.laws import adrc, hover, lqr
-from asmcgen.sil import (CLOSED_LOOP_TOL, DOUBLE_REL_TOL, FLOAT_ULP_TOL, closed_loop_agreement,
-                         random_samples, step_agreement)
+from asmcgen.sil import (
+    CLOSED_LOOP_TOL,
+    DOUBLE_REL_TOL,
+    FLOAT_ULP_TOL,
+    closed_loop_agreement,
+    random_samples,
+    step_agreement,
+)
 from asmcgen.sim import SCENARIOS, make_plant
 
 from baselines_numpy import adrc_step, eso_matrices, lqr_gains, lqr_step, sampled

@@ -4,8 +4,14 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from asmcgen.model import (ALLOCATION, paper_model, rigid_body_measurement, rigid_body_model,
-                           rk4_step, rotor_speeds)
+from asmcgen.model import (
+    ALLOCATION,
+    paper_model,
+    rigid_body_measurement,
+    rigid_body_model,
+    rk4_step,
+    rotor_speeds,
+)
 
 from conftest import make_config
 from paper_numpy import paper_plant_rhs

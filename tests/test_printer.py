@@ -94,7 +94,8 @@ def test_order_of_evaluation_is_kept():
     """a - (b - c) and a / (b * c) keep their parentheses; (a - b) - c needs none."""
     a, b, c = (ca.SX.sym(n) for n in "abc")
     p = Printer(real="r", precision="double")
-    line = lambda e: p.assignments([("o", e, False)])[-1]
+    def line(e):
+        return p.assignments([("o", e, False)])[-1]
     assert line(a - (b - c)) == "o = a - (b - c);"
     assert line((a - b) - c) == "o = a - b - c;"
     assert line(a / (b * c)) == "o = a/(b*c);"

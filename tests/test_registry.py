@@ -108,17 +108,15 @@ def test_a_toy_law_and_plant_flow_through_generate_and_sil(tmp_path, capsys):
 def test_a_misspelt_law_is_refused_with_a_did_you_mean(tmp_path):
     path = tmp_path / "toy.toml"
     path.write_text(TOML.format(law="pdd"))
-    with laws.LAWS.temporarily(TOY_LAW):
-        with pytest.raises(UserError, match="toy.toml: law"):
-            asmcgen.load_config(path)
+    with laws.LAWS.temporarily(TOY_LAW), pytest.raises(UserError, match="toy.toml: law"):
+        asmcgen.load_config(path)
 
 
 def test_the_toy_laws_design_check_refuses_through_generate(tmp_path):
     path = tmp_path / "toy.toml"
     path.write_text(TOML.format(law="pd").replace("kp = 4.0", "kd = 150.0"))
-    with laws.LAWS.temporarily(TOY_LAW):
-        with pytest.raises(UserError, match="pd.kd: too fast for the step"):
-            pipeline.generate(asmcgen.load_config(path))
+    with laws.LAWS.temporarily(TOY_LAW), pytest.raises(UserError, match="pd.kd: too fast"):
+        pipeline.generate(asmcgen.load_config(path))
 
 
 def test_the_command_line_offers_the_registered_entries():

@@ -9,8 +9,13 @@ import pytest
 
 from asmcgen import pipeline, sil
 from asmcgen.laws.base import REFERENCE_FIELDS, ReferenceController
-from asmcgen.sil import (CLOSED_LOOP_TOL, DOUBLE_REL_TOL, FLOAT_ULP_TOL, closed_loop_agreement,
-                         step_agreement)
+from asmcgen.sil import (
+    CLOSED_LOOP_TOL,
+    DOUBLE_REL_TOL,
+    FLOAT_ULP_TOL,
+    closed_loop_agreement,
+    step_agreement,
+)
 from asmcgen.sim import SCENARIOS, make_plant
 
 from conftest import make_config, run_cli

@@ -8,8 +8,15 @@ import casadi as ca
 import pytest
 
 from asmcgen import laws
-from asmcgen.laws.base import (Assign, CommandField, Flag, Let, MeasurementField, ReferenceField,
-                               StateElement)
+from asmcgen.laws.base import (
+    Assign,
+    CommandField,
+    Flag,
+    Let,
+    MeasurementField,
+    ReferenceField,
+    StateElement,
+)
 
 from conftest import make_config
 

@@ -15,8 +15,8 @@ hold, and 1 elsewhere.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import casadi as ca
 
@@ -140,7 +140,8 @@ def _logic(fn):
 
 
 def _select(x, mx, y, my, tol):
-    return ca.SX.binary(ca.OP_IF_ELSE_ZERO, x, y), ca.SX.binary(ca.OP_IF_ELSE_ZERO, x, my), _away(x, mx, tol)
+    select = ca.OP_IF_ELSE_ZERO
+    return ca.SX.binary(select, x, y), ca.SX.binary(select, x, my), _away(x, mx, tol)
 
 
 def _fmod(x, mx, y, my, tol):

@@ -28,6 +28,7 @@ import casadi as ca
 # rounding-error bound reads too.
 from .operations import ADD, ATOM, MUL, NEEDS_NAMED_OPERAND, OR, UNARY, operation
 
+
 @dataclass
 class _Value:
     text: str

@@ -21,9 +21,23 @@ import jinja2
 from .. import __version__
 from ..config import Config
 from ..errors import UserError
-from ..laws.base import (COMMAND_FIELDS, MEASUREMENT_FIELDS, REFERENCE_FIELDS, STATUS_BITS,
-                         Assign, CommandField, Constant, Flag, Let, MeasurementField, Program,
-                         ReferenceField, Section, StateElement, Target)
+from ..laws.base import (
+    COMMAND_FIELDS,
+    MEASUREMENT_FIELDS,
+    REFERENCE_FIELDS,
+    STATUS_BITS,
+    Assign,
+    CommandField,
+    Constant,
+    Flag,
+    Let,
+    MeasurementField,
+    Program,
+    ReferenceField,
+    Section,
+    StateElement,
+    Target,
+)
 from ..targets import TARGETS
 from .printer import Printer, wrap
 
@@ -32,6 +46,9 @@ C_STANDARD = "-std=c99"
 C_WARNINGS = ("-Wall", "-Wextra", "-Wpedantic", "-Wconversion", "-Wdouble-promotion", "-Wshadow",
               "-Werror")
 C_OPTIMIZE = "-O2"
+
+# casadi's type stubs leave its version out
+CASADI_VERSION: str = ca.__version__  # type: ignore[attr-defined]  # (not in casadi's stubs)
 
 # One template per output file: (template, file name pattern).
 OUTPUTS = (("law.h.j2", "{name}.h"), ("law.c.j2", "{name}.c"), ("Makefile.j2", "Makefile"),
@@ -131,12 +148,12 @@ def _body(program: Program, printer: Printer, status_prefix: str, guarded: bool
     Guarded (the non-finite guard), the step writes its command and new state into the locals
     `cmd` and `next`, committed only when every value is finite; every read of the state is then
     of the struct, which still holds this step's values."""
-    statements = [st for st in program.statements if not isinstance(st, Section)]
+    statements = [s for s in program.statements if not isinstance(s, Section)]
     readers: dict[str, list[int]] = {}
-    for k, st in enumerate(statements):
-        for v in ca.symvar(st.expr):
+    for k, s in enumerate(statements):
+        for v in ca.symvar(s.expr):
             readers.setdefault(v.name(), []).append(k)
-    updated_at = {st.target: k for k, st in enumerate(statements) if isinstance(st, Assign)}
+    updated_at = {s.target: k for k, s in enumerate(statements) if isinstance(s, Assign)}
     pending: dict[str, str] = {}
     for name, ref in program.inputs.items():
         if not isinstance(ref, StateElement):
@@ -235,7 +252,7 @@ def context(cfg: Config, program: Program) -> dict:
         "precision": cfg.precision,
         "law_title": program.title,
         "generator_version": __version__,
-        "casadi_version": ca.__version__,
+        "casadi_version": CASADI_VERSION,
         "config_sha256": cfg.sha256(),
         "sample_time": printer.literal(cfg.sample_time),
         "sample_time_doc": repr(cfg.sample_time),

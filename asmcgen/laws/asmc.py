@@ -64,6 +64,7 @@ def _switch(kind: str, s: ca.SX, phi: ca.SX | None) -> ca.SX:
     """sgn(s) with sgn(0) = 0, or its continuous replacements of Remark 1."""
     if kind == "sign":
         return ca.sign(s)
+    assert phi is not None, "sat and tanh need a boundary layer"
     if kind == "sat":
         return ca.fmin(1, ca.fmax(-1, s / phi))
     return ca.tanh(s / phi)
@@ -80,8 +81,8 @@ def _bounds(config: Config):
         if not lo < hi:
             raise UserError(f"{config.source}: asmc.beta_max[{i}]: {hi:g} is not above "
                             f"beta_min[{i}] = {lo:g}")
-    beta = list(zip(p["beta_min"], p["beta_max"])) or [None] * 8
-    delta = [(0.0, hi) for hi in p["delta_max"]] or [None] * 4
+    beta: list[tuple[float, float] | None] = [*zip(p["beta_min"], p["beta_max"])] or [None] * 8
+    delta: list[tuple[float, float] | None] = [(0.0, hi) for hi in p["delta_max"]] or [None] * 4
     return beta, delta
 
 
@@ -127,6 +128,7 @@ def build(config: Config) -> Program:
             w = prog.let("w1", c[ch] * de + ref["ddz"] + g, "regressor of beta1 in (18), (19)")
             coupling = y["dz"]  # the regressor of beta2: the drag term kz z'
         else:
+            assert cross is not None  # every attitude channel has its coupling rates
             w = prog.let(f"w{n}", c[ch] * de + ref["dd" + axis],
                          f"regressor of beta{bi + 1} in {eq_u}, {eq_adapt}")
             coupling = prog.let(f"r{n}", y[cross[0]] * y[cross[1]],
@@ -136,7 +138,8 @@ def build(config: Config) -> Program:
         # The adaptive laws advance by forward Euler, x + Ts*x'. Each rate is written
         # gain*s*regressor so that Ts*gain is a product of constants the compiler folds.
         if axis == "z":
-            # Eq. (18): U1 = (b1 (c1 de_z + z_d'' + g) + b2 z' + d1 sgn(s1) + k1 s1)/(cos phi cos theta)
+            # Eq. (18):
+            # U1 = (b1 (c1 de_z + z_d'' + g) + b2 z' + d1 sgn(s1) + k1 s1)/(cos phi cos theta)
             prog.command("U1", (beta[bi] * w + beta[bj] * coupling + delta[ch] * sw + k[ch] * s)
                          / tilt, f"eq. {eq_u}")
             # Eq. (19): beta2' = gamma2 s1 z'

@@ -12,8 +12,9 @@ The same `Program` serves two readers:
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Callable, Sequence, Union
+from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
@@ -52,8 +53,8 @@ class StateElement:
     index: int
 
 
-Input = Union[MeasurementField, ReferenceField, StateElement]
-Target = Union[CommandField, StateElement]
+Input = MeasurementField | ReferenceField | StateElement
+Target = CommandField | StateElement
 
 
 @dataclass(frozen=True)
@@ -111,7 +112,7 @@ class Flag:
     doc: str
 
 
-Statement = Union[Section, Let, Assign, Flag]
+Statement = Section | Let | Assign | Flag
 
 # The status bits a step can return, named NAME_STATUS_<bit> in the generated header.
 STATUS_BITS = {
@@ -137,9 +138,9 @@ class Law:
 
     name: str                                      # `law = "NAME"`, and its section [NAME]
     title: str                                     # the first line of the emitted C
-    section: "Schema"                              # the keys of [NAME], with their defaults
-    build: "Callable[[Config], Program]"           # the configured law as a Program
-    check: "Callable[[Config], list[Finding]]"     # design checks at the configured step
+    section: Schema                              # the keys of [NAME], with their defaults
+    build: Callable[[Config], Program]           # the configured law as a Program
+    check: Callable[[Config], list[Finding]]     # design checks at the configured step
     # whether the closed loop must meet the scenario's tracking bounds (`asmcgen sil`, (c)):
     # they are what the paper claims for ASMC; a baseline's tracking is only reported
     meets_scenario_bounds: bool = False

@@ -103,6 +103,7 @@ def build(config: Config) -> Program:
         feedback = kp * e + kd * de
         if K.ki:
             ki = prog.constant(f"Ki{n}", K.ki, f"{how}, on the integral of e_{axis}")
+            assert dt is not None  # declared above when any channel integrates
             feedback = feedback + ki * xi[i]
             prog.update("xi", i, xi[i] + dt * e, "forward Euler of xi' = e")
         ff = inertia * ref["dd" + axis]
