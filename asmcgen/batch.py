@@ -22,16 +22,9 @@ import jinja2
 import numpy as np
 
 from . import __version__
-from .build import host_compiler
+from .build import host_command
 from .codegen.printer import Printer, wrap
-from .codegen.render import (
-    C_OPTIMIZE,
-    C_STANDARD,
-    C_WARNINGS,
-    CASADI_VERSION,
-    LINE_LIMIT,
-    templates_dir,
-)
+from .codegen.render import CASADI_VERSION, LINE_LIMIT, templates_dir
 from .config import Config, Vehicle
 from .laws.base import MEASUREMENT_FIELDS, REFERENCE_FIELDS
 from .model import rk4_expr
@@ -139,8 +132,7 @@ class BatchRunner:
                 for fname, text in src.files.items():
                     (own / fname).write_text(text)
                 cs = [str(own / f) for f in src.files if f.endswith(".c")]
-                cmd = [host_compiler(), C_STANDARD, *C_WARNINGS, C_OPTIMIZE, "-fPIC", "-shared",
-                       *cs, "-o", str(own / lib.name), "-lm"]
+                cmd = host_command(cs, str(own / lib.name), shared=True)
                 proc = subprocess.run(cmd, capture_output=True, text=True)
                 if proc.returncode != 0:
                     raise RuntimeError(f"compiling the batch runner failed:\n{proc.stderr}")

@@ -1,7 +1,7 @@
 """Building generated C on the host and loading it through cffi.
 
-The warning flags are the generated Makefile's (`codegen.render.C_WARNINGS`), so what the harness
-checks is what a firmware build gets.
+The flags are the generated Makefile's (`cflags`), so what the harness checks is what a firmware
+build gets; `host_command` is the one place a host gcc command line is put together.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from pathlib import Path
 import cffi
 import numpy as np
 
-from .codegen.render import C_OPTIMIZE, C_STANDARD, C_WARNINGS
+from .cflags import C_OPTIMIZE, C_STANDARD, C_WARNINGS, SHARED
 from .errors import UserError
 from .laws.base import COMMAND_FIELDS, MEASUREMENT_FIELDS, REFERENCE_FIELDS
 
@@ -26,6 +26,15 @@ def host_compiler() -> str:
     return cc
 
 
+def host_command(sources: list[str], output: str, *, shared: bool = False,
+                 warnings: bool = True, optimize: str = C_OPTIMIZE,
+                 flags: tuple[str, ...] = ()) -> list[str]:
+    """The gcc command line of a host build with the project's dialect and flags: `warnings` the
+    generated Makefile's, `flags` anything beyond (-I, -D, sanitizers)."""
+    return [host_compiler(), C_STANDARD, *(C_WARNINGS if warnings else ()), optimize,
+            *(SHARED if shared else ()), *flags, *sources, "-o", output, "-lm"]
+
+
 def compile_shared(src_dir: Path, name: str, out_dir: Path) -> Path:
     """gcc the generated `NAME.c` into `out_dir/libNAME.so` with the project's flags."""
     src = Path(src_dir) / f"{name}.c"
@@ -33,8 +42,7 @@ def compile_shared(src_dir: Path, name: str, out_dir: Path) -> Path:
         raise UserError(f"{src}: no generated source; run `asmcgen generate` first")
     out_dir.mkdir(parents=True, exist_ok=True)
     lib = out_dir / f"lib{name}.so"
-    cmd = [host_compiler(), C_STANDARD, *C_WARNINGS, C_OPTIMIZE, "-fPIC", "-shared",
-           str(src), "-o", str(lib), "-lm"]
+    cmd = host_command([str(src)], str(lib), shared=True)
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         raise RuntimeError(f"compiling {src} failed:\n{' '.join(cmd)}\n{proc.stderr}")

@@ -225,7 +225,8 @@ def cmd_bench(args) -> int:
 
     from . import benchmarks
 
-    r = benchmarks.run(lambda what: print(f"bench: {what}", file=sys.stderr, flush=True))
+    cfg = laws.load_config(args.config) if args.config else None
+    r = benchmarks.run(lambda what: print(f"bench: {what}", file=sys.stderr, flush=True), cfg)
     for line in benchmarks.table(r):
         print(line)
     if args.json:
@@ -237,9 +238,11 @@ def cmd_bench(args) -> int:
 def cmd_fuzz(args) -> int:
     from . import fuzzing
 
+    cfg = laws.load_config(args.config) if args.config else None
     with tempfile.TemporaryDirectory(prefix="asmcgen-fuzz-") as work:
         outcomes = fuzzing.run(args.iterations, args.seed, Path(work),
-                               lambda what: print(f"fuzz: {what}", file=sys.stderr, flush=True))
+                               lambda what: print(f"fuzz: {what}", file=sys.stderr, flush=True),
+                               cfg)
     for o in outcomes:
         print(f"{'ok' if o.passed else 'FAIL':<5} {o.what}: {o.iterations} inputs; {o.detail}")
     ok = all(o.passed for o in outcomes)
@@ -307,11 +310,16 @@ def _parser() -> argparse.ArgumentParser:
 
     be = sub.add_parser("bench", help="instructions and time per step of the generated code "
                                       "against CasADi's and hand-written C; closed-loop rates")
+    be.add_argument("config", nargs="?", help="configuration file (TOML) to measure as "
+                    "configured; default: the shipped asmc.toml against CasADi's and "
+                    "hand-written C, with the targets")
     be.add_argument("--json", help="also write the figures to this JSON file")
     be.set_defaults(func=cmd_bench)
 
     fz = sub.add_parser("fuzz", help="every law's step and the firmware's parsers under "
                                      "AddressSanitizer and UBSan on hostile inputs")
+    fz.add_argument("config", nargs="?", help="configuration file (TOML) whose step to fuzz; "
+                    "default: every law in both precisions, ardrone2.toml and the firmware")
     fz.add_argument("--iterations", type=_positive_int, default=100_000)
     fz.add_argument("--seed", type=int, default=1)
     fz.set_defaults(func=cmd_fuzz)

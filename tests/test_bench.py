@@ -102,3 +102,18 @@ def test_a_state_read_after_its_update_gets_the_held_value(tmp_path, guarded):
     c = CController(tmp_path / "rau", "rau", tmp_path / "build")
     a = step_agreement(prog, c, n=500, seed=2)
     assert a.passed and a.max_rel_error == 0, a
+
+
+@pytest.mark.parametrize("law,precision", [("lqr", "double"), ("adrc", "float")])
+def test_the_harness_measures_any_configuration_against_casadis_code(tmp_path, law, precision):
+    """`asmcgen bench CONFIG`'s harness: the configuration's own step and CasADi's code of the
+    same law (in double) compute the same commands: exactly in double, to float rounding in
+    float."""
+    cfg = make_config(law=law, name=f"my_{law}", precision=precision)
+    exe = benchmarks.build_harness(tmp_path, cfg=cfg)
+    generated, casadi = (float(benchmarks.checksum(exe, i, steps=5000))
+                         for i in ("generated", "casadi"))
+    if precision == "double":
+        assert generated == casadi
+    else:
+        assert generated != casadi and generated == pytest.approx(casadi, rel=1e-5)

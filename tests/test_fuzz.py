@@ -32,3 +32,17 @@ def test_without_its_guard_a_step_is_caught_going_non_finite(work):
     """The check is real: the same fuzzer fails the paper's law with the guard off."""
     o = fuzzing.fuzz_law(make_config(name="unguarded"), 2000, seed=7, work=work, guard=False)
     assert not o.passed and "non-finite state or command" in o.detail
+
+
+def test_fuzz_takes_a_configuration(tmp_path):
+    """`asmcgen fuzz CONFIG` fuzzes that configuration's step alone."""
+    from conftest import DEFAULT_TOML, run_cli
+
+    path = tmp_path / "mine.toml"
+    path.write_text(DEFAULT_TOML.read_text().replace('name = "asmc"', 'name = "mine"')
+                    .replace('precision = "double"', 'precision = "float"'))
+    proc = run_cli("fuzz", path, "--iterations", "2000")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    results = [line for line in proc.stdout.splitlines() if line.startswith(("ok", "FAIL"))]
+    assert results == [next(r for r in results if "mine step (asmc, float)" in r)]
+    assert proc.stdout.rstrip().endswith("fuzzing passed")

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from asmcgen.build import host_compiler
+from asmcgen.cflags import C_OPTIMIZE, C_STANDARD, C_WARNINGS
 from asmcgen.codegen.printer import Printer
-from asmcgen.codegen.render import C_OPTIMIZE, C_STANDARD, C_WARNINGS
 
 N_IN = 4
 

@@ -9,6 +9,10 @@ peers.
   through cffi (plant in CasADi), and the batch loop in C (`asmcgen.batch`; the paper's law,
   and with the default guards), on one core, the batch loop's median of five runs.
 - Generate + compile time of each shipped configuration.
+
+`asmcgen bench CONFIG` measures the user's configuration instead, as configured (guards
+included): its step against CasADi's code of the same law, its closed loops, its generate +
+compile time. The hand-written C and the targets are about the shipped asmc.toml only.
 """
 
 from __future__ import annotations
@@ -26,9 +30,9 @@ import casadi as ca
 import numpy as np
 
 from .. import batch, laws, pipeline
-from ..build import compile_shared, host_compiler
-from ..codegen.render import C_OPTIMIZE, C_STANDARD, write_atomically
-from ..config import Guards, shipped_config_path
+from ..build import compile_shared, host_command
+from ..codegen.render import write_atomically
+from ..config import Config, Guards, shipped_config_path
 from ..errors import UserError
 from ..laws.base import ReferenceController
 from ..sim import SCENARIOS, make_plant, simulate
@@ -63,17 +67,27 @@ def paper_law(cfg):
     return replace(cfg, guards=Guards(nonfinite=False, cos_floor=0.0))
 
 
-def build_harness(work: Path, guards: bool = False) -> Path:
-    """The harness over the shipped asmc.toml, its guards off unless `guards`."""
-    cfg = laws.load_config(shipped_config_path("asmc"))
-    program, files = pipeline.generate(cfg if guards else paper_law(cfg))
-    src = work / "asmc"
+def build_harness(work: Path, guards: bool = False, cfg: Config | None = None) -> Path:
+    """The harness over `cfg` as configured; by default over the shipped asmc.toml, its guards
+    off unless `guards`, with the hand-written law beside it."""
+    hand = cfg is None
+    if cfg is None:
+        shipped = laws.load_config(shipped_config_path("asmc"))
+        cfg = shipped if guards else paper_law(shipped)
+    program, files = pipeline.generate(cfg)
+    src = work / cfg.name
     write_atomically(files, src)
     (work / "law.c").write_text(casadi_source(program))
     exe = work / "harness"
-    cmd = [host_compiler(), C_STANDARD, C_OPTIMIZE, f"-I{src}", str(_here() / "harness.c"),
-           str(_here() / "asmc_hand.c"), str(src / "asmc.c"), str(work / "law.c"), "-o",
-           str(exe), "-lm"]
+    sources = [_here() / "harness.c", src / f"{cfg.name}.c", work / "law.c"]
+    flags = [f"-I{src}", f"-DCONTROLLER={cfg.name}_", f'-DCONTROLLER_HEADER="{cfg.name}.h"',
+             f"-DNSTATE={program.state_size()}"]
+    if cfg.precision == "float":
+        flags.append("-DREAL_IS_FLOAT")
+    if hand:
+        sources.append(_here() / "asmc_hand.c")
+        flags.append("-DWITH_HAND")
+    cmd = host_command([str(s) for s in sources], str(exe), warnings=False, flags=tuple(flags))
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         raise RuntimeError(f"building the benchmark harness failed:\n{proc.stderr}")
@@ -104,9 +118,10 @@ def ns_per_step(exe: Path, impl: str, steps: int = 1_000_000, repeats: int = 7) 
     return float(out)
 
 
-def closed_loop_rates(work: Path) -> dict[str, float]:
-    """Steps per second of the three ways to fly the paper scenario, on one core."""
-    cfg = laws.load_config()
+def closed_loop_rates(work: Path, user: Config | None = None) -> dict[str, float]:
+    """Steps per second of the three ways to fly the paper scenario, on one core: the shipped
+    asmc.toml (and the paper's law in the batch loop), or the user's configuration."""
+    cfg = user or laws.load_config()
     sc = SCENARIOS["paper"]
     plant = make_plant(cfg, sc)
     program, controller = pipeline.c_controller(cfg, work / "cffi")
@@ -120,8 +135,9 @@ def closed_loop_rates(work: Path) -> dict[str, float]:
     n, steps = 20, 20000
     v = np.tile([getattr(cfg.vehicle, f) for f in batch.VEHICLE_FIELDS], (n, 1))
     d = np.tile([1.0, 1.0, 0.0], (n, 4, 1))
-    for name, law_cfg in (("batch C loop", paper_law(cfg)),
-                          ("batch C loop, default guards", cfg)):
+    variants = ((("batch C loop", cfg),) if user else
+                (("batch C loop", paper_law(cfg)), ("batch C loop, default guards", cfg)))
+    for name, law_cfg in variants:
         runner = batch.BatchRunner(batch.sources(law_cfg), work / "batch")
         times = []
         for _ in range(5):
@@ -132,11 +148,11 @@ def closed_loop_rates(work: Path) -> dict[str, float]:
     return rates
 
 
-def generate_compile_times(work: Path) -> dict[str, float]:
+def generate_compile_times(work: Path, user: Config | None = None) -> dict[str, float]:
     out = {}
-    for name in SHIPPED:
+    for name in (user.name,) if user else SHIPPED:
         start = time.perf_counter()
-        cfg = laws.load_config(shipped_config_path(name))
+        cfg = user or laws.load_config(shipped_config_path(name))
         _, files = pipeline.generate(cfg)
         write_atomically(files, work / "gen" / name)
         compile_shared(work / "gen" / name, name, work / "gen" / f"{name}-build")
@@ -144,7 +160,10 @@ def generate_compile_times(work: Path) -> dict[str, float]:
     return out
 
 
-def run(progress=lambda what: None) -> dict:
+def run(progress=lambda what: None, cfg: Config | None = None) -> dict:
+    """Every figure of the shipped asmc.toml, or (`cfg`) of the user's configuration."""
+    if cfg is not None:
+        return run_config(cfg, progress)
     if shutil.which("valgrind") is None:
         raise UserError("asmcgen bench needs valgrind (callgrind): apt-get install valgrind "
                         "(the README's set-up does)")
@@ -178,26 +197,69 @@ def run(progress=lambda what: None) -> dict:
     }
 
 
+def run_config(cfg: Config, progress=lambda what: None) -> dict:
+    """The figures of one configuration as configured: its step against CasADi's code of the
+    same law, its closed loops, its generate + compile time. No targets: those are claims about
+    the shipped asmc.toml."""
+    if shutil.which("valgrind") is None:
+        raise UserError("asmcgen bench needs valgrind (callgrind): apt-get install valgrind "
+                        "(the README's set-up does)")
+    impls = ("generated", "casadi")
+    with tempfile.TemporaryDirectory(prefix="asmcgen-bench-") as tmp:
+        work = Path(tmp)
+        progress(f"building the harness of {cfg.name}")
+        exe = build_harness(work, cfg=cfg)
+        sums = {i: checksum(exe, i) for i in impls}
+        # CasADi's code computes in double: only a double controller must match it exactly
+        if cfg.precision == "double" and len(set(sums.values())) != 1:
+            raise RuntimeError(f"the implementations disagree: {sums}")
+        progress("counting instructions (callgrind)")
+        instr = {i: instructions(exe, i) for i in impls}
+        progress("timing steps")
+        ns = {i: ns_per_step(exe, i) for i in impls}
+        progress("timing closed loops")
+        rates = closed_loop_rates(work, cfg)
+        progress("generating and compiling")
+        times = generate_compile_times(work, cfg)
+    return {
+        "config": cfg.name, "source": cfg.source,
+        "instructions_per_step": instr, "ns_per_step": ns, "checksum": sums["generated"],
+        "closed_loop_steps_per_s": rates, "generate_compile_s": times,
+        "ratios": {
+            "generated/casadi instructions": instr["generated"] / instr["casadi"],
+            "batch / Python reference": rates["batch C loop"] / rates["Python reference"],
+        },
+        "targets": {},
+    }
+
+
 def table(r: dict) -> list[str]:
     i, ns, rates = r["instructions_per_step"], r["ns_per_step"], r["closed_loop_steps_per_s"]
-    lines = [f"{'ASMC step (asmc.toml, guards off, gcc -O2)':<44} {'instructions':>12} "
-             f"{'ns':>8}"]
+    what = (f"step of {r['config']} (as configured, gcc -O2)" if "config" in r
+            else "ASMC step (asmc.toml, guards off, gcc -O2)")
+    lines = [f"{what:<44} {'instructions':>12} {'ns':>8}"]
     for impl, label in (("generated", "generated by asmcgen"),
                         ("casadi", "CasADi Function.generate (cse)"),
                         ("hand", "hand-written C")):
-        lines.append(f"  {label:<42} {i[impl]:12.1f} {ns[impl]:8.2f}")
-    lines.append(f"  (the three print the same checksum: {r['checksum']})")
-    lines.append(f"  {'generated, with the default guards':<42} "
-                 f"{i['generated, default guards']:12.1f}")
+        if impl in i:
+            lines.append(f"  {label:<42} {i[impl]:12.1f} {ns[impl]:8.2f}")
+    lines.append(f"  (the three print the same checksum: {r['checksum']})" if "hand" in i else
+                 f"  (checksum of the generated code: {r['checksum']})")
+    if "generated, default guards" in i:
+        lines.append(f"  {'generated, with the default guards':<42} "
+                     f"{i['generated, default guards']:12.1f}")
     lines.append(f"{'closed loop, paper scenario, one core':<44} {'steps/s':>12}")
     for k, v in rates.items():
         lines.append(f"  {k:<42} {v:12.4g}")
     lines.append(f"{'generate + compile':<44} {'s':>12}")
     for k, v in r["generate_compile_s"].items():
         lines.append(f"  {k:<42} {v:12.2f}")
-    lines.append(f"{'target':<44} {'measured':>12} {'target':>8}")
+    lines.append(f"{'ratio':<44} {'measured':>12} {'target':>8}")
     for k, v in r["ratios"].items():
-        t = TARGETS[k]
+        if k not in r["targets"]:
+            lines.append(f"  {k:<42} {v:12.4g}")
+            continue
+        t = r["targets"][k]
         ok = v <= t if "instructions" in k else v >= t
         cmp = "<=" if "instructions" in k else ">="
         lines.append(f"  {k:<42} {v:12.4g} {cmp}{t:<7g} {'met' if ok else 'NOT MET'}")

@@ -1,9 +1,13 @@
 /*
- * Steps one implementation of the ASMC law many times on moving inputs:
+ * Steps one implementation of a controller many times on moving inputs:
  *   harness generated|hand|casadi N           N steps (for callgrind: run N and 0, subtract)
  *   harness generated|hand|casadi N time R    R repeats of N steps, median ns per step
  * Prints a checksum of the commands so that no implementation's work can be optimized away,
- * and so that the three can be checked to compute the same.
+ * and so that they can be checked to compute the same.
+ *
+ * Built with -DCONTROLLER=<name>_ -DCONTROLLER_HEADER='"<name>.h"' -DNSTATE=<state size>, and
+ * -DREAL_IS_FLOAT for a float controller; -DWITH_HAND adds the hand-written ASMC law of
+ * asmc_hand.c (for the shipped asmc.toml only).
  */
 #define _POSIX_C_SOURCE 200809L
 #include <stdio.h>
@@ -11,52 +15,78 @@
 #include <string.h>
 #include <time.h>
 
-#include "asmc.h"
+#include CONTROLLER_HEADER
 
-uint32_t hand_step(asmc_state *st, const asmc_measurement *y, const asmc_reference *r,
-                   asmc_command *u);
-/* CasADi's Function.generate of the same law: (y[8], ref[12], x[12]) -> (u[4], x_next[12]) */
+#define CAT_(a, b) a##b
+#define CAT(a, b) CAT_(a, b)
+#define CTRL(sym) CAT(CONTROLLER, sym)
+
+typedef CTRL(real) real;
+typedef CTRL(state) state_t;
+typedef CTRL(measurement) measurement_t;
+typedef CTRL(reference) reference_t;
+typedef CTRL(command) command_t;
+
+#ifdef WITH_HAND
+uint32_t hand_step(state_t *st, const measurement_t *y, const reference_t *r, command_t *u);
+#endif
+/* CasADi's Function.generate of the same law, in double:
+ * (y[8], ref[12], x[NSTATE]) -> (u[4], x_next[NSTATE]) */
 int law(const double **arg, double **res, long long *iw, double *w, int mem);
 
 static double casadi_w[4096];
 static long long casadi_iw[64];
 
-static void casadi_step(asmc_state *st, const asmc_measurement *y, const asmc_reference *r,
-                        asmc_command *u)
+/* The law's state arrays lead the state struct, NSTATE reals in all. */
+static void casadi_step(state_t *st, const measurement_t *y, const reference_t *r, command_t *u)
 {
-    double x[12], xn[12];
-    memcpy(x, st->beta, sizeof st->beta);
-    memcpy(x + 8, st->delta, sizeof st->delta);
+    double x[NSTATE + 1], xn[NSTATE + 1];
+#ifdef REAL_IS_FLOAT
+    double yd[8], rd[12], ud[4];
+    const real *ys = (const real *)y, *rs = (const real *)r;
+    real *xs = (real *)st, *us = (real *)u;
+    for (int i = 0; i < 8; ++i) yd[i] = (double)ys[i];
+    for (int i = 0; i < 12; ++i) rd[i] = (double)rs[i];
+    for (int i = 0; i < NSTATE; ++i) x[i] = (double)xs[i];
+    const double *arg[3] = {yd, rd, x};
+    double *res[2] = {ud, xn};
+    law(arg, res, casadi_iw, casadi_w, 0);
+    for (int i = 0; i < 4; ++i) us[i] = (real)ud[i];
+    for (int i = 0; i < NSTATE; ++i) xs[i] = (real)xn[i];
+#else
+    memcpy(x, st, NSTATE * sizeof(double));
     const double *arg[3] = {&y->z, &r->z, x};
     double *res[2] = {&u->U1, xn};
     law(arg, res, casadi_iw, casadi_w, 0);
-    memcpy(st->beta, xn, sizeof st->beta);
-    memcpy(st->delta, xn + 8, sizeof st->delta);
+    memcpy(st, xn, NSTATE * sizeof(double));
+#endif
 }
 
 static double run(int impl, long n)
 {
-    asmc_state st;
-    asmc_measurement y;
-    asmc_reference r;
-    asmc_command u;
+    state_t st;
+    measurement_t y;
+    reference_t r;
+    command_t u;
     double sum = 0.0;
     memset(&y, 0, sizeof y);
     memset(&r, 0, sizeof r);
     r.z = 8.0; r.phi = r.theta = r.psi = 0.5;
-    asmc_initialize(&st);
+    CTRL(initialize)(&st);
     for (long k = 0; k < n; ++k) {
-        y.z = 0.001 * (double)(k & 1023);
-        y.phi = 0.0005 * (double)(k & 511);
-        y.dpsi = 0.01 * (double)(k & 7);
+        y.z = (real)(0.001 * (double)(k & 1023));
+        y.phi = (real)(0.0005 * (double)(k & 511));
+        y.dpsi = (real)(0.01 * (double)(k & 7));
         if (impl == 0) {
-            asmc_step(&st, &y, &r, &u);
+            (void)CTRL(step)(&st, &y, &r, &u);
+#ifdef WITH_HAND
         } else if (impl == 1) {
             hand_step(&st, &y, &r, &u);
+#endif
         } else {
             casadi_step(&st, &y, &r, &u);
         }
-        sum += u.U1 + u.U2 + u.U3 + u.U4;
+        sum += (double)u.U1 + (double)u.U2 + (double)u.U3 + (double)u.U4;
     }
     return sum;
 }

@@ -19,6 +19,7 @@ import casadi as ca
 import jinja2
 
 from .. import __version__
+from ..cflags import C_OPTIMIZE, C_STANDARD, C_WARNINGS
 from ..config import Config
 from ..errors import UserError
 from ..laws.base import (
@@ -40,12 +41,6 @@ from ..laws.base import (
 )
 from ..targets import TARGETS
 from .printer import Printer, wrap
-
-# The C dialect of every generated file, shared by the generated Makefile and the Python harness.
-C_STANDARD = "-std=c99"
-C_WARNINGS = ("-Wall", "-Wextra", "-Wpedantic", "-Wconversion", "-Wdouble-promotion", "-Wshadow",
-              "-Werror")
-C_OPTIMIZE = "-O2"
 
 # casadi's type stubs leave its version out
 CASADI_VERSION: str = ca.__version__  # type: ignore[attr-defined]  # (not in casadi's stubs)

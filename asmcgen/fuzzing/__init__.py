@@ -13,13 +13,13 @@ from importlib import resources
 from pathlib import Path
 
 from .. import laws
-from ..build import host_compiler
-from ..codegen.render import C_STANDARD, write_atomically
+from ..build import host_command
+from ..codegen.render import write_atomically
 from ..config import Config, shipped_config_path
 from ..firmware import firmware_dir
 from ..pipeline import generate
 
-SANITIZE = ("-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-g", "-O1")
+SANITIZE = ("-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-g")
 ENV = {"ASAN_OPTIONS": "detect_leaks=0:abort_on_error=1",
        "UBSAN_OPTIONS": "print_stacktrace=1:halt_on_error=1"}
 FIRMWARE_SOURCES = ("fuzz_parsers.c", "navdata.c", "motorboard.c", "mixer.c", "estimator.c")
@@ -41,8 +41,8 @@ def _run(cmd: list[str], what: str, iterations: int) -> Outcome:
 
 
 def _compile(sources: list[str], includes: list[Path], defines: list[str], exe: Path) -> None:
-    cmd = [host_compiler(), C_STANDARD, *SANITIZE, *defines, *(f"-I{i}" for i in includes),
-           *sources, "-o", str(exe), "-lm"]
+    cmd = host_command(sources, str(exe), warnings=False, optimize="-O1",
+                       flags=(*SANITIZE, *defines, *(f"-I{i}" for i in includes)))
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         raise RuntimeError(f"building {exe.name} failed:\n{proc.stderr}")
@@ -83,11 +83,15 @@ def configurations() -> list[Config]:
     return out
 
 
-def run(iterations: int, seed: int, work: Path, progress=lambda what: None) -> list[Outcome]:
+def run(iterations: int, seed: int, work: Path, progress=lambda what: None,
+        cfg: Config | None = None) -> list[Outcome]:
+    """Every law in both precisions, the drone's configuration and the firmware's parsers; or
+    (`cfg`) the step of that one configuration."""
     out = []
-    for cfg in configurations():
-        progress(cfg.name)
-        out.append(fuzz_law(cfg, iterations, seed, work))
-    progress("firmware")
-    out.append(fuzz_firmware(iterations, seed, work))
+    for c in configurations() if cfg is None else [cfg]:
+        progress(c.name)
+        out.append(fuzz_law(c, iterations, seed, work))
+    if cfg is None:
+        progress("firmware")
+        out.append(fuzz_firmware(iterations, seed, work))
     return out
