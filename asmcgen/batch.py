@@ -18,13 +18,12 @@ from pathlib import Path
 
 import casadi as ca
 import cffi
-import jinja2
 import numpy as np
 
 from . import __version__
 from .build import host_command
 from .codegen.printer import Printer, wrap
-from .codegen.render import CASADI_VERSION, LINE_LIMIT, templates_dir
+from .codegen.render import CASADI_VERSION, LINE_LIMIT, environment
 from .config import Config, Vehicle
 from .laws.base import MEASUREMENT_FIELDS, REFERENCE_FIELDS
 from .model import rk4_expr
@@ -80,9 +79,7 @@ def runner_source(cfg: Config, kind: str = "paper", substeps: int = 1) -> str:
     plant = PLANTS[kind]
     title, states, channels = plant.title, plant.states, plant.disturbances
     step, meas, helpers = plant_lines(kind, cfg.sample_time, substeps)
-    env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(templates_dir())),
-                             undefined=jinja2.StrictUndefined, trim_blocks=True,
-                             lstrip_blocks=True, keep_trailing_newline=True)
+    env = environment()
     return env.get_template("batch.c.j2").render(
         name=cfg.name, real=f"{cfg.name}_real", plant_title=title, substeps=substeps,
         sample_time=repr(float(cfg.sample_time)), sample_time_doc=repr(cfg.sample_time),

@@ -39,3 +39,20 @@ def test_wrap_breaks_before_operators_and_after_commas_only():
     assert " ".join(line.strip() for line in lines) == code   # nothing lost or reordered
     call = "y = f(" + ", ".join(f"argument{i}" for i in range(12)) + ");"
     assert all(line.endswith(",") for line in wrap(call, 50)[:-1])
+
+
+def test_the_readme_commands_table_is_one_table_covering_every_command():
+    """No blank line inside it (a blank line would end the Markdown table), and a row for every
+    subcommand the parser knows."""
+    from asmcgen import cli
+
+    from conftest import ROOT
+
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    start = text.index("| command | what it does |")
+    table = text[start:text.index("\n\n", start)].splitlines()
+    assert all(line.startswith("| ") and line.endswith(" |") for line in table)
+    parser = cli._parser()
+    commands = next(a for a in parser._actions if a.dest == "command").choices
+    for name in commands:
+        assert any(line.startswith(f"| `asmcgen {name}") for line in table), name

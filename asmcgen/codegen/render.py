@@ -85,7 +85,8 @@ def templates_dir() -> Path:
     return Path(__file__).resolve().parents[2] / "templates"
 
 
-def _environment() -> jinja2.Environment:
+def environment() -> jinja2.Environment:
+    """The one Jinja2 environment over templates/: strict, no autoescape (C, not HTML)."""
     return jinja2.Environment(
         loader=jinja2.FileSystemLoader(str(templates_dir())),
         undefined=jinja2.StrictUndefined, keep_trailing_newline=True,
@@ -277,7 +278,7 @@ def context(cfg: Config, program: Program) -> dict:
 
 def render(cfg: Config, program: Program) -> dict[str, str]:
     """File name -> content of every generated file."""
-    env = _environment()
+    env = environment()
     ctx = context(cfg, program)
     return {pattern.format(name=cfg.name): env.get_template(tpl).render(ctx)
             for tpl, pattern in OUTPUTS}

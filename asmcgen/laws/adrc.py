@@ -28,7 +28,7 @@ import numpy as np
 
 from ..config import Config, Field
 from . import hover
-from .base import Finding, Law, Program, StateArray
+from .base import COMMAND_FIELDS, Finding, Law, Program, StateArray
 
 TITLE = "Linear ADRC with a discrete extended state observer (baseline [36] of Huang et al. 2021)"
 
@@ -44,9 +44,6 @@ SCHEMA = {
     "omega_o": Field("reals", "rad/s, observer bandwidths", length=4, domain="positive",
                      default=tuple(round(10 * w, 2) for w in _DEFAULT_OMEGA_C)),
 }
-
-COMMANDS = ("U1", "U2", "U3", "U4")
-
 
 def observer_gains(omega_o: float, T: float) -> tuple[float, float, float]:
     """Lc of the ZOH current estimator with its three poles at exp(-omega_o T)."""
@@ -100,7 +97,7 @@ def build(config: Config) -> Program:
             prog.command("U1", u / tilt,
                          "u = U1 cos(phi) cos(theta)")
         else:
-            prog.command(COMMANDS[i], u)
+            prog.command(COMMAND_FIELDS[i], u)
         for name, value in (("x1", z1), ("x2", z2), ("x3", z3), ("u_last", u)):
             prog.update(name, i, value)
     prog.limit_commands(config.guards.limits)

@@ -27,7 +27,7 @@ from scipy.linalg import solve_discrete_are
 
 from ..config import Config, Field
 from . import hover
-from .base import Finding, Law, Program, StateArray
+from .base import COMMAND_FIELDS, Finding, Law, Program, StateArray
 
 TITLE = "Discrete LQR per channel about hover (baseline [35] of Huang et al. 2021)"
 
@@ -41,9 +41,6 @@ SCHEMA = {
     "r": Field("reals", "weights of the commanded accelerations b*u", length=4,
                domain="positive", default=(1.0,) * 4),
 }
-
-COMMANDS = ("U1", "U2", "U3", "U4")
-
 
 @dataclass(frozen=True)
 class Gains:
@@ -115,7 +112,7 @@ def build(config: Config) -> Program:
             prog.command("U1", (inertia * g + u) / tilt,
                          "hover thrust m g plus u, tilt-compensated as eq. (18)")
         else:
-            prog.command(COMMANDS[i], u)
+            prog.command(COMMAND_FIELDS[i], u)
     prog.limit_commands(config.guards.limits)
     return prog
 
