@@ -37,7 +37,7 @@ from ..errors import UserError
 from ..laws.base import ReferenceController
 from ..sim import SCENARIOS, make_plant, simulate
 
-SHIPPED = ("asmc", "lqr", "adrc", "ardrone2")
+SHIPPED = pipeline.shipped_configs()
 IMPLEMENTATIONS = ("generated", "casadi", "hand")
 TARGETS = {"generated/hand instructions": 1.05, "generated/casadi instructions": 0.7,
            "batch steps/s (one core)": 5e6, "batch / Python reference": 300.0}
