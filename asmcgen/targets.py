@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from .registry import Registry
+
 
 @dataclass(frozen=True)
 class Target:
@@ -27,20 +29,22 @@ class Target:
 # The drone's Cortex-A8 runs ARMv7-A with VFPv3. Linked statically, a hard-float (armhf) binary
 # depends on none of the drone's armel libraries, and its float math runs on the VFP instead of
 # armel libm's soft-float double emulation (264 against 873 instructions per ASMC step of
-# ardrone2.toml, measured by `asmcgen build`). -mfpu=vfpv3, not neon: NEON flushes subnormals to zero, and gcc would use
-# it for vectorized float code, so host and target results could differ.
+# ardrone2.toml, measured by `asmcgen build`). -mfpu=vfpv3, not neon: NEON flushes subnormals
+# to zero, and gcc would use it for vectorized float code, so host and target results could
+# differ.
 _CORTEX_A8 = ("-march=armv7-a", "-mtune=cortex-a8", "-mfpu=vfpv3")
 # `qemu-arm -r` reports the drone's kernel release to the program.
 _QEMU = ("qemu-arm", "-r", "2.6.32.9")
 
-TARGETS = {
-    "host": Target("host", "this machine, gcc", "gcc", "", (), (), (), ("gcc",)),
-    "ardrone2": Target(
+# The registry of targets (`registry.Registry`): the command line's --target choices iterate it.
+TARGETS: Registry[Target] = Registry("target", (
+    Target("host", "this machine, gcc", "gcc", "", (), (), (), ("gcc",)),
+    Target(
         "ardrone2", "AR.Drone 2.0: ARMv7-A Cortex-A8, hard-float VFPv3, static",
         "arm-linux-gnueabihf-gcc", "arm-linux-gnueabihf-", _CORTEX_A8 + ("-mfloat-abi=hard",),
         ("-static",), _QEMU, ("gcc-arm-linux-gnueabihf", "libc6-dev-armhf-cross")),
-    "ardrone2-armel": Target(
+    Target(
         "ardrone2-armel", "AR.Drone 2.0 with the drone's own armel ABI (soft-float calls), static",
         "arm-linux-gnueabi-gcc", "arm-linux-gnueabi-", _CORTEX_A8 + ("-mfloat-abi=softfp",),
         ("-static",), _QEMU, ("gcc-arm-linux-gnueabi", "libc6-dev-armel-cross")),
-}
+))

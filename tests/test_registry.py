@@ -11,6 +11,7 @@ from asmcgen.config import Field
 from asmcgen.errors import UserError
 from asmcgen.laws.base import Finding, Law, Program, StateArray
 from asmcgen.plants import PLANTS, PlantModel
+from asmcgen.targets import TARGETS
 
 
 def _build(cfg) -> Program:
@@ -126,6 +127,8 @@ def test_the_command_line_offers_the_registered_entries():
         plant = next(a for a in sub[command]._actions if a.dest == "plant")
         assert tuple(plant.choices) == PLANTS.names() == ("paper", "rigid")
     assert laws.LAWS.names() == ("asmc", "lqr", "adrc")
+    build = next(a for a in sub["build"]._actions if a.dest == "target")
+    assert set(build.choices) == set(TARGETS.names()) == {"host", "ardrone2", "ardrone2-armel"}
 
 
 def test_registering_a_name_twice_is_refused():
