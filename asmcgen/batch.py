@@ -57,7 +57,8 @@ def plant_lines(kind: str, sample_time: float, substeps: int
     U = ca.vertcat(*[ca.SX.sym(f"U[{i}]") for i in range(4)])
     t = ca.SX.sym("t")
     # the vehicle's fields as symbols: the models are written for numbers and symbols alike
-    v = Vehicle(*[ca.SX.sym(f"v[{i}]") for i in range(len(VEHICLE_FIELDS))])  # type: ignore[arg-type]
+    fields_sx = [ca.SX.sym(f"v[{i}]") for i in range(len(VEHICLE_FIELDS))]
+    v = Vehicle(*fields_sx)  # type: ignore[arg-type]  # symbols where Vehicle declares floats
     dv = [ca.SX.sym(f"dv[{i}]") for i in range((2 * substeps + 1) * nd)]
     half = sample_time / (2 * substeps)
 

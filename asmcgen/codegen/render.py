@@ -42,8 +42,8 @@ from ..laws.base import (
 from ..targets import TARGETS
 from .printer import Printer, wrap
 
-# casadi's type stubs leave its version out
-CASADI_VERSION: str = ca.__version__  # type: ignore[attr-defined]  # (not in casadi's stubs)
+# stamped into every file
+CASADI_VERSION: str = ca.__version__  # type: ignore[attr-defined]  # casadi's stubs omit it
 
 # One template per output file: (template, file name pattern).
 OUTPUTS = (("law.h.j2", "{name}.h"), ("law.c.j2", "{name}.c"), ("Makefile.j2", "Makefile"),
