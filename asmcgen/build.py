@@ -8,12 +8,12 @@ from __future__ import annotations
 
 import re
 import shutil
-import subprocess
 from pathlib import Path
 
 import cffi
 import numpy as np
 
+from . import tools
 from .cflags import C_OPTIMIZE, C_STANDARD, C_WARNINGS, SHARED
 from .errors import UserError
 from .laws.base import COMMAND_FIELDS, MEASUREMENT_FIELDS, REFERENCE_FIELDS
@@ -43,9 +43,7 @@ def compile_shared(src_dir: Path, name: str, out_dir: Path) -> Path:
     out_dir.mkdir(parents=True, exist_ok=True)
     lib = out_dir / f"lib{name}.so"
     cmd = host_command([str(src)], str(lib), shared=True)
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise RuntimeError(f"compiling {src} failed:\n{' '.join(cmd)}\n{proc.stderr}")
+    tools.run(cmd, what=f"compiling {src}")
     return lib
 
 

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import math
 import os
+import re
 import sys
 import tempfile
 import time
@@ -12,11 +14,12 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__, laws, pipeline, sil
+from .atomic import check_folder_target, writable_parent
 from .codegen.render import stale_diff, write_atomically
 from .config import shipped_config_path
 from .errors import UserError
 from .plants import PLANTS
-from .sim import SCENARIOS, make_plant, simulate
+from .sim import SCENARIOS, make_plant, scenario_of, simulate
 
 AXES = ("z", "phi", "theta", "psi")
 
@@ -33,8 +36,10 @@ def _progress(label: str):
 
 def cmd_generate(args) -> int:
     cfg = laws.load_config(args.config)
-    _, files = pipeline.generate(cfg)
     target = Path(args.output) / cfg.name
+    if not args.check:
+        check_folder_target(target)
+    _, files = pipeline.generate(cfg)
     if args.check:
         diff = stale_diff(files, target)
         if diff:
@@ -57,7 +62,7 @@ def _with_controller(cfg, fn):
 
 def cmd_sil(args) -> int:
     cfg = laws.load_config(args.config)
-    scenario = SCENARIOS[args.scenario]
+    scenario = scenario_of(cfg, args.scenario)
 
     def run(program, controller):
         report = sil.run(cfg, program, controller, make_plant(cfg, scenario, args.plant),
@@ -73,8 +78,9 @@ def cmd_simulate(args) -> int:
     from .plots import paper_figures  # matplotlib is slow to import; only this command needs it
 
     cfg = laws.load_config(args.config)
-    scenario = SCENARIOS[args.scenario]
+    scenario = scenario_of(cfg, args.scenario)
     out = Path(args.output) if args.output else Path("out") / f"{cfg.name}-{scenario.name}"
+    check_folder_target(out)
 
     def run(program, controller):
         plant = make_plant(cfg, scenario, args.plant)
@@ -84,7 +90,8 @@ def cmd_simulate(args) -> int:
         with tempfile.TemporaryDirectory(prefix="asmcgen-plots-") as tmp:
             csv_path = Path(tmp) / f"{scenario.name}.csv"
             tr.write_csv(csv_path)
-            paths = [csv_path] + paper_figures(tr, Path(tmp), f"{cfg.name} ({cfg.law}, C)")
+            paths = [csv_path] + paper_figures(tr, Path(tmp), f"{cfg.name} ({cfg.law}, C)",
+                                                   cfg.vehicle if cfg.law == "asmc" else None)
             files = {p.name: p.read_bytes() for p in paths}
         write_atomically(files, out)
         err = tr.max_tracking_error(scenario.window)
@@ -96,9 +103,64 @@ def cmd_simulate(args) -> int:
         print(f"  max |U| = {', '.join(f'{v:.4g}' for v in np.abs(tr.u).max(axis=0))} N")
         for name in files:
             print(out / name)
+        gone = _diverged(tr)
+        if gone:
+            axis, t = gone
+            print(f"simulate: the flight diverged in {axis} at t = {t:g} s", file=sys.stderr)
+            return 1
+        # The scenario's bounds are what the paper claims for ASMC; a baseline's are reported.
+        missed = [a for a, e, b in zip(AXES, err, scenario.bounds) if not e <= b]
+        if cfg.law == "asmc" and missed:
+            print(f"simulate: the flight leaves the scenario's bounds in {', '.join(missed)} "
+                  f"for t in [{w[0]:g}, {w[1]:g}] s", file=sys.stderr)
+            return 1
         return 0
 
     return _with_controller(cfg, run)
+
+
+# |e| beyond which a flight has diverged: the Monte Carlo's limits (m, rad)
+DIVERGED = (50.0, 1.5, 1.5, 1.5)
+
+
+def _diverged(tr) -> tuple[str, float] | None:
+    """(channel, first time) of a non-finite or runaway tracking error, or None."""
+    e = tr.tracking_error()
+    bad = ~(np.abs(e) <= np.asarray(DIVERGED))     # NaN compares false: counted as diverged
+    bad |= ~np.isfinite(tr.u)
+    if not bad.any():
+        return None
+    k, i = np.argwhere(bad)[0]
+    return AXES[i], float(tr.t[k])
+
+
+def cmd_tune(args) -> int:
+    from . import tune
+
+    text = tune.tune_file(args.input)
+    out = Path(args.output)
+    if not out.parent.is_dir():
+        raise UserError(f"-o {out}: no folder {out.parent}")
+    # The tuned file must load and pass every design check before it is written.
+    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".toml", dir=out.parent)
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        cfg = laws.load_config(tmp)
+        warnings: list[str] = []
+        pipeline.generate(cfg, warn=warnings.append)
+        os.replace(tmp, out)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    for w in warnings:
+        print(f"asmcgen: warning: {w}", file=sys.stderr)
+    p = cfg.params
+    print(f"{out}: ASMC of {cfg.name} at Ts = {cfg.sample_time:g} s, rotors "
+          f"[{cfg.vehicle.thrust_min:g}, {cfg.vehicle.thrust_max:g}] N")
+    for key in ("c", "k", "gamma", "lambda"):
+        print(f"  {key} = {', '.join(f'{x:.4g}' for x in p[key])}")
+    return 0
 
 
 def cmd_paper(args) -> int:
@@ -107,21 +169,22 @@ def cmd_paper(args) -> int:
     base = laws.load_config(args.config)
     scenario = SCENARIOS["paper"]
     out = Path(args.output)
-    configs = study.controllers(base)
+    check_folder_target(out)
     start = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="asmcgen-paper-") as work:
-        print(f"compiling {', '.join(configs)} and flying {len(study.RUNS)} runs of "
-              f"{scenario.duration:g} s", file=sys.stderr, flush=True)
-        runs, noise = study.fly(base, scenario, args.plant, args.seed, Path(work),
-                                lambda line: print(line, file=sys.stderr, flush=True))
+        print(f"sweeping every law's front{' (quick)' if args.quick else ''}, matching the "
+              f"baselines to ASMC and flying {len(study.RUNS)} runs of {scenario.duration:g} s",
+              file=sys.stderr, flush=True)
+        st = study.fly(base, scenario, args.plant, args.seed, Path(work),
+                       lambda line: print(line, file=sys.stderr, flush=True), quick=args.quick)
         results = Path(work) / "results"
         results.mkdir()
-        metrics = study.write_outputs(runs, noise, configs, scenario, args.plant, args.seed,
-                                      results)
+        metrics = study.write_outputs(st, scenario, args.plant, args.seed, results)
         write_atomically({p.name: p.read_bytes() for p in sorted(results.iterdir())}, out)
-    for claim in study.claims(metrics, scenario.window):
-        print(f"{claim.verdict:>16}: {claim.text}")
-    print(f"{out}/report.md, {len(runs)} CSV files and {len(study.FIGURES)} figures in "
+    for tuning in study.TUNINGS:
+        for claim in study.claims(metrics, scenario.window, tuning):
+            print(f"{claim.verdict:>16}: {claim.text}")
+    print(f"{out}/report.md, {len(st.runs) + 2} CSV files and {len(study.FIGURES)} figures in "
           f"{time.perf_counter() - start:.1f} s")
     return 0
 
@@ -131,11 +194,27 @@ def _drone_config(path):
     return laws.load_config(path if path else shipped_config_path("ardrone2"))
 
 
+# The rate at which each target's sensors deliver a measurement: the AR.Drone 2.0's navigation
+# board sends its frames at 200 Hz (../shared/target/ardrone2.md). A controller stepped at another
+# rate would integrate its adaptation with the wrong Ts.
+SENSOR_RATES = {"ardrone2": 200.0, "ardrone2-armel": 200.0}
+INSTRUCTIONS_TARGET = 300    # per ASMC step on the drone
+
+
 def cmd_build(args) -> int:
     from . import firmware
 
     cfg = _drone_config(args.config)
+    from .targets import TARGETS
+    rate = getattr(TARGETS[args.target], "sensor_rate", None) or SENSOR_RATES.get(args.target)
+    if rate and not args.any_rate and abs(cfg.sample_time * rate - 1) > 1e-9:
+        raise UserError(f"{cfg.source}: sample_time: {cfg.sample_time:g} s ({1 / cfg.sample_time:g}"
+                        f" Hz) does not match the {rate:g} Hz of the {args.target}'s sensors; "
+                        f"set sample_time = {1 / rate:g}, or pass --any-rate to build it anyway")
     out = Path(args.output) / args.target
+    check_folder_target(out)
+    target = firmware.TARGETS[args.target]
+    firmware.require(target, run=bool(target.runner))     # before anything is written
     b = firmware.build(cfg, args.target, out)
     print(f"{b.binary}: firmware of controller '{cfg.name}' ({cfg.law}, {cfg.precision}, "
           f"Ts = {cfg.sample_time} s) for {b.target.doc}")
@@ -143,10 +222,10 @@ def cmd_build(args) -> int:
     print(f"  .text of the firmware:                {b.firmware_text()} bytes")
     print(f"  stack of {cfg.name}_step:               {b.step_stack()} bytes (-fstack-usage)")
     if b.target.runner:
-        firmware.require(b.target, run=True)
         n = b.instructions_per_step()
+        verdict = "met" if n <= INSTRUCTIONS_TARGET else "NOT MET"
         print(f"  instructions per controller step:     {n:.0f} (libm included; "
-              f"qemu-arm -singlestep, target <= 300)")
+              f"qemu-arm -singlestep, target <= {INSTRUCTIONS_TARGET}: {verdict})")
     return 0
 
 
@@ -154,7 +233,7 @@ def cmd_pil(args) -> int:
     from . import firmware, pil
 
     cfg = _drone_config(args.config)
-    scenario = SCENARIOS[args.scenario]
+    scenario = scenario_of(cfg, args.scenario)
     target = firmware.TARGETS[args.target]
     firmware.require(target, run=True)
     with tempfile.TemporaryDirectory(prefix="asmcgen-pil-") as work:
@@ -188,24 +267,42 @@ def cmd_deploy(args) -> int:
 
 
 def cmd_montecarlo(args) -> int:
-    from . import montecarlo
+    from . import batch, montecarlo
     from .plots import montecarlo_figures
 
     cfg = laws.load_config(args.config)
     if not 0 <= args.spread < 1:
         raise UserError(f"--spread: expected a number in [0, 1), got {args.spread}")
-    if not args.duration > 0:
-        raise UserError(f"--duration: expected a positive number of seconds, got {args.duration}")
+    window = scenario_of(cfg).window
+    if not (math.isfinite(args.duration) and window[0] < args.duration <= MAX_DURATION):
+        raise UserError(f"--duration: expected seconds above {window[0]:g} (success is judged "
+                        f"over t >= {window[0]:g} s) and at most {MAX_DURATION:g}, got "
+                        f"{args.duration:g}")
+    if args.scheduler:
+        _check_scheduler(args.scheduler)
     out = Path(args.out)
+    if out.suffix != ".npz":
+        raise UserError(f"--out {out}: expected a file name ending in .npz (the figures go to "
+                        f"the folder of the same name without it)")
     if not out.parent.is_dir():
         raise UserError(f"--out {out}: no folder {out.parent}")
+    _check_file_target(out, "--out")
+    figures = Path(args.plots) if args.plots else out.with_suffix("")
+    if os.path.abspath(figures) == os.path.abspath(out):
+        raise UserError(f"--plots {figures}: the same path as --out; choose another folder")
+    check_folder_target(figures)
+    noise: tuple[float, ...] = ()
+    if args.noise:   # the measurement noise of the paper study (Fig. 7)
+        from .laws.base import MEASUREMENT_FIELDS
+        from .study import NOISE_SIGMA
+        noise = tuple(NOISE_SIGMA[f] for f in MEASUREMENT_FIELDS)
     c = montecarlo.Campaign(args.runs, args.duration, args.seed, args.spread,
-                            substeps=args.substeps)
+                            substeps=args.substeps, noise=noise,
+                            simd=batch.resolve_simd(args.simd))
     where = f"the Dask cluster at {args.scheduler}" if args.scheduler else \
         f"{args.workers} worker{'s' if args.workers > 1 else ''}"
     print(f"Monte Carlo: {c.runs} runs of {cfg.name} ({cfg.law}, Ts = {cfg.sample_time} s) on "
           f"{where}", file=sys.stderr)
-    figures = Path(args.plots) if args.plots else out.with_suffix("")
     with tempfile.TemporaryDirectory(prefix="asmcgen-mc-") as tmp:
         r = montecarlo.run(cfg, c, args.workers, args.scheduler, _progress("runs"), Path(tmp))
         r.save(out)
@@ -225,12 +322,15 @@ def cmd_bench(args) -> int:
 
     from . import benchmarks
 
+    if args.json:
+        _check_file_target(Path(args.json), "--json")
     cfg = laws.load_config(args.config) if args.config else None
     r = benchmarks.run(lambda what: print(f"bench: {what}", file=sys.stderr, flush=True), cfg)
     for line in benchmarks.table(r):
         print(line)
     if args.json:
-        Path(args.json).write_text(json.dumps(r, indent=2, sort_keys=True) + "\n")
+        _write_file_atomically(Path(args.json),
+                               json.dumps(r, indent=2, sort_keys=True) + "\n")
         print(args.json)
     return 0
 
@@ -253,14 +353,19 @@ def cmd_fuzz(args) -> int:
 def cmd_vdrone(args) -> int:
     from .vdrone import report
 
-    for line in report.run(_drone_config(args.config), args.target, args.scenario,
-                           Path(args.output or f"out/vdrone-{args.scenario}")):
+    out = Path(args.output or f"out/vdrone-{args.scenario}")
+    check_folder_target(out)
+    for line in report.run(_drone_config(args.config), args.target, args.scenario, out):
         print(line)
     return 0
 
 
+SCENARIO_HELP = ("paper (section 4.1), or the name of the configuration's [scenario]; default: "
+                 "the configuration's [scenario] if it has one, else paper")
+
+
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="asmcgen", description=(
+    p = _Parser(prog="asmcgen", description=(
         "Compile the adaptive sliding mode control of Huang et al. (2021), and its LQR and ADRC "
         "baselines, into fixed-step C, and check it against its Python reference."))
     p.add_argument("--version", action="version", version=f"asmcgen {__version__}")
@@ -279,24 +384,33 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("config", nargs="?", help=cfg_help)
     s.add_argument("--samples", type=_positive_int, default=10_000,
                    help="random samples of the per-step check (default 10000)")
-    s.add_argument("--seed", type=int, default=1, help="seed of the random samples")
-    s.add_argument("--scenario", choices=sorted(SCENARIOS), default="paper")
+    s.add_argument("--seed", type=_seed, default=1, help="seed of the random samples")
+    s.add_argument("--scenario", default=None, help=SCENARIO_HELP)
     _plant_argument(s)
     s.set_defaults(func=cmd_sil)
 
     m = sub.add_parser("simulate", help="fly a scenario with the generated C; CSV and plots")
     m.add_argument("config", nargs="?", help=cfg_help)
-    m.add_argument("--scenario", choices=sorted(SCENARIOS), default="paper")
+    m.add_argument("--scenario", default=None, help=SCENARIO_HELP)
     _plant_argument(m)
     m.add_argument("-o", "--output", help="output folder (default: out/<name>-<scenario>)")
     m.set_defaults(func=cmd_simulate)
 
+    tu = sub.add_parser("tune", help="every ASMC gain, bound and limit from [vehicle], its "
+                                     "rotors (thrust_max) and the step, each with its derivation")
+    tu.add_argument("input", help="configuration with [vehicle] (thrust_max required), "
+                    "name, sample_time; [asmc] and [tuning] optional")
+    tu.add_argument("-o", "--output", required=True, help="the tuned configuration to write")
+    tu.set_defaults(func=cmd_tune)
+
     r = sub.add_parser("paper", help="section 4.1 with ASMC, LQR and ADRC as generated C: "
                                      "figures, CSVs and report.md")
-    r.add_argument("config", nargs="?", help=cfg_help + "; its vehicle and step serve all three "
-                   "laws, each with its section of the file or its defaults")
+    r.add_argument("config", nargs="?", help=cfg_help + "; its vehicle, step and ASMC gains "
+                   "serve all three laws, the baselines' gains coming from their fronts")
     _plant_argument(r)
-    r.add_argument("--seed", type=int, default=1, help="seed of the measurement noise")
+    r.add_argument("--seed", type=_seed, default=1, help="seed of the measurement noise")
+    r.add_argument("--quick", action="store_true",
+                   help="a few points per front instead of the full sweep")
     r.add_argument("-o", "--output", default="out/paper", help="output folder (default: out/paper)")
     r.set_defaults(func=cmd_paper)
 
@@ -305,11 +419,16 @@ def _parser() -> argparse.ArgumentParser:
     mc.add_argument("config", nargs="?", help=cfg_help)
     mc.add_argument("--runs", type=_positive_int, default=1000)
     mc.add_argument("--duration", type=float, default=20.0, help="s per run (default 20)")
-    mc.add_argument("--seed", type=int, default=1)
+    mc.add_argument("--seed", type=_seed, default=1)
     mc.add_argument("--spread", type=float, default=0.5,
                     help="relative spread of every Table 1 parameter (default 0.5: +-50 %%)")
     mc.add_argument("--substeps", type=_positive_int, default=1,
                     help="RK4 steps of the plant per controller sample (default 1)")
+    mc.add_argument("--simd", default="auto",
+                    help="the batch loop's instruction set: auto (the widest this machine has), "
+                         "off (scalar, portable), sse2, avx2, avx512 (default auto)")
+    mc.add_argument("--noise", action="store_true",
+                    help="the controller reads the measurement noise of `asmcgen paper` (Fig. 7)")
     mc.add_argument("--out", default="results.npz", help="results file (default results.npz)")
     mc.add_argument("--plots", help="folder of the figures (default: --out without .npz)")
     mc.add_argument("--workers", type=_positive_int, default=os.cpu_count() or 1,
@@ -330,7 +449,7 @@ def _parser() -> argparse.ArgumentParser:
     fz.add_argument("config", nargs="?", help="configuration file (TOML) whose step to fuzz; "
                     "default: every law in both precisions, ardrone2.toml and the firmware")
     fz.add_argument("--iterations", type=_positive_int, default=100_000)
-    fz.add_argument("--seed", type=int, default=1)
+    fz.add_argument("--seed", type=_seed, default=1)
     fz.set_defaults(func=cmd_fuzz)
 
     drone_help = "configuration file (TOML); default: the shipped ardrone2.toml"
@@ -340,6 +459,8 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--target", choices=sorted(TARGETS), default="ardrone2")
     b.add_argument("-o", "--output", default="build",
                    help="parent folder; the firmware goes to OUTPUT/<target>/ (default: build)")
+    b.add_argument("--any-rate", action="store_true",
+                   help="build even when sample_time does not match the target's sensor rate")
     b.set_defaults(func=cmd_build)
 
     q = sub.add_parser("pil", help="processor-in-the-loop: the ARM firmware under qemu-arm flies "
@@ -347,7 +468,7 @@ def _parser() -> argparse.ArgumentParser:
     q.add_argument("config", nargs="?", help=drone_help)
     q.add_argument("--target", choices=[t for t in sorted(TARGETS) if TARGETS[t].runner],
                    default="ardrone2")
-    q.add_argument("--scenario", choices=sorted(SCENARIOS), default="paper")
+    q.add_argument("--scenario", default=None, help=SCENARIO_HELP)
     _plant_argument(q)
     q.set_defaults(func=cmd_pil)
 
@@ -361,8 +482,8 @@ def _parser() -> argparse.ArgumentParser:
 
     d = sub.add_parser("deploy", help="FTP the firmware to the drone and start it over telnet")
     d.add_argument("--host", default="192.168.1.1", help="the drone (default 192.168.1.1)")
-    d.add_argument("--ftp-port", type=_positive_int, default=21)
-    d.add_argument("--telnet-port", type=_positive_int, default=23)
+    d.add_argument("--ftp-port", type=_port, default=21)
+    d.add_argument("--telnet-port", type=_port, default=23)
     d.add_argument("--binary", default="build/ardrone2/asmc-firmware",
                    help="the firmware (default: build/ardrone2/asmc-firmware)")
     d.set_defaults(func=cmd_deploy)
@@ -375,6 +496,63 @@ def _plant_argument(p: argparse.ArgumentParser) -> None:
                    help="; ".join(f"{m.name}: {m.doc}" for m in PLANTS.values()))
 
 
+# A campaign longer than this is a typo (10^8 steps per run at 1 kHz).
+MAX_DURATION = 1e5
+
+
+def _check_file_target(path: Path, option: str) -> None:
+    """Refuse, before any work, an output file path that is a folder or cannot be written."""
+    if path.is_dir():
+        raise UserError(f"{option} {path}: is a folder; expected a file name")
+    if path.exists() and not path.is_file():
+        raise UserError(f"{option} {path}: not a regular file")
+    writable_parent(path)
+
+
+def _write_file_atomically(path: Path, text: str) -> None:
+    """Write a file through a temporary sibling and a rename: the old or the new, never half."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+_SCHEDULER = re.compile(r"((tcp|tls|ucx|ws|wss)://)?(\[[0-9a-fA-F:]+\]|[A-Za-z0-9_.-]+):"
+                        r"(\d{1,5})/?\Z|inproc://\S+\Z")
+
+
+def _check_scheduler(address: str) -> None:
+    m = _SCHEDULER.match(address)
+    if m is None or (m.group(4) and not 1 <= int(m.group(4)) <= 65535):
+        raise UserError(f"--scheduler {address!r}: expected the address of a Dask scheduler, "
+                        f"HOST:PORT or tcp://HOST:PORT")
+
+
+def _seed(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}"
+                                         ) from None
+    if not 0 <= n < 2 ** 63:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer below 2^63, got "
+                                         f"{text!r}")
+    return n
+
+
+def _port(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a port number, got {text!r}") from None
+    if not 1 <= n <= 65535:
+        raise argparse.ArgumentTypeError(f"expected a port number in 1-65535, got {text!r}")
+    return n
+
+
 def _positive_int(text: str) -> int:
     try:
         n = int(text)
@@ -385,13 +563,54 @@ def _positive_int(text: str) -> int:
     return n
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with its refusals on one line, like every other error of asmcgen."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see `{self.prog} --help`)\n")
+
+
+REPORT = ("asmcgen: internal error: this is a bug of asmcgen, not of your input; please report "
+          "it with the command line and the traceback above")
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run one command. The boundary of every error: what a user or the machine can cause (a
+    `UserError`, an `OSError`, a missing or failing tool) is one line and status 2; anything
+    else is a bug, shown with its traceback, and status 1."""
     args = _parser().parse_args(argv)
     try:
-        return args.func(args)
+        status = args.func(args)
+        sys.stdout.flush()
+        return status
     except UserError as exc:
-        print(f"asmcgen: error: {exc}", file=sys.stderr)
-        return 2
+        return _refuse(str(exc))
+    except OSError as exc:
+        if isinstance(exc, BrokenPipeError):
+            return _reader_gone()
+        where = f"{exc.filename}: " if exc.filename is not None else ""
+        return _refuse(f"{where}{exc.strerror or exc}")
+    except KeyboardInterrupt:
+        print("asmcgen: interrupted", file=sys.stderr)
+        return 130
+    except Exception:
+        import traceback
+        traceback.print_exc()
+        print(REPORT, file=sys.stderr)
+        return 1
+
+
+def _refuse(message: str) -> int:
+    print(f"asmcgen: error: {' '.join(message.split())}", file=sys.stderr)
+    return 2
+
+
+def _reader_gone() -> int:
+    """The reader of our output left (`asmcgen ... | head`): stop quietly, as `cat` does. The
+    standard output is pointed at /dev/null so that the interpreter's final flush is silent."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())
+    return 141      # 128 + SIGPIPE, what the shell reports for a tool stopped this way
 
 
 if __name__ == "__main__":

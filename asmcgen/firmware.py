@@ -6,12 +6,13 @@ from __future__ import annotations
 
 import re
 import shutil
-import subprocess
 import tempfile
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
+from . import tools
+from .atomic import replace_folder
 from .codegen.render import write_atomically
 from .config import Config
 from .errors import UserError
@@ -36,6 +37,10 @@ def require(target: Target, run: bool = False) -> None:
         pkgs = " ".join(target.packages + (("qemu-user",) if run and target.runner else ()))
         raise UserError(f"target {target.name}: {', '.join(missing)} not found; install it with "
                         f"`apt-get install {pkgs}` (the README's set-up does)")
+    if run and target.runner:
+        # A runner that is there but broken or hanging is refused now, not after the build.
+        tools.run([target.runner[0], "--version"], timeout=tools.timeout_limit(10.0),
+                  what="checking that it runs")
 
 
 @dataclass(frozen=True)
@@ -62,8 +67,8 @@ class FirmwareBuild:
 
     def text_size(self, path: Path) -> int:
         """Bytes of .text of an object or binary (Berkeley `size`)."""
-        out = subprocess.run([self.target.tool("size"), str(path)], capture_output=True,
-                             text=True, check=True).stdout.splitlines()
+        out = tools.run([self.target.tool("size"), str(path)], what="section sizes"
+                        ).stdout.splitlines()
         return int(out[1].split()[0])
 
     def controller_text(self) -> int:
@@ -92,7 +97,7 @@ class FirmwareBuild:
             for extra in ((), ("--no-step",)):
                 cmd = [*self.target.runner, "-singlestep", "-d", "nochain,exec", "-D", str(log),
                        str(self.binary), "--bench", str(steps), *extra]
-                subprocess.run(cmd, capture_output=True, check=True)
+                tools.run(cmd, text=False, what="counting instructions")
                 with open(log, "rb") as fh:
                     counts.append(sum(1 for line in fh if line.startswith(b"Trace")))
         return (counts[0] - counts[1]) / steps
@@ -115,23 +120,31 @@ def build(cfg: Config, target_name: str, out_dir: Path) -> FirmwareBuild:
     require(target)
     out_dir = Path(out_dir)
     defines = motor_defines(cfg)
-    stamp = out_dir / "obj" / "defines.txt"   # objects built with other -D flags are stale
+    # Recorded beside the objects. Every build makes all of them afresh (below), so none built
+    # with other -D flags can be reused.
     flags = " ".join([target.cc, *target.cflags, *defines]) + "\n"
-    if stamp.is_file() and stamp.read_text() != flags:
-        shutil.rmtree(stamp.parent)
     _, files = generate(cfg)
-    src = out_dir / "controller" / cfg.name
-    write_atomically(files, src)
-    cmd = ["make", "-s", "-C", str(firmware_dir()), f"CC={target.cc}", f"NAME={cfg.name}",
-           f"CONTROLLER_DIR={src.resolve()}", f"BUILD={out_dir.resolve()}",
-           f"TARGET_CFLAGS={' '.join(target.cflags)}", f"TARGET_LDFLAGS={' '.join(target.ldflags)}",
-           f"FW_DEFS={' '.join(defines)}"]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise RuntimeError(f"firmware build for {target.name} failed:\n{' '.join(cmd)}\n"
-                           f"{proc.stdout}{proc.stderr}")
-    stamp.write_text(flags)
+    # make cannot name paths with spaces or its special characters, so the firmware is made in
+    # a private folder of the system's temporary directory, then put in place as one folder.
+    with tempfile.TemporaryDirectory(prefix="asmcgen-fw-") as tmp:
+        work = Path(tmp) / "build"
+        if not _MAKE_SAFE.match(str(work)):
+            raise UserError(f"{work}: the temporary folder's path has characters make cannot "
+                            f"handle; set TMPDIR to a plain path")
+        src = work / "controller" / cfg.name
+        write_atomically(files, src)
+        cmd = ["make", "-s", "-C", str(firmware_dir()), f"CC={target.cc}", f"NAME={cfg.name}",
+               f"CONTROLLER_DIR={src}", f"BUILD={work}",
+               f"TARGET_CFLAGS={' '.join(target.cflags)}",
+               f"TARGET_LDFLAGS={' '.join(target.ldflags)}", f"FW_DEFS={' '.join(defines)}"]
+        tools.run(cmd, what=f"firmware build for {target.name}")
+        (work / "obj" / "defines.txt").write_text(flags)
+        replace_folder(out_dir, lambda folder: shutil.copytree(work, folder,
+                                                               dirs_exist_ok=True))
     return FirmwareBuild(target, cfg.name, out_dir)
+
+
+_MAKE_SAFE = re.compile(r"[A-Za-z0-9_./+-]+\Z")
 
 
 DEFAULT_WRAPPED = ("ioctl", "clock_gettime", "clock_nanosleep", "poll")
@@ -151,8 +164,5 @@ def relink_wrapped(build: FirmwareBuild, shim_objects: list[Path], out: Path,
     cmd = [build.target.cc, *build.target.cflags, *build.target.ldflags, "-o", str(out),
            *map(str, objects), *map(str, shim_objects), *(f"-Wl,--wrap={s}" for s in wrapped),
            "-lm"]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise RuntimeError(f"relink of {build.binary} failed:\n{' '.join(cmd)}\n"
-                           f"{proc.stdout}{proc.stderr}")
+    tools.run(cmd, what=f"relink of {build.binary}")
     return out

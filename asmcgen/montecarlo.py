@@ -24,7 +24,7 @@ from . import batch
 from .config import Config
 from .errors import UserError
 from .plants import PLANTS
-from .sim import SCENARIOS
+from .sim import SCENARIOS, scenario_of
 
 # Table 1's parameters that a run perturbs; g (and Jr, kf, which only the rigid plant uses) stay.
 PERTURBED = ("m", "L", "Jx", "Jy", "Jz", "kx", "ky", "kz", "f")
@@ -32,7 +32,8 @@ AMPLITUDE = (0.0, 2.0)        # m/s^2 or rad/s^2
 FREQUENCY = (0.5, 2.0)        # rad/s
 # A run has diverged once |e| exceeds these (m, rad; Assumption 2 needs |phi|, |theta| < pi/2).
 DIVERGENCE = (50.0, 1.5, 1.5, 1.5)
-BLOCK = 100                   # runs per call of the batch runner
+BLOCK = 128                   # runs per call of the batch runner (a multiple of every lane width)
+_GOLDEN = 0x9E3779B97F4A7C15  # the noise stream of run r starts at seed + r * this (mod 2^64)
 
 
 @dataclass(frozen=True)
@@ -43,6 +44,12 @@ class Campaign:
     spread: float = 0.5
     plant: str = "paper"
     substeps: int = 1            # RK4 steps of the plant per sample
+    simd: str = "auto"           # the lane loop's instruction set (batch.SIMD_CHOICES)
+    noise: tuple = ()            # 8 deviations of the measurement noise; (): none
+
+    def noise_seed(self, first_run: int) -> int:
+        """The noise stream of run `first_run` (the C loop adds the golden step per run)."""
+        return (self.seed + _GOLDEN * first_run) % 2 ** 64
 
     def steps(self, cfg: Config) -> int:
         return int(round(self.duration / cfg.sample_time))
@@ -64,12 +71,16 @@ def sample(cfg: Config, c: Campaign) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _fly_block(src: batch.Sources, cache: str, steps: int, window_start: int,
-               vehicles: np.ndarray, dist: np.ndarray) -> np.ndarray:
+               vehicles: np.ndarray, dist: np.ndarray, ref=None, sigma=None,
+               noise_seed: int = 0) -> np.ndarray:
     """One block of runs, in whatever process or cluster worker runs it (the runner is compiled
-    from `src` into `cache` there if it is not already)."""
-    ref = SCENARIOS["paper"].reference(0.0)
+    from `src` into `cache` there if it is not already). `ref`: the constant reference, by
+    default the paper's steps."""
+    if ref is None:
+        ref = SCENARIOS["paper"].reference(0.0)
     runner = batch.BatchRunner(src, Path(cache))
-    return runner.run(steps, window_start, vehicles, dist, ref, np.array(DIVERGENCE))
+    return runner.run(steps, window_start, vehicles, dist, np.asarray(ref),
+                      np.array(DIVERGENCE), sigma, noise_seed)
 
 
 @dataclass
@@ -80,6 +91,9 @@ class Results:
     out: np.ndarray
     seconds: float
     config_sha256: str
+    bounds: tuple = SCENARIOS["paper"].bounds     # of the scenario flown
+    window: tuple = SCENARIOS["paper"].window
+    isa: str = "off"             # the instruction set the lane loop flew (batch.ISAS)
 
     def column(self, name: str) -> np.ndarray:
         return self.out[:, batch.OUT_FIELDS.index(name)]
@@ -94,7 +108,7 @@ class Results:
 
     def success(self) -> np.ndarray:
         """Not diverged, and within the scenario's tracking bounds over its window."""
-        bounds = np.asarray(SCENARIOS["paper"].bounds)
+        bounds = np.asarray(self.bounds)
         return ~self.diverged & np.all(self.block("max_e") <= bounds, axis=1)
 
     def save(self, path: Path) -> None:
@@ -110,7 +124,7 @@ class Results:
             diverged=self.diverged, success=self.success(),
             steps_flown=self.column("steps_flown").astype(np.int64),
             runs=c.runs, duration=c.duration, seed=c.seed, spread=c.spread, plant=c.plant,
-            substeps=c.substeps,
+            substeps=c.substeps, isa=self.isa,
             config_sha256=self.config_sha256)
         os.replace(tmp, path)
 
@@ -126,31 +140,47 @@ def run(cfg: Config, c: Campaign, workers: int = 1, scheduler: str | None = None
     if c.plant != "paper":
         raise UserError(f"plant {c.plant!r}: Monte Carlo campaigns fly the paper plant only")
     vehicles, dist = sample(cfg, c)
-    src = batch.sources(cfg, c.plant, c.substeps)
+    src = batch.sources(cfg, c.plant, c.substeps, c.simd)
     steps = c.steps(cfg)
-    window_start = int(math.ceil(SCENARIOS["paper"].window[0] / cfg.sample_time - 1e-9))
-    blocks = [(vehicles[i:i + BLOCK], dist[i:i + BLOCK]) for i in range(0, c.runs, BLOCK)]
+    sc, ref = _constant_scenario(cfg)
+    window_start = int(math.ceil(sc.window[0] / cfg.sample_time - 1e-9))
+    blocks = [(vehicles[i:i + BLOCK], dist[i:i + BLOCK], c.noise_seed(i))
+              for i in range(0, c.runs, BLOCK)]
+    sigma = np.asarray(c.noise, dtype=float) if c.noise else None
     start = time.perf_counter()
     batch.BatchRunner(src, work)   # compile once, before the workers start
-    results: dict[int, np.ndarray] = {}
+    results: list[np.ndarray | None] = [None] * len(blocks)
     if scheduler:
-        results = dict(enumerate(_on_cluster(scheduler, src, steps, window_start, blocks,
-                                             progress)))
+        results = _on_cluster(scheduler, src, steps, window_start, blocks, progress, ref,
+                              sigma)
     else:
         with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = {pool.submit(_fly_block, src, str(work), steps, window_start, v, d): i
-                       for i, (v, d) in enumerate(blocks)}
+            futures = {pool.submit(_fly_block, src, str(work), steps, window_start, v, d, ref,
+                                   sigma, ns): i
+                       for i, (v, d, ns) in enumerate(blocks)}
             for done, fut in enumerate(as_completed(futures), 1):
                 results[futures[fut]] = fut.result()
                 if progress:
                     progress(done / len(blocks))
-    return Results(c, vehicles, dist, np.vstack([results[i] for i in range(len(blocks))]),
-                   time.perf_counter() - start,
-                   cfg.sha256())
+    return Results(c, vehicles, dist, np.vstack(results), time.perf_counter() - start,
+                   cfg.sha256(), tuple(sc.bounds), tuple(sc.window),
+                   "off" if c.noise else (src.isa or "off"))
+
+
+def _constant_scenario(cfg: Config):
+    """The configuration's scenario (the paper's without [scenario]) and its constant
+    reference: the batch loop holds the reference constant."""
+    sc = scenario_of(cfg)
+    ref = sc.reference(0.0)
+    for key in ("ramp", "amplitude"):
+        if cfg.scenario is not None and any(cfg.scenario[key]):
+            raise UserError(f"{cfg.source}: scenario.{key}: Monte Carlo campaigns fly constant "
+                            f"references (steps) only")
+    return sc, ref
 
 
 def _on_cluster(address: str, src: batch.Sources, steps: int, window_start: int, blocks,
-                progress) -> list[np.ndarray]:
+                progress, ref=None, sigma=None) -> list[np.ndarray]:
     try:
         from distributed import Client
         from distributed import as_completed as completed_on_cluster
@@ -162,8 +192,9 @@ def _on_cluster(address: str, src: batch.Sources, steps: int, window_start: int,
         raise UserError(f"--scheduler {address}: cannot reach the Dask scheduler: {exc}") from None
     with client:
         cache = os.path.join(tempfile.gettempdir(), "asmcgen-mc-cache")
-        futures = [client.submit(_fly_block, src, cache, steps, window_start, v, d, pure=False)
-                   for v, d in blocks]
+        futures = [client.submit(_fly_block, src, cache, steps, window_start, v, d, ref,
+                                 sigma, ns, pure=False)
+                   for v, d, ns in blocks]
         index = {f.key: i for i, f in enumerate(futures)}
         results: dict[int, np.ndarray] = {}
         for done, fut in enumerate(completed_on_cluster(futures), 1):
@@ -182,13 +213,15 @@ def worst_runs(cfg: Config, r: Results, work: Path, n: int = 3) -> dict[str, tup
     """label -> (t, z/phi/theta/psi per sample, reference) of the n worst runs, re-flown by the
     runner that `run` compiled into `work`."""
     c = r.campaign
-    runner = batch.BatchRunner(batch.sources(cfg, c.plant, c.substeps), work)
+    runner = batch.BatchRunner(batch.sources(cfg, c.plant, c.substeps, r.isa), work)
     t = np.arange(c.steps(cfg) + 1) * cfg.sample_time
-    ref = SCENARIOS["paper"].reference(0.0)
+    _, ref = _constant_scenario(cfg)
     out = {}
     for k in worst_indices(r, n):
         xs, _, _ = runner.trajectory(c.steps(cfg), r.vehicles[k], r.dist[k], ref,
-                                     len(PLANTS[c.plant].states))
+                                     len(PLANTS[c.plant].states),
+                                     np.asarray(c.noise) if c.noise else None,
+                                     c.noise_seed(int(k)))
         out[f"run {k}"] = (t, xs[:, [0, 2, 4, 6]], ref[:4])
     return out
 
@@ -200,11 +233,14 @@ def summary(r: Results, worst: int = 5) -> list[str]:
     steps = int(r.column("steps_flown").sum())
     lines = [
         f"{c.runs} runs x {c.duration:g} s ({steps:.3g} steps) in {r.seconds:.1f} s: "
-        f"{steps / r.seconds:.3g} steps/s",
+        f"{steps / r.seconds:.3g} steps/s (batch loop: {r.isa}, "
+        f"{batch.ISAS[r.isa][0]} vehicle{'s' if batch.ISAS[r.isa][0] > 1 else ''} per lane group)",
         f"parameters within +-{100 * c.spread:g} % of [vehicle]; disturbances A in "
-        f"{list(AMPLITUDE)}, w in {list(FREQUENCY)} rad/s, phase in [0, 2 pi); seed {c.seed}",
+        f"{list(AMPLITUDE)}, w in {list(FREQUENCY)} rad/s, phase in [0, 2 pi); seed {c.seed}"
+        + (f"; measurement noise sigma {', '.join(f'{x:g}' for x in c.noise)}" if c.noise
+           else ""),
         f"success (no divergence, max |e| within the scenario's bounds for t >= "
-        f"{SCENARIOS['paper'].window[0]:g} s): {ok.sum()} of {c.runs} ({100 * ok.mean():.1f} %); "
+        f"{r.window[0]:g} s): {ok.sum()} of {c.runs} ({100 * ok.mean():.1f} %); "
         f"diverged: {r.diverged.sum()}",
         "IAE per channel, median / 95th percentile / max:",
     ]

@@ -20,6 +20,7 @@ from .model import (
     paper_xdot,
     rigid_body_measurement,
     rigid_body_xdot,
+    rotor_saturation,
 )
 from .registry import Registry
 
@@ -41,11 +42,13 @@ class PlantModel:
     doc: str = ""                                     # for the command line's help
 
     def model(self, v: Vehicle) -> ca.Function:
-        """(x, U, d) -> dx/dt with the numbers of `v`."""
+        """(x, U, d) -> dx/dt with the numbers of `v`; the rotors deliver U only within their
+        range when [vehicle] gives one (`model.rotor_saturation`)."""
         x = ca.SX.sym("x", len(self.states))
         U = ca.SX.sym("U", 4)
         d = ca.SX.sym("d", len(self.disturbances))
-        return ca.Function(f"{self.name}_model", [x, U, d], [self.xdot(v, x, U, d)],
+        return ca.Function(f"{self.name}_model", [x, U, d],
+                           [self.xdot(v, x, rotor_saturation(v, U), d)],
                            ["x", "U", "d"], ["xdot"])
 
     def disturbance(self, channels: list) -> list:

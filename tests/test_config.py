@@ -1,11 +1,13 @@
 """Configuration: the shipped default reproduces Tables 1-2; every malformed file is refused with
 one message naming the file and the key, exit status 2, and nothing written."""
 
+import re
+
 import pytest
 
 from asmcgen import cli, laws
 
-from conftest import DEFAULT_TOML, run_cli
+from conftest import DEFAULT_TOML, make_config, run_cli
 
 DEFAULT_TEXT = DEFAULT_TOML.read_text()
 
@@ -39,6 +41,8 @@ def _replace(old, new):
     assert old in DEFAULT_TEXT, old
     return DEFAULT_TEXT.replace(old, new, 1)
 
+
+_FLOAT = _replace('precision = "double"', 'precision = "float"')
 
 # (case, file text, what the message must name)
 CORPUS = [
@@ -91,6 +95,24 @@ CORPUS = [
      "asmc.k[0]"),
     ("not TOML", "name = asmc\n[[[", "not valid TOML"),
     ("binary file", None, "not a text"),
+    # The reproductions of issue 13: each was once a traceback, or accepted and then broken.
+    ("arrays nested 3000 deep", _replace("c = [1, 4, 4, 4]", "c = " + "[" * 3000 + "]" * 3000),
+     "nested too deep"),
+    ("a 400-digit integer", _replace("m = 2.33", "m = " + "9" * 400), "vehicle.m"),
+    ("a 5000-digit integer", _replace("m = 2.33", "m = " + "9" * 5000), "digits"),
+    ("float: g overflows", _FLOAT.replace("g = 9.8", "g = 1e39"), "vehicle.g"),
+    ("float: a gain overflows", _FLOAT.replace("gamma = [4,", "gamma = [1e39,"),
+     "asmc.gamma[0]"),
+    ("float: a gain flushes to zero", _FLOAT.replace("gamma = [4,", "gamma = [1e-50,"),
+     "asmc.gamma[0]"),
+    ("float: a subnormal sample time", _FLOAT.replace("sample_time = 0.001",
+                                                      "sample_time = 1e-40"), "sample_time"),
+    ("name hiding <stdint.h>'s guard", _replace('name = "asmc"', 'name = "_STDINT"'), "name"),
+    ("name hiding <math.h>'s guard", _replace('name = "asmc"', 'name = "_MATH"'), "name"),
+    ("name with a double underscore", _replace('name = "asmc"', 'name = "my__law"'), "name"),
+    ("cosine floor above 1", DEFAULT_TEXT + "\n[guards]\ncos_floor = 5\n", "guards.cos_floor"),
+    ("cosine floor of 1", DEFAULT_TEXT + "\n[guards]\ncos_floor = 1\n", "guards.cos_floor"),
+    ("a typo in case only", _replace("Jx = 0.16", "jx = 0.16"), "did you mean 'Jx'"),
 ]
 
 
@@ -128,3 +150,109 @@ def test_refusal_from_a_real_process(tmp_path):
     assert proc.returncode == 2
     assert proc.stderr.startswith(f"asmcgen: error: {bad}: asmc.k: expected a list of 4 finite positive numbers")
     assert proc.stdout == ""
+
+
+# The names of the firmware's files and symbols and of the C headers it includes: each once ended
+# `asmcgen build` in a traceback. The test's list is the issue's; the refusal is derived at run
+# time from firmware_stub/ and the templates (asmcgen/cnames.py).
+FIRMWARE_NAMES = ("main", "mixer", "loop", "hal", "navdata", "controller", "time", "stdio",
+                  "string")
+
+
+@pytest.mark.parametrize("name", FIRMWARE_NAMES)
+def test_a_name_of_the_firmware_or_the_c_library_is_refused(tmp_path, capsys, name):
+    path = tmp_path / "bad.toml"
+    path.write_text(_replace('name = "asmc"', f'name = "{name}"'))
+    status = cli.main(["build", str(path), "-o", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert status == 2 and len(err.strip().splitlines()) == 1, err
+    assert f"{path}: name: '{name}'" in err and "Traceback" not in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_new_firmware_file_is_refused_as_a_name_without_a_list_to_edit(tmp_path, monkeypatch):
+    """The refused names come from the firmware's sources: a file added there is refused too."""
+    from asmcgen import cnames
+    fw = tmp_path / "firmware_stub"
+    fw.mkdir()
+    (fw / "radio.c").write_text("#include <signal.h>\nint radio_send(int x);\n")
+    real = cnames._package_dir
+    monkeypatch.setattr(cnames, "_package_dir",
+                        lambda name: fw if name == "firmware_stub" else real(name))
+    cnames.taken.cache_clear()
+    try:
+        assert "file of the firmware" in cnames.refusal("radio")
+        assert "<signal.h>" in cnames.refusal("signal")
+        assert cnames.refusal("mixer") is None       # not in this firmware
+    finally:
+        cnames.taken.cache_clear()
+
+
+@pytest.mark.parametrize("kind", ["/dev/zero", "fifo", "too large"])
+def test_a_configuration_that_is_not_a_small_regular_file_is_refused(tmp_path, capsys, kind):
+    import os
+    if kind == "/dev/zero":
+        path = "/dev/zero"
+    elif kind == "fifo":
+        path = tmp_path / "config.toml"
+        os.mkfifo(path)                   # opening it would wait for a writer forever
+    else:
+        path = tmp_path / "config.toml"
+        path.write_text(DEFAULT_TEXT + "#" * (2 << 20))
+    status = cli.main(["generate", str(path), "-o", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert status == 2 and len(err.strip().splitlines()) == 1, err
+    assert str(path) in err and ("not a regular file" in err or "bytes" in err)
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("old,new,choices", [
+    ('law = "asmc"', 'law = "pid"', ("asmc", "lqr", "adrc")),
+    ('precision = "double"', 'precision = "half"', ("double", "float")),
+    ('switching = "sat"', 'switching = "signum"', ("sign", "sat", "tanh")),
+], ids=["law", "precision", "switching"])
+def test_a_bad_choice_is_refused_naming_every_allowed_value(tmp_path, capsys, old, new, choices):
+    """The allowed values are those the README documents for the key."""
+    path = tmp_path / "bad.toml"
+    path.write_text(_replace(old, new))
+    assert cli.main(["generate", str(path), "-o", str(tmp_path / "out")]) == 2
+    line = capsys.readouterr().err.strip()
+    for choice in choices:
+        assert re.search(rf"[\"']{choice}[\"']", line), (choice, line)
+    assert "None" not in line
+
+
+def test_a_name_of_twenty_characters_fits_and_one_more_does_not(tmp_path, capsys):
+    """C99 guarantees 31 significant characters of an external identifier, and the longest
+    symbol is NAME_initialize (11 more): 20 characters fit, 21 do not."""
+    for name, status in (("a" * 20, 0), ("a" * 21, 2)):
+        path = tmp_path / f"{len(name)}.toml"
+        path.write_text(_replace('name = "asmc"', f'name = "{name}"'))
+        assert cli.main(["generate", str(path), "-o", str(tmp_path / name)]) == status, name
+    assert "20 characters" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("value", [True, False])
+def test_explicit_booleans_mean_what_they_say(value):
+    cfg = make_config(strict=value, **{"guards.nonfinite": value})
+    assert cfg.strict is value and cfg.guards.nonfinite is value
+
+
+def test_a_name_like_a_command_keeps_its_limits_apart(tmp_path):
+    """The law's constants carry the configuration's prefix, so name = "U1" with command limits
+    gives the limit U1_U1_min beside the helper U1_min: it generates, compiles, and the step
+    clamps U1 to u_max."""
+    import numpy as np
+
+    from asmcgen import pipeline
+
+    cfg = make_config(name="U1", strict=False, **{"guards.u_min": [0.0, -1.0, -1.0, -1.0],
+                                                  "guards.u_max": [10.0, 1.0, 1.0, 1.0]})
+    _, files = pipeline.generate(cfg)
+    code = files["U1.c"]
+    assert "U1_U1_min =" in code and "static inline U1_real U1_min(" in code
+    _, c = pipeline.c_controller(cfg, tmp_path)
+    ref = np.zeros(12)
+    ref[0] = 100.0          # far above: the raw thrust exceeds the limit
+    u = c.step(np.zeros(8), ref)
+    assert u[0] == 10.0 and np.all(np.abs(u[1:]) <= 1.0)

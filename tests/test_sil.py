@@ -14,6 +14,8 @@ from asmcgen.sil import (
     DOUBLE_REL_TOL,
     FLOAT_ULP_TOL,
     closed_loop_agreement,
+    magnitude_function,
+    random_samples,
     step_agreement,
 )
 from asmcgen.sim import SCENARIOS, make_plant
@@ -78,6 +80,12 @@ def test_sil_report_in_float_passes_with_the_tracking_the_paper_claims(compiled)
     assert sc.bounds == (0.02, 0.01, 0.01, 0.01) and sc.window == (10.0, 20.0)
     assert r.lines()[-1] == "SIL passed"
     assert any(line.startswith("(a) per step, max error [ulps of terms]") for line in r.lines())
+    # (b) gives each of its three measures its own verdict against the same limit
+    rows = [line for line in r.lines() if line.startswith(("(b) closed loop", "    max |U_C",
+                                                           "    max |est_C"))]
+    limit = f"{CLOSED_LOOP_TOL['float']:12.1e}"
+    assert len(rows) == 3 and all(row.endswith(f"{limit}  ok") for row in rows), rows
+    assert r.loop.state_passed and r.loop.command_passed and r.loop.estimate_passed
 
 
 def test_sil_report_fails_on_tracking_that_misses_the_scenario_bounds(compiled):
@@ -161,3 +169,92 @@ def test_two_instances_do_not_share_state(compiled):
         r = np.array([getattr(refs[i], f) for f in REFERENCE_FIELDS])
         expected = [alone.step(y, r) for y in ys]
         np.testing.assert_array_equal(np.array(interleaved[i]), np.array(expected))
+
+
+class _ExactFromFloatInputs:
+    """A controller of float precision whose arithmetic is exact: it keeps its inputs and state
+    as float structs do (rounded to float32) and evaluates the law in double. Only the rounding
+    of the inputs separates it from the reference, so a check that rounds them first must find
+    no error at all, and one that evaluates the reference at the unrounded doubles must not."""
+
+    dtype = np.float32
+
+    def __init__(self, program):
+        self.f, self.p = program.function(), program.parameter_values()
+        self.x = np.zeros(program.state_size(), np.float32)
+
+    def set_state(self, x):
+        self.x = np.asarray(x, np.float32)
+
+    def step(self, y, ref):
+        u, x_next = self.f(np.float32(y), np.float32(ref), self.x.astype(float), self.p)
+        self.x_next = np.asarray(x_next, float).ravel()
+        return np.asarray(u, float).ravel()
+
+    def state(self):
+        return self.x_next
+
+
+def test_float_check_rounds_its_inputs_to_float_first():
+    program, _ = pipeline.generate(make_config(precision="float"))
+    exact = step_agreement(program, _ExactFromFloatInputs(program), n=500, seed=5)
+    assert exact.passed and exact.max_ulps == 0.0, exact
+    # and the rounding is what makes the difference: at the unrounded doubles the reference
+    # disagrees with the same controller
+    f, p = program.function(), program.parameter_values()
+    y, ref, x = random_samples(500, program.state_size(), seed=5)
+    c = _ExactFromFloatInputs(program)
+    worst = 0.0
+    for k in range(500):
+        c.set_state(x[k])
+        u_ref = np.asarray(f(y[k], ref[k], x[k], p)[0], float).ravel()
+        worst = max(worst, float(np.max(np.abs(c.step(y[k], ref[k]) - u_ref)
+                                        / np.maximum(np.abs(u_ref), 1e-300))))
+    assert worst > 1e3 * DOUBLE_REL_TOL
+
+
+def test_copysign_carries_the_magnitude_of_its_first_operand():
+    """copysign(a, b) is exact and as large as a: its rounding-error magnitude is that of a, and
+    what uses it sees its value. M(copysign(a, b) * c) = |c| M(a) + |copysign(a, b)| M(c)
+    = 2 |a| |c| for inputs a, b, c (M of an input is its magnitude)."""
+    a, b, c = (ca.SX.sym(n) for n in "abc")
+    f = ca.Function("f", [a, b, c], [ca.copysign(a, b) * c, ca.copysign(a, b) + 0 * c])
+    m_prod, m_sum, conditioned = magnitude_function(f)(-3.0, 2.0, 5.0)
+    assert float(m_prod) == 2 * 3.0 * 5.0
+    assert float(m_sum) == 3.0 and float(conditioned) == 1.0
+
+
+def test_closed_loop_check_catches_a_controller_that_flies_differently(compiled, tmp_path):
+    """The closed-loop check can fail: over 1 s of the paper scenario, C built from a law with
+    gamma7 wrong by 1e-3 relative flies finitely but apart from the reference."""
+    import dataclasses
+    cfg, program, _ = compiled("double", "sat")
+    wrong = make_config(**{"asmc.gamma": [4, 0.005, 3.2, 10, 3.2, 15, 220 * (1 + 1e-3), 1]})
+    _, c_wrong = pipeline.c_controller(wrong, tmp_path)
+    sc = dataclasses.replace(SCENARIOS["paper"], duration=1.0)
+    loop, tc, _ = closed_loop_agreement(program, c_wrong, make_plant(cfg, sc), sc,
+                                        cfg.sample_time, CLOSED_LOOP_TOL["double"])
+    assert np.all(np.isfinite(tc.x)) and loop.max_estimate_error > CLOSED_LOOP_TOL["double"]
+    assert not loop.passed, loop
+
+
+def test_a_quotient_carries_the_relative_magnitudes_of_both_operands():
+    """First-order propagation through q = a / b: M(q) = M(a)/|b| + |q| M(b)/|b|, which for
+    inputs is 2 |a|/|b|; and what uses q sees its value: M(q c) = |c| M(q) + |q| |c|."""
+    a, b, c = (ca.SX.sym(n) for n in "abc")
+    f = ca.Function("f", [a, b, c], [a / b, (a / b) * c])
+    m_q, m_qc, _ = magnitude_function(f)(-3.0, 2.0, 5.0)
+    assert float(m_q) == 2 * 3.0 / 2.0
+    assert float(m_qc) == 5.0 * 3.0 + 1.5 * 5.0
+
+
+def test_a_comparison_is_exact_and_what_uses_it_sees_its_value():
+    """A comparison is 0 or 1 exactly (no rounding error of its own); a product with it has the
+    magnitude of the other factor where the comparison holds, and none where it does not."""
+    a, b, c = (ca.SX.sym(n) for n in "abc")
+    ops = (a < b, a <= b, a == b, a != b)
+    f = ca.Function("f", [a, b, c], [op * c for op in ops])
+    for x, y in ((1.0, 2.0), (2.0, 2.0), (3.0, 2.0)):
+        *m, _ = magnitude_function(f)(x, y, 5.0)
+        truth = (x < y, x <= y, x == y, x != y)
+        assert [float(v) for v in m] == [5.0 * t for t in truth], (x, y)

@@ -129,6 +129,7 @@ class Finding:
 
     key: str
     message: str
+    severity: str = "error"    # "error": refuses a strict configuration; "warning": only warns
 
 
 @dataclass(frozen=True)
