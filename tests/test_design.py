@@ -29,7 +29,7 @@ MICRO = {
 
 
 def _parse(raw, source="<test>"):
-    return cfgmod.parse(raw, source, {n: law.SCHEMA for n, law in laws.LAWS.items()})
+    return cfgmod.parse(raw, source, laws.sections())
 
 
 def _micro(k=None, **vehicle):

@@ -24,7 +24,7 @@ def _cfg(scenario=None):
     raw = copy.deepcopy(cfgmod.read_toml(DEFAULT_TOML))
     if scenario is not None:
         raw["scenario"] = scenario
-    return cfgmod.parse(raw, "<test>", {n: law.SCHEMA for n, law in laws.LAWS.items()})
+    return cfgmod.parse(raw, "<test>", laws.sections())
 
 
 def test_the_reference_and_its_derivatives_agree_by_finite_differences():

@@ -51,7 +51,7 @@ def _tuned(tmp_path, text=HEXA):
 
 
 def _parse(raw):
-    return cfgmod.parse(raw, "<test>", {n: law.SCHEMA for n, law in laws.LAWS.items()})
+    return cfgmod.parse(raw, "<test>", laws.sections())
 
 
 def test_a_tuned_vehicle_not_shipped_holds_its_scenario_30_percent_heavier(tmp_path):
