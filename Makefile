@@ -2,11 +2,11 @@
 PYTHON ?= python3
 ASMCGEN = $(PYTHON) -m asmcgen
 # The shipped configurations, each committed as generated/<name>/.
-SHIPPED = asmc lqr adrc ardrone2 lqr_integral lqr_bandwidth adrc_bandwidth crazyflie f450 ardrone2_tuned paper_tuned
+SHIPPED = $(basename $(notdir $(wildcard asmcgen/configs/*.toml)))
 # The fleet: configurations written by `asmcgen tune` from asmcgen/configs/vehicles/<name>.toml.
 FLEET = crazyflie f450 ardrone2_tuned paper_tuned
 
-.PHONY: demo generate check tune paper firmware pil fuzz test mutate clean
+.PHONY: demo generate check tune paper firmware pil fuzz lint test mutate clean
 
 # The main job on the default configuration (the paper's Tables 1-2).
 demo: generate
@@ -39,6 +39,12 @@ pil:
 # Every law's step and the firmware's parsers under ASan and UBSan, 10^6 hostile inputs each.
 fuzz:
 	$(ASMCGEN) fuzz --iterations 1000000
+
+# ruff (lint) and mypy (types) as configured in pyproject.toml. Not yet a step of `make test`:
+# files that came with later work still have findings (see `make lint`).
+lint:
+	$(PYTHON) -m ruff check asmcgen tests
+	$(PYTHON) -m mypy
 
 test:
 	$(PYTHON) -m pytest -q

@@ -18,33 +18,24 @@ from pathlib import Path
 
 import casadi as ca
 import cffi
-import jinja2
 import numpy as np
 
 from . import __version__, tools
-from .build import host_compiler
-from .codegen.printer import Printer
-from .codegen.render import C_OPTIMIZE, C_STANDARD, C_WARNINGS, templates_dir
+from .build import host_command
+from .codegen.printer import Printer, wrap
+from .codegen.render import CASADI_VERSION, LINE_LIMIT, environment
 from .config import Config, Vehicle
 from .errors import UserError
-from .laws.base import MEASUREMENT_FIELDS, REFERENCE_FIELDS, STATE_ARG, Assign, Program
-from .model import (PAPER_STATES, RIGID_STATES, paper_measurement, paper_xdot,
-                    rigid_body_measurement, rigid_body_xdot, rk4_expr, rotor_saturation)
+from .laws.base import MEASUREMENT_FIELDS, REFERENCE_FIELDS, Assign, Program, StateElement
+from .model import rk4_expr, rotor_saturation
 from .pipeline import generate
+from .plants import PLANTS
 
 VEHICLE_FIELDS = tuple(f.name for f in fields(Vehicle))
 OUT_FIELDS = ("iae_z", "iae_phi", "iae_theta", "iae_psi",
               "final_e_z", "final_e_phi", "final_e_theta", "final_e_psi",
               "max_U1", "max_U2", "max_U3", "max_U4",
               "max_e_z", "max_e_phi", "max_e_theta", "max_e_psi", "diverged", "steps_flown")
-PLANTS = {
-    # kind: (title, states, dynamics, measurement, disturbance channels)
-    "paper": ("paper's model, eqs. (9) and (15)", PAPER_STATES, paper_xdot, paper_measurement,
-              ("z", "phi", "theta", "psi")),
-    "rigid": ("rigid-body model, eqs. (9) and (12)-(14)", RIGID_STATES, rigid_body_xdot,
-              rigid_body_measurement, ("x", "y", "z", "phi", "theta", "psi")),
-}
-
 _CDEF = """
 void {name}_batch(long n, long steps, long window_start, const double *vehicles,
                   const double *dist, const double *ref, const double *bounds, double *out,
@@ -62,8 +53,8 @@ def plant_expr(kind: str, sample_time: float, substeps: int, x: ca.SX, U: ca.SX,
     """x_next, one sample of the plant by RK4 with U held, over symbols chosen by the caller:
     x the state, U the command, v the vehicle's fields and dv[j*ND + i] disturbance channel i at
     the j-th of the 2*substeps + 1 stage times t + j*h/(2*substeps)."""
-    _, _, xdot, _, channels = PLANTS[kind]
-    nd = len(channels)
+    plant = PLANTS[kind]
+    xdot, nd = plant.xdot, len(plant.disturbances)
     t = ca.SX.sym("t")
     half = sample_time / (2 * substeps)
 
@@ -83,11 +74,14 @@ def plant_lines(kind: str, sample_time: float, substeps: int
     v[i] (the vehicle's fields) and dv[j*ND + i], disturbance channel i at the j-th of the
     2*substeps + 1 stage times t + j*h/(2*substeps). The runner computes those values, so the
     printed step calls no sine."""
-    _, states, _, measure, channels = PLANTS[kind]
-    nd = len(channels)
+    plant = PLANTS[kind]
+    states, measure = plant.states, plant.measurement
+    nd = len(plant.disturbances)
     x = ca.vertcat(*[ca.SX.sym(f"x[{i}]") for i in range(len(states))])
     U = ca.vertcat(*[ca.SX.sym(f"U[{i}]") for i in range(4)])
-    v = Vehicle(*[ca.SX.sym(f"v[{i}]") for i in range(len(VEHICLE_FIELDS))])
+    # the vehicle's fields as symbols: the models are written for numbers and symbols alike
+    fields_sx = [ca.SX.sym(f"v[{i}]") for i in range(len(VEHICLE_FIELDS))]
+    v = Vehicle(*fields_sx)  # type: ignore[arg-type]  # symbols where Vehicle declares floats
     # One symbol per channel and stage time. A mutant that makes more of them is equivalent:
     # `dist` below picks only the stages RK4 evaluates, so extra symbols are never printed.
     dv = [ca.SX.sym(f"dv[{i}]") for i in range((2 * substeps + 1) * nd)]
@@ -96,17 +90,16 @@ def plant_lines(kind: str, sample_time: float, substeps: int
     step = printer.assignments([(f"x_next[{i}]", x_next[i], False) for i in range(x.numel())])
     y = measure(x)
     meas = printer.assignments([(f"y[{i}]", y[i], False) for i in range(len(MEASUREMENT_FIELDS))])
-    return step, meas, printer.helpers()
+    width = LINE_LIMIT - 4   # the template indents each statement by 4
+    return ([w for line in step for w in wrap(line, width)],
+            [w for line in meas for w in wrap(line, width)], printer.helpers())
 
 
 def runner_source(cfg: Config, kind: str = "paper", substeps: int = 1) -> str:
-    title, states, _, _, channels = PLANTS[kind]
+    plant = PLANTS[kind]
+    title, states, channels = plant.title, plant.states, plant.disturbances
     step, meas, helpers = plant_lines(kind, cfg.sample_time, substeps)
-    # trim_blocks and lstrip_blocks only spare the reader the blank and indented lines left by
-    # the template's tags: a mutant without them compiles to the same runner (equivalent).
-    env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(templates_dir())),
-                             undefined=jinja2.StrictUndefined, trim_blocks=True,
-                             lstrip_blocks=True, keep_trailing_newline=True)
+    env = environment()
     return env.get_template("batch.c.j2").render(
         name=cfg.name, real=f"{cfg.name}_real", plant_title=title, substeps=substeps,
         sample_time=repr(float(cfg.sample_time)), sample_time_doc=repr(cfg.sample_time),
@@ -115,7 +108,7 @@ def runner_source(cfg: Config, kind: str = "paper", substeps: int = 1) -> str:
         vehicle_fields=VEHICLE_FIELDS, nout=len(OUT_FIELDS), out_fields=OUT_FIELDS,
         plant_lines=step, measure_lines=meas, helpers=helpers, measurement=MEASUREMENT_FIELDS,
         reference=REFERENCE_FIELDS, generator_version=__version__,
-        casadi_version=ca.__version__, config_sha256=cfg.sha256())
+        casadi_version=CASADI_VERSION, config_sha256=cfg.sha256())
 
 
 # The lane loop's instruction sets: name -> (lanes per group, gcc flags, the CPU flag of
@@ -175,7 +168,9 @@ def resolve_simd(simd: str) -> str:
 def lanes_source(cfg: Config, program: Program, kind: str, substeps: int, isa: str) -> str:
     """The lane loop (`templates/batch_lanes.c.j2`): the law's program and the plant's RK4 step
     printed over structure-of-arrays lanes, W = ISAS[isa][0] vehicles per group."""
-    title, states, _, measure, channels = PLANTS[kind]
+    model = PLANTS[kind]
+    title, states, measure = model.title, model.states, model.measurement
+    channels = model.disturbances
     nd, nx = len(channels), len(states)
     lanes = ISAS[isa][0]
     X = ca.vertcat(*[ca.SX.sym(f"X[{i}][l]") for i in range(nx)])
@@ -192,19 +187,18 @@ def lanes_source(cfg: Config, program: Program, kind: str, substeps: int, isa: s
         + [(f"cmd{i}", u[i], True) for i in range(4)]
         + [(f"nb{j}", b_next[j], True) for j in range(nb)])
     U = ca.vertcat(*[ca.SX.sym(f"u{i}") for i in range(4)])
-    v = Vehicle(*[ca.SX.sym(f"V[{i}][l]") for i in range(len(VEHICLE_FIELDS))])
+    lane_fields = [ca.SX.sym(f"V[{i}][l]") for i in range(len(VEHICLE_FIELDS))]
+    v = Vehicle(*lane_fields)  # type: ignore[arg-type]  # symbols where Vehicle declares floats
     dv = [ca.SX.sym(f"dv{i}") for i in range((2 * substeps + 1) * nd)]
     x_next = plant_expr(kind, cfg.sample_time, substeps, X, U, v, dv)
     plant = printer.assignments([(f"xn{i}", x_next[i], True) for i in range(nx)])
     # The law commits its results in statement order; the guard sums them in that order.
     names = program.state_names()
-    index = {f"{STATE_ARG}->{a.name}[{i}]": names.index(n)
+    index = {StateElement(a.name, i): names.index(n)
              for a in program.states for i, n in enumerate(a.element_names)}
-    commits = [index[st.lvalue] for st in program.statements
-               if isinstance(st, Assign) and st.lvalue.startswith(f"{STATE_ARG}->")]
-    env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(templates_dir())),
-                             undefined=jinja2.StrictUndefined, trim_blocks=True,
-                             lstrip_blocks=True, keep_trailing_newline=True)
+    commits = [index[st.target] for st in program.statements
+               if isinstance(st, Assign) and isinstance(st.target, StateElement)]
+    env = environment()
     isa_doc = {"off": "scalar, portable C", "sse2": "x86-64 SSE2", "avx2": "x86-64 AVX2",
                "avx512": "x86-64 AVX-512"}[isa]
     return env.get_template("batch_lanes.c.j2").render(
@@ -222,7 +216,7 @@ def lanes_source(cfg: Config, program: Program, kind: str, substeps: int, isa: s
         inputs=[f"y{i}" for i in range(len(MEASUREMENT_FIELDS))]
                + [f"ref[{i}]" for i in range(len(REFERENCE_FIELDS))],
         results=[f"cmd{i}" for i in range(4)] + [f"nb{j}" for j in commits],
-        generator_version=__version__, casadi_version=ca.__version__,
+        generator_version=__version__, casadi_version=CASADI_VERSION,
         config_sha256=cfg.sha256())
 
 
@@ -282,8 +276,7 @@ class BatchRunner:
                 for fname, text in src.files.items():
                     (own / fname).write_text(text)
                 cs = [str(own / f) for f in src.files if f.endswith(".c")]
-                cmd = [host_compiler(), C_STANDARD, *C_WARNINGS, C_OPTIMIZE, *src.flags(),
-                       "-fPIC", "-shared", *cs, "-o", str(own / lib.name), "-lm"]
+                cmd = host_command([*src.flags(), *cs], str(own / lib.name), shared=True)
                 tools.run(cmd, what="compiling the batch runner")
                 os.replace(own / lib.name, lib)
             finally:

@@ -13,13 +13,12 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__, laws, pipeline
+from . import __version__, laws, pipeline, sil
 from .atomic import check_folder_target, writable_parent
 from .codegen.render import stale_diff, write_atomically
 from .config import shipped_config_path
 from .errors import UserError
-from .model import PAPER_STATES, RIGID_STATES
-from .sil import CLOSED_LOOP_TOL, DOUBLE_REL_TOL, FLOAT_ULP_TOL, closed_loop_agreement, step_agreement
+from .plants import PLANTS
 from .sim import SCENARIOS, make_plant, scenario_of, simulate
 
 AXES = ("z", "phi", "theta", "psi")
@@ -66,44 +65,11 @@ def cmd_sil(args) -> int:
     scenario = scenario_of(cfg, args.scenario)
 
     def run(program, controller):
-        a = step_agreement(program, controller, n=args.samples, seed=args.seed)
-        plant = make_plant(cfg, scenario, args.plant)
-        tol = CLOSED_LOOP_TOL[cfg.precision]
-        loop, tc, _ = closed_loop_agreement(program, controller, plant, scenario,
-                                            cfg.sample_time, tol, _progress("closed loop"))
-        err = tc.max_tracking_error(scenario.window)
-        # The scenario's bounds are what the paper claims for ASMC; a baseline's tracking is
-        # reported, not required (`asmcgen paper` compares the three).
-        bounded = cfg.law == "asmc"
-        tracking_ok = not bounded or bool(np.all(err <= np.asarray(scenario.bounds)))
-        ok = a.passed and loop.passed and tracking_ok
-        mark = {True: "ok", False: "FAIL"}
-        print(f"SIL of {cfg.name} ({cfg.law}, {cfg.precision}, Ts = {cfg.sample_time} s) "
-              f"from {cfg.source}")
-        print(f"{'check':<48} {'measured':>12} {'limit':>12}  result")
-        if cfg.precision == "double":
-            print(f"{'(a) per step, max relative error':<48} {a.max_rel_error:12.3e} "
-                  f"{DOUBLE_REL_TOL:12.1e}  {mark[a.passed]}")
-        else:
-            print(f"{'(a) per step, max error [ulps of terms]':<48} {a.max_ulps:12.3f} "
-                  f"{FLOAT_ULP_TOL:12.1f}  {mark[a.passed]}")
-        print(f"    {a.samples} random samples (seed {args.seed}); worst output {a.worst_output}"
-              + (f"; {a.excluded} at a sign() discontinuity left out" if a.excluded else ""))
-        print(f"{'(b) closed loop, max |x_C - x_Python|':<48} {loop.max_state_error:12.3e} "
-              f"{loop.tolerance:12.1e}  {mark[loop.state_passed]}")
-        print(f"{'    max |U_C - U_Python| / max |U|':<48} {loop.max_command_error:12.3e} "
-              f"{loop.tolerance:12.1e}  {mark[loop.command_passed]}")
-        print(f"{'    max |est_C - est_Python| / max |est|':<48} "
-              f"{loop.max_estimate_rel_error:12.3e} {loop.tolerance:12.1e}  "
-              f"{mark[loop.estimate_passed]}")
-        print(f"    {loop.steps} steps of scenario '{scenario.name}' on the {plant.name} plant")
-        w = scenario.window
-        for axis, e, b in zip(AXES, err, scenario.bounds):
-            result = mark[bool(e <= b)] if bounded else "(reported)"
-            print(f"{f'(c) C loop, max |e_{axis}| for t in [{w[0]:g}, {w[1]:g}] s':<48} "
-                  f"{e:12.3e} {b:12.1e}  {result}")
-        print("SIL passed" if ok else "SIL FAILED")
-        return 0 if ok else 1
+        report = sil.run(cfg, program, controller, make_plant(cfg, scenario, args.plant),
+                         scenario, args.samples, args.seed, _progress("closed loop"))
+        for line in report.lines():
+            print(line)
+        return 0 if report.passed else 1
 
     return _with_controller(cfg, run)
 
@@ -325,7 +291,7 @@ def cmd_montecarlo(args) -> int:
     if os.path.abspath(figures) == os.path.abspath(out):
         raise UserError(f"--plots {figures}: the same path as --out; choose another folder")
     check_folder_target(figures)
-    noise = ()
+    noise: tuple[float, ...] = ()
     if args.noise:   # the measurement noise of the paper study (Fig. 7)
         from .laws.base import MEASUREMENT_FIELDS
         from .study import NOISE_SIGMA
@@ -358,7 +324,8 @@ def cmd_bench(args) -> int:
 
     if args.json:
         _check_file_target(Path(args.json), "--json")
-    r = benchmarks.run(lambda what: print(f"bench: {what}", file=sys.stderr, flush=True))
+    cfg = laws.load_config(args.config) if args.config else None
+    r = benchmarks.run(lambda what: print(f"bench: {what}", file=sys.stderr, flush=True), cfg)
     for line in benchmarks.table(r):
         print(line)
     if args.json:
@@ -371,9 +338,11 @@ def cmd_bench(args) -> int:
 def cmd_fuzz(args) -> int:
     from . import fuzzing
 
+    cfg = laws.load_config(args.config) if args.config else None
     with tempfile.TemporaryDirectory(prefix="asmcgen-fuzz-") as work:
         outcomes = fuzzing.run(args.iterations, args.seed, Path(work),
-                               lambda what: print(f"fuzz: {what}", file=sys.stderr, flush=True))
+                               lambda what: print(f"fuzz: {what}", file=sys.stderr, flush=True),
+                               cfg)
     for o in outcomes:
         print(f"{'ok' if o.passed else 'FAIL':<5} {o.what}: {o.iterations} inputs; {o.detail}")
     ok = all(o.passed for o in outcomes)
@@ -426,15 +395,13 @@ def _parser() -> argparse.ArgumentParser:
                    help="random samples of the per-step check (default 10000)")
     s.add_argument("--seed", type=_seed, default=1, help="seed of the random samples")
     s.add_argument("--scenario", default=None, help=SCENARIO_HELP)
-    s.add_argument("--plant", choices=("paper", "rigid"), default="paper",
-                   help=f"paper: eqs. (9), (15), states {','.join(PAPER_STATES)}; rigid: eqs. "
-                        f"(9), (12)-(14), states {','.join(RIGID_STATES)}")
+    _plant_argument(s)
     s.set_defaults(func=cmd_sil)
 
     m = sub.add_parser("simulate", help="fly a scenario with the generated C; CSV and plots")
     m.add_argument("config", nargs="?", help=cfg_help)
     m.add_argument("--scenario", default=None, help=SCENARIO_HELP)
-    m.add_argument("--plant", choices=("paper", "rigid"), default="paper")
+    _plant_argument(m)
     m.add_argument("-o", "--output", help="output folder (default: out/<name>-<scenario>)")
     m.set_defaults(func=cmd_simulate)
 
@@ -449,7 +416,7 @@ def _parser() -> argparse.ArgumentParser:
                                      "figures, CSVs and report.md")
     r.add_argument("config", nargs="?", help=cfg_help + "; its vehicle, step and ASMC gains "
                    "serve all three laws, the baselines' gains coming from their fronts")
-    r.add_argument("--plant", choices=("paper", "rigid"), default="paper")
+    _plant_argument(r)
     r.add_argument("--seed", type=_seed, default=1, help="seed of the measurement noise")
     r.add_argument("--quick", action="store_true",
                    help="a few points per front instead of the full sweep")
@@ -480,11 +447,16 @@ def _parser() -> argparse.ArgumentParser:
 
     be = sub.add_parser("bench", help="instructions and time per step of the generated code "
                                       "against CasADi's and hand-written C; closed-loop rates")
+    be.add_argument("config", nargs="?", help="configuration file (TOML) to measure as "
+                    "configured; default: the shipped asmc.toml against CasADi's and "
+                    "hand-written C, with the targets")
     be.add_argument("--json", help="also write the figures to this JSON file")
     be.set_defaults(func=cmd_bench)
 
     fz = sub.add_parser("fuzz", help="every law's step and the firmware's parsers under "
                                      "AddressSanitizer and UBSan on hostile inputs")
+    fz.add_argument("config", nargs="?", help="configuration file (TOML) whose step to fuzz; "
+                    "default: every law in both precisions, ardrone2.toml and the firmware")
     fz.add_argument("--iterations", type=_positive_int, default=100_000)
     fz.add_argument("--seed", type=_seed, default=1)
     fz.set_defaults(func=cmd_fuzz)
@@ -506,7 +478,7 @@ def _parser() -> argparse.ArgumentParser:
     q.add_argument("--target", choices=[t for t in sorted(TARGETS) if TARGETS[t].runner],
                    default="ardrone2")
     q.add_argument("--scenario", default=None, help=SCENARIO_HELP)
-    q.add_argument("--plant", choices=("paper", "rigid"), default="paper")
+    _plant_argument(q)
     q.set_defaults(func=cmd_pil)
 
     v = sub.add_parser("vdrone", help="fly the firmware, unchanged, on the virtual AR.Drone 2.0: "
@@ -529,6 +501,12 @@ def _parser() -> argparse.ArgumentParser:
                    help="the firmware (default: build/ardrone2/asmc-firmware)")
     d.set_defaults(func=cmd_deploy)
     return p
+
+
+def _plant_argument(p: argparse.ArgumentParser) -> None:
+    """--plant, one of the registered plants."""
+    p.add_argument("--plant", choices=PLANTS.names(), default="paper",
+                   help="; ".join(f"{m.name}: {m.doc}" for m in PLANTS.values()))
 
 
 # A campaign longer than this is a typo (10^8 steps per run at 1 kHz).

@@ -109,8 +109,8 @@ class Flyer:
         """One run of the paper scenario; with `estimates`, the controller's state recorded."""
         runner, names = self._runner(cfg, estimates)
         steps = int(round(self.scenario.duration / cfg.sample_time))
-        states = batch.PLANTS[self.plant][1]
-        nd = len(batch.PLANTS[self.plant][4])
+        states = batch.PLANTS[self.plant].states
+        nd = len(batch.PLANTS[self.plant].disturbances)
         dist = np.tile(DISTURBANCES[disturbance], (nd, 1))
         vehicle = np.array([getattr(cfg.vehicle, f) for f in batch.VEHICLE_FIELDS])
         ref = self.scenario.reference(0.0)

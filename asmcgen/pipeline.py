@@ -6,13 +6,13 @@ The command line and the tests both go through here, so what is tested is what a
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 from . import laws, nominal
 from .build import CController
 from .codegen.render import render, write_atomically
-from .config import Config
+from .config import Config, shipped_config_path
 from .errors import UserError
 from .laws.base import Program
 
@@ -38,6 +38,12 @@ def generate(cfg: Config, warn: Callable[[str], None] | None = None
     for f in findings:
         (warn or _stderr)(f"{cfg.source}: {f.key}: {f.message}")
     return program, files
+
+
+def shipped_configs() -> tuple[str, ...]:
+    """The names of the configurations shipped in `asmcgen/configs/`, each committed as
+    `generated/<name>/`."""
+    return tuple(sorted(p.stem for p in shipped_config_path("asmc").parent.glob("*.toml")))
 
 
 def _stderr(message: str) -> None:

@@ -17,8 +17,11 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from .codegen.operations import operation
+from .config import Config
+from .laws import LAWS
 from .laws.base import COMMAND_FIELDS, REFERENCE_FIELDS, Program, ReferenceController
-from .sim import Plant, Scenario, simulate
+from .sim import Plant, Scenario, Trajectory, simulate
 
 DOUBLE_REL_TOL = 1e-12
 # Float ulps of the terms' magnitude. The deepest output of a step is about a dozen operations,
@@ -37,16 +40,17 @@ def magnitude_function(f: ca.Function) -> ca.Function:
 
     M is the magnitude of the terms an output is made of: |a| + |b| for a sum, |a| M(b) + M(a) |b|
     for a product, and through a function its value plus the derivative times its argument's M
-    (the first-order propagation of a relative perturbation of every input and intermediate).
-    A float evaluation of a depth-d graph errs by at most about d ulps of M. `conditioned` is 0
-    where a discontinuous operation (sign) has its argument within 4 * FLOAT_ULP_TOL ulps of M of
-    its jump, where no tolerance can hold."""
+    (the first-order propagation of a relative perturbation of every input and intermediate);
+    each operation's rule is in `codegen.operations`. A float evaluation of a depth-d graph errs
+    by at most about d ulps of M. `conditioned` is 0 where a discontinuous operation (sign, a
+    comparison) has its argument within 4 * FLOAT_ULP_TOL ulps of M of a jump, where no
+    tolerance can hold."""
     ins = [ca.SX.sym(f.name_in(i), f.sparsity_in(i)) for i in range(f.n_in())]
     flat = ca.vertcat(*[ca.vec(x) for x in ins])
     offsets = np.cumsum([0] + [f.nnz_in(i) for i in range(f.n_in())])
     val: dict[int, ca.SX] = {}
     mag: dict[int, ca.SX] = {}
-    outs_m = [[None] * f.nnz_out(i) for i in range(f.n_out())]
+    outs_m = [[ca.SX(0)] * f.nnz_out(i) for i in range(f.n_out())]
     conditioned = ca.SX(1)
     for k in range(f.n_instructions()):
         op, a, o = f.instruction_id(k), f.instruction_input(k), f.instruction_output(k)
@@ -63,47 +67,9 @@ def magnitude_function(f: ca.Function) -> ca.Function:
             continue
         x, mx = val[a[0]], mag[a[0]]
         y, my = (val[a[1]], mag[a[1]]) if len(a) > 1 and a[1] >= 0 else (None, None)
-        if op in (ca.OP_ADD, ca.OP_SUB):
-            v = x + y if op == ca.OP_ADD else x - y
-            m = mx + my
-        elif op == ca.OP_MUL:
-            v = x * y
-            m = ca.fabs(y) * mx + ca.fabs(x) * my
-        elif op == ca.OP_DIV:
-            v = x / y
-            m = mx / ca.fabs(y) + ca.fabs(v) * my / ca.fabs(y)
-        elif op == ca.OP_NEG:
-            v, m = -x, mx
-        elif op == ca.OP_FABS:
-            v, m = ca.fabs(x), mx
-        elif op in (ca.OP_FMIN, ca.OP_FMAX):
-            v = ca.fmin(x, y) if op == ca.OP_FMIN else ca.fmax(x, y)
-            m = ca.fmax(mx, my)
-        elif op == ca.OP_SIN:
-            v = ca.sin(x)
-            m = ca.fmax(ca.fabs(ca.cos(x)) * mx, ca.fabs(v))
-        elif op == ca.OP_COS:
-            v = ca.cos(x)
-            m = ca.fmax(ca.fabs(ca.sin(x)) * mx, ca.fabs(v))
-        elif op == ca.OP_TANH:
-            v = ca.tanh(x)
-            m = ca.fmax((1 - v * v) * mx, ca.fabs(v))
-        elif op == ca.OP_SQ:
-            v = x * x
-            m = 2 * ca.fabs(x) * mx
-        elif op in (ca.OP_LT, ca.OP_LE, ca.OP_EQ, ca.OP_NE):
-            # a comparison is exact but jumps: where its operands are within rounding of each
-            # other (a dead zone's edge) no tolerance can hold
-            v = {ca.OP_LT: x < y, ca.OP_LE: x <= y, ca.OP_EQ: x == y, ca.OP_NE: x != y}[op]
-            m = ca.SX(0)
-            conditioned = conditioned * (ca.fabs(x - y) > 4 * FLOAT_ULP_TOL * FLOAT_EPS * (mx + my))
-        elif op == ca.OP_COPYSIGN:
-            v, m = ca.copysign(x, y), mx
-        elif op == ca.OP_SIGN:
-            v, m = ca.sign(x), ca.SX(0)
-            conditioned = conditioned * (ca.fabs(x) > 4 * FLOAT_ULP_TOL * FLOAT_EPS * mx)
-        else:
-            raise NotImplementedError(f"no rounding-error rule for CasADi operation {op}")
+        # the operation's rounding rule, from the table the printer spells it from
+        v, m, ok = operation(op).rounding(x, mx, y, my, 4 * FLOAT_ULP_TOL * FLOAT_EPS)
+        conditioned = conditioned * ok
         val[o[0]], mag[o[0]] = v, m
     outs = [ca.vertcat(*col) for col in outs_m]
     return ca.Function("magnitude", ins, outs + [conditioned])
@@ -185,7 +151,8 @@ class LoopAgreement:
 
 
 def closed_loop_agreement(program: Program, controller, plant: Plant, scenario: Scenario,
-                          sample_time: float, tolerance: float, progress=None) -> tuple[LoopAgreement, object, object]:
+                          sample_time: float, tolerance: float, progress=None
+                          ) -> tuple[LoopAgreement, Trajectory, Trajectory]:
     """(b): the C and the reference controller fly the same plant and scenario."""
     names = program.state_names()
     tc = simulate(controller, plant, scenario, sample_time, names, progress)
@@ -202,3 +169,76 @@ def closed_loop_agreement(program: Program, controller, plant: Plant, scenario: 
     ok_x, ok_u, ok_e = finite and dx <= tolerance, du <= tolerance, de_rel <= tolerance
     return LoopAgreement(len(tc.t), dx, du, de, tolerance, ok_x and ok_u and ok_e, de_rel,
                          ok_x, ok_u, ok_e), tc, tr
+
+
+@dataclass
+class SilReport:
+    """The verdict of `asmcgen sil`: (a) per step, (b) in closed loop, (c) the tracking of the
+    generated C against the scenario's bounds, which only a law that claims them must meet."""
+
+    name: str
+    law: str
+    precision: str
+    sample_time: float
+    source: str
+    seed: int
+    step: StepAgreement
+    loop: LoopAgreement
+    scenario: Scenario
+    plant: str
+    tracking_error: np.ndarray     # max |e| of z, phi, theta, psi in the scenario's window
+    bounded: bool                  # must the tracking meet the scenario's bounds?
+
+    @property
+    def tracking_passed(self) -> bool:
+        return not self.bounded or bool(np.all(self.tracking_error <= np.asarray(
+            self.scenario.bounds)))
+
+    @property
+    def passed(self) -> bool:
+        return self.step.passed and self.loop.passed and self.tracking_passed
+
+    def lines(self) -> list[str]:
+        """The printed table."""
+        a, loop, sc = self.step, self.loop, self.scenario
+        mark = {True: "ok", False: "FAIL"}
+        out = [f"SIL of {self.name} ({self.law}, {self.precision}, Ts = {self.sample_time} s) "
+               f"from {self.source}",
+               f"{'check':<48} {'measured':>12} {'limit':>12}  result"]
+        if self.precision == "double":
+            out.append(f"{'(a) per step, max relative error':<48} {a.max_rel_error:12.3e} "
+                       f"{DOUBLE_REL_TOL:12.1e}  {mark[a.passed]}")
+        else:
+            out.append(f"{'(a) per step, max error [ulps of terms]':<48} {a.max_ulps:12.3f} "
+                       f"{FLOAT_ULP_TOL:12.1f}  {mark[a.passed]}")
+        out.append(f"    {a.samples} random samples (seed {self.seed}); worst output "
+                   f"{a.worst_output}" + (f"; {a.excluded} at a sign() discontinuity left out"
+                                          if a.excluded else ""))
+        out += [f"{'(b) closed loop, max |x_C - x_Python|':<48} {loop.max_state_error:12.3e} "
+                f"{loop.tolerance:12.1e}  {mark[loop.state_passed]}",
+                f"{'    max |U_C - U_Python| / max |U|':<48} {loop.max_command_error:12.3e} "
+                f"{loop.tolerance:12.1e}  {mark[loop.command_passed]}",
+                f"{'    max |est_C - est_Python| / max |est|':<48} "
+                f"{loop.max_estimate_rel_error:12.3e} {loop.tolerance:12.1e}  "
+                f"{mark[loop.estimate_passed]}",
+                f"    {loop.steps} steps of scenario '{sc.name}' on the {self.plant} plant"]
+        w = sc.window
+        for axis, e, b in zip(REFERENCE_FIELDS[:4], self.tracking_error, sc.bounds):
+            result = mark[bool(e <= b)] if self.bounded else "(reported)"
+            out.append(f"{f'(c) C loop, max |e_{axis}| for t in [{w[0]:g}, {w[1]:g}] s':<48} "
+                       f"{e:12.3e} {b:12.1e}  {result}")
+        out.append("SIL passed" if self.passed else "SIL FAILED")
+        return out
+
+
+def run(cfg: Config, program: Program, controller, plant: Plant, scenario: Scenario,
+        samples: int = 10_000, seed: int = 1, progress=None) -> SilReport:
+    """(a), (b) and (c) of one compiled controller of `cfg`."""
+    a = step_agreement(program, controller, n=samples, seed=seed)
+    loop, tc, _ = closed_loop_agreement(program, controller, plant, scenario, cfg.sample_time,
+                                        CLOSED_LOOP_TOL[cfg.precision], progress)
+    # The scenario's bounds are what the paper claims for ASMC; a baseline's tracking is
+    # reported, not required (`asmcgen paper` compares the three).
+    bounded = LAWS[cfg.law].meets_scenario_bounds
+    return SilReport(cfg.name, cfg.law, cfg.precision, cfg.sample_time, cfg.source, seed, a, loop,
+                     scenario, plant.name, tc.max_tracking_error(scenario.window), bounded)

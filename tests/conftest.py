@@ -21,7 +21,8 @@ DEFAULT_TOML = cfgmod.shipped_config_path("asmc")
 
 
 def make_config(**changes):
-    """The shipped default with dotted-key changes, e.g. make_config(**{"asmc.switching": "sign"})."""
+    """The shipped default with dotted-key changes, e.g.
+    make_config(**{"asmc.switching": "sign"})."""
     raw = copy.deepcopy(cfgmod.read_toml(DEFAULT_TOML))
     for key, value in changes.items():
         *path, last = key.split(".")
@@ -29,7 +30,7 @@ def make_config(**changes):
         for part in path:
             table = table.setdefault(part, {})
         table[last] = value
-    return cfgmod.parse(raw, "<test>", {n: law.SCHEMA for n, law in laws.LAWS.items()})
+    return cfgmod.parse(raw, "<test>", laws.sections())
 
 
 @pytest.fixture(scope="session")

@@ -20,7 +20,7 @@ from conftest import ROOT, make_config, run_cli
 COMMITTED = ROOT / "generated" / "asmc"
 
 
-@pytest.mark.parametrize("shipped", ["asmc", "lqr", "adrc"])
+@pytest.mark.parametrize("shipped", pipeline.shipped_configs())
 def test_committed_generated_code_is_fresh(shipped):
     cfg = laws.load_config(cfgmod.shipped_config_path(shipped))
     assert cfg.name == shipped
@@ -40,8 +40,8 @@ def test_generate_check_reports_a_stale_copy_with_a_diff(tmp_path):
     c.write_text(c.read_text().replace("k1 = 1000.0", "k1 = 999.0"))
     stale = run_cli("generate", "--check", "-o", tmp_path)
     assert stale.returncode == 1
-    assert "-static const asmc_real k1 = 999.0;" in stale.stdout
-    assert "+static const asmc_real k1 = 1000.0;" in stale.stdout
+    assert "-static const asmc_real asmc_k1 = 999.0;" in stale.stdout
+    assert "+static const asmc_real asmc_k1 = 1000.0;" in stale.stdout
     assert "stale" in stale.stderr
 
 
@@ -80,7 +80,7 @@ def _toml(table: dict, reverse: bool) -> str:
     return "\n".join(flat) + "\n\n" + "\n\n".join(tables) + "\n"
 
 
-@pytest.mark.parametrize("shipped", ["asmc", "lqr", "adrc", "ardrone2"])
+@pytest.mark.parametrize("shipped", pipeline.shipped_configs())
 def test_generation_is_deterministic(tmp_path, shipped):
     """Byte-identical output whatever the working directory, locale, hash seed, time zone, the
     file's path and the order of its keys and tables."""

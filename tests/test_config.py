@@ -110,9 +110,6 @@ CORPUS = [
     ("name hiding <stdint.h>'s guard", _replace('name = "asmc"', 'name = "_STDINT"'), "name"),
     ("name hiding <math.h>'s guard", _replace('name = "asmc"', 'name = "_MATH"'), "name"),
     ("name with a double underscore", _replace('name = "asmc"', 'name = "my__law"'), "name"),
-    ("name making a generated constant collide",
-     _replace('name = "asmc"', 'name = "U1"') + "\n[guards]\nu_min = [-1e5, -1e5, -1e5, -1e5]\n"
-     "u_max = [1e5, 1e5, 1e5, 1e5]\n", "U1_min"),
     ("cosine floor above 1", DEFAULT_TEXT + "\n[guards]\ncos_floor = 5\n", "guards.cos_floor"),
     ("cosine floor of 1", DEFAULT_TEXT + "\n[guards]\ncos_floor = 1\n", "guards.cos_floor"),
     ("a typo in case only", _replace("Jx = 0.16", "jx = 0.16"), "did you mean 'Jx'"),
@@ -239,3 +236,23 @@ def test_a_name_of_twenty_characters_fits_and_one_more_does_not(tmp_path, capsys
 def test_explicit_booleans_mean_what_they_say(value):
     cfg = make_config(strict=value, **{"guards.nonfinite": value})
     assert cfg.strict is value and cfg.guards.nonfinite is value
+
+
+def test_a_name_like_a_command_keeps_its_limits_apart(tmp_path):
+    """The law's constants carry the configuration's prefix, so name = "U1" with command limits
+    gives the limit U1_U1_min beside the helper U1_min: it generates, compiles, and the step
+    clamps U1 to u_max."""
+    import numpy as np
+
+    from asmcgen import pipeline
+
+    cfg = make_config(name="U1", strict=False, **{"guards.u_min": [0.0, -1.0, -1.0, -1.0],
+                                                  "guards.u_max": [10.0, 1.0, 1.0, 1.0]})
+    _, files = pipeline.generate(cfg)
+    code = files["U1.c"]
+    assert "U1_U1_min =" in code and "static inline U1_real U1_min(" in code
+    _, c = pipeline.c_controller(cfg, tmp_path)
+    ref = np.zeros(12)
+    ref[0] = 100.0          # far above: the raw thrust exceeds the limit
+    u = c.step(np.zeros(8), ref)
+    assert u[0] == 10.0 and np.all(np.abs(u[1:]) <= 1.0)

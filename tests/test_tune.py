@@ -51,7 +51,7 @@ def _tuned(tmp_path, text=HEXA):
 
 
 def _parse(raw):
-    return cfgmod.parse(raw, "<test>", {n: law.SCHEMA for n, law in laws.LAWS.items()})
+    return cfgmod.parse(raw, "<test>", laws.sections())
 
 
 def test_a_tuned_vehicle_not_shipped_holds_its_scenario_30_percent_heavier(tmp_path):
@@ -68,7 +68,7 @@ def test_a_tuned_vehicle_not_shipped_holds_its_scenario_30_percent_heavier(tmp_p
     duration = 20.0
     steps = int(round(duration / cfg.sample_time))
     xs, us, _ = runner.trajectory(steps, v, dist, ref, 12)
-    states = batch.PLANTS["rigid"][1]
+    states = batch.PLANTS["rigid"].states
     e = ref[:4] - xs[:, [states.index(n) for n in ("z", "phi", "theta", "psi")]]
     half = np.arange(steps + 1) * cfg.sample_time >= duration / 2 - 1e-12
     worst = np.abs(e[half]).max(axis=0)
@@ -236,7 +236,7 @@ def test_the_fleet_is_tuned_from_its_vehicles_and_flies_its_own_scenario(tmp_pat
     ref = sc.reference(0.0)
     steps = int(round(sc.duration / cfg.sample_time))
     xs, us, _ = runner.trajectory(steps, v, dist, ref, 12)
-    states = batch.PLANTS["rigid"][1]
+    states = batch.PLANTS["rigid"].states
     e = ref[:4] - xs[:, [states.index(n) for n in ("z", "phi", "theta", "psi")]]
     t = np.arange(steps + 1) * cfg.sample_time
     w = (t >= sc.window[0] - 1e-12) & (t <= sc.window[1] + 1e-12)

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import difflib
 import re
+import textwrap
+from collections.abc import Mapping
 from importlib import resources
 from pathlib import Path
 
@@ -16,20 +18,33 @@ import casadi as ca
 import jinja2
 
 from .. import __version__
-from ..config import FLT_MAX, FLT_MIN, Config
 from ..atomic import replace_folder
+from ..cflags import C_OPTIMIZE, C_STANDARD, C_WARNINGS
+from ..config import FLT_MAX, FLT_MIN, Config
 from ..errors import UserError
-from ..laws.base import (COMMAND_ARG, COMMAND_FIELDS, MEASUREMENT_ARG, MEASUREMENT_FIELDS,
-                         REFERENCE_ARG, REFERENCE_FIELDS, STATE_ARG, STATUS_BITS, Assign, Flag,
-                         Let, Program, Section)
+from ..laws.base import (
+    COMMAND_FIELDS,
+    MEASUREMENT_FIELDS,
+    REFERENCE_FIELDS,
+    STATUS_BITS,
+    Assign,
+    CommandField,
+    Constant,
+    Flag,
+    Let,
+    MeasurementField,
+    Program,
+    ReferenceField,
+    Section,
+    StateElement,
+    Statement,
+    Target,
+)
 from ..targets import TARGETS
-from .printer import Printer
+from .printer import Printer, wrap
 
-# The C dialect of every generated file, shared by the generated Makefile and the Python harness.
-C_STANDARD = "-std=c99"
-C_WARNINGS = ("-Wall", "-Wextra", "-Wpedantic", "-Wconversion", "-Wdouble-promotion", "-Wshadow",
-              "-Werror")
-C_OPTIMIZE = "-O2"
+# stamped into every file
+CASADI_VERSION: str = ca.__version__  # type: ignore[attr-defined]  # casadi's stubs omit it
 
 # One template per output file: (template, file name pattern).
 OUTPUTS = (("law.h.j2", "{name}.h"), ("law.c.j2", "{name}.c"), ("Makefile.j2", "Makefile"),
@@ -49,8 +64,18 @@ COMMAND_DOCS = {
     "U3": "pitch input F3+F4-F1-F2, N; pitch moment L*U3 (eq. 11)",
     "U4": "yaw input F1+F4-F2-F3, N; yaw moment f*U4 (eq. 11)",
 }
+# The step function's pointer arguments, through which the law's inputs and outputs are spelled.
+MEASUREMENT_ARG = "y"
+REFERENCE_ARG = "ref"
+COMMAND_ARG = "u"
+STATE_ARG = "state"
+# With the non-finite guard the step computes into these locals and commits them at the end.
+GUARDED_COMMAND = "cmd"
+GUARDED_STATE = "next"
+
 _COMMENT_COLUMN = 56
-_LINE_LIMIT = 110
+LINE_LIMIT = 110      # of every generated line
+_INDENT = 4           # of a statement in a function body
 
 
 def templates_dir() -> Path:
@@ -61,20 +86,50 @@ def templates_dir() -> Path:
     return Path(__file__).resolve().parents[2] / "templates"
 
 
-def _environment() -> jinja2.Environment:
+def environment() -> jinja2.Environment:
+    """The one Jinja2 environment over templates/: strict, no autoescape (C, not HTML)."""
     return jinja2.Environment(
         loader=jinja2.FileSystemLoader(str(templates_dir())),
         undefined=jinja2.StrictUndefined, keep_trailing_newline=True,
         trim_blocks=True, lstrip_blocks=True, autoescape=False)
 
 
-def _with_comment(code: str, doc: str) -> list[str]:
-    if not doc:
-        return [code]
-    column = max(_COMMENT_COLUMN, len(code) + 1)
-    if column + len(doc) + 6 <= _LINE_LIMIT:
-        return [f"{code.ljust(column)}/* {doc} */"]
-    return [f"/* {doc} */", code]
+def comment(doc: str, width: int) -> list[str]:
+    """A C comment of `doc` in lines of at most `width` characters."""
+    text = textwrap.wrap(doc, width - 6) or [""]
+    if len(text) == 1:
+        return [f"/* {text[0]} */"]
+    return [f"/* {text[0]}"] + [f" * {t}" for t in text[1:-1]] + [f" * {text[-1]} */"]
+
+
+def _with_comment(code: str, doc: str, width: int = LINE_LIMIT - _INDENT) -> list[str]:
+    """`code` with `doc` beside it at the comment column when both fit on one line, else the
+    comment above; a statement longer than the line is broken (`printer.wrap`)."""
+    if doc and len(code) < width:
+        column = max(_COMMENT_COLUMN, len(code) + 1)
+        if column + len(doc) + 6 <= width:
+            return [f"{code.ljust(column)}/* {doc} */"]
+    return (comment(doc, width) if doc else []) + wrap(code, width)
+
+
+def state_member(e: StateElement, struct: str = f"{STATE_ARG}->") -> str:
+    return f"{struct}{e.array}[{e.index}]"
+
+
+def spell_input(ref: MeasurementField | ReferenceField | StateElement) -> str:
+    """A law's input as the step function reads it from its arguments."""
+    if isinstance(ref, MeasurementField):
+        return f"{MEASUREMENT_ARG}->{ref.field}"
+    if isinstance(ref, ReferenceField):
+        return f"{REFERENCE_ARG}->{ref.field}"
+    return state_member(ref)
+
+
+def spell_target(target: Target, guarded: bool) -> str:
+    """Where an assignment writes: the caller's structs, or the guard's locals."""
+    if isinstance(target, CommandField):
+        return f"{GUARDED_COMMAND}.{target.field}" if guarded else f"{COMMAND_ARG}->{target.field}"
+    return state_member(target, f"{GUARDED_STATE}." if guarded else f"{STATE_ARG}->")
 
 
 def _clamp_chain(expr: ca.SX, constants: set[str]) -> tuple[ca.SX, list[tuple[int, ca.SX]]]:
@@ -101,14 +156,16 @@ def _unclamped(program: Program) -> tuple[list, list[str]]:
     tests those, so that no clamp can turn an overflow into a finite command or estimate."""
     constants = {c.name for c in program.constants}
     lets = {st.sym.name(): st.expr for st in program.statements if isinstance(st, Let)}
-    element = {f"{STATE_ARG}->{a.name}[{i}]": n for a in program.states
+    element = {StateElement(a.name, i): n for a in program.states
                for i, n in enumerate(a.element_names)}
-    out, raw_commands, raw_states = [], [], []
+    out: list[Statement] = []
+    raw_commands: list[str] = []
+    raw_states: list[str] = []
     for st in program.statements:
         if not isinstance(st, Assign):
             out.append(st)
             continue
-        is_state = st.lvalue.startswith(f"{STATE_ARG}->")
+        is_state = isinstance(st.target, StateElement)
         raw_names = raw_states if is_state else raw_commands
         expr = st.expr
         if expr.is_symbolic() and expr.name() in lets:      # a command's `U1_limited`
@@ -117,17 +174,17 @@ def _unclamped(program: Program) -> tuple[list, list[str]]:
             raw, chain = _clamp_chain(expr, constants)
         if not chain:
             out.append(st)
-            raw_names.append(st.lvalue.replace(f"{STATE_ARG}->", "next.")
-                             .replace(f"{COMMAND_ARG}->", "cmd."))
+            raw_names.append(spell_target(st.target, guarded=True))
         elif raw.is_symbolic():
             out.append(st)
             raw_names.append(raw.name())
         else:       # a projection: name the value before it
-            sym = ca.SX.sym(f"{element[st.lvalue] if is_state else st.lvalue}_raw")
+            name = element[st.target] if isinstance(st.target, StateElement) else st.target.field
+            sym = ca.SX.sym(f"{name}_raw")
             rebuilt = sym
             for op, bound in chain:
                 rebuilt = ca.fmin(bound, rebuilt) if op == ca.OP_FMIN else ca.fmax(bound, rebuilt)
-            out += [Let(sym, raw, "before its projection"), Assign(st.lvalue, rebuilt, st.doc)]
+            out += [Let(sym, raw, "before its projection"), Assign(st.target, rebuilt, st.doc)]
             raw_names.append(sym.name())
     return out, raw_commands + raw_states
 
@@ -148,27 +205,20 @@ def _body(program: Program, printer: Printer, status_prefix: str, guarded: bool,
     all_statements = program.statements if all_statements is None else all_statements
     statements = [st for st in all_statements if not isinstance(st, Section)]
     readers: dict[str, list[int]] = {}
-    for k, st in enumerate(statements):
-        for v in ca.symvar(st.expr):
+    for k, s in enumerate(statements):
+        for v in ca.symvar(s.expr):
             readers.setdefault(v.name(), []).append(k)
-    updated_at = {st.lvalue: k for k, st in enumerate(statements) if isinstance(st, Assign)}
-    direct, pending = {}, {}
-    for a in program.states:
-        for i, n in enumerate(a.element_names):
-            member = f"{STATE_ARG}->{a.name}[{i}]"
-            last_read = max(readers.get(n, [-1]))
-            if guarded or last_read <= updated_at.get(member, len(statements)):
-                direct[n] = ca.SX.sym(member)
-            else:
-                pending[n] = member
-    state_syms = [s for a in program.states for s in program.state[a.name]]
-    olds = [s for s in state_syms if s.name() in direct]
-    news = [direct[s.name()] for s in olds]
-
-    def target(lvalue: str) -> str:
-        if not guarded:
-            return lvalue
-        return lvalue.replace(f"{STATE_ARG}->", "next.").replace(f"{COMMAND_ARG}->", "cmd.")
+    updated_at = {s.target: k for k, s in enumerate(statements) if isinstance(s, Assign)}
+    pending: dict[str, str] = {}
+    for name, ref in program.inputs.items():
+        if not isinstance(ref, StateElement):
+            printer.spelling[name] = spell_input(ref)
+            continue
+        last_read = max(readers.get(name, [-1]))
+        if guarded or last_read <= updated_at.get(ref, len(statements)):
+            printer.spelling[name] = spell_input(ref)
+        else:
+            pending[name] = spell_input(ref)
 
     blocks: list[dict] = [{"title": "", "lines": []}]
     for st in all_statements:
@@ -178,16 +228,18 @@ def _body(program: Program, printer: Printer, status_prefix: str, guarded: bool,
         used = {v.name() for v in ca.symvar(st.expr)}
         for n in [n for n in pending if n in used]:
             blocks[-1]["lines"].append(f"const {printer.real} {n} = {pending.pop(n)};")
-        expr = ca.substitute([st.expr], olds, news)[0] if olds else st.expr
         if isinstance(st, Flag):
-            temps, cond = printer.condition(expr)
+            temps, cond = printer.condition(st.expr)
             code = f"if ({cond}) status |= {status_prefix}{st.bit};"
-            blocks[-1]["lines"] += temps + _with_comment(code, st.doc)
+            blocks[-1]["lines"] += [w for t in temps for w in wrap(t, LINE_LIMIT - _INDENT)]
+            blocks[-1]["lines"] += _with_comment(code, st.doc)
             continue
         lvalue, declare = ((st.sym.name(), True) if isinstance(st, Let)
-                           else (target(st.lvalue), False))
-        lines = printer.assignments([(lvalue, expr, declare)])
-        blocks[-1]["lines"] += lines[:-1] + _with_comment(lines[-1], st.doc)
+                           else (spell_target(st.target, guarded), False))
+        lines = printer.assignments([(lvalue, st.expr, declare)])
+        width = LINE_LIMIT - _INDENT
+        blocks[-1]["lines"] += [w for line in lines[:-1] for w in wrap(line, width)]
+        blocks[-1]["lines"] += _with_comment(lines[-1], st.doc)
     return [b for b in blocks if b["lines"]]
 
 
@@ -204,6 +256,34 @@ def _guards_doc(cfg: Config) -> list[str]:
     return out
 
 
+# The names after the prefix that the C API and the printer's helpers already use.
+_PREFIXED_API = frozenset(("real", "measurement", "reference", "command", "state", "initialize",
+                           "step", "sign", "min", "max", "batch", "trajectory"))
+
+
+def _status_lines(cfg: Config) -> list[str]:
+    """The header's status bits: each #define with its meaning beside it or above it."""
+    NAME = cfg.name.upper()
+    # each guard's description kept on one line: its spaces do not break while wrapping
+    guards = "; ".join(g.replace(" ", "\0") for g in _guards_doc(cfg))
+    out = [line.replace("\0", " ") for line in comment(
+        f"Status bits of {cfg.name}_step. Guards of this configuration: {guards}.", LINE_LIMIT)]
+    out.append(f"#define {NAME}_STATUS_OK 0u /* nothing unusual */")
+    for bit, (value, doc) in STATUS_BITS.items():
+        line = f"#define {NAME}_STATUS_{bit} {value}u"
+        out += ([f"{line} /* {doc} */"] if len(line) + len(doc) + 7 <= LINE_LIMIT
+                else comment(doc, LINE_LIMIT) + [line])
+    return out
+
+
+def _constant_line(printer: Printer, c: Constant) -> str:
+    code = (f"static const {printer.real} {printer.spelling[c.name]} = "
+            f"{printer.literal(c.value)};")
+    if len(code) + len(c.doc) + 7 <= LINE_LIMIT:
+        return f"{code} /* {c.doc} */"
+    return "\n".join(comment(c.doc, LINE_LIMIT) + wrap(code, LINE_LIMIT))
+
+
 # The C API's identifiers per configuration, and the step function's own locals.
 _API_SUFFIXES = ("real", "measurement", "reference", "command", "state", "step", "initialize")
 _STEP_LOCALS = ("state", "y", "ref", "u", "status", "inputs", "cmd", "next", "results")
@@ -214,9 +294,10 @@ def _check_names(cfg: Config, program: Program, printer: Printer) -> None:
     inline helper `U1_min` of name = "U1" and the command limit `U1_min`."""
     owners: dict[str, str] = {}
     declared = [(f"{cfg.name}_{s}", "the C API") for s in _API_SUFFIXES]
-    declared += [(re.search(r"(\w+)\(", h.split("static inline", 1)[1]).group(1),
-                  "an inline helper") for h in printer.helpers()]
-    declared += [(c.name, "a parameter of the law") for c in program.constants]
+    helpers = [re.search(r"(\w+)\(", h.split("static inline", 1)[1]) for h in printer.helpers()]
+    declared += [(m.group(1), "an inline helper") for m in helpers if m is not None]
+    declared += [(printer.spelling.get(c.name, c.name), "a parameter of the law")
+                 for c in program.constants]
     declared += [(st.sym.name(), "a value of the step") for st in program.statements
                  if isinstance(st, Let)]
     declared += [(n, "a local of the step") for n in _STEP_LOCALS]
@@ -247,13 +328,20 @@ def context(cfg: Config, program: Program) -> dict:
     """The plain-data context every template renders from."""
     real = f"{cfg.name}_real"
     printer = Printer(real=real, precision=cfg.precision, helper_prefix=f"{cfg.name}_")
+    # File-scope constants carry the configuration's prefix, like the helpers and the types,
+    # so that no two generated files linked together clash.
+    for c in program.constants:
+        if c.name in _PREFIXED_API:
+            raise ValueError(f"constant {c.name!r} would be spelled like {cfg.name}_{c.name} of "
+                             f"the C API")
+        printer.spelling[c.name] = f"{cfg.name}_{c.name}"
     guarded = cfg.guards.nonfinite
     statements, checked = _unclamped(program) if guarded else (program.statements, [])
     body = _body(program, printer, f"{cfg.name.upper()}_STATUS_", guarded, statements)
     _check_names(cfg, program, printer)
     _check_float_literals(cfg, program)
-    updates = [st.lvalue for st in program.statements
-               if isinstance(st, Assign) and st.lvalue.startswith(f"{STATE_ARG}->")]
+    updates = [st.target for st in program.statements
+               if isinstance(st, Assign) and isinstance(st.target, StateElement)]
     state_used = guarded or bool(set(program.state_names()) & program.symbols_used()) or updates
     return {
         "name": cfg.name,
@@ -262,7 +350,7 @@ def context(cfg: Config, program: Program) -> dict:
         "precision": cfg.precision,
         "law_title": program.title,
         "generator_version": __version__,
-        "casadi_version": ca.__version__,
+        "casadi_version": CASADI_VERSION,
         "config_sha256": cfg.sha256(),
         "sample_time": printer.literal(cfg.sample_time),
         "sample_time_doc": repr(cfg.sample_time),
@@ -271,16 +359,16 @@ def context(cfg: Config, program: Program) -> dict:
         "command": [(f, COMMAND_DOCS[f]) for f in COMMAND_FIELDS],
         "states": [{"name": a.name, "size": len(a.element_names), "doc": a.doc,
                     "initial": [printer.literal(v) for v in a.initial]} for a in program.states],
-        "constants": [{"name": c.name, "value": printer.literal(c.value), "doc": c.doc}
-                      for c in program.constants],
+        "constants": [_constant_line(printer, c) for c in program.constants],
         "state_unused": not state_used,
         "guarded": guarded,
         "zero": printer.literal(0.0),
         "inputs": [f"{MEASUREMENT_ARG}->{f}" for f in MEASUREMENT_FIELDS]
                   + [f"{REFERENCE_ARG}->{f}" for f in REFERENCE_FIELDS],
-        "commits": [(lv, lv.replace(f"{STATE_ARG}->", "next.")) for lv in updates],
+        "commits": [(state_member(e), state_member(e, f"{GUARDED_STATE}.")) for e in updates],
         "checked": checked,
         "status_bits": [(b, v, d) for b, (v, d) in STATUS_BITS.items()],
+        "status_lines": _status_lines(cfg),
         "guards_doc": _guards_doc(cfg),
         "body": body,
         "helpers": printer.helpers(),
@@ -293,13 +381,13 @@ def context(cfg: Config, program: Program) -> dict:
 
 def render(cfg: Config, program: Program) -> dict[str, str]:
     """File name -> content of every generated file."""
-    env = _environment()
+    env = environment()
     ctx = context(cfg, program)
     return {pattern.format(name=cfg.name): env.get_template(tpl).render(ctx)
             for tpl, pattern in OUTPUTS}
 
 
-def write_atomically(files: dict[str, str | bytes], target: Path) -> None:
+def write_atomically(files: Mapping[str, str | bytes], target: Path) -> None:
     """Replace the folder `target` by exactly `files`. At every instant, whatever happens to this
     process (an error, Ctrl-C, SIGKILL) and however many write the same folder at once, `target`
     is either the old complete folder or the new one. See `atomic.replace_folder`."""

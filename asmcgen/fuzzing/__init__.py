@@ -19,14 +19,14 @@ from pathlib import Path
 import numpy as np
 
 from .. import laws, tools
-from ..build import CController, host_compiler
-from ..codegen.render import C_STANDARD, write_atomically
+from ..build import CController, host_command
+from ..codegen.render import write_atomically
 from ..config import Config, shipped_config_path
 from ..firmware import firmware_dir
 from ..laws.base import STATUS_BITS
 from ..pipeline import generate
 
-SANITIZE = ("-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-g", "-O1")
+SANITIZE = ("-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-g")
 ENV = {"ASAN_OPTIONS": "detect_leaks=0:abort_on_error=1",
        "UBSAN_OPTIONS": "print_stacktrace=1:halt_on_error=1"}
 FIRMWARE_SOURCES = ("fuzz_parsers.c", "navdata.c", "motorboard.c", "mixer.c", "estimator.c")
@@ -48,8 +48,8 @@ def _run(cmd: list[str], what: str, iterations: int) -> Outcome:
 
 
 def _compile(sources: list[str], includes: list[Path], defines: list[str], exe: Path) -> None:
-    cmd = [host_compiler(), C_STANDARD, *SANITIZE, *defines, *(f"-I{i}" for i in includes),
-           *sources, "-o", str(exe), "-lm"]
+    cmd = host_command(sources, str(exe), warnings=False, optimize="-O1",
+                       flags=(*SANITIZE, *defines, *(f"-I{i}" for i in includes)))
     tools.run(cmd, what=f"building {exe.name} with the sanitizers")
 
 
@@ -81,7 +81,7 @@ def configurations() -> list[Config]:
     configurations with command limits and projection bounds of the reproductions."""
     base = laws.load_config()
     out = []
-    for law in ("asmc", "lqr", "adrc"):
+    for law in laws.LAWS:
         for precision in ("double", "float"):
             cfg = laws.with_law(base, law, f"{law}_{precision[0]}")
             out.append(replace(cfg, precision=precision))
@@ -142,13 +142,18 @@ def replay_reproductions(work: Path) -> Outcome:
                    f"all {len(REPRODUCTIONS)} caught by the non-finite guard")
 
 
-def run(iterations: int, seed: int, work: Path, progress=lambda what: None) -> list[Outcome]:
+def run(iterations: int, seed: int, work: Path, progress=lambda what: None,
+        cfg: Config | None = None) -> list[Outcome]:
+    """Every law in both precisions, the drone's configuration, the firmware's parsers and the
+    reproductions of overflows hidden by a clamp; or (`cfg`) the step of that one
+    configuration."""
     out = []
-    for cfg in configurations():
-        progress(cfg.name)
-        out.append(fuzz_law(cfg, iterations, seed, work))
-    progress("firmware")
-    out.append(fuzz_firmware(iterations, seed, work))
-    progress("reproductions")
-    out.append(replay_reproductions(work))
+    for c in configurations() if cfg is None else [cfg]:
+        progress(c.name)
+        out.append(fuzz_law(c, iterations, seed, work))
+    if cfg is None:
+        progress("firmware")
+        out.append(fuzz_firmware(iterations, seed, work))
+        progress("reproductions")
+        out.append(replay_reproductions(work))
     return out

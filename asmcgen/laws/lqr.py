@@ -27,7 +27,7 @@ from scipy.linalg import solve_discrete_are
 
 from ..config import Config, Field
 from . import hover
-from .base import Finding, Program, StateArray
+from .base import COMMAND_FIELDS, Finding, Law, Program, StateArray
 
 TITLE = "Discrete LQR per channel about hover (baseline [35] of Huang et al. 2021)"
 
@@ -41,9 +41,6 @@ SCHEMA = {
     "r": Field("reals", "weights of the commanded accelerations b*u", length=4,
                domain="positive", default=(1.0,) * 4),
 }
-
-COMMANDS = ("U1", "U2", "U3", "U4")
-
 
 def bandwidth_weights(omega, integral: bool = False) -> dict[str, tuple[float, ...]]:
     """The weights that give each channel's nominal loop the bandwidth omega (rad/s, one per
@@ -118,6 +115,7 @@ def build(config: Config) -> Program:
         feedback = kp * e + kd * de
         if K.ki:
             ki = prog.constant(f"Ki{n}", K.ki, f"{how}, on the integral of e_{axis}")
+            assert dt is not None  # declared above when any channel integrates
             feedback = feedback + ki * xi[i]
             prog.update("xi", i, xi[i] + dt * e, "forward Euler of xi' = e")
         ff = inertia * ref["dd" + axis]
@@ -129,7 +127,7 @@ def build(config: Config) -> Program:
             prog.command("U1", (inertia * g + u) / tilt,
                          "hover thrust m g plus u, tilt-compensated as eq. (18)")
         else:
-            prog.command(COMMANDS[i], u)
+            prog.command(COMMAND_FIELDS[i], u)
     prog.limit_commands(config.guards.limits)
     return prog
 
@@ -145,3 +143,6 @@ def check(config: Config) -> list[Finding]:
                 f"{ch.title.lower()} channel: the sampled closed loop has a pole of magnitude "
                 f"{r:.6g} at sample_time = {config.sample_time:g} s")))
     return out
+
+
+LAW = Law("lqr", TITLE, SCHEMA, build, check)

@@ -10,5 +10,6 @@ project(adrc_bandwidth C)
 add_library(adrc_bandwidth STATIC adrc_bandwidth.c)
 target_include_directories(adrc_bandwidth PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 set_target_properties(adrc_bandwidth PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF)
-target_compile_options(adrc_bandwidth PRIVATE -Wall -Wextra -Wpedantic -Wconversion -Wdouble-promotion -Wshadow -Werror -O2)
+target_compile_options(adrc_bandwidth PRIVATE
+                       -Wall -Wextra -Wpedantic -Wconversion -Wdouble-promotion -Wshadow -Werror -O2)
 target_link_libraries(adrc_bandwidth PUBLIC m)

@@ -10,5 +10,6 @@ project(ardrone2_tuned C)
 add_library(ardrone2_tuned STATIC ardrone2_tuned.c)
 target_include_directories(ardrone2_tuned PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 set_target_properties(ardrone2_tuned PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF)
-target_compile_options(ardrone2_tuned PRIVATE -Wall -Wextra -Wpedantic -Wconversion -Wdouble-promotion -Wshadow -Werror -O2)
+target_compile_options(ardrone2_tuned PRIVATE
+                       -Wall -Wextra -Wpedantic -Wconversion -Wdouble-promotion -Wshadow -Werror -O2)
 target_link_libraries(ardrone2_tuned PUBLIC m)

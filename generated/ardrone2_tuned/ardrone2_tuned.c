@@ -10,65 +10,69 @@
 #include <math.h>
 
 /* Parameters of the law. */
-static const ardrone2_tuned_real g = 9.8f; /* m/s^2, gravity (Table 1) */
-static const ardrone2_tuned_real Ts = 0.005f; /* s, sample time of the forward-Euler adaptation */
-static const ardrone2_tuned_real c1 = 1.0f; /* sliding-surface slope (Table 2) */
-static const ardrone2_tuned_real c2 = 4.0f; /* sliding-surface slope (Table 2) */
-static const ardrone2_tuned_real c3 = 4.0f; /* sliding-surface slope (Table 2) */
-static const ardrone2_tuned_real c4 = 4.0f; /* sliding-surface slope (Table 2) */
-static const ardrone2_tuned_real k1 = 42.0f; /* reaching gain (Table 2) */
-static const ardrone2_tuned_real k2 = 0.8216619981f; /* reaching gain (Table 2) */
-static const ardrone2_tuned_real k3 = 1.083099907f; /* reaching gain (Table 2) */
-static const ardrone2_tuned_real k4 = 20.0f; /* reaching gain (Table 2) */
-static const ardrone2_tuned_real gamma1 = 0.2186588921f; /* learning gain of beta (Table 2) */
-static const ardrone2_tuned_real gamma2 = 21.0f; /* learning gain of beta (Table 2) */
-static const ardrone2_tuned_real gamma3 = 0.05349361967f; /* learning gain of beta (Table 2) */
-static const ardrone2_tuned_real gamma4 = 1.337340492f; /* learning gain of beta (Table 2) */
-static const ardrone2_tuned_real gamma5 = 0.07051431684f; /* learning gain of beta (Table 2) */
-static const ardrone2_tuned_real gamma6 = 1.762857921f; /* learning gain of beta (Table 2) */
-static const ardrone2_tuned_real gamma7 = 1.302083333f; /* learning gain of beta (Table 2) */
-static const ardrone2_tuned_real gamma8 = 32.55208333f; /* learning gain of beta (Table 2) */
-static const ardrone2_tuned_real lambda1 = 10.5f; /* learning gain of delta (Table 2) */
-static const ardrone2_tuned_real lambda2 = 0.2738873327f; /* learning gain of delta (Table 2) */
-static const ardrone2_tuned_real lambda3 = 0.3610333022f; /* learning gain of delta (Table 2) */
-static const ardrone2_tuned_real lambda4 = 6.666666667f; /* learning gain of delta (Table 2) */
-static const ardrone2_tuned_real Phi1 = 0.04f; /* boundary-layer width (Remark 1) */
-static const ardrone2_tuned_real Phi2 = 0.06f; /* boundary-layer width (Remark 1) */
-static const ardrone2_tuned_real Phi3 = 0.06f; /* boundary-layer width (Remark 1) */
-static const ardrone2_tuned_real Phi4 = 0.06f; /* boundary-layer width (Remark 1) */
-static const ardrone2_tuned_real cos_floor = 0.1f; /* floor of |cos(phi) cos(theta)| (guards) */
-static const ardrone2_tuned_real beta1_min = 0.21f; /* projection bound */
-static const ardrone2_tuned_real beta1_max = 0.63f; /* projection bound */
-static const ardrone2_tuned_real beta2_min = 0.006f; /* projection bound */
-static const ardrone2_tuned_real beta2_max = 0.018f; /* projection bound */
-static const ardrone2_tuned_real delta1_min = 0.0f; /* projection bound */
-static const ardrone2_tuned_real delta1_max = 0.84f; /* projection bound */
-static const ardrone2_tuned_real beta3_min = 0.004108309991f; /* projection bound */
-static const ardrone2_tuned_real beta3_max = 0.03697478992f; /* projection bound */
-static const ardrone2_tuned_real beta4_min = -0.06442577031f; /* projection bound */
-static const ardrone2_tuned_real beta4_max = 0.0218487395f; /* projection bound */
-static const ardrone2_tuned_real delta2_min = 0.0f; /* projection bound */
-static const ardrone2_tuned_real delta2_max = 0.02464985994f; /* projection bound */
-static const ardrone2_tuned_real beta5_min = 0.005415499533f; /* projection bound */
-static const ardrone2_tuned_real beta5_max = 0.0487394958f; /* projection bound */
-static const ardrone2_tuned_real beta6_min = -0.01008403361f; /* projection bound */
-static const ardrone2_tuned_real beta6_max = 0.06834733894f; /* projection bound */
-static const ardrone2_tuned_real delta3_min = 0.0f; /* projection bound */
-static const ardrone2_tuned_real delta3_max = 0.0324929972f; /* projection bound */
-static const ardrone2_tuned_real beta7_min = 0.1f; /* projection bound */
-static const ardrone2_tuned_real beta7_max = 0.9f; /* projection bound */
-static const ardrone2_tuned_real beta8_min = -0.40625f; /* projection bound */
-static const ardrone2_tuned_real beta8_max = 0.23125f; /* projection bound */
-static const ardrone2_tuned_real delta4_min = 0.0f; /* projection bound */
-static const ardrone2_tuned_real delta4_max = 0.6f; /* projection bound */
-static const ardrone2_tuned_real U1_min = 0.0f; /* command limit (guards.u_min) */
-static const ardrone2_tuned_real U1_max = 6.4f; /* command limit (guards.u_max) */
-static const ardrone2_tuned_real U2_min = -3.2f; /* command limit (guards.u_min) */
-static const ardrone2_tuned_real U2_max = 3.2f; /* command limit (guards.u_max) */
-static const ardrone2_tuned_real U3_min = -3.2f; /* command limit (guards.u_min) */
-static const ardrone2_tuned_real U3_max = 3.2f; /* command limit (guards.u_max) */
-static const ardrone2_tuned_real U4_min = -3.2f; /* command limit (guards.u_min) */
-static const ardrone2_tuned_real U4_max = 3.2f; /* command limit (guards.u_max) */
+static const ardrone2_tuned_real ardrone2_tuned_g = 9.8f; /* m/s^2, gravity (Table 1) */
+/* s, sample time of the forward-Euler adaptation */
+static const ardrone2_tuned_real ardrone2_tuned_Ts = 0.005f;
+static const ardrone2_tuned_real ardrone2_tuned_c1 = 1.0f; /* sliding-surface slope (Table 2) */
+static const ardrone2_tuned_real ardrone2_tuned_c2 = 4.0f; /* sliding-surface slope (Table 2) */
+static const ardrone2_tuned_real ardrone2_tuned_c3 = 4.0f; /* sliding-surface slope (Table 2) */
+static const ardrone2_tuned_real ardrone2_tuned_c4 = 4.0f; /* sliding-surface slope (Table 2) */
+static const ardrone2_tuned_real ardrone2_tuned_k1 = 42.0f; /* reaching gain (Table 2) */
+static const ardrone2_tuned_real ardrone2_tuned_k2 = 0.8216619981f; /* reaching gain (Table 2) */
+static const ardrone2_tuned_real ardrone2_tuned_k3 = 1.083099907f; /* reaching gain (Table 2) */
+static const ardrone2_tuned_real ardrone2_tuned_k4 = 20.0f; /* reaching gain (Table 2) */
+static const ardrone2_tuned_real ardrone2_tuned_gamma1 = 0.2186588921f; /* learning gain of beta (Table 2) */
+static const ardrone2_tuned_real ardrone2_tuned_gamma2 = 21.0f; /* learning gain of beta (Table 2) */
+static const ardrone2_tuned_real ardrone2_tuned_gamma3 = 0.05349361967f; /* learning gain of beta (Table 2) */
+static const ardrone2_tuned_real ardrone2_tuned_gamma4 = 1.337340492f; /* learning gain of beta (Table 2) */
+static const ardrone2_tuned_real ardrone2_tuned_gamma5 = 0.07051431684f; /* learning gain of beta (Table 2) */
+static const ardrone2_tuned_real ardrone2_tuned_gamma6 = 1.762857921f; /* learning gain of beta (Table 2) */
+static const ardrone2_tuned_real ardrone2_tuned_gamma7 = 1.302083333f; /* learning gain of beta (Table 2) */
+static const ardrone2_tuned_real ardrone2_tuned_gamma8 = 32.55208333f; /* learning gain of beta (Table 2) */
+static const ardrone2_tuned_real ardrone2_tuned_lambda1 = 10.5f; /* learning gain of delta (Table 2) */
+/* learning gain of delta (Table 2) */
+static const ardrone2_tuned_real ardrone2_tuned_lambda2 = 0.2738873327f;
+/* learning gain of delta (Table 2) */
+static const ardrone2_tuned_real ardrone2_tuned_lambda3 = 0.3610333022f;
+static const ardrone2_tuned_real ardrone2_tuned_lambda4 = 6.666666667f; /* learning gain of delta (Table 2) */
+static const ardrone2_tuned_real ardrone2_tuned_Phi1 = 0.04f; /* boundary-layer width (Remark 1) */
+static const ardrone2_tuned_real ardrone2_tuned_Phi2 = 0.06f; /* boundary-layer width (Remark 1) */
+static const ardrone2_tuned_real ardrone2_tuned_Phi3 = 0.06f; /* boundary-layer width (Remark 1) */
+static const ardrone2_tuned_real ardrone2_tuned_Phi4 = 0.06f; /* boundary-layer width (Remark 1) */
+/* floor of |cos(phi) cos(theta)| (guards) */
+static const ardrone2_tuned_real ardrone2_tuned_cos_floor = 0.1f;
+static const ardrone2_tuned_real ardrone2_tuned_beta1_min = 0.21f; /* projection bound */
+static const ardrone2_tuned_real ardrone2_tuned_beta1_max = 0.63f; /* projection bound */
+static const ardrone2_tuned_real ardrone2_tuned_beta2_min = 0.006f; /* projection bound */
+static const ardrone2_tuned_real ardrone2_tuned_beta2_max = 0.018f; /* projection bound */
+static const ardrone2_tuned_real ardrone2_tuned_delta1_min = 0.0f; /* projection bound */
+static const ardrone2_tuned_real ardrone2_tuned_delta1_max = 0.84f; /* projection bound */
+static const ardrone2_tuned_real ardrone2_tuned_beta3_min = 0.004108309991f; /* projection bound */
+static const ardrone2_tuned_real ardrone2_tuned_beta3_max = 0.03697478992f; /* projection bound */
+static const ardrone2_tuned_real ardrone2_tuned_beta4_min = -0.06442577031f; /* projection bound */
+static const ardrone2_tuned_real ardrone2_tuned_beta4_max = 0.0218487395f; /* projection bound */
+static const ardrone2_tuned_real ardrone2_tuned_delta2_min = 0.0f; /* projection bound */
+static const ardrone2_tuned_real ardrone2_tuned_delta2_max = 0.02464985994f; /* projection bound */
+static const ardrone2_tuned_real ardrone2_tuned_beta5_min = 0.005415499533f; /* projection bound */
+static const ardrone2_tuned_real ardrone2_tuned_beta5_max = 0.0487394958f; /* projection bound */
+static const ardrone2_tuned_real ardrone2_tuned_beta6_min = -0.01008403361f; /* projection bound */
+static const ardrone2_tuned_real ardrone2_tuned_beta6_max = 0.06834733894f; /* projection bound */
+static const ardrone2_tuned_real ardrone2_tuned_delta3_min = 0.0f; /* projection bound */
+static const ardrone2_tuned_real ardrone2_tuned_delta3_max = 0.0324929972f; /* projection bound */
+static const ardrone2_tuned_real ardrone2_tuned_beta7_min = 0.1f; /* projection bound */
+static const ardrone2_tuned_real ardrone2_tuned_beta7_max = 0.9f; /* projection bound */
+static const ardrone2_tuned_real ardrone2_tuned_beta8_min = -0.40625f; /* projection bound */
+static const ardrone2_tuned_real ardrone2_tuned_beta8_max = 0.23125f; /* projection bound */
+static const ardrone2_tuned_real ardrone2_tuned_delta4_min = 0.0f; /* projection bound */
+static const ardrone2_tuned_real ardrone2_tuned_delta4_max = 0.6f; /* projection bound */
+static const ardrone2_tuned_real ardrone2_tuned_U1_min = 0.0f; /* command limit (guards.u_min) */
+static const ardrone2_tuned_real ardrone2_tuned_U1_max = 6.4f; /* command limit (guards.u_max) */
+static const ardrone2_tuned_real ardrone2_tuned_U2_min = -3.2f; /* command limit (guards.u_min) */
+static const ardrone2_tuned_real ardrone2_tuned_U2_max = 3.2f; /* command limit (guards.u_max) */
+static const ardrone2_tuned_real ardrone2_tuned_U3_min = -3.2f; /* command limit (guards.u_min) */
+static const ardrone2_tuned_real ardrone2_tuned_U3_max = 3.2f; /* command limit (guards.u_max) */
+static const ardrone2_tuned_real ardrone2_tuned_U4_min = -3.2f; /* command limit (guards.u_min) */
+static const ardrone2_tuned_real ardrone2_tuned_U4_max = 3.2f; /* command limit (guards.u_max) */
 
 /* fmin(a, b) inlined; a NaN in b passes through. */
 static inline ardrone2_tuned_real ardrone2_tuned_min(ardrone2_tuned_real a, ardrone2_tuned_real b)
@@ -120,104 +124,151 @@ uint32_t ardrone2_tuned_step(ardrone2_tuned_state *state, const ardrone2_tuned_m
 
     /* cos(phi) cos(theta), the vertical share of the thrust (eqs. 9, 18) */
     const ardrone2_tuned_real tilt = cosf(y->phi)*cosf(y->theta);
-    if (fabsf(tilt) < cos_floor) status |= ARDRONE2_TUNED_STATUS_TILT_FLOOR; /* Assumption 2 violated */
+    /* Assumption 2 violated */
+    if (fabsf(tilt) < ardrone2_tuned_cos_floor) status |= ARDRONE2_TUNED_STATUS_TILT_FLOOR;
     /* the tilt, at least cos_floor in magnitude */
-    const ardrone2_tuned_real tilt_floored = copysignf(ardrone2_tuned_max(fabsf(tilt), cos_floor), tilt);
+    const ardrone2_tuned_real tilt_floored = copysignf(ardrone2_tuned_max(fabsf(tilt),
+        ardrone2_tuned_cos_floor), tilt);
 
     /* ---- Altitude channel: sliding surface eq. (17), control eq. (18), adaptation eq. (19) ---- */
     const ardrone2_tuned_real e_z = ref->z - y->z;          /* tracking error (Sec. 2.2) */
     const ardrone2_tuned_real de_z = ref->dz - y->dz;       /* its rate */
-    const ardrone2_tuned_real s1 = c1*e_z + de_z;           /* sliding surface, eq. (17) */
-    const ardrone2_tuned_real w1 = c1*de_z + ref->ddz + g;  /* regressor of beta1 in (18), (19) */
+    const ardrone2_tuned_real s1 = ardrone2_tuned_c1*e_z + de_z; /* sliding surface, eq. (17) */
+    /* regressor of beta1 in (18), (19) */
+    const ardrone2_tuned_real w1 = ardrone2_tuned_c1*de_z + ref->ddz + ardrone2_tuned_g;
     /* sat(s/Phi), Remark 1 */
-    const ardrone2_tuned_real sw1 = ardrone2_tuned_min(1.0f, ardrone2_tuned_max(-1.0f, s1/Phi1));
+    const ardrone2_tuned_real sw1 = ardrone2_tuned_min(1.0f, ardrone2_tuned_max(-1.0f,
+        s1/ardrone2_tuned_Phi1));
     /* eq. (18) */
-    const ardrone2_tuned_real U1_raw = (state->beta[0]*w1 + state->beta[1]*y->dz + state->delta[0]*sw1 + k1*s1)/tilt_floored;
+    const ardrone2_tuned_real U1_raw = (state->beta[0]*w1 + state->beta[1]*y->dz + state->delta[0]*sw1
+        + ardrone2_tuned_k1*s1)/tilt_floored;
     /* within its limits */
-    const ardrone2_tuned_real U1_limited = ardrone2_tuned_min(U1_max, ardrone2_tuned_max(U1_min, U1_raw));
+    const ardrone2_tuned_real U1_limited = ardrone2_tuned_min(ardrone2_tuned_U1_max,
+        ardrone2_tuned_max(ardrone2_tuned_U1_min, U1_raw));
     if (U1_limited != U1_raw) status |= ARDRONE2_TUNED_STATUS_SATURATED; /* U1 was outside its limits */
     cmd.U1 = U1_limited;
-    const ardrone2_tuned_real beta1_hat_raw = state->beta[0] + Ts*gamma1*s1*w1; /* before its projection */
+    /* before its projection */
+    const ardrone2_tuned_real beta1_hat_raw = state->beta[0] + ardrone2_tuned_Ts*ardrone2_tuned_gamma1*s1*w1;
     /* forward Euler of eq. (19) */
-    next.beta[0] = ardrone2_tuned_min(beta1_max, ardrone2_tuned_max(beta1_min, beta1_hat_raw));
-    const ardrone2_tuned_real beta2_hat_raw = state->beta[1] + Ts*gamma2*s1*y->dz; /* before its projection */
+    next.beta[0] = ardrone2_tuned_min(ardrone2_tuned_beta1_max, ardrone2_tuned_max(ardrone2_tuned_beta1_min,
+        beta1_hat_raw));
+    /* before its projection */
+    const ardrone2_tuned_real beta2_hat_raw = state->beta[1]
+        + ardrone2_tuned_Ts*ardrone2_tuned_gamma2*s1*y->dz;
     /* forward Euler of eq. (19) */
-    next.beta[1] = ardrone2_tuned_min(beta2_max, ardrone2_tuned_max(beta2_min, beta2_hat_raw));
-    const ardrone2_tuned_real delta1_hat_raw = state->delta[0] + Ts*lambda1*fabsf(s1); /* before its projection */
+    next.beta[1] = ardrone2_tuned_min(ardrone2_tuned_beta2_max, ardrone2_tuned_max(ardrone2_tuned_beta2_min,
+        beta2_hat_raw));
+    /* before its projection */
+    const ardrone2_tuned_real delta1_hat_raw = state->delta[0]
+        + ardrone2_tuned_Ts*ardrone2_tuned_lambda1*fabsf(s1);
     /* forward Euler of eq. (19) */
-    next.delta[0] = ardrone2_tuned_min(delta1_max, ardrone2_tuned_max(delta1_min, delta1_hat_raw));
+    next.delta[0] = ardrone2_tuned_min(ardrone2_tuned_delta1_max,
+        ardrone2_tuned_max(ardrone2_tuned_delta1_min, delta1_hat_raw));
 
     /* ---- Roll channel: sliding surface eq. (28), control eq. (29), adaptation eq. (30) ---- */
     const ardrone2_tuned_real e_phi = ref->phi - y->phi;    /* tracking error (Sec. 2.2) */
     const ardrone2_tuned_real de_phi = ref->dphi - y->dphi; /* its rate */
-    const ardrone2_tuned_real s2 = c2*e_phi + de_phi;       /* sliding surface, eq. (28) */
-    const ardrone2_tuned_real w2 = c2*de_phi + ref->ddphi;  /* regressor of beta3 in (29), (30) */
+    const ardrone2_tuned_real s2 = ardrone2_tuned_c2*e_phi + de_phi; /* sliding surface, eq. (28) */
+    /* regressor of beta3 in (29), (30) */
+    const ardrone2_tuned_real w2 = ardrone2_tuned_c2*de_phi + ref->ddphi;
     const ardrone2_tuned_real r2 = y->dtheta*y->dpsi;       /* regressor of beta4: the coupling rates */
     /* sat(s/Phi), Remark 1 */
-    const ardrone2_tuned_real sw2 = ardrone2_tuned_min(1.0f, ardrone2_tuned_max(-1.0f, s2/Phi2));
+    const ardrone2_tuned_real sw2 = ardrone2_tuned_min(1.0f, ardrone2_tuned_max(-1.0f,
+        s2/ardrone2_tuned_Phi2));
     /* eq. (29) */
-    const ardrone2_tuned_real U2_raw = state->delta[1]*sw2 + k2*s2 + state->beta[2]*w2 - state->beta[3]*r2;
+    const ardrone2_tuned_real U2_raw = state->delta[1]*sw2 + ardrone2_tuned_k2*s2 + state->beta[2]*w2
+        - state->beta[3]*r2;
     /* within its limits */
-    const ardrone2_tuned_real U2_limited = ardrone2_tuned_min(U2_max, ardrone2_tuned_max(U2_min, U2_raw));
+    const ardrone2_tuned_real U2_limited = ardrone2_tuned_min(ardrone2_tuned_U2_max,
+        ardrone2_tuned_max(ardrone2_tuned_U2_min, U2_raw));
     if (U2_limited != U2_raw) status |= ARDRONE2_TUNED_STATUS_SATURATED; /* U2 was outside its limits */
     cmd.U2 = U2_limited;
-    const ardrone2_tuned_real beta3_hat_raw = state->beta[2] + Ts*gamma3*s2*w2; /* before its projection */
+    /* before its projection */
+    const ardrone2_tuned_real beta3_hat_raw = state->beta[2] + ardrone2_tuned_Ts*ardrone2_tuned_gamma3*s2*w2;
     /* forward Euler of eq. (30) */
-    next.beta[2] = ardrone2_tuned_min(beta3_max, ardrone2_tuned_max(beta3_min, beta3_hat_raw));
-    const ardrone2_tuned_real beta4_hat_raw = state->beta[3] - Ts*gamma4*s2*r2; /* before its projection */
+    next.beta[2] = ardrone2_tuned_min(ardrone2_tuned_beta3_max, ardrone2_tuned_max(ardrone2_tuned_beta3_min,
+        beta3_hat_raw));
+    /* before its projection */
+    const ardrone2_tuned_real beta4_hat_raw = state->beta[3] - ardrone2_tuned_Ts*ardrone2_tuned_gamma4*s2*r2;
     /* forward Euler of eq. (30) */
-    next.beta[3] = ardrone2_tuned_min(beta4_max, ardrone2_tuned_max(beta4_min, beta4_hat_raw));
-    const ardrone2_tuned_real delta2_hat_raw = state->delta[1] + Ts*lambda2*fabsf(s2); /* before its projection */
+    next.beta[3] = ardrone2_tuned_min(ardrone2_tuned_beta4_max, ardrone2_tuned_max(ardrone2_tuned_beta4_min,
+        beta4_hat_raw));
+    /* before its projection */
+    const ardrone2_tuned_real delta2_hat_raw = state->delta[1]
+        + ardrone2_tuned_Ts*ardrone2_tuned_lambda2*fabsf(s2);
     /* forward Euler of eq. (30) */
-    next.delta[1] = ardrone2_tuned_min(delta2_max, ardrone2_tuned_max(delta2_min, delta2_hat_raw));
+    next.delta[1] = ardrone2_tuned_min(ardrone2_tuned_delta2_max,
+        ardrone2_tuned_max(ardrone2_tuned_delta2_min, delta2_hat_raw));
 
     /* ---- Pitch channel: sliding surface below eq. (42), control eq. (39), adaptation eq. (40) ---- */
     const ardrone2_tuned_real e_theta = ref->theta - y->theta; /* tracking error (Sec. 2.2) */
     const ardrone2_tuned_real de_theta = ref->dtheta - y->dtheta; /* its rate */
-    const ardrone2_tuned_real s3 = c3*e_theta + de_theta;   /* sliding surface, below eq. (42) */
-    const ardrone2_tuned_real w3 = c3*de_theta + ref->ddtheta; /* regressor of beta5 in (39), (40) */
+    const ardrone2_tuned_real s3 = ardrone2_tuned_c3*e_theta + de_theta; /* sliding surface, below eq. (42) */
+    /* regressor of beta5 in (39), (40) */
+    const ardrone2_tuned_real w3 = ardrone2_tuned_c3*de_theta + ref->ddtheta;
     const ardrone2_tuned_real r3 = y->dphi*y->dpsi;         /* regressor of beta6: the coupling rates */
     /* sat(s/Phi), Remark 1 */
-    const ardrone2_tuned_real sw3 = ardrone2_tuned_min(1.0f, ardrone2_tuned_max(-1.0f, s3/Phi3));
+    const ardrone2_tuned_real sw3 = ardrone2_tuned_min(1.0f, ardrone2_tuned_max(-1.0f,
+        s3/ardrone2_tuned_Phi3));
     /* eq. (39) */
-    const ardrone2_tuned_real U3_raw = state->delta[2]*sw3 + k3*s3 + state->beta[4]*w3 - state->beta[5]*r3;
+    const ardrone2_tuned_real U3_raw = state->delta[2]*sw3 + ardrone2_tuned_k3*s3 + state->beta[4]*w3
+        - state->beta[5]*r3;
     /* within its limits */
-    const ardrone2_tuned_real U3_limited = ardrone2_tuned_min(U3_max, ardrone2_tuned_max(U3_min, U3_raw));
+    const ardrone2_tuned_real U3_limited = ardrone2_tuned_min(ardrone2_tuned_U3_max,
+        ardrone2_tuned_max(ardrone2_tuned_U3_min, U3_raw));
     if (U3_limited != U3_raw) status |= ARDRONE2_TUNED_STATUS_SATURATED; /* U3 was outside its limits */
     cmd.U3 = U3_limited;
-    const ardrone2_tuned_real beta5_hat_raw = state->beta[4] + Ts*gamma5*s3*w3; /* before its projection */
+    /* before its projection */
+    const ardrone2_tuned_real beta5_hat_raw = state->beta[4] + ardrone2_tuned_Ts*ardrone2_tuned_gamma5*s3*w3;
     /* forward Euler of eq. (40) */
-    next.beta[4] = ardrone2_tuned_min(beta5_max, ardrone2_tuned_max(beta5_min, beta5_hat_raw));
-    const ardrone2_tuned_real beta6_hat_raw = state->beta[5] - Ts*gamma6*s3*r3; /* before its projection */
+    next.beta[4] = ardrone2_tuned_min(ardrone2_tuned_beta5_max, ardrone2_tuned_max(ardrone2_tuned_beta5_min,
+        beta5_hat_raw));
+    /* before its projection */
+    const ardrone2_tuned_real beta6_hat_raw = state->beta[5] - ardrone2_tuned_Ts*ardrone2_tuned_gamma6*s3*r3;
     /* forward Euler of eq. (40) */
-    next.beta[5] = ardrone2_tuned_min(beta6_max, ardrone2_tuned_max(beta6_min, beta6_hat_raw));
-    const ardrone2_tuned_real delta3_hat_raw = state->delta[2] + Ts*lambda3*fabsf(s3); /* before its projection */
+    next.beta[5] = ardrone2_tuned_min(ardrone2_tuned_beta6_max, ardrone2_tuned_max(ardrone2_tuned_beta6_min,
+        beta6_hat_raw));
+    /* before its projection */
+    const ardrone2_tuned_real delta3_hat_raw = state->delta[2]
+        + ardrone2_tuned_Ts*ardrone2_tuned_lambda3*fabsf(s3);
     /* forward Euler of eq. (40) */
-    next.delta[2] = ardrone2_tuned_min(delta3_max, ardrone2_tuned_max(delta3_min, delta3_hat_raw));
+    next.delta[2] = ardrone2_tuned_min(ardrone2_tuned_delta3_max,
+        ardrone2_tuned_max(ardrone2_tuned_delta3_min, delta3_hat_raw));
 
     /* ---- Yaw channel: sliding surface below eq. (42), control eq. (41), adaptation eq. (42) ---- */
     const ardrone2_tuned_real e_psi = ref->psi - y->psi;    /* tracking error (Sec. 2.2) */
     const ardrone2_tuned_real de_psi = ref->dpsi - y->dpsi; /* its rate */
-    const ardrone2_tuned_real s4 = c4*e_psi + de_psi;       /* sliding surface, below eq. (42) */
-    const ardrone2_tuned_real w4 = c4*de_psi + ref->ddpsi;  /* regressor of beta7 in (41), (42) */
+    const ardrone2_tuned_real s4 = ardrone2_tuned_c4*e_psi + de_psi; /* sliding surface, below eq. (42) */
+    /* regressor of beta7 in (41), (42) */
+    const ardrone2_tuned_real w4 = ardrone2_tuned_c4*de_psi + ref->ddpsi;
     const ardrone2_tuned_real r4 = y->dphi*y->dtheta;       /* regressor of beta8: the coupling rates */
     /* sat(s/Phi), Remark 1 */
-    const ardrone2_tuned_real sw4 = ardrone2_tuned_min(1.0f, ardrone2_tuned_max(-1.0f, s4/Phi4));
+    const ardrone2_tuned_real sw4 = ardrone2_tuned_min(1.0f, ardrone2_tuned_max(-1.0f,
+        s4/ardrone2_tuned_Phi4));
     /* eq. (41) */
-    const ardrone2_tuned_real U4_raw = state->delta[3]*sw4 + k4*s4 + state->beta[6]*w4 - state->beta[7]*r4;
+    const ardrone2_tuned_real U4_raw = state->delta[3]*sw4 + ardrone2_tuned_k4*s4 + state->beta[6]*w4
+        - state->beta[7]*r4;
     /* within its limits */
-    const ardrone2_tuned_real U4_limited = ardrone2_tuned_min(U4_max, ardrone2_tuned_max(U4_min, U4_raw));
+    const ardrone2_tuned_real U4_limited = ardrone2_tuned_min(ardrone2_tuned_U4_max,
+        ardrone2_tuned_max(ardrone2_tuned_U4_min, U4_raw));
     if (U4_limited != U4_raw) status |= ARDRONE2_TUNED_STATUS_SATURATED; /* U4 was outside its limits */
     cmd.U4 = U4_limited;
-    const ardrone2_tuned_real beta7_hat_raw = state->beta[6] + Ts*gamma7*s4*w4; /* before its projection */
+    /* before its projection */
+    const ardrone2_tuned_real beta7_hat_raw = state->beta[6] + ardrone2_tuned_Ts*ardrone2_tuned_gamma7*s4*w4;
     /* forward Euler of eq. (42) */
-    next.beta[6] = ardrone2_tuned_min(beta7_max, ardrone2_tuned_max(beta7_min, beta7_hat_raw));
-    const ardrone2_tuned_real beta8_hat_raw = state->beta[7] - Ts*gamma8*s4*r4; /* before its projection */
+    next.beta[6] = ardrone2_tuned_min(ardrone2_tuned_beta7_max, ardrone2_tuned_max(ardrone2_tuned_beta7_min,
+        beta7_hat_raw));
+    /* before its projection */
+    const ardrone2_tuned_real beta8_hat_raw = state->beta[7] - ardrone2_tuned_Ts*ardrone2_tuned_gamma8*s4*r4;
     /* forward Euler of eq. (42) */
-    next.beta[7] = ardrone2_tuned_min(beta8_max, ardrone2_tuned_max(beta8_min, beta8_hat_raw));
-    const ardrone2_tuned_real delta4_hat_raw = state->delta[3] + Ts*lambda4*fabsf(s4); /* before its projection */
+    next.beta[7] = ardrone2_tuned_min(ardrone2_tuned_beta8_max, ardrone2_tuned_max(ardrone2_tuned_beta8_min,
+        beta8_hat_raw));
+    /* before its projection */
+    const ardrone2_tuned_real delta4_hat_raw = state->delta[3]
+        + ardrone2_tuned_Ts*ardrone2_tuned_lambda4*fabsf(s4);
     /* forward Euler of eq. (42) */
-    next.delta[3] = ardrone2_tuned_min(delta4_max, ardrone2_tuned_max(delta4_min, delta4_hat_raw));
+    next.delta[3] = ardrone2_tuned_min(ardrone2_tuned_delta4_max,
+        ardrone2_tuned_max(ardrone2_tuned_delta4_min, delta4_hat_raw));
 
     /* ---- Commit: only a finite command and state leave this step. The test is on the
      * results before any clamp or projection, so that no clamp can hide an overflow. ---- */

@@ -23,10 +23,14 @@ typedef float ardrone2_tuned_real;
 
 #define ARDRONE2_TUNED_SAMPLE_TIME 0.005f /* s */
 
-/* Status bits of ardrone2_tuned_step. Guards of this configuration: non-finite guard: on; floor of |cos(phi) cos(theta)|: 0.1; command limits: U1 in [0, 6.4], U2 in [-3.2, 3.2], U3 in [-3.2, 3.2], U4 in [-3.2, 3.2]. */
+/* Status bits of ardrone2_tuned_step. Guards of this configuration: non-finite guard: on;
+ * floor of |cos(phi) cos(theta)|: 0.1;
+ * command limits: U1 in [0, 6.4], U2 in [-3.2, 3.2], U3 in [-3.2, 3.2], U4 in [-3.2, 3.2]. */
 #define ARDRONE2_TUNED_STATUS_OK 0u /* nothing unusual */
-#define ARDRONE2_TUNED_STATUS_NONFINITE 1u /* a non-finite input or result: state untouched, last valid command held */
-#define ARDRONE2_TUNED_STATUS_TILT_FLOOR 2u /* |cos(phi) cos(theta)| was below the floor and was clamped (Assumption 2) */
+/* a non-finite input or result: state untouched, last command held */
+#define ARDRONE2_TUNED_STATUS_NONFINITE 1u
+/* |cos(phi) cos(theta)| below the floor was clamped (Assumption 2) */
+#define ARDRONE2_TUNED_STATUS_TILT_FLOOR 2u
 #define ARDRONE2_TUNED_STATUS_SATURATED 4u /* a command was clamped to its limits */
 
 /* Measured altitude and attitude, with their rates. */

@@ -10,5 +10,6 @@ project(crazyflie C)
 add_library(crazyflie STATIC crazyflie.c)
 target_include_directories(crazyflie PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 set_target_properties(crazyflie PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF)
-target_compile_options(crazyflie PRIVATE -Wall -Wextra -Wpedantic -Wconversion -Wdouble-promotion -Wshadow -Werror -O2)
+target_compile_options(crazyflie PRIVATE
+                       -Wall -Wextra -Wpedantic -Wconversion -Wdouble-promotion -Wshadow -Werror -O2)
 target_link_libraries(crazyflie PUBLIC m)

@@ -10,65 +10,65 @@
 #include <math.h>
 
 /* Parameters of the law. */
-static const crazyflie_real g = 9.81; /* m/s^2, gravity (Table 1) */
-static const crazyflie_real Ts = 0.002; /* s, sample time of the forward-Euler adaptation */
-static const crazyflie_real c1 = 1.0; /* sliding-surface slope (Table 2) */
-static const crazyflie_real c2 = 4.0; /* sliding-surface slope (Table 2) */
-static const crazyflie_real c3 = 4.0; /* sliding-surface slope (Table 2) */
-static const crazyflie_real c4 = 4.0; /* sliding-surface slope (Table 2) */
-static const crazyflie_real k1 = 6.75; /* reaching gain (Table 2) */
-static const crazyflie_real k2 = 0.05054347826; /* reaching gain (Table 2) */
-static const crazyflie_real k3 = 0.05202898551; /* reaching gain (Table 2) */
-static const crazyflie_real k4 = 0.6036111111; /* reaching gain (Table 2) */
-static const crazyflie_real gamma1 = 0.03506999972; /* learning gain of beta (Table 2) */
-static const crazyflie_real gamma2 = 3.375; /* learning gain of beta (Table 2) */
-static const crazyflie_real gamma3 = 0.008226477582; /* learning gain of beta (Table 2) */
-static const crazyflie_real gamma4 = 0.2056619395; /* learning gain of beta (Table 2) */
-static const crazyflie_real gamma5 = 0.00846825936; /* learning gain of beta (Table 2) */
-static const crazyflie_real gamma6 = 0.211706484; /* learning gain of beta (Table 2) */
-static const crazyflie_real gamma7 = 0.09824399595; /* learning gain of beta (Table 2) */
-static const crazyflie_real gamma8 = 2.456099899; /* learning gain of beta (Table 2) */
-static const crazyflie_real lambda1 = 1.6875; /* learning gain of delta (Table 2) */
-static const crazyflie_real lambda2 = 0.04211956522; /* learning gain of delta (Table 2) */
-static const crazyflie_real lambda3 = 0.04335748792; /* learning gain of delta (Table 2) */
-static const crazyflie_real lambda4 = 0.5030092593; /* learning gain of delta (Table 2) */
-static const crazyflie_real Phi1 = 0.016; /* boundary-layer width (Remark 1) */
-static const crazyflie_real Phi2 = 0.024; /* boundary-layer width (Remark 1) */
-static const crazyflie_real Phi3 = 0.024; /* boundary-layer width (Remark 1) */
-static const crazyflie_real Phi4 = 0.024; /* boundary-layer width (Remark 1) */
-static const crazyflie_real cos_floor = 0.1; /* floor of |cos(phi) cos(theta)| (guards) */
-static const crazyflie_real beta1_min = 0.0135; /* projection bound */
-static const crazyflie_real beta1_max = 0.0405; /* projection bound */
-static const crazyflie_real beta2_min = 0.0; /* projection bound */
-static const crazyflie_real beta2_max = 0.00027; /* projection bound */
-static const crazyflie_real delta1_min = 0.0; /* projection bound */
-static const crazyflie_real delta1_max = 0.054; /* projection bound */
-static const crazyflie_real beta3_min = 0.0001010869565; /* projection bound */
-static const crazyflie_real beta3_max = 0.0009097826087; /* projection bound */
-static const crazyflie_real beta4_min = -0.001105; /* projection bound */
-static const crazyflie_real beta4_max = 0.0004641304348; /* projection bound */
-static const crazyflie_real delta2_min = 0.0; /* projection bound */
-static const crazyflie_real delta2_max = 0.0006065217391; /* projection bound */
-static const crazyflie_real beta5_min = 0.000104057971; /* projection bound */
-static const crazyflie_real beta5_max = 0.0009365217391; /* projection bound */
-static const crazyflie_real beta6_min = -0.0004373913043; /* projection bound */
-static const crazyflie_real beta6_max = 0.001113913043; /* projection bound */
-static const crazyflie_real delta3_min = 0.0; /* projection bound */
-static const crazyflie_real delta3_max = 0.0006243478261; /* projection bound */
-static const crazyflie_real beta7_min = 0.001207222222; /* projection bound */
-static const crazyflie_real beta7_max = 0.010865; /* projection bound */
-static const crazyflie_real beta8_min = -0.004855; /* projection bound */
-static const crazyflie_real beta8_max = 0.004581666667; /* projection bound */
-static const crazyflie_real delta4_min = 0.0; /* projection bound */
-static const crazyflie_real delta4_max = 0.007243333333; /* projection bound */
-static const crazyflie_real U1_min = 0.0; /* command limit (guards.u_min) */
-static const crazyflie_real U1_max = 0.588; /* command limit (guards.u_max) */
-static const crazyflie_real U2_min = -0.294; /* command limit (guards.u_min) */
-static const crazyflie_real U2_max = 0.294; /* command limit (guards.u_max) */
-static const crazyflie_real U3_min = -0.294; /* command limit (guards.u_min) */
-static const crazyflie_real U3_max = 0.294; /* command limit (guards.u_max) */
-static const crazyflie_real U4_min = -0.294; /* command limit (guards.u_min) */
-static const crazyflie_real U4_max = 0.294; /* command limit (guards.u_max) */
+static const crazyflie_real crazyflie_g = 9.81; /* m/s^2, gravity (Table 1) */
+static const crazyflie_real crazyflie_Ts = 0.002; /* s, sample time of the forward-Euler adaptation */
+static const crazyflie_real crazyflie_c1 = 1.0; /* sliding-surface slope (Table 2) */
+static const crazyflie_real crazyflie_c2 = 4.0; /* sliding-surface slope (Table 2) */
+static const crazyflie_real crazyflie_c3 = 4.0; /* sliding-surface slope (Table 2) */
+static const crazyflie_real crazyflie_c4 = 4.0; /* sliding-surface slope (Table 2) */
+static const crazyflie_real crazyflie_k1 = 6.75; /* reaching gain (Table 2) */
+static const crazyflie_real crazyflie_k2 = 0.05054347826; /* reaching gain (Table 2) */
+static const crazyflie_real crazyflie_k3 = 0.05202898551; /* reaching gain (Table 2) */
+static const crazyflie_real crazyflie_k4 = 0.6036111111; /* reaching gain (Table 2) */
+static const crazyflie_real crazyflie_gamma1 = 0.03506999972; /* learning gain of beta (Table 2) */
+static const crazyflie_real crazyflie_gamma2 = 3.375; /* learning gain of beta (Table 2) */
+static const crazyflie_real crazyflie_gamma3 = 0.008226477582; /* learning gain of beta (Table 2) */
+static const crazyflie_real crazyflie_gamma4 = 0.2056619395; /* learning gain of beta (Table 2) */
+static const crazyflie_real crazyflie_gamma5 = 0.00846825936; /* learning gain of beta (Table 2) */
+static const crazyflie_real crazyflie_gamma6 = 0.211706484; /* learning gain of beta (Table 2) */
+static const crazyflie_real crazyflie_gamma7 = 0.09824399595; /* learning gain of beta (Table 2) */
+static const crazyflie_real crazyflie_gamma8 = 2.456099899; /* learning gain of beta (Table 2) */
+static const crazyflie_real crazyflie_lambda1 = 1.6875; /* learning gain of delta (Table 2) */
+static const crazyflie_real crazyflie_lambda2 = 0.04211956522; /* learning gain of delta (Table 2) */
+static const crazyflie_real crazyflie_lambda3 = 0.04335748792; /* learning gain of delta (Table 2) */
+static const crazyflie_real crazyflie_lambda4 = 0.5030092593; /* learning gain of delta (Table 2) */
+static const crazyflie_real crazyflie_Phi1 = 0.016; /* boundary-layer width (Remark 1) */
+static const crazyflie_real crazyflie_Phi2 = 0.024; /* boundary-layer width (Remark 1) */
+static const crazyflie_real crazyflie_Phi3 = 0.024; /* boundary-layer width (Remark 1) */
+static const crazyflie_real crazyflie_Phi4 = 0.024; /* boundary-layer width (Remark 1) */
+static const crazyflie_real crazyflie_cos_floor = 0.1; /* floor of |cos(phi) cos(theta)| (guards) */
+static const crazyflie_real crazyflie_beta1_min = 0.0135; /* projection bound */
+static const crazyflie_real crazyflie_beta1_max = 0.0405; /* projection bound */
+static const crazyflie_real crazyflie_beta2_min = 0.0; /* projection bound */
+static const crazyflie_real crazyflie_beta2_max = 0.00027; /* projection bound */
+static const crazyflie_real crazyflie_delta1_min = 0.0; /* projection bound */
+static const crazyflie_real crazyflie_delta1_max = 0.054; /* projection bound */
+static const crazyflie_real crazyflie_beta3_min = 0.0001010869565; /* projection bound */
+static const crazyflie_real crazyflie_beta3_max = 0.0009097826087; /* projection bound */
+static const crazyflie_real crazyflie_beta4_min = -0.001105; /* projection bound */
+static const crazyflie_real crazyflie_beta4_max = 0.0004641304348; /* projection bound */
+static const crazyflie_real crazyflie_delta2_min = 0.0; /* projection bound */
+static const crazyflie_real crazyflie_delta2_max = 0.0006065217391; /* projection bound */
+static const crazyflie_real crazyflie_beta5_min = 0.000104057971; /* projection bound */
+static const crazyflie_real crazyflie_beta5_max = 0.0009365217391; /* projection bound */
+static const crazyflie_real crazyflie_beta6_min = -0.0004373913043; /* projection bound */
+static const crazyflie_real crazyflie_beta6_max = 0.001113913043; /* projection bound */
+static const crazyflie_real crazyflie_delta3_min = 0.0; /* projection bound */
+static const crazyflie_real crazyflie_delta3_max = 0.0006243478261; /* projection bound */
+static const crazyflie_real crazyflie_beta7_min = 0.001207222222; /* projection bound */
+static const crazyflie_real crazyflie_beta7_max = 0.010865; /* projection bound */
+static const crazyflie_real crazyflie_beta8_min = -0.004855; /* projection bound */
+static const crazyflie_real crazyflie_beta8_max = 0.004581666667; /* projection bound */
+static const crazyflie_real crazyflie_delta4_min = 0.0; /* projection bound */
+static const crazyflie_real crazyflie_delta4_max = 0.007243333333; /* projection bound */
+static const crazyflie_real crazyflie_U1_min = 0.0; /* command limit (guards.u_min) */
+static const crazyflie_real crazyflie_U1_max = 0.588; /* command limit (guards.u_max) */
+static const crazyflie_real crazyflie_U2_min = -0.294; /* command limit (guards.u_min) */
+static const crazyflie_real crazyflie_U2_max = 0.294; /* command limit (guards.u_max) */
+static const crazyflie_real crazyflie_U3_min = -0.294; /* command limit (guards.u_min) */
+static const crazyflie_real crazyflie_U3_max = 0.294; /* command limit (guards.u_max) */
+static const crazyflie_real crazyflie_U4_min = -0.294; /* command limit (guards.u_min) */
+static const crazyflie_real crazyflie_U4_max = 0.294; /* command limit (guards.u_max) */
 
 /* fmin(a, b) inlined; a NaN in b passes through. */
 static inline crazyflie_real crazyflie_min(crazyflie_real a, crazyflie_real b)
@@ -120,100 +120,125 @@ uint32_t crazyflie_step(crazyflie_state *state, const crazyflie_measurement *y,
 
     /* cos(phi) cos(theta), the vertical share of the thrust (eqs. 9, 18) */
     const crazyflie_real tilt = cos(y->phi)*cos(y->theta);
-    if (fabs(tilt) < cos_floor) status |= CRAZYFLIE_STATUS_TILT_FLOOR; /* Assumption 2 violated */
+    if (fabs(tilt) < crazyflie_cos_floor) status |= CRAZYFLIE_STATUS_TILT_FLOOR; /* Assumption 2 violated */
     /* the tilt, at least cos_floor in magnitude */
-    const crazyflie_real tilt_floored = copysign(crazyflie_max(fabs(tilt), cos_floor), tilt);
+    const crazyflie_real tilt_floored = copysign(crazyflie_max(fabs(tilt), crazyflie_cos_floor), tilt);
 
     /* ---- Altitude channel: sliding surface eq. (17), control eq. (18), adaptation eq. (19) ---- */
     const crazyflie_real e_z = ref->z - y->z;               /* tracking error (Sec. 2.2) */
     const crazyflie_real de_z = ref->dz - y->dz;            /* its rate */
-    const crazyflie_real s1 = c1*e_z + de_z;                /* sliding surface, eq. (17) */
-    const crazyflie_real w1 = c1*de_z + ref->ddz + g;       /* regressor of beta1 in (18), (19) */
-    const crazyflie_real sw1 = crazyflie_min(1.0, crazyflie_max(-1.0, s1/Phi1)); /* sat(s/Phi), Remark 1 */
+    const crazyflie_real s1 = crazyflie_c1*e_z + de_z;      /* sliding surface, eq. (17) */
+    /* regressor of beta1 in (18), (19) */
+    const crazyflie_real w1 = crazyflie_c1*de_z + ref->ddz + crazyflie_g;
+    /* sat(s/Phi), Remark 1 */
+    const crazyflie_real sw1 = crazyflie_min(1.0, crazyflie_max(-1.0, s1/crazyflie_Phi1));
     /* eq. (18) */
-    const crazyflie_real U1_raw = (state->beta[0]*w1 + state->beta[1]*y->dz + state->delta[0]*sw1 + k1*s1)/tilt_floored;
+    const crazyflie_real U1_raw = (state->beta[0]*w1 + state->beta[1]*y->dz + state->delta[0]*sw1
+        + crazyflie_k1*s1)/tilt_floored;
     /* within its limits */
-    const crazyflie_real U1_limited = crazyflie_min(U1_max, crazyflie_max(U1_min, U1_raw));
+    const crazyflie_real U1_limited = crazyflie_min(crazyflie_U1_max, crazyflie_max(crazyflie_U1_min,
+        U1_raw));
     if (U1_limited != U1_raw) status |= CRAZYFLIE_STATUS_SATURATED; /* U1 was outside its limits */
     cmd.U1 = U1_limited;
-    const crazyflie_real beta1_hat_raw = state->beta[0] + Ts*gamma1*s1*w1; /* before its projection */
+    /* before its projection */
+    const crazyflie_real beta1_hat_raw = state->beta[0] + crazyflie_Ts*crazyflie_gamma1*s1*w1;
     /* forward Euler of eq. (19) */
-    next.beta[0] = crazyflie_min(beta1_max, crazyflie_max(beta1_min, beta1_hat_raw));
-    const crazyflie_real beta2_hat_raw = state->beta[1] + Ts*gamma2*s1*y->dz; /* before its projection */
+    next.beta[0] = crazyflie_min(crazyflie_beta1_max, crazyflie_max(crazyflie_beta1_min, beta1_hat_raw));
+    /* before its projection */
+    const crazyflie_real beta2_hat_raw = state->beta[1] + crazyflie_Ts*crazyflie_gamma2*s1*y->dz;
     /* forward Euler of eq. (19) */
-    next.beta[1] = crazyflie_min(beta2_max, crazyflie_max(beta2_min, beta2_hat_raw));
-    const crazyflie_real delta1_hat_raw = state->delta[0] + Ts*lambda1*fabs(s1); /* before its projection */
+    next.beta[1] = crazyflie_min(crazyflie_beta2_max, crazyflie_max(crazyflie_beta2_min, beta2_hat_raw));
+    /* before its projection */
+    const crazyflie_real delta1_hat_raw = state->delta[0] + crazyflie_Ts*crazyflie_lambda1*fabs(s1);
     /* forward Euler of eq. (19) */
-    next.delta[0] = crazyflie_min(delta1_max, crazyflie_max(delta1_min, delta1_hat_raw));
+    next.delta[0] = crazyflie_min(crazyflie_delta1_max, crazyflie_max(crazyflie_delta1_min, delta1_hat_raw));
 
     /* ---- Roll channel: sliding surface eq. (28), control eq. (29), adaptation eq. (30) ---- */
     const crazyflie_real e_phi = ref->phi - y->phi;         /* tracking error (Sec. 2.2) */
     const crazyflie_real de_phi = ref->dphi - y->dphi;      /* its rate */
-    const crazyflie_real s2 = c2*e_phi + de_phi;            /* sliding surface, eq. (28) */
-    const crazyflie_real w2 = c2*de_phi + ref->ddphi;       /* regressor of beta3 in (29), (30) */
+    const crazyflie_real s2 = crazyflie_c2*e_phi + de_phi;  /* sliding surface, eq. (28) */
+    const crazyflie_real w2 = crazyflie_c2*de_phi + ref->ddphi; /* regressor of beta3 in (29), (30) */
     const crazyflie_real r2 = y->dtheta*y->dpsi;            /* regressor of beta4: the coupling rates */
-    const crazyflie_real sw2 = crazyflie_min(1.0, crazyflie_max(-1.0, s2/Phi2)); /* sat(s/Phi), Remark 1 */
+    /* sat(s/Phi), Remark 1 */
+    const crazyflie_real sw2 = crazyflie_min(1.0, crazyflie_max(-1.0, s2/crazyflie_Phi2));
     /* eq. (29) */
-    const crazyflie_real U2_raw = state->delta[1]*sw2 + k2*s2 + state->beta[2]*w2 - state->beta[3]*r2;
+    const crazyflie_real U2_raw = state->delta[1]*sw2 + crazyflie_k2*s2 + state->beta[2]*w2
+        - state->beta[3]*r2;
     /* within its limits */
-    const crazyflie_real U2_limited = crazyflie_min(U2_max, crazyflie_max(U2_min, U2_raw));
+    const crazyflie_real U2_limited = crazyflie_min(crazyflie_U2_max, crazyflie_max(crazyflie_U2_min,
+        U2_raw));
     if (U2_limited != U2_raw) status |= CRAZYFLIE_STATUS_SATURATED; /* U2 was outside its limits */
     cmd.U2 = U2_limited;
-    const crazyflie_real beta3_hat_raw = state->beta[2] + Ts*gamma3*s2*w2; /* before its projection */
+    /* before its projection */
+    const crazyflie_real beta3_hat_raw = state->beta[2] + crazyflie_Ts*crazyflie_gamma3*s2*w2;
     /* forward Euler of eq. (30) */
-    next.beta[2] = crazyflie_min(beta3_max, crazyflie_max(beta3_min, beta3_hat_raw));
-    const crazyflie_real beta4_hat_raw = state->beta[3] - Ts*gamma4*s2*r2; /* before its projection */
+    next.beta[2] = crazyflie_min(crazyflie_beta3_max, crazyflie_max(crazyflie_beta3_min, beta3_hat_raw));
+    /* before its projection */
+    const crazyflie_real beta4_hat_raw = state->beta[3] - crazyflie_Ts*crazyflie_gamma4*s2*r2;
     /* forward Euler of eq. (30) */
-    next.beta[3] = crazyflie_min(beta4_max, crazyflie_max(beta4_min, beta4_hat_raw));
-    const crazyflie_real delta2_hat_raw = state->delta[1] + Ts*lambda2*fabs(s2); /* before its projection */
+    next.beta[3] = crazyflie_min(crazyflie_beta4_max, crazyflie_max(crazyflie_beta4_min, beta4_hat_raw));
+    /* before its projection */
+    const crazyflie_real delta2_hat_raw = state->delta[1] + crazyflie_Ts*crazyflie_lambda2*fabs(s2);
     /* forward Euler of eq. (30) */
-    next.delta[1] = crazyflie_min(delta2_max, crazyflie_max(delta2_min, delta2_hat_raw));
+    next.delta[1] = crazyflie_min(crazyflie_delta2_max, crazyflie_max(crazyflie_delta2_min, delta2_hat_raw));
 
     /* ---- Pitch channel: sliding surface below eq. (42), control eq. (39), adaptation eq. (40) ---- */
     const crazyflie_real e_theta = ref->theta - y->theta;   /* tracking error (Sec. 2.2) */
     const crazyflie_real de_theta = ref->dtheta - y->dtheta; /* its rate */
-    const crazyflie_real s3 = c3*e_theta + de_theta;        /* sliding surface, below eq. (42) */
-    const crazyflie_real w3 = c3*de_theta + ref->ddtheta;   /* regressor of beta5 in (39), (40) */
+    const crazyflie_real s3 = crazyflie_c3*e_theta + de_theta; /* sliding surface, below eq. (42) */
+    const crazyflie_real w3 = crazyflie_c3*de_theta + ref->ddtheta; /* regressor of beta5 in (39), (40) */
     const crazyflie_real r3 = y->dphi*y->dpsi;              /* regressor of beta6: the coupling rates */
-    const crazyflie_real sw3 = crazyflie_min(1.0, crazyflie_max(-1.0, s3/Phi3)); /* sat(s/Phi), Remark 1 */
+    /* sat(s/Phi), Remark 1 */
+    const crazyflie_real sw3 = crazyflie_min(1.0, crazyflie_max(-1.0, s3/crazyflie_Phi3));
     /* eq. (39) */
-    const crazyflie_real U3_raw = state->delta[2]*sw3 + k3*s3 + state->beta[4]*w3 - state->beta[5]*r3;
+    const crazyflie_real U3_raw = state->delta[2]*sw3 + crazyflie_k3*s3 + state->beta[4]*w3
+        - state->beta[5]*r3;
     /* within its limits */
-    const crazyflie_real U3_limited = crazyflie_min(U3_max, crazyflie_max(U3_min, U3_raw));
+    const crazyflie_real U3_limited = crazyflie_min(crazyflie_U3_max, crazyflie_max(crazyflie_U3_min,
+        U3_raw));
     if (U3_limited != U3_raw) status |= CRAZYFLIE_STATUS_SATURATED; /* U3 was outside its limits */
     cmd.U3 = U3_limited;
-    const crazyflie_real beta5_hat_raw = state->beta[4] + Ts*gamma5*s3*w3; /* before its projection */
+    /* before its projection */
+    const crazyflie_real beta5_hat_raw = state->beta[4] + crazyflie_Ts*crazyflie_gamma5*s3*w3;
     /* forward Euler of eq. (40) */
-    next.beta[4] = crazyflie_min(beta5_max, crazyflie_max(beta5_min, beta5_hat_raw));
-    const crazyflie_real beta6_hat_raw = state->beta[5] - Ts*gamma6*s3*r3; /* before its projection */
+    next.beta[4] = crazyflie_min(crazyflie_beta5_max, crazyflie_max(crazyflie_beta5_min, beta5_hat_raw));
+    /* before its projection */
+    const crazyflie_real beta6_hat_raw = state->beta[5] - crazyflie_Ts*crazyflie_gamma6*s3*r3;
     /* forward Euler of eq. (40) */
-    next.beta[5] = crazyflie_min(beta6_max, crazyflie_max(beta6_min, beta6_hat_raw));
-    const crazyflie_real delta3_hat_raw = state->delta[2] + Ts*lambda3*fabs(s3); /* before its projection */
+    next.beta[5] = crazyflie_min(crazyflie_beta6_max, crazyflie_max(crazyflie_beta6_min, beta6_hat_raw));
+    /* before its projection */
+    const crazyflie_real delta3_hat_raw = state->delta[2] + crazyflie_Ts*crazyflie_lambda3*fabs(s3);
     /* forward Euler of eq. (40) */
-    next.delta[2] = crazyflie_min(delta3_max, crazyflie_max(delta3_min, delta3_hat_raw));
+    next.delta[2] = crazyflie_min(crazyflie_delta3_max, crazyflie_max(crazyflie_delta3_min, delta3_hat_raw));
 
     /* ---- Yaw channel: sliding surface below eq. (42), control eq. (41), adaptation eq. (42) ---- */
     const crazyflie_real e_psi = ref->psi - y->psi;         /* tracking error (Sec. 2.2) */
     const crazyflie_real de_psi = ref->dpsi - y->dpsi;      /* its rate */
-    const crazyflie_real s4 = c4*e_psi + de_psi;            /* sliding surface, below eq. (42) */
-    const crazyflie_real w4 = c4*de_psi + ref->ddpsi;       /* regressor of beta7 in (41), (42) */
+    const crazyflie_real s4 = crazyflie_c4*e_psi + de_psi;  /* sliding surface, below eq. (42) */
+    const crazyflie_real w4 = crazyflie_c4*de_psi + ref->ddpsi; /* regressor of beta7 in (41), (42) */
     const crazyflie_real r4 = y->dphi*y->dtheta;            /* regressor of beta8: the coupling rates */
-    const crazyflie_real sw4 = crazyflie_min(1.0, crazyflie_max(-1.0, s4/Phi4)); /* sat(s/Phi), Remark 1 */
+    /* sat(s/Phi), Remark 1 */
+    const crazyflie_real sw4 = crazyflie_min(1.0, crazyflie_max(-1.0, s4/crazyflie_Phi4));
     /* eq. (41) */
-    const crazyflie_real U4_raw = state->delta[3]*sw4 + k4*s4 + state->beta[6]*w4 - state->beta[7]*r4;
+    const crazyflie_real U4_raw = state->delta[3]*sw4 + crazyflie_k4*s4 + state->beta[6]*w4
+        - state->beta[7]*r4;
     /* within its limits */
-    const crazyflie_real U4_limited = crazyflie_min(U4_max, crazyflie_max(U4_min, U4_raw));
+    const crazyflie_real U4_limited = crazyflie_min(crazyflie_U4_max, crazyflie_max(crazyflie_U4_min,
+        U4_raw));
     if (U4_limited != U4_raw) status |= CRAZYFLIE_STATUS_SATURATED; /* U4 was outside its limits */
     cmd.U4 = U4_limited;
-    const crazyflie_real beta7_hat_raw = state->beta[6] + Ts*gamma7*s4*w4; /* before its projection */
+    /* before its projection */
+    const crazyflie_real beta7_hat_raw = state->beta[6] + crazyflie_Ts*crazyflie_gamma7*s4*w4;
     /* forward Euler of eq. (42) */
-    next.beta[6] = crazyflie_min(beta7_max, crazyflie_max(beta7_min, beta7_hat_raw));
-    const crazyflie_real beta8_hat_raw = state->beta[7] - Ts*gamma8*s4*r4; /* before its projection */
+    next.beta[6] = crazyflie_min(crazyflie_beta7_max, crazyflie_max(crazyflie_beta7_min, beta7_hat_raw));
+    /* before its projection */
+    const crazyflie_real beta8_hat_raw = state->beta[7] - crazyflie_Ts*crazyflie_gamma8*s4*r4;
     /* forward Euler of eq. (42) */
-    next.beta[7] = crazyflie_min(beta8_max, crazyflie_max(beta8_min, beta8_hat_raw));
-    const crazyflie_real delta4_hat_raw = state->delta[3] + Ts*lambda4*fabs(s4); /* before its projection */
+    next.beta[7] = crazyflie_min(crazyflie_beta8_max, crazyflie_max(crazyflie_beta8_min, beta8_hat_raw));
+    /* before its projection */
+    const crazyflie_real delta4_hat_raw = state->delta[3] + crazyflie_Ts*crazyflie_lambda4*fabs(s4);
     /* forward Euler of eq. (42) */
-    next.delta[3] = crazyflie_min(delta4_max, crazyflie_max(delta4_min, delta4_hat_raw));
+    next.delta[3] = crazyflie_min(crazyflie_delta4_max, crazyflie_max(crazyflie_delta4_min, delta4_hat_raw));
 
     /* ---- Commit: only a finite command and state leave this step. The test is on the
      * results before any clamp or projection, so that no clamp can hide an overflow. ---- */

@@ -23,10 +23,12 @@ typedef double crazyflie_real;
 
 #define CRAZYFLIE_SAMPLE_TIME 0.002 /* s */
 
-/* Status bits of crazyflie_step. Guards of this configuration: non-finite guard: on; floor of |cos(phi) cos(theta)|: 0.1; command limits: U1 in [0, 0.588], U2 in [-0.294, 0.294], U3 in [-0.294, 0.294], U4 in [-0.294, 0.294]. */
+/* Status bits of crazyflie_step. Guards of this configuration: non-finite guard: on;
+ * floor of |cos(phi) cos(theta)|: 0.1;
+ * command limits: U1 in [0, 0.588], U2 in [-0.294, 0.294], U3 in [-0.294, 0.294], U4 in [-0.294, 0.294]. */
 #define CRAZYFLIE_STATUS_OK 0u /* nothing unusual */
-#define CRAZYFLIE_STATUS_NONFINITE 1u /* a non-finite input or result: state untouched, last valid command held */
-#define CRAZYFLIE_STATUS_TILT_FLOOR 2u /* |cos(phi) cos(theta)| was below the floor and was clamped (Assumption 2) */
+#define CRAZYFLIE_STATUS_NONFINITE 1u /* a non-finite input or result: state untouched, last command held */
+#define CRAZYFLIE_STATUS_TILT_FLOOR 2u /* |cos(phi) cos(theta)| below the floor was clamped (Assumption 2) */
 #define CRAZYFLIE_STATUS_SATURATED 4u /* a command was clamped to its limits */
 
 /* Measured altitude and attitude, with their rates. */

@@ -10,5 +10,6 @@ project(f450 C)
 add_library(f450 STATIC f450.c)
 target_include_directories(f450 PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 set_target_properties(f450 PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF)
-target_compile_options(f450 PRIVATE -Wall -Wextra -Wpedantic -Wconversion -Wdouble-promotion -Wshadow -Werror -O2)
+target_compile_options(f450 PRIVATE
+                       -Wall -Wextra -Wpedantic -Wconversion -Wdouble-promotion -Wshadow -Werror -O2)
 target_link_libraries(f450 PUBLIC m)

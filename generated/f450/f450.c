@@ -10,65 +10,65 @@
 #include <math.h>
 
 /* Parameters of the law. */
-static const f450_real g = 9.81; /* m/s^2, gravity (Table 1) */
-static const f450_real Ts = 0.002; /* s, sample time of the forward-Euler adaptation */
-static const f450_real c1 = 1.0; /* sliding-surface slope (Table 2) */
-static const f450_real c2 = 4.0; /* sliding-surface slope (Table 2) */
-static const f450_real c3 = 4.0; /* sliding-surface slope (Table 2) */
-static const f450_real c4 = 4.0; /* sliding-surface slope (Table 2) */
-static const f450_real k1 = 300.0; /* reaching gain (Table 2) */
-static const f450_real k2 = 8.666666667; /* reaching gain (Table 2) */
-static const f450_real k3 = 8.666666667; /* reaching gain (Table 2) */
-static const f450_real k4 = 243.75; /* reaching gain (Table 2) */
-static const f450_real gamma1 = 1.558666654; /* learning gain of beta (Table 2) */
-static const f450_real gamma2 = 150.0; /* learning gain of beta (Table 2) */
-static const f450_real gamma3 = 1.410590278; /* learning gain of beta (Table 2) */
-static const f450_real gamma4 = 35.26475694; /* learning gain of beta (Table 2) */
-static const f450_real gamma5 = 1.410590278; /* learning gain of beta (Table 2) */
-static const f450_real gamma6 = 35.26475694; /* learning gain of beta (Table 2) */
-static const f450_real gamma7 = 39.67285156; /* learning gain of beta (Table 2) */
-static const f450_real gamma8 = 991.8212891; /* learning gain of beta (Table 2) */
-static const f450_real lambda1 = 75.0; /* learning gain of delta (Table 2) */
-static const f450_real lambda2 = 7.222222222; /* learning gain of delta (Table 2) */
-static const f450_real lambda3 = 7.222222222; /* learning gain of delta (Table 2) */
-static const f450_real lambda4 = 203.125; /* learning gain of delta (Table 2) */
-static const f450_real Phi1 = 0.016; /* boundary-layer width (Remark 1) */
-static const f450_real Phi2 = 0.024; /* boundary-layer width (Remark 1) */
-static const f450_real Phi3 = 0.024; /* boundary-layer width (Remark 1) */
-static const f450_real Phi4 = 0.024; /* boundary-layer width (Remark 1) */
-static const f450_real cos_floor = 0.1; /* floor of |cos(phi) cos(theta)| (guards) */
-static const f450_real beta1_min = 0.6; /* projection bound */
-static const f450_real beta1_max = 1.8; /* projection bound */
-static const f450_real beta2_min = 0.0075; /* projection bound */
-static const f450_real beta2_max = 0.0225; /* projection bound */
-static const f450_real delta1_min = 0.0; /* projection bound */
-static const f450_real delta1_max = 2.4; /* projection bound */
-static const f450_real beta3_min = 0.01733333333; /* projection bound */
-static const f450_real beta3_max = 0.156; /* projection bound */
-static const f450_real beta4_min = -0.26; /* projection bound */
-static const f450_real beta4_max = 0.052; /* projection bound */
-static const f450_real delta2_min = 0.0; /* projection bound */
-static const f450_real delta2_max = 0.104; /* projection bound */
-static const f450_real beta5_min = 0.01733333333; /* projection bound */
-static const f450_real beta5_max = 0.156; /* projection bound */
-static const f450_real beta6_min = -0.052; /* projection bound */
-static const f450_real beta6_max = 0.26; /* projection bound */
-static const f450_real delta3_min = 0.0; /* projection bound */
-static const f450_real delta3_max = 0.104; /* projection bound */
-static const f450_real beta7_min = 0.4875; /* projection bound */
-static const f450_real beta7_max = 4.3875; /* projection bound */
-static const f450_real beta8_min = -1.4625; /* projection bound */
-static const f450_real beta8_max = 1.4625; /* projection bound */
-static const f450_real delta4_min = 0.0; /* projection bound */
-static const f450_real delta4_max = 2.925; /* projection bound */
-static const f450_real U1_min = 0.0; /* command limit (guards.u_min) */
-static const f450_real U1_max = 24.0; /* command limit (guards.u_max) */
-static const f450_real U2_min = -12.0; /* command limit (guards.u_min) */
-static const f450_real U2_max = 12.0; /* command limit (guards.u_max) */
-static const f450_real U3_min = -12.0; /* command limit (guards.u_min) */
-static const f450_real U3_max = 12.0; /* command limit (guards.u_max) */
-static const f450_real U4_min = -12.0; /* command limit (guards.u_min) */
-static const f450_real U4_max = 12.0; /* command limit (guards.u_max) */
+static const f450_real f450_g = 9.81; /* m/s^2, gravity (Table 1) */
+static const f450_real f450_Ts = 0.002; /* s, sample time of the forward-Euler adaptation */
+static const f450_real f450_c1 = 1.0; /* sliding-surface slope (Table 2) */
+static const f450_real f450_c2 = 4.0; /* sliding-surface slope (Table 2) */
+static const f450_real f450_c3 = 4.0; /* sliding-surface slope (Table 2) */
+static const f450_real f450_c4 = 4.0; /* sliding-surface slope (Table 2) */
+static const f450_real f450_k1 = 300.0; /* reaching gain (Table 2) */
+static const f450_real f450_k2 = 8.666666667; /* reaching gain (Table 2) */
+static const f450_real f450_k3 = 8.666666667; /* reaching gain (Table 2) */
+static const f450_real f450_k4 = 243.75; /* reaching gain (Table 2) */
+static const f450_real f450_gamma1 = 1.558666654; /* learning gain of beta (Table 2) */
+static const f450_real f450_gamma2 = 150.0; /* learning gain of beta (Table 2) */
+static const f450_real f450_gamma3 = 1.410590278; /* learning gain of beta (Table 2) */
+static const f450_real f450_gamma4 = 35.26475694; /* learning gain of beta (Table 2) */
+static const f450_real f450_gamma5 = 1.410590278; /* learning gain of beta (Table 2) */
+static const f450_real f450_gamma6 = 35.26475694; /* learning gain of beta (Table 2) */
+static const f450_real f450_gamma7 = 39.67285156; /* learning gain of beta (Table 2) */
+static const f450_real f450_gamma8 = 991.8212891; /* learning gain of beta (Table 2) */
+static const f450_real f450_lambda1 = 75.0; /* learning gain of delta (Table 2) */
+static const f450_real f450_lambda2 = 7.222222222; /* learning gain of delta (Table 2) */
+static const f450_real f450_lambda3 = 7.222222222; /* learning gain of delta (Table 2) */
+static const f450_real f450_lambda4 = 203.125; /* learning gain of delta (Table 2) */
+static const f450_real f450_Phi1 = 0.016; /* boundary-layer width (Remark 1) */
+static const f450_real f450_Phi2 = 0.024; /* boundary-layer width (Remark 1) */
+static const f450_real f450_Phi3 = 0.024; /* boundary-layer width (Remark 1) */
+static const f450_real f450_Phi4 = 0.024; /* boundary-layer width (Remark 1) */
+static const f450_real f450_cos_floor = 0.1; /* floor of |cos(phi) cos(theta)| (guards) */
+static const f450_real f450_beta1_min = 0.6; /* projection bound */
+static const f450_real f450_beta1_max = 1.8; /* projection bound */
+static const f450_real f450_beta2_min = 0.0075; /* projection bound */
+static const f450_real f450_beta2_max = 0.0225; /* projection bound */
+static const f450_real f450_delta1_min = 0.0; /* projection bound */
+static const f450_real f450_delta1_max = 2.4; /* projection bound */
+static const f450_real f450_beta3_min = 0.01733333333; /* projection bound */
+static const f450_real f450_beta3_max = 0.156; /* projection bound */
+static const f450_real f450_beta4_min = -0.26; /* projection bound */
+static const f450_real f450_beta4_max = 0.052; /* projection bound */
+static const f450_real f450_delta2_min = 0.0; /* projection bound */
+static const f450_real f450_delta2_max = 0.104; /* projection bound */
+static const f450_real f450_beta5_min = 0.01733333333; /* projection bound */
+static const f450_real f450_beta5_max = 0.156; /* projection bound */
+static const f450_real f450_beta6_min = -0.052; /* projection bound */
+static const f450_real f450_beta6_max = 0.26; /* projection bound */
+static const f450_real f450_delta3_min = 0.0; /* projection bound */
+static const f450_real f450_delta3_max = 0.104; /* projection bound */
+static const f450_real f450_beta7_min = 0.4875; /* projection bound */
+static const f450_real f450_beta7_max = 4.3875; /* projection bound */
+static const f450_real f450_beta8_min = -1.4625; /* projection bound */
+static const f450_real f450_beta8_max = 1.4625; /* projection bound */
+static const f450_real f450_delta4_min = 0.0; /* projection bound */
+static const f450_real f450_delta4_max = 2.925; /* projection bound */
+static const f450_real f450_U1_min = 0.0; /* command limit (guards.u_min) */
+static const f450_real f450_U1_max = 24.0; /* command limit (guards.u_max) */
+static const f450_real f450_U2_min = -12.0; /* command limit (guards.u_min) */
+static const f450_real f450_U2_max = 12.0; /* command limit (guards.u_max) */
+static const f450_real f450_U3_min = -12.0; /* command limit (guards.u_min) */
+static const f450_real f450_U3_max = 12.0; /* command limit (guards.u_max) */
+static const f450_real f450_U4_min = -12.0; /* command limit (guards.u_min) */
+static const f450_real f450_U4_max = 12.0; /* command limit (guards.u_max) */
 
 /* fmin(a, b) inlined; a NaN in b passes through. */
 static inline f450_real f450_min(f450_real a, f450_real b)
@@ -120,81 +120,101 @@ uint32_t f450_step(f450_state *state, const f450_measurement *y,
 
     /* cos(phi) cos(theta), the vertical share of the thrust (eqs. 9, 18) */
     const f450_real tilt = cos(y->phi)*cos(y->theta);
-    if (fabs(tilt) < cos_floor) status |= F450_STATUS_TILT_FLOOR; /* Assumption 2 violated */
+    if (fabs(tilt) < f450_cos_floor) status |= F450_STATUS_TILT_FLOOR; /* Assumption 2 violated */
     /* the tilt, at least cos_floor in magnitude */
-    const f450_real tilt_floored = copysign(f450_max(fabs(tilt), cos_floor), tilt);
+    const f450_real tilt_floored = copysign(f450_max(fabs(tilt), f450_cos_floor), tilt);
 
     /* ---- Altitude channel: sliding surface eq. (17), control eq. (18), adaptation eq. (19) ---- */
     const f450_real e_z = ref->z - y->z;                    /* tracking error (Sec. 2.2) */
     const f450_real de_z = ref->dz - y->dz;                 /* its rate */
-    const f450_real s1 = c1*e_z + de_z;                     /* sliding surface, eq. (17) */
-    const f450_real w1 = c1*de_z + ref->ddz + g;            /* regressor of beta1 in (18), (19) */
-    const f450_real sw1 = f450_min(1.0, f450_max(-1.0, s1/Phi1)); /* sat(s/Phi), Remark 1 */
+    const f450_real s1 = f450_c1*e_z + de_z;                /* sliding surface, eq. (17) */
+    const f450_real w1 = f450_c1*de_z + ref->ddz + f450_g;  /* regressor of beta1 in (18), (19) */
+    const f450_real sw1 = f450_min(1.0, f450_max(-1.0, s1/f450_Phi1)); /* sat(s/Phi), Remark 1 */
     /* eq. (18) */
-    const f450_real U1_raw = (state->beta[0]*w1 + state->beta[1]*y->dz + state->delta[0]*sw1 + k1*s1)/tilt_floored;
-    const f450_real U1_limited = f450_min(U1_max, f450_max(U1_min, U1_raw)); /* within its limits */
+    const f450_real U1_raw = (state->beta[0]*w1 + state->beta[1]*y->dz + state->delta[0]*sw1
+        + f450_k1*s1)/tilt_floored;
+    const f450_real U1_limited = f450_min(f450_U1_max, f450_max(f450_U1_min, U1_raw)); /* within its limits */
     if (U1_limited != U1_raw) status |= F450_STATUS_SATURATED; /* U1 was outside its limits */
     cmd.U1 = U1_limited;
-    const f450_real beta1_hat_raw = state->beta[0] + Ts*gamma1*s1*w1; /* before its projection */
-    next.beta[0] = f450_min(beta1_max, f450_max(beta1_min, beta1_hat_raw)); /* forward Euler of eq. (19) */
-    const f450_real beta2_hat_raw = state->beta[1] + Ts*gamma2*s1*y->dz; /* before its projection */
-    next.beta[1] = f450_min(beta2_max, f450_max(beta2_min, beta2_hat_raw)); /* forward Euler of eq. (19) */
-    const f450_real delta1_hat_raw = state->delta[0] + Ts*lambda1*fabs(s1); /* before its projection */
-    next.delta[0] = f450_min(delta1_max, f450_max(delta1_min, delta1_hat_raw)); /* forward Euler of eq. (19) */
+    const f450_real beta1_hat_raw = state->beta[0] + f450_Ts*f450_gamma1*s1*w1; /* before its projection */
+    /* forward Euler of eq. (19) */
+    next.beta[0] = f450_min(f450_beta1_max, f450_max(f450_beta1_min, beta1_hat_raw));
+    const f450_real beta2_hat_raw = state->beta[1] + f450_Ts*f450_gamma2*s1*y->dz; /* before its projection */
+    /* forward Euler of eq. (19) */
+    next.beta[1] = f450_min(f450_beta2_max, f450_max(f450_beta2_min, beta2_hat_raw));
+    /* before its projection */
+    const f450_real delta1_hat_raw = state->delta[0] + f450_Ts*f450_lambda1*fabs(s1);
+    /* forward Euler of eq. (19) */
+    next.delta[0] = f450_min(f450_delta1_max, f450_max(f450_delta1_min, delta1_hat_raw));
 
     /* ---- Roll channel: sliding surface eq. (28), control eq. (29), adaptation eq. (30) ---- */
     const f450_real e_phi = ref->phi - y->phi;              /* tracking error (Sec. 2.2) */
     const f450_real de_phi = ref->dphi - y->dphi;           /* its rate */
-    const f450_real s2 = c2*e_phi + de_phi;                 /* sliding surface, eq. (28) */
-    const f450_real w2 = c2*de_phi + ref->ddphi;            /* regressor of beta3 in (29), (30) */
+    const f450_real s2 = f450_c2*e_phi + de_phi;            /* sliding surface, eq. (28) */
+    const f450_real w2 = f450_c2*de_phi + ref->ddphi;       /* regressor of beta3 in (29), (30) */
     const f450_real r2 = y->dtheta*y->dpsi;                 /* regressor of beta4: the coupling rates */
-    const f450_real sw2 = f450_min(1.0, f450_max(-1.0, s2/Phi2)); /* sat(s/Phi), Remark 1 */
-    const f450_real U2_raw = state->delta[1]*sw2 + k2*s2 + state->beta[2]*w2 - state->beta[3]*r2; /* eq. (29) */
-    const f450_real U2_limited = f450_min(U2_max, f450_max(U2_min, U2_raw)); /* within its limits */
+    const f450_real sw2 = f450_min(1.0, f450_max(-1.0, s2/f450_Phi2)); /* sat(s/Phi), Remark 1 */
+    /* eq. (29) */
+    const f450_real U2_raw = state->delta[1]*sw2 + f450_k2*s2 + state->beta[2]*w2 - state->beta[3]*r2;
+    const f450_real U2_limited = f450_min(f450_U2_max, f450_max(f450_U2_min, U2_raw)); /* within its limits */
     if (U2_limited != U2_raw) status |= F450_STATUS_SATURATED; /* U2 was outside its limits */
     cmd.U2 = U2_limited;
-    const f450_real beta3_hat_raw = state->beta[2] + Ts*gamma3*s2*w2; /* before its projection */
-    next.beta[2] = f450_min(beta3_max, f450_max(beta3_min, beta3_hat_raw)); /* forward Euler of eq. (30) */
-    const f450_real beta4_hat_raw = state->beta[3] - Ts*gamma4*s2*r2; /* before its projection */
-    next.beta[3] = f450_min(beta4_max, f450_max(beta4_min, beta4_hat_raw)); /* forward Euler of eq. (30) */
-    const f450_real delta2_hat_raw = state->delta[1] + Ts*lambda2*fabs(s2); /* before its projection */
-    next.delta[1] = f450_min(delta2_max, f450_max(delta2_min, delta2_hat_raw)); /* forward Euler of eq. (30) */
+    const f450_real beta3_hat_raw = state->beta[2] + f450_Ts*f450_gamma3*s2*w2; /* before its projection */
+    /* forward Euler of eq. (30) */
+    next.beta[2] = f450_min(f450_beta3_max, f450_max(f450_beta3_min, beta3_hat_raw));
+    const f450_real beta4_hat_raw = state->beta[3] - f450_Ts*f450_gamma4*s2*r2; /* before its projection */
+    /* forward Euler of eq. (30) */
+    next.beta[3] = f450_min(f450_beta4_max, f450_max(f450_beta4_min, beta4_hat_raw));
+    /* before its projection */
+    const f450_real delta2_hat_raw = state->delta[1] + f450_Ts*f450_lambda2*fabs(s2);
+    /* forward Euler of eq. (30) */
+    next.delta[1] = f450_min(f450_delta2_max, f450_max(f450_delta2_min, delta2_hat_raw));
 
     /* ---- Pitch channel: sliding surface below eq. (42), control eq. (39), adaptation eq. (40) ---- */
     const f450_real e_theta = ref->theta - y->theta;        /* tracking error (Sec. 2.2) */
     const f450_real de_theta = ref->dtheta - y->dtheta;     /* its rate */
-    const f450_real s3 = c3*e_theta + de_theta;             /* sliding surface, below eq. (42) */
-    const f450_real w3 = c3*de_theta + ref->ddtheta;        /* regressor of beta5 in (39), (40) */
+    const f450_real s3 = f450_c3*e_theta + de_theta;        /* sliding surface, below eq. (42) */
+    const f450_real w3 = f450_c3*de_theta + ref->ddtheta;   /* regressor of beta5 in (39), (40) */
     const f450_real r3 = y->dphi*y->dpsi;                   /* regressor of beta6: the coupling rates */
-    const f450_real sw3 = f450_min(1.0, f450_max(-1.0, s3/Phi3)); /* sat(s/Phi), Remark 1 */
-    const f450_real U3_raw = state->delta[2]*sw3 + k3*s3 + state->beta[4]*w3 - state->beta[5]*r3; /* eq. (39) */
-    const f450_real U3_limited = f450_min(U3_max, f450_max(U3_min, U3_raw)); /* within its limits */
+    const f450_real sw3 = f450_min(1.0, f450_max(-1.0, s3/f450_Phi3)); /* sat(s/Phi), Remark 1 */
+    /* eq. (39) */
+    const f450_real U3_raw = state->delta[2]*sw3 + f450_k3*s3 + state->beta[4]*w3 - state->beta[5]*r3;
+    const f450_real U3_limited = f450_min(f450_U3_max, f450_max(f450_U3_min, U3_raw)); /* within its limits */
     if (U3_limited != U3_raw) status |= F450_STATUS_SATURATED; /* U3 was outside its limits */
     cmd.U3 = U3_limited;
-    const f450_real beta5_hat_raw = state->beta[4] + Ts*gamma5*s3*w3; /* before its projection */
-    next.beta[4] = f450_min(beta5_max, f450_max(beta5_min, beta5_hat_raw)); /* forward Euler of eq. (40) */
-    const f450_real beta6_hat_raw = state->beta[5] - Ts*gamma6*s3*r3; /* before its projection */
-    next.beta[5] = f450_min(beta6_max, f450_max(beta6_min, beta6_hat_raw)); /* forward Euler of eq. (40) */
-    const f450_real delta3_hat_raw = state->delta[2] + Ts*lambda3*fabs(s3); /* before its projection */
-    next.delta[2] = f450_min(delta3_max, f450_max(delta3_min, delta3_hat_raw)); /* forward Euler of eq. (40) */
+    const f450_real beta5_hat_raw = state->beta[4] + f450_Ts*f450_gamma5*s3*w3; /* before its projection */
+    /* forward Euler of eq. (40) */
+    next.beta[4] = f450_min(f450_beta5_max, f450_max(f450_beta5_min, beta5_hat_raw));
+    const f450_real beta6_hat_raw = state->beta[5] - f450_Ts*f450_gamma6*s3*r3; /* before its projection */
+    /* forward Euler of eq. (40) */
+    next.beta[5] = f450_min(f450_beta6_max, f450_max(f450_beta6_min, beta6_hat_raw));
+    /* before its projection */
+    const f450_real delta3_hat_raw = state->delta[2] + f450_Ts*f450_lambda3*fabs(s3);
+    /* forward Euler of eq. (40) */
+    next.delta[2] = f450_min(f450_delta3_max, f450_max(f450_delta3_min, delta3_hat_raw));
 
     /* ---- Yaw channel: sliding surface below eq. (42), control eq. (41), adaptation eq. (42) ---- */
     const f450_real e_psi = ref->psi - y->psi;              /* tracking error (Sec. 2.2) */
     const f450_real de_psi = ref->dpsi - y->dpsi;           /* its rate */
-    const f450_real s4 = c4*e_psi + de_psi;                 /* sliding surface, below eq. (42) */
-    const f450_real w4 = c4*de_psi + ref->ddpsi;            /* regressor of beta7 in (41), (42) */
+    const f450_real s4 = f450_c4*e_psi + de_psi;            /* sliding surface, below eq. (42) */
+    const f450_real w4 = f450_c4*de_psi + ref->ddpsi;       /* regressor of beta7 in (41), (42) */
     const f450_real r4 = y->dphi*y->dtheta;                 /* regressor of beta8: the coupling rates */
-    const f450_real sw4 = f450_min(1.0, f450_max(-1.0, s4/Phi4)); /* sat(s/Phi), Remark 1 */
-    const f450_real U4_raw = state->delta[3]*sw4 + k4*s4 + state->beta[6]*w4 - state->beta[7]*r4; /* eq. (41) */
-    const f450_real U4_limited = f450_min(U4_max, f450_max(U4_min, U4_raw)); /* within its limits */
+    const f450_real sw4 = f450_min(1.0, f450_max(-1.0, s4/f450_Phi4)); /* sat(s/Phi), Remark 1 */
+    /* eq. (41) */
+    const f450_real U4_raw = state->delta[3]*sw4 + f450_k4*s4 + state->beta[6]*w4 - state->beta[7]*r4;
+    const f450_real U4_limited = f450_min(f450_U4_max, f450_max(f450_U4_min, U4_raw)); /* within its limits */
     if (U4_limited != U4_raw) status |= F450_STATUS_SATURATED; /* U4 was outside its limits */
     cmd.U4 = U4_limited;
-    const f450_real beta7_hat_raw = state->beta[6] + Ts*gamma7*s4*w4; /* before its projection */
-    next.beta[6] = f450_min(beta7_max, f450_max(beta7_min, beta7_hat_raw)); /* forward Euler of eq. (42) */
-    const f450_real beta8_hat_raw = state->beta[7] - Ts*gamma8*s4*r4; /* before its projection */
-    next.beta[7] = f450_min(beta8_max, f450_max(beta8_min, beta8_hat_raw)); /* forward Euler of eq. (42) */
-    const f450_real delta4_hat_raw = state->delta[3] + Ts*lambda4*fabs(s4); /* before its projection */
-    next.delta[3] = f450_min(delta4_max, f450_max(delta4_min, delta4_hat_raw)); /* forward Euler of eq. (42) */
+    const f450_real beta7_hat_raw = state->beta[6] + f450_Ts*f450_gamma7*s4*w4; /* before its projection */
+    /* forward Euler of eq. (42) */
+    next.beta[6] = f450_min(f450_beta7_max, f450_max(f450_beta7_min, beta7_hat_raw));
+    const f450_real beta8_hat_raw = state->beta[7] - f450_Ts*f450_gamma8*s4*r4; /* before its projection */
+    /* forward Euler of eq. (42) */
+    next.beta[7] = f450_min(f450_beta8_max, f450_max(f450_beta8_min, beta8_hat_raw));
+    /* before its projection */
+    const f450_real delta4_hat_raw = state->delta[3] + f450_Ts*f450_lambda4*fabs(s4);
+    /* forward Euler of eq. (42) */
+    next.delta[3] = f450_min(f450_delta4_max, f450_max(f450_delta4_min, delta4_hat_raw));
 
     /* ---- Commit: only a finite command and state leave this step. The test is on the
      * results before any clamp or projection, so that no clamp can hide an overflow. ---- */

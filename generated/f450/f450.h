@@ -23,10 +23,12 @@ typedef double f450_real;
 
 #define F450_SAMPLE_TIME 0.002 /* s */
 
-/* Status bits of f450_step. Guards of this configuration: non-finite guard: on; floor of |cos(phi) cos(theta)|: 0.1; command limits: U1 in [0, 24], U2 in [-12, 12], U3 in [-12, 12], U4 in [-12, 12]. */
+/* Status bits of f450_step. Guards of this configuration: non-finite guard: on;
+ * floor of |cos(phi) cos(theta)|: 0.1;
+ * command limits: U1 in [0, 24], U2 in [-12, 12], U3 in [-12, 12], U4 in [-12, 12]. */
 #define F450_STATUS_OK 0u /* nothing unusual */
-#define F450_STATUS_NONFINITE 1u /* a non-finite input or result: state untouched, last valid command held */
-#define F450_STATUS_TILT_FLOOR 2u /* |cos(phi) cos(theta)| was below the floor and was clamped (Assumption 2) */
+#define F450_STATUS_NONFINITE 1u /* a non-finite input or result: state untouched, last command held */
+#define F450_STATUS_TILT_FLOOR 2u /* |cos(phi) cos(theta)| below the floor was clamped (Assumption 2) */
 #define F450_STATUS_SATURATED 4u /* a command was clamped to its limits */
 
 /* Measured altitude and attitude, with their rates. */

@@ -10,5 +10,6 @@ project(lqr_bandwidth C)
 add_library(lqr_bandwidth STATIC lqr_bandwidth.c)
 target_include_directories(lqr_bandwidth PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 set_target_properties(lqr_bandwidth PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF)
-target_compile_options(lqr_bandwidth PRIVATE -Wall -Wextra -Wpedantic -Wconversion -Wdouble-promotion -Wshadow -Werror -O2)
+target_compile_options(lqr_bandwidth PRIVATE
+                       -Wall -Wextra -Wpedantic -Wconversion -Wdouble-promotion -Wshadow -Werror -O2)
 target_link_libraries(lqr_bandwidth PUBLIC m)

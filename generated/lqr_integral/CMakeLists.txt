@@ -10,5 +10,6 @@ project(lqr_integral C)
 add_library(lqr_integral STATIC lqr_integral.c)
 target_include_directories(lqr_integral PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 set_target_properties(lqr_integral PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF)
-target_compile_options(lqr_integral PRIVATE -Wall -Wextra -Wpedantic -Wconversion -Wdouble-promotion -Wshadow -Werror -O2)
+target_compile_options(lqr_integral PRIVATE
+                       -Wall -Wextra -Wpedantic -Wconversion -Wdouble-promotion -Wshadow -Werror -O2)
 target_link_libraries(lqr_integral PUBLIC m)

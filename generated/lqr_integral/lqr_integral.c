@@ -10,26 +10,35 @@
 #include <math.h>
 
 /* Parameters of the law. */
-static const lqr_integral_real g = 9.8; /* m/s^2, gravity (Table 1) */
-static const lqr_integral_real Ts = 0.001; /* s, sample time of the integrators */
-static const lqr_integral_real cos_floor = 0.1; /* floor of |cos(phi) cos(theta)| (guards) */
-static const lqr_integral_real Kp1 = 6259.6486975278995; /* DARE gain at Ts = 0.001 s, on e_z */
-static const lqr_integral_real Kd1 = 169.51163262351608; /* DARE gain at Ts = 0.001 s, on de_z */
-static const lqr_integral_real inertia1 = 2.33; /* 1/b of the hover linearization: m */
-static const lqr_integral_real Ki1 = 92655.43594197663; /* DARE gain at Ts = 0.001 s, on the integral of e_z */
-static const lqr_integral_real drag1 = 0.012; /* N/(m/s), kz (Table 1) */
-static const lqr_integral_real Kp2 = 158.72596120819915; /* DARE gain at Ts = 0.001 s, on e_phi */
-static const lqr_integral_real Kd2 = 11.236396974250566; /* DARE gain at Ts = 0.001 s, on de_phi */
-static const lqr_integral_real inertia2 = 0.4; /* 1/b of the hover linearization */
-static const lqr_integral_real Ki2 = 905.1900045076359; /* DARE gain at Ts = 0.001 s, on the integral of e_phi */
-static const lqr_integral_real Kp3 = 159.71109987827882; /* DARE gain at Ts = 0.001 s, on e_theta */
-static const lqr_integral_real Kd3 = 11.271112959734415; /* DARE gain at Ts = 0.001 s, on de_theta */
-static const lqr_integral_real inertia3 = 0.4; /* 1/b of the hover linearization */
-static const lqr_integral_real Ki3 = 913.6156893996288; /* DARE gain at Ts = 0.001 s, on the integral of e_theta */
-static const lqr_integral_real Kp4 = 6070.805252596667; /* DARE gain at Ts = 0.001 s, on e_psi */
-static const lqr_integral_real Kd4 = 277.5279188693798; /* DARE gain at Ts = 0.001 s, on de_psi */
-static const lqr_integral_real inertia4 = 6.4; /* 1/b of the hover linearization */
-static const lqr_integral_real Ki4 = 53481.365727616816; /* DARE gain at Ts = 0.001 s, on the integral of e_psi */
+static const lqr_integral_real lqr_integral_g = 9.8; /* m/s^2, gravity (Table 1) */
+static const lqr_integral_real lqr_integral_Ts = 0.001; /* s, sample time of the integrators */
+static const lqr_integral_real lqr_integral_cos_floor = 0.1; /* floor of |cos(phi) cos(theta)| (guards) */
+static const lqr_integral_real lqr_integral_Kp1 = 6259.6486975278995; /* DARE gain at Ts = 0.001 s, on e_z */
+static const lqr_integral_real lqr_integral_Kd1 = 169.51163262351608; /* DARE gain at Ts = 0.001 s, on de_z */
+static const lqr_integral_real lqr_integral_inertia1 = 2.33; /* 1/b of the hover linearization: m */
+/* DARE gain at Ts = 0.001 s, on the integral of e_z */
+static const lqr_integral_real lqr_integral_Ki1 = 92655.43594197663;
+static const lqr_integral_real lqr_integral_drag1 = 0.012; /* N/(m/s), kz (Table 1) */
+/* DARE gain at Ts = 0.001 s, on e_phi */
+static const lqr_integral_real lqr_integral_Kp2 = 158.72596120819915;
+/* DARE gain at Ts = 0.001 s, on de_phi */
+static const lqr_integral_real lqr_integral_Kd2 = 11.236396974250566;
+static const lqr_integral_real lqr_integral_inertia2 = 0.4; /* 1/b of the hover linearization */
+/* DARE gain at Ts = 0.001 s, on the integral of e_phi */
+static const lqr_integral_real lqr_integral_Ki2 = 905.1900045076359;
+/* DARE gain at Ts = 0.001 s, on e_theta */
+static const lqr_integral_real lqr_integral_Kp3 = 159.71109987827882;
+/* DARE gain at Ts = 0.001 s, on de_theta */
+static const lqr_integral_real lqr_integral_Kd3 = 11.271112959734415;
+static const lqr_integral_real lqr_integral_inertia3 = 0.4; /* 1/b of the hover linearization */
+/* DARE gain at Ts = 0.001 s, on the integral of e_theta */
+static const lqr_integral_real lqr_integral_Ki3 = 913.6156893996288;
+static const lqr_integral_real lqr_integral_Kp4 = 6070.805252596667; /* DARE gain at Ts = 0.001 s, on e_psi */
+/* DARE gain at Ts = 0.001 s, on de_psi */
+static const lqr_integral_real lqr_integral_Kd4 = 277.5279188693798;
+static const lqr_integral_real lqr_integral_inertia4 = 6.4; /* 1/b of the hover linearization */
+/* DARE gain at Ts = 0.001 s, on the integral of e_psi */
+static const lqr_integral_real lqr_integral_Ki4 = 53481.365727616816;
 
 /* fmax(a, b) inlined; a NaN in b passes through. */
 static inline lqr_integral_real lqr_integral_max(lqr_integral_real a, lqr_integral_real b)
@@ -67,41 +76,47 @@ uint32_t lqr_integral_step(lqr_integral_state *state, const lqr_integral_measure
 
     /* cos(phi) cos(theta), the vertical share of the thrust (eqs. 9, 18) */
     const lqr_integral_real tilt = cos(y->phi)*cos(y->theta);
-    if (fabs(tilt) < cos_floor) status |= LQR_INTEGRAL_STATUS_TILT_FLOOR; /* Assumption 2 violated */
+    /* Assumption 2 violated */
+    if (fabs(tilt) < lqr_integral_cos_floor) status |= LQR_INTEGRAL_STATUS_TILT_FLOOR;
     /* the tilt, at least cos_floor in magnitude */
-    const lqr_integral_real tilt_floored = copysign(lqr_integral_max(fabs(tilt), cos_floor), tilt);
+    const lqr_integral_real tilt_floored = copysign(lqr_integral_max(fabs(tilt), lqr_integral_cos_floor),
+        tilt);
 
     /* ---- Altitude channel: u = u_ff + Kp e + Kd e' + Ki xi ---- */
     const lqr_integral_real e_z = ref->z - y->z;            /* tracking error */
     const lqr_integral_real de_z = ref->dz - y->dz;         /* its rate */
-    next.xi[0] = state->xi[0] + Ts*e_z;                     /* forward Euler of xi' = e */
+    next.xi[0] = state->xi[0] + lqr_integral_Ts*e_z;        /* forward Euler of xi' = e */
     /* feed-forward of the nominal channel + feedback */
-    const lqr_integral_real u_z = inertia1*ref->ddz + drag1*ref->dz + (Kp1*e_z + Kd1*de_z + Ki1*state->xi[0]);
+    const lqr_integral_real u_z = lqr_integral_inertia1*ref->ddz + lqr_integral_drag1*ref->dz
+        + (lqr_integral_Kp1*e_z + lqr_integral_Kd1*de_z + lqr_integral_Ki1*state->xi[0]);
     /* hover thrust m g plus u, tilt-compensated as eq. (18) */
-    cmd.U1 = (inertia1*g + u_z)/tilt_floored;
+    cmd.U1 = (lqr_integral_inertia1*lqr_integral_g + u_z)/tilt_floored;
 
     /* ---- Roll channel: u = u_ff + Kp e + Kd e' + Ki xi ---- */
     const lqr_integral_real e_phi = ref->phi - y->phi;      /* tracking error */
     const lqr_integral_real de_phi = ref->dphi - y->dphi;   /* its rate */
-    next.xi[1] = state->xi[1] + Ts*e_phi;                   /* forward Euler of xi' = e */
+    next.xi[1] = state->xi[1] + lqr_integral_Ts*e_phi;      /* forward Euler of xi' = e */
     /* feed-forward of the nominal channel + feedback */
-    const lqr_integral_real u_phi = inertia2*ref->ddphi + (Kp2*e_phi + Kd2*de_phi + Ki2*state->xi[1]);
+    const lqr_integral_real u_phi = lqr_integral_inertia2*ref->ddphi + (lqr_integral_Kp2*e_phi
+        + lqr_integral_Kd2*de_phi + lqr_integral_Ki2*state->xi[1]);
     cmd.U2 = u_phi;
 
     /* ---- Pitch channel: u = u_ff + Kp e + Kd e' + Ki xi ---- */
     const lqr_integral_real e_theta = ref->theta - y->theta; /* tracking error */
     const lqr_integral_real de_theta = ref->dtheta - y->dtheta; /* its rate */
-    next.xi[2] = state->xi[2] + Ts*e_theta;                 /* forward Euler of xi' = e */
+    next.xi[2] = state->xi[2] + lqr_integral_Ts*e_theta;    /* forward Euler of xi' = e */
     /* feed-forward of the nominal channel + feedback */
-    const lqr_integral_real u_theta = inertia3*ref->ddtheta + (Kp3*e_theta + Kd3*de_theta + Ki3*state->xi[2]);
+    const lqr_integral_real u_theta = lqr_integral_inertia3*ref->ddtheta + (lqr_integral_Kp3*e_theta
+        + lqr_integral_Kd3*de_theta + lqr_integral_Ki3*state->xi[2]);
     cmd.U3 = u_theta;
 
     /* ---- Yaw channel: u = u_ff + Kp e + Kd e' + Ki xi ---- */
     const lqr_integral_real e_psi = ref->psi - y->psi;      /* tracking error */
     const lqr_integral_real de_psi = ref->dpsi - y->dpsi;   /* its rate */
-    next.xi[3] = state->xi[3] + Ts*e_psi;                   /* forward Euler of xi' = e */
+    next.xi[3] = state->xi[3] + lqr_integral_Ts*e_psi;      /* forward Euler of xi' = e */
     /* feed-forward of the nominal channel + feedback */
-    const lqr_integral_real u_psi = inertia4*ref->ddpsi + (Kp4*e_psi + Kd4*de_psi + Ki4*state->xi[3]);
+    const lqr_integral_real u_psi = lqr_integral_inertia4*ref->ddpsi + (lqr_integral_Kp4*e_psi
+        + lqr_integral_Kd4*de_psi + lqr_integral_Ki4*state->xi[3]);
     cmd.U4 = u_psi;
 
     /* ---- Commit: only a finite command and state leave this step. The test is on the

@@ -10,5 +10,6 @@ project(paper_tuned C)
 add_library(paper_tuned STATIC paper_tuned.c)
 target_include_directories(paper_tuned PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 set_target_properties(paper_tuned PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF)
-target_compile_options(paper_tuned PRIVATE -Wall -Wextra -Wpedantic -Wconversion -Wdouble-promotion -Wshadow -Werror -O2)
+target_compile_options(paper_tuned PRIVATE
+                       -Wall -Wextra -Wpedantic -Wconversion -Wdouble-promotion -Wshadow -Werror -O2)
 target_link_libraries(paper_tuned PUBLIC m)

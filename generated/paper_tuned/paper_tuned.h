@@ -23,10 +23,13 @@ typedef double paper_tuned_real;
 
 #define PAPER_TUNED_SAMPLE_TIME 0.002 /* s */
 
-/* Status bits of paper_tuned_step. Guards of this configuration: non-finite guard: on; floor of |cos(phi) cos(theta)|: 0.1; command limits: U1 in [0, 45.668], U2 in [-22.834, 22.834], U3 in [-22.834, 22.834], U4 in [-22.834, 22.834]. */
+/* Status bits of paper_tuned_step. Guards of this configuration: non-finite guard: on;
+ * floor of |cos(phi) cos(theta)|: 0.1; command limits: U1 in [0, 45.668], U2 in [-
+ * 22.834, 22.834], U3 in [-22.834, 22.834], U4 in [-22.834, 22.834]. */
 #define PAPER_TUNED_STATUS_OK 0u /* nothing unusual */
-#define PAPER_TUNED_STATUS_NONFINITE 1u /* a non-finite input or result: state untouched, last valid command held */
-#define PAPER_TUNED_STATUS_TILT_FLOOR 2u /* |cos(phi) cos(theta)| was below the floor and was clamped (Assumption 2) */
+#define PAPER_TUNED_STATUS_NONFINITE 1u /* a non-finite input or result: state untouched, last command held */
+/* |cos(phi) cos(theta)| below the floor was clamped (Assumption 2) */
+#define PAPER_TUNED_STATUS_TILT_FLOOR 2u
 #define PAPER_TUNED_STATUS_SATURATED 4u /* a command was clamped to its limits */
 
 /* Measured altitude and attitude, with their rates. */
