@@ -36,6 +36,8 @@ MAX_CONFIG_BYTES = 1 << 20
 # it prints as a literal that overflows to infinity or flushes to zero or a subnormal.
 FLT_MIN = 1.1754943508222875e-38
 FLT_MAX = 3.4028234663852886e38
+# The shortest step accepted: every flight, the design check's included, takes duration / step steps.
+MIN_SAMPLE_TIME = 1e-5
 
 
 @dataclass(frozen=True)
@@ -394,6 +396,10 @@ def parse(raw: Mapping[str, Any], source: str, law_schemas: Mapping[str, Schema]
         if not lo < hi:
             raise UserError(f"{source}: guards.u_max[{i}]: {hi:g} is not above u_min[{i}] = "
                             f"{lo:g}")
+    if not top["sample_time"] >= MIN_SAMPLE_TIME:
+        # Every flight (the design check's included) takes duration / sample_time steps.
+        raise UserError(f"{source}: sample_time: {top['sample_time']:g} s is below "
+                        f"{MIN_SAMPLE_TIME:g} s (a 100 kHz loop); no quadrotor needs a faster one")
     if not guards["cos_floor"] < 1:
         # |cos(phi) cos(theta)| <= 1: a floor of 1 or more acts at every step, even level.
         raise UserError(f"{source}: guards.cos_floor: expected 0 (off) or a number in (0, 1), "

@@ -110,6 +110,8 @@ CORPUS = [
     ("name hiding <stdint.h>'s guard", _replace('name = "asmc"', 'name = "_STDINT"'), "name"),
     ("name hiding <math.h>'s guard", _replace('name = "asmc"', 'name = "_MATH"'), "name"),
     ("name with a double underscore", _replace('name = "asmc"', 'name = "my__law"'), "name"),
+    ("a step too short to fly", _replace("sample_time = 0.001", "sample_time = 1e-300"), "sample_time"),
+    ("a microsecond step", _replace("sample_time = 0.001", "sample_time = 1e-6"), "sample_time"),
     ("cosine floor above 1", DEFAULT_TEXT + "\n[guards]\ncos_floor = 5\n", "guards.cos_floor"),
     ("cosine floor of 1", DEFAULT_TEXT + "\n[guards]\ncos_floor = 1\n", "guards.cos_floor"),
     ("a typo in case only", _replace("Jx = 0.16", "jx = 0.16"), "did you mean 'Jx'"),

@@ -177,10 +177,11 @@ uint32_t adrc_step(adrc_state *state, const adrc_measurement *y,
 
     /* ---- Commit: only a finite command and state leave this step. The test is on the
      * results before any clamp or projection, so that no clamp can hide an overflow. ---- */
-    const adrc_real results = cmd.U1 + cmd.U2 + cmd.U3 + cmd.U4 + next.x1[0] + next.x2[0] + next.x3[0]
-        + next.u_last[0] + next.x1[1] + next.x2[1] + next.x3[1] + next.u_last[1]
-        + next.x1[2] + next.x2[2] + next.x3[2] + next.u_last[2] + next.x1[3] +
-        next.x2[3] + next.x3[3] + next.u_last[3];
+    const adrc_real results = cmd.U1 + cmd.U2 + cmd.U3 + cmd.U4 + next.x1[0] + next.x2[0]
+        + next.x3[0] + next.u_last[0] + next.x1[1] + next.x2[1] +
+        next.x3[1] + next.u_last[1] + next.x1[2] + next.x2[2] +
+        next.x3[2] + next.u_last[2] + next.x1[3] + next.x2[3] +
+        next.x3[3] + next.u_last[3];
     if (!isfinite(results)) {
         *u = state->held;
         return status | ADRC_STATUS_NONFINITE;

@@ -142,10 +142,10 @@ uint32_t asmc_step(asmc_state *state, const asmc_measurement *y,
 
     /* ---- Commit: only a finite command and state leave this step. The test is on the
      * results before any clamp or projection, so that no clamp can hide an overflow. ---- */
-    const asmc_real results = cmd.U1 + cmd.U2 + cmd.U3 + cmd.U4 + next.beta[0] + next.beta[1] +
-        next.delta[0] + next.beta[2] + next.beta[3] + next.delta[1] +
-        next.beta[4] + next.beta[5] + next.delta[2] + next.beta[6] +
-        next.beta[7] + next.delta[3];
+    const asmc_real results = cmd.U1 + cmd.U2 + cmd.U3 + cmd.U4 + next.beta[0] +
+        next.beta[1] + next.delta[0] + next.beta[2] + next.beta[3] +
+        next.delta[1] + next.beta[4] + next.beta[5] + next.delta[2]
+        + next.beta[6] + next.beta[7] + next.delta[3];
     if (!isfinite(results)) {
         *u = state->held;
         return status | ASMC_STATUS_NONFINITE;

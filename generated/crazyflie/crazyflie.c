@@ -242,9 +242,10 @@ uint32_t crazyflie_step(crazyflie_state *state, const crazyflie_measurement *y,
 
     /* ---- Commit: only a finite command and state leave this step. The test is on the
      * results before any clamp or projection, so that no clamp can hide an overflow. ---- */
-    const crazyflie_real results = U1_raw + U2_raw + U3_raw + U4_raw + beta1_hat_raw + beta2_hat_raw +
-        delta1_hat_raw + beta3_hat_raw + beta4_hat_raw + delta2_hat_raw +
-        beta5_hat_raw + beta6_hat_raw + delta3_hat_raw + beta7_hat_raw +
+    const crazyflie_real results = U1_raw + U2_raw + U3_raw + U4_raw + beta1_hat_raw +
+        beta2_hat_raw + delta1_hat_raw + beta3_hat_raw +
+        beta4_hat_raw + delta2_hat_raw + beta5_hat_raw +
+        beta6_hat_raw + delta3_hat_raw + beta7_hat_raw +
         beta8_hat_raw + delta4_hat_raw;
     if (!isfinite(results)) {
         *u = state->held;

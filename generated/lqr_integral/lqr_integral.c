@@ -121,8 +121,8 @@ uint32_t lqr_integral_step(lqr_integral_state *state, const lqr_integral_measure
 
     /* ---- Commit: only a finite command and state leave this step. The test is on the
      * results before any clamp or projection, so that no clamp can hide an overflow. ---- */
-    const lqr_integral_real results = cmd.U1 + cmd.U2 + cmd.U3 + cmd.U4 + next.xi[0] + next.xi[1] + next.xi[2]
-        + next.xi[3];
+    const lqr_integral_real results = cmd.U1 + cmd.U2 + cmd.U3 + cmd.U4 + next.xi[0] + next.xi[1]
+        + next.xi[2] + next.xi[3];
     if (!isfinite(results)) {
         *u = state->held;
         return status | LQR_INTEGRAL_STATUS_NONFINITE;
