@@ -23,5 +23,14 @@ from .api import (  # noqa: E402
 )
 from .errors import UserError  # noqa: E402
 
-__all__ = ["Command", "Controller", "Measurement", "Reference", "Status", "UserError",
-           "__version__", "compile", "load_config"]
+__all__ = [
+    "Command",
+    "Controller",
+    "Measurement",
+    "Reference",
+    "Status",
+    "UserError",
+    "__version__",
+    "compile",
+    "load_config",
+]

@@ -112,8 +112,9 @@ def _values(given: Fields, names: tuple[str, ...], what: str, required: bool) ->
     if dataclasses.is_dataclass(given) and not isinstance(given, type):
         given = dataclasses.asdict(given)
     if not isinstance(given, Mapping):
-        raise TypeError(f"{what}: expected a mapping of field names or a dataclass, "
-                        f"got {type(given).__name__}")
+        raise TypeError(
+            f"{what}: expected a mapping of field names or a dataclass, got {type(given).__name__}"
+        )
     for key in given:
         if key not in names:
             near = difflib.get_close_matches(str(key), names, n=1)
@@ -159,7 +160,7 @@ class Controller:
         x = self._c.state()
         out, i = {}, 0
         for name, size in self._arrays:
-            out[name] = tuple(float(v) for v in x[i:i + size])
+            out[name] = tuple(float(v) for v in x[i : i + size])
             i += size
         return out
 
@@ -177,7 +178,7 @@ class Controller:
                 v = np.asarray(arrays[name], dtype=float).ravel()
                 if v.size != size:
                     raise ValueError(f"state: {name} has {size} elements, got {v.size}")
-                x[i:i + size] = v
+                x[i : i + size] = v
             i += size
         self._c.set_state(x)
 

@@ -26,8 +26,8 @@ import shutil
 import stat
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 from .errors import UserError
 
@@ -86,11 +86,15 @@ def check_folder_target(target: Path) -> None:
     except OSError as exc:
         raise UserError(f"{target}: cannot write there: {exc.strerror}") from None
     if info is not None and stat.S_ISLNK(info.st_mode):
-        raise UserError(f"{target}: is a symbolic link; asmcgen replaces folders only (remove "
-                        f"it, or choose another output folder)")
+        raise UserError(
+            f"{target}: is a symbolic link; asmcgen replaces folders only (remove "
+            f"it, or choose another output folder)"
+        )
     if info is not None and not stat.S_ISDIR(info.st_mode):
-        raise UserError(f"{target}: is a file, not a folder; asmcgen would not delete it (remove "
-                        f"it, or choose another output folder)")
+        raise UserError(
+            f"{target}: is a file, not a folder; asmcgen would not delete it (remove "
+            f"it, or choose another output folder)"
+        )
     writable_parent(target)
 
 
@@ -101,7 +105,7 @@ def writable_parent(path: Path) -> None:
     path = Path(os.path.abspath(path))
     ancestor = path.parent
     while not ancestor.exists() and ancestor != ancestor.parent:
-        if ancestor.is_symlink():      # a dangling link: mkdir would fail
+        if ancestor.is_symlink():  # a dangling link: mkdir would fail
             break
         ancestor = ancestor.parent
     if not ancestor.is_dir():
@@ -135,10 +139,10 @@ def replace_folder(target: Path, fill: Callable[[Path], None]) -> None:
     try:
         fcntl.flock(lock, fcntl.LOCK_EX)
         _remove_leftovers(parent, name)
-        check_folder_target(target)           # again: another writer may have acted meanwhile
+        check_folder_target(target)  # again: another writer may have acted meanwhile
         fresh = parent / f".{name}.new-{os.getpid()}-{time.monotonic_ns()}"
         try:
-            os.mkdir(fresh, 0o777)            # the umask applies, as for mkdir(1)
+            os.mkdir(fresh, 0o777)  # the umask applies, as for mkdir(1)
             fill(fresh)
             _pause("before-swap")
             if target.is_dir() and _rename2(fresh, target, _RENAME_EXCHANGE):
@@ -156,7 +160,7 @@ def replace_folder(target: Path, fill: Callable[[Path], None]) -> None:
             shutil.rmtree(fresh, ignore_errors=True)
             raise
     finally:
-        os.close(lock)      # releases the lock
+        os.close(lock)  # releases the lock
 
 
 def _two_renames(fresh: Path, target: Path) -> None:
@@ -171,6 +175,6 @@ def _two_renames(fresh: Path, target: Path) -> None:
         os.rename(fresh, target)
     except BaseException:
         if not target.exists():
-            os.rename(old, target)      # put the old folder back
+            os.rename(old, target)  # put the old folder back
         raise
     shutil.rmtree(old, ignore_errors=True)

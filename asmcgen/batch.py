@@ -32,10 +32,26 @@ from .pipeline import generate
 from .plants import PLANTS
 
 VEHICLE_FIELDS = tuple(f.name for f in fields(Vehicle))
-OUT_FIELDS = ("iae_z", "iae_phi", "iae_theta", "iae_psi",
-              "final_e_z", "final_e_phi", "final_e_theta", "final_e_psi",
-              "max_U1", "max_U2", "max_U3", "max_U4",
-              "max_e_z", "max_e_phi", "max_e_theta", "max_e_psi", "diverged", "steps_flown")
+OUT_FIELDS = (
+    "iae_z",
+    "iae_phi",
+    "iae_theta",
+    "iae_psi",
+    "final_e_z",
+    "final_e_phi",
+    "final_e_theta",
+    "final_e_psi",
+    "max_U1",
+    "max_U2",
+    "max_U3",
+    "max_U4",
+    "max_e_z",
+    "max_e_phi",
+    "max_e_theta",
+    "max_e_psi",
+    "diverged",
+    "steps_flown",
+)
 _CDEF = """
 void {name}_batch(long n, long steps, long window_start, const double *vehicles,
                   const double *dist, const double *ref, const double *bounds, double *out,
@@ -48,8 +64,9 @@ void {name}_trajectory(long steps, long every, const double *v, const double *d,
 """
 
 
-def plant_expr(kind: str, sample_time: float, substeps: int, x: ca.SX, U: ca.SX, v: Vehicle,
-               dv: list[ca.SX]) -> ca.SX:
+def plant_expr(
+    kind: str, sample_time: float, substeps: int, x: ca.SX, U: ca.SX, v: Vehicle, dv: list[ca.SX]
+) -> ca.SX:
     """x_next, one sample of the plant by RK4 with U held, over symbols chosen by the caller:
     x the state, U the command, v the vehicle's fields and dv[j*ND + i] disturbance channel i at
     the j-th of the 2*substeps + 1 stage times t + j*h/(2*substeps)."""
@@ -59,17 +76,19 @@ def plant_expr(kind: str, sample_time: float, substeps: int, x: ca.SX, U: ca.SX,
     half = sample_time / (2 * substeps)
 
     def dist(tt):
-        offset = float(ca.evalf(ca.substitute(tt, t, 0)))   # tt = t + offset, a stage time
+        offset = float(ca.evalf(ca.substitute(tt, t, 0)))  # tt = t + offset, a stage time
         j = int(round(offset / half))
-        return ca.vertcat(*dv[j * nd:(j + 1) * nd])
+        return ca.vertcat(*dv[j * nd : (j + 1) * nd])
+
     # The rotors saturate at the vehicle's [thrust_min, thrust_max], a run-time parameter: an
     # infinite thrust_max passes U through unchanged.
     Usat = rotor_saturation(v, U)
     return rk4_expr(lambda xx, tt: xdot(v, xx, Usat, dist(tt)), x, t, sample_time, substeps)
 
 
-def plant_lines(kind: str, sample_time: float, substeps: int
-                ) -> tuple[list[str], list[str], list[str]]:
+def plant_lines(
+    kind: str, sample_time: float, substeps: int
+) -> tuple[list[str], list[str], list[str]]:
     """C statements of x_next = RK4 step and of y = measure(x), over the symbols x[i], U[i],
     v[i] (the vehicle's fields) and dv[j*ND + i], disturbance channel i at the j-th of the
     2*substeps + 1 stage times t + j*h/(2*substeps). The runner computes those values, so the
@@ -90,9 +109,12 @@ def plant_lines(kind: str, sample_time: float, substeps: int
     step = printer.assignments([(f"x_next[{i}]", x_next[i], False) for i in range(x.numel())])
     y = measure(x)
     meas = printer.assignments([(f"y[{i}]", y[i], False) for i in range(len(MEASUREMENT_FIELDS))])
-    width = LINE_LIMIT - 4   # the template indents each statement by 4
-    return ([w for line in step for w in wrap(line, width)],
-            [w for line in meas for w in wrap(line, width)], printer.helpers())
+    width = LINE_LIMIT - 4  # the template indents each statement by 4
+    return (
+        [w for line in step for w in wrap(line, width)],
+        [w for line in meas for w in wrap(line, width)],
+        printer.helpers(),
+    )
 
 
 def runner_source(cfg: Config, kind: str = "paper", substeps: int = 1) -> str:
@@ -101,14 +123,29 @@ def runner_source(cfg: Config, kind: str = "paper", substeps: int = 1) -> str:
     step, meas, helpers = plant_lines(kind, cfg.sample_time, substeps)
     env = environment()
     return env.get_template("batch.c.j2").render(
-        name=cfg.name, real=f"{cfg.name}_real", plant_title=title, substeps=substeps,
-        sample_time=repr(float(cfg.sample_time)), sample_time_doc=repr(cfg.sample_time),
-        nx=len(states), nd=len(channels), nv=len(VEHICLE_FIELDS), states=states,
+        name=cfg.name,
+        real=f"{cfg.name}_real",
+        plant_title=title,
+        substeps=substeps,
+        sample_time=repr(float(cfg.sample_time)),
+        sample_time_doc=repr(cfg.sample_time),
+        nx=len(states),
+        nd=len(channels),
+        nv=len(VEHICLE_FIELDS),
+        states=states,
         stages=2 * substeps + 1,
-        vehicle_fields=VEHICLE_FIELDS, nout=len(OUT_FIELDS), out_fields=OUT_FIELDS,
-        plant_lines=step, measure_lines=meas, helpers=helpers, measurement=MEASUREMENT_FIELDS,
-        reference=REFERENCE_FIELDS, generator_version=__version__,
-        casadi_version=CASADI_VERSION, config_sha256=cfg.sha256())
+        vehicle_fields=VEHICLE_FIELDS,
+        nout=len(OUT_FIELDS),
+        out_fields=OUT_FIELDS,
+        plant_lines=step,
+        measure_lines=meas,
+        helpers=helpers,
+        measurement=MEASUREMENT_FIELDS,
+        reference=REFERENCE_FIELDS,
+        generator_version=__version__,
+        casadi_version=CASADI_VERSION,
+        config_sha256=cfg.sha256(),
+    )
 
 
 # The lane loop's instruction sets: name -> (lanes per group, gcc flags, the CPU flag of
@@ -126,8 +163,12 @@ SIMD_CHOICES = ("auto",) + tuple(ISAS)
 # -fno-trapping-math (no floating-point trap is ever enabled) and -fallow-store-data-races (the
 # lane arrays are the function's own locals, no other thread sees them) let it turn the selects
 # into blends; -ffp-contract=off: no fused multiply-add changes a result unseen.
-LANE_FLAGS = ("-fno-math-errno", "-fno-trapping-math", "-fallow-store-data-races",
-              "-ffp-contract=off")
+LANE_FLAGS = (
+    "-fno-math-errno",
+    "-fno-trapping-math",
+    "-fallow-store-data-races",
+    "-ffp-contract=off",
+)
 
 
 def cpu_flags() -> set[str]:
@@ -159,8 +200,9 @@ def resolve_simd(simd: str) -> str:
     if simd == "auto":
         return machine_isa()
     need = ISAS[simd][2]
-    if need is not None and (platform.machine().lower() not in ("x86_64", "amd64")
-                             or need not in cpu_flags()):
+    if need is not None and (
+        platform.machine().lower() not in ("x86_64", "amd64") or need not in cpu_flags()
+    ):
         raise UserError(f"--simd {simd}: this machine has no {need}")
     return simd
 
@@ -185,7 +227,8 @@ def lanes_source(cfg: Config, program: Program, kind: str, substeps: int, isa: s
     controller = printer.assignments(
         [(f"y{i}", y[i], True) for i in range(len(MEASUREMENT_FIELDS))]
         + [(f"cmd{i}", u[i], True) for i in range(4)]
-        + [(f"nb{j}", b_next[j], True) for j in range(nb)])
+        + [(f"nb{j}", b_next[j], True) for j in range(nb)]
+    )
     U = ca.vertcat(*[ca.SX.sym(f"u{i}") for i in range(4)])
     lane_fields = [ca.SX.sym(f"V[{i}][l]") for i in range(len(VEHICLE_FIELDS))]
     v = Vehicle(*lane_fields)  # type: ignore[arg-type]  # symbols where Vehicle declares floats
@@ -194,30 +237,56 @@ def lanes_source(cfg: Config, program: Program, kind: str, substeps: int, isa: s
     plant = printer.assignments([(f"xn{i}", x_next[i], True) for i in range(nx)])
     # The law commits its results in statement order; the guard sums them in that order.
     names = program.state_names()
-    index = {StateElement(a.name, i): names.index(n)
-             for a in program.states for i, n in enumerate(a.element_names)}
-    commits = [index[st.target] for st in program.statements
-               if isinstance(st, Assign) and isinstance(st.target, StateElement)]
+    index = {
+        StateElement(a.name, i): names.index(n)
+        for a in program.states
+        for i, n in enumerate(a.element_names)
+    }
+    commits = [
+        index[st.target]
+        for st in program.statements
+        if isinstance(st, Assign) and isinstance(st.target, StateElement)
+    ]
     env = environment()
-    isa_doc = {"off": "scalar, portable C", "sse2": "x86-64 SSE2", "avx2": "x86-64 AVX2",
-               "avx512": "x86-64 AVX-512"}[isa]
+    isa_doc = {
+        "off": "scalar, portable C",
+        "sse2": "x86-64 SSE2",
+        "avx2": "x86-64 AVX2",
+        "avx512": "x86-64 AVX-512",
+    }[isa]
     return env.get_template("batch_lanes.c.j2").render(
-        name=cfg.name, law_title=program.title, plant_title=title, substeps=substeps,
-        lanes=lanes, isa_doc=isa_doc,
-        sample_time=repr(float(cfg.sample_time)), sample_time_doc=repr(cfg.sample_time),
-        nx=nx, nd=nd, nv=len(VEHICLE_FIELDS), nb=nb, states=states,
-        law_states=names or ("none",), stages=2 * substeps + 1, vehicle_fields=VEHICLE_FIELDS,
+        name=cfg.name,
+        law_title=program.title,
+        plant_title=title,
+        substeps=substeps,
+        lanes=lanes,
+        isa_doc=isa_doc,
+        sample_time=repr(float(cfg.sample_time)),
+        sample_time_doc=repr(cfg.sample_time),
+        nx=nx,
+        nd=nd,
+        nv=len(VEHICLE_FIELDS),
+        nb=nb,
+        states=states,
+        law_states=names or ("none",),
+        stages=2 * substeps + 1,
+        vehicle_fields=VEHICLE_FIELDS,
         nout=len(OUT_FIELDS),
-        constants=[{"name": f"K_{c.name}", "value": printer.literal(c.value)}
-                   for c in program.constants],
+        constants=[
+            {"name": f"K_{c.name}", "value": printer.literal(c.value)} for c in program.constants
+        ],
         law_initial=[printer.literal(x) for x in program.initial_state()],
-        controller_lines=controller, plant_lines=plant, helpers=printer.helpers(),
+        controller_lines=controller,
+        plant_lines=plant,
+        helpers=printer.helpers(),
         guarded=cfg.guards.nonfinite,
         inputs=[f"y{i}" for i in range(len(MEASUREMENT_FIELDS))]
-               + [f"ref[{i}]" for i in range(len(REFERENCE_FIELDS))],
+        + [f"ref[{i}]" for i in range(len(REFERENCE_FIELDS))],
         results=[f"cmd{i}" for i in range(4)] + [f"nb{j}" for j in commits],
-        generator_version=__version__, casadi_version=CASADI_VERSION,
-        config_sha256=cfg.sha256())
+        generator_version=__version__,
+        casadi_version=CASADI_VERSION,
+        config_sha256=cfg.sha256(),
+    )
 
 
 @dataclass(frozen=True)
@@ -239,12 +308,14 @@ class Sources:
     def flags(self) -> tuple[str, ...]:
         if self.isa is None:
             return ()
-        return LANE_FLAGS + ISAS[self.isa][1] + (("-fopenmp-simd",) if ISAS[self.isa][0] > 1
-                                                 else ())
+        return (
+            LANE_FLAGS + ISAS[self.isa][1] + (("-fopenmp-simd",) if ISAS[self.isa][0] > 1 else ())
+        )
 
 
-def sources(cfg: Config, kind: str = "paper", substeps: int = 1,
-            simd: str | None = None) -> Sources:
+def sources(
+    cfg: Config, kind: str = "paper", substeps: int = 1, simd: str | None = None
+) -> Sources:
     """The runner's files; with `simd` (a choice of SIMD_CHOICES) also the lane loop, which
     `BatchRunner.run` then flies. Lane loops need a double-precision law."""
     program, files = generate(cfg)
@@ -263,7 +334,7 @@ class BatchRunner:
     def __init__(self, src: Sources, work: Path):
         self.name = src.name
         if src.isa is not None:
-            resolve_simd(src.isa)   # a cluster worker without the instruction set says so
+            resolve_simd(src.isa)  # a cluster worker without the instruction set says so
         work = Path(work)
         lib = work / f"lib{src.name}_batch-{src.key()}.so"
         if not lib.is_file():
@@ -290,9 +361,18 @@ class BatchRunner:
     def _ptr(self, a: np.ndarray):
         return self.ffi.cast("double *", a.ctypes.data)
 
-    def run(self, steps: int, window_start: int, vehicles: np.ndarray, dist: np.ndarray,
-            ref: np.ndarray, bounds: np.ndarray, sigma: np.ndarray | None = None,
-            seed: int = 0, loop: str | None = None) -> np.ndarray:
+    def run(
+        self,
+        steps: int,
+        window_start: int,
+        vehicles: np.ndarray,
+        dist: np.ndarray,
+        ref: np.ndarray,
+        bounds: np.ndarray,
+        sigma: np.ndarray | None = None,
+        seed: int = 0,
+        loop: str | None = None,
+    ) -> np.ndarray:
         """(n, len(OUT_FIELDS)) results of n runs; max |e| is taken from sample window_start on.
         With `sigma` (8 values) each run's controller reads seeded Gaussian measurement noise of
         those deviations, run r from the stream seed + r. Flown by the lane loop when the sources
@@ -306,20 +386,44 @@ class BatchRunner:
         out = np.empty((n, len(OUT_FIELDS)))
         if loop != "batch" and self.isa is not None and sigma is None:
             getattr(self.lib, f"{self.name}_lanes")(
-                n, steps, window_start, self._ptr(vehicles), self._ptr(dist), self._ptr(ref),
-                self._ptr(bounds), self._ptr(out))
+                n,
+                steps,
+                window_start,
+                self._ptr(vehicles),
+                self._ptr(dist),
+                self._ptr(ref),
+                self._ptr(bounds),
+                self._ptr(out),
+            )
             return out
         sig = None if sigma is None else np.ascontiguousarray(sigma, dtype=float)
         noise = self.ffi.NULL if sig is None else self._ptr(sig)
-        getattr(self.lib, f"{self.name}_batch")(n, steps, window_start, self._ptr(vehicles),
-                                                self._ptr(dist),
-                                                self._ptr(ref), self._ptr(bounds),
-                                                self._ptr(out), noise, seed)
+        getattr(self.lib, f"{self.name}_batch")(
+            n,
+            steps,
+            window_start,
+            self._ptr(vehicles),
+            self._ptr(dist),
+            self._ptr(ref),
+            self._ptr(bounds),
+            self._ptr(out),
+            noise,
+            seed,
+        )
         return out
 
-    def trajectory(self, steps: int, vehicle: np.ndarray, dist: np.ndarray, ref: np.ndarray,
-                   nx: int, sigma: np.ndarray | None = None, seed: int = 0, every: int = 1,
-                   n_estimates: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def trajectory(
+        self,
+        steps: int,
+        vehicle: np.ndarray,
+        dist: np.ndarray,
+        ref: np.ndarray,
+        nx: int,
+        sigma: np.ndarray | None = None,
+        seed: int = 0,
+        every: int = 1,
+        n_estimates: int = 0,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """One vehicle: (x, U, estimates) every `every` samples. With `sigma` (8 values) the
         controller reads the measurement plus seeded Gaussian noise of those deviations."""
         vehicle = np.ascontiguousarray(vehicle, dtype=float)
@@ -331,6 +435,16 @@ class BatchRunner:
         sig = None if sigma is None else np.ascontiguousarray(sigma, dtype=float)
         noise = self.ffi.NULL if sig is None else self._ptr(sig)
         getattr(self.lib, f"{self.name}_trajectory")(
-            steps, every, self._ptr(vehicle), self._ptr(dist), self._ptr(ref), noise, seed,
-            n_estimates, self._ptr(xs), self._ptr(us), self._ptr(est))
+            steps,
+            every,
+            self._ptr(vehicle),
+            self._ptr(dist),
+            self._ptr(ref),
+            noise,
+            seed,
+            n_estimates,
+            self._ptr(xs),
+            self._ptr(us),
+            self._ptr(est),
+        )
         return xs, us, est[:, :n_estimates]

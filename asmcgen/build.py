@@ -26,13 +26,29 @@ def host_compiler() -> str:
     return cc
 
 
-def host_command(sources: list[str], output: str, *, shared: bool = False,
-                 warnings: bool = True, optimize: str = C_OPTIMIZE,
-                 flags: tuple[str, ...] = ()) -> list[str]:
+def host_command(
+    sources: list[str],
+    output: str,
+    *,
+    shared: bool = False,
+    warnings: bool = True,
+    optimize: str = C_OPTIMIZE,
+    flags: tuple[str, ...] = (),
+) -> list[str]:
     """The gcc command line of a host build with the project's dialect and flags: `warnings` the
     generated Makefile's, `flags` anything beyond (-I, -D, sanitizers)."""
-    return [host_compiler(), C_STANDARD, *(C_WARNINGS if warnings else ()), optimize,
-            *(SHARED if shared else ()), *flags, *sources, "-o", output, "-lm"]
+    return [
+        host_compiler(),
+        C_STANDARD,
+        *(C_WARNINGS if warnings else ()),
+        optimize,
+        *(SHARED if shared else ()),
+        *flags,
+        *sources,
+        "-o",
+        output,
+        "-lm",
+    ]
 
 
 def compile_shared(src_dir: Path, name: str, out_dir: Path) -> Path:
@@ -51,7 +67,7 @@ def cdef_from_header(text: str) -> str:
     """The declarations of a generated header in the subset of C that cffi's cdef parses:
     comments, preprocessor lines and the C++ guard removed."""
     text = re.sub(r"/\*.*?\*/", "", text, flags=re.S)
-    text = re.sub(r'#ifdef __cplusplus.*?#endif', "", text, flags=re.S)
+    text = re.sub(r"#ifdef __cplusplus.*?#endif", "", text, flags=re.S)
     return "\n".join(line for line in text.splitlines() if not line.lstrip().startswith("#"))
 
 
@@ -80,9 +96,12 @@ class CController:
         held = self.ffi.sizeof(f"{name}_command") if "held" in fields else 0
         self.state_size = (self.ffi.sizeof(f"{name}_state") - held) // real
         view = self._view
-        self.y, self.ref, self.u = view(self._y, MEASUREMENT_FIELDS), view(
-            self._ref, REFERENCE_FIELDS), view(self._u, COMMAND_FIELDS)
-        self.x = np.frombuffer(self.ffi.buffer(self._state), dtype=self.dtype)[:self.state_size]
+        self.y, self.ref, self.u = (
+            view(self._y, MEASUREMENT_FIELDS),
+            view(self._ref, REFERENCE_FIELDS),
+            view(self._u, COMMAND_FIELDS),
+        )
+        self.x = np.frombuffer(self.ffi.buffer(self._state), dtype=self.dtype)[: self.state_size]
         self._step = getattr(self.lib, f"{name}_step")
         self._initialize = getattr(self.lib, f"{name}_initialize")
         self.last_status = 0

@@ -4,8 +4,15 @@ take them from here.
 """
 
 C_STANDARD = "-std=c99"
-C_WARNINGS = ("-Wall", "-Wextra", "-Wpedantic", "-Wconversion", "-Wdouble-promotion", "-Wshadow",
-              "-Werror")
+C_WARNINGS = (
+    "-Wall",
+    "-Wextra",
+    "-Wpedantic",
+    "-Wconversion",
+    "-Wdouble-promotion",
+    "-Wshadow",
+    "-Werror",
+)
 C_OPTIMIZE = "-O2"
 # What a shared library for cffi needs beyond the above.
 SHARED = ("-fPIC", "-shared")

@@ -31,6 +31,7 @@ def _progress(label: str):
     def show(frac: float) -> None:
         end = "\n" if frac >= 1 else ""
         print(f"\r{label}: {100 * frac:5.1f} %", end=end, file=sys.stderr, flush=True)
+
     return show
 
 
@@ -65,8 +66,16 @@ def cmd_sil(args) -> int:
     scenario = scenario_of(cfg, args.scenario)
 
     def run(program, controller):
-        report = sil.run(cfg, program, controller, make_plant(cfg, scenario, args.plant),
-                         scenario, args.samples, args.seed, _progress("closed loop"))
+        report = sil.run(
+            cfg,
+            program,
+            controller,
+            make_plant(cfg, scenario, args.plant),
+            scenario,
+            args.samples,
+            args.seed,
+            _progress("closed loop"),
+        )
         for line in report.lines():
             print(line)
         return 0 if report.passed else 1
@@ -84,20 +93,32 @@ def cmd_simulate(args) -> int:
 
     def run(program, controller):
         plant = make_plant(cfg, scenario, args.plant)
-        tr = simulate(controller, plant, scenario, cfg.sample_time, program.state_names(),
-                      _progress(f"simulating {scenario.name}"))
+        tr = simulate(
+            controller,
+            plant,
+            scenario,
+            cfg.sample_time,
+            program.state_names(),
+            _progress(f"simulating {scenario.name}"),
+        )
         files = {}
         with tempfile.TemporaryDirectory(prefix="asmcgen-plots-") as tmp:
             csv_path = Path(tmp) / f"{scenario.name}.csv"
             tr.write_csv(csv_path)
-            paths = [csv_path] + paper_figures(tr, Path(tmp), f"{cfg.name} ({cfg.law}, C)",
-                                                   cfg.vehicle if cfg.law == "asmc" else None)
+            paths = [csv_path] + paper_figures(
+                tr,
+                Path(tmp),
+                f"{cfg.name} ({cfg.law}, C)",
+                cfg.vehicle if cfg.law == "asmc" else None,
+            )
             files = {p.name: p.read_bytes() for p in paths}
         write_atomically(files, out)
         err = tr.max_tracking_error(scenario.window)
         w = scenario.window
-        print(f"{scenario.name}: {tr.t[-1]:g} s at Ts = {cfg.sample_time} s on the {plant.name} "
-              f"plant, generated C controller '{cfg.name}'")
+        print(
+            f"{scenario.name}: {tr.t[-1]:g} s at Ts = {cfg.sample_time} s on the {plant.name} "
+            f"plant, generated C controller '{cfg.name}'"
+        )
         for axis, e, b in zip(AXES, err, scenario.bounds):
             print(f"  max |e_{axis}| for t in [{w[0]:g}, {w[1]:g}] s: {e:.3e}  (bound {b:g})")
         print(f"  max |U| = {', '.join(f'{v:.4g}' for v in np.abs(tr.u).max(axis=0))} N")
@@ -111,8 +132,11 @@ def cmd_simulate(args) -> int:
         # The scenario's bounds are what the paper claims for ASMC; a baseline's are reported.
         missed = [a for a, e, b in zip(AXES, err, scenario.bounds) if not e <= b]
         if cfg.law == "asmc" and missed:
-            print(f"simulate: the flight leaves the scenario's bounds in {', '.join(missed)} "
-                  f"for t in [{w[0]:g}, {w[1]:g}] s", file=sys.stderr)
+            print(
+                f"simulate: the flight leaves the scenario's bounds in {', '.join(missed)} "
+                f"for t in [{w[0]:g}, {w[1]:g}] s",
+                file=sys.stderr,
+            )
             return 1
         return 0
 
@@ -126,7 +150,7 @@ DIVERGED = (50.0, 1.5, 1.5, 1.5)
 def _diverged(tr) -> tuple[str, float] | None:
     """(channel, first time) of a non-finite or runaway tracking error, or None."""
     e = tr.tracking_error()
-    bad = ~(np.abs(e) <= np.asarray(DIVERGED))     # NaN compares false: counted as diverged
+    bad = ~(np.abs(e) <= np.asarray(DIVERGED))  # NaN compares false: counted as diverged
     bad |= ~np.isfinite(tr.u)
     if not bad.any():
         return None
@@ -156,8 +180,10 @@ def cmd_tune(args) -> int:
     for w in warnings:
         print(f"asmcgen: warning: {w}", file=sys.stderr)
     p = cfg.params
-    print(f"{out}: ASMC of {cfg.name} at Ts = {cfg.sample_time:g} s, rotors "
-          f"[{cfg.vehicle.thrust_min:g}, {cfg.vehicle.thrust_max:g}] N")
+    print(
+        f"{out}: ASMC of {cfg.name} at Ts = {cfg.sample_time:g} s, rotors "
+        f"[{cfg.vehicle.thrust_min:g}, {cfg.vehicle.thrust_max:g}] N"
+    )
     for key in ("c", "k", "gamma", "lambda"):
         print(f"  {key} = {', '.join(f'{x:.4g}' for x in p[key])}")
     return 0
@@ -172,11 +198,21 @@ def cmd_paper(args) -> int:
     check_folder_target(out)
     start = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="asmcgen-paper-") as work:
-        print(f"sweeping every law's front{' (quick)' if args.quick else ''}, matching the "
-              f"baselines to ASMC and flying {len(study.RUNS)} runs of {scenario.duration:g} s",
-              file=sys.stderr, flush=True)
-        st = study.fly(base, scenario, args.plant, args.seed, Path(work),
-                       lambda line: print(line, file=sys.stderr, flush=True), quick=args.quick)
+        print(
+            f"sweeping every law's front{' (quick)' if args.quick else ''}, matching the "
+            f"baselines to ASMC and flying {len(study.RUNS)} runs of {scenario.duration:g} s",
+            file=sys.stderr,
+            flush=True,
+        )
+        st = study.fly(
+            base,
+            scenario,
+            args.plant,
+            args.seed,
+            Path(work),
+            lambda line: print(line, file=sys.stderr, flush=True),
+            quick=args.quick,
+        )
         results = Path(work) / "results"
         results.mkdir()
         metrics = study.write_outputs(st, scenario, args.plant, args.seed, results)
@@ -184,8 +220,10 @@ def cmd_paper(args) -> int:
     for tuning in study.TUNINGS:
         for claim in study.claims(metrics, scenario.window, tuning):
             print(f"{claim.verdict:>16}: {claim.text}")
-    print(f"{out}/report.md, {len(st.runs) + 2} CSV files and {len(study.FIGURES)} figures in "
-          f"{time.perf_counter() - start:.1f} s")
+    print(
+        f"{out}/report.md, {len(st.runs) + 2} CSV files and {len(study.FIGURES)} figures in "
+        f"{time.perf_counter() - start:.1f} s"
+    )
     return 0
 
 
@@ -198,7 +236,7 @@ def _drone_config(path):
 # board sends its frames at 200 Hz (../shared/target/ardrone2.md). A controller stepped at another
 # rate would integrate its adaptation with the wrong Ts.
 SENSOR_RATES = {"ardrone2": 200.0, "ardrone2-armel": 200.0}
-INSTRUCTIONS_TARGET = 300    # per ASMC step on the drone
+INSTRUCTIONS_TARGET = 300  # per ASMC step on the drone
 
 
 def cmd_build(args) -> int:
@@ -206,26 +244,33 @@ def cmd_build(args) -> int:
 
     cfg = _drone_config(args.config)
     from .targets import TARGETS
+
     rate = getattr(TARGETS[args.target], "sensor_rate", None) or SENSOR_RATES.get(args.target)
     if rate and not args.any_rate and abs(cfg.sample_time * rate - 1) > 1e-9:
-        raise UserError(f"{cfg.source}: sample_time: {cfg.sample_time:g} s ({1 / cfg.sample_time:g}"
-                        f" Hz) does not match the {rate:g} Hz of the {args.target}'s sensors; "
-                        f"set sample_time = {1 / rate:g}, or pass --any-rate to build it anyway")
+        raise UserError(
+            f"{cfg.source}: sample_time: {cfg.sample_time:g} s ({1 / cfg.sample_time:g}"
+            f" Hz) does not match the {rate:g} Hz of the {args.target}'s sensors; "
+            f"set sample_time = {1 / rate:g}, or pass --any-rate to build it anyway"
+        )
     out = Path(args.output) / args.target
     check_folder_target(out)
     target = firmware.TARGETS[args.target]
-    firmware.require(target, run=bool(target.runner))     # before anything is written
+    firmware.require(target, run=bool(target.runner))  # before anything is written
     b = firmware.build(cfg, args.target, out)
-    print(f"{b.binary}: firmware of controller '{cfg.name}' ({cfg.law}, {cfg.precision}, "
-          f"Ts = {cfg.sample_time} s) for {b.target.doc}")
+    print(
+        f"{b.binary}: firmware of controller '{cfg.name}' ({cfg.law}, {cfg.precision}, "
+        f"Ts = {cfg.sample_time} s) for {b.target.doc}"
+    )
     print(f"  .text of the controller ({cfg.name}.o): {b.controller_text()} bytes")
     print(f"  .text of the firmware:                {b.firmware_text()} bytes")
     print(f"  stack of {cfg.name}_step:               {b.step_stack()} bytes (-fstack-usage)")
     if b.target.runner:
         n = b.instructions_per_step()
         verdict = "met" if n <= INSTRUCTIONS_TARGET else "NOT MET"
-        print(f"  instructions per controller step:     {n:.0f} (libm included; "
-              f"qemu-arm -singlestep, target <= {INSTRUCTIONS_TARGET}: {verdict})")
+        print(
+            f"  instructions per controller step:     {n:.0f} (libm included; "
+            f"qemu-arm -singlestep, target <= {INSTRUCTIONS_TARGET}: {verdict})"
+        )
     return 0
 
 
@@ -239,21 +284,35 @@ def cmd_pil(args) -> int:
     with tempfile.TemporaryDirectory(prefix="asmcgen-pil-") as work:
         tb = firmware.build(cfg, args.target, Path(work) / args.target)
         hb = firmware.build(cfg, "host", Path(work) / "host")
-        r = pil.run(tb, hb, make_plant(cfg, scenario, args.plant), scenario, cfg.sample_time,
-                    _progress("PIL"))
+        r = pil.run(
+            tb,
+            hb,
+            make_plant(cfg, scenario, args.plant),
+            scenario,
+            cfg.sample_time,
+            _progress("PIL"),
+        )
     mark = {True: "ok", False: "FAIL"}
-    print(f"PIL of {cfg.name} ({cfg.law}, {cfg.precision}, Ts = {cfg.sample_time} s): "
-          f"{' '.join(tb.command('--hal', 'sim'))}")
-    print(f"  {r.ticks} ticks of scenario '{scenario.name}' on the {args.plant} plant, "
-          f"flown by the {args.target} build; the host build got the same frames")
+    print(
+        f"PIL of {cfg.name} ({cfg.law}, {cfg.precision}, Ts = {cfg.sample_time} s): "
+        f"{' '.join(tb.command('--hal', 'sim'))}"
+    )
+    print(
+        f"  {r.ticks} ticks of scenario '{scenario.name}' on the {args.plant} plant, "
+        f"flown by the {args.target} build; the host build got the same frames"
+    )
     print(f"  ticks with bit-identical commands: {r.bit_identical_ticks} of {r.ticks}")
     for i, a in enumerate(r.agreement()):
-        print(f"  max |U{i + 1} {args.target} - U{i + 1} host| / max |U{i + 1}|: {a:.3e} "
-              f"(limit {pil.AGREEMENT_TOL:g})  {mark[bool(a <= pil.AGREEMENT_TOL)]}")
+        print(
+            f"  max |U{i + 1} {args.target} - U{i + 1} host| / max |U{i + 1}|: {a:.3e} "
+            f"(limit {pil.AGREEMENT_TOL:g})  {mark[bool(a <= pil.AGREEMENT_TOL)]}"
+        )
     w = scenario.window
     for axis, e, b in zip(AXES, r.tracking_error, scenario.bounds):
-        print(f"  max |e_{axis}| for t in [{w[0]:g}, {w[1]:g}] s: {e:.3e} (bound {b:g})  "
-              f"{mark[bool(e <= b)]}")
+        print(
+            f"  max |e_{axis}| for t in [{w[0]:g}, {w[1]:g}] s: {e:.3e} (bound {b:g})  "
+            f"{mark[bool(e <= b)]}"
+        )
     print("PIL passed" if r.passed else "PIL FAILED")
     return 0 if r.passed else 1
 
@@ -275,15 +334,19 @@ def cmd_montecarlo(args) -> int:
         raise UserError(f"--spread: expected a number in [0, 1), got {args.spread}")
     window = scenario_of(cfg).window
     if not (math.isfinite(args.duration) and window[0] < args.duration <= MAX_DURATION):
-        raise UserError(f"--duration: expected seconds above {window[0]:g} (success is judged "
-                        f"over t >= {window[0]:g} s) and at most {MAX_DURATION:g}, got "
-                        f"{args.duration:g}")
+        raise UserError(
+            f"--duration: expected seconds above {window[0]:g} (success is judged "
+            f"over t >= {window[0]:g} s) and at most {MAX_DURATION:g}, got "
+            f"{args.duration:g}"
+        )
     if args.scheduler:
         _check_scheduler(args.scheduler)
     out = Path(args.out)
     if out.suffix != ".npz":
-        raise UserError(f"--out {out}: expected a file name ending in .npz (the figures go to "
-                        f"the folder of the same name without it)")
+        raise UserError(
+            f"--out {out}: expected a file name ending in .npz (the figures go to "
+            f"the folder of the same name without it)"
+        )
     if not out.parent.is_dir():
         raise UserError(f"--out {out}: no folder {out.parent}")
     _check_file_target(out, "--out")
@@ -292,17 +355,30 @@ def cmd_montecarlo(args) -> int:
         raise UserError(f"--plots {figures}: the same path as --out; choose another folder")
     check_folder_target(figures)
     noise: tuple[float, ...] = ()
-    if args.noise:   # the measurement noise of the paper study (Fig. 7)
+    if args.noise:  # the measurement noise of the paper study (Fig. 7)
         from .laws.base import MEASUREMENT_FIELDS
         from .study import NOISE_SIGMA
+
         noise = tuple(NOISE_SIGMA[f] for f in MEASUREMENT_FIELDS)
-    c = montecarlo.Campaign(args.runs, args.duration, args.seed, args.spread,
-                            substeps=args.substeps, noise=noise,
-                            simd=batch.resolve_simd(args.simd))
-    where = f"the Dask cluster at {args.scheduler}" if args.scheduler else \
-        f"{args.workers} worker{'s' if args.workers > 1 else ''}"
-    print(f"Monte Carlo: {c.runs} runs of {cfg.name} ({cfg.law}, Ts = {cfg.sample_time} s) on "
-          f"{where}", file=sys.stderr)
+    c = montecarlo.Campaign(
+        args.runs,
+        args.duration,
+        args.seed,
+        args.spread,
+        substeps=args.substeps,
+        noise=noise,
+        simd=batch.resolve_simd(args.simd),
+    )
+    where = (
+        f"the Dask cluster at {args.scheduler}"
+        if args.scheduler
+        else f"{args.workers} worker{'s' if args.workers > 1 else ''}"
+    )
+    print(
+        f"Monte Carlo: {c.runs} runs of {cfg.name} ({cfg.law}, Ts = {cfg.sample_time} s) on "
+        f"{where}",
+        file=sys.stderr,
+    )
     with tempfile.TemporaryDirectory(prefix="asmcgen-mc-") as tmp:
         r = montecarlo.run(cfg, c, args.workers, args.scheduler, _progress("runs"), Path(tmp))
         r.save(out)
@@ -329,8 +405,7 @@ def cmd_bench(args) -> int:
     for line in benchmarks.table(r):
         print(line)
     if args.json:
-        _write_file_atomically(Path(args.json),
-                               json.dumps(r, indent=2, sort_keys=True) + "\n")
+        _write_file_atomically(Path(args.json), json.dumps(r, indent=2, sort_keys=True) + "\n")
         print(args.json)
     return 0
 
@@ -340,9 +415,13 @@ def cmd_fuzz(args) -> int:
 
     cfg = laws.load_config(args.config) if args.config else None
     with tempfile.TemporaryDirectory(prefix="asmcgen-fuzz-") as work:
-        outcomes = fuzzing.run(args.iterations, args.seed, Path(work),
-                               lambda what: print(f"fuzz: {what}", file=sys.stderr, flush=True),
-                               cfg)
+        outcomes = fuzzing.run(
+            args.iterations,
+            args.seed,
+            Path(work),
+            lambda what: print(f"fuzz: {what}", file=sys.stderr, flush=True),
+            cfg,
+        )
     for o in outcomes:
         print(f"{'ok' if o.passed else 'FAIL':<5} {o.what}: {o.iterations} inputs; {o.detail}")
     ok = all(o.passed for o in outcomes)
@@ -369,30 +448,47 @@ def cmd_vdrone(args) -> int:
     return 0
 
 
-SCENARIO_HELP = ("paper (section 4.1), or the name of the configuration's [scenario]; default: "
-                 "the configuration's [scenario] if it has one, else paper")
+SCENARIO_HELP = (
+    "paper (section 4.1), or the name of the configuration's [scenario]; default: "
+    "the configuration's [scenario] if it has one, else paper"
+)
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="asmcgen", description=(
-        "Compile the adaptive sliding mode control of Huang et al. (2021), and its LQR and ADRC "
-        "baselines, into fixed-step C, and check it against its Python reference."))
+    p = _Parser(
+        prog="asmcgen",
+        description=(
+            "Compile the adaptive sliding mode control of Huang et al. (2021), and its LQR and ADRC "
+            "baselines, into fixed-step C, and check it against its Python reference."
+        ),
+    )
     p.add_argument("--version", action="version", version=f"asmcgen {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
     cfg_help = "configuration file (TOML); default: the paper's Tables 1-2"
 
     g = sub.add_parser("generate", help="write the C code of a configuration")
     g.add_argument("config", nargs="?", help=cfg_help)
-    g.add_argument("-o", "--output", default="generated",
-                   help="parent folder; files go to OUTPUT/<name>/ (default: generated)")
-    g.add_argument("--check", action="store_true",
-                   help="write nothing; exit 1 with a diff if OUTPUT/<name>/ is stale")
+    g.add_argument(
+        "-o",
+        "--output",
+        default="generated",
+        help="parent folder; files go to OUTPUT/<name>/ (default: generated)",
+    )
+    g.add_argument(
+        "--check",
+        action="store_true",
+        help="write nothing; exit 1 with a diff if OUTPUT/<name>/ is stale",
+    )
     g.set_defaults(func=cmd_generate)
 
     s = sub.add_parser("sil", help="software-in-the-loop: generated C against the reference")
     s.add_argument("config", nargs="?", help=cfg_help)
-    s.add_argument("--samples", type=_positive_int, default=10_000,
-                   help="random samples of the per-step check (default 10000)")
+    s.add_argument(
+        "--samples",
+        type=_positive_int,
+        default=10_000,
+        help="random samples of the per-step check (default 10000)",
+    )
     s.add_argument("--seed", type=_seed, default=1, help="seed of the random samples")
     s.add_argument("--scenario", default=None, help=SCENARIO_HELP)
     _plant_argument(s)
@@ -405,90 +501,155 @@ def _parser() -> argparse.ArgumentParser:
     m.add_argument("-o", "--output", help="output folder (default: out/<name>-<scenario>)")
     m.set_defaults(func=cmd_simulate)
 
-    tu = sub.add_parser("tune", help="every ASMC gain, bound and limit from [vehicle], its "
-                                     "rotors (thrust_max) and the step, each with its derivation")
-    tu.add_argument("input", help="configuration with [vehicle] (thrust_max required), "
-                    "name, sample_time; [asmc] and [tuning] optional")
+    tu = sub.add_parser(
+        "tune",
+        help="every ASMC gain, bound and limit from [vehicle], its "
+        "rotors (thrust_max) and the step, each with its derivation",
+    )
+    tu.add_argument(
+        "input",
+        help="configuration with [vehicle] (thrust_max required), "
+        "name, sample_time; [asmc] and [tuning] optional",
+    )
     tu.add_argument("-o", "--output", required=True, help="the tuned configuration to write")
     tu.set_defaults(func=cmd_tune)
 
-    r = sub.add_parser("paper", help="section 4.1 with ASMC, LQR and ADRC as generated C: "
-                                     "figures, CSVs and report.md")
-    r.add_argument("config", nargs="?", help=cfg_help + "; its vehicle, step and ASMC gains "
-                   "serve all three laws, the baselines' gains coming from their fronts")
+    r = sub.add_parser(
+        "paper",
+        help="section 4.1 with ASMC, LQR and ADRC as generated C: figures, CSVs and report.md",
+    )
+    r.add_argument(
+        "config",
+        nargs="?",
+        help=cfg_help + "; its vehicle, step and ASMC gains "
+        "serve all three laws, the baselines' gains coming from their fronts",
+    )
     _plant_argument(r)
     r.add_argument("--seed", type=_seed, default=1, help="seed of the measurement noise")
-    r.add_argument("--quick", action="store_true",
-                   help="a few points per front instead of the full sweep")
+    r.add_argument(
+        "--quick", action="store_true", help="a few points per front instead of the full sweep"
+    )
     r.add_argument("-o", "--output", default="out/paper", help="output folder (default: out/paper)")
     r.set_defaults(func=cmd_paper)
 
-    mc = sub.add_parser("montecarlo", help="the paper scenario flown by many perturbed "
-                                          "vehicles, in C, on all cores")
+    mc = sub.add_parser(
+        "montecarlo", help="the paper scenario flown by many perturbed vehicles, in C, on all cores"
+    )
     mc.add_argument("config", nargs="?", help=cfg_help)
     mc.add_argument("--runs", type=_positive_int, default=1000)
     mc.add_argument("--duration", type=float, default=20.0, help="s per run (default 20)")
     mc.add_argument("--seed", type=_seed, default=1)
-    mc.add_argument("--spread", type=float, default=0.5,
-                    help="relative spread of every Table 1 parameter (default 0.5: +-50 %%)")
-    mc.add_argument("--substeps", type=_positive_int, default=1,
-                    help="RK4 steps of the plant per controller sample (default 1)")
-    mc.add_argument("--simd", default="auto",
-                    help="the batch loop's instruction set: auto (the widest this machine has), "
-                         "off (scalar, portable), sse2, avx2, avx512 (default auto)")
-    mc.add_argument("--noise", action="store_true",
-                    help="the controller reads the measurement noise of `asmcgen paper` (Fig. 7)")
+    mc.add_argument(
+        "--spread",
+        type=float,
+        default=0.5,
+        help="relative spread of every Table 1 parameter (default 0.5: +-50 %%)",
+    )
+    mc.add_argument(
+        "--substeps",
+        type=_positive_int,
+        default=1,
+        help="RK4 steps of the plant per controller sample (default 1)",
+    )
+    mc.add_argument(
+        "--simd",
+        default="auto",
+        help="the batch loop's instruction set: auto (the widest this machine has), "
+        "off (scalar, portable), sse2, avx2, avx512 (default auto)",
+    )
+    mc.add_argument(
+        "--noise",
+        action="store_true",
+        help="the controller reads the measurement noise of `asmcgen paper` (Fig. 7)",
+    )
     mc.add_argument("--out", default="results.npz", help="results file (default results.npz)")
     mc.add_argument("--plots", help="folder of the figures (default: --out without .npz)")
-    mc.add_argument("--workers", type=_positive_int, default=os.cpu_count() or 1,
-                    help="local worker processes (default: one per core)")
+    mc.add_argument(
+        "--workers",
+        type=_positive_int,
+        default=os.cpu_count() or 1,
+        help="local worker processes (default: one per core)",
+    )
     mc.add_argument("--scheduler", help="address of a Dask scheduler to run on instead")
     mc.set_defaults(func=cmd_montecarlo)
 
-    be = sub.add_parser("bench", help="instructions and time per step of the generated code "
-                                      "against CasADi's and hand-written C; closed-loop rates")
-    be.add_argument("config", nargs="?", help="configuration file (TOML) to measure as "
-                    "configured; default: the shipped asmc.toml against CasADi's and "
-                    "hand-written C, with the targets")
+    be = sub.add_parser(
+        "bench",
+        help="instructions and time per step of the generated code "
+        "against CasADi's and hand-written C; closed-loop rates",
+    )
+    be.add_argument(
+        "config",
+        nargs="?",
+        help="configuration file (TOML) to measure as "
+        "configured; default: the shipped asmc.toml against CasADi's and "
+        "hand-written C, with the targets",
+    )
     be.add_argument("--json", help="also write the figures to this JSON file")
     be.set_defaults(func=cmd_bench)
 
-    fz = sub.add_parser("fuzz", help="every law's step and the firmware's parsers under "
-                                     "AddressSanitizer and UBSan on hostile inputs")
-    fz.add_argument("config", nargs="?", help="configuration file (TOML) whose step to fuzz; "
-                    "default: every law in both precisions, ardrone2.toml and the firmware")
+    fz = sub.add_parser(
+        "fuzz",
+        help="every law's step and the firmware's parsers under "
+        "AddressSanitizer and UBSan on hostile inputs",
+    )
+    fz.add_argument(
+        "config",
+        nargs="?",
+        help="configuration file (TOML) whose step to fuzz; "
+        "default: every law in both precisions, ardrone2.toml and the firmware",
+    )
     fz.add_argument("--iterations", type=_positive_int, default=100_000)
     fz.add_argument("--seed", type=_seed, default=1)
     fz.set_defaults(func=cmd_fuzz)
 
     drone_help = "configuration file (TOML); default: the shipped ardrone2.toml"
     from .targets import TARGETS
+
     b = sub.add_parser("build", help="the firmware of a configuration for a target")
     b.add_argument("config", nargs="?", help=drone_help)
     b.add_argument("--target", choices=sorted(TARGETS), default="ardrone2")
-    b.add_argument("-o", "--output", default="build",
-                   help="parent folder; the firmware goes to OUTPUT/<target>/ (default: build)")
-    b.add_argument("--any-rate", action="store_true",
-                   help="build even when sample_time does not match the target's sensor rate")
+    b.add_argument(
+        "-o",
+        "--output",
+        default="build",
+        help="parent folder; the firmware goes to OUTPUT/<target>/ (default: build)",
+    )
+    b.add_argument(
+        "--any-rate",
+        action="store_true",
+        help="build even when sample_time does not match the target's sensor rate",
+    )
     b.set_defaults(func=cmd_build)
 
-    q = sub.add_parser("pil", help="processor-in-the-loop: the ARM firmware under qemu-arm flies "
-                                   "the plant, the host build shadows it")
+    q = sub.add_parser(
+        "pil",
+        help="processor-in-the-loop: the ARM firmware under qemu-arm flies "
+        "the plant, the host build shadows it",
+    )
     q.add_argument("config", nargs="?", help=drone_help)
-    q.add_argument("--target", choices=[t for t in sorted(TARGETS) if TARGETS[t].runner],
-                   default="ardrone2")
+    q.add_argument(
+        "--target", choices=[t for t in sorted(TARGETS) if TARGETS[t].runner], default="ardrone2"
+    )
     q.add_argument("--scenario", default=None, help=SCENARIO_HELP)
     _plant_argument(q)
     q.set_defaults(func=cmd_pil)
 
-    v = sub.add_parser("vdrone", help="fly the firmware, unchanged, on the virtual AR.Drone 2.0: "
-                                      "its boards on pseudo-terminals, a virtual clock")
+    v = sub.add_parser(
+        "vdrone",
+        help="fly the firmware, unchanged, on the virtual AR.Drone 2.0: "
+        "its boards on pseudo-terminals, a virtual clock",
+    )
     v.add_argument("config", nargs="?", help=drone_help)
     # ardrone2-armel is not offered: the virtual drone flies the hard-float build's test link
-    v.add_argument("--target", choices=("host", "ardrone2"), default="host",
-                   help="host: the host build of the firmware's sources (the file `asmcgen build "
-                        "--target host` writes); ardrone2: the ARM objects linked a second time "
-                        "with the GPIO shim, under qemu-arm (a test link, not the file you flash)")
+    v.add_argument(
+        "--target",
+        choices=("host", "ardrone2"),
+        default="host",
+        help="host: the host build of the firmware's sources (the file `asmcgen build "
+        "--target host` writes); ardrone2: the ARM objects linked a second time "
+        "with the GPIO shim, under qemu-arm (a test link, not the file you flash)",
+    )
     v.add_argument("--scenario", choices=("bench", "hover", "motor-test"), default="hover")
     v.add_argument("-o", "--output", help="output folder (default: out/vdrone-<scenario>)")
     v.set_defaults(func=cmd_vdrone)
@@ -497,16 +658,23 @@ def _parser() -> argparse.ArgumentParser:
     d.add_argument("--host", default="192.168.1.1", help="the drone (default 192.168.1.1)")
     d.add_argument("--ftp-port", type=_port, default=21)
     d.add_argument("--telnet-port", type=_port, default=23)
-    d.add_argument("--binary", default="build/ardrone2/asmc-firmware",
-                   help="the firmware (default: build/ardrone2/asmc-firmware)")
+    d.add_argument(
+        "--binary",
+        default="build/ardrone2/asmc-firmware",
+        help="the firmware (default: build/ardrone2/asmc-firmware)",
+    )
     d.set_defaults(func=cmd_deploy)
     return p
 
 
 def _plant_argument(p: argparse.ArgumentParser) -> None:
     """--plant, one of the registered plants."""
-    p.add_argument("--plant", choices=PLANTS.names(), default="paper",
-                   help="; ".join(f"{m.name}: {m.doc}" for m in PLANTS.values()))
+    p.add_argument(
+        "--plant",
+        choices=PLANTS.names(),
+        default="paper",
+        help="; ".join(f"{m.name}: {m.doc}" for m in PLANTS.values()),
+    )
 
 
 # A campaign longer than this is a typo (10^8 steps per run at 1 kHz).
@@ -533,26 +701,30 @@ def _write_file_atomically(path: Path, text: str) -> None:
         tmp.unlink(missing_ok=True)
 
 
-_SCHEDULER = re.compile(r"((tcp|tls|ucx|ws|wss)://)?(\[[0-9a-fA-F:]+\]|[A-Za-z0-9_.-]+):"
-                        r"(\d{1,5})/?\Z|inproc://\S+\Z")
+_SCHEDULER = re.compile(
+    r"((tcp|tls|ucx|ws|wss)://)?(\[[0-9a-fA-F:]+\]|[A-Za-z0-9_.-]+):"
+    r"(\d{1,5})/?\Z|inproc://\S+\Z"
+)
 
 
 def _check_scheduler(address: str) -> None:
     m = _SCHEDULER.match(address)
     if m is None or (m.group(4) and not 1 <= int(m.group(4)) <= 65535):
-        raise UserError(f"--scheduler {address!r}: expected the address of a Dask scheduler, "
-                        f"HOST:PORT or tcp://HOST:PORT")
+        raise UserError(
+            f"--scheduler {address!r}: expected the address of a Dask scheduler, "
+            f"HOST:PORT or tcp://HOST:PORT"
+        )
 
 
 def _seed(text: str) -> int:
     try:
         n = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}"
-                                         ) from None
-    if not 0 <= n < 2 ** 63:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer below 2^63, got "
-                                         f"{text!r}")
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
+    if not 0 <= n < 2**63:
+        raise argparse.ArgumentTypeError(
+            f"expected a non-negative integer below 2^63, got {text!r}"
+        )
     return n
 
 
@@ -583,8 +755,10 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see `{self.prog} --help`)\n")
 
 
-REPORT = ("asmcgen: internal error: this is a bug of asmcgen, not of your input; please report "
-          "it with the command line and the traceback above")
+REPORT = (
+    "asmcgen: internal error: this is a bug of asmcgen, not of your input; please report "
+    "it with the command line and the traceback above"
+)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -608,6 +782,7 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     except Exception:
         import traceback
+
         traceback.print_exc()
         print(REPORT, file=sys.stderr)
         return 1
@@ -623,7 +798,7 @@ def _reader_gone() -> int:
     standard output is pointed at /dev/null so that the interpreter's final flush is silent."""
     devnull = os.open(os.devnull, os.O_WRONLY)
     os.dup2(devnull, sys.stdout.fileno())
-    return 141      # 128 + SIGPIPE, what the shell reports for a tool stopped this way
+    return 141  # 128 + SIGPIPE, what the shell reports for a tool stopped this way
 
 
 if __name__ == "__main__":

@@ -20,9 +20,8 @@ from importlib import resources
 from pathlib import Path
 
 C_KEYWORDS = frozenset(
-    """auto break case char const continue default do double else enum extern float for goto if
-    inline int long register restrict return short signed sizeof static struct switch typedef union
-    unsigned void volatile while _Bool _Complex _Imaginary""".split())
+    ["auto", "break", "case", "char", "const", "continue", "default", "do", "double", "else", "enum", "extern", "float", "for", "goto", "if", "inline", "int", "long", "register", "restrict", "return", "short", "signed", "sizeof", "static", "struct", "switch", "typedef", "union", "unsigned", "void", "volatile", "while", "_Bool", "_Complex", "_Imaginary"]
+)
 
 _SYSTEM_INCLUDE = re.compile(r"^\s*#\s*include\s*<([^>]+)\.h>", re.M)
 _DEFINE = re.compile(r"^\s*#\s*define\s+([A-Za-z_]\w*)", re.M)
@@ -68,11 +67,15 @@ def refusal(name: str) -> str | None:
     if name in C_KEYWORDS:
         return f"{name!r} is a reserved word in C"
     if name.startswith("_"):
-        return (f"{name!r} starts with an underscore: such file-scope names (and their upper-case "
-                f"macros) are reserved for the C implementation (C99 7.1.3)")
+        return (
+            f"{name!r} starts with an underscore: such file-scope names (and their upper-case "
+            f"macros) are reserved for the C implementation (C99 7.1.3)"
+        )
     if "__" in name or name.endswith("_"):
-        return (f"{name!r} would make symbols with a double underscore ({name}_step), reserved "
-                f"for the implementation")
+        return (
+            f"{name!r} would make symbols with a double underscore ({name}_step), reserved "
+            f"for the implementation"
+        )
     headers, stems, identifiers = taken()
     lower = name.lower()
     if lower in {h.lower() for h in headers}:
@@ -81,6 +84,8 @@ def refusal(name: str) -> str | None:
         return f"{name!r} is the name of a file of the firmware ({name}.c/{name}.h)"
     for ident in sorted(identifiers):
         if ident.lower().startswith(lower + "_"):
-            return (f"{name!r} collides with the firmware's symbol {ident} (the generated code "
-                    f"declares {name}_* and {name.upper()}_*)")
+            return (
+                f"{name!r} collides with the firmware's symbol {ident} (the generated code "
+                f"declares {name}_* and {name.upper()}_*)"
+            )
     return None

@@ -15,10 +15,11 @@ import os
 import re
 import stat
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass, field, fields, replace
 from importlib import resources
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 from . import cnames
 from .errors import UserError
@@ -84,7 +85,7 @@ def _number(value: Any, f: Field) -> float | None:
         return None
     try:
         x = float(value)
-    except OverflowError:       # an integer beyond any double
+    except OverflowError:  # an integer beyond any double
         return None
     if not math.isfinite(x):
         return None
@@ -119,8 +120,9 @@ def _check_value(value: Any, f: Field, where: str) -> Any:
         for i, item in enumerate(value):
             x = _number(item, f)
             if x is None:
-                raise UserError(f"{where}[{i}]: expected {_describe(_element(f))}, got "
-                                f"{_shown(item)}")
+                raise UserError(
+                    f"{where}[{i}]: expected {_describe(_element(f))}, got {_shown(item)}"
+                )
             out.append(x)
         return tuple(out)
     if f.kind == "choice":
@@ -138,8 +140,10 @@ def _check_value(value: Any, f: Field, where: str) -> Any:
         if why:
             raise UserError(f"{where}: {why}; choose another name")
         if len(value) > MAX_NAME_LENGTH:
-            raise UserError(f"{where}: {value!r} is longer than {MAX_NAME_LENGTH} characters; C99 "
-                            f"guarantees 31 significant characters to {value}_initialize")
+            raise UserError(
+                f"{where}: {value!r} is longer than {MAX_NAME_LENGTH} characters; C99 "
+                f"guarantees 31 significant characters to {value}_initialize"
+            )
         return value
     raise AssertionError(f"unknown field kind {f.kind}")
 
@@ -175,11 +179,16 @@ def parse_section(raw: Any, schema: Schema, prefix: str, source: str) -> dict[st
 TOP_SCHEMA: dict[str, Field] = {
     "name": Field("identifier", "C identifier prefix of the generated files and symbols"),
     "law": Field("choice", "the control law", choices=()),  # choices filled by `parse`
-    "precision": Field("choice", "floating-point type of the generated code",
-                       choices=PRECISIONS, default="double"),
+    "precision": Field(
+        "choice", "floating-point type of the generated code", choices=PRECISIONS, default="double"
+    ),
     "sample_time": Field("real", "s, the fixed step of the emitted code", domain="positive"),
-    "strict": Field("boolean", "refuse (true) or only warn about (false) a design that the "
-                    "design checks find unstable at the sample time", default=True),
+    "strict": Field(
+        "boolean",
+        "refuse (true) or only warn about (false) a design that the "
+        "design checks find unstable at the sample time",
+        default=True,
+    ),
 }
 
 VEHICLE_SCHEMA: dict[str, Field] = {
@@ -192,28 +201,52 @@ VEHICLE_SCHEMA: dict[str, Field] = {
     "kx": Field("real", "N/(m/s), drag along x (Table 1)", domain="nonnegative"),
     "ky": Field("real", "N/(m/s), drag along y (Table 1)", domain="nonnegative"),
     "kz": Field("real", "N/(m/s), drag along z (Table 1)", domain="nonnegative"),
-    "f": Field("real", "m, force-to-moment factor of the yaw moment f*U4 (Table 1)",
-               domain="positive"),
+    "f": Field(
+        "real", "m, force-to-moment factor of the yaw moment f*U4 (Table 1)", domain="positive"
+    ),
     # Not in Table 1: only the rigid-body plant (eqs. 12, 13) uses them.
-    "Jr": Field("real", "kg m^2, rotor inertia of eq. (12); not given by the paper",
-                domain="nonnegative", default=6.0e-5),
-    "kf": Field("real", "N/(rad/s)^2, rotor thrust coefficient F = kf*Omega^2; not given by "
-                "the paper", domain="positive", default=3.13e-5),
+    "Jr": Field(
+        "real",
+        "kg m^2, rotor inertia of eq. (12); not given by the paper",
+        domain="nonnegative",
+        default=6.0e-5,
+    ),
+    "kf": Field(
+        "real",
+        "N/(rad/s)^2, rotor thrust coefficient F = kf*Omega^2; not given by the paper",
+        domain="positive",
+        default=3.13e-5,
+    ),
     # The rotors' range, not in the paper: absent means no saturation anywhere.
-    "thrust_max": Field("real", "N, the most thrust one rotor delivers; gives the default "
-                        "command limits and saturates the plants' rotors", domain="positive",
-                        default=math.inf),
-    "thrust_min": Field("real", "N, the least thrust one rotor delivers (with thrust_max)",
-                        domain="nonnegative", default=0.0),
+    "thrust_max": Field(
+        "real",
+        "N, the most thrust one rotor delivers; gives the default "
+        "command limits and saturates the plants' rotors",
+        domain="positive",
+        default=math.inf,
+    ),
+    "thrust_min": Field(
+        "real",
+        "N, the least thrust one rotor delivers (with thrust_max)",
+        domain="nonnegative",
+        default=0.0,
+    ),
 }
 
 
 GUARDS_SCHEMA: dict[str, Field] = {
-    "nonfinite": Field("boolean", "a non-finite input or result leaves the state untouched and "
-                       "holds the last valid command", default=True),
-    "cos_floor": Field("real", "floor of |cos(phi) cos(theta)| in the thrust's tilt "
-                       "compensation (Assumption 2), below 1; 0 turns it off",
-                       domain="nonnegative", default=0.1),
+    "nonfinite": Field(
+        "boolean",
+        "a non-finite input or result leaves the state untouched and holds the last valid command",
+        default=True,
+    ),
+    "cos_floor": Field(
+        "real",
+        "floor of |cos(phi) cos(theta)| in the thrust's tilt "
+        "compensation (Assumption 2), below 1; 0 turns it off",
+        domain="nonnegative",
+        default=0.1,
+    ),
     "u_min": Field("reals", "lower limits of U1..U4; absent: no limits", length=4, default=()),
     "u_max": Field("reals", "upper limits of U1..U4; absent: no limits", length=4, default=()),
 }
@@ -225,35 +258,73 @@ GUARDS_SCHEMA: dict[str, Field] = {
 SCENARIO_SCHEMA: dict[str, Field] = {
     "name": Field("identifier", "the scenario's name (`--scenario NAME`)", default="custom"),
     "duration": Field("real", "s, the flight's length", domain="positive", default=20.0),
-    "step": Field("reals", "constant part of the reference of z (m), phi, theta, psi (rad)",
-                  length=4, default=(0.0,) * 4),
-    "ramp": Field("reals", "slope of the reference, m/s and rad/s (0: none)", length=4,
-                  default=(0.0,) * 4),
-    "amplitude": Field("reals", "amplitude of a sinusoid in the reference, m and rad", length=4,
-                       domain="nonnegative", default=(0.0,) * 4),
-    "frequency": Field("reals", "rad/s, its angular frequency", length=4, domain="nonnegative",
-                       default=(0.0,) * 4),
-    "disturbance": Field("reals", "amplitudes of the disturbance accelerations of x, y, z "
-                         "(m/s^2), phi, theta, psi (rad/s^2)", length=6, domain="nonnegative",
-                         default=(0.0,) * 6),
-    "disturbance_frequency": Field("reals", "rad/s, their angular frequencies", length=6,
-                                   domain="nonnegative", default=(1.0,) * 6),
-    "window": Field("reals", "s, [start, end] of the time the bounds apply (default: the "
-                    "second half)", length=2, domain="nonnegative", default=()),
-    "bounds": Field("reals", "max |e| of z (m), phi, theta, psi (rad) over the window",
-                    length=4, domain="positive", default=(0.02, 0.01, 0.01, 0.01)),
+    "step": Field(
+        "reals",
+        "constant part of the reference of z (m), phi, theta, psi (rad)",
+        length=4,
+        default=(0.0,) * 4,
+    ),
+    "ramp": Field(
+        "reals", "slope of the reference, m/s and rad/s (0: none)", length=4, default=(0.0,) * 4
+    ),
+    "amplitude": Field(
+        "reals",
+        "amplitude of a sinusoid in the reference, m and rad",
+        length=4,
+        domain="nonnegative",
+        default=(0.0,) * 4,
+    ),
+    "frequency": Field(
+        "reals", "rad/s, its angular frequency", length=4, domain="nonnegative", default=(0.0,) * 4
+    ),
+    "disturbance": Field(
+        "reals",
+        "amplitudes of the disturbance accelerations of x, y, z (m/s^2), phi, theta, psi (rad/s^2)",
+        length=6,
+        domain="nonnegative",
+        default=(0.0,) * 6,
+    ),
+    "disturbance_frequency": Field(
+        "reals",
+        "rad/s, their angular frequencies",
+        length=6,
+        domain="nonnegative",
+        default=(1.0,) * 6,
+    ),
+    "window": Field(
+        "reals",
+        "s, [start, end] of the time the bounds apply (default: the second half)",
+        length=2,
+        domain="nonnegative",
+        default=(),
+    ),
+    "bounds": Field(
+        "reals",
+        "max |e| of z (m), phi, theta, psi (rad) over the window",
+        length=4,
+        domain="positive",
+        default=(0.02, 0.01, 0.01, 0.01),
+    ),
 }
 
 
 # The motors of a vehicle with a firmware (optional): one thrust curve, read by the firmware
 # build (as -D flags), the virtual drone and the vehicle's thrust limit alike.
 MOTORS_SCHEMA: dict[str, Field] = {
-    "pwm_max": Field("real", "the highest PWM command the firmware sends (the board takes 0..511)",
-                     domain="positive"),
-    "thrust_k2": Field("real", "N per PWM^2 of one rotor's thrust F = k2 pwm^2 + k1 pwm",
-                       domain="nonnegative"),
-    "thrust_k1": Field("real", "N per PWM of one rotor's thrust F = k2 pwm^2 + k1 pwm",
-                       domain="nonnegative", default=0.0),
+    "pwm_max": Field(
+        "real",
+        "the highest PWM command the firmware sends (the board takes 0..511)",
+        domain="positive",
+    ),
+    "thrust_k2": Field(
+        "real", "N per PWM^2 of one rotor's thrust F = k2 pwm^2 + k1 pwm", domain="nonnegative"
+    ),
+    "thrust_k1": Field(
+        "real",
+        "N per PWM of one rotor's thrust F = k2 pwm^2 + k1 pwm",
+        domain="nonnegative",
+        default=0.0,
+    ),
 }
 
 
@@ -304,7 +375,7 @@ class Vehicle:
     f: float
     Jr: float
     kf: float
-    thrust_max: float = math.inf   # N per rotor; inf: no rotor range given
+    thrust_max: float = math.inf  # N per rotor; inf: no rotor range given
     thrust_min: float = 0.0
 
     @property
@@ -316,8 +387,7 @@ class Vehicle:
         U1 = F1+F2+F3+F4 in [4 Fmin, 4 Fmax]; U2, U3, U4, each two rotors minus two others
         (eq. 5), in +-2 (Fmax - Fmin)."""
         span = 2 * (self.thrust_max - self.thrust_min)
-        return ((4 * self.thrust_min, -span, -span, -span),
-                (4 * self.thrust_max, span, span, span))
+        return ((4 * self.thrust_min, -span, -span, -span), (4 * self.thrust_max, span, span, span))
 
 
 @dataclass(frozen=True)
@@ -333,8 +403,8 @@ class Config:
     guards: Guards = Guards()
     law_sections: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     source: str = "<defaults>"
-    scenario: Mapping[str, Any] | None = None     # [scenario], when the file has one
-    motors: Motors | None = None   # the optional [motors] table
+    scenario: Mapping[str, Any] | None = None  # [scenario], when the file has one
+    motors: Motors | None = None  # the optional [motors] table
 
     @property
     def params(self) -> Mapping[str, Any]:
@@ -343,17 +413,22 @@ class Config:
 
     def normalized(self) -> dict[str, Any]:
         """Every resolved value (defaults filled in), independent of the file it came from."""
-        top = {f.name: getattr(self, f.name) for f in fields(self)
-               if f.name not in ("vehicle", "guards", "law_sections", "source", "scenario",
-                            "motors")}
+        top = {
+            f.name: getattr(self, f.name)
+            for f in fields(self)
+            if f.name not in ("vehicle", "guards", "law_sections", "source", "scenario", "motors")
+        }
         top["vehicle"] = {f.name: getattr(self.vehicle, f.name) for f in fields(self.vehicle)}
-        if not self.vehicle.has_rotor_range:   # absent keys keep the hash of older files
+        if not self.vehicle.has_rotor_range:  # absent keys keep the hash of older files
             del top["vehicle"]["thrust_max"], top["vehicle"]["thrust_min"]
-        top["guards"] = {f.name: list(v) if isinstance(v := getattr(self.guards, f.name), tuple)
-                         else v for f in fields(self.guards)}
-        if self.scenario is not None:   # absent: the hash of older files is unchanged
-            top["scenario"] = {k: list(v) if isinstance(v, tuple) else v
-                               for k, v in self.scenario.items()}
+        top["guards"] = {
+            f.name: list(v) if isinstance(v := getattr(self.guards, f.name), tuple) else v
+            for f in fields(self.guards)
+        }
+        if self.scenario is not None:  # absent: the hash of older files is unchanged
+            top["scenario"] = {
+                k: list(v) if isinstance(v, tuple) else v for k, v in self.scenario.items()
+            }
         if self.motors is not None:
             top["motors"] = {f.name: getattr(self.motors, f.name) for f in fields(self.motors)}
         for law, section in sorted(self.law_sections.items()):
@@ -369,9 +444,13 @@ def parse(raw: Mapping[str, Any], source: str, law_schemas: Mapping[str, Schema]
     """Validate a configuration table. `law_schemas` maps each known law to its section schema."""
     top_schema = dict(TOP_SCHEMA)
     top_schema["law"] = Field("choice", "the control law", choices=tuple(law_schemas))
-    sections = {"vehicle": VEHICLE_SCHEMA, "guards": GUARDS_SCHEMA, "scenario": SCENARIO_SCHEMA,
-                "motors": MOTORS_SCHEMA,
-                **law_schemas}
+    sections = {
+        "vehicle": VEHICLE_SCHEMA,
+        "guards": GUARDS_SCHEMA,
+        "scenario": SCENARIO_SCHEMA,
+        "motors": MOTORS_SCHEMA,
+        **law_schemas,
+    }
     flat = {k: v for k, v in raw.items() if k not in sections}
     for key, value in flat.items():
         if key not in top_schema:
@@ -383,8 +462,10 @@ def parse(raw: Mapping[str, Any], source: str, law_schemas: Mapping[str, Schema]
     if "thrust_min" in raw["vehicle"] and "thrust_max" not in raw["vehicle"]:
         raise UserError(f"{source}: vehicle.thrust_max: missing; thrust_min needs thrust_max")
     if not vehicle["thrust_min"] < vehicle["thrust_max"]:
-        raise UserError(f"{source}: vehicle.thrust_max: {vehicle['thrust_max']:g} is not above "
-                        f"thrust_min = {vehicle['thrust_min']:g}")
+        raise UserError(
+            f"{source}: vehicle.thrust_max: {vehicle['thrust_max']:g} is not above "
+            f"thrust_min = {vehicle['thrust_min']:g}"
+        )
     guards = parse_section(raw.get("guards", {}), GUARDS_SCHEMA, "guards.", source)
     if vehicle["thrust_max"] != math.inf and not guards["u_min"] and not guards["u_max"]:
         # the default command limits: what the rotors can deliver
@@ -394,39 +475,67 @@ def parse(raw: Mapping[str, Any], source: str, law_schemas: Mapping[str, Schema]
         raise UserError(f"{source}: guards.{missing}: missing; u_min and u_max come together")
     for i, (lo, hi) in enumerate(zip(guards["u_min"], guards["u_max"])):
         if not lo < hi:
-            raise UserError(f"{source}: guards.u_max[{i}]: {hi:g} is not above u_min[{i}] = "
-                            f"{lo:g}")
+            raise UserError(f"{source}: guards.u_max[{i}]: {hi:g} is not above u_min[{i}] = {lo:g}")
     if not top["sample_time"] >= MIN_SAMPLE_TIME:
         # Every flight (the design check's included) takes duration / sample_time steps.
-        raise UserError(f"{source}: sample_time: {top['sample_time']:g} s is below "
-                        f"{MIN_SAMPLE_TIME:g} s (a 100 kHz loop); no quadrotor needs a faster one")
+        raise UserError(
+            f"{source}: sample_time: {top['sample_time']:g} s is below "
+            f"{MIN_SAMPLE_TIME:g} s (a 100 kHz loop); no quadrotor needs a faster one"
+        )
     if not guards["cos_floor"] < 1:
         # |cos(phi) cos(theta)| <= 1: a floor of 1 or more acts at every step, even level.
-        raise UserError(f"{source}: guards.cos_floor: expected 0 (off) or a number in (0, 1), "
-                        f"got {guards['cos_floor']:g}")
-    law_sections = {law: parse_section(raw[law], schema, f"{law}.", source)
-                    for law, schema in law_schemas.items() if law in raw}
+        raise UserError(
+            f"{source}: guards.cos_floor: expected 0 (off) or a number in (0, 1), "
+            f"got {guards['cos_floor']:g}"
+        )
+    law_sections = {
+        law: parse_section(raw[law], schema, f"{law}.", source)
+        for law, schema in law_schemas.items()
+        if law in raw
+    }
     if top["precision"] == "float":
-        _check_float_range(source, {"": top, "vehicle.": vehicle, "guards.": guards,
-                                    **{f"{law}.": sec for law, sec in law_sections.items()}})
+        _check_float_range(
+            source,
+            {
+                "": top,
+                "vehicle.": vehicle,
+                "guards.": guards,
+                **{f"{law}.": sec for law, sec in law_sections.items()},
+            },
+        )
     scenario = None
     if "scenario" in raw:
         scenario = parse_section(raw["scenario"], SCENARIO_SCHEMA, "scenario.", source)
         if scenario["name"] == "paper":
-            raise UserError(f"{source}: scenario.name: 'paper' is the paper's scenario; give "
-                            f"yours another name")
+            raise UserError(
+                f"{source}: scenario.name: 'paper' is the paper's scenario; give yours another name"
+            )
         w = scenario["window"] or (scenario["duration"] / 2, scenario["duration"])
         if not 0 <= w[0] < w[1] <= scenario["duration"]:
-            raise UserError(f"{source}: scenario.window: expected 0 <= start < end <= duration "
-                            f"= {scenario['duration']:g}, got {list(w)}")
+            raise UserError(
+                f"{source}: scenario.window: expected 0 <= start < end <= duration "
+                f"= {scenario['duration']:g}, got {list(w)}"
+            )
         scenario["window"] = tuple(w)
-    motors = (Motors(**parse_section(raw["motors"], MOTORS_SCHEMA, "motors.", source))
-              if "motors" in raw else None)
+    motors = (
+        Motors(**parse_section(raw["motors"], MOTORS_SCHEMA, "motors.", source))
+        if "motors" in raw
+        else None
+    )
     if motors is not None and not (motors.pwm_max.is_integer() and motors.pwm_max <= 511):
-        raise UserError(f"{source}: motors.pwm_max: expected a whole number up to 511 (a 9-bit "
-                        f"speed command), got {motors.pwm_max:g}")
-    cfg = Config(vehicle=Vehicle(**vehicle), guards=Guards(**guards), law_sections=law_sections,
-                 source=source, scenario=scenario, motors=motors, **top)
+        raise UserError(
+            f"{source}: motors.pwm_max: expected a whole number up to 511 (a 9-bit "
+            f"speed command), got {motors.pwm_max:g}"
+        )
+    cfg = Config(
+        vehicle=Vehicle(**vehicle),
+        guards=Guards(**guards),
+        law_sections=law_sections,
+        source=source,
+        scenario=scenario,
+        motors=motors,
+        **top,
+    )
     return with_law(cfg, top["law"], law_schemas[top["law"]])
 
 
@@ -435,22 +544,33 @@ def _check_float_range(source: str, sections: Mapping[str, Mapping[str, Any]]) -
     0 or a normal float, neither overflowing to infinity nor flushing to zero or a subnormal."""
     for prefix, section in sections.items():
         for key, value in section.items():
-            items = ([(f"{prefix}{key}[{i}]", v) for i, v in enumerate(value)]
-                     if isinstance(value, tuple) else [(f"{prefix}{key}", value)])
+            items = (
+                [(f"{prefix}{key}[{i}]", v) for i, v in enumerate(value)]
+                if isinstance(value, tuple)
+                else [(f"{prefix}{key}", value)]
+            )
             for where, v in items:
                 # Configured numbers are finite; an infinite default means "not given".
-                if isinstance(v, bool) or not isinstance(v, float) or v == 0 or \
-                        not math.isfinite(v):
+                if (
+                    isinstance(v, bool)
+                    or not isinstance(v, float)
+                    or v == 0
+                    or not math.isfinite(v)
+                ):
                     continue
                 if where == "vehicle.thrust_max" and v == math.inf:
-                    continue    # no rotor range given (the default): never a C literal
+                    continue  # no rotor range given (the default): never a C literal
                 if abs(v) > FLT_MAX:
-                    raise UserError(f"{source}: {where}: {v:g} overflows a float (largest "
-                                    f"{FLT_MAX:.7g}); precision = \"float\" needs smaller values")
+                    raise UserError(
+                        f"{source}: {where}: {v:g} overflows a float (largest "
+                        f'{FLT_MAX:.7g}); precision = "float" needs smaller values'
+                    )
                 if abs(v) < FLT_MIN:
-                    raise UserError(f"{source}: {where}: {v:g} is below the smallest normal "
-                                    f"float ({FLT_MIN:.7g}) and would lose its precision or "
-                                    f"flush to 0 with precision = \"float\"")
+                    raise UserError(
+                        f"{source}: {where}: {v:g} is below the smallest normal "
+                        f"float ({FLT_MIN:.7g}) and would lose its precision or "
+                        f'flush to 0 with precision = "float"'
+                    )
 
 
 def with_law(cfg: Config, law: str, schema: Schema) -> Config:
@@ -459,8 +579,9 @@ def with_law(cfg: Config, law: str, schema: Schema) -> Config:
     sections = dict(cfg.law_sections)
     if law not in sections:
         if any(f.default is None for f in schema.values()):
-            raise UserError(f"{cfg.source}: [{law}]: missing section (the parameters of "
-                            f"law = \"{law}\")")
+            raise UserError(
+                f'{cfg.source}: [{law}]: missing section (the parameters of law = "{law}")'
+            )
         sections[law] = parse_section({}, schema, f"{law}.", cfg.source)
     return replace(cfg, law=law, law_sections=sections)
 
@@ -469,7 +590,7 @@ def read_toml(path: str | Path) -> dict[str, Any]:
     """Read a TOML file, turning every way it can fail into a `UserError` naming the file."""
     p = Path(path)
     try:
-        info = os.stat(p)          # before opening: opening a FIFO would wait for a writer
+        info = os.stat(p)  # before opening: opening a FIFO would wait for a writer
     except FileNotFoundError:
         raise UserError(f"{p}: no such configuration file") from None
     except OSError as exc:
@@ -477,11 +598,13 @@ def read_toml(path: str | Path) -> dict[str, Any]:
     if stat.S_ISDIR(info.st_mode):
         raise UserError(f"{p}: is a directory, not a configuration file")
     if not stat.S_ISREG(info.st_mode):
-        raise UserError(f"{p}: not a regular file (a device, FIFO or socket); a configuration "
-                        f"is a TOML file")
+        raise UserError(
+            f"{p}: not a regular file (a device, FIFO or socket); a configuration is a TOML file"
+        )
     if info.st_size > MAX_CONFIG_BYTES:
-        raise UserError(f"{p}: {info.st_size} bytes; a configuration is at most "
-                        f"{MAX_CONFIG_BYTES} bytes")
+        raise UserError(
+            f"{p}: {info.st_size} bytes; a configuration is at most {MAX_CONFIG_BYTES} bytes"
+        )
     try:
         # O_NONBLOCK: if the path was swapped for a FIFO since the stat, do not wait on it.
         fd = os.open(p, os.O_RDONLY | os.O_NONBLOCK)
@@ -501,7 +624,7 @@ def read_toml(path: str | Path) -> dict[str, Any]:
         raise UserError(f"{p}: not valid TOML: {exc}") from None
     except RecursionError:
         raise UserError(f"{p}: not a configuration: arrays or tables nested too deep") from None
-    except ValueError as exc:      # an integer of more digits than Python converts
+    except ValueError as exc:  # an integer of more digits than Python converts
         raise UserError(f"{p}: not a configuration: {exc}") from None
 
 

@@ -31,11 +31,11 @@ from pathlib import Path
 from .errors import UserError
 
 DEFAULT_HOST = "192.168.1.1"
-REMOTE_DIR = "/data/video"        # the FTP server's root on the drone
-ARM_FIFO = "/tmp/asmc-arm"        # the firmware's stdin: token `a` arms, `l` lands; a `d` byte disarms
-MAX_REPLY = 64 * 1024             # bytes: a shell greeting or a command's reply is far smaller
-UPLOAD_RATE = 50e3                # bytes/s the deadline of the upload allows, on top of `timeout`
-STOP_WAIT = 5                     # s the old firmware gets to exit before SIGKILL
+REMOTE_DIR = "/data/video"  # the FTP server's root on the drone
+ARM_FIFO = "/tmp/asmc-arm"  # the firmware's stdin: token `a` arms, `l` lands; a `d` byte disarms
+MAX_REPLY = 64 * 1024  # bytes: a shell greeting or a command's reply is far smaller
+UPLOAD_RATE = 50e3  # bytes/s the deadline of the upload allows, on top of `timeout`
+STOP_WAIT = 5  # s the old firmware gets to exit before SIGKILL
 
 IAC, DONT, DO, WONT, WILL, SB, SE = 255, 254, 253, 252, 251, 250, 240
 _MARK = "@@asmc-status"
@@ -49,7 +49,7 @@ class Drone:
     host: str = DEFAULT_HOST
     ftp_port: int = 21
     telnet_port: int = 23
-    timeout: float = 20.0         # s, the deadline of each step (above STOP_WAIT)
+    timeout: float = 20.0  # s, the deadline of each step (above STOP_WAIT)
     prompt: bytes = b"# "
 
     def __post_init__(self):
@@ -174,8 +174,11 @@ def upload(drone: Drone, binary: Path) -> None:
                 raise ftplib.error_reply(reply)
             deadline.remaining()
     except (OSError, EOFError, ftplib.Error) as exc:
-        why = ("the server closed the connection"
-               if isinstance(exc, EOFError) and not deadline.expired else deadline.error(exc))
+        why = (
+            "the server closed the connection"
+            if isinstance(exc, EOFError) and not deadline.expired
+            else deadline.error(exc)
+        )
         raise UserError(f"FTP to {drone.host}:{drone.ftp_port} failed: {why}") from None
     finally:
         deadline.cancel()
@@ -188,8 +191,7 @@ class Telnet:
     def __init__(self, drone: Drone, deadline: Deadline):
         self.drone = drone
         self.deadline = deadline
-        self.sock = socket.create_connection((drone.host, drone.telnet_port),
-                                             deadline.remaining())
+        self.sock = socket.create_connection((drone.host, drone.telnet_port), deadline.remaining())
         deadline.watch(self.sock)
         self.pending = b""
 
@@ -197,7 +199,7 @@ class Telnet:
         self.sock.settimeout(self.deadline.remaining())
         data = self.sock.recv(4096)
         if not data:
-            self.deadline.remaining()       # a shutdown by the deadline is a timeout
+            self.deadline.remaining()  # a shutdown by the deadline is a timeout
             raise ConnectionError("the drone closed the telnet connection")
         out, i = bytearray(), 0
         data = self.pending + data
@@ -209,7 +211,7 @@ class Telnet:
                 i += 1
                 continue
             if i + 1 >= len(data) or (data[i + 1] in (DO, DONT, WILL, WONT) and i + 2 >= len(data)):
-                self.pending = data[i:]     # a command split across reads
+                self.pending = data[i:]  # a command split across reads
                 break
             cmd = data[i + 1]
             if cmd in (DO, DONT, WILL, WONT):
@@ -232,8 +234,9 @@ class Telnet:
         while True:
             text += self._receive()
             if len(text) > MAX_REPLY:
-                raise ConnectionError(f"the drone sent more than {MAX_REPLY} bytes without a "
-                                      f"prompt")
+                raise ConnectionError(
+                    f"the drone sent more than {MAX_REPLY} bytes without a prompt"
+                )
             if done(text):
                 return bytes(text)
 
@@ -281,8 +284,7 @@ def _shell(drone: Drone, steps, log) -> list[str]:
             try:
                 status, output = shell.run(command)
             except (OSError, ConnectionError) as exc:
-                raise UserError(f"{where} failed at `{command}`: {deadline.error(exc)}"
-                                ) from None
+                raise UserError(f"{where} failed at `{command}`: {deadline.error(exc)}") from None
             finally:
                 deadline.cancel()
             sent.append(command)
@@ -297,8 +299,7 @@ def _shell(drone: Drone, steps, log) -> list[str]:
 def _succeeded(status: int, output: str) -> str | None:
     if status == 0:
         return None
-    said = " ".join(line.strip() for line in output.splitlines()[1:-1]
-                    if _MARK not in line)[-200:]
+    said = " ".join(line.strip() for line in output.splitlines()[1:-1] if _MARK not in line)[-200:]
     return f"failed with status {status}" + (f": {said}" if said else "")
 
 
@@ -310,8 +311,10 @@ def deploy(drone: Drone, binary: Path, log=print) -> list[str]:
         raise UserError(f"{binary}: no firmware; build it with `asmcgen build --target ardrone2`")
     name = binary.name
     if not _NAME.match(name) or name.startswith("-"):
-        raise UserError(f"{binary}: the name {name!r} cannot be sent over FTP and the shell "
-                        f"safely; rename the file (letters, digits, . _ + -)")
+        raise UserError(
+            f"{binary}: the name {name!r} cannot be sent over FTP and the shell "
+            f"safely; rename the file (letters, digits, . _ + -)"
+        )
     size = binary.stat().st_size
     log(f"FTP {binary} -> {drone.host}:{drone.ftp_port} {remote_path(name)}.part")
     upload(drone, binary)
@@ -322,13 +325,17 @@ def deploy(drone: Drone, binary: Path, log=print) -> list[str]:
         numbers = re.findall(r"^\s*(\d+)\s*$", output, re.M)
         if not numbers or int(numbers[-1]) != size:
             got = numbers[-1] if numbers else "no size"
-            return (f"found {got} bytes on the drone, not the {size} sent: the upload is "
-                    f"incomplete; nothing was replaced")
+            return (
+                f"found {got} bytes on the drone, not the {size} sent: the upload is "
+                f"incomplete; nothing was replaced"
+            )
         return None
 
     steps = [(size_command(name), same_size)]
     steps += [(c, _succeeded) for c in stop_commands(name) + start_commands(name)]
     commands = _shell(drone, steps, log)
-    log(f"started; arm with `echo a > {ARM_FIFO}`, disarm with `echo d > {ARM_FIFO}` "
-        f"(telnet {drone.host}); log in {remote_path(name)}.log")
+    log(
+        f"started; arm with `echo a > {ARM_FIFO}`, disarm with `echo d > {ARM_FIFO}` "
+        f"(telnet {drone.host}); log in {remote_path(name)}.log"
+    )
     return commands

@@ -35,18 +35,23 @@ def require(target: Target, run: bool = False) -> None:
     missing = [t for t in (target.cc, *(target.runner[:1] if run else ())) if not shutil.which(t)]
     if missing:
         pkgs = " ".join(target.packages + (("qemu-user",) if run and target.runner else ()))
-        raise UserError(f"target {target.name}: {', '.join(missing)} not found; install it with "
-                        f"`apt-get install {pkgs}` (the README's set-up does)")
+        raise UserError(
+            f"target {target.name}: {', '.join(missing)} not found; install it with "
+            f"`apt-get install {pkgs}` (the README's set-up does)"
+        )
     if run and target.runner:
         # A runner that is there but broken or hanging is refused now, not after the build.
-        tools.run([target.runner[0], "--version"], timeout=tools.timeout_limit(10.0),
-                  what="checking that it runs")
+        tools.run(
+            [target.runner[0], "--version"],
+            timeout=tools.timeout_limit(10.0),
+            what="checking that it runs",
+        )
 
 
 @dataclass(frozen=True)
 class FirmwareBuild:
     target: Target
-    name: str            # of the controller
+    name: str  # of the controller
     build_dir: Path
 
     @property
@@ -67,8 +72,9 @@ class FirmwareBuild:
 
     def text_size(self, path: Path) -> int:
         """Bytes of .text of an object or binary (Berkeley `size`)."""
-        out = tools.run([self.target.tool("size"), str(path)], what="section sizes"
-                        ).stdout.splitlines()
+        out = tools.run(
+            [self.target.tool("size"), str(path)], what="section sizes"
+        ).stdout.splitlines()
         return int(out[1].split()[0])
 
     def controller_text(self) -> int:
@@ -95,8 +101,18 @@ class FirmwareBuild:
         with tempfile.TemporaryDirectory(prefix="asmcgen-count-") as tmp:
             log = Path(tmp) / "exec.log"
             for extra in ((), ("--no-step",)):
-                cmd = [*self.target.runner, "-singlestep", "-d", "nochain,exec", "-D", str(log),
-                       str(self.binary), "--bench", str(steps), *extra]
+                cmd = [
+                    *self.target.runner,
+                    "-singlestep",
+                    "-d",
+                    "nochain,exec",
+                    "-D",
+                    str(log),
+                    str(self.binary),
+                    "--bench",
+                    str(steps),
+                    *extra,
+                ]
                 tools.run(cmd, text=False, what="counting instructions")
                 with open(log, "rb") as fh:
                     counts.append(sum(1 for line in fh if line.startswith(b"Trace")))
@@ -106,11 +122,16 @@ class FirmwareBuild:
 def motor_defines(cfg: Config) -> list[str]:
     """The configuration's [motors] table as the firmware's -D flags: its one thrust curve."""
     if cfg.motors is None:
-        raise UserError(f"{cfg.source}: [motors]: missing section; the firmware needs the rotors' "
-                        f"thrust curve and PWM cap (see asmcgen/configs/ardrone2.toml)")
+        raise UserError(
+            f"{cfg.source}: [motors]: missing section; the firmware needs the rotors' "
+            f"thrust curve and PWM cap (see asmcgen/configs/ardrone2.toml)"
+        )
     m = cfg.motors
-    return [f"-DFW_THRUST_K2={m.thrust_k2!r}", f"-DFW_THRUST_K1={m.thrust_k1!r}",
-            f"-DFW_PWM_MAX={int(m.pwm_max)}"]
+    return [
+        f"-DFW_THRUST_K2={m.thrust_k2!r}",
+        f"-DFW_THRUST_K1={m.thrust_k1!r}",
+        f"-DFW_PWM_MAX={int(m.pwm_max)}",
+    ]
 
 
 def build(cfg: Config, target_name: str, out_dir: Path) -> FirmwareBuild:
@@ -129,18 +150,28 @@ def build(cfg: Config, target_name: str, out_dir: Path) -> FirmwareBuild:
     with tempfile.TemporaryDirectory(prefix="asmcgen-fw-") as tmp:
         work = Path(tmp) / "build"
         if not _MAKE_SAFE.match(str(work)):
-            raise UserError(f"{work}: the temporary folder's path has characters make cannot "
-                            f"handle; set TMPDIR to a plain path")
+            raise UserError(
+                f"{work}: the temporary folder's path has characters make cannot "
+                f"handle; set TMPDIR to a plain path"
+            )
         src = work / "controller" / cfg.name
         write_atomically(files, src)
-        cmd = ["make", "-s", "-C", str(firmware_dir()), f"CC={target.cc}", f"NAME={cfg.name}",
-               f"CONTROLLER_DIR={src}", f"BUILD={work}",
-               f"TARGET_CFLAGS={' '.join(target.cflags)}",
-               f"TARGET_LDFLAGS={' '.join(target.ldflags)}", f"FW_DEFS={' '.join(defines)}"]
+        cmd = [
+            "make",
+            "-s",
+            "-C",
+            str(firmware_dir()),
+            f"CC={target.cc}",
+            f"NAME={cfg.name}",
+            f"CONTROLLER_DIR={src}",
+            f"BUILD={work}",
+            f"TARGET_CFLAGS={' '.join(target.cflags)}",
+            f"TARGET_LDFLAGS={' '.join(target.ldflags)}",
+            f"FW_DEFS={' '.join(defines)}",
+        ]
         tools.run(cmd, what=f"firmware build for {target.name}")
         (work / "obj" / "defines.txt").write_text(flags)
-        replace_folder(out_dir, lambda folder: shutil.copytree(work, folder,
-                                                               dirs_exist_ok=True))
+        replace_folder(out_dir, lambda folder: shutil.copytree(work, folder, dirs_exist_ok=True))
     return FirmwareBuild(target, cfg.name, out_dir)
 
 
@@ -150,8 +181,12 @@ _MAKE_SAFE = re.compile(r"[A-Za-z0-9_./+-]+\Z")
 DEFAULT_WRAPPED = ("ioctl", "clock_gettime", "clock_nanosleep", "poll")
 
 
-def relink_wrapped(build: FirmwareBuild, shim_objects: list[Path], out: Path,
-                   wrapped: tuple[str, ...] = DEFAULT_WRAPPED) -> Path:
+def relink_wrapped(
+    build: FirmwareBuild,
+    shim_objects: list[Path],
+    out: Path,
+    wrapped: tuple[str, ...] = DEFAULT_WRAPPED,
+) -> Path:
     """Link the objects of `build` a second time with `-Wl,--wrap=SYM` for each of `wrapped`,
     against `shim_objects` (which define `__wrap_SYM` and may call `__real_SYM`), with the
     build's own compiler and flags. A test link for the virtual drone only: the binary that
@@ -161,8 +196,16 @@ def relink_wrapped(build: FirmwareBuild, shim_objects: list[Path], out: Path,
         raise RuntimeError(f"{build.obj_dir}: no object files to relink")
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    cmd = [build.target.cc, *build.target.cflags, *build.target.ldflags, "-o", str(out),
-           *map(str, objects), *map(str, shim_objects), *(f"-Wl,--wrap={s}" for s in wrapped),
-           "-lm"]
+    cmd = [
+        build.target.cc,
+        *build.target.cflags,
+        *build.target.ldflags,
+        "-o",
+        str(out),
+        *map(str, objects),
+        *map(str, shim_objects),
+        *(f"-Wl,--wrap={s}" for s in wrapped),
+        "-lm",
+    ]
     tools.run(cmd, what=f"relink of {build.binary}")
     return out

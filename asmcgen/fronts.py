@@ -24,10 +24,10 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -44,13 +44,21 @@ from .sim import SCENARIOS, Trajectory, make_plant
 # Remark 2: the paper shows its noise (Fig. 7) but gives no level. Zero-mean white Gaussian noise,
 # independent per signal and sample, of the order of an AR.Drone 2.0's sonar altitude, its
 # attitude estimate and its gyros; the same seeded sequence for every controller.
-NOISE_SIGMA = {"z": 0.01, "phi": 0.005, "theta": 0.005, "psi": 0.005,      # m, rad
-               "dz": 0.05, "dphi": 0.02, "dtheta": 0.02, "dpsi": 0.02}    # m/s, rad/s
+NOISE_SIGMA = {
+    "z": 0.01,
+    "phi": 0.005,
+    "theta": 0.005,
+    "psi": 0.005,  # m, rad
+    "dz": 0.05,
+    "dphi": 0.02,
+    "dtheta": 0.02,
+    "dpsi": 0.02,
+}  # m/s, rad/s
 
 # Disturbance per channel as (A, w, p) of A sin(w t + p): the paper's sin(t), and a constant 1.
 DISTURBANCES = {"sin": (1.0, 1.0, 0.0), "offset": (1.0, 0.0, math.pi / 2)}
-DIVERGED = 1e6          # |x| beyond this (m, rad) counts as diverged
-ASMC_STABLE_MARGIN = 0.95   # the k sweep stops at this share of the stability limit 2 beta / Ts
+DIVERGED = 1e6  # |x| beyond this (m, rad) counts as diverged
+ASMC_STABLE_MARGIN = 0.95  # the k sweep stops at this share of the stability limit 2 beta / Ts
 
 _GOLDEN, _MIX1, _MIX2 = 0x9E3779B97F4A7C15, 0xBF58476D1CE4E5B9, 0x94D049BB133111EB
 
@@ -65,7 +73,7 @@ def measurement_noise(steps: int, seed: int) -> np.ndarray:
         z = (z ^ (z >> np.uint64(30))) * np.uint64(_MIX1)
         z = (z ^ (z >> np.uint64(27))) * np.uint64(_MIX2)
         z = z ^ (z >> np.uint64(31))
-    u = ((z >> np.uint64(11)).astype(np.float64) + 0.5) * 2.0 ** -53
+    u = ((z >> np.uint64(11)).astype(np.float64) + 0.5) * 2.0**-53
     u = u.reshape(steps + 1, len(MEASUREMENT_FIELDS), 2)
     g = np.sqrt(-2.0 * np.log(u[..., 0])) * np.cos(6.283185307179586 * u[..., 1])
     return g * sigma_vector()
@@ -76,6 +84,7 @@ def sigma_vector() -> np.ndarray:
 
 
 # --- flying one configuration in C ---------------------------------------------------------------
+
 
 class Flyer:
     """Flies configurations through the batch loop, each compiled once into `work`."""
@@ -104,8 +113,9 @@ class Flyer:
             self._plants[key] = make_plant(cfg, self.scenario, self.plant)
         return self._plants[key]
 
-    def fly(self, cfg: Config, disturbance: str = "sin", noisy: bool = False,
-            estimates: bool = False) -> Trajectory:
+    def fly(
+        self, cfg: Config, disturbance: str = "sin", noisy: bool = False, estimates: bool = False
+    ) -> Trajectory:
         """One run of the paper scenario; with `estimates`, the controller's state recorded."""
         runner, names = self._runner(cfg, estimates)
         steps = int(round(self.scenario.duration / cfg.sample_time))
@@ -114,38 +124,54 @@ class Flyer:
         dist = np.tile(DISTURBANCES[disturbance], (nd, 1))
         vehicle = np.array([getattr(cfg.vehicle, f) for f in batch.VEHICLE_FIELDS])
         ref = self.scenario.reference(0.0)
-        xs, us, est = runner.trajectory(steps, vehicle, dist, ref, len(states),
-                                        sigma=sigma_vector() if noisy else None, seed=self.seed,
-                                        n_estimates=len(names))
+        xs, us, est = runner.trajectory(
+            steps,
+            vehicle,
+            dist,
+            ref,
+            len(states),
+            sigma=sigma_vector() if noisy else None,
+            seed=self.seed,
+            n_estimates=len(names),
+        )
         y = np.asarray(self._plant(cfg).measure.map(xs.shape[0])(xs.T)).T
         t = np.arange(steps + 1) * cfg.sample_time
         refs = np.tile(ref, (steps + 1, 1))
         noise = measurement_noise(steps, self.seed) if noisy else None
-        return Trajectory(t, xs, y, refs, us, est, states, names,
-                          None if noise is None else y + noise)
+        return Trajectory(
+            t, xs, y, refs, us, est, states, names, None if noise is None else y + noise
+        )
 
 
 # --- the figures of a point ----------------------------------------------------------------------
+
 
 @dataclass(frozen=True)
 class Point:
     """One configuration on a front: per channel z, phi, theta, psi."""
 
     knob: str
-    scale: tuple[float, ...]     # per channel
+    scale: tuple[float, ...]  # per channel
     stable: bool
-    max_e: tuple[float, ...]     # sin(t), no noise: max |e| over the window (m, rad)
-    iae: tuple[float, ...]       # the same run: integral of |e| over the window
-    tv: tuple[float, ...]        # with noise: total variation of U over the window (N)
-    rms: tuple[float, ...]       # with noise: RMS of U - mean(U) over the window (N)
+    max_e: tuple[float, ...]  # sin(t), no noise: max |e| over the window (m, rad)
+    iae: tuple[float, ...]  # the same run: integral of |e| over the window
+    tv: tuple[float, ...]  # with noise: total variation of U over the window (N)
+    rms: tuple[float, ...]  # with noise: RMS of U - mean(U) over the window (N)
     offset_e: tuple[float, ...]  # constant offset, no noise: max |e| over the window
 
     def row(self) -> dict[str, float | str]:
         out: dict[str, float | str] = {"knob": self.knob, "stable": float(self.stable)}
         for i, a in enumerate(hover.AXES):
-            out.update({f"scale_{a}": self.scale[i], f"max_e_{a}": self.max_e[i],
-                        f"iae_{a}": self.iae[i], f"tv_U{i + 1}": self.tv[i],
-                        f"rms_U{i + 1}": self.rms[i], f"offset_e_{a}": self.offset_e[i]})
+            out.update(
+                {
+                    f"scale_{a}": self.scale[i],
+                    f"max_e_{a}": self.max_e[i],
+                    f"iae_{a}": self.iae[i],
+                    f"tv_U{i + 1}": self.tv[i],
+                    f"rms_U{i + 1}": self.rms[i],
+                    f"offset_e_{a}": self.offset_e[i],
+                }
+            )
         return out
 
 
@@ -178,29 +204,30 @@ def evaluate(flyer: Flyer, knob: str, scale, cfg: Config) -> Point:
     e, iae = tracking(runs[0], w)
     tv, rms = effort(runs[1], w)
     off, _ = tracking(runs[2], w)
-    return Point(knob, scale, bool(stable), *(tuple(float(v) for v in a)
-                                              for a in (e, iae, tv, rms, off)))
+    return Point(
+        knob, scale, bool(stable), *(tuple(float(v) for v in a) for a in (e, iae, tv, rms, off))
+    )
 
 
 # --- the knobs -----------------------------------------------------------------------------------
+
 
 def variant(base: Config, law: str, name: str, **params) -> Config:
     """`base`'s vehicle, step and guards under `law` with some of its parameters replaced."""
     cfg = laws.with_law(base, law, name)
     sections = dict(cfg.law_sections)
-    sections[law] = {**sections[law], **{k: tuple(float(x) for x in v)
-                                         for k, v in params.items()}}
+    sections[law] = {**sections[law], **{k: tuple(float(x) for x in v) for k, v in params.items()}}
     return replace(cfg, law_sections=sections)
 
 
 @dataclass(frozen=True)
 class Knob:
-    name: str             # e.g. "lqr"
-    label: str            # for the figure and the report
+    name: str  # e.g. "lqr"
+    label: str  # for the figure and the report
     law: str
-    what: str             # what the scale does, for the report
-    aggressive: int       # +1: a larger scale is more aggressive; -1: less
-    full: tuple[float, float, int]    # log10 of the first and last scale, number of points
+    what: str  # what the scale does, for the report
+    aggressive: int  # +1: a larger scale is more aggressive; -1: less
+    full: tuple[float, float, int]  # log10 of the first and last scale, number of points
     quick: tuple[float, float, int]
 
     def scales(self, base: Config, quick: bool) -> np.ndarray:
@@ -215,8 +242,12 @@ class Knob:
         c = np.asarray(base.law_sections["asmc"]["c"], dtype=float)
         if self.name in ("lqr", "lqr_int"):
             w = s * c
-            return variant(base, "lqr", self.name, **lqr_law.bandwidth_weights(
-                w, integral=self.name == "lqr_int"))
+            return variant(
+                base,
+                "lqr",
+                self.name,
+                **lqr_law.bandwidth_weights(w, integral=self.name == "lqr_int"),
+            )
         if self.name == "adrc":
             wc = s * c / BANDWIDTH_RATIO
             return variant(base, "adrc", "adrc", omega_c=wc, omega_o=10 * wc)
@@ -224,23 +255,66 @@ class Knob:
         if self.name == "asmc_k":
             return variant(base, "asmc", "asmc", k=s * np.asarray(p["k"], dtype=float))
         if self.name == "asmc_phi":
-            return variant(base, "asmc", "asmc",
-                           boundary_layer=s * np.asarray(p["boundary_layer"], dtype=float))
+            return variant(
+                base,
+                "asmc",
+                "asmc",
+                boundary_layer=s * np.asarray(p["boundary_layer"], dtype=float),
+            )
         raise ValueError(self.name)
 
 
-KNOBS = {k.name: k for k in (
-    Knob("lqr", "LQR", "lqr", "bandwidth w = s c: q_error = w^4, r = 1", +1,
-         (-0.5, 2.5, 13), (0.0, 2.5, 3)),
-    Knob("lqr_int", "LQR + integral", "lqr", "bandwidth w = s c: q_error = w^4, "
-         "q_integral = w^6, r = 1", +1, (-0.5, 2.5, 13), (0.0, 2.5, 3)),
-    Knob("adrc", "ADRC", "adrc", "omega_c = s c / sqrt(sqrt(2) - 1), omega_o = 10 omega_c", +1,
-         (-0.5, 2.0, 11), (-0.5, 2.0, 3)),
-    Knob("asmc_k", "ASMC, scale of k", "asmc", "k = s k_paper (Table 2), while Ts k / beta < "
-         f"{2 * ASMC_STABLE_MARGIN:g} in every channel", +1, (-2.0, 0.6, 11), (-2.0, 0.6, 3)),
-    Knob("asmc_phi", "ASMC, boundary layer", "asmc", "Phi = s 0.05 in every channel", -1,
-         (-1.0, 1.0, 9), (-1.0, 1.0, 3)),
-)}
+KNOBS = {
+    k.name: k
+    for k in (
+        Knob(
+            "lqr",
+            "LQR",
+            "lqr",
+            "bandwidth w = s c: q_error = w^4, r = 1",
+            +1,
+            (-0.5, 2.5, 13),
+            (0.0, 2.5, 3),
+        ),
+        Knob(
+            "lqr_int",
+            "LQR + integral",
+            "lqr",
+            "bandwidth w = s c: q_error = w^4, q_integral = w^6, r = 1",
+            +1,
+            (-0.5, 2.5, 13),
+            (0.0, 2.5, 3),
+        ),
+        Knob(
+            "adrc",
+            "ADRC",
+            "adrc",
+            "omega_c = s c / sqrt(sqrt(2) - 1), omega_o = 10 omega_c",
+            +1,
+            (-0.5, 2.0, 11),
+            (-0.5, 2.0, 3),
+        ),
+        Knob(
+            "asmc_k",
+            "ASMC, scale of k",
+            "asmc",
+            "k = s k_paper (Table 2), while Ts k / beta < "
+            f"{2 * ASMC_STABLE_MARGIN:g} in every channel",
+            +1,
+            (-2.0, 0.6, 11),
+            (-2.0, 0.6, 3),
+        ),
+        Knob(
+            "asmc_phi",
+            "ASMC, boundary layer",
+            "asmc",
+            "Phi = s 0.05 in every channel",
+            -1,
+            (-1.0, 1.0, 9),
+            (-1.0, 1.0, 3),
+        ),
+    )
+}
 
 
 def asmc_k_limit(base: Config) -> float:
@@ -254,13 +328,20 @@ def asmc_k_limit(base: Config) -> float:
 
 # --- sweeps, in parallel -------------------------------------------------------------------------
 
+
 def _evaluate_job(args) -> Point:
     work, plant, seed, knob, scale, cfg = args
     return evaluate(Flyer(Path(work), plant, seed), knob, scale, cfg)
 
 
-def evaluate_many(jobs: list[tuple[str, object, Config]], work: Path, plant: str, seed: int,
-                  progress: Callable[[str], None], workers: int | None = None) -> list[Point]:
+def evaluate_many(
+    jobs: list[tuple[str, object, Config]],
+    work: Path,
+    plant: str,
+    seed: int,
+    progress: Callable[[str], None],
+    workers: int | None = None,
+) -> list[Point]:
     """Every (knob, scale, configuration) flown, on `workers` processes (default: the cores)."""
     workers = workers or min(len(jobs), os.cpu_count() or 1)
     args = [(str(work), plant, seed, k, s, c) for k, s, c in jobs]
@@ -278,8 +359,9 @@ def evaluate_many(jobs: list[tuple[str, object, Config]], work: Path, plant: str
     return out
 
 
-def sweep(base: Config, work: Path, plant: str, seed: int, quick: bool,
-          progress: Callable[[str], None]) -> dict[str, list[Point]]:
+def sweep(
+    base: Config, work: Path, plant: str, seed: int, quick: bool, progress: Callable[[str], None]
+) -> dict[str, list[Point]]:
     """knob name -> its points in the order of the scale."""
     jobs = [(k.name, s, k.config(base, s)) for k in KNOBS.values() for s in k.scales(base, quick)]
     progress(f"fronts: {len(jobs)} points of {len(KNOBS)} knobs")
@@ -292,22 +374,27 @@ def sweep(base: Config, work: Path, plant: str, seed: int, quick: bool,
 
 # --- matching ------------------------------------------------------------------------------------
 
+
 @dataclass(frozen=True)
 class Match:
     knob: str
-    quantity: str                  # "tv" (matched effort), "max_e" (matched tracking) or
-                                   # "bandwidth" (the old rule, s = 1)
-    target: tuple[float, ...]      # ASMC's value per channel
-    point: Point                   # the flown matched configuration
-    reached: tuple[bool, ...]      # per channel: within the front, not its closest end
+    quantity: str  # "tv" (matched effort), "max_e" (matched tracking) or
+    # "bandwidth" (the old rule, s = 1)
+    target: tuple[float, ...]  # ASMC's value per channel
+    point: Point  # the flown matched configuration
+    reached: tuple[bool, ...]  # per channel: within the front, not its closest end
 
 
-def _interpolate(points: list[Point], quantity: str, channel: int, target: float
-                 ) -> tuple[float, bool]:
+def _interpolate(
+    points: list[Point], quantity: str, channel: int, target: float
+) -> tuple[float, bool]:
     """The scale where `quantity` of `channel` meets `target`, log-log linear between the two
     flown points around it; the closest stable end (and False) when no flown point lies beyond."""
-    pts = sorted((p.scale[channel], getattr(p, quantity)[channel]) for p in points
-                 if p.stable and math.isfinite(getattr(p, quantity)[channel]))
+    pts = sorted(
+        (p.scale[channel], getattr(p, quantity)[channel])
+        for p in points
+        if p.stable and math.isfinite(getattr(p, quantity)[channel])
+    )
     if not pts:
         raise UserError("no stable point on the front to match")
     s = np.log([a for a, _ in pts])
@@ -320,8 +407,16 @@ def _interpolate(points: list[Point], quantity: str, channel: int, target: float
     return float(pts[best][0]), False
 
 
-def match(base: Config, knob: str, quantity: str, target, front: list[Point], flyer: Flyer,
-          tolerance: float = 0.03, rounds: int = 4) -> Match:
+def match(
+    base: Config,
+    knob: str,
+    quantity: str,
+    target,
+    front: list[Point],
+    flyer: Flyer,
+    tolerance: float = 0.03,
+    rounds: int = 4,
+) -> Match:
     """The point of `knob`'s front with ASMC's `quantity` per channel: interpolated between the
     flown points, flown, and refined with every flown point until each channel is within
     `tolerance` (or the front ends, said by `reached`)."""
@@ -352,8 +447,9 @@ def write_front_csv(rows: list[dict[str, float | str]], path: Path) -> None:
     keys = list(rows[0])
     lines = [",".join(keys)]
     for r in rows:
-        lines.append(",".join(str(r[k]) if isinstance(r[k], str) else repr(float(r[k]))
-                              for k in keys))
+        lines.append(
+            ",".join(str(r[k]) if isinstance(r[k], str) else repr(float(r[k])) for k in keys)
+        )
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
 
 

@@ -24,11 +24,15 @@ RIGID_STATES = ("x", "y", "z", "dx", "dy", "dz", "phi", "theta", "psi", "p", "q"
 
 # Eq. (5) and the definitions below eq. (11): U = A F. A's rows are orthogonal with norm^2 4,
 # so F = A^T U / 4.
-ALLOCATION = np.array([[1, 1, 1, 1],      # U1 = F1 + F2 + F3 + F4
-                       [1, -1, 1, -1],    # U2 = F1 + F3 - F2 - F4
-                       [-1, -1, 1, 1],    # U3 = F3 + F4 - F1 - F2
-                       [1, -1, -1, 1]],   # U4 = F1 + F4 - F2 - F3
-                      dtype=float)
+ALLOCATION = np.array(
+    [
+        [1, 1, 1, 1],  # U1 = F1 + F2 + F3 + F4
+        [1, -1, 1, -1],  # U2 = F1 + F3 - F2 - F4
+        [-1, -1, 1, 1],  # U3 = F3 + F4 - F1 - F2
+        [1, -1, -1, 1],
+    ],  # U4 = F1 + F4 - F2 - F3
+    dtype=float,
+)
 
 
 def paper_model(v: Vehicle) -> ca.Function:
@@ -36,17 +40,18 @@ def paper_model(v: Vehicle) -> ca.Function:
     x = ca.SX.sym("x", 8)
     U = ca.SX.sym("U", 4)
     d = ca.SX.sym("d", 4)
-    return ca.Function("paper_model", [x, U, d], [paper_xdot(v, x, U, d)], ["x", "U", "d"],
-                       ["xdot"])
+    return ca.Function(
+        "paper_model", [x, U, d], [paper_xdot(v, x, U, d)], ["x", "U", "d"], ["xdot"]
+    )
 
 
 def paper_xdot(v: Vehicle, x: ca.SX, U: ca.SX, d: ca.SX) -> ca.SX:
     """The expression of `paper_model`; the vehicle's fields may be numbers or symbols."""
     _, dz, phi, dphi, theta, dtheta, _, dpsi = ca.vertsplit(x)
-    ddz = (U[0] * ca.cos(phi) * ca.cos(theta) - v.kz * dz - v.m * v.g) / v.m + d[0]   # (9)
-    ddphi = ((v.Jy - v.Jz) * dtheta * dpsi + v.L * U[1]) / v.Jx + d[1]                # (15)
-    ddtheta = ((v.Jz - v.Jx) * dphi * dpsi + v.L * U[2]) / v.Jy + d[2]                # (15)
-    ddpsi = ((v.Jx - v.Jy) * dphi * dtheta + v.f * U[3]) / v.Jz + d[3]                # (15)
+    ddz = (U[0] * ca.cos(phi) * ca.cos(theta) - v.kz * dz - v.m * v.g) / v.m + d[0]  # (9)
+    ddphi = ((v.Jy - v.Jz) * dtheta * dpsi + v.L * U[1]) / v.Jx + d[1]  # (15)
+    ddtheta = ((v.Jz - v.Jx) * dphi * dpsi + v.L * U[2]) / v.Jy + d[2]  # (15)
+    ddpsi = ((v.Jx - v.Jy) * dphi * dtheta + v.f * U[3]) / v.Jz + d[3]  # (15)
     return ca.vertcat(dz, ddz, dphi, ddphi, dtheta, ddtheta, dpsi, ddpsi)
 
 
@@ -58,9 +63,9 @@ def paper_measurement(x: ca.SX | np.ndarray):
 def euler_rates_matrix(phi, theta):
     """Eq. (14): [dphi, dtheta, dpsi] = W(phi, theta) [p, q, r]."""
     sp, cp, tt, ct = ca.sin(phi), ca.cos(phi), ca.tan(theta), ca.cos(theta)
-    return ca.vertcat(ca.horzcat(1, sp * tt, cp * tt),
-                      ca.horzcat(0, cp, -sp),
-                      ca.horzcat(0, sp / ct, cp / ct))
+    return ca.vertcat(
+        ca.horzcat(1, sp * tt, cp * tt), ca.horzcat(0, cp, -sp), ca.horzcat(0, sp / ct, cp / ct)
+    )
 
 
 def rotor_speeds(v: Vehicle, U: ca.SX) -> ca.SX:
@@ -90,8 +95,9 @@ def rigid_body_model(v: Vehicle) -> ca.Function:
     x = ca.SX.sym("x", 12)
     U = ca.SX.sym("U", 4)
     d = ca.SX.sym("d", 6)
-    return ca.Function("rigid_body_model", [x, U, d], [rigid_body_xdot(v, x, U, d)],
-                       ["x", "U", "d"], ["xdot"])
+    return ca.Function(
+        "rigid_body_model", [x, U, d], [rigid_body_xdot(v, x, U, d)], ["x", "U", "d"], ["xdot"]
+    )
 
 
 def rigid_body_xdot(v: Vehicle, x: ca.SX, U: ca.SX, d: ca.SX) -> ca.SX:
@@ -99,19 +105,27 @@ def rigid_body_xdot(v: Vehicle, x: ca.SX, U: ca.SX, d: ca.SX) -> ca.SX:
     vel = x[3:6]
     phi, theta, psi = x[6], x[7], x[8]
     p, q, r = x[9], x[10], x[11]
-    sp, cp, st, ct, ss, cs = (ca.sin(phi), ca.cos(phi), ca.sin(theta), ca.cos(theta),
-                              ca.sin(psi), ca.cos(psi))
-    acc = ca.vertcat(                                                                     # (9)
+    sp, cp, st, ct, ss, cs = (
+        ca.sin(phi),
+        ca.cos(phi),
+        ca.sin(theta),
+        ca.cos(theta),
+        ca.sin(psi),
+        ca.cos(psi),
+    )
+    acc = ca.vertcat(  # (9)
         (U[0] * (st * cp * cs + sp * ss) - v.kx * vel[0]) / v.m + d[0],
         (U[0] * (st * cp * ss - sp * cs) - v.ky * vel[1]) / v.m + d[1],
-        (U[0] * cp * ct - v.kz * vel[2] - v.m * v.g) / v.m + d[2])
+        (U[0] * cp * ct - v.kz * vel[2] - v.m * v.g) / v.m + d[2],
+    )
     Om = rotor_speeds(v, U)
-    Om11 = Om[1] + Om[2] - Om[0] - Om[3]                                                  # (12)
-    body = ca.vertcat(                                                                    # (13)
+    Om11 = Om[1] + Om[2] - Om[0] - Om[3]  # (12)
+    body = ca.vertcat(  # (13)
         ((v.Jy - v.Jz) * q * r - v.Jr * q * Om11 + v.L * U[1]) / v.Jx + d[3],
         ((v.Jz - v.Jx) * p * r + v.Jr * p * Om11 + v.L * U[2]) / v.Jy + d[4],
-        ((v.Jx - v.Jy) * p * q + v.f * U[3]) / v.Jz + d[5])
-    euler = ca.mtimes(euler_rates_matrix(phi, theta), x[9:12])                           # (14)
+        ((v.Jx - v.Jy) * p * q + v.f * U[3]) / v.Jz + d[5],
+    )
+    euler = ca.mtimes(euler_rates_matrix(phi, theta), x[9:12])  # (14)
     return ca.vertcat(vel, acc, euler, body)
 
 

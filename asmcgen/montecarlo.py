@@ -28,11 +28,11 @@ from .sim import SCENARIOS, scenario_of
 
 # Table 1's parameters that a run perturbs; g (and Jr, kf, which only the rigid plant uses) stay.
 PERTURBED = ("m", "L", "Jx", "Jy", "Jz", "kx", "ky", "kz", "f")
-AMPLITUDE = (0.0, 2.0)        # m/s^2 or rad/s^2
-FREQUENCY = (0.5, 2.0)        # rad/s
+AMPLITUDE = (0.0, 2.0)  # m/s^2 or rad/s^2
+FREQUENCY = (0.5, 2.0)  # rad/s
 # A run has diverged once |e| exceeds these (m, rad; Assumption 2 needs |phi|, |theta| < pi/2).
 DIVERGENCE = (50.0, 1.5, 1.5, 1.5)
-BLOCK = 128                   # runs per call of the batch runner (a multiple of every lane width)
+BLOCK = 128  # runs per call of the batch runner (a multiple of every lane width)
 _GOLDEN = 0x9E3779B97F4A7C15  # the noise stream of run r starts at seed + r * this (mod 2^64)
 
 
@@ -43,13 +43,13 @@ class Campaign:
     seed: int
     spread: float = 0.5
     plant: str = "paper"
-    substeps: int = 1            # RK4 steps of the plant per sample
-    simd: str = "auto"           # the lane loop's instruction set (batch.SIMD_CHOICES)
-    noise: tuple = ()            # 8 deviations of the measurement noise; (): none
+    substeps: int = 1  # RK4 steps of the plant per sample
+    simd: str = "auto"  # the lane loop's instruction set (batch.SIMD_CHOICES)
+    noise: tuple = ()  # 8 deviations of the measurement noise; (): none
 
     def noise_seed(self, first_run: int) -> int:
         """The noise stream of run `first_run` (the C loop adds the golden step per run)."""
-        return (self.seed + _GOLDEN * first_run) % 2 ** 64
+        return (self.seed + _GOLDEN * first_run) % 2**64
 
     def steps(self, cfg: Config) -> int:
         return int(round(self.duration / cfg.sample_time))
@@ -70,17 +70,33 @@ def sample(cfg: Config, c: Campaign) -> tuple[np.ndarray, np.ndarray]:
     return vehicles, dist
 
 
-def _fly_block(src: batch.Sources, cache: str, steps: int, window_start: int,
-               vehicles: np.ndarray, dist: np.ndarray, ref=None, sigma=None,
-               noise_seed: int = 0) -> np.ndarray:
+def _fly_block(
+    src: batch.Sources,
+    cache: str,
+    steps: int,
+    window_start: int,
+    vehicles: np.ndarray,
+    dist: np.ndarray,
+    ref=None,
+    sigma=None,
+    noise_seed: int = 0,
+) -> np.ndarray:
     """One block of runs, in whatever process or cluster worker runs it (the runner is compiled
     from `src` into `cache` there if it is not already). `ref`: the constant reference, by
     default the paper's steps."""
     if ref is None:
         ref = SCENARIOS["paper"].reference(0.0)
     runner = batch.BatchRunner(src, Path(cache))
-    return runner.run(steps, window_start, vehicles, dist, np.asarray(ref),
-                      np.array(DIVERGENCE), sigma, noise_seed)
+    return runner.run(
+        steps,
+        window_start,
+        vehicles,
+        dist,
+        np.asarray(ref),
+        np.array(DIVERGENCE),
+        sigma,
+        noise_seed,
+    )
 
 
 @dataclass
@@ -91,16 +107,17 @@ class Results:
     out: np.ndarray
     seconds: float
     config_sha256: str
-    bounds: tuple = SCENARIOS["paper"].bounds     # of the scenario flown
+    bounds: tuple = SCENARIOS["paper"].bounds  # of the scenario flown
     window: tuple = SCENARIOS["paper"].window
-    isa: str = "off"             # the instruction set the lane loop flew (batch.ISAS)
+    isa: str = "off"  # the instruction set the lane loop flew (batch.ISAS)
 
     def column(self, name: str) -> np.ndarray:
         return self.out[:, batch.OUT_FIELDS.index(name)]
 
     def block(self, prefix: str) -> np.ndarray:
-        return np.stack([self.column(f"{prefix}_{a}") for a in ("z", "phi", "theta", "psi")],
-                        axis=1)
+        return np.stack(
+            [self.column(f"{prefix}_{a}") for a in ("z", "phi", "theta", "psi")], axis=1
+        )
 
     @property
     def diverged(self) -> np.ndarray:
@@ -115,22 +132,38 @@ class Results:
         c = self.campaign
         tmp = Path(path).with_name(f".{Path(path).name}.tmp.npz")
         np.savez_compressed(
-            tmp, vehicles=self.vehicles, vehicle_fields=np.array(batch.VEHICLE_FIELDS),
-            disturbances=self.dist, disturbance_channels=np.array(
-                PLANTS[c.plant].disturbances),
-            iae=self.block("iae"), final_error=self.block("final_e"),
+            tmp,
+            vehicles=self.vehicles,
+            vehicle_fields=np.array(batch.VEHICLE_FIELDS),
+            disturbances=self.dist,
+            disturbance_channels=np.array(PLANTS[c.plant].disturbances),
+            iae=self.block("iae"),
+            final_error=self.block("final_e"),
             max_error=self.block("max_e"),
             max_U=np.stack([self.column(f"max_U{i}") for i in range(1, 5)], axis=1),
-            diverged=self.diverged, success=self.success(),
+            diverged=self.diverged,
+            success=self.success(),
             steps_flown=self.column("steps_flown").astype(np.int64),
-            runs=c.runs, duration=c.duration, seed=c.seed, spread=c.spread, plant=c.plant,
-            substeps=c.substeps, isa=self.isa,
-            config_sha256=self.config_sha256)
+            runs=c.runs,
+            duration=c.duration,
+            seed=c.seed,
+            spread=c.spread,
+            plant=c.plant,
+            substeps=c.substeps,
+            isa=self.isa,
+            config_sha256=self.config_sha256,
+        )
         os.replace(tmp, path)
 
 
-def run(cfg: Config, c: Campaign, workers: int = 1, scheduler: str | None = None,
-        progress: Callable[[float], None] | None = None, work: Path | None = None) -> Results:
+def run(
+    cfg: Config,
+    c: Campaign,
+    workers: int = 1,
+    scheduler: str | None = None,
+    progress: Callable[[float], None] | None = None,
+    work: Path | None = None,
+) -> Results:
     """Fly the campaign on `workers` local processes, or on the Dask cluster at `scheduler`.
     The batch runner is compiled into `work` (a temporary folder if None), where
     `worst_runs` finds it again."""
@@ -144,27 +177,39 @@ def run(cfg: Config, c: Campaign, workers: int = 1, scheduler: str | None = None
     steps = c.steps(cfg)
     sc, ref = _constant_scenario(cfg)
     window_start = int(math.ceil(sc.window[0] / cfg.sample_time - 1e-9))
-    blocks = [(vehicles[i:i + BLOCK], dist[i:i + BLOCK], c.noise_seed(i))
-              for i in range(0, c.runs, BLOCK)]
+    blocks = [
+        (vehicles[i : i + BLOCK], dist[i : i + BLOCK], c.noise_seed(i))
+        for i in range(0, c.runs, BLOCK)
+    ]
     sigma = np.asarray(c.noise, dtype=float) if c.noise else None
     start = time.perf_counter()
-    batch.BatchRunner(src, work)   # compile once, before the workers start
+    batch.BatchRunner(src, work)  # compile once, before the workers start
     results: list[np.ndarray | None] = [None] * len(blocks)
     if scheduler:
-        results = _on_cluster(scheduler, src, steps, window_start, blocks, progress, ref,
-                              sigma)
+        results = _on_cluster(scheduler, src, steps, window_start, blocks, progress, ref, sigma)
     else:
         with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = {pool.submit(_fly_block, src, str(work), steps, window_start, v, d, ref,
-                                   sigma, ns): i
-                       for i, (v, d, ns) in enumerate(blocks)}
+            futures = {
+                pool.submit(
+                    _fly_block, src, str(work), steps, window_start, v, d, ref, sigma, ns
+                ): i
+                for i, (v, d, ns) in enumerate(blocks)
+            }
             for done, fut in enumerate(as_completed(futures), 1):
                 results[futures[fut]] = fut.result()
                 if progress:
                     progress(done / len(blocks))
-    return Results(c, vehicles, dist, np.vstack(results), time.perf_counter() - start,
-                   cfg.sha256(), tuple(sc.bounds), tuple(sc.window),
-                   "off" if c.noise else (src.isa or "off"))
+    return Results(
+        c,
+        vehicles,
+        dist,
+        np.vstack(results),
+        time.perf_counter() - start,
+        cfg.sha256(),
+        tuple(sc.bounds),
+        tuple(sc.window),
+        "off" if c.noise else (src.isa or "off"),
+    )
 
 
 def _constant_scenario(cfg: Config):
@@ -174,13 +219,23 @@ def _constant_scenario(cfg: Config):
     ref = sc.reference(0.0)
     for key in ("ramp", "amplitude"):
         if cfg.scenario is not None and any(cfg.scenario[key]):
-            raise UserError(f"{cfg.source}: scenario.{key}: Monte Carlo campaigns fly constant "
-                            f"references (steps) only")
+            raise UserError(
+                f"{cfg.source}: scenario.{key}: Monte Carlo campaigns fly constant "
+                f"references (steps) only"
+            )
     return sc, ref
 
 
-def _on_cluster(address: str, src: batch.Sources, steps: int, window_start: int, blocks,
-                progress, ref=None, sigma=None) -> list[np.ndarray]:
+def _on_cluster(
+    address: str,
+    src: batch.Sources,
+    steps: int,
+    window_start: int,
+    blocks,
+    progress,
+    ref=None,
+    sigma=None,
+) -> list[np.ndarray]:
     try:
         from distributed import Client
         from distributed import as_completed as completed_on_cluster
@@ -192,9 +247,12 @@ def _on_cluster(address: str, src: batch.Sources, steps: int, window_start: int,
         raise UserError(f"--scheduler {address}: cannot reach the Dask scheduler: {exc}") from None
     with client:
         cache = os.path.join(tempfile.gettempdir(), "asmcgen-mc-cache")
-        futures = [client.submit(_fly_block, src, cache, steps, window_start, v, d, ref,
-                                 sigma, ns, pure=False)
-                   for v, d, ns in blocks]
+        futures = [
+            client.submit(
+                _fly_block, src, cache, steps, window_start, v, d, ref, sigma, ns, pure=False
+            )
+            for v, d, ns in blocks
+        ]
         index = {f.key: i for i, f in enumerate(futures)}
         results: dict[int, np.ndarray] = {}
         for done, fut in enumerate(completed_on_cluster(futures), 1):
@@ -218,10 +276,15 @@ def worst_runs(cfg: Config, r: Results, work: Path, n: int = 3) -> dict[str, tup
     _, ref = _constant_scenario(cfg)
     out = {}
     for k in worst_indices(r, n):
-        xs, _, _ = runner.trajectory(c.steps(cfg), r.vehicles[k], r.dist[k], ref,
-                                     len(PLANTS[c.plant].states),
-                                     np.asarray(c.noise) if c.noise else None,
-                                     c.noise_seed(int(k)))
+        xs, _, _ = runner.trajectory(
+            c.steps(cfg),
+            r.vehicles[k],
+            r.dist[k],
+            ref,
+            len(PLANTS[c.plant].states),
+            np.asarray(c.noise) if c.noise else None,
+            c.noise_seed(int(k)),
+        )
         out[f"run {k}"] = (t, xs[:, [0, 2, 4, 6]], ref[:4])
     return out
 
@@ -237,8 +300,7 @@ def summary(r: Results, worst: int = 5) -> list[str]:
         f"{batch.ISAS[r.isa][0]} vehicle{'s' if batch.ISAS[r.isa][0] > 1 else ''} per lane group)",
         f"parameters within +-{100 * c.spread:g} % of [vehicle]; disturbances A in "
         f"{list(AMPLITUDE)}, w in {list(FREQUENCY)} rad/s, phase in [0, 2 pi); seed {c.seed}"
-        + (f"; measurement noise sigma {', '.join(f'{x:g}' for x in c.noise)}" if c.noise
-           else ""),
+        + (f"; measurement noise sigma {', '.join(f'{x:g}' for x in c.noise)}" if c.noise else ""),
         f"success (no divergence, max |e| within the scenario's bounds for t >= "
         f"{r.window[0]:g} s): {ok.sum()} of {c.runs} ({100 * ok.mean():.1f} %); "
         f"diverged: {r.diverged.sum()}",
@@ -251,6 +313,8 @@ def summary(r: Results, worst: int = 5) -> list[str]:
     lines.append(f"worst {len(order)} runs (by total IAE):")
     for k in order:
         v = dict(zip(batch.VEHICLE_FIELDS, r.vehicles[k]))
-        lines.append(f"  run {k}: m {v['m']:.3g} kg, Jx {v['Jx']:.3g}, L {v['L']:.3g}; "
-                     f"IAE {iae[k].sum():.4g}; diverged {bool(r.diverged[k])}")
+        lines.append(
+            f"  run {k}: m {v['m']:.3g} kg, Jx {v['Jx']:.3g}, L {v['L']:.3g}; "
+            f"IAE {iae[k].sum():.4g}; diverged {bool(r.diverged[k])}"
+        )
     return lines

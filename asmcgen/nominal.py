@@ -42,7 +42,7 @@ from .sim import Scenario, scenario_of
 
 AXES = ("z", "phi", "theta", "psi")
 UNITS = ("m", "rad", "rad", "rad")
-DIVERGED = (50.0, 1.5, 1.5, 1.5)          # m, rad: the Monte Carlo's divergence limits
+DIVERGED = (50.0, 1.5, 1.5, 1.5)  # m, rad: the Monte Carlo's divergence limits
 VEHICLE_FIELDS = tuple(f.name for f in fields(Vehicle))
 # out[]: per channel max |e|, max |e| over the last quarter, max |U|; then min U1, the step at
 # which the flight diverged (-1: it did not) and the channel that did.
@@ -122,11 +122,11 @@ void fly(long steps, double h, const double *v, const double *p, const double *s
 class Flight:
     """The outcome of one nominal flight."""
 
-    max_error: tuple[float, ...]          # per channel, whole flight (until divergence)
-    final_error: tuple[float, ...]        # per channel, over the last quarter
-    max_command: tuple[float, ...]        # max |U1..U4|
-    min_thrust: float                     # min U1
-    diverged_at: float | None             # s, or None
+    max_error: tuple[float, ...]  # per channel, whole flight (until divergence)
+    final_error: tuple[float, ...]  # per channel, over the last quarter
+    max_command: tuple[float, ...]  # max |U1..U4|
+    min_thrust: float  # min U1
+    diverged_at: float | None  # s, or None
     diverged_channel: int | None
 
 
@@ -136,13 +136,14 @@ def _source(program: Program, scenario: Scenario) -> str:
     rs = [ca.SX.sym(f"r[{i}]") for i in range(12)]
     ss = [ca.SX.sym(f"s[{i}]") for i in range(max(program.state_size(), 1))]
     ps = [ca.SX.sym(f"p[{i}]") for i in range(len(program.constants))]
-    u, s_next = f(ca.vertcat(*ys), ca.vertcat(*rs), ca.vertcat(*ss[:program.state_size()]),
-                  ca.vertcat(*ps))
-    law_printer = Printer(real="double", precision="double", helper_prefix="law_",
-                          temp_prefix="a")
+    u, s_next = f(
+        ca.vertcat(*ys), ca.vertcat(*rs), ca.vertcat(*ss[: program.state_size()]), ca.vertcat(*ps)
+    )
+    law_printer = Printer(real="double", precision="double", helper_prefix="law_", temp_prefix="a")
     law_lines = law_printer.assignments(
         [(f"u[{i}]", u[i], False) for i in range(4)]
-        + [(f"s_next[{i}]", s_next[i], False) for i in range(program.state_size())])
+        + [(f"s_next[{i}]", s_next[i], False) for i in range(program.state_size())]
+    )
 
     x = ca.vertcat(*[ca.SX.sym(f"x[{i}]") for i in range(8)])
     U = ca.vertcat(*[ca.SX.sym(f"U[{i}]") for i in range(4)])
@@ -151,17 +152,22 @@ def _source(program: Program, scenario: Scenario) -> str:
     Usat = rotor_saturation(v, U)
     dist = lambda tt: ca.vertcat(*scenario.disturbance(tt)[2:])  # noqa: E731 (dz, dphi, ...)
     x_next = rk4_expr(lambda xx, tt: paper_xdot(v, xx, Usat, dist(tt)), x, t, h, 1)
-    plant_printer = Printer(real="double", precision="double", helper_prefix="plant_",
-                            temp_prefix="b")
-    plant_lines = plant_printer.assignments([(f"x_next[{i}]", x_next[i], False)
-                                             for i in range(8)])
+    plant_printer = Printer(
+        real="double", precision="double", helper_prefix="plant_", temp_prefix="b"
+    )
+    plant_lines = plant_printer.assignments([(f"x_next[{i}]", x_next[i], False) for i in range(8)])
     y = paper_measurement(x)
     measure_lines = plant_printer.assignments([(f"y[{i}]", y[i], False) for i in range(8)])
     indent = lambda lines: "\n".join("    " + ln for ln in lines)  # noqa: E731
     helpers = list(dict.fromkeys(law_printer.helpers() + plant_printer.helpers()))
-    return _TEMPLATE.format(helpers="\n\n".join(helpers), law=indent(law_lines),
-                            plant=indent(plant_lines), measure=indent(measure_lines),
-                            ns=max(program.state_size(), 1), nout=_OUT)
+    return _TEMPLATE.format(
+        helpers="\n\n".join(helpers),
+        law=indent(law_lines),
+        plant=indent(plant_lines),
+        measure=indent(measure_lines),
+        ns=max(program.state_size(), 1),
+        nout=_OUT,
+    )
 
 
 def _cache_dir() -> Path:
@@ -183,8 +189,17 @@ def _runner(source: str):
         own = Path(tempfile.mkdtemp(prefix=".build-", dir=work))
         try:
             (own / "nominal.c").write_text(source)
-            cmd = [host_compiler(), C_STANDARD, "-O2", "-fPIC", "-shared", str(own / "nominal.c"),
-                   "-o", str(own / lib.name), "-lm"]
+            cmd = [
+                host_compiler(),
+                C_STANDARD,
+                "-O2",
+                "-fPIC",
+                "-shared",
+                str(own / "nominal.c"),
+                "-o",
+                str(own / lib.name),
+                "-lm",
+            ]
             proc = subprocess.run(cmd, capture_output=True, text=True)
             if proc.returncode != 0:
                 raise RuntimeError(f"compiling the nominal flight failed:\n{proc.stderr}")
@@ -205,10 +220,19 @@ def _structure_key(program: Program, scenario: Scenario) -> tuple:
     """What the printed flight depends on besides the constants' values: the law's statements
     (constants are symbols in them), its constants' names, and the scenario's disturbance."""
     t = ca.SX.sym("t")
-    return (tuple(c.name for c in program.constants), program.state_size(),
-            str(ca.vertcat(*scenario.disturbance(t))),
-            tuple((type(st).__name__, str(getattr(st, "lvalue", getattr(st, "sym", ""))),
-                   str(getattr(st, "expr", ""))) for st in program.statements))
+    return (
+        tuple(c.name for c in program.constants),
+        program.state_size(),
+        str(ca.vertcat(*scenario.disturbance(t))),
+        tuple(
+            (
+                type(st).__name__,
+                str(getattr(st, "lvalue", getattr(st, "sym", ""))),
+                str(getattr(st, "expr", "")),
+            )
+            for st in program.statements
+        ),
+    )
 
 
 _REFERENCES: dict[tuple, np.ndarray] = {}
@@ -216,13 +240,18 @@ _REFERENCES: dict[tuple, np.ndarray] = {}
 
 def _reference(scenario: Scenario, sample_time: float) -> np.ndarray:
     """The scenario's reference at every sample, (steps + 1, 12), computed once per step."""
-    key = (scenario.name, scenario.duration, sample_time,
-           # the references of scenarios that share a name differ somewhere among these
-           tuple(v for j in range(9) for v in scenario.reference(scenario.duration * j / 8.3)))
+    key = (
+        scenario.name,
+        scenario.duration,
+        sample_time,
+        # the references of scenarios that share a name differ somewhere among these
+        tuple(v for j in range(9) for v in scenario.reference(scenario.duration * j / 8.3)),
+    )
     if key not in _REFERENCES:
         steps = int(round(scenario.duration / sample_time))
         _REFERENCES[key] = np.ascontiguousarray(
-            [scenario.reference(k * sample_time) for k in range(steps + 1)], dtype=float)
+            [scenario.reference(k * sample_time) for k in range(steps + 1)], dtype=float
+        )
     return _REFERENCES[key]
 
 
@@ -240,8 +269,9 @@ def fly(cfg: Config, program: Program, scenario: Scenario | None = None) -> Flig
     steps = len(ref) - 1
     v = np.array([getattr(cfg.vehicle, f) for f in VEHICLE_FIELDS], dtype=float)
     p = np.ascontiguousarray(program.parameter_values(), dtype=float)
-    s0 = np.ascontiguousarray(program.initial_state() if program.state_size() else [0.0],
-                              dtype=float)
+    s0 = np.ascontiguousarray(
+        program.initial_state() if program.state_size() else [0.0], dtype=float
+    )
     limit = np.array(DIVERGED + tuple(10 * b for b in scenario.bounds), dtype=float)
     out = np.zeros(_OUT)
     ptr = lambda a: ffi.cast("double *", a.ctypes.data)  # noqa: E731
@@ -249,30 +279,39 @@ def fly(cfg: Config, program: Program, scenario: Scenario | None = None) -> Flig
         p = np.zeros(1)
     lib.fly(steps, Ts, ptr(v), ptr(p), ptr(s0), ptr(ref), ptr(limit), ptr(out))
     k = int(out[13])
-    return Flight(tuple(out[0:4]), tuple(out[4:8]), tuple(out[8:12]), float(out[12]),
-                  None if k < 0 else k * Ts, None if k < 0 else int(out[14]))
+    return Flight(
+        tuple(out[0:4]),
+        tuple(out[4:8]),
+        tuple(out[8:12]),
+        float(out[12]),
+        None if k < 0 else k * Ts,
+        None if k < 0 else int(out[14]),
+    )
 
 
 def channel_keys(law: str, i: int) -> str:
     """The configuration keys that shape channel i's loop: what to change when it diverges."""
     if law == "asmc":
-        return (f"asmc.gamma[{2 * i}], asmc.gamma[{2 * i + 1}], asmc.lambda[{i}], asmc.k[{i}], "
-                f"asmc.c[{i}]")
+        return (
+            f"asmc.gamma[{2 * i}], asmc.gamma[{2 * i + 1}], asmc.lambda[{i}], asmc.k[{i}], "
+            f"asmc.c[{i}]"
+        )
     if law == "lqr":
         return f"lqr.q_error[{i}], lqr.q_rate[{i}], lqr.q_integral[{i}], lqr.r[{i}]"
     return f"adrc.omega_c[{i}], adrc.omega_o[{i}]"
 
 
-def findings(cfg: Config, program: Program, scenario: Scenario | None = None
-             ) -> list[Finding]:
+def findings(cfg: Config, program: Program, scenario: Scenario | None = None) -> list[Finding]:
     """The nominal flight's objections: an error if it diverges, warnings for commands the
     rotors cannot deliver."""
     scenario = scenario or scenario_of(cfg)
     gains = {i: channel_keys(cfg.law, i) for i in range(4)}
     fl = fly(cfg, program, scenario)
     out: list[Finding] = []
-    where = (f"the nominal flight of scenario '{scenario.name}' at sample_time = "
-             f"{cfg.sample_time:g} s (paper's model, nominal [vehicle]")
+    where = (
+        f"the nominal flight of scenario '{scenario.name}' at sample_time = "
+        f"{cfg.sample_time:g} s (paper's model, nominal [vehicle]"
+    )
     where += ", rotors saturated)" if cfg.vehicle.has_rotor_range else ")"
     if fl.diverged_at is not None:
         i = fl.diverged_channel
@@ -282,11 +321,19 @@ def findings(cfg: Config, program: Program, scenario: Scenario | None = None
         elif not np.isfinite(fl.max_command[i]):
             how = f"U{i + 1} is not finite"
         else:
-            how = (f"over the last quarter |e_{AXES[i]}| = {fl.final_error[i]:.3g} {u}, above "
-                   f"its initial value and 10 times the scenario's bound: it does not settle")
-        out.append(Finding(gains[i].split(",")[0].strip(), (
-            f"{where} diverges in {AXES[i]} at t = {fl.diverged_at:.4g} s ({how}), with the "
-            f"per-channel checks of k and c passed; the loop is shaped by {gains[i]}")))
+            how = (
+                f"over the last quarter |e_{AXES[i]}| = {fl.final_error[i]:.3g} {u}, above "
+                f"its initial value and 10 times the scenario's bound: it does not settle"
+            )
+        out.append(
+            Finding(
+                gains[i].split(",")[0].strip(),
+                (
+                    f"{where} diverges in {AXES[i]} at t = {fl.diverged_at:.4g} s ({how}), with the "
+                    f"per-channel checks of k and c passed; the loop is shaped by {gains[i]}"
+                ),
+            )
+        )
         return out
     v = cfg.vehicle
     if v.has_rotor_range:
@@ -295,18 +342,37 @@ def findings(cfg: Config, program: Program, scenario: Scenario | None = None
         allowed = (hi, moment, moment, moment)
         for i, (u, a) in enumerate(zip(fl.max_command, allowed)):
             if u > a * (1 + 1e-9):
-                out.append(Finding("vehicle.thrust_max", (
-                    f"{where}: peak |U{i + 1}| = {u:.4g} N exceeds the {a:.4g} N that four "
-                    f"rotors of thrust_max = {v.thrust_max:g} N can deliver; the rotors "
-                    f"saturate (set guards.u_min/u_max, or `asmcgen tune` the gains)"),
-                    severity="warning"))
+                out.append(
+                    Finding(
+                        "vehicle.thrust_max",
+                        (
+                            f"{where}: peak |U{i + 1}| = {u:.4g} N exceeds the {a:.4g} N that four "
+                            f"rotors of thrust_max = {v.thrust_max:g} N can deliver; the rotors "
+                            f"saturate (set guards.u_min/u_max, or `asmcgen tune` the gains)"
+                        ),
+                        severity="warning",
+                    )
+                )
         if fl.min_thrust < lo - 1e-9 and lo > 0:
-            out.append(Finding("vehicle.thrust_min", (
-                f"{where}: U1 falls to {fl.min_thrust:.4g} N, below the {lo:.4g} N of four "
-                f"rotors at thrust_min"), severity="warning"))
+            out.append(
+                Finding(
+                    "vehicle.thrust_min",
+                    (
+                        f"{where}: U1 falls to {fl.min_thrust:.4g} N, below the {lo:.4g} N of four "
+                        f"rotors at thrust_min"
+                    ),
+                    severity="warning",
+                )
+            )
     if fl.min_thrust < 0:
-        out.append(Finding("guards.u_min", (
-            f"{where}: U1 goes negative ({fl.min_thrust:.4g} N): rotors cannot pull "
-            f"(give vehicle.thrust_max or guards.u_min, or lower the altitude gains)"),
-            severity="warning"))
+        out.append(
+            Finding(
+                "guards.u_min",
+                (
+                    f"{where}: U1 goes negative ({fl.min_thrust:.4g} N): rotors cannot pull "
+                    f"(give vehicle.thrust_max or guards.u_min, or lower the altitude gains)"
+                ),
+                severity="warning",
+            )
+        )
     return out

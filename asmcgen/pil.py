@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import struct
 import subprocess
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
@@ -43,8 +43,7 @@ class FirmwareProcess:
 
     def send(self, tick: int, y: np.ndarray, ref: np.ndarray, arm: bool = True) -> None:
         try:
-            self.proc.stdin.write(IN_FRAME.pack(b"ASMI", tick, FLAG_ARM if arm else 0, 0, *y,
-                                                *ref))
+            self.proc.stdin.write(IN_FRAME.pack(b"ASMI", tick, FLAG_ARM if arm else 0, 0, *y, *ref))
             self.proc.stdin.flush()
         except BrokenPipeError:
             raise tools.stopped(self.proc, self.what) from None
@@ -77,13 +76,13 @@ class FirmwareProcess:
 @dataclass(frozen=True)
 class PilResult:
     ticks: int
-    t: np.ndarray                # s
-    y: np.ndarray                # true measurement per tick
-    u_target: np.ndarray         # commands of the target build
-    u_host: np.ndarray           # of the host build, on the same inputs
-    pwm: np.ndarray              # motor commands of the target build, board motors 1..4
-    status: np.ndarray           # firmware status words of the target build
-    tracking_error: np.ndarray   # max |e| of z, phi, theta, psi in the scenario's window
+    t: np.ndarray  # s
+    y: np.ndarray  # true measurement per tick
+    u_target: np.ndarray  # commands of the target build
+    u_host: np.ndarray  # of the host build, on the same inputs
+    pwm: np.ndarray  # motor commands of the target build, board motors 1..4
+    status: np.ndarray  # firmware status words of the target build
+    tracking_error: np.ndarray  # max |e| of z, phi, theta, psi in the scenario's window
     bounds: tuple[float, ...]
 
     def agreement(self) -> np.ndarray:
@@ -97,17 +96,25 @@ class PilResult:
 
     @property
     def passed(self) -> bool:
-        return bool(np.all(self.agreement() <= AGREEMENT_TOL)
-                    and np.all(self.tracking_error <= np.asarray(self.bounds)))
+        return bool(
+            np.all(self.agreement() <= AGREEMENT_TOL)
+            and np.all(self.tracking_error <= np.asarray(self.bounds))
+        )
 
 
-def run(target: FirmwareBuild, host: FirmwareBuild, plant: Plant, scenario: Scenario,
-        sample_time: float, progress: Callable[[float], None] | None = None) -> PilResult:
+def run(
+    target: FirmwareBuild,
+    host: FirmwareBuild,
+    plant: Plant,
+    scenario: Scenario,
+    sample_time: float,
+    progress: Callable[[float], None] | None = None,
+) -> PilResult:
     """Fly `scenario` with the target build's commands; the host build shadows it."""
     steps = int(round(scenario.duration / sample_time))
     procs = [FirmwareProcess(target), FirmwareProcess(host)]
     t = np.arange(steps + 1) * sample_time
-    rows = []   # per tick: (y, U target, U host, pwm, status)
+    rows = []  # per tick: (y, U target, U host, pwm, status)
     x = plant.x0()
     try:
         for k in range(steps + 1):
@@ -131,5 +138,14 @@ def run(target: FirmwareBuild, host: FirmwareBuild, plant: Plant, scenario: Scen
     w = (t >= scenario.window[0] - 1e-12) & (t <= scenario.window[1] + 1e-12)
     refs = np.array([scenario.reference(tk)[:4] for tk in t])
     err = np.abs(refs - y[:, :4])[w].max(axis=0)
-    return PilResult(steps + 1, t, y, np.array(uts), np.array(uhs), np.array(pwms),
-                     np.array(sts, dtype=np.uint32), err, scenario.bounds)
+    return PilResult(
+        steps + 1,
+        t,
+        y,
+        np.array(uts),
+        np.array(uhs),
+        np.array(pwms),
+        np.array(sts, dtype=np.uint32),
+        err,
+        scenario.bounds,
+    )

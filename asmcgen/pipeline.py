@@ -17,8 +17,9 @@ from .errors import UserError
 from .laws.base import Program
 
 
-def generate(cfg: Config, warn: Callable[[str], None] | None = None
-             ) -> tuple[Program, dict[str, str]]:
+def generate(
+    cfg: Config, warn: Callable[[str], None] | None = None
+) -> tuple[Program, dict[str, str]]:
     """The law's program and the text of every generated file. The design checks run first: with
     `strict` (the default) a failing one refuses the configuration; otherwise each is passed to
     `warn` (stderr by default) and the code is generated anyway."""
@@ -27,14 +28,13 @@ def generate(cfg: Config, warn: Callable[[str], None] | None = None
     # any flight is judged. Nothing is written here either way.
     files = render(cfg, program)
     findings = laws.check(cfg)
-    if not findings:   # the per-channel checks pass: fly the whole loop, adaptation included
+    if not findings:  # the per-channel checks pass: fly the whole loop, adaptation included
         findings = nominal.findings(cfg, program)
     errors = [f for f in findings if f.severity == "error"]
     if errors and cfg.strict:
         listed = "; ".join(f"{f.key}: {f.message}" for f in errors)
         count = f"{len(errors)} design checks fail: " if len(errors) > 1 else ""
-        raise UserError(f"{cfg.source}: {count}{listed}; set strict = false to generate it "
-                        f"anyway")
+        raise UserError(f"{cfg.source}: {count}{listed}; set strict = false to generate it anyway")
     for f in findings:
         (warn or _stderr)(f"{cfg.source}: {f.key}: {f.message}")
     return program, files

@@ -34,12 +34,12 @@ class PlantModel:
     """A plant: its states, x' = f(vehicle, x, U, d), and the C API's measurement of x."""
 
     name: str
-    title: str                                        # in the batch runner's comment
+    title: str  # in the batch runner's comment
     states: tuple[str, ...]
     xdot: Callable[[Vehicle, ca.SX, ca.SX, ca.SX], ca.SX]  # vehicle fields numbers or symbols
-    measurement: Callable[[ca.SX], ca.SX]             # x -> z, phi, theta, psi, dz, ..., dpsi
-    disturbances: tuple[str, ...]                     # the channels d it takes, in its order
-    doc: str = ""                                     # for the command line's help
+    measurement: Callable[[ca.SX], ca.SX]  # x -> z, phi, theta, psi, dz, ..., dpsi
+    disturbances: tuple[str, ...]  # the channels d it takes, in its order
+    doc: str = ""  # for the command line's help
 
     def model(self, v: Vehicle) -> ca.Function:
         """(x, U, d) -> dx/dt with the numbers of `v`; the rotors deliver U only within their
@@ -47,20 +47,39 @@ class PlantModel:
         x = ca.SX.sym("x", len(self.states))
         U = ca.SX.sym("U", 4)
         d = ca.SX.sym("d", len(self.disturbances))
-        return ca.Function(f"{self.name}_model", [x, U, d],
-                           [self.xdot(v, x, rotor_saturation(v, U), d)],
-                           ["x", "U", "d"], ["xdot"])
+        return ca.Function(
+            f"{self.name}_model",
+            [x, U, d],
+            [self.xdot(v, x, rotor_saturation(v, U), d)],
+            ["x", "U", "d"],
+            ["xdot"],
+        )
 
     def disturbance(self, channels: list) -> list:
         """The plant's share of a scenario's six disturbance channels."""
         return [channels[DISTURBANCE_CHANNELS.index(c)] for c in self.disturbances]
 
 
-PLANTS: Registry[PlantModel] = Registry("plant", (
-    PlantModel("paper", "paper's model, eqs. (9) and (15)", PAPER_STATES, paper_xdot,
-               paper_measurement, ("z", "phi", "theta", "psi"),
-               f"eqs. (9), (15), states {','.join(PAPER_STATES)}"),
-    PlantModel("rigid", "rigid-body model, eqs. (9) and (12)-(14)", RIGID_STATES,
-               rigid_body_xdot, rigid_body_measurement, DISTURBANCE_CHANNELS,
-               f"eqs. (9), (12)-(14), states {','.join(RIGID_STATES)}"),
-))
+PLANTS: Registry[PlantModel] = Registry(
+    "plant",
+    (
+        PlantModel(
+            "paper",
+            "paper's model, eqs. (9) and (15)",
+            PAPER_STATES,
+            paper_xdot,
+            paper_measurement,
+            ("z", "phi", "theta", "psi"),
+            f"eqs. (9), (15), states {','.join(PAPER_STATES)}",
+        ),
+        PlantModel(
+            "rigid",
+            "rigid-body model, eqs. (9) and (12)-(14)",
+            RIGID_STATES,
+            rigid_body_xdot,
+            rigid_body_measurement,
+            DISTURBANCE_CHANNELS,
+            f"eqs. (9), (12)-(14), states {','.join(RIGID_STATES)}",
+        ),
+    ),
+)

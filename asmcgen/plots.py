@@ -17,16 +17,20 @@ from .tune import lumped  # noqa: E402
 AXES = (("z", "m"), ("phi", "rad"), ("theta", "rad"), ("psi", "rad"))
 # The units of the estimates (Sec. 3): beta1 = m, beta2 = kz, beta3..beta8 inertias over a
 # length; the disturbance bounds are forces, d~ = beta * d (NOTES.md).
-ESTIMATE_UNITS = {"beta1_hat": "kg", "beta2_hat": "N s/m",
-                  **{f"beta{i}_hat": "kg m" for i in range(3, 9)},
-                  **{f"delta{i}_hat": "N" for i in range(1, 5)}}
+ESTIMATE_UNITS = {
+    "beta1_hat": "kg",
+    "beta2_hat": "N s/m",
+    **{f"beta{i}_hat": "kg m" for i in range(3, 9)},
+    **{f"delta{i}_hat": "N" for i in range(1, 5)},
+}
 
 
 def _grid(n: int, title: str, sharex: bool = True):
     cols = 2 if n <= 4 else 4
     rows = (n + cols - 1) // cols
-    fig, axs = plt.subplots(rows, cols, figsize=(4.2 * cols, 2.6 * rows), sharex=sharex,
-                            squeeze=False)
+    fig, axs = plt.subplots(
+        rows, cols, figsize=(4.2 * cols, 2.6 * rows), sharex=sharex, squeeze=False
+    )
     fig.suptitle(title)
     return fig, axs.ravel()
 
@@ -56,26 +60,26 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
-def estimates_figure(tr: Trajectory, prefix: str, title: str, path: Path,
-                     vehicle: Vehicle | None = None) -> Path:
+def estimates_figure(
+    tr: Trajectory, prefix: str, title: str, path: Path, vehicle: Vehicle | None = None
+) -> Path:
     """Figs. 3 and 4: the estimates whose names start with `prefix`, in their units; with
     `vehicle`, the nominal beta each estimate of beta1..beta8 would approach (dashed). Remark 4:
     the estimates need not converge to them."""
     idx = [i for i, n in enumerate(tr.estimate_names) if n.startswith(prefix)]
     fig, axs = _grid(len(idx), title)
-    nominal = dict(zip((f"beta{i}_hat" for i in range(1, 9)), lumped(vehicle))) if vehicle \
-        else {}
+    nominal = dict(zip((f"beta{i}_hat" for i in range(1, 9)), lumped(vehicle))) if vehicle else {}
     for ax, i in zip(axs, idx):
         name = tr.estimate_names[i]
         ax.plot(tr.t, tr.estimates[:, i], label="estimate")
         if name in nominal:
-            ax.axhline(nominal[name], color="k", ls="--", lw=1,
-                       label=f"nominal {nominal[name]:.4g}")
+            ax.axhline(
+                nominal[name], color="k", ls="--", lw=1, label=f"nominal {nominal[name]:.4g}"
+            )
             ax.legend(fontsize=7)
         unit = ESTIMATE_UNITS.get(name)
-        ax.set_title(name.replace("_hat", " estimate") + (f" [{unit}]" if unit else ""),
-                     fontsize=9)
-    for ax in axs[-min(len(idx), 4):]:
+        ax.set_title(name.replace("_hat", " estimate") + (f" [{unit}]" if unit else ""), fontsize=9)
+    for ax in axs[-min(len(idx), 4) :]:
         ax.set_xlabel("t [s]")
     return _save(fig, path)
 
@@ -85,8 +89,13 @@ def estimates_figure(tr: Trajectory, prefix: str, title: str, path: Path,
 COMMANDS_SCALE_AFTER = 0.5
 
 
-def commands_figure(runs: dict[str, Trajectory], title: str, path: Path,
-                    window: tuple[float, float] | None = None, scale_after: float = 0.0) -> Path:
+def commands_figure(
+    runs: dict[str, Trajectory],
+    title: str,
+    path: Path,
+    window: tuple[float, float] | None = None,
+    scale_after: float = 0.0,
+) -> Path:
     """Fig. 5: the control inputs U1..U4 of one or more runs, optionally over a time window.
     With `scale_after`, the axes fit the signals from that time on, so that the initial peak of
     a step (noted in the title) does not flatten the rest."""
@@ -99,7 +108,7 @@ def commands_figure(runs: dict[str, Trajectory], title: str, path: Path,
         name = f"U{i + 1} [N]"
         if scale_after:
             late = np.concatenate([tr.u[tr.t >= scale_after, i] for tr in runs.values()])
-            late = late[np.isfinite(late)]     # a diverged run leaves gaps, not a NaN axis
+            late = late[np.isfinite(late)]  # a diverged run leaves gaps, not a NaN axis
             peak = max(float(np.abs(tr.u[:, i]).max()) for tr in runs.values())
             _fit(ax, late)
             name += f", axis from t = {scale_after:g} s (peak |U| {peak:.4g})"
@@ -125,11 +134,13 @@ def tracking_figure(runs: dict[str, Trajectory], title: str, path: Path) -> Path
             ex.plot(tr.t, tr.tracking_error()[:, i], lw=0.8, label=label)
         ax.set_title(f"{name} [{unit}]", fontsize=9)
         ex.set_title(f"error e_{name} [{unit}]", fontsize=9)
-        late = np.concatenate([tr.tracking_error()[tr.t >= 0.25 * tr.t[-1], i]
-                               for tr in runs.values()])
-        if _fit(ex, late):   # the initial step would flatten the rest: fit the last 3 quarters
-            ex.set_title(f"error e_{name} [{unit}], axis from t = {0.25 * first.t[-1]:g} s",
-                         fontsize=9)
+        late = np.concatenate(
+            [tr.tracking_error()[tr.t >= 0.25 * tr.t[-1], i] for tr in runs.values()]
+        )
+        if _fit(ex, late):  # the initial step would flatten the rest: fit the last 3 quarters
+            ex.set_title(
+                f"error e_{name} [{unit}], axis from t = {0.25 * first.t[-1]:g} s", fontsize=9
+            )
         ex.set_xlabel("t [s]")
     grid[0, 0].legend(fontsize=8)
     return _save(fig, path)
@@ -146,16 +157,31 @@ def noise_figure(t, noise, names: tuple[str, ...], title: str, path: Path) -> Pa
     return _save(fig, path)
 
 
-def paper_figures(tr: Trajectory, out: Path, label: str, vehicle: Vehicle | None = None
-                  ) -> list[Path]:
+def paper_figures(
+    tr: Trajectory, out: Path, label: str, vehicle: Vehicle | None = None
+) -> list[Path]:
     """The figures of `asmcgen simulate`; the commands zoomed as `asmcgen paper` zooms them."""
     return [
-        estimates_figure(tr, "beta", f"{label}: estimates of beta1..beta8 (cf. Fig. 3)",
-                         out / "fig3_beta_estimates.png", vehicle),
-        estimates_figure(tr, "delta", f"{label}: estimates of delta1..delta4 (cf. Fig. 4)",
-                         out / "fig4_delta_estimates.png", vehicle),
-        commands_figure({label: tr}, f"{label}: control inputs (cf. Fig. 5)",
-                        out / "fig5_commands.png", scale_after=COMMANDS_SCALE_AFTER),
+        estimates_figure(
+            tr,
+            "beta",
+            f"{label}: estimates of beta1..beta8 (cf. Fig. 3)",
+            out / "fig3_beta_estimates.png",
+            vehicle,
+        ),
+        estimates_figure(
+            tr,
+            "delta",
+            f"{label}: estimates of delta1..delta4 (cf. Fig. 4)",
+            out / "fig4_delta_estimates.png",
+            vehicle,
+        ),
+        commands_figure(
+            {label: tr},
+            f"{label}: control inputs (cf. Fig. 5)",
+            out / "fig5_commands.png",
+            scale_after=COMMANDS_SCALE_AFTER,
+        ),
         tracking_figure({label: tr}, f"{label}: tracking (cf. Fig. 6)", out / "fig6_tracking.png"),
     ]
 
@@ -167,8 +193,11 @@ def montecarlo_figures(iae, success, diverged, worst: dict[str, tuple], out: Pat
     fig, ax = plt.subplots(figsize=(5, 3))
     n = len(success)
     counts = [int(success.sum()), int((~success & ~diverged).sum()), int(diverged.sum())]
-    ax.bar(["success", "outside bounds", "diverged"], counts, color=["tab:green", "tab:orange",
-                                                                       "tab:red"])
+    ax.bar(
+        ["success", "outside bounds", "diverged"],
+        counts,
+        color=["tab:green", "tab:orange", "tab:red"],
+    )
     ax.set_title(f"{n} runs: {100 * success.mean():.1f} % success", fontsize=10)
     paths.append(_save(fig, out / "mc_success.png"))
     fig, axs = _grid(4, "IAE per channel over the runs", sharex=False)  # m s against rad s
@@ -191,9 +220,12 @@ def montecarlo_figures(iae, success, diverged, worst: dict[str, tuple], out: Pat
     return paths
 
 
-def tradeoff_figure(fronts: dict[str, dict[str, np.ndarray]],
-                    marks: dict[str, tuple[np.ndarray, np.ndarray]], title: str,
-                    path: Path) -> Path:
+def tradeoff_figure(
+    fronts: dict[str, dict[str, np.ndarray]],
+    marks: dict[str, tuple[np.ndarray, np.ndarray]],
+    title: str,
+    path: Path,
+) -> Path:
     """Each law's trade-off front per channel: tracking (max |e|) against effort (total
     variation of the command), both on log axes. `fronts`: label -> {"tv": (n, 4), "max_e":
     (n, 4)} in the order of the knob; `marks`: label -> (tv (4,), max_e (4,)) of the operating
@@ -204,12 +236,18 @@ def tradeoff_figure(fronts: dict[str, dict[str, np.ndarray]],
     markers = "o*sDv^PXh<>"
     for i, (ax, (axis, unit)) in enumerate(zip(axs, AXES)):
         for label, f in fronts.items():
-            ok = np.isfinite(f["tv"][:, i]) & np.isfinite(f["max_e"][:, i]) \
-                & (f["max_e"][:, i] > 0)
+            ok = np.isfinite(f["tv"][:, i]) & np.isfinite(f["max_e"][:, i]) & (f["max_e"][:, i] > 0)
             ax.plot(f["tv"][ok, i], f["max_e"][ok, i], ".-", label=label, alpha=0.8)
         for j, (label, (tv, e)) in enumerate(marks.items()):
-            ax.plot(tv[i], e[i], markers[j % len(markers)], color="k",
-                    mfc="k" if j == 0 else "none", ms=9, label=label)   # the first filled
+            ax.plot(
+                tv[i],
+                e[i],
+                markers[j % len(markers)],
+                color="k",
+                mfc="k" if j == 0 else "none",
+                ms=9,
+                label=label,
+            )  # the first filled
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_title(f"{axis}: U{i + 1}", fontsize=9)

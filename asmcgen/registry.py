@@ -54,8 +54,9 @@ class Registry(Generic[T]):
         except KeyError:
             near = difflib.get_close_matches(name, self._entries, n=1)
             hint = f"; did you mean {near[0]!r}?" if near else ""
-            raise KeyError(f"unknown {self.kind} {name!r}{hint} (known: "
-                           f"{', '.join(self._entries)})") from None
+            raise KeyError(
+                f"unknown {self.kind} {name!r}{hint} (known: {', '.join(self._entries)})"
+            ) from None
 
     def __contains__(self, name: object) -> bool:
         return name in self._entries

@@ -28,10 +28,12 @@ DOUBLE_REL_TOL = 1e-12
 # each erring by at most half an ulp of what it adds up, and libm's float functions by about one:
 # 16 ulps bounds that with margin, while a gain wrong by 1e-5 relative exceeds it.
 FLOAT_ULP_TOL = 16.0
-CLOSED_LOOP_TOL = {"double": 1e-9,
-                   # Float rounds every step and the estimates integrate 2e4 of them: the loop is
-                   # held to 1 mm / 1 mrad, and the scenario's tracking bounds must hold too.
-                   "float": 1e-3}
+CLOSED_LOOP_TOL = {
+    "double": 1e-9,
+    # Float rounds every step and the estimates integrate 2e4 of them: the loop is
+    # held to 1 mm / 1 mrad, and the scenario's tracking bounds must hold too.
+    "float": 1e-3,
+}
 FLOAT_EPS = float(np.finfo(np.float32).eps)
 
 
@@ -93,9 +95,9 @@ def random_samples(n: int, state_size: int, seed: int) -> tuple[np.ndarray, ...]
 @dataclass
 class StepAgreement:
     samples: int
-    excluded: int                 # samples at a discontinuity of sign() (float only)
-    max_rel_error: float          # double: max |c - ref| / |ref|
-    max_ulps: float               # max |c - ref| / (eps * M), in ulps of the output's precision
+    excluded: int  # samples at a discontinuity of sign() (float only)
+    max_rel_error: float  # double: max |c - ref| / |ref|
+    max_ulps: float  # max |c - ref| / (eps * M), in ulps of the output's precision
     worst_output: str
     passed: bool
 
@@ -128,7 +130,8 @@ def step_agreement(program: Program, controller, n: int = 10_000, seed: int = 1)
     worst = int(np.argmax(measure[keep].max(axis=0)))
     max_rel, max_ulps = float(rel[keep].max()), float(ulps[keep].max())
     passed = bool(np.all(np.isfinite(out_c[keep]))) and (
-        max_ulps <= FLOAT_ULP_TOL if is_float else max_rel <= DOUBLE_REL_TOL)
+        max_ulps <= FLOAT_ULP_TOL if is_float else max_rel <= DOUBLE_REL_TOL
+    )
     return StepAgreement(n, int(n - keep.sum()), max_rel, max_ulps, names[worst], passed)
 
 
@@ -139,20 +142,26 @@ class LoopAgreement:
     (max |estimate| over the flight), since beta_hat1 is kilograms and delta_hat1 newtons."""
 
     steps: int
-    max_state_error: float        # max |x_C - x_Python| over the trajectory
-    max_command_error: float      # relative to max |U| of the channel
-    max_estimate_error: float     # absolute, max |estimate_C - estimate_Python|
+    max_state_error: float  # max |x_C - x_Python| over the trajectory
+    max_command_error: float  # relative to max |U| of the channel
+    max_estimate_error: float  # absolute, max |estimate_C - estimate_Python|
     tolerance: float
     passed: bool
-    max_estimate_rel_error: float = 0.0   # relative to each estimate's max |value|
+    max_estimate_rel_error: float = 0.0  # relative to each estimate's max |value|
     state_passed: bool = True
     command_passed: bool = True
     estimate_passed: bool = True
 
 
-def closed_loop_agreement(program: Program, controller, plant: Plant, scenario: Scenario,
-                          sample_time: float, tolerance: float, progress=None
-                          ) -> tuple[LoopAgreement, Trajectory, Trajectory]:
+def closed_loop_agreement(
+    program: Program,
+    controller,
+    plant: Plant,
+    scenario: Scenario,
+    sample_time: float,
+    tolerance: float,
+    progress=None,
+) -> tuple[LoopAgreement, Trajectory, Trajectory]:
     """(b): the C and the reference controller fly the same plant and scenario."""
     names = program.state_names()
     tc = simulate(controller, plant, scenario, sample_time, names, progress)
@@ -167,8 +176,13 @@ def closed_loop_agreement(program: Program, controller, plant: Plant, scenario: 
     de_rel = float((diff_e / np.where(scale_e > 0, scale_e, 1.0)).max()) if diff_e.size else 0.0
     finite = bool(np.all(np.isfinite(tc.x)))
     ok_x, ok_u, ok_e = finite and dx <= tolerance, du <= tolerance, de_rel <= tolerance
-    return LoopAgreement(len(tc.t), dx, du, de, tolerance, ok_x and ok_u and ok_e, de_rel,
-                         ok_x, ok_u, ok_e), tc, tr
+    return (
+        LoopAgreement(
+            len(tc.t), dx, du, de, tolerance, ok_x and ok_u and ok_e, de_rel, ok_x, ok_u, ok_e
+        ),
+        tc,
+        tr,
+    )
 
 
 @dataclass
@@ -186,13 +200,14 @@ class SilReport:
     loop: LoopAgreement
     scenario: Scenario
     plant: str
-    tracking_error: np.ndarray     # max |e| of z, phi, theta, psi in the scenario's window
-    bounded: bool                  # must the tracking meet the scenario's bounds?
+    tracking_error: np.ndarray  # max |e| of z, phi, theta, psi in the scenario's window
+    bounded: bool  # must the tracking meet the scenario's bounds?
 
     @property
     def tracking_passed(self) -> bool:
-        return not self.bounded or bool(np.all(self.tracking_error <= np.asarray(
-            self.scenario.bounds)))
+        return not self.bounded or bool(
+            np.all(self.tracking_error <= np.asarray(self.scenario.bounds))
+        )
 
     @property
     def passed(self) -> bool:
@@ -202,43 +217,82 @@ class SilReport:
         """The printed table."""
         a, loop, sc = self.step, self.loop, self.scenario
         mark = {True: "ok", False: "FAIL"}
-        out = [f"SIL of {self.name} ({self.law}, {self.precision}, Ts = {self.sample_time} s) "
-               f"from {self.source}",
-               f"{'check':<48} {'measured':>12} {'limit':>12}  result"]
+        out = [
+            f"SIL of {self.name} ({self.law}, {self.precision}, Ts = {self.sample_time} s) "
+            f"from {self.source}",
+            f"{'check':<48} {'measured':>12} {'limit':>12}  result",
+        ]
         if self.precision == "double":
-            out.append(f"{'(a) per step, max relative error':<48} {a.max_rel_error:12.3e} "
-                       f"{DOUBLE_REL_TOL:12.1e}  {mark[a.passed]}")
+            out.append(
+                f"{'(a) per step, max relative error':<48} {a.max_rel_error:12.3e} "
+                f"{DOUBLE_REL_TOL:12.1e}  {mark[a.passed]}"
+            )
         else:
-            out.append(f"{'(a) per step, max error [ulps of terms]':<48} {a.max_ulps:12.3f} "
-                       f"{FLOAT_ULP_TOL:12.1f}  {mark[a.passed]}")
-        out.append(f"    {a.samples} random samples (seed {self.seed}); worst output "
-                   f"{a.worst_output}" + (f"; {a.excluded} at a sign() discontinuity left out"
-                                          if a.excluded else ""))
-        out += [f"{'(b) closed loop, max |x_C - x_Python|':<48} {loop.max_state_error:12.3e} "
-                f"{loop.tolerance:12.1e}  {mark[loop.state_passed]}",
-                f"{'    max |U_C - U_Python| / max |U|':<48} {loop.max_command_error:12.3e} "
-                f"{loop.tolerance:12.1e}  {mark[loop.command_passed]}",
-                f"{'    max |est_C - est_Python| / max |est|':<48} "
-                f"{loop.max_estimate_rel_error:12.3e} {loop.tolerance:12.1e}  "
-                f"{mark[loop.estimate_passed]}",
-                f"    {loop.steps} steps of scenario '{sc.name}' on the {self.plant} plant"]
+            out.append(
+                f"{'(a) per step, max error [ulps of terms]':<48} {a.max_ulps:12.3f} "
+                f"{FLOAT_ULP_TOL:12.1f}  {mark[a.passed]}"
+            )
+        out.append(
+            f"    {a.samples} random samples (seed {self.seed}); worst output "
+            f"{a.worst_output}"
+            + (f"; {a.excluded} at a sign() discontinuity left out" if a.excluded else "")
+        )
+        out += [
+            f"{'(b) closed loop, max |x_C - x_Python|':<48} {loop.max_state_error:12.3e} "
+            f"{loop.tolerance:12.1e}  {mark[loop.state_passed]}",
+            f"{'    max |U_C - U_Python| / max |U|':<48} {loop.max_command_error:12.3e} "
+            f"{loop.tolerance:12.1e}  {mark[loop.command_passed]}",
+            f"{'    max |est_C - est_Python| / max |est|':<48} "
+            f"{loop.max_estimate_rel_error:12.3e} {loop.tolerance:12.1e}  "
+            f"{mark[loop.estimate_passed]}",
+            f"    {loop.steps} steps of scenario '{sc.name}' on the {self.plant} plant",
+        ]
         w = sc.window
         for axis, e, b in zip(REFERENCE_FIELDS[:4], self.tracking_error, sc.bounds):
             result = mark[bool(e <= b)] if self.bounded else "(reported)"
-            out.append(f"{f'(c) C loop, max |e_{axis}| for t in [{w[0]:g}, {w[1]:g}] s':<48} "
-                       f"{e:12.3e} {b:12.1e}  {result}")
+            out.append(
+                f"{f'(c) C loop, max |e_{axis}| for t in [{w[0]:g}, {w[1]:g}] s':<48} "
+                f"{e:12.3e} {b:12.1e}  {result}"
+            )
         out.append("SIL passed" if self.passed else "SIL FAILED")
         return out
 
 
-def run(cfg: Config, program: Program, controller, plant: Plant, scenario: Scenario,
-        samples: int = 10_000, seed: int = 1, progress=None) -> SilReport:
+def run(
+    cfg: Config,
+    program: Program,
+    controller,
+    plant: Plant,
+    scenario: Scenario,
+    samples: int = 10_000,
+    seed: int = 1,
+    progress=None,
+) -> SilReport:
     """(a), (b) and (c) of one compiled controller of `cfg`."""
     a = step_agreement(program, controller, n=samples, seed=seed)
-    loop, tc, _ = closed_loop_agreement(program, controller, plant, scenario, cfg.sample_time,
-                                        CLOSED_LOOP_TOL[cfg.precision], progress)
+    loop, tc, _ = closed_loop_agreement(
+        program,
+        controller,
+        plant,
+        scenario,
+        cfg.sample_time,
+        CLOSED_LOOP_TOL[cfg.precision],
+        progress,
+    )
     # The scenario's bounds are what the paper claims for ASMC; a baseline's tracking is
     # reported, not required (`asmcgen paper` compares the three).
     bounded = LAWS[cfg.law].meets_scenario_bounds
-    return SilReport(cfg.name, cfg.law, cfg.precision, cfg.sample_time, cfg.source, seed, a, loop,
-                     scenario, plant.name, tc.max_tracking_error(scenario.window), bounded)
+    return SilReport(
+        cfg.name,
+        cfg.law,
+        cfg.precision,
+        cfg.sample_time,
+        cfg.source,
+        seed,
+        a,
+        loop,
+        scenario,
+        plant.name,
+        tc.max_tracking_error(scenario.window),
+        bounded,
+    )

@@ -31,11 +31,11 @@ class Controller(Protocol):
 @dataclass(frozen=True)
 class Scenario:
     name: str
-    duration: float                               # s
-    reference: Callable[[float], np.ndarray]      # t -> the 12 reference fields
-    disturbance: Callable[[ca.SX], list]          # t -> accelerations of x, y, z, phi, theta, psi
-    window: tuple[float, float]                   # s, where the tracking bounds apply
-    bounds: tuple[float, float, float, float]     # max |e| of z (m), phi, theta, psi (rad) there
+    duration: float  # s
+    reference: Callable[[float], np.ndarray]  # t -> the 12 reference fields
+    disturbance: Callable[[ca.SX], list]  # t -> accelerations of x, y, z, phi, theta, psi
+    window: tuple[float, float]  # s, where the tracking bounds apply
+    bounds: tuple[float, float, float, float]  # max |e| of z (m), phi, theta, psi (rad) there
 
 
 def _paper_reference(t: float) -> np.ndarray:
@@ -47,8 +47,14 @@ def _paper_reference(t: float) -> np.ndarray:
 # Section 4.1: from rest at 0 m and 0 rad, steps to 8 m and 0.5 rad on all three angles, with
 # d_x = d_y = d_z = d_phi = d_theta = d_psi = sin(t), for 20 s.
 SCENARIOS = {
-    "paper": Scenario("paper", 20.0, _paper_reference, lambda t: [ca.sin(t)] * 6,
-                      window=(10.0, 20.0), bounds=(0.02, 0.01, 0.01, 0.01)),
+    "paper": Scenario(
+        "paper",
+        20.0,
+        _paper_reference,
+        lambda t: [ca.sin(t)] * 6,
+        window=(10.0, 20.0),
+        bounds=(0.02, 0.01, 0.01, 0.01),
+    ),
 }
 
 
@@ -65,12 +71,17 @@ def scenario_from(section) -> Scenario:
         s, c = np.sin(freq * t), np.cos(freq * t)
         ref[0:4] = step + ramp * t + amp * s
         ref[4:8] = ramp + amp * freq * c
-        ref[8:12] = -amp * freq ** 2 * s
+        ref[8:12] = -amp * freq**2 * s
         return ref
 
-    return Scenario(section["name"], float(section["duration"]), reference,
-                    lambda t: [a * ca.sin(w * t) for a, w in zip(dist, dfreq)],
-                    tuple(section["window"]), tuple(section["bounds"]))
+    return Scenario(
+        section["name"],
+        float(section["duration"]),
+        reference,
+        lambda t: [a * ca.sin(w * t) for a, w in zip(dist, dfreq)],
+        tuple(section["window"]),
+        tuple(section["bounds"]),
+    )
 
 
 def scenarios_of(cfg: Config) -> dict[str, Scenario]:
@@ -89,8 +100,7 @@ def scenario_of(cfg: Config, name: str | None = None) -> Scenario:
     if name is None:
         return known[cfg.scenario["name"]] if cfg.scenario is not None else SCENARIOS["paper"]
     if name not in known:
-        raise UserError(f"--scenario {name}: unknown; {cfg.source} has "
-                        + ", ".join(sorted(known)))
+        raise UserError(f"--scenario {name}: unknown; {cfg.source} has " + ", ".join(sorted(known)))
     return known[name]
 
 
@@ -98,8 +108,8 @@ def scenario_of(cfg: Config, name: str | None = None) -> Scenario:
 class Plant:
     name: str
     states: tuple[str, ...]
-    step: ca.Function          # (x, U, t) -> x(t + Ts)
-    measure: ca.Function       # x -> the 8 measurement fields
+    step: ca.Function  # (x, U, t) -> x(t + Ts)
+    measure: ca.Function  # x -> the 8 measurement fields
 
     def x0(self) -> np.ndarray:
         return np.zeros(len(self.states))
@@ -112,9 +122,12 @@ def make_plant(cfg: Config, scenario: Scenario, kind: str = "paper", substeps: i
     t = ca.SX.sym("t")
     dist = ca.Function("d", [t], [ca.vertcat(*model.disturbance(scenario.disturbance(t)))])
     x = ca.SX.sym("x", len(model.states))
-    return Plant(kind, model.states, rk4_step(model.model(cfg.vehicle), dist, cfg.sample_time,
-                                              substeps),
-                 ca.Function("measure", [x], [model.measurement(x)]))
+    return Plant(
+        kind,
+        model.states,
+        rk4_step(model.model(cfg.vehicle), dist, cfg.sample_time, substeps),
+        ca.Function("measure", [x], [model.measurement(x)]),
+    )
 
 
 @dataclass
@@ -130,7 +143,7 @@ class Trajectory:
     estimates: np.ndarray
     plant_states: tuple[str, ...]
     estimate_names: tuple[str, ...]
-    y_measured: np.ndarray | None = None   # what the controller read, when noise was added to y
+    y_measured: np.ndarray | None = None  # what the controller read, when noise was added to y
 
     def columns(self) -> dict[str, np.ndarray]:
         cols = {"t": self.t}
@@ -139,8 +152,9 @@ class Trajectory:
         cols.update({f"u.{n}": self.u[:, i] for i, n in enumerate(COMMAND_FIELDS)})
         cols.update({f"est.{n}": self.estimates[:, i] for i, n in enumerate(self.estimate_names)})
         if self.y_measured is not None:
-            cols.update({f"meas.{n}": self.y_measured[:, i]
-                         for i, n in enumerate(MEASUREMENT_FIELDS)})
+            cols.update(
+                {f"meas.{n}": self.y_measured[:, i] for i, n in enumerate(MEASUREMENT_FIELDS)}
+            )
         return cols
 
     def tracking_error(self) -> np.ndarray:
@@ -161,9 +175,15 @@ class Trajectory:
                 w.writerow([repr(float(v)) for v in row])
 
 
-def simulate(controller: Controller, plant: Plant, scenario: Scenario, sample_time: float,
-             estimate_names: tuple[str, ...], progress: Callable[[float], None] | None = None,
-             noise: np.ndarray | None = None) -> Trajectory:
+def simulate(
+    controller: Controller,
+    plant: Plant,
+    scenario: Scenario,
+    sample_time: float,
+    estimate_names: tuple[str, ...],
+    progress: Callable[[float], None] | None = None,
+    noise: np.ndarray | None = None,
+) -> Trajectory:
     """Fly `scenario`. `noise`, one row of 8 per sample, is added to the measurement the
     controller reads (Remark 2); the trajectory keeps the true output too."""
     steps = int(round(scenario.duration / sample_time))
@@ -172,9 +192,16 @@ def simulate(controller: Controller, plant: Plant, scenario: Scenario, sample_ti
     controller.initialize()
     x = plant.x0()
     nx, ne = len(x), len(controller.state())
-    rec = {k: np.empty((steps + 1, n)) for k, n in
-           (("x", nx), ("y", len(MEASUREMENT_FIELDS)), ("ref", len(REFERENCE_FIELDS)),
-            ("u", len(COMMAND_FIELDS)), ("est", ne))}
+    rec = {
+        k: np.empty((steps + 1, n))
+        for k, n in (
+            ("x", nx),
+            ("y", len(MEASUREMENT_FIELDS)),
+            ("ref", len(REFERENCE_FIELDS)),
+            ("u", len(COMMAND_FIELDS)),
+            ("est", ne),
+        )
+    }
     t = np.arange(steps + 1) * sample_time
     for k in range(steps + 1):
         y = np.asarray(plant.measure(x), dtype=float).ravel()
@@ -186,5 +213,14 @@ def simulate(controller: Controller, plant: Plant, scenario: Scenario, sample_ti
             x = np.asarray(plant.step(x, u, t[k]), dtype=float).ravel()
         if progress is not None and k % 1000 == 0:
             progress(k / steps)
-    return Trajectory(t, rec["x"], rec["y"], rec["ref"], rec["u"], rec["est"], plant.states,
-                      estimate_names, None if noise is None else rec["y"] + noise)
+    return Trajectory(
+        t,
+        rec["x"],
+        rec["y"],
+        rec["ref"],
+        rec["u"],
+        rec["est"],
+        plant.states,
+        estimate_names,
+        None if noise is None else rec["y"] + noise,
+    )

@@ -16,9 +16,9 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -34,35 +34,60 @@ from .sim import Scenario, Trajectory
 
 __all__ = ["NOISE_SIGMA", "measurement_noise"]
 
-LABELS = {"asmc": "ASMC", "asmc_sign": "ASMC, sgn",
-          "lqr": "LQR", "adrc": "ADRC", "lqr_int": "LQR + integral",
-          "lqr_trk": "LQR, matched tracking", "adrc_trk": "ADRC, matched tracking",
-          "lqr_bw": "LQR, bandwidth rule", "adrc_bw": "ADRC, bandwidth rule"}
+LABELS = {
+    "asmc": "ASMC",
+    "asmc_sign": "ASMC, sgn",
+    "lqr": "LQR",
+    "adrc": "ADRC",
+    "lqr_int": "LQR + integral",
+    "lqr_trk": "LQR, matched tracking",
+    "adrc_trk": "ADRC, matched tracking",
+    "lqr_bw": "LQR, bandwidth rule",
+    "adrc_bw": "ADRC, bandwidth rule",
+}
 
 # The tunings of the baselines, each judged on its own: tuning -> (phrase, LQR run, ADRC run).
-TUNINGS = {"effort": ("at matched effort", "lqr", "adrc"),
-           "tracking": ("at matched tracking", "lqr_trk", "adrc_trk"),
-           "bandwidth": ("with the bandwidth rule", "lqr_bw", "adrc_bw")}
+TUNINGS = {
+    "effort": ("at matched effort", "lqr", "adrc"),
+    "tracking": ("at matched tracking", "lqr_trk", "adrc_trk"),
+    "bandwidth": ("with the bandwidth rule", "lqr_bw", "adrc_bw"),
+}
 BASELINES = ("lqr", "adrc", "lqr_int", "lqr_trk", "adrc_trk", "lqr_bw", "adrc_bw")
 # (knob, quantity matched) of each matched baseline
-MATCHED = {"lqr": ("lqr", "tv"), "adrc": ("adrc", "tv"), "lqr_int": ("lqr_int", "tv"),
-           "lqr_trk": ("lqr", "max_e"), "adrc_trk": ("adrc", "max_e")}
+MATCHED = {
+    "lqr": ("lqr", "tv"),
+    "adrc": ("adrc", "tv"),
+    "lqr_int": ("lqr_int", "tv"),
+    "lqr_trk": ("lqr", "max_e"),
+    "adrc_trk": ("adrc", "max_e"),
+}
 
 # (experiment, controller): the runs, in the order they are flown and reported.
-RUNS = (tuple(("nominal", c) for c in ("asmc",) + BASELINES)
-        + tuple(("noise", c) for c in ("asmc",) + BASELINES)
-        + (("sign", "asmc_sign"),)
-        + tuple(("offset", c) for c in ("asmc", "lqr", "lqr_int", "adrc")))
-EXPERIMENTS = {"nominal": "sin(t) disturbances (Figs. 3-6)",
-               "noise": "sin(t) disturbances and measurement noise (Figs. 7-8)",
-               "sign": "sin(t) disturbances, ASMC with sgn(s) instead of sat(s/Phi) (Remark 1)",
-               "offset": "a constant disturbance of 1 (m/s^2, rad/s^2) on every channel"}
+RUNS = (
+    tuple(("nominal", c) for c in ("asmc",) + BASELINES)
+    + tuple(("noise", c) for c in ("asmc",) + BASELINES)
+    + (("sign", "asmc_sign"),)
+    + tuple(("offset", c) for c in ("asmc", "lqr", "lqr_int", "adrc"))
+)
+EXPERIMENTS = {
+    "nominal": "sin(t) disturbances (Figs. 3-6)",
+    "noise": "sin(t) disturbances and measurement noise (Figs. 7-8)",
+    "sign": "sin(t) disturbances, ASMC with sgn(s) instead of sat(s/Phi) (Remark 1)",
+    "offset": "a constant disturbance of 1 (m/s^2, rad/s^2) on every channel",
+}
 
-METRIC_COLUMNS = (("rise_time", "rise [s]"), ("settling_time", "settle 2 % [s]"),
-                  ("overshoot", "overshoot [%]"), ("steady_state_error", "e_ss"),
-                  ("iae", "IAE"), ("ise", "ISE"), ("itae", "ITAE"),
-                  ("max_abs", "max abs U"), ("total_variation", "TV(U)"),
-                  ("chattering", "TV(U) in window"))
+METRIC_COLUMNS = (
+    ("rise_time", "rise [s]"),
+    ("settling_time", "settle 2 % [s]"),
+    ("overshoot", "overshoot [%]"),
+    ("steady_state_error", "e_ss"),
+    ("iae", "IAE"),
+    ("ise", "ISE"),
+    ("itae", "ITAE"),
+    ("max_abs", "max abs U"),
+    ("total_variation", "TV(U)"),
+    ("chattering", "TV(U) in window"),
+)
 
 
 # The old rule: each baseline's nominal loop with the -3 dB bandwidth c of ASMC's sliding motion,
@@ -76,8 +101,7 @@ def controllers(base: Config, matches: dict[str, Match]) -> dict[str, Config]:
     asmc = laws.with_law(base, "asmc", "asmc")
     sections = dict(asmc.law_sections)
     sections["asmc"] = {**sections["asmc"], "switching": "sign"}
-    out = {"asmc": asmc,
-           "asmc_sign": replace(asmc, name="asmc_sign", law_sections=sections)}
+    out = {"asmc": asmc, "asmc_sign": replace(asmc, name="asmc_sign", law_sections=sections)}
     for name, m in matches.items():
         # The knob's C name, not the run's: the runner compiled for the matched point is reused.
         out[name] = fronts.KNOBS[m.knob].config(base, m.point.scale)
@@ -119,8 +143,15 @@ def _match_job(args) -> Match:
     return fronts.match(base, knob, quantity, target, front, Flyer(Path(work), plant, seed))
 
 
-def fly(base: Config, scenario: Scenario, plant_kind: str, seed: int, workdir: Path,
-        progress: Callable[[str], None] = lambda line: None, quick: bool = False) -> Study:
+def fly(
+    base: Config,
+    scenario: Scenario,
+    plant_kind: str,
+    seed: int,
+    workdir: Path,
+    progress: Callable[[str], None] = lambda line: None,
+    quick: bool = False,
+) -> Study:
     """The fronts, the matched points, then every run of the study, all in the batch loop."""
     from concurrent.futures import ProcessPoolExecutor
 
@@ -128,19 +159,22 @@ def fly(base: Config, scenario: Scenario, plant_kind: str, seed: int, workdir: P
     work = Path(workdir)
     flyer = Flyer(work, plant_kind, seed)
     asmc = laws.with_law(base, "asmc", "asmc")
-    pipeline.generate(asmc)    # a design that fails its checks is refused here, as by generate
+    pipeline.generate(asmc)  # a design that fails its checks is refused here, as by generate
     asmc_point = fronts.evaluate(flyer, "asmc", 1.0, asmc)
     if not asmc_point.stable:
-        raise UserError(f"{base.source}: ASMC with these gains does not fly the paper scenario "
-                        "(or fails its design checks at this sample_time): there is no effort "
-                        "to match the baselines to")
+        raise UserError(
+            f"{base.source}: ASMC with these gains does not fly the paper scenario "
+            "(or fails its design checks at this sample_time): there is no effort "
+            "to match the baselines to"
+        )
     sweep = fronts.sweep(base, work, plant_kind, seed, quick, progress)
     t1 = time.perf_counter()
     progress(f"fronts flown in {t1 - t0:.1f} s; matching {', '.join(MATCHED)}")
     jobs = []
     for name, (knob, quantity) in MATCHED.items():
-        jobs.append((base, str(work), plant_kind, seed, name, getattr(asmc_point, quantity),
-                     sweep[knob]))
+        jobs.append(
+            (base, str(work), plant_kind, seed, name, getattr(asmc_point, quantity), sweep[knob])
+        )
     with ProcessPoolExecutor(max_workers=2) as pool:
         matches = dict(zip(MATCHED, pool.map(_match_job, jobs)))
     for name, knob in BANDWIDTH.items():
@@ -155,26 +189,45 @@ def fly(base: Config, scenario: Scenario, plant_kind: str, seed: int, workdir: P
     for i, (experiment, name) in enumerate(RUNS):
         start = time.perf_counter()
         disturbance = "offset" if experiment == "offset" else "sin"
-        tr = flyer.fly(configs[name], disturbance, noisy=experiment == "noise",
-                       estimates=name.startswith("asmc"))
+        tr = flyer.fly(
+            configs[name],
+            disturbance,
+            noisy=experiment == "noise",
+            estimates=name.startswith("asmc"),
+        )
         runs.append(Run(experiment, name, tr))
-        progress(f"[{i + 1}/{len(RUNS)}] {experiment:<8} {LABELS[name]:<22} "
-                 f"{time.perf_counter() - start:5.2f} s")
+        progress(
+            f"[{i + 1}/{len(RUNS)}] {experiment:<8} {LABELS[name]:<22} "
+            f"{time.perf_counter() - start:5.2f} s"
+        )
     t3 = time.perf_counter()
-    return Study(base, asmc_point, sweep, matches, configs, runs, noise,
-                 {"fronts": t1 - t0, "matching": t2 - t1, "runs": t3 - t2})
+    return Study(
+        base,
+        asmc_point,
+        sweep,
+        matches,
+        configs,
+        runs,
+        noise,
+        {"fronts": t1 - t0, "matching": t2 - t1, "runs": t3 - t2},
+    )
 
 
 # --- metrics, from the columns of a run's CSV ----------------------------------------------------
 
-def metrics_of(columns: dict[str, np.ndarray], window: tuple[float, float]
-               ) -> dict[str, tuple[StepMetrics, CommandMetrics]]:
+
+def metrics_of(
+    columns: dict[str, np.ndarray], window: tuple[float, float]
+) -> dict[str, tuple[StepMetrics, CommandMetrics]]:
     """Per channel, the step figures of the true output and the figures of its command."""
     t = columns["t"]
-    return {axis: (step_metrics(t, columns[f"x.{axis}"], float(columns[f"ref.{axis}"][-1]),
-                                window),
-                   command_metrics(t, columns[f"u.U{i + 1}"], window))
-            for i, axis in enumerate(hover.AXES)}
+    return {
+        axis: (
+            step_metrics(t, columns[f"x.{axis}"], float(columns[f"ref.{axis}"][-1]), window),
+            command_metrics(t, columns[f"u.U{i + 1}"], window),
+        )
+        for i, axis in enumerate(hover.AXES)
+    }
 
 
 def write_csv(tr: Trajectory, path: Path) -> None:
@@ -185,8 +238,14 @@ def write_csv(tr: Trajectory, path: Path) -> None:
 
 def _write_columns(args: tuple[dict[str, np.ndarray], Path]) -> None:
     cols, path = args
-    np.savetxt(path, np.column_stack(list(cols.values())), fmt="%.17g", delimiter=",",
-               header=",".join(cols), comments="")
+    np.savetxt(
+        path,
+        np.column_stack(list(cols.values())),
+        fmt="%.17g",
+        delimiter=",",
+        header=",".join(cols),
+        comments="",
+    )
 
 
 def read_csv(path: Path) -> dict[str, np.ndarray]:
@@ -200,8 +259,9 @@ def fmt(x: float) -> str:
     return "n/a" if not math.isfinite(x) else f"{x:.4g}"
 
 
-def table_rows(key: str, label: str, m: dict[str, tuple[StepMetrics, CommandMetrics]]
-               ) -> list[list[str]]:
+def table_rows(
+    key: str, label: str, m: dict[str, tuple[StepMetrics, CommandMetrics]]
+) -> list[list[str]]:
     rows = []
     for axis, (sm, cm) in m.items():
         values = {**sm.as_dict(), **cm.as_dict()}
@@ -211,19 +271,23 @@ def table_rows(key: str, label: str, m: dict[str, tuple[StepMetrics, CommandMetr
 
 # --- the paper's claims --------------------------------------------------------------------------
 
+
 @dataclass(frozen=True)
 class Claim:
-    text: str          # the claim, as the paper makes it
-    verdict: str       # "supported", "partly supported" or "not supported"
-    evidence: str      # the numbers
+    text: str  # the claim, as the paper makes it
+    verdict: str  # "supported", "partly supported" or "not supported"
+    evidence: str  # the numbers
 
 
 def _verdict(flags: list[bool]) -> str:
     return "supported" if all(flags) else "partly supported" if any(flags) else "not supported"
 
 
-def claims(m: dict[str, dict[str, tuple[StepMetrics, CommandMetrics]]],
-           window: tuple[float, float], tuning: str = "effort") -> list[Claim]:
+def claims(
+    m: dict[str, dict[str, tuple[StepMetrics, CommandMetrics]]],
+    window: tuple[float, float],
+    tuning: str = "effort",
+) -> list[Claim]:
     """`m`: run key -> its metrics. Each of the paper's claims about the baselines, decided on
     the numbers it quotes, for the baselines of `tuning` (a key of TUNINGS)."""
     where, lqr, adrc = TUNINGS[tuning]
@@ -251,30 +315,49 @@ def claims(m: dict[str, dict[str, tuple[StepMetrics, CommandMetrics]]],
         flags.append(a < min(l, d))
         parts.append(f"{axis}: ASMC {fmt(a)}, LQR {fmt(l)}, ADRC {fmt(d)}")
     if not matched_oscillation:
-        out.append(claim("under the sin(t) disturbances ASMC tracks with less oscillation than "
-                         "LQR and ADRC (Fig. 6).", flags,
-                         f"max |e| {during}: " + "; ".join(parts) + "."))
+        out.append(
+            claim(
+                "under the sin(t) disturbances ASMC tracks with less oscillation than "
+                "LQR and ADRC (Fig. 6).",
+                flags,
+                f"max |e| {during}: " + "; ".join(parts) + ".",
+            )
+        )
     # "Although the tracking speed of LQR is faster, it produces a larger oscillation in altitude."
     la, ll = step("nominal-asmc", "z", "rise_time"), step(f"nominal-{lqr}", "z", "rise_time")
     ea, el = ess("nominal-asmc", "z"), ess(f"nominal-{lqr}", "z")
     if matched_oscillation:
-        out.append(claim("LQR tracks faster than ASMC (Fig. 6); its oscillation in altitude is "
-                         "the matched quantity.", [ll < la],
-                         f"altitude rise time: LQR {fmt(ll)} s, ASMC {fmt(la)} s; max |e_z| "
-                         f"{during}, matched: LQR {fmt(el)} m, ASMC {fmt(ea)} m."))
+        out.append(
+            claim(
+                "LQR tracks faster than ASMC (Fig. 6); its oscillation in altitude is "
+                "the matched quantity.",
+                [ll < la],
+                f"altitude rise time: LQR {fmt(ll)} s, ASMC {fmt(la)} s; max |e_z| "
+                f"{during}, matched: LQR {fmt(el)} m, ASMC {fmt(ea)} m.",
+            )
+        )
     else:
-        out.append(claim("LQR tracks faster than ASMC but oscillates more in altitude (Fig. 6).",
-                         [ll < la, el > ea],
-                         f"altitude rise time: LQR {fmt(ll)} s, ASMC {fmt(la)} s; max |e_z| "
-                         f"{during}: LQR {fmt(el)} m, ASMC {fmt(ea)} m."))
+        out.append(
+            claim(
+                "LQR tracks faster than ASMC but oscillates more in altitude (Fig. 6).",
+                [ll < la, el > ea],
+                f"altitude rise time: LQR {fmt(ll)} s, ASMC {fmt(la)} s; max |e_z| "
+                f"{during}: LQR {fmt(el)} m, ASMC {fmt(ea)} m.",
+            )
+        )
     # "the tracking speed of ASMC is faster than that of ADRC."
     flags, parts = [], []
     for axis in hover.AXES:
         a, d = step("nominal-asmc", axis, "rise_time"), step(f"nominal-{adrc}", axis, "rise_time")
         flags.append(a < d)
         parts.append(f"{axis}: ASMC {fmt(a)} s, ADRC {fmt(d)} s")
-    out.append(claim("ASMC tracks faster than ADRC (Fig. 6).", flags,
-                     "rise time (10-90 %): " + "; ".join(parts) + "."))
+    out.append(
+        claim(
+            "ASMC tracks faster than ADRC (Fig. 6).",
+            flags,
+            "rise time (10-90 %): " + "; ".join(parts) + ".",
+        )
+    )
     # Fig. 8: "the measurement noise has a greater impact on control capability of LQR, and even
     # the reference signal cannot be tracked in the roll and pitch channels".
     flags, parts = [], []
@@ -282,9 +365,15 @@ def claims(m: dict[str, dict[str, tuple[StepMetrics, CommandMetrics]]],
         growth = {c: ess(f"noise-{c}", axis) - ess(f"nominal-{c}", axis) for c in trio}
         flags.append(growth[lqr] > max(growth["asmc"], growth[adrc]))
         parts.append(f"{axis}: " + ", ".join(f"{names[c]} {fmt(g)}" for c, g in growth.items()))
-    out.append(claim("measurement noise degrades LQR the most (Fig. 8).", flags,
-                     f"growth of max |e| {during} from the nominal to the noisy run: "
-                     + "; ".join(parts) + "."))
+    out.append(
+        claim(
+            "measurement noise degrades LQR the most (Fig. 8).",
+            flags,
+            f"growth of max |e| {during} from the nominal to the noisy run: "
+            + "; ".join(parts)
+            + ".",
+        )
+    )
     # Fig. 8: "the control performance of ASMC is better than that of LQR and ADRC in terms of
     # tracking accuracy in attitude channel when the measurement noise is involved".
     flags, parts = [], []
@@ -292,9 +381,14 @@ def claims(m: dict[str, dict[str, tuple[StepMetrics, CommandMetrics]]],
         a, l, d = (ess(f"noise-{c}", axis) for c in trio)
         flags.append(a < min(l, d))
         parts.append(f"{axis}: ASMC {fmt(a)}, LQR {fmt(l)}, ADRC {fmt(d)}")
-    out.append(claim("under measurement noise ASMC tracks the attitude more accurately than LQR "
-                     "and ADRC (Fig. 8).", flags,
-                     f"max |e| {during}: " + "; ".join(parts) + " rad."))
+    out.append(
+        claim(
+            "under measurement noise ASMC tracks the attitude more accurately than LQR "
+            "and ADRC (Fig. 8).",
+            flags,
+            f"max |e| {during}: " + "; ".join(parts) + " rad.",
+        )
+    )
     # Not a claim of the paper but the other half of every comparison: the effort each law
     # spends under noise, the price of its tracking (at matched effort it is equal by
     # construction, and the matched-points table gives it).
@@ -304,47 +398,63 @@ def claims(m: dict[str, dict[str, tuple[StepMetrics, CommandMetrics]]],
     for i, axis in enumerate(hover.AXES):
         a, l, d = (m[f"noise-{c}"][axis][1].chattering for c in trio)
         flags.append(a < min(l, d))
-        parts.append(f"U{i + 1}: ASMC {fmt(a)}, LQR {fmt(l)} ({fmt(l / a)}x), ADRC {fmt(d)} "
-                     f"({fmt(d / a)}x)")
-    out.append(claim("(not claimed by the paper) ASMC spends the least effort under noise.",
-                     flags, f"total variation of U {during} under noise: "
-                     + "; ".join(parts) + "."))
+        parts.append(
+            f"U{i + 1}: ASMC {fmt(a)}, LQR {fmt(l)} ({fmt(l / a)}x), ADRC {fmt(d)} ({fmt(d / a)}x)"
+        )
+    out.append(
+        claim(
+            "(not claimed by the paper) ASMC spends the least effort under noise.",
+            flags,
+            f"total variation of U {during} under noise: " + "; ".join(parts) + ".",
+        )
+    )
     return out
 
 
-def sat_claim(m: dict[str, dict[str, tuple[StepMetrics, CommandMetrics]]],
-              window: tuple[float, float]) -> Claim:
+def sat_claim(
+    m: dict[str, dict[str, tuple[StepMetrics, CommandMetrics]]], window: tuple[float, float]
+) -> Claim:
     """Remark 1: saturation in place of sgn suppresses the chattering (ASMC alone)."""
     flags, parts = [], []
     for axis in hover.AXES:
         sat, sgn = (m[k][axis][1].chattering for k in ("nominal-asmc", "sign-asmc_sign"))
         flags.append(sat < sgn)
         parts.append(f"{axis}: sgn {fmt(sgn)}, sat {fmt(sat)} ({fmt(sgn / sat)}x)")
-    return Claim("The saturation of Remark 1 suppresses the chattering of sgn(s).",
-                 _verdict(flags), f"total variation of U for t in [{window[0]:g}, "
-                 f"{window[1]:g}] s: " + "; ".join(parts) + ".")
+    return Claim(
+        "The saturation of Remark 1 suppresses the chattering of sgn(s).",
+        _verdict(flags),
+        f"total variation of U for t in [{window[0]:g}, "
+        f"{window[1]:g}] s: " + "; ".join(parts) + ".",
+    )
 
 
-def offset_claim(m: dict[str, dict[str, tuple[StepMetrics, CommandMetrics]]],
-                 window: tuple[float, float]) -> Claim:
+def offset_claim(
+    m: dict[str, dict[str, tuple[StepMetrics, CommandMetrics]]], window: tuple[float, float]
+) -> Claim:
     """Not the paper's: under a constant disturbance, integral action removes LQR's offset."""
     flags, parts = [], []
     for axis in hover.AXES:
-        e = {c: m[f"offset-{c}"][axis][0].steady_state_error
-             for c in ("asmc", "lqr", "lqr_int", "adrc")}
+        e = {
+            c: m[f"offset-{c}"][axis][0].steady_state_error
+            for c in ("asmc", "lqr", "lqr_int", "adrc")
+        }
         flags.append(e["lqr_int"] < 0.01 * e["lqr"])
         parts.append(f"{axis}: " + ", ".join(f"{LABELS[c]} {fmt(v)}" for c, v in e.items()))
-    return Claim("(not the paper's) At matched effort, under a constant disturbance, LQR with "
-                 "integral action removes the offset that plain LQR keeps (to under 1 %).",
-                 _verdict(flags), f"max |e| for t in [{window[0]:g}, {window[1]:g}] s: "
-                 + "; ".join(parts) + ".")
+    return Claim(
+        "(not the paper's) At matched effort, under a constant disturbance, LQR with "
+        "integral action removes the offset that plain LQR keeps (to under 1 %).",
+        _verdict(flags),
+        f"max |e| for t in [{window[0]:g}, {window[1]:g}] s: " + "; ".join(parts) + ".",
+    )
 
 
 # --- the report ----------------------------------------------------------------------------------
 
+
 def _markdown_table(header: list[str], rows: list[list[str]]) -> list[str]:
-    return (["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-            + ["| " + " | ".join(r) + " |" for r in rows])
+    return ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)] + [
+        "| " + " | ".join(r) + " |" for r in rows
+    ]
 
 
 def bandwidth_lines(configs: dict[str, Config]) -> list[str]:
@@ -355,12 +465,13 @@ def bandwidth_lines(configs: dict[str, Config]) -> list[str]:
     gains = laws.lqr.design(lqr)
     rows = []
     for i, axis in enumerate(hover.AXES):
-        s = np.log(np.array(gains[i].poles)) / lqr.sample_time   # continuous equivalents
+        s = np.log(np.array(gains[i].poles)) / lqr.sample_time  # continuous equivalents
         wn = float(np.abs(s).max())
         zeta = float(-s.real.max() / np.abs(s[np.argmax(s.real)]))
         wc, wo = adrc.params["omega_c"][i], adrc.params["omega_o"][i]
-        rows.append([axis, fmt(c[i]), fmt(wn), fmt(zeta), fmt(wc), fmt(wc * BANDWIDTH_RATIO),
-                     fmt(wo)])
+        rows.append(
+            [axis, fmt(c[i]), fmt(wn), fmt(zeta), fmt(wc), fmt(wc * BANDWIDTH_RATIO), fmt(wo)]
+        )
     return [
         "The old rule (runs `*-lqr_bw`, `*-adrc_bw`; `lqr_bandwidth.toml`, "
         "`adrc_bandwidth.toml`): each baseline's nominal closed loop (hover linearization, true "
@@ -372,31 +483,72 @@ def bandwidth_lines(configs: dict[str, Config]) -> list[str]:
         "faster loop (k/beta, e.g. k1/m = 429 1/s) that these baselines do not have, which is "
         "why it is not the comparison the verdicts rest on.",
         "",
-        *_markdown_table(["channel", "ASMC c [rad/s]", "LQR |s| [rad/s]", "LQR damping",
-                          "ADRC omega_c [rad/s]", "ADRC -3 dB [rad/s]", "ADRC omega_o [rad/s]"],
-                         rows),
+        *_markdown_table(
+            [
+                "channel",
+                "ASMC c [rad/s]",
+                "LQR |s| [rad/s]",
+                "LQR damping",
+                "ADRC omega_c [rad/s]",
+                "ADRC -3 dB [rad/s]",
+                "ADRC omega_o [rad/s]",
+            ],
+            rows,
+        ),
     ]
 
 
-FRONT_HEADER = ["knob", "s", "stable", "max abs e_z [m]", "IAE z [m s]", "TV(U1) [N]",
-                "RMS U1 [N]", "max abs e_phi [rad]", "IAE phi [rad s]", "TV(U2) [N]",
-                "RMS U2 [N]", "offset: max abs e_z [m]"]
+FRONT_HEADER = [
+    "knob",
+    "s",
+    "stable",
+    "max abs e_z [m]",
+    "IAE z [m s]",
+    "TV(U1) [N]",
+    "RMS U1 [N]",
+    "max abs e_phi [rad]",
+    "IAE phi [rad s]",
+    "TV(U2) [N]",
+    "RMS U2 [N]",
+    "offset: max abs e_z [m]",
+]
 
 
 def front_table(rows: list[dict]) -> list[list[str]]:
     """The rows of the report's front table, from the rows of `fronts.csv`."""
     out = []
     for r in rows:
-        out.append([fronts.KNOBS[r["knob"]].label if r["knob"] in fronts.KNOBS else r["knob"],
-                    fmt(r["scale_z"]), "yes" if r["stable"] else "no",
-                    fmt(r["max_e_z"]), fmt(r["iae_z"]), fmt(r["tv_U1"]), fmt(r["rms_U1"]),
-                    fmt(r["max_e_phi"]), fmt(r["iae_phi"]), fmt(r["tv_U2"]), fmt(r["rms_U2"]),
-                    fmt(r["offset_e_z"])])
+        out.append(
+            [
+                fronts.KNOBS[r["knob"]].label if r["knob"] in fronts.KNOBS else r["knob"],
+                fmt(r["scale_z"]),
+                "yes" if r["stable"] else "no",
+                fmt(r["max_e_z"]),
+                fmt(r["iae_z"]),
+                fmt(r["tv_U1"]),
+                fmt(r["rms_U1"]),
+                fmt(r["max_e_phi"]),
+                fmt(r["iae_phi"]),
+                fmt(r["tv_U2"]),
+                fmt(r["rms_U2"]),
+                fmt(r["offset_e_z"]),
+            ]
+        )
     return out
 
 
-MATCH_HEADER = ["baseline", "matched", "channel", "s", "gains", "TV(U) [N]", "ASMC's TV(U)",
-                "max abs e", "ASMC's max abs e", "on the front"]
+MATCH_HEADER = [
+    "baseline",
+    "matched",
+    "channel",
+    "s",
+    "gains",
+    "TV(U) [N]",
+    "ASMC's TV(U)",
+    "max abs e",
+    "ASMC's max abs e",
+    "on the front",
+]
 
 
 def _gains(cfg: Config, i: int) -> str:
@@ -416,10 +568,20 @@ def match_table(rows: list[dict], asmc: dict, base: Config) -> list[list[str]]:
         for i, a in enumerate(hover.AXES):
             reached = r[f"reached_{a}"]
             what = {"tv": "effort", "max_e": "tracking"}.get(r["quantity"], "bandwidth rule")
-            out.append([LABELS[r["name"]], what, a,
-                        fmt(r[f"scale_{a}"]), _gains(cfg, i), fmt(r[f"tv_U{i + 1}"]),
-                        fmt(asmc[f"tv_U{i + 1}"]), fmt(r[f"max_e_{a}"]), fmt(asmc[f"max_e_{a}"]),
-                        "matched" if reached else "closest stable point"])
+            out.append(
+                [
+                    LABELS[r["name"]],
+                    what,
+                    a,
+                    fmt(r[f"scale_{a}"]),
+                    _gains(cfg, i),
+                    fmt(r[f"tv_U{i + 1}"]),
+                    fmt(asmc[f"tv_U{i + 1}"]),
+                    fmt(r[f"max_e_{a}"]),
+                    fmt(asmc[f"max_e_{a}"]),
+                    "matched" if reached else "closest stable point",
+                ]
+            )
     return out
 
 
@@ -432,9 +594,16 @@ def matched_rows(st: Study) -> list[dict]:
     return out
 
 
-def report(st: Study, scenario: Scenario, plant_kind: str, seed: int,
-           metrics: dict[str, dict[str, tuple[StepMetrics, CommandMetrics]]],
-           front_rows: list[dict], match_rows: list[dict], asmc_row: dict) -> str:
+def report(
+    st: Study,
+    scenario: Scenario,
+    plant_kind: str,
+    seed: int,
+    metrics: dict[str, dict[str, tuple[StepMetrics, CommandMetrics]]],
+    front_rows: list[dict],
+    match_rows: list[dict],
+    asmc_row: dict,
+) -> str:
     configs, base = st.configs, st.configs["asmc"]
     w = scenario.window
     klimit = fronts.asmc_k_limit(base)
@@ -449,7 +618,8 @@ def report(st: Study, scenario: Scenario, plant_kind: str, seed: int,
         "",
         "Measurement noise (runs `noise-*`, Fig. 7): zero-mean white Gaussian, independent per "
         "signal and sample, seed " + str(seed) + ", the same sequence for every controller; "
-        "sigma: " + ", ".join(f"{k} {v:g}" for k, v in NOISE_SIGMA.items())
+        "sigma: "
+        + ", ".join(f"{k} {v:g}" for k, v in NOISE_SIGMA.items())
         + " (m, rad, m/s, rad/s).",
         "",
         "## How the laws are compared",
@@ -507,8 +677,10 @@ def report(st: Study, scenario: Scenario, plant_kind: str, seed: int,
     ]
     for tuning, (where, _, _) in TUNINGS.items():
         lines += [f"### {where[0].upper()}{where[1:]}", ""]
-        lines += [f"- **{c.verdict.capitalize()}:** {c.text} {c.evidence}"
-                  for c in claims(metrics, w, tuning)]
+        lines += [
+            f"- **{c.verdict.capitalize()}:** {c.text} {c.evidence}"
+            for c in claims(metrics, w, tuning)
+        ]
         lines.append("")
     lines += ["### ASMC alone, and integral action", ""]
     for c in (sat_claim(metrics, w), offset_claim(metrics, w)):
@@ -529,14 +701,20 @@ def report(st: Study, scenario: Scenario, plant_kind: str, seed: int,
     for key, m in metrics.items():
         controller = key.split("-", 1)[1]
         rows += table_rows(key, LABELS[controller], m)
-    lines += _markdown_table(["run", "controller", "channel"] + [h for _, h in METRIC_COLUMNS],
-                             rows)
+    lines += _markdown_table(
+        ["run", "controller", "channel"] + [h for _, h in METRIC_COLUMNS], rows
+    )
     lines += ["", "## Runs", ""]
-    lines += [f"- `{key}`: {LABELS[key.split('-', 1)[1]]}, {EXPERIMENTS[key.split('-')[0]]}"
-              for key in metrics]
+    lines += [
+        f"- `{key}`: {LABELS[key.split('-', 1)[1]]}, {EXPERIMENTS[key.split('-')[0]]}"
+        for key in metrics
+    ]
     lines += ["", "## Figures", ""] + [f"- `{name}`: {what}" for name, what in FIGURES]
-    lines += ["", f"Sweep: fronts {st.seconds['fronts']:.1f} s, matching "
-              f"{st.seconds['matching']:.1f} s, runs {st.seconds['runs']:.1f} s."]
+    lines += [
+        "",
+        f"Sweep: fronts {st.seconds['fronts']:.1f} s, matching "
+        f"{st.seconds['matching']:.1f} s, runs {st.seconds['runs']:.1f} s.",
+    ]
     return "\n".join(lines) + "\n"
 
 
@@ -550,23 +728,25 @@ FIGURES = (
     ("remark1_chattering.png", "ASMC's inputs with sat and with sgn (Remark 1)"),
     ("tradeoff.png", "every law's front per channel, the operating points of the runs marked"),
 )
-FIGURE_RUNS = ("asmc", "lqr", "adrc")   # the controllers of Figs. 5, 6 and 8
+FIGURE_RUNS = ("asmc", "lqr", "adrc")  # the controllers of Figs. 5, 6 and 8
 
 
-def write_outputs(st: Study, scenario: Scenario, plant_kind: str, seed: int, out: Path
-                  ) -> dict[str, dict[str, tuple[StepMetrics, CommandMetrics]]]:
+def write_outputs(
+    st: Study, scenario: Scenario, plant_kind: str, seed: int, out: Path
+) -> dict[str, dict[str, tuple[StepMetrics, CommandMetrics]]]:
     """CSV per run, fronts.csv, matched.csv, figures and report.md into the (existing, empty)
     folder `out`."""
-    from . import plots  # matplotlib is slow to import; only the figures need it
-
     from concurrent.futures import ProcessPoolExecutor
+
+    from . import plots  # matplotlib is slow to import; only the figures need it
 
     # Written on two processes: formatting 20 001 rows is the slowest part of the study. The
     # metrics come from the same columns, which the CSV holds to 17 digits (the same doubles).
     columns = {run.key: run.trajectory.columns() for run in st.runs}
     with ProcessPoolExecutor(max_workers=2) as pool:
-        list(pool.map(_write_columns, [(cols, out / f"{key}.csv")
-                                       for key, cols in columns.items()]))
+        list(
+            pool.map(_write_columns, [(cols, out / f"{key}.csv") for key, cols in columns.items()])
+        )
     metrics = {key: metrics_of(cols, scenario.window) for key, cols in columns.items()}
     asmc_row = {"name": "asmc", "quantity": "paper", **st.asmc_point.row()}
     asmc_row.update({f"reached_{a}": 1.0 for a in hover.AXES})
@@ -578,26 +758,47 @@ def write_outputs(st: Study, scenario: Scenario, plant_kind: str, seed: int, out
     nominal = {LABELS[c]: by[f"nominal-{c}"].trajectory for c in FIGURE_RUNS}
     noisy = {LABELS[c]: by[f"noise-{c}"].trajectory for c in FIGURE_RUNS}
     asmc = by["nominal-asmc"].trajectory
-    plots.estimates_figure(asmc, "beta", "ASMC: estimates of beta1..beta8 (cf. Fig. 3)",
-                           out / FIGURES[0][0])
-    plots.estimates_figure(asmc, "delta", "ASMC: estimates of delta1..delta4 (cf. Fig. 4)",
-                           out / FIGURES[1][0])
-    plots.commands_figure(nominal, "Control inputs, baselines at matched effort (cf. Fig. 5)",
-                          out / FIGURES[2][0], scale_after=0.5)
-    plots.tracking_figure(nominal, "Tracking under sin(t) disturbances, baselines at matched "
-                          "effort (cf. Fig. 6)", out / FIGURES[3][0])
-    plots.noise_figure(asmc.t, st.noise, MEASUREMENT_FIELDS, "Measurement noise (cf. Fig. 7)",
-                       out / FIGURES[4][0])
-    plots.tracking_figure(noisy, "Tracking under measurement noise, baselines at matched effort "
-                          "(cf. Fig. 8)", out / FIGURES[5][0])
-    plots.commands_figure({"sat(s/Phi)": asmc, "sgn(s)": by["sign-asmc_sign"].trajectory},
-                          "ASMC inputs with sat and with sgn (Remark 1)", out / FIGURES[6][0],
-                          scale_after=0.5)
-    plots.tradeoff_figure(tradeoff_fronts(front_rows), tradeoff_marks(match_rows, asmc_row),
-                          "Trade-off fronts: tracking under sin(t) against effort under noise",
-                          out / FIGURES[7][0])
-    (out / "report.md").write_text(report(st, scenario, plant_kind, seed, metrics, front_rows,
-                                          match_rows, asmc_row), encoding="utf-8")
+    plots.estimates_figure(
+        asmc, "beta", "ASMC: estimates of beta1..beta8 (cf. Fig. 3)", out / FIGURES[0][0]
+    )
+    plots.estimates_figure(
+        asmc, "delta", "ASMC: estimates of delta1..delta4 (cf. Fig. 4)", out / FIGURES[1][0]
+    )
+    plots.commands_figure(
+        nominal,
+        "Control inputs, baselines at matched effort (cf. Fig. 5)",
+        out / FIGURES[2][0],
+        scale_after=0.5,
+    )
+    plots.tracking_figure(
+        nominal,
+        "Tracking under sin(t) disturbances, baselines at matched effort (cf. Fig. 6)",
+        out / FIGURES[3][0],
+    )
+    plots.noise_figure(
+        asmc.t, st.noise, MEASUREMENT_FIELDS, "Measurement noise (cf. Fig. 7)", out / FIGURES[4][0]
+    )
+    plots.tracking_figure(
+        noisy,
+        "Tracking under measurement noise, baselines at matched effort (cf. Fig. 8)",
+        out / FIGURES[5][0],
+    )
+    plots.commands_figure(
+        {"sat(s/Phi)": asmc, "sgn(s)": by["sign-asmc_sign"].trajectory},
+        "ASMC inputs with sat and with sgn (Remark 1)",
+        out / FIGURES[6][0],
+        scale_after=0.5,
+    )
+    plots.tradeoff_figure(
+        tradeoff_fronts(front_rows),
+        tradeoff_marks(match_rows, asmc_row),
+        "Trade-off fronts: tracking under sin(t) against effort under noise",
+        out / FIGURES[7][0],
+    )
+    (out / "report.md").write_text(
+        report(st, scenario, plant_kind, seed, metrics, front_rows, match_rows, asmc_row),
+        encoding="utf-8",
+    )
     return metrics
 
 
@@ -611,20 +812,22 @@ def tradeoff_fronts(rows: list[dict]) -> dict[str, dict[str, np.ndarray]]:
     out = {}
     for name, k in fronts.KNOBS.items():
         mine = [r for r in rows if r["knob"] == name]
-        out[k.label] = {"tv": np.array([_per_channel(r, "tv") for r in mine]).reshape(-1, 4),
-                        "max_e": np.array([_per_channel(r, "max_e")
-                                           for r in mine]).reshape(-1, 4)}
+        out[k.label] = {
+            "tv": np.array([_per_channel(r, "tv") for r in mine]).reshape(-1, 4),
+            "max_e": np.array([_per_channel(r, "max_e") for r in mine]).reshape(-1, 4),
+        }
     return out
 
 
-def tradeoff_marks(match_rows: list[dict], asmc_row: dict
-                   ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    marks = {"ASMC, paper's gains": (_per_channel(asmc_row, "tv"),
-                                     _per_channel(asmc_row, "max_e"))}
+def tradeoff_marks(
+    match_rows: list[dict], asmc_row: dict
+) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    marks = {"ASMC, paper's gains": (_per_channel(asmc_row, "tv"), _per_channel(asmc_row, "max_e"))}
     for r in match_rows:
         if r["name"] in LABELS and r["name"] != "asmc":
             what = {"tv": "matched effort", "max_e": "matched tracking"}.get(
-                r["quantity"], "bandwidth rule")
+                r["quantity"], "bandwidth rule"
+            )
             label = LABELS[r["name"]].split(",")[0] + f" ({what})"
             marks[label] = (_per_channel(r, "tv"), _per_channel(r, "max_e"))
     return marks

@@ -15,12 +15,12 @@ from .registry import Registry
 class Target:
     name: str
     doc: str
-    cc: str                      # the C compiler driver
-    prefix: str                  # of the binutils (`size`); "" for the host's
+    cc: str  # the C compiler driver
+    prefix: str  # of the binutils (`size`); "" for the host's
     cflags: tuple[str, ...]
     ldflags: tuple[str, ...]
-    runner: tuple[str, ...]      # prepended to run a binary on this machine; () runs natively
-    packages: tuple[str, ...]    # Debian packages that provide the toolchain
+    runner: tuple[str, ...]  # prepended to run a binary on this machine; () runs natively
+    packages: tuple[str, ...]  # Debian packages that provide the toolchain
 
     def tool(self, name: str) -> str:
         return f"{self.prefix}{name}"
@@ -37,14 +37,29 @@ _CORTEX_A8 = ("-march=armv7-a", "-mtune=cortex-a8", "-mfpu=vfpv3")
 _QEMU = ("qemu-arm", "-r", "2.6.32.9")
 
 # The registry of targets (`registry.Registry`): the command line's --target choices iterate it.
-TARGETS: Registry[Target] = Registry("target", (
-    Target("host", "this machine, gcc", "gcc", "", (), (), (), ("gcc",)),
-    Target(
-        "ardrone2", "AR.Drone 2.0: ARMv7-A Cortex-A8, hard-float VFPv3, static",
-        "arm-linux-gnueabihf-gcc", "arm-linux-gnueabihf-", _CORTEX_A8 + ("-mfloat-abi=hard",),
-        ("-static",), _QEMU, ("gcc-arm-linux-gnueabihf", "libc6-dev-armhf-cross")),
-    Target(
-        "ardrone2-armel", "AR.Drone 2.0 with the drone's own armel ABI (soft-float calls), static",
-        "arm-linux-gnueabi-gcc", "arm-linux-gnueabi-", _CORTEX_A8 + ("-mfloat-abi=softfp",),
-        ("-static",), _QEMU, ("gcc-arm-linux-gnueabi", "libc6-dev-armel-cross")),
-))
+TARGETS: Registry[Target] = Registry(
+    "target",
+    (
+        Target("host", "this machine, gcc", "gcc", "", (), (), (), ("gcc",)),
+        Target(
+            "ardrone2",
+            "AR.Drone 2.0: ARMv7-A Cortex-A8, hard-float VFPv3, static",
+            "arm-linux-gnueabihf-gcc",
+            "arm-linux-gnueabihf-",
+            _CORTEX_A8 + ("-mfloat-abi=hard",),
+            ("-static",),
+            _QEMU,
+            ("gcc-arm-linux-gnueabihf", "libc6-dev-armhf-cross"),
+        ),
+        Target(
+            "ardrone2-armel",
+            "AR.Drone 2.0 with the drone's own armel ABI (soft-float calls), static",
+            "arm-linux-gnueabi-gcc",
+            "arm-linux-gnueabi-",
+            _CORTEX_A8 + ("-mfloat-abi=softfp",),
+            ("-static",),
+            _QEMU,
+            ("gcc-arm-linux-gnueabi", "libc6-dev-armel-cross"),
+        ),
+    ),
+)

@@ -11,7 +11,7 @@ import os
 import shutil
 import signal
 import subprocess
-from typing import Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 from .errors import ToolError
 
@@ -34,7 +34,9 @@ def timeout_limit(default: float = DEFAULT_TIMEOUT) -> float:
     if not 0 < value < 1e6:
         raise ToolError(f"{TIMEOUT_ENV}={text!r}: expected a number of seconds in (0, 1e6)")
     return value
-_TAIL = 400     # characters of a failing tool's output quoted in the one-line message
+
+
+_TAIL = 400  # characters of a failing tool's output quoted in the one-line message
 
 
 def tool_name(cmd: Sequence[str]) -> str:
@@ -67,10 +69,17 @@ def describe_status(tool: str, returncode: int) -> str:
     return f"{tool} exited with status {returncode}"
 
 
-def run(cmd: Sequence[str], *, timeout: float | None = None, check: bool = True,
-        text: bool = True, env: Mapping[str, str] | None = None, what: str = "",
-        cwd: str | None = None, input: str | bytes | None = None
-        ) -> subprocess.CompletedProcess:
+def run(
+    cmd: Sequence[str],
+    *,
+    timeout: float | None = None,
+    check: bool = True,
+    text: bool = True,
+    env: Mapping[str, str] | None = None,
+    what: str = "",
+    cwd: str | None = None,
+    input: str | bytes | None = None,
+) -> subprocess.CompletedProcess:
     """Run `cmd` with its output captured. With `check`, a non-zero exit is a `ToolError`;
     without, the caller reads `returncode` (a fuzzer that fails is a result, not an error).
     `what` says what the call was for, in the message."""
@@ -81,14 +90,18 @@ def run(cmd: Sequence[str], *, timeout: float | None = None, check: bool = True,
     try:
         # A session of its own, so that a timeout stops the tool's children too (make's gcc),
         # which would otherwise hold the pipes open.
-        child = subprocess.Popen(cmd, stdin=subprocess.PIPE if input is not None else
-                                 subprocess.DEVNULL, stdout=subprocess.PIPE,
-                                 stderr=subprocess.PIPE, text=text, cwd=cwd,
-                                 env=dict(env) if env is not None else None,
-                                 start_new_session=True)
+        child = subprocess.Popen(
+            cmd,
+            stdin=subprocess.PIPE if input is not None else subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=text,
+            cwd=cwd,
+            env=dict(env) if env is not None else None,
+            start_new_session=True,
+        )
     except FileNotFoundError:
-        raise ToolError(f"{tool}{doing}: not found; install it (see the README's set-up)"
-                        ) from None
+        raise ToolError(f"{tool}{doing}: not found; install it (see the README's set-up)") from None
     except PermissionError as exc:
         raise ToolError(f"{tool}{doing}: cannot run: {exc.strerror}") from None
     try:
@@ -96,16 +109,18 @@ def run(cmd: Sequence[str], *, timeout: float | None = None, check: bool = True,
     except subprocess.TimeoutExpired:
         _kill_group(child)
         out, err = child.communicate()
-        raise ToolError(f"{tool}{doing}: no answer within {timeout:g} s; stopped"
-                        f"{_tail(err or out)}") from None
-    except BaseException:       # Ctrl-C: leave no tool running behind us
+        raise ToolError(
+            f"{tool}{doing}: no answer within {timeout:g} s; stopped{_tail(err or out)}"
+        ) from None
+    except BaseException:  # Ctrl-C: leave no tool running behind us
         _kill_group(child)
         child.wait()
         raise
     proc = subprocess.CompletedProcess(cmd, child.returncode, out, err)
     if check and proc.returncode != 0:
-        raise ToolError(f"{describe_status(tool, proc.returncode)}{doing}"
-                        f"{_tail(proc.stderr or proc.stdout)}")
+        raise ToolError(
+            f"{describe_status(tool, proc.returncode)}{doing}{_tail(proc.stderr or proc.stdout)}"
+        )
     return proc
 
 
@@ -125,15 +140,17 @@ def start(cmd: Sequence[str], what: str = "") -> subprocess.Popen:
     """Start a tool that talks over pipes (stdin, stdout and stderr all piped)."""
     cmd = [str(c) for c in cmd]
     try:
-        return subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                stderr=subprocess.PIPE)
+        return subprocess.Popen(
+            cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE
+        )
     except OSError as exc:
         doing = f" ({what})" if what else ""
         raise ToolError(f"{tool_name(cmd)}{doing}: cannot run: {exc.strerror}") from None
 
 
-def read_exactly(proc: subprocess.Popen, n: int, what: str = "",
-                 timeout: float | None = None) -> bytes:
+def read_exactly(
+    proc: subprocess.Popen, n: int, what: str = "", timeout: float | None = None
+) -> bytes:
     """`n` bytes of `proc`'s standard output, or fewer if it closes it; a tool that does not
     answer within `timeout` is killed and reported."""
     import select
@@ -150,8 +167,9 @@ def read_exactly(proc: subprocess.Popen, n: int, what: str = "",
             proc.kill()
             proc.wait()
             doing = f" ({what})" if what else ""
-            raise ToolError(f"{tool_name(proc.args)}{doing}: no answer within {timeout:g} s; "
-                            f"stopped")
+            raise ToolError(
+                f"{tool_name(proc.args)}{doing}: no answer within {timeout:g} s; stopped"
+            )
         chunk = os.read(fd, n - len(buf))
         if not chunk:
             break
@@ -168,5 +186,4 @@ def stopped(proc: subprocess.Popen, what: str = "") -> ToolError:
         proc.wait()
     err = proc.stderr.read() if proc.stderr else b""
     doing = f" ({what})" if what else ""
-    return ToolError(f"{describe_status(tool_name(proc.args), proc.returncode)}{doing}"
-                     f"{_tail(err)}")
+    return ToolError(f"{describe_status(tool_name(proc.args), proc.returncode)}{doing}{_tail(err)}")

@@ -40,27 +40,58 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .config import (GUARDS_SCHEMA, SCENARIO_SCHEMA, TOP_SCHEMA, VEHICLE_SCHEMA, Field, Vehicle,
-                     parse_section, read_toml)
+from .config import (
+    GUARDS_SCHEMA,
+    SCENARIO_SCHEMA,
+    TOP_SCHEMA,
+    VEHICLE_SCHEMA,
+    Field,
+    Vehicle,
+    parse_section,
+    read_toml,
+)
 from .errors import UserError
 
 AXES = ("z", "phi", "theta", "psi")
 
 TUNING_SCHEMA: dict[str, Field] = {
-    "contraction": Field("real", "largest rho = Ts k/beta, the share of s removed per step",
-                         domain="positive", default=0.5),
-    "bandwidth": Field("reals", "rad/s, the largest sliding slopes c of z, phi, theta, psi",
-                       length=4, domain="positive", default=(1.0, 4.0, 4.0, 4.0)),
-    "step": Field("reals", "the largest reference step of z (m), phi, theta, psi (rad) to fly "
-                  "within half the rotors' authority", length=4, domain="positive",
-                  default=(8.0, 0.5, 0.5, 0.5)),
-    "uncertainty": Field("real", "relative uncertainty of every physical parameter, for the "
-                         "projection bounds", domain="positive", default=0.5),
-    "disturbance": Field("reals", "bound of the disturbance accelerations of z (m/s^2), phi, "
-                         "theta, psi (rad/s^2)", length=4, domain="positive",
-                         default=(1.0, 1.0, 1.0, 1.0)),
-    "adaptation": Field("real", "alpha: the estimates converge at alpha c", domain="positive",
-                        default=0.5),
+    "contraction": Field(
+        "real",
+        "largest rho = Ts k/beta, the share of s removed per step",
+        domain="positive",
+        default=0.5,
+    ),
+    "bandwidth": Field(
+        "reals",
+        "rad/s, the largest sliding slopes c of z, phi, theta, psi",
+        length=4,
+        domain="positive",
+        default=(1.0, 4.0, 4.0, 4.0),
+    ),
+    "step": Field(
+        "reals",
+        "the largest reference step of z (m), phi, theta, psi (rad) to fly "
+        "within half the rotors' authority",
+        length=4,
+        domain="positive",
+        default=(8.0, 0.5, 0.5, 0.5),
+    ),
+    "uncertainty": Field(
+        "real",
+        "relative uncertainty of every physical parameter, for the projection bounds",
+        domain="positive",
+        default=0.5,
+    ),
+    "disturbance": Field(
+        "reals",
+        "bound of the disturbance accelerations of z (m/s^2), phi, theta, psi (rad/s^2)",
+        length=4,
+        domain="positive",
+        default=(1.0, 1.0, 1.0, 1.0),
+    ),
+    "adaptation": Field(
+        "real", "alpha: the estimates converge at alpha c", domain="positive", default=0.5
+    ),
 }
 
 # The least `tuning.step` taken from a [scenario]: m, rad, rad, rad.
@@ -87,24 +118,41 @@ def _interval_div(a: tuple[float, float], b: tuple[float, float]) -> tuple[float
 
 def lumped(v: Vehicle) -> list[float]:
     """beta1..beta8 of Sec. 3 from the vehicle."""
-    return [v.m, v.kz, v.Jx / v.L, (v.Jy - v.Jz) / v.L, v.Jy / v.L, (v.Jz - v.Jx) / v.L,
-            v.Jz / v.f, (v.Jx - v.Jy) / v.f]
+    return [
+        v.m,
+        v.kz,
+        v.Jx / v.L,
+        (v.Jy - v.Jz) / v.L,
+        v.Jy / v.L,
+        (v.Jz - v.Jx) / v.L,
+        v.Jz / v.f,
+        (v.Jx - v.Jy) / v.f,
+    ]
 
 
 def lumped_bounds(v: Vehicle, u: float) -> list[tuple[float, float]]:
     """The interval of each beta when m, L, Jx, Jy, Jz, f, kz each lie within +-u."""
-    iv = {k: (getattr(v, k) * (1 - u), getattr(v, k) * (1 + u))
-          for k in ("m", "L", "Jx", "Jy", "Jz", "f", "kz")}
+    iv = {
+        k: (getattr(v, k) * (1 - u), getattr(v, k) * (1 + u))
+        for k in ("m", "L", "Jx", "Jy", "Jz", "f", "kz")
+    }
     # kz = 0 is common (no drag figure); give its estimate room of 1 % of m per m/s
     if v.kz == 0:
         iv["kz"] = (0.0, 0.01 * v.m)
 
     def diff(a, b):
         return (iv[a][0] - iv[b][1], iv[a][1] - iv[b][0])
-    return [iv["m"], iv["kz"], _interval_div(iv["Jx"], iv["L"]),
-            _interval_div(diff("Jy", "Jz"), iv["L"]), _interval_div(iv["Jy"], iv["L"]),
-            _interval_div(diff("Jz", "Jx"), iv["L"]), _interval_div(iv["Jz"], iv["f"]),
-            _interval_div(diff("Jx", "Jy"), iv["f"])]
+
+    return [
+        iv["m"],
+        iv["kz"],
+        _interval_div(iv["Jx"], iv["L"]),
+        _interval_div(diff("Jy", "Jz"), iv["L"]),
+        _interval_div(iv["Jy"], iv["L"]),
+        _interval_div(diff("Jz", "Jx"), iv["L"]),
+        _interval_div(iv["Jz"], iv["f"]),
+        _interval_div(diff("Jx", "Jy"), iv["f"]),
+    ]
 
 
 def _authority(v: Vehicle) -> tuple[float, float, float, float]:
@@ -113,8 +161,10 @@ def _authority(v: Vehicle) -> tuple[float, float, float, float]:
     smaller margin of hover thrust mg/4 to the rotors' range, U = 4 margin."""
     hover = v.m * v.g / 4
     if not v.thrust_min < hover < v.thrust_max:
-        raise UserError(f"vehicle.thrust_max: four rotors of [{v.thrust_min:g}, "
-                        f"{v.thrust_max:g}] N cannot hover m g = {v.m * v.g:.4g} N")
+        raise UserError(
+            f"vehicle.thrust_max: four rotors of [{v.thrust_min:g}, "
+            f"{v.thrust_max:g}] N cannot hover m g = {v.m * v.g:.4g} N"
+        )
     margin = min(v.thrust_max - hover, hover - v.thrust_min)
     az = min(4 * v.thrust_max - v.m * v.g, v.m * v.g - 4 * v.thrust_min) / v.m
     return (az, 4 * margin * v.L / v.Jx, 4 * margin * v.L / v.Jy, 4 * margin * v.f / v.Jz)
@@ -127,8 +177,8 @@ def rule(v: Vehicle, Ts: float, t: dict[str, Any]) -> dict[str, Value]:
         raise UserError(f"tuning.uncertainty: expected a number below 1, got {u:g}")
     beta = lumped(v)
     bounds = lumped_bounds(v, u)
-    main = (0, 2, 4, 6)                    # beta1, beta3, beta5, beta7: what divides U_i
-    second = (1, 3, 5, 7)                  # beta2 (drag), beta4, beta6, beta8 (couplings)
+    main = (0, 2, 4, 6)  # beta1, beta3, beta5, beta7: what divides U_i
+    second = (1, 3, 5, 7)  # beta2 (drag), beta4, beta6, beta8 (couplings)
     acc = _authority(v)
     rho, c, k, alpha, phi, dmax, lam = ([0.0] * 4 for _ in range(7))
     why_c, gamma, why_g = [""] * 4, [0.0] * 8, [""] * 8
@@ -137,27 +187,35 @@ def rule(v: Vehicle, Ts: float, t: dict[str, Any]) -> dict[str, Value]:
         rho[i] = min(t["contraction"], lo / b)
         k[i] = rho[i] * b / Ts
         step = t["step"][i]
-        options = {"tuning.bandwidth": t["bandwidth"][i], "(k/beta)/10": rho[i] / (10 * Ts),
-                   "rotors": math.sqrt(acc[i] / (2 * step))}
+        options = {
+            "tuning.bandwidth": t["bandwidth"][i],
+            "(k/beta)/10": rho[i] / (10 * Ts),
+            "rotors": math.sqrt(acc[i] / (2 * step)),
+        }
         which = min(options, key=options.get)
         c[i] = options[which]
-        why_c[i] = {"tuning.bandwidth": "the requested bandwidth",
-                    "(k/beta)/10": "ten times slower than the reaching dynamics k/beta",
-                    "rotors": f"c^2 step = {c[i] ** 2 * step:.3g} is half the {acc[i]:.3g} "
-                              f"the rotors give about hover"}[which]
+        why_c[i] = {
+            "tuning.bandwidth": "the requested bandwidth",
+            "(k/beta)/10": "ten times slower than the reaching dynamics k/beta",
+            "rotors": f"c^2 step = {c[i] ** 2 * step:.3g} is half the {acc[i]:.3g} "
+            f"the rotors give about hover",
+        }[which]
         # step 4: cap alpha so that mu = Ts alpha c rho <= rho^2 / 4 with regressors
         # REGRESSOR_MARGIN times their scale
-        cap = rho[i] / (4 * Ts * c[i] * REGRESSOR_MARGIN ** 2)
+        cap = rho[i] / (4 * Ts * c[i] * REGRESSOR_MARGIN**2)
         alpha[i] = min(alpha0, cap)
         w = (v.g, c[i] ** 2 * step)[i > 0]
         r = (c[i] * step, (c[i] * step) ** 2)[i > 0]
-        gamma[main[i]] = alpha[i] * c[i] * k[i] / w ** 2
-        gamma[second[i]] = alpha[i] * c[i] * k[i] / r ** 2
+        gamma[main[i]] = alpha[i] * c[i] * k[i] / w**2
+        gamma[second[i]] = alpha[i] * c[i] * k[i] / r**2
         what_w = ("g, the hover regressor of beta1", f"c^2 step = {w:.3g}")[i > 0]
-        what_r = (f"c step = {r:.3g} m/s, the drag's regressor z'",
-                  f"(c step)^2 = {r:.3g}, a product of two rates")[i > 0]
-        a_doc = f"alpha = {alpha[i]:.3g}" + (" (capped by the sampled loop)"
-                                             if alpha[i] < alpha0 else "")
+        what_r = (
+            f"c step = {r:.3g} m/s, the drag's regressor z'",
+            f"(c step)^2 = {r:.3g}, a product of two rates",
+        )[i > 0]
+        a_doc = f"alpha = {alpha[i]:.3g}" + (
+            " (capped by the sampled loop)" if alpha[i] < alpha0 else ""
+        )
         why_g[main[i]] = f"alpha c k / w^2, w = {what_w}, {a_doc}"
         why_g[second[i]] = f"alpha c k / w^2, w = {what_r}"
         dmax[i] = 2 * b * t["disturbance"][i]
@@ -166,25 +224,40 @@ def rule(v: Vehicle, Ts: float, t: dict[str, Any]) -> dict[str, Value]:
     names = ("m", "kz", "Jx/L", "(Jy-Jz)/L", "Jy/L", "(Jz-Jx)/L", "Jz/f", "(Jx-Jy)/f")
     return {
         "c": Value(c, "; ".join(f"{a}: {w}" for a, w in zip(AXES, why_c))),
-        "k": Value(k, "rho beta / Ts: the per-step factor 1 - Ts k/beta is "
-                   + ", ".join(f"{1 - r:.3g}" for r in rho)
-                   + f" (rho = min(contraction, beta_min/beta)), beta = "
-                   + ", ".join(f"{beta[j]:.4g}" for j in main)),
+        "k": Value(
+            k,
+            "rho beta / Ts: the per-step factor 1 - Ts k/beta is "
+            + ", ".join(f"{1 - r:.3g}" for r in rho)
+            + " (rho = min(contraction, beta_min/beta)), beta = "
+            + ", ".join(f"{beta[j]:.4g}" for j in main),
+        ),
         "gamma": Value(gamma, "; ".join(f"gamma{j + 1}: {why_g[j]}" for j in range(8))),
-        "lambda": Value(lam, "alpha c delta_max / Phi: delta_hat reaches its bound in "
-                        + ", ".join(f"{1 / (a * cc):.3g}" for a, cc in zip(alpha, c))
-                        + " s at |s| = Phi"),
+        "lambda": Value(
+            lam,
+            "alpha c delta_max / Phi: delta_hat reaches its bound in "
+            + ", ".join(f"{1 / (a * cc):.3g}" for a, cc in zip(alpha, c))
+            + " s at |s| = Phi",
+        ),
         "switching": Value("sat", "Remark 1's saturation"),
-        "boundary_layer": Value(phi, "2 Ts delta_max / (rho beta): the switching term's gain "
-                                "inside the layer removes rho/2 of s per step"),
+        "boundary_layer": Value(
+            phi,
+            "2 Ts delta_max / (rho beta): the switching term's gain "
+            "inside the layer removes rho/2 of s per step",
+        ),
         "beta0": Value(beta, "the nominal " + ", ".join(names)),
         "delta0": Value([0.0] * 4, "the bounds are learnt from zero"),
-        "beta_min": Value([lo for lo, _ in bounds],
-                          f"the least of each beta with every parameter within -+{u:g}"),
-        "beta_max": Value([hi for _, hi in bounds],
-                          f"the largest of each beta with every parameter within +-{u:g}"),
-        "delta_max": Value(dmax, "2 beta d, twice the stated disturbance "
-                           + ", ".join(f"{d:g}" for d in t["disturbance"])),
+        "beta_min": Value(
+            [lo for lo, _ in bounds], f"the least of each beta with every parameter within -+{u:g}"
+        ),
+        "beta_max": Value(
+            [hi for _, hi in bounds],
+            f"the largest of each beta with every parameter within +-{u:g}",
+        ),
+        "delta_max": Value(
+            dmax,
+            "2 beta d, twice the stated disturbance "
+            + ", ".join(f"{d:g}" for d in t["disturbance"]),
+        ),
     }
 
 
@@ -197,7 +270,7 @@ def _fmt(x: Any) -> str:
         return "[" + ", ".join(_fmt(e) for e in x) + "]"
     if isinstance(x, int):
         return str(x)
-    text = f"{x:.10g}"   # 10 digits: the rule's bands hold to 1e-9 as written
+    text = f"{x:.10g}"  # 10 digits: the rule's bands hold to 1e-9 as written
     return text if any(ch in text for ch in ".en") else text + ".0"
 
 
@@ -216,32 +289,43 @@ def _comment(key: str, value: str, why: str) -> list[str]:
 
 def tune(raw: dict[str, Any], source: str) -> str:
     """The text of the tuned configuration of `raw` (a TOML table that may omit [asmc])."""
-    unknown = set(raw) - set(TOP_SCHEMA) - {"vehicle", "guards", "asmc", "tuning", "lqr", "adrc",
-                                            "scenario"}
+    unknown = (
+        set(raw)
+        - set(TOP_SCHEMA)
+        - {"vehicle", "guards", "asmc", "tuning", "lqr", "adrc", "scenario"}
+    )
     if unknown:
         raise UserError(f"{source}: {sorted(unknown)[0]}: unknown key for `asmcgen tune`")
     if "vehicle" not in raw:
         raise UserError(f"{source}: [vehicle]: missing section (Table 1 parameters)")
     vehicle_raw = raw["vehicle"]
     if isinstance(vehicle_raw, dict) and "thrust_max" not in vehicle_raw:
-        raise UserError(f"{source}: vehicle.thrust_max: missing; `asmcgen tune` needs the most "
-                        f"thrust one rotor delivers (N)")
+        raise UserError(
+            f"{source}: vehicle.thrust_max: missing; `asmcgen tune` needs the most "
+            f"thrust one rotor delivers (N)"
+        )
     vd = parse_section(vehicle_raw, VEHICLE_SCHEMA, "vehicle.", source)
     v = Vehicle(**vd)
     top = {k: raw[k] for k in ("name", "sample_time", "precision", "strict") if k in raw}
-    parse_section({"law": "asmc", **top}, {**TOP_SCHEMA, "law": Field("choice", "", choices=(
-        "asmc",))}, "", source)
+    parse_section(
+        {"law": "asmc", **top},
+        {**TOP_SCHEMA, "law": Field("choice", "", choices=("asmc",))},
+        "",
+        source,
+    )
     if raw.get("law", "asmc") != "asmc":
-        raise UserError(f"{source}: law: `asmcgen tune` tunes law = \"asmc\", got "
-                        f"{raw['law']!r}")
-    tuning_raw = dict(raw.get("tuning", {})) if isinstance(raw.get("tuning", {}), dict) \
-        else raw["tuning"]
+        raise UserError(f'{source}: law: `asmcgen tune` tunes law = "asmc", got {raw["law"]!r}')
+    tuning_raw = (
+        dict(raw.get("tuning", {})) if isinstance(raw.get("tuning", {}), dict) else raw["tuning"]
+    )
     if "scenario" in raw and isinstance(tuning_raw, dict) and "step" not in tuning_raw:
         # the largest excursion of the configuration's own scenario, at least 1 m and 0.2 rad
         # (the regressor scales of step 4 must not collapse for a hover)
         sc = parse_section(raw["scenario"], SCENARIO_SCHEMA, "scenario.", source)
-        reach = [abs(a) + abs(b) + abs(r) * sc["duration"]
-                 for a, b, r in zip(sc["step"], sc["amplitude"], sc["ramp"])]
+        reach = [
+            abs(a) + abs(b) + abs(r) * sc["duration"]
+            for a, b, r in zip(sc["step"], sc["amplitude"], sc["ramp"])
+        ]
         tuning_raw["step"] = [max(x, floor) for x, floor in zip(reach, STEP_FLOOR)]
     t = parse_section(tuning_raw, TUNING_SCHEMA, "tuning.", source)
     Ts = float(raw["sample_time"])
@@ -250,11 +334,22 @@ def tune(raw: dict[str, Any], source: str) -> str:
         raise UserError(f"{source}: asmc: expected a table, got {given!r}")
     tuned = rule(v, Ts, t)
 
-    out = [f"# Tuned by `asmcgen tune` from {Path(source).name}: every value of [asmc] and",
-           "# [guards] says how it was derived (the rule is in the README, \"Bringing your own",
-           "# vehicle\"). Values given in the input are kept as given."]
-    out += [ln.lstrip() for ln in _comment("#", "", "tuning: " + ", ".join(
-        f"{k} = {_fmt(list(x) if isinstance(x, tuple) else x)}" for k, x in t.items()))[1:]]
+    out = [
+        f"# Tuned by `asmcgen tune` from {Path(source).name}: every value of [asmc] and",
+        '# [guards] says how it was derived (the rule is in the README, "Bringing your own',
+        '# vehicle"). Values given in the input are kept as given.',
+    ]
+    out += [
+        ln.lstrip()
+        for ln in _comment(
+            "#",
+            "",
+            "tuning: "
+            + ", ".join(
+                f"{k} = {_fmt(list(x) if isinstance(x, tuple) else x)}" for k, x in t.items()
+            ),
+        )[1:]
+    ]
     for key in ("name", "law", "precision", "sample_time", "strict"):
         if key == "law":
             out.append('law = "asmc"')
@@ -281,11 +376,16 @@ def tune(raw: dict[str, Any], source: str) -> str:
         if key in guards:
             out.append(f"{key} = {_fmt(guards[key])}  # as given in the input")
         elif key == "u_min":
-            out += _comment(key, _fmt(list(lo)), "U1 >= 4 thrust_min; U2, U3, U4 >= "
-                            "-2 (thrust_max - thrust_min), what four rotors deliver (eq. 5)")
+            out += _comment(
+                key,
+                _fmt(list(lo)),
+                "U1 >= 4 thrust_min; U2, U3, U4 >= "
+                "-2 (thrust_max - thrust_min), what four rotors deliver (eq. 5)",
+            )
         elif key == "u_max":
-            out += _comment(key, _fmt(list(hi)), "U1 <= 4 thrust_max; U2, U3, U4 <= "
-                            "2 (thrust_max - thrust_min)")
+            out += _comment(
+                key, _fmt(list(hi)), "U1 <= 4 thrust_max; U2, U3, U4 <= 2 (thrust_max - thrust_min)"
+            )
     for section in ("scenario", "lqr", "adrc"):
         if section in raw:
             out += ["", f"[{section}]"] + [f"{k} = {_fmt(x)}" for k, x in raw[section].items()]

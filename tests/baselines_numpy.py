@@ -22,8 +22,8 @@ def sampled(a, b, T):
     if a == 0:
         return np.array([[1, T], [0, 1]]), b * np.array([[T * T / 2], [T]])
     # (1 - e^-aT)/a and (T - (1 - e^-aT)/a)/a as their power series, free of cancellation
-    s1 = sum((-a) ** (k - 1) * T ** k / math.factorial(k) for k in range(1, 25))
-    s2 = sum((-a) ** (k - 2) * T ** k / math.factorial(k) for k in range(2, 25))
+    s1 = sum((-a) ** (k - 1) * T**k / math.factorial(k) for k in range(1, 25))
+    s2 = sum((-a) ** (k - 2) * T**k / math.factorial(k) for k in range(2, 25))
     return np.array([[1, s1], [0, math.exp(-a * T)]]), b * np.array([[s2], [s1]])
 
 
@@ -100,8 +100,12 @@ def adrc_step(p, v, T, y, ref, x1, x2, x3, u_last, cos_floor=0.0):
         pred = X @ Phi.T + np.outer(u_last[:, i], Gam)
         Xc = pred + np.outer(y[:, i] - pred[:, 0], Lc)
         wc = p["omega_c"][i]
-        u = (wc * wc * (ref[:, i] - Xc[:, 0]) + 2 * wc * (ref[:, 4 + i] - Xc[:, 1])
-             + ref[:, 8 + i] - Xc[:, 2]) / b0
+        u = (
+            wc * wc * (ref[:, i] - Xc[:, 0])
+            + 2 * wc * (ref[:, 4 + i] - Xc[:, 1])
+            + ref[:, 8 + i]
+            - Xc[:, 2]
+        ) / b0
         U[:, i] = u / tilt(y[:, 1], y[:, 2], cos_floor) if i == 0 else u
         for j in range(3):
             nxt[j][:, i] = Xc[:, j]

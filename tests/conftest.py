@@ -51,6 +51,7 @@ def compiled(tmp_path_factory):
             program, controller = pipeline.c_controller(cfg, work)
             cache[key] = (cfg, program, controller)
         return cache[key]
+
     return get
 
 
@@ -65,13 +66,18 @@ def compiled_law(tmp_path_factory):
             work = tmp_path_factory.mktemp(f"c-{law}-{precision}")
             cache[law, precision] = (cfg, *pipeline.c_controller(cfg, work))
         return cache[law, precision]
+
     return get
 
 
 def run_cli(*args, cwd=None):
     """`asmcgen ARGS` in a fresh interpreter, as a user runs it."""
-    return subprocess.run([sys.executable, "-m", "asmcgen.cli", *map(str, args)],
-                          capture_output=True, text=True, cwd=cwd)
+    return subprocess.run(
+        [sys.executable, "-m", "asmcgen.cli", *map(str, args)],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+    )
 
 
 class PoisonedController(CController):
@@ -88,15 +94,21 @@ class PoisonedController(CController):
 
     def initialize(self) -> None:
         self._state = self._poisoned(f"{self.name}_state *")
-        self.x = np.frombuffer(self.ffi.buffer(self._state), dtype=self.dtype)[:self.state_size]
+        self.x = np.frombuffer(self.ffi.buffer(self._state), dtype=self.dtype)[: self.state_size]
         self._initialize(self._state)
 
     def step(self, y: np.ndarray, ref: np.ndarray) -> np.ndarray:
         self._y = self._poisoned(f"{self.name}_measurement *")
         self._ref = self._poisoned(f"{self.name}_reference *")
         self._u = self._poisoned(f"{self.name}_command *")
-        self.y, self.ref, self.u = (self._view(p, f) for p, f in (
-            (self._y, MEASUREMENT_FIELDS), (self._ref, REFERENCE_FIELDS), (self._u, COMMAND_FIELDS)))
+        self.y, self.ref, self.u = (
+            self._view(p, f)
+            for p, f in (
+                (self._y, MEASUREMENT_FIELDS),
+                (self._ref, REFERENCE_FIELDS),
+                (self._u, COMMAND_FIELDS),
+            )
+        )
         return super().step(y, ref)
 
 

@@ -39,8 +39,9 @@ def asmc_step(p, g, Ts, y, ref, beta, delta, cos_floor=0.0):
     # Altitude, eqs. (17)-(19)
     ez, dez = zd - z, dzd - dz
     s1 = c[0] * ez + dez
-    U1 = (b1 * (c[0] * dez + ddzd + g) + b2 * dz + d1 * switch(kind, s1, Phi[0]) + k[0] * s1) \
-        / tilt(phi, theta, cos_floor)
+    U1 = (
+        b1 * (c[0] * dez + ddzd + g) + b2 * dz + d1 * switch(kind, s1, Phi[0]) + k[0] * s1
+    ) / tilt(phi, theta, cos_floor)
     db1 = gam[0] * s1 * (c[0] * dez + ddzd + g)
     db2 = gam[1] * s1 * dz
     dd1 = lam[0] * np.abs(s1)
@@ -48,8 +49,12 @@ def asmc_step(p, g, Ts, y, ref, beta, delta, cos_floor=0.0):
     # Roll, eqs. (28)-(30)
     ephi, dephi = phid - phi, dphid - dphi
     s2 = c[1] * ephi + dephi
-    U2 = (d2 * switch(kind, s2, Phi[1]) + k[1] * s2 + b3 * (c[1] * dephi + ddphid)
-          - b4 * dtheta * dpsi)
+    U2 = (
+        d2 * switch(kind, s2, Phi[1])
+        + k[1] * s2
+        + b3 * (c[1] * dephi + ddphid)
+        - b4 * dtheta * dpsi
+    )
     db3 = gam[2] * s2 * (c[1] * dephi + ddphid)
     db4 = -gam[3] * s2 * dtheta * dpsi
     dd2 = lam[1] * np.abs(s2)
@@ -57,8 +62,9 @@ def asmc_step(p, g, Ts, y, ref, beta, delta, cos_floor=0.0):
     # Pitch, eqs. (39), (40); s3 = c3 e_theta + de_theta (the paper's text prints phi: a typo)
     eth, deth = thetad - theta, dthetad - dtheta
     s3 = c[2] * eth + deth
-    U3 = (d3 * switch(kind, s3, Phi[2]) + k[2] * s3 + b5 * (c[2] * deth + ddthetad)
-          - b6 * dphi * dpsi)
+    U3 = (
+        d3 * switch(kind, s3, Phi[2]) + k[2] * s3 + b5 * (c[2] * deth + ddthetad) - b6 * dphi * dpsi
+    )
     db5 = gam[4] * s3 * (c[2] * deth + ddthetad)
     db6 = -gam[5] * s3 * dphi * dpsi
     dd3 = lam[2] * np.abs(s3)
@@ -66,8 +72,9 @@ def asmc_step(p, g, Ts, y, ref, beta, delta, cos_floor=0.0):
     # Yaw, eqs. (41), (42); s4 = c4 e_psi + de_psi (the paper's text prints theta: a typo)
     eps_, deps = psid - psi, dpsid - dpsi
     s4 = c[3] * eps_ + deps
-    U4 = (d4 * switch(kind, s4, Phi[3]) + k[3] * s4 + b7 * (c[3] * deps + ddpsid)
-          - b8 * dphi * dtheta)
+    U4 = (
+        d4 * switch(kind, s4, Phi[3]) + k[3] * s4 + b7 * (c[3] * deps + ddpsid) - b8 * dphi * dtheta
+    )
     db7 = gam[6] * s4 * (c[3] * deps + ddpsid)
     db8 = -gam[7] * s4 * dphi * dtheta
     dd4 = lam[3] * np.abs(s4)

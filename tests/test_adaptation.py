@@ -16,13 +16,15 @@ from conftest import make_config
 
 VARIANTS = {
     "plain": {},
-    "projection": {"asmc.delta_max": [2.0, 2.0, 2.0, 2.0],
-                   "asmc.beta_min": [0, -1, 0, -1, 0, -1, 0, -1],
-                   "asmc.beta_max": [10, 1, 2, 1, 2, 1, 20, 1]},
+    "projection": {
+        "asmc.delta_max": [2.0, 2.0, 2.0, 2.0],
+        "asmc.beta_min": [0, -1, 0, -1, 0, -1, 0, -1],
+        "asmc.beta_max": [10, 1, 2, 1, 2, 1, 20, 1],
+    },
     "dead zone": {"asmc.dead_zone": [0.15, 0.1, 0.1, 0.1]},
     "leakage": {"asmc.leakage": [0.01, 0.01, 0.01, 0.01]},
 }
-BOUND = 6.0          # every bounded variant's delta estimates stay below this over 600 s
+BOUND = 6.0  # every bounded variant's delta estimates stay below this over 600 s
 SECONDS = 600
 
 
@@ -38,9 +40,18 @@ def drift(tmp_path_factory):
         runner = batch.BatchRunner(batch.sources(cfg), work)
         v = np.array([getattr(cfg.vehicle, f) for f in batch.VEHICLE_FIELDS])
         steps = int(SECONDS / cfg.sample_time)
-        xs, _, est = runner.trajectory(steps, v, np.tile([1.0, 1.0, 0.0], (4, 1)), ref, 8,
-                                       sigma=sigma, seed=11, every=1000, n_estimates=12)
-        e = np.abs(ref[:4] - xs[:, [0, 2, 4, 6]])[10:]          # t >= 10 s
+        xs, _, est = runner.trajectory(
+            steps,
+            v,
+            np.tile([1.0, 1.0, 0.0], (4, 1)),
+            ref,
+            8,
+            sigma=sigma,
+            seed=11,
+            every=1000,
+            n_estimates=12,
+        )
+        e = np.abs(ref[:4] - xs[:, [0, 2, 4, 6]])[10:]  # t >= 10 s
         out[name] = (est[:, 8:], e.max(axis=0))
     return out
 
@@ -48,8 +59,8 @@ def drift(tmp_path_factory):
 def test_plain_delta_estimates_grow_without_bound_under_noise(drift):
     delta, _ = drift["plain"]
     assert np.all(delta[-1] > BOUND)
-    assert np.all(delta[600] > 4 * delta[100])          # about linear: lambda E|s| > 0
-    assert np.all(np.diff(delta, axis=0) >= 0)          # and it never decreases
+    assert np.all(delta[600] > 4 * delta[100])  # about linear: lambda E|s| > 0
+    assert np.all(np.diff(delta, axis=0) >= 0)  # and it never decreases
 
 
 @pytest.mark.parametrize("variant", ["projection", "dead zone", "leakage"])
@@ -57,7 +68,7 @@ def test_each_bounded_variant_stays_bounded_and_tracks(drift, variant):
     delta, err = drift[variant]
     assert np.all(delta <= BOUND), delta.max(axis=0)
     assert np.all(err <= np.asarray(SCENARIOS["paper"].bounds)), err
-    if variant == "leakage":                              # converging, not creeping
+    if variant == "leakage":  # converging, not creeping
         assert np.all(delta[600] - delta[300] < 0.1 * (delta[300] - delta[0]))
 
 
@@ -75,10 +86,13 @@ def test_without_options_the_updates_are_the_papers():
         assert word not in plain
 
 
-@pytest.mark.parametrize("changes,needle", [
-    ({"asmc.beta_min": [0] * 8}, "asmc.beta_max: missing"),
-    ({"asmc.beta_min": [0] * 8, "asmc.beta_max": [1, 1, 1, 0, 1, 1, 1, 1]}, "asmc.beta_max[3]"),
-])
+@pytest.mark.parametrize(
+    "changes,needle",
+    [
+        ({"asmc.beta_min": [0] * 8}, "asmc.beta_max: missing"),
+        ({"asmc.beta_min": [0] * 8, "asmc.beta_max": [1, 1, 1, 0, 1, 1, 1, 1]}, "asmc.beta_max[3]"),
+    ],
+)
 def test_inconsistent_projection_bounds_are_refused(changes, needle):
     with pytest.raises(UserError, match=needle.replace("[", r"\[").replace("]", r"\]")):
         laws.build(make_config(**changes))

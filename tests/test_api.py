@@ -22,7 +22,7 @@ def ctl(default_config):
 
 def _readme_example() -> str:
     text = README.read_text(encoding="utf-8")
-    section = text[text.index("## The Python API"):]
+    section = text[text.index("## The Python API") :]
     return re.search(r"```python\n(.*?)```", section, re.S).group(1)
 
 
@@ -57,7 +57,7 @@ def test_named_fields_reach_the_c_struct_members(ctl):
 def test_status_bits_by_name(ctl):
     ctl.reset()
     level = asmcgen.Measurement(*[0.0] * 8)
-    tilted = dict(vars(level), phi=1.5, theta=1.5)   # |cos phi cos theta| = 5e-3 < cos_floor
+    tilted = dict(vars(level), phi=1.5, theta=1.5)  # |cos phi cos theta| = 5e-3 < cos_floor
     _, status = ctl.step(tilted, {"z": 1.0})
     assert status.tilt_floor and not status.nonfinite and status.names() == ("TILT_FLOOR",)
     before = ctl.state
@@ -66,7 +66,7 @@ def test_status_bits_by_name(ctl):
     after = ctl.state
     command, status = ctl.step(dict(vars(level), z=math.nan), {"z": 1.0})
     assert status.nonfinite and command == u_held
-    assert ctl.state == after   # ... a non-finite one leaves it and holds the command
+    assert ctl.state == after  # ... a non-finite one leaves it and holds the command
 
 
 def test_state_can_be_set_by_name(ctl):
@@ -79,11 +79,16 @@ def test_state_can_be_set_by_name(ctl):
         ctl.state = {"delta": [1.0]}
 
 
-@pytest.mark.parametrize("measurement,message", [
-    ({"z": 0.0}, "missing field"),
-    ({**dict.fromkeys(asmcgen.Controller.measurement_fields, 0.0), "zz": 1.0},
-     "unknown field 'zz'; did you mean 'z'"),
-])
+@pytest.mark.parametrize(
+    "measurement,message",
+    [
+        ({"z": 0.0}, "missing field"),
+        (
+            {**dict.fromkeys(asmcgen.Controller.measurement_fields, 0.0), "zz": 1.0},
+            "unknown field 'zz'; did you mean 'z'",
+        ),
+    ],
+)
 def test_bad_fields_are_named(ctl, measurement, message):
     ctl.reset()
     with pytest.raises(ValueError, match=re.escape(message)):

@@ -72,7 +72,7 @@ def test_concurrent_writers_never_fail_never_leak_and_a_reader_always_sees_a_fol
         try:
             for _ in range(25):
                 write_atomically(versions[i], target)
-        except Exception as exc:     # noqa: BLE001 - any failure is the finding
+        except Exception as exc:  # noqa: BLE001 - any failure is the finding
             errors.append(exc)
 
     def reader():
@@ -138,8 +138,13 @@ def _generate_signalled_inside(out, step, sig, old):
     `sig` sent as soon as it announces that it entered `step`. Returns (whether the signal
     landed inside that pause, the exit status)."""
     env = {**os.environ, atomic.PAUSE_ENV: "1", "PYTHONPATH": str(ROOT)}
-    proc = subprocess.Popen([sys.executable, "-m", "asmcgen", "generate", "-o", str(out)],
-                            stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, env=env)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "asmcgen", "generate", "-o", str(out)],
+        stderr=subprocess.PIPE,
+        stdout=subprocess.DEVNULL,
+        text=True,
+        env=env,
+    )
     for line in proc.stderr:
         assert _complete(out / "asmc", [old, NEW]), "incomplete folder during the write"
         if line.strip() == f"asmcgen-test: enter {step}":
@@ -155,9 +160,14 @@ def _generate_signalled_inside(out, step, sig, old):
 NEW = {name: (ROOT / "generated" / "asmc" / name).read_text() for name in FILES}
 
 
-@pytest.mark.parametrize("step,sig", [("before-swap", signal.SIGKILL),
-                                      ("after-swap", signal.SIGKILL),
-                                      ("after-swap", signal.SIGINT)])
+@pytest.mark.parametrize(
+    "step,sig",
+    [
+        ("before-swap", signal.SIGKILL),
+        ("after-swap", signal.SIGKILL),
+        ("after-swap", signal.SIGINT),
+    ],
+)
 def test_generate_killed_inside_a_step_leaves_a_complete_folder(tmp_path, step, sig):
     out = tmp_path / "gen"
     old = {name: f"old {name}\n" for name in FILES}
@@ -167,9 +177,9 @@ def test_generate_killed_inside_a_step_leaves_a_complete_folder(tmp_path, step, 
     assert status == (-signal.SIGKILL if sig == signal.SIGKILL else 130)
     # Before the swap the old folder is there; after it, the new one.
     assert _complete(out / "asmc", [old if step == "before-swap" else NEW])
-    if sig == signal.SIGINT:      # Ctrl-C cleans up after itself
+    if sig == signal.SIGINT:  # Ctrl-C cleans up after itself
         assert sorted(os.listdir(out)) == [".asmc.lock", "asmc"]
-    else:                         # SIGKILL cannot; the next run does
+    else:  # SIGKILL cannot; the next run does
         assert len(os.listdir(out)) == 3
         write_atomically(NEW, out / "asmc")
         assert sorted(os.listdir(out)) == [".asmc.lock", "asmc"]

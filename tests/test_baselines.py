@@ -42,8 +42,9 @@ def test_sampled_channel_is_the_exact_zero_order_hold():
         np.testing.assert_allclose(Bd, Bd2, rtol=1e-10, atol=1e-18)
 
 
-@pytest.mark.parametrize("changes", [{"law": "lqr"}, INTEGRAL,
-                                     {"law": "lqr", "sample_time": 0.005}])
+@pytest.mark.parametrize(
+    "changes", [{"law": "lqr"}, INTEGRAL, {"law": "lqr", "sample_time": 0.005}]
+)
 def test_lqr_gains_agree_with_an_independent_riccati_solution(changes):
     cfg = make_config(**changes)
     ours = lqr.design(cfg)
@@ -59,7 +60,7 @@ def test_lqr_default_is_a_butterworth_pair_at_the_sliding_surface_slopes():
     cfg = make_config(law="lqr", sample_time=1e-5)
     c = make_config().params["c"]
     for g, ch, ci in zip(lqr.design(cfg), hover.channels(cfg.vehicle), c):
-        assert g.kp == pytest.approx(ci ** 2 / ch.b, rel=2e-3)
+        assert g.kp == pytest.approx(ci**2 / ch.b, rel=2e-3)
         # kd absorbs the drag a/b of the altitude channel
         assert g.kd == pytest.approx((math.sqrt(2) * ci - ch.a) / ch.b, rel=2e-3)
         s = np.log(np.array(g.poles)) / cfg.sample_time
@@ -94,9 +95,10 @@ def test_adrc_law_matches_independent_transcription():
     program = laws.build(cfg)
     y, ref, x = random_samples(3000, program.state_size(), seed=6)
     u, xn = _evaluate(program, y, ref, x)
-    parts = [x[:, 4 * j:4 * j + 4] for j in range(4)]
-    U, nxt = adrc_step(cfg.params, cfg.vehicle, cfg.sample_time, y, ref, *parts,
-                       cos_floor=cfg.guards.cos_floor)
+    parts = [x[:, 4 * j : 4 * j + 4] for j in range(4)]
+    U, nxt = adrc_step(
+        cfg.params, cfg.vehicle, cfg.sample_time, y, ref, *parts, cos_floor=cfg.guards.cos_floor
+    )
     np.testing.assert_allclose(u, U, rtol=1e-8, atol=1e-8)
     np.testing.assert_allclose(xn, np.hstack(nxt), rtol=1e-8, atol=1e-8)
 
@@ -108,15 +110,15 @@ def test_adrc_observer_recovers_the_total_disturbance():
     ctrl = laws.base.ReferenceController(laws.build(cfg))
     T, v = cfg.sample_time, cfg.vehicle
     b0 = 1 / v.m
-    state = np.zeros(2)   # z, z'
+    state = np.zeros(2)  # z, z'
     ref = np.r_[1.0, np.zeros(11)]
     for _ in range(20000):
         y = np.r_[state[0], 0, 0, 0, state[1], 0, 0, 0]
         U1 = ctrl.step(y, ref)[0]
-        acc = -v.g + b0 * U1   # level attitude: u = U1
+        acc = -v.g + b0 * U1  # level attitude: u = U1
         state = np.array([state[0] + T * state[1] + T * T / 2 * acc, state[1] + T * acc])
     x = ctrl.state()
-    assert x[8] == pytest.approx(-v.g, rel=1e-6)          # x3_z, the total disturbance
+    assert x[8] == pytest.approx(-v.g, rel=1e-6)  # x3_z, the total disturbance
     assert x[0] == pytest.approx(1.0, abs=1e-6) and state[0] == pytest.approx(1.0, abs=1e-6)
 
 
@@ -146,8 +148,9 @@ def test_generated_c_per_step(compiled_law, law, precision):
 def test_generated_c_in_closed_loop(compiled_law, law):
     cfg, program, c = compiled_law(law)
     sc = SCENARIOS["paper"]
-    loop, tc, _ = closed_loop_agreement(program, c, make_plant(cfg, sc), sc, cfg.sample_time,
-                                        CLOSED_LOOP_TOL["double"])
+    loop, tc, _ = closed_loop_agreement(
+        program, c, make_plant(cfg, sc), sc, cfg.sample_time, CLOSED_LOOP_TOL["double"]
+    )
     assert loop.passed and loop.max_state_error <= 1e-9, loop
     final = tc.y[-1, :4]
     np.testing.assert_allclose(final, [8.0, 0.5, 0.5, 0.5], atol=0.8 if law == "lqr" else 0.1)
@@ -169,6 +172,7 @@ def test_a_design_is_a_value():
     """The gains computed at generate time cannot be changed afterwards by whoever holds them
     (the same design serves the code, the reference and the checks)."""
     import dataclasses
+
     gains = lqr.design(make_config(law="lqr"))[0]
     with pytest.raises(dataclasses.FrozenInstanceError):
         gains.kp = 0.0
@@ -178,12 +182,16 @@ def test_a_design_is_a_value():
 def test_a_design_with_a_pole_on_the_unit_circle_is_refused(monkeypatch):
     """Marginal stability is not stability: |z| = 1 exactly is refused, as is |z| > 1."""
     import dataclasses
+
     cfg = make_config(law="lqr")
     gains = lqr.design(cfg)
     for radius in (1.0, 1.5):
         bad = tuple(dataclasses.replace(g, poles=(complex(radius), 0.5)) for g in gains)
         monkeypatch.setattr(lqr, "design", lambda c, bad=bad: bad)
         assert [f.key for f in lqr.check(cfg)] == [f"lqr.q_error[{i}]" for i in range(4)]
-    monkeypatch.setattr(lqr, "design", lambda c: tuple(
-        dataclasses.replace(g, poles=(complex(1 - 1e-12), 0.5)) for g in gains))
+    monkeypatch.setattr(
+        lqr,
+        "design",
+        lambda c: tuple(dataclasses.replace(g, poles=(complex(1 - 1e-12), 0.5)) for g in gains),
+    )
     assert lqr.check(cfg) == []

@@ -16,9 +16,12 @@ from conftest import make_config, run_cli
 
 REF = montecarlo.SCENARIOS["paper"].reference(0.0)
 BOUNDS = np.array(montecarlo.DIVERGENCE)
-MANGLING = {"sse2": "bN2", "avx2": "dN4", "avx512": "eN8"}   # the x86-64 vector ABI's names
-VECTOR = [isa for isa in ("sse2", "avx2", "avx512") if isa in batch.ISAS
-          and batch.ISAS[isa][2] in batch.cpu_flags()]
+MANGLING = {"sse2": "bN2", "avx2": "dN4", "avx512": "eN8"}  # the x86-64 vector ABI's names
+VECTOR = [
+    isa
+    for isa in ("sse2", "avx2", "avx512")
+    if isa in batch.ISAS and batch.ISAS[isa][2] in batch.cpu_flags()
+]
 
 
 def _runs(cfg, n, seed):
@@ -36,7 +39,7 @@ def cases(tmp_path_factory):
     vehicles, dist = _runs(cfg, 21, 5)
     scalar = batch.BatchRunner(batch.sources(cfg, "paper", 1, "off"), work)
     reference = scalar.run(1000, 300, vehicles, dist, REF, BOUNDS, loop="batch")
-    assert reference[-1, 16] == 1 and reference[-1, 17] < 1000      # the last run diverges
+    assert reference[-1, 16] == 1 and reference[-1, 17] < 1000  # the last run diverges
     assert reference[:-1, 16].sum() == 0
     return cfg, work, vehicles, dist, scalar, reference
 
@@ -51,13 +54,17 @@ def test_scalar_lanes_of_the_rigid_plant_and_of_an_unguarded_law(tmp_path):
     vehicles, _ = _runs(cfg, 5, 6)
     dist = np.tile([1.0, 1.0, 0.3], (5, 6, 1))
     r = batch.BatchRunner(batch.sources(cfg, "rigid", 1, "off"), tmp_path)
-    np.testing.assert_array_equal(r.run(500, 100, vehicles, dist, REF, BOUNDS),
-                                  r.run(500, 100, vehicles, dist, REF, BOUNDS, loop="batch"))
+    np.testing.assert_array_equal(
+        r.run(500, 100, vehicles, dist, REF, BOUNDS),
+        r.run(500, 100, vehicles, dist, REF, BOUNDS, loop="batch"),
+    )
     cfg = make_config(**{"guards.nonfinite": False, "guards.cos_floor": 0.0})
     vehicles, dist = _runs(cfg, 5, 7)
     r = batch.BatchRunner(batch.sources(cfg, "paper", 2, "off"), tmp_path)
-    np.testing.assert_array_equal(r.run(500, 100, vehicles, dist, REF, BOUNDS),
-                                  r.run(500, 100, vehicles, dist, REF, BOUNDS, loop="batch"))
+    np.testing.assert_array_equal(
+        r.run(500, 100, vehicles, dist, REF, BOUNDS),
+        r.run(500, 100, vehicles, dist, REF, BOUNDS, loop="batch"),
+    )
 
 
 @pytest.mark.skipif(not VECTOR, reason="no x86-64 vector unit")
@@ -66,11 +73,12 @@ def test_vector_lanes_agree_with_the_scalar_loop(cases, isa):
     cfg, work, vehicles, dist, _, reference = cases
     r = batch.BatchRunner(batch.sources(cfg, "paper", 1, isa), work)
     symbols = subprocess.run(["nm", "-D", str(r.library)], capture_output=True, text=True).stdout
-    assert re.search(rf"_ZGV{MANGLING[isa]}v_cos", symbols)   # vectorized: libmvec's cos
+    assert re.search(rf"_ZGV{MANGLING[isa]}v_cos", symbols)  # vectorized: libmvec's cos
     out = r.run(1000, 300, vehicles, dist, REF, BOUNDS)
-    np.testing.assert_array_equal(r.run(1000, 300, vehicles[::-1], dist[::-1], REF, BOUNDS),
-                                  out[::-1])   # a run's figures do not depend on its lane
-    np.testing.assert_array_equal(out[:, 16:], reference[:, 16:])   # diverged, steps flown
+    np.testing.assert_array_equal(
+        r.run(1000, 300, vehicles[::-1], dist[::-1], REF, BOUNDS), out[::-1]
+    )  # a run's figures do not depend on its lane
+    np.testing.assert_array_equal(out[:, 16:], reference[:, 16:])  # diverged, steps flown
     ok = reference[:, 16] == 0
     scale = np.maximum(np.abs(reference[ok]), 1e-300)
     rel = np.abs(out[ok] - reference[ok]) / scale
@@ -86,8 +94,9 @@ def test_a_choice_this_machine_cannot_run_is_refused():
 
 
 def test_montecarlo_refuses_an_unknown_simd_choice_in_one_line(tmp_path):
-    proc = run_cli("montecarlo", "--runs", 8, "--duration", 12, "--simd", "neon",
-                   "--out", tmp_path / "r.npz")
+    proc = run_cli(
+        "montecarlo", "--runs", 8, "--duration", 12, "--simd", "neon", "--out", tmp_path / "r.npz"
+    )
     assert proc.returncode == 2
     assert proc.stderr.strip().count("\n") == 0 and "--simd 'neon'" in proc.stderr
     assert not (tmp_path / "r.npz").exists()
@@ -100,5 +109,6 @@ def test_noisy_runs_fly_the_one_vehicle_loop(cases):
     sigma = np.full(8, 1e-3)
     noisy = scalar.run(1000, 300, vehicles[:4], dist[:4], REF, BOUNDS, sigma, 7)
     np.testing.assert_array_equal(
-        noisy, scalar.run(1000, 300, vehicles[:4], dist[:4], REF, BOUNDS, sigma, 7, loop="batch"))
+        noisy, scalar.run(1000, 300, vehicles[:4], dist[:4], REF, BOUNDS, sigma, 7, loop="batch")
+    )
     assert not np.array_equal(noisy, reference[:4])

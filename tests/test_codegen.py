@@ -26,7 +26,7 @@ def test_committed_generated_code_is_fresh(shipped):
     assert cfg.name == shipped
     _, files = pipeline.generate(cfg)
     diff = rendermod.stale_diff(files, ROOT / "generated" / shipped)
-    assert not diff, (f"generated/{shipped} is stale; refresh it with `make generate`:\n" + diff)
+    assert not diff, f"generated/{shipped} is stale; refresh it with `make generate`:\n" + diff
 
 
 def test_generate_check_reports_a_stale_copy_with_a_diff(tmp_path):
@@ -34,8 +34,9 @@ def test_generate_check_reports_a_stale_copy_with_a_diff(tmp_path):
     ok = run_cli("generate", "--check", "-o", tmp_path)
     assert ok.returncode == 0, ok.stderr
     c = tmp_path / "asmc" / "asmc.c"
-    subprocess.run(["make", "-C", str(tmp_path / "asmc"), "CC=gcc"], check=True,
-                   capture_output=True)  # build products in place are not generated files
+    subprocess.run(
+        ["make", "-C", str(tmp_path / "asmc"), "CC=gcc"], check=True, capture_output=True
+    )  # build products in place are not generated files
     assert run_cli("generate", "--check", "-o", tmp_path).returncode == 0
     c.write_text(c.read_text().replace("k1 = 1000.0", "k1 = 999.0"))
     stale = run_cli("generate", "--check", "-o", tmp_path)
@@ -53,18 +54,29 @@ def test_generate_writes_name_folder_and_is_byte_identical_across_processes(tmp_
         cwd = tmp_path / f"cwd{i}"
         cwd.mkdir()
         env = dict(os.environ, PYTHONHASHSEED=seed, LC_ALL="C")
-        proc = subprocess.run([sys.executable, "-m", "asmcgen.cli", "generate", "-o", str(out)],
-                              capture_output=True, text=True, cwd=cwd, env=env)
+        proc = subprocess.run(
+            [sys.executable, "-m", "asmcgen.cli", "generate", "-o", str(out)],
+            capture_output=True,
+            text=True,
+            cwd=cwd,
+            env=env,
+        )
         assert proc.returncode == 0, proc.stderr
         outs.append({p.name: p.read_bytes() for p in (out / "asmc").iterdir()})
-    assert sorted(outs[0]) == ["CMakeLists.txt", "Makefile", "asmc.c", "asmc.h",
-                               "toolchain-ardrone2.cmake"]
+    assert sorted(outs[0]) == [
+        "CMakeLists.txt",
+        "Makefile",
+        "asmc.c",
+        "asmc.h",
+        "toolchain-ardrone2.cmake",
+    ]
     assert outs[0] == outs[1]
     assert outs[0]["asmc.c"] == (COMMITTED / "asmc.c").read_bytes()
 
 
 def _toml(table: dict, reverse: bool) -> str:
     """TOML text of a parsed configuration, keys and tables in reversed order if `reverse`."""
+
     def value(v):
         if isinstance(v, bool):
             return "true" if v else "false"
@@ -73,10 +85,14 @@ def _toml(table: dict, reverse: bool) -> str:
         if isinstance(v, list):
             return "[" + ", ".join(value(x) for x in v) + "]"
         return repr(v)
+
     order = (lambda items: list(items)[::-1]) if reverse else list
     flat = [f"{k} = {value(v)}" for k, v in order(table.items()) if not isinstance(v, dict)]
-    tables = [f"[{k}]\n" + "\n".join(f"{kk} = {value(vv)}" for kk, vv in order(v.items()))
-              for k, v in order(table.items()) if isinstance(v, dict)]
+    tables = [
+        f"[{k}]\n" + "\n".join(f"{kk} = {value(vv)}" for kk, vv in order(v.items()))
+        for k, v in order(table.items())
+        if isinstance(v, dict)
+    ]
     return "\n".join(flat) + "\n\n" + "\n\n".join(tables) + "\n"
 
 
@@ -86,21 +102,37 @@ def test_generation_is_deterministic(tmp_path, shipped):
     file's path and the order of its keys and tables."""
     raw = cfgmod.read_toml(cfgmod.shipped_config_path(shipped))
     outs = []
-    for i, (seed, locale, tz, reverse) in enumerate((("0", "C", "UTC", False),
-                                                     ("4242", "C.UTF-8", "Asia/Tokyo", True))):
+    for i, (seed, locale, tz, reverse) in enumerate(
+        (("0", "C", "UTC", False), ("4242", "C.UTF-8", "Asia/Tokyo", True))
+    ):
         cwd = tmp_path / f"cwd{i}" / "deeper"
         cwd.mkdir(parents=True)
         path = cwd / f"copy{i}.toml"
         path.write_text(_toml(raw, reverse))
         env = dict(os.environ, PYTHONHASHSEED=seed, LC_ALL=locale, TZ=tz)
-        proc = subprocess.run([sys.executable, "-m", "asmcgen.cli", "generate", str(path),
-                               "-o", str(tmp_path / f"out{i}")], capture_output=True, text=True,
-                              cwd=cwd, env=env)
+        proc = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "asmcgen.cli",
+                "generate",
+                str(path),
+                "-o",
+                str(tmp_path / f"out{i}"),
+            ],
+            capture_output=True,
+            text=True,
+            cwd=cwd,
+            env=env,
+        )
         assert proc.returncode == 0, proc.stderr
         outs.append({p.name: p.read_bytes() for p in (tmp_path / f"out{i}" / shipped).iterdir()})
     assert outs[0] == outs[1]
-    assert outs[0] == {p.name: p.read_bytes() for p in (ROOT / "generated" / shipped).iterdir()
-                       if p.name in outs[0]}
+    assert outs[0] == {
+        p.name: p.read_bytes()
+        for p in (ROOT / "generated" / shipped).iterdir()
+        if p.name in outs[0]
+    }
 
 
 def test_every_file_is_stamped_and_has_no_timestamp(default_config):
@@ -139,8 +171,10 @@ def test_public_c_api_is_exactly_the_specified_one():
         "asmc_real ddphi; asmc_real ddtheta; asmc_real ddpsi; } asmc_reference;",
         "typedef struct { asmc_real U1; asmc_real U2; asmc_real U3; asmc_real U4; } asmc_command;",
         "typedef struct { asmc_real beta[8]; asmc_real delta[4]; asmc_command held; } asmc_state;",
-        "#define ASMC_STATUS_OK 0u", "#define ASMC_STATUS_NONFINITE 1u",
-        "#define ASMC_STATUS_TILT_FLOOR 2u", "#define ASMC_STATUS_SATURATED 4u",
+        "#define ASMC_STATUS_OK 0u",
+        "#define ASMC_STATUS_NONFINITE 1u",
+        "#define ASMC_STATUS_TILT_FLOOR 2u",
+        "#define ASMC_STATUS_SATURATED 4u",
         "void asmc_initialize(asmc_state *state);",
         "uint32_t asmc_step(asmc_state *state, const asmc_measurement *y, "
         "const asmc_reference *ref, asmc_command *u);",
@@ -154,8 +188,13 @@ def test_public_c_api_is_exactly_the_specified_one():
 def test_name_prefixes_every_symbol_and_file(tmp_path):
     cfg = make_config(name="quad7", precision="float")
     _, files = pipeline.generate(cfg)
-    assert sorted(files) == ["CMakeLists.txt", "Makefile", "quad7.c", "quad7.h",
-                             "toolchain-ardrone2.cmake"]
+    assert sorted(files) == [
+        "CMakeLists.txt",
+        "Makefile",
+        "quad7.c",
+        "quad7.h",
+        "toolchain-ardrone2.cmake",
+    ]
     assert "add_library(quad7 STATIC quad7.c)" in files["CMakeLists.txt"]
     h = files["quad7.h"]
     assert "typedef float quad7_real;" in h and "QUAD7_SAMPLE_TIME 0.001f" in h
@@ -174,8 +213,11 @@ def test_generated_makefile_builds_the_library_with_werror(tmp_path, precision):
     cfg = make_config(precision=precision)
     _, files = pipeline.generate(cfg)
     rendermod.write_atomically(files, tmp_path / "asmc")
-    proc = subprocess.run(["make", "-C", str(tmp_path / "asmc"), "CC=gcc", "libasmc.a",
-                           "libasmc.so"], capture_output=True, text=True)
+    proc = subprocess.run(
+        ["make", "-C", str(tmp_path / "asmc"), "CC=gcc", "libasmc.a", "libasmc.so"],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "-Wdouble-promotion" in proc.stdout and "-Werror" in proc.stdout
     assert (tmp_path / "asmc" / "libasmc.a").is_file()
@@ -209,15 +251,15 @@ def test_failed_write_leaves_existing_output_untouched(tmp_path, monkeypatch):
     assert (target / "a.c").read_text() == "old\n" and not (target / "b.c").exists()
 
 
-@pytest.mark.parametrize("precision,libm", [
-    ("double", {"cos"}), ("float", {"cosf"})])
+@pytest.mark.parametrize("precision,libm", [("double", {"cos"}), ("float", {"cosf"})])
 def test_object_needs_only_libm_and_has_no_mutable_globals(tmp_path, precision, libm):
     """Allocation-free and instance-safe: the object file calls nothing but libm (no malloc, no
     I/O) and defines no writable data (no .data or .bss symbols)."""
     _, files = pipeline.generate(make_config(precision=precision))
     rendermod.write_atomically(files, tmp_path / "asmc")
-    subprocess.run(["make", "-C", str(tmp_path / "asmc"), "CC=gcc", "asmc.o"], check=True,
-                   capture_output=True)
+    subprocess.run(
+        ["make", "-C", str(tmp_path / "asmc"), "CC=gcc", "asmc.o"], check=True, capture_output=True
+    )
     obj = str(tmp_path / "asmc" / "asmc.o")
     undefined = subprocess.run(["nm", "-u", obj], capture_output=True, text=True, check=True)
     needed = {line.split()[-1] for line in undefined.stdout.splitlines()}

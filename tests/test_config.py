@@ -17,7 +17,17 @@ def test_default_reproduces_tables_1_and_2(default_config):
     assert (c.name, c.law, c.precision, c.sample_time) == ("asmc", "asmc", "double", 0.001)
     v = c.vehicle
     assert (v.m, v.g, v.L, v.Jx, v.Jy, v.Jz, v.kx, v.ky, v.kz, v.f) == (
-        2.33, 9.8, 0.4, 0.16, 0.16, 0.32, 0.008, 0.008, 0.012, 0.05)
+        2.33,
+        9.8,
+        0.4,
+        0.16,
+        0.16,
+        0.32,
+        0.008,
+        0.008,
+        0.012,
+        0.05,
+    )
     p = c.params
     assert p["c"] == (1, 4, 4, 4) and p["k"] == (1000, 20, 20, 1000)
     assert p["gamma"] == (4, 0.005, 3.2, 10, 3.2, 15, 220, 1)
@@ -27,9 +37,11 @@ def test_default_reproduces_tables_1_and_2(default_config):
 
 
 def test_optional_keys_take_their_documented_defaults(tmp_path):
-    text = "\n".join(line for line in DEFAULT_TEXT.splitlines()
-                     if not line.startswith(("precision", "switching", "boundary_layer", "beta0",
-                                             "delta0")))
+    text = "\n".join(
+        line
+        for line in DEFAULT_TEXT.splitlines()
+        if not line.startswith(("precision", "switching", "boundary_layer", "beta0", "delta0"))
+    )
     path = tmp_path / "minimal.toml"
     path.write_text(text)
     c = laws.load_config(path)
@@ -50,26 +62,39 @@ CORPUS = [
     ("unknown key with a hint", _replace("k = [", "kk = ["), "did you mean 'k'"),
     ("unknown vehicle key", _replace("m = 2.33", "mass = 2.33"), "vehicle.mass"),
     ("unknown section", DEFAULT_TEXT + "\n[pid]\nkp = 1\n", "pid"),
-    ("missing vehicle section", DEFAULT_TEXT.split("[vehicle]")[0] + "[asmc]" +
-     DEFAULT_TEXT.split("[asmc]")[1], "[vehicle]"),
+    (
+        "missing vehicle section",
+        DEFAULT_TEXT.split("[vehicle]")[0] + "[asmc]" + DEFAULT_TEXT.split("[asmc]")[1],
+        "[vehicle]",
+    ),
     ("missing law section", DEFAULT_TEXT.split("[asmc]")[0], "[asmc]"),
     ("missing required key", _replace("Jz = 0.32\n", ""), "vehicle.Jz"),
-    ("negative gain", _replace("k = [1000, 20, 20, 1000]", "k = [1000, -20, 20, 1000]"), "asmc.k[1]"),
+    (
+        "negative gain",
+        _replace("k = [1000, 20, 20, 1000]", "k = [1000, -20, 20, 1000]"),
+        "asmc.k[1]",
+    ),
     ("zero gain", _replace("c = [1, 4, 4, 4]", "c = [1, 4, 0, 4]"), "asmc.c[2]"),
     ("wrong length", _replace("lambda = [1.2, 1, 1, 1.2]", "lambda = [1.2, 1, 1]"), "asmc.lambda"),
     ("list where a number goes", _replace("m = 2.33", "m = [2.33]"), "vehicle.m"),
-    ("string where a number goes", _replace("sample_time = 0.001", 'sample_time = "1ms"'),
-     "sample_time"),
+    (
+        "string where a number goes",
+        _replace("sample_time = 0.001", 'sample_time = "1ms"'),
+        "sample_time",
+    ),
     ("boolean where a number goes", _replace("g = 9.8", "g = true"), "vehicle.g"),
-    ("non-positive sample time", _replace("sample_time = 0.001", "sample_time = 0"),
-     "sample_time"),
+    ("non-positive sample time", _replace("sample_time = 0.001", "sample_time = 0"), "sample_time"),
     ("negative mass", _replace("m = 2.33", "m = -2.33"), "vehicle.m"),
     ("negative drag", _replace("kz = 0.012", "kz = -0.012"), "vehicle.kz"),
     ("NaN", _replace("Jx = 0.16", "Jx = nan"), "vehicle.Jx"),
     ("infinity", _replace("gamma = [4,", "gamma = [inf,"), "asmc.gamma[0]"),
-    ("non-positive boundary layer",
-     _replace("boundary_layer = [0.05, 0.05, 0.05, 0.05]", "boundary_layer = [0.05, 0, 0.05, 0.05]"),
-     "asmc.boundary_layer[1]"),
+    (
+        "non-positive boundary layer",
+        _replace(
+            "boundary_layer = [0.05, 0.05, 0.05, 0.05]", "boundary_layer = [0.05, 0, 0.05, 0.05]"
+        ),
+        "asmc.boundary_layer[1]",
+    ),
     ("unknown law", _replace('law = "asmc"', 'law = "pid"'), "law"),
     ("unknown switching", _replace('switching = "sat"', 'switching = "signum"'), "asmc.switching"),
     ("unknown precision", _replace('precision = "double"', 'precision = "half"'), "precision"),
@@ -78,39 +103,65 @@ CORPUS = [
     ("name a C keyword", _replace('name = "asmc"', 'name = "double"'), "name"),
     ("name too long", _replace('name = "asmc"', 'name = "a_very_long_controller_name"'), "name"),
     ("section that is a value", _replace("[asmc]", "asmc = 3\n[asmc_]"), "asmc"),
-    ("unknown key in a baseline's section", DEFAULT_TEXT + "\n[lqr]\nq_eror = [1, 1, 1, 1]\n",
-     "did you mean 'q_error'"),
+    (
+        "unknown key in a baseline's section",
+        DEFAULT_TEXT + "\n[lqr]\nq_eror = [1, 1, 1, 1]\n",
+        "did you mean 'q_error'",
+    ),
     ("negative baseline weight", DEFAULT_TEXT + "\n[lqr]\nr = [1, -1, 1, 1]\n", "lqr.r[1]"),
     ("baseline list too short", DEFAULT_TEXT + "\n[adrc]\nomega_o = [10, 10]\n", "adrc.omega_o"),
-    ("strict not a boolean", _replace('precision = "double"', 'precision = "double"\nstrict = 1'),
-     "strict"),
+    (
+        "strict not a boolean",
+        _replace('precision = "double"', 'precision = "double"\nstrict = 1'),
+        "strict",
+    ),
     ("unknown guard", DEFAULT_TEXT + "\n[guards]\nnan_guard = true\n", "guards.nan_guard"),
     ("negative cosine floor", DEFAULT_TEXT + "\n[guards]\ncos_floor = -0.1\n", "guards.cos_floor"),
-    ("lower limits without upper ones", DEFAULT_TEXT + "\n[guards]\nu_min = [0, -1, -1, -1]\n",
-     "guards.u_max"),
-    ("limits the wrong way round",
-     DEFAULT_TEXT + "\n[guards]\nu_min = [0, -1, 1, -1]\nu_max = [10, 1, -1, 1]\n",
-     "guards.u_max[2]"),
-    ("a design that diverges at its step", _replace("sample_time = 0.001", "sample_time = 0.005"),
-     "asmc.k[0]"),
+    (
+        "lower limits without upper ones",
+        DEFAULT_TEXT + "\n[guards]\nu_min = [0, -1, -1, -1]\n",
+        "guards.u_max",
+    ),
+    (
+        "limits the wrong way round",
+        DEFAULT_TEXT + "\n[guards]\nu_min = [0, -1, 1, -1]\nu_max = [10, 1, -1, 1]\n",
+        "guards.u_max[2]",
+    ),
+    (
+        "a design that diverges at its step",
+        _replace("sample_time = 0.001", "sample_time = 0.005"),
+        "asmc.k[0]",
+    ),
     ("not TOML", "name = asmc\n[[[", "not valid TOML"),
     ("binary file", None, "not a text"),
     # The reproductions of issue 13: each was once a traceback, or accepted and then broken.
-    ("arrays nested 3000 deep", _replace("c = [1, 4, 4, 4]", "c = " + "[" * 3000 + "]" * 3000),
-     "nested too deep"),
+    (
+        "arrays nested 3000 deep",
+        _replace("c = [1, 4, 4, 4]", "c = " + "[" * 3000 + "]" * 3000),
+        "nested too deep",
+    ),
     ("a 400-digit integer", _replace("m = 2.33", "m = " + "9" * 400), "vehicle.m"),
     ("a 5000-digit integer", _replace("m = 2.33", "m = " + "9" * 5000), "digits"),
     ("float: g overflows", _FLOAT.replace("g = 9.8", "g = 1e39"), "vehicle.g"),
-    ("float: a gain overflows", _FLOAT.replace("gamma = [4,", "gamma = [1e39,"),
-     "asmc.gamma[0]"),
-    ("float: a gain flushes to zero", _FLOAT.replace("gamma = [4,", "gamma = [1e-50,"),
-     "asmc.gamma[0]"),
-    ("float: a subnormal sample time", _FLOAT.replace("sample_time = 0.001",
-                                                      "sample_time = 1e-40"), "sample_time"),
+    ("float: a gain overflows", _FLOAT.replace("gamma = [4,", "gamma = [1e39,"), "asmc.gamma[0]"),
+    (
+        "float: a gain flushes to zero",
+        _FLOAT.replace("gamma = [4,", "gamma = [1e-50,"),
+        "asmc.gamma[0]",
+    ),
+    (
+        "float: a subnormal sample time",
+        _FLOAT.replace("sample_time = 0.001", "sample_time = 1e-40"),
+        "sample_time",
+    ),
     ("name hiding <stdint.h>'s guard", _replace('name = "asmc"', 'name = "_STDINT"'), "name"),
     ("name hiding <math.h>'s guard", _replace('name = "asmc"', 'name = "_MATH"'), "name"),
     ("name with a double underscore", _replace('name = "asmc"', 'name = "my__law"'), "name"),
-    ("a step too short to fly", _replace("sample_time = 0.001", "sample_time = 1e-300"), "sample_time"),
+    (
+        "a step too short to fly",
+        _replace("sample_time = 0.001", "sample_time = 1e-300"),
+        "sample_time",
+    ),
     ("a microsecond step", _replace("sample_time = 0.001", "sample_time = 1e-6"), "sample_time"),
     ("cosine floor above 1", DEFAULT_TEXT + "\n[guards]\ncos_floor = 5\n", "guards.cos_floor"),
     ("cosine floor of 1", DEFAULT_TEXT + "\n[guards]\ncos_floor = 1\n", "guards.cos_floor"),
@@ -137,8 +188,10 @@ def test_malformed_configuration_is_refused(tmp_path, capsys, case, text, needle
 
 
 def test_missing_file_and_directory_are_refused(tmp_path, capsys):
-    for path, needle in ((tmp_path / "nope.toml", "no such configuration file"),
-                         (tmp_path, "is a directory")):
+    for path, needle in (
+        (tmp_path / "nope.toml", "no such configuration file"),
+        (tmp_path, "is a directory"),
+    ):
         assert cli.main(["generate", str(path), "-o", str(tmp_path / "out")]) == 2
         err = capsys.readouterr().err
         assert needle in err and str(path) in err
@@ -150,15 +203,26 @@ def test_refusal_from_a_real_process(tmp_path):
     bad.write_text(_replace("k = [1000, 20, 20, 1000]", "k = [1000, 20, 20]"))
     proc = run_cli("sil", bad)
     assert proc.returncode == 2
-    assert proc.stderr.startswith(f"asmcgen: error: {bad}: asmc.k: expected a list of 4 finite positive numbers")
+    assert proc.stderr.startswith(
+        f"asmcgen: error: {bad}: asmc.k: expected a list of 4 finite positive numbers"
+    )
     assert proc.stdout == ""
 
 
 # The names of the firmware's files and symbols and of the C headers it includes: each once ended
 # `asmcgen build` in a traceback. The test's list is the issue's; the refusal is derived at run
 # time from firmware_stub/ and the templates (asmcgen/cnames.py).
-FIRMWARE_NAMES = ("main", "mixer", "loop", "hal", "navdata", "controller", "time", "stdio",
-                  "string")
+FIRMWARE_NAMES = (
+    "main",
+    "mixer",
+    "loop",
+    "hal",
+    "navdata",
+    "controller",
+    "time",
+    "stdio",
+    "string",
+)
 
 
 @pytest.mark.parametrize("name", FIRMWARE_NAMES)
@@ -175,17 +239,19 @@ def test_a_name_of_the_firmware_or_the_c_library_is_refused(tmp_path, capsys, na
 def test_a_new_firmware_file_is_refused_as_a_name_without_a_list_to_edit(tmp_path, monkeypatch):
     """The refused names come from the firmware's sources: a file added there is refused too."""
     from asmcgen import cnames
+
     fw = tmp_path / "firmware_stub"
     fw.mkdir()
     (fw / "radio.c").write_text("#include <signal.h>\nint radio_send(int x);\n")
     real = cnames._package_dir
-    monkeypatch.setattr(cnames, "_package_dir",
-                        lambda name: fw if name == "firmware_stub" else real(name))
+    monkeypatch.setattr(
+        cnames, "_package_dir", lambda name: fw if name == "firmware_stub" else real(name)
+    )
     cnames.taken.cache_clear()
     try:
         assert "file of the firmware" in cnames.refusal("radio")
         assert "<signal.h>" in cnames.refusal("signal")
-        assert cnames.refusal("mixer") is None       # not in this firmware
+        assert cnames.refusal("mixer") is None  # not in this firmware
     finally:
         cnames.taken.cache_clear()
 
@@ -193,11 +259,12 @@ def test_a_new_firmware_file_is_refused_as_a_name_without_a_list_to_edit(tmp_pat
 @pytest.mark.parametrize("kind", ["/dev/zero", "fifo", "too large"])
 def test_a_configuration_that_is_not_a_small_regular_file_is_refused(tmp_path, capsys, kind):
     import os
+
     if kind == "/dev/zero":
         path = "/dev/zero"
     elif kind == "fifo":
         path = tmp_path / "config.toml"
-        os.mkfifo(path)                   # opening it would wait for a writer forever
+        os.mkfifo(path)  # opening it would wait for a writer forever
     else:
         path = tmp_path / "config.toml"
         path.write_text(DEFAULT_TEXT + "#" * (2 << 20))
@@ -208,11 +275,15 @@ def test_a_configuration_that_is_not_a_small_regular_file_is_refused(tmp_path, c
     assert not (tmp_path / "out").exists()
 
 
-@pytest.mark.parametrize("old,new,choices", [
-    ('law = "asmc"', 'law = "pid"', ("asmc", "lqr", "adrc")),
-    ('precision = "double"', 'precision = "half"', ("double", "float")),
-    ('switching = "sat"', 'switching = "signum"', ("sign", "sat", "tanh")),
-], ids=["law", "precision", "switching"])
+@pytest.mark.parametrize(
+    "old,new,choices",
+    [
+        ('law = "asmc"', 'law = "pid"', ("asmc", "lqr", "adrc")),
+        ('precision = "double"', 'precision = "half"', ("double", "float")),
+        ('switching = "sat"', 'switching = "signum"', ("sign", "sat", "tanh")),
+    ],
+    ids=["law", "precision", "switching"],
+)
 def test_a_bad_choice_is_refused_naming_every_allowed_value(tmp_path, capsys, old, new, choices):
     """The allowed values are those the README documents for the key."""
     path = tmp_path / "bad.toml"
@@ -248,13 +319,16 @@ def test_a_name_like_a_command_keeps_its_limits_apart(tmp_path):
 
     from asmcgen import pipeline
 
-    cfg = make_config(name="U1", strict=False, **{"guards.u_min": [0.0, -1.0, -1.0, -1.0],
-                                                  "guards.u_max": [10.0, 1.0, 1.0, 1.0]})
+    cfg = make_config(
+        name="U1",
+        strict=False,
+        **{"guards.u_min": [0.0, -1.0, -1.0, -1.0], "guards.u_max": [10.0, 1.0, 1.0, 1.0]},
+    )
     _, files = pipeline.generate(cfg)
     code = files["U1.c"]
     assert "U1_U1_min =" in code and "static inline U1_real U1_min(" in code
     _, c = pipeline.c_controller(cfg, tmp_path)
     ref = np.zeros(12)
-    ref[0] = 100.0          # far above: the raw thrust exceeds the limit
+    ref[0] = 100.0  # far above: the raw thrust exceeds the limit
     u = c.step(np.zeros(8), ref)
     assert u[0] == 10.0 and np.all(np.abs(u[1:]) <= 1.0)

@@ -30,7 +30,7 @@ from pyftpdlib.servers import FTPServer  # noqa: E402
 
 IAC, DO, WILL, WONT = 255, 253, 251, 252
 ECHO, SUPPRESS_GO_AHEAD = 1, 3
-DEADLINE = 1.5       # s, the deadline of each step in the hostile tests
+DEADLINE = 1.5  # s, the deadline of each step in the hostile tests
 
 # The firmware the tests upload: a script that registers itself in the fake process table.
 FIRMWARE = b'#!/bin/sh\necho $$ > "$PROCS/$(basename "$0")"\nexec sleep 30\n'
@@ -39,8 +39,8 @@ FAKE_TOOLS = {
     "pidof": '[ -s "$PROCS/$1" ] && kill -0 "$(cat "$PROCS/$1")" 2>/dev/null',
     # killall [-SIG] NAME...: kill the registered processes; status 1 when there was none.
     "killall": 'sig=TERM; found=1\nfor a in "$@"; do case "$a" in -*) sig="${a#-}";; *)\n'
-               '  if [ -s "$PROCS/$a" ]; then kill -"$sig" "$(cat "$PROCS/$a")" 2>/dev/null;\n'
-               '  rm -f "$PROCS/$a"; found=0; fi;; esac; done\nexit $found',
+    '  if [ -s "$PROCS/$a" ]; then kill -"$sig" "$(cat "$PROCS/$a")" 2>/dev/null;\n'
+    '  rm -f "$PROCS/$a"; found=0; fi;; esac; done\nexit $found',
 }
 
 
@@ -55,16 +55,20 @@ class Shell(socketserver.StreamRequestHandler):
             line = self.rfile.readline()
             if not line:
                 return
-            while line.startswith(bytes([IAC])):       # the client's answers to the options
+            while line.startswith(bytes([IAC])):  # the client's answers to the options
                 srv.replies.append(line[:3])
                 line = line[3:]
             text = line.decode().rstrip("\r\n")
             srv.lines.append(text)
             local = text.replace(deploy.REMOTE_DIR, str(srv.root)).replace(
-                deploy.ARM_FIFO, str(srv.tmp / "asmc-arm"))
-            out = subprocess.run(["sh", "-c", local], capture_output=True, cwd=srv.tmp,
-                                 env={"PATH": f"{srv.bin}:/usr/bin:/bin",
-                                      "PROCS": str(srv.procs)}).stdout
+                deploy.ARM_FIFO, str(srv.tmp / "asmc-arm")
+            )
+            out = subprocess.run(
+                ["sh", "-c", local],
+                capture_output=True,
+                cwd=srv.tmp,
+                env={"PATH": f"{srv.bin}:/usr/bin:/bin", "PROCS": str(srv.procs)},
+            ).stdout
             self.wfile.write(line.replace(b"\n", b"\r\n") + out.replace(b"\n", b"\r\n") + b"# ")
 
 
@@ -97,7 +101,7 @@ def fake_drone(tmp_path):
     ftp.close_all()
     shell.shutdown()
     shell.server_close()
-    for p in shell.procs.iterdir():       # the test's own firmware processes
+    for p in shell.procs.iterdir():  # the test's own firmware processes
         try:
             os.kill(int(p.read_text()), 9)
         except (ValueError, ProcessLookupError):
@@ -114,13 +118,22 @@ def test_deploy_uploads_checks_stops_the_old_firmware_then_starts_the_new(fake_d
     binary = tmp_path / "asmc-firmware"
     binary.write_bytes(FIRMWARE + bytes(range(256)) * 1000)
     (root / "asmc-firmware").write_bytes(b"the old firmware")
-    old = subprocess.Popen(["sleep", "60"])              # the old firmware, running
+    old = subprocess.Popen(["sleep", "60"])  # the old firmware, running
     (shell.procs / "asmc-firmware").write_text(str(old.pid))
     try:
-        proc = run_cli("deploy", "--host", "127.0.0.1", "--ftp-port", ftp_port,
-                       "--telnet-port", shell.server_address[1], "--binary", binary)
+        proc = run_cli(
+            "deploy",
+            "--host",
+            "127.0.0.1",
+            "--ftp-port",
+            ftp_port,
+            "--telnet-port",
+            shell.server_address[1],
+            "--binary",
+            binary,
+        )
         assert proc.returncode == 0, proc.stdout + proc.stderr
-        assert old.wait(timeout=10) is not None           # stopped, and waited for
+        assert old.wait(timeout=10) is not None  # stopped, and waited for
     finally:
         old.kill()
         old.wait()
@@ -128,19 +141,22 @@ def test_deploy_uploads_checks_stops_the_old_firmware_then_starts_the_new(fake_d
     assert not (root / "asmc-firmware.part").exists()
     sent = _commands(shell)
     assert sent == [deploy.size_command("asmc-firmware")] + deploy.stop_commands(
-        "asmc-firmware") + deploy.start_commands("asmc-firmware")
+        "asmc-firmware"
+    ) + deploy.start_commands("asmc-firmware")
     assert sent[1].startswith("killall -9 program.elf.respawner.sh program.elf")
     # The old firmware is stopped before the new one replaces it.
     assert sent.index(deploy.stop_commands("asmc-firmware")[1]) < sent.index(
-        "mv -f /data/video/asmc-firmware.part /data/video/asmc-firmware")
-    assert bytes([IAC, WONT, ECHO]) in shell.replies[0]     # options refused
+        "mv -f /data/video/asmc-firmware.part /data/video/asmc-firmware"
+    )
+    assert bytes([IAC, WONT, ECHO]) in shell.replies[0]  # options refused
     new = int((shell.procs / "asmc-firmware").read_text())
-    os.kill(new, 0)                                         # the new firmware runs
+    os.kill(new, 0)  # the new firmware runs
     assert stat_fifo(tmp_path / "asmc-arm")
 
 
 def stat_fifo(path):
     import stat
+
     return stat.S_ISFIFO(os.stat(path).st_mode)
 
 
@@ -187,6 +203,7 @@ def test_a_shell_that_runs_nothing_is_refused(fake_drone, tmp_path):
         conn.sendall(b"BusyBox\r\n# ")
         for line in conn.makefile("rb"):
             conn.sendall(b"sh: " + line.split()[0] + b": not found\r\n# ")
+
     shell = _serve(_Server(not_found))
     binary = tmp_path / "asmc-firmware"
     binary.write_bytes(FIRMWARE)
@@ -198,6 +215,7 @@ def test_a_shell_that_runs_nothing_is_refused(fake_drone, tmp_path):
 
 
 # --- hostile servers ---------------------------------------------------------------------------
+
 
 class _Server(socketserver.ThreadingTCPServer):
     """A TCP server on 127.0.0.1 whose every connection is `behaviour(socket)`."""
@@ -211,8 +229,10 @@ class _Server(socketserver.ThreadingTCPServer):
                 behaviour(h.request)
             except OSError:
                 pass
-        super().__init__(("127.0.0.1", 0), type("H", (socketserver.BaseRequestHandler,),
-                                                {"handle": handle}))
+
+        super().__init__(
+            ("127.0.0.1", 0), type("H", (socketserver.BaseRequestHandler,), {"handle": handle})
+        )
 
     @property
     def port(self):
@@ -224,6 +244,7 @@ def _drip(data, every):
         for b in data:
             conn.sendall(bytes([b]))
             time.sleep(every)
+
     return behaviour
 
 
@@ -238,11 +259,13 @@ def _flood(megabytes):
         chunk = b"x" * (1 << 16)
         for _ in range(megabytes * 16):
             conn.sendall(chunk)
+
     return behaviour
 
 
 def _ftp(root, truncate=False, close_before_226=False):
     """A minimal FTP server: anonymous login, passive mode, STOR."""
+
     def behaviour(conn):
         f = conn.makefile("rwb", buffering=0)
         f.write(b"220 fake\r\n")
@@ -272,14 +295,14 @@ def _ftp(root, truncate=False, close_before_226=False):
                 if close_before_226:
                     conn.close()
                     return
-                (root / arg).write_bytes(received[:len(received) // 2] if truncate
-                                         else received)
+                (root / arg).write_bytes(received[: len(received) // 2] if truncate else received)
                 f.write(b"226 done\r\n")
             elif cmd == "QUIT":
                 f.write(b"221 bye\r\n")
                 return
             else:
                 f.write(b"502 no\r\n")
+
     return behaviour
 
 
@@ -287,38 +310,46 @@ def _close_after_banner(conn):
     conn.sendall(b"220 fake\r\n")
 
 
-@pytest.mark.parametrize("ftp_behaviour,needle", [
-    (lambda root: _close_after_banner, "closed the connection"),
-    (lambda root: _ftp(root, close_before_226=True), "FTP to 127.0.0.1"),
-    (lambda root: _drip(b"220 welcome to the drone\r\n", 0.3), "no complete answer within"),
-    (lambda root: _endless_banner, "no complete answer within"),
-])
+@pytest.mark.parametrize(
+    "ftp_behaviour,needle",
+    [
+        (lambda root: _close_after_banner, "closed the connection"),
+        (lambda root: _ftp(root, close_before_226=True), "FTP to 127.0.0.1"),
+        (lambda root: _drip(b"220 welcome to the drone\r\n", 0.3), "no complete answer within"),
+        (lambda root: _endless_banner, "no complete answer within"),
+    ],
+)
 def test_a_hostile_ftp_server_is_one_line_within_the_deadline(tmp_path, ftp_behaviour, needle):
     ftp = _serve(_Server(ftp_behaviour(tmp_path)))
     binary = tmp_path / "asmc-firmware"
     binary.write_bytes(FIRMWARE)
     start = time.monotonic()
     with pytest.raises(UserError, match=needle) as e:
-        deploy.deploy(deploy.Drone("127.0.0.1", ftp.port, 9, timeout=DEADLINE), binary,
-                      log=lambda line: None)
+        deploy.deploy(
+            deploy.Drone("127.0.0.1", ftp.port, 9, timeout=DEADLINE), binary, log=lambda line: None
+        )
     assert time.monotonic() - start < DEADLINE + 1.5
     assert "\n" not in str(e.value)
     ftp.shutdown()
 
 
-@pytest.mark.parametrize("telnet_behaviour,needle,limit", [
-    (_drip(b"BusyBox built-in shell\r\n# ", 0.3), "no complete answer within", DEADLINE + 1.5),
-    (_flood(8), "more than", 5.0),
-    (_flood(32), "more than", 5.0),
-])
-def test_a_hostile_telnet_is_one_line_within_the_deadline(fake_drone, tmp_path,
-                                                          telnet_behaviour, needle, limit):
+@pytest.mark.parametrize(
+    "telnet_behaviour,needle,limit",
+    [
+        (_drip(b"BusyBox built-in shell\r\n# ", 0.3), "no complete answer within", DEADLINE + 1.5),
+        (_flood(8), "more than", 5.0),
+        (_flood(32), "more than", 5.0),
+    ],
+)
+def test_a_hostile_telnet_is_one_line_within_the_deadline(
+    fake_drone, tmp_path, telnet_behaviour, needle, limit
+):
     _, ftp_port, _ = fake_drone
     shell = _serve(_Server(telnet_behaviour))
     binary = tmp_path / "asmc-firmware"
     binary.write_bytes(FIRMWARE)
     drone = deploy.Drone("127.0.0.1", ftp_port, shell.port, timeout=DEADLINE)
-    deploy.upload(drone, binary)            # the FTP step is the well-behaved drone's
+    deploy.upload(drone, binary)  # the FTP step is the well-behaved drone's
     start = time.monotonic()
     with pytest.raises(UserError, match=needle):
         deploy._shell(drone, [("true", deploy._succeeded)], log=lambda line: None)
@@ -341,7 +372,7 @@ def test_deploy_refuses_a_missing_binary_and_an_unreachable_drone(tmp_path):
     assert proc.returncode == 2 and "nothing: no firmware" in proc.stderr
     binary = tmp_path / "asmc-firmware"
     binary.write_bytes(b"\x7fELF")
-    with socket.socket() as s:        # a port nobody listens on
+    with socket.socket() as s:  # a port nobody listens on
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     proc = run_cli("deploy", "--host", "127.0.0.1", "--ftp-port", port, "--binary", binary)

@@ -20,11 +20,26 @@ from conftest import DEFAULT_TOML, run_cli
 # A 30 g micro quadrotor at 500 Hz (Crazyflie-class: 92 mm between opposite motors, inertias of
 # published identifications), flown with the paper's c, gamma, lambda.
 MICRO = {
-    "name": "micro", "law": "asmc", "sample_time": 0.002,
-    "vehicle": {"m": 0.03, "g": 9.81, "L": 0.046, "Jx": 1.4e-5, "Jy": 1.4e-5, "Jz": 2.2e-5,
-                "kx": 0.0, "ky": 0.0, "kz": 0.0, "f": 0.006},
-    "asmc": {"c": [1.0, 4.0, 4.0, 4.0], "gamma": [4, 0.005, 3.2, 10, 3.2, 15, 220, 1],
-             "lambda": [1.2, 1, 1, 1.2]},
+    "name": "micro",
+    "law": "asmc",
+    "sample_time": 0.002,
+    "vehicle": {
+        "m": 0.03,
+        "g": 9.81,
+        "L": 0.046,
+        "Jx": 1.4e-5,
+        "Jy": 1.4e-5,
+        "Jz": 2.2e-5,
+        "kx": 0.0,
+        "ky": 0.0,
+        "kz": 0.0,
+        "f": 0.006,
+    },
+    "asmc": {
+        "c": [1.0, 4.0, 4.0, 4.0],
+        "gamma": [4, 0.005, 3.2, 10, 3.2, 15, 220, 1],
+        "lambda": [1.2, 1, 1, 1.2],
+    },
 }
 
 
@@ -52,7 +67,7 @@ def _paper(**changes):
 
 def test_the_micro_vehicle_with_k_under_the_printed_limit_is_refused(tmp_path):
     cfg = _parse(_micro())
-    assert laws.check(cfg) == []          # k and c alone pass: the adaptation diverges
+    assert laws.check(cfg) == []  # k and c alone pass: the adaptation diverges
     with pytest.raises(UserError) as exc:
         pipeline.generate(cfg)
     msg = str(exc.value)
@@ -70,10 +85,21 @@ def test_the_refused_micro_flight_diverges_in_the_python_reference_loop_too():
     plant, stepped from Python over the first 0.05 s."""
     cfg = _parse(_micro())
     program = laws.build(cfg)
-    short = Scenario("paper-0.05", 0.05, SCENARIOS["paper"].reference,
-                     SCENARIOS["paper"].disturbance, (0.0, 0.05), SCENARIOS["paper"].bounds)
-    tr = simulate(ReferenceController(program), make_plant(cfg, short), short,
-                  cfg.sample_time, program.state_names())
+    short = Scenario(
+        "paper-0.05",
+        0.05,
+        SCENARIOS["paper"].reference,
+        SCENARIOS["paper"].disturbance,
+        (0.0, 0.05),
+        SCENARIOS["paper"].bounds,
+    )
+    tr = simulate(
+        ReferenceController(program),
+        make_plant(cfg, short),
+        short,
+        cfg.sample_time,
+        program.state_names(),
+    )
     e_phi = np.abs(tr.tracking_error()[:, 1])
     assert not np.all(e_phi <= nominal.DIVERGED[1])
     fl = nominal.fly(cfg, program)
@@ -86,15 +112,27 @@ def test_the_nominal_flight_reproduces_the_reference_closed_loop():
     """Final errors of the C flight against the Python loop over a 2 s piece of the scenario."""
     cfg = _parse(_paper())
     program = laws.build(cfg)
-    short = Scenario("paper-2", 2.0, SCENARIOS["paper"].reference,
-                     SCENARIOS["paper"].disturbance, (0.0, 2.0), SCENARIOS["paper"].bounds)
-    tr = simulate(ReferenceController(program), make_plant(cfg, short), short,
-                  cfg.sample_time, program.state_names())
+    short = Scenario(
+        "paper-2",
+        2.0,
+        SCENARIOS["paper"].reference,
+        SCENARIOS["paper"].disturbance,
+        (0.0, 2.0),
+        SCENARIOS["paper"].bounds,
+    )
+    tr = simulate(
+        ReferenceController(program),
+        make_plant(cfg, short),
+        short,
+        cfg.sample_time,
+        program.state_names(),
+    )
     fl = nominal.fly(cfg, program, short)
     assert fl.diverged_at is None
     quarter = tr.t >= 1.5 - 1e-12
-    np.testing.assert_allclose(fl.final_error, np.abs(tr.tracking_error()[quarter]).max(axis=0),
-                               rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(
+        fl.final_error, np.abs(tr.tracking_error()[quarter]).max(axis=0), rtol=1e-9, atol=1e-12
+    )
     np.testing.assert_allclose(fl.max_command, np.abs(tr.u).max(axis=0), rtol=1e-9)
     assert fl.min_thrust == pytest.approx(tr.u[:, 0].min(), rel=1e-9)
 
@@ -110,9 +148,17 @@ def test_every_failing_check_is_listed_in_one_message():
 
 def test_negative_thrust_and_commands_beyond_the_rotors_are_warned_about():
     # a 1.2 kg 450 mm frame at 500 Hz with the paper's gains: U1 = k1 s1 swings to -5000 N
-    raw = _paper(sample_time=0.002, **{"vehicle.m": 1.2, "vehicle.L": 0.225,
-                                       "vehicle.Jx": 0.011, "vehicle.Jy": 0.011,
-                                       "vehicle.Jz": 0.021, "vehicle.f": 0.016})
+    raw = _paper(
+        sample_time=0.002,
+        **{
+            "vehicle.m": 1.2,
+            "vehicle.L": 0.225,
+            "vehicle.Jx": 0.011,
+            "vehicle.Jy": 0.011,
+            "vehicle.Jz": 0.021,
+            "vehicle.f": 0.016,
+        },
+    )
     warnings = []
     pipeline.generate(_parse(raw), warn=warnings.append)
     assert any("U1 goes negative" in w for w in warnings)
@@ -135,7 +181,7 @@ def test_the_shipped_configurations_fly_their_nominal_loop_without_an_error():
 def test_the_flight_check_costs_little_once_its_structure_is_compiled():
     cfg = _parse(_paper())
     program = laws.build(cfg)
-    nominal.findings(cfg, program)          # the first one may compile
+    nominal.findings(cfg, program)  # the first one may compile
     times = []
     for _ in range(5):
         t = time.perf_counter()
@@ -179,10 +225,26 @@ def test_simulate_of_a_diverging_design_exits_1_naming_the_channel_without_a_war
     import sys
 
     path = tmp_path / "p200.toml"
-    path.write_text(DEFAULT_TOML.read_text().replace("sample_time = 0.001",
-                                                     "sample_time = 0.005\nstrict = false"))
-    r = subprocess.run([sys.executable, "-W", "error", "-m", "asmcgen.cli", "simulate", path,
-                        "-o", tmp_path / "out"], capture_output=True, text=True)
+    path.write_text(
+        DEFAULT_TOML.read_text().replace(
+            "sample_time = 0.001", "sample_time = 0.005\nstrict = false"
+        )
+    )
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-W",
+            "error",
+            "-m",
+            "asmcgen.cli",
+            "simulate",
+            path,
+            "-o",
+            tmp_path / "out",
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 1, r.stderr
     assert "the flight diverged in z at t = " in r.stderr
     assert "Traceback" not in r.stderr and "Warning" not in r.stderr.replace("warning:", "")

@@ -18,10 +18,18 @@ def _trajectory():
     y = np.zeros((t.size, 8))
     y[:, :4] = ref[:, :4] * (1 - np.exp(-3 * t))[:, None] + 1e-3 * np.sin(t)[:, None]
     u = np.tile([30.0, 1.0, 1.0, 1.0], (t.size, 1))
-    u[0] = (8000.0, 40.0, 40.0, 2000.0)                     # the step's initial peak
+    u[0] = (8000.0, 40.0, 40.0, 2000.0)  # the step's initial peak
     names = tuple(f"beta{i}_hat" for i in range(1, 9)) + tuple(f"delta{i}_hat" for i in range(1, 5))
-    return Trajectory(t, np.zeros((t.size, 8)), y, ref, u, np.ones((t.size, 12)),
-                      ("z", "dz", "phi", "dphi", "theta", "dtheta", "psi", "dpsi"), names)
+    return Trajectory(
+        t,
+        np.zeros((t.size, 8)),
+        y,
+        ref,
+        u,
+        np.ones((t.size, 12)),
+        ("z", "dz", "phi", "dphi", "theta", "dtheta", "psi", "dpsi"),
+        names,
+    )
 
 
 def _axes(monkeypatch):
@@ -39,7 +47,7 @@ def test_tracking_errors_have_their_own_axes_fitted_to_the_errors(monkeypatch, t
     e_z = axes[4]
     assert "error e_z" in e_z.get_title()
     lo, hi = e_z.get_ylim()
-    assert hi - lo < 0.05          # millimetres, not the 8 m of the step
+    assert hi - lo < 0.05  # millimetres, not the 8 m of the step
     plt.close("all")
 
 
@@ -50,7 +58,7 @@ def test_commands_and_estimates(monkeypatch, tmp_path):
     beta, delta, commands = seen[0], seen[1], seen[2]
     assert "[kg]" in beta.axes[0].get_title() and "[N]" in delta.axes[0].get_title()
     assert any("nominal 2.33" in t.get_text() for t in beta.axes[0].get_legend().get_texts())
-    assert commands.axes[0].get_ylim()[1] < 100      # zoomed past the 8000 N peak
+    assert commands.axes[0].get_ylim()[1] < 100  # zoomed past the 8000 N peak
     assert "peak |U| 8000" in commands.axes[0].get_title()
     plt.close("all")
 

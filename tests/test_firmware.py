@@ -13,7 +13,6 @@ import pytest
 from asmcgen import firmware, laws
 from asmcgen.config import shipped_config_path
 
-
 CDEF = """
 void mb_speed_packet(const uint16_t pwm[4], uint8_t out[5]);
 int mb_parse_speed_packet(const uint8_t in[5], uint16_t pwm[4]);
@@ -63,14 +62,18 @@ STALE, NONFINITE, ARMED = 1 << 17, 1 << 18, 1 << 16
 @pytest.fixture(scope="module")
 def fw(tmp_path_factory):
     build = tmp_path_factory.mktemp("proto")
-    subprocess.run(["make", "-s", "-C", str(firmware.firmware_dir()), "proto", f"BUILD={build}"],
-                   check=True, capture_output=True)
+    subprocess.run(
+        ["make", "-s", "-C", str(firmware.firmware_dir()), "proto", f"BUILD={build}"],
+        check=True,
+        capture_output=True,
+    )
     ffi = cffi.FFI()
     ffi.cdef(CDEF)
     return ffi, ffi.dlopen(str(build / "libfwproto.so"))
 
 
 # --- motor board -------------------------------------------------------------------------------
+
 
 def _packet(fw, pwm):
     ffi, lib = fw
@@ -86,12 +89,13 @@ def test_motor_packets_match_hand_computed_bit_patterns(fw):
     # motor 4 = 1 sits just above the trailing zero bit
     assert _packet(fw, [0, 0, 0, 1]) == bytes([0b00100000, 0, 0, 0, 0b00000010])
     # 001 000000001 000000010 000000011 000000100 0
-    assert _packet(fw, [1, 2, 3, 4]) == bytes([0b00100000, 0b00010000, 0b00010000,
-                                               0b00001100, 0b00001000])
+    assert _packet(fw, [1, 2, 3, 4]) == bytes(
+        [0b00100000, 0b00010000, 0b00010000, 0b00001100, 0b00001000]
+    )
     for pwm in ([300, 17, 511, 256], [128, 64, 32, 16]):
         bits = "001" + "".join(format(v, "09b") for v in pwm) + "0"
         assert _packet(fw, pwm) == int(bits, 2).to_bytes(5, "big")
-    assert _packet(fw, [600, 0, 0, 1000]) == _packet(fw, [511, 0, 0, 511])   # clamped
+    assert _packet(fw, [600, 0, 0, 1000]) == _packet(fw, [511, 0, 0, 511])  # clamped
 
 
 def test_motor_packets_parse_back_and_bad_headers_are_refused(fw):
@@ -107,23 +111,32 @@ def test_motor_packets_parse_back_and_bad_headers_are_refused(fw):
 
 # --- navigation board --------------------------------------------------------------------------
 
+
 def _swap16(v):
     return ((v & 0xFF) << 8) | (v >> 8)
 
 
-def nav_words(seq, acc=(2048, 2048, 2560), gyro=(0, 0, 0), ultrasound=0x8000 | 3008,
-              pressure=0x0001ABCD, temp_pressure=0x1234, mag=(10, -20, 30), gradient=-7,
-              checksum_delta=0):
+def nav_words(
+    seq,
+    acc=(2048, 2048, 2560),
+    gyro=(0, 0, 0),
+    ultrasound=0x8000 | 3008,
+    pressure=0x0001ABCD,
+    temp_pressure=0x1234,
+    mag=(10, -20, 30),
+    gradient=-7,
+    checksum_delta=0,
+):
     """The 30 words of a navdata frame, laid out from the table in ardrone2.md."""
-    v = (pressure & 0xFFFF0000) | _swap16(pressure & 0xFFFF)   # bytes 0 and 1 swapped on the wire
+    v = (pressure & 0xFFFF0000) | _swap16(pressure & 0xFFFF)  # bytes 0 and 1 swapped on the wire
     words = [0x3A, seq, *acc, *(g & 0xFFFF for g in gyro), 300, 310, ultrasound]  # words 0-10
-    words += [1101, 1102, 1103, 1104, 1105, 1106, 1107, 1108]                      # 11-18
-    words += [0x5678, 0x0009]                                                      # 19-20
-    words += [gradient & 0xFFFF, 1]                                                # 21, 22
-    words += [v & 0xFFFF, v >> 16, _swap16(temp_pressure)]                         # 23-25
-    words += [mag[1] & 0xFFFF, mag[0] & 0xFFFF, mag[2] & 0xFFFF]                   # 26-28: y x z
+    words += [1101, 1102, 1103, 1104, 1105, 1106, 1107, 1108]  # 11-18
+    words += [0x5678, 0x0009]  # 19-20
+    words += [gradient & 0xFFFF, 1]  # 21, 22
+    words += [v & 0xFFFF, v >> 16, _swap16(temp_pressure)]  # 23-25
+    words += [mag[1] & 0xFFFF, mag[0] & 0xFFFF, mag[2] & 0xFFFF]  # 26-28: y x z
     assert len(words) == 29
-    words.append((sum(words[1:29]) + checksum_delta) & 0xFFFF)                     # 29
+    words.append((sum(words[1:29]) + checksum_delta) & 0xFFFF)  # 29
     return words
 
 
@@ -137,22 +150,24 @@ def _feed(fw, data, parser=None, chunk=None):
     if parser is None:
         lib.nav_parser_init(p)
     frames, used, f = [], ffi.new("size_t *"), ffi.new("nav_frame *")
-    pieces = [data] if chunk is None else [data[i:i + chunk] for i in range(0, len(data), chunk)]
+    pieces = [data] if chunk is None else [data[i : i + chunk] for i in range(0, len(data), chunk)]
     for piece in pieces:
         off = 0
         while off < len(piece):
             got = lib.nav_parser_feed(p, piece[off:], len(piece) - off, used, f)
             off += used[0]
             if got:
-                frames.append((f.seq, tuple(f.acc), tuple(f.gyro), f.ultrasound, f.pressure,
-                               tuple(f.mag)))
+                frames.append(
+                    (f.seq, tuple(f.acc), tuple(f.gyro), f.ultrasound, f.pressure, tuple(f.mag))
+                )
     return frames, p
 
 
 def test_a_valid_frame_is_decoded(fw):
     frames, p = _feed(fw, nav_bytes(7, gyro=(-5, 12, -300)))
-    assert frames == [(7, (2048, 2048, 2560), (-5, 12, -300), 0x8000 | 3008, 0x0001ABCD,
-                       (10, -20, 30))]
+    assert frames == [
+        (7, (2048, 2048, 2560), (-5, 12, -300), 0x8000 | 3008, 0x0001ABCD, (10, -20, 30))
+    ]
     assert p.frames == 1 and p.bad_checksums == 0 and p.skipped_bytes == 0
 
 
@@ -160,9 +175,10 @@ def test_every_word_from_21_on_decodes_where_the_table_puts_it(fw):
     """Gradient at 21, echo init 22, pressure 23-24 with bytes 0/1 swapped, its temperature
     at 25 swapped, magnetometer y, x, z at 26-28 (ardrone2.md)."""
     ffi, lib = fw
-    data = nav_bytes(9, pressure=0x00029F3C, temp_pressure=0x6A11, mag=(-300, 411, -52),
-                     gradient=-1234)
-    assert data[46:48] == bytes([0x9F, 0x3C])          # the BMP180's reading, MSB first
+    data = nav_bytes(
+        9, pressure=0x00029F3C, temp_pressure=0x6A11, mag=(-300, 411, -52), gradient=-1234
+    )
+    assert data[46:48] == bytes([0x9F, 0x3C])  # the BMP180's reading, MSB first
     f = ffi.new("nav_frame *")
     p = ffi.new("nav_parser *")
     lib.nav_parser_init(p)
@@ -172,8 +188,8 @@ def test_every_word_from_21_on_decodes_where_the_table_puts_it(fw):
     assert list(f.echo) == [1101, 1102, 1103, 1104, 1105, 1106, 1107, 1108]
     assert f.sum_echo == 0x00095678
     assert f.pressure == 0x00029F3C and f.temp_pressure == 0x6A11
-    assert struct.unpack_from("<3h", data, 52) == (411, -300, -52)   # words 26-28: y, x, z
-    assert tuple(f.mag) == (-300, 411, -52)            # x, y, z
+    assert struct.unpack_from("<3h", data, 52) == (411, -300, -52)  # words 26-28: y, x, z
+    assert tuple(f.mag) == (-300, 411, -52)  # x, y, z
 
 
 def test_the_checksum_is_the_sum_of_words_1_to_28(fw):
@@ -181,7 +197,7 @@ def test_the_checksum_is_the_sum_of_words_1_to_28(fw):
     words[29] = sum(words[1:29]) % 65536
     frames, _ = _feed(fw, struct.pack("<30H", *words))
     assert len(frames) == 1
-    words[28] ^= 1                                     # word 28 is inside the sum
+    words[28] ^= 1  # word 28 is inside the sum
     frames, p = _feed(fw, struct.pack("<30H", *words))
     assert frames == [] and p.bad_checksums == 1
 
@@ -190,9 +206,9 @@ def test_sonar_uses_the_published_conversion_below_2_2_m(fw):
     _, lib = fw
     for raw, metres in ((880, 0.0), (880 + 1000, 0.47), (880 + 2128, 1.00016)):
         assert lib.nav_sonar_height(0x8000 | raw) == pytest.approx(metres, abs=1e-5)
-    assert lib.nav_sonar_usable(0x8000 | (880 + 4000))          # 1.88 m
-    assert not lib.nav_sonar_usable(0x8000 | (880 + 5000))      # 2.35 m: out of its range
-    assert not lib.nav_sonar_usable(880 + 1000)                 # bit 15 clear: no new echo
+    assert lib.nav_sonar_usable(0x8000 | (880 + 4000))  # 1.88 m
+    assert not lib.nav_sonar_usable(0x8000 | (880 + 5000))  # 2.35 m: out of its range
+    assert not lib.nav_sonar_usable(880 + 1000)  # bit 15 clear: no new echo
 
 
 def test_a_repeated_sequence_number_is_dropped_and_the_wrap_is_not(fw):
@@ -220,8 +236,8 @@ def test_other_tokens_are_ignored_and_counted(fw):
     ops, p = ffi.new("op_commands *"), ffi.new("op_parser *")
     lib.op_clear(ops)
     lib.op_parser_init(p)
-    lib.op_parse(p, b"x d \tl\n", 7, ops)      # "x", then a d, then the token "\tl"
-    assert b"".join(ops.commands[0:ops.count]) == b"d" and ops.ignored == 2
+    lib.op_parse(p, b"x d \tl\n", 7, ops)  # "x", then a d, then the token "\tl"
+    assert b"".join(ops.commands[0 : ops.count]) == b"d" and ops.ignored == 2
     assert ops.first_ignored == ord("x")
 
 
@@ -240,7 +256,7 @@ def test_a_truncated_frame_does_not_hide_the_next(fw):
 def test_frames_inside_garbage_are_found(fw, chunk):
     rng = np.random.default_rng(5)
     garbage = [bytes(rng.integers(0, 256, n, dtype=np.uint8)) for n in (13, 101, 3)]
-    garbage[1] = garbage[1][:50] + b"\x3a\x00" + garbage[1][50:]   # a false frame start
+    garbage[1] = garbage[1][:50] + b"\x3a\x00" + garbage[1][50:]  # a false frame start
     data = garbage[0] + nav_bytes(10) + garbage[1] + nav_bytes(11) + garbage[2] + nav_bytes(12)
     frames, p = _feed(fw, data, chunk=chunk)
     assert [f[0] for f in frames] == [10, 11, 12]
@@ -248,6 +264,7 @@ def test_frames_inside_garbage_are_found(fw, chunk):
 
 
 # --- mixer -------------------------------------------------------------------------------------
+
 
 def _params(fw, k2=7.659e-6, k1=0.0):
     ffi, lib = fw
@@ -278,13 +295,13 @@ def test_saturation_keeps_the_attitude_commands(fw):
     p = _params(fw)
     for U in ([50.0, 0.4, -0.2, 0.3], [0.05, 0.3, 0.1, -0.2], [7.99, 0.01, 0.02, 0.03]):
         flags, F, back = _mix(fw, p, U)
-        assert flags == 1                                         # only the collective moved
+        assert flags == 1  # only the collective moved
         assert np.all(F >= p.f_min - 1e-6) and np.all(F <= p.f_max + 1e-6)
-        np.testing.assert_allclose(back[1:], U[1:], atol=2e-6)    # U2..U4 kept exactly
+        np.testing.assert_allclose(back[1:], U[1:], atol=2e-6)  # U2..U4 kept exactly
         assert abs(back[0] - U[0]) > 1e-3
-    flags, F, back = _mix(fw, p, [4.0, 5.0, 0.0, 0.0])           # more than the motors can do
+    flags, F, back = _mix(fw, p, [4.0, 5.0, 0.0, 0.0])  # more than the motors can do
     assert flags == 3 and np.all(F >= p.f_min - 1e-6) and np.all(F <= p.f_max + 1e-6)
-    assert back[1] > 0 and abs(back[2]) < 1e-6 and abs(back[3]) < 1e-6   # direction kept
+    assert back[1] > 0 and abs(back[2]) < 1e-6 and abs(back[3]) < 1e-6  # direction kept
 
 
 def test_pwm_inverts_the_thrust_curve(fw):
@@ -299,41 +316,44 @@ def test_pwm_inverts_the_thrust_curve(fw):
 
 # --- failsafe and estimator --------------------------------------------------------------------
 
+
 def test_failsafe_arms_only_on_request_and_latches_faults(fw):
     ffi, lib = fw
     s = ffi.new("failsafe *")
     lib.failsafe_init(s)
-    assert lib.failsafe_check(s, 0) == 0                   # never armed: motors off
+    assert lib.failsafe_check(s, 0) == 0  # never armed: motors off
     assert lib.failsafe_request(s, 1) == 1 and lib.failsafe_check(s, 0) == 1
-    assert lib.failsafe_request(s, 1) == 0                 # still armed, no re-initialization
+    assert lib.failsafe_request(s, 1) == 0  # still armed, no re-initialization
     assert lib.failsafe_check(s, STALE) == 0
-    assert lib.failsafe_check(s, 0) == 0                   # latched
+    assert lib.failsafe_check(s, 0) == 0  # latched
     lib.failsafe_request(s, 0)
-    assert lib.failsafe_request(s, 1) == 1 and lib.failsafe_check(s, 0) == 1   # re-armed: cleared
+    assert lib.failsafe_request(s, 1) == 1 and lib.failsafe_check(s, 0) == 1  # re-armed: cleared
 
 
 def test_estimator_finds_the_tilt_that_the_accelerometer_sees(fw):
     ffi, lib = fw
     e, f = ffi.new("estimator *"), ffi.new("nav_frame *")
     lib.estimator_init(e)
-    f.acc = [2048, 2048, 2048 + 512]                      # level: +1 g on z
-    f.gyro = [3, -2, 1]                                   # a bias, removed by the calibration
-    f.ultrasound = 0x8000 | (880 + 2128)                  # 1 m: ((raw & 0x7FFF) - 880) * 0.47 mm
+    f.acc = [2048, 2048, 2048 + 512]  # level: +1 g on z
+    f.gyro = [3, -2, 1]  # a bias, removed by the calibration
+    f.ultrasound = 0x8000 | (880 + 2128)  # 1 m: ((raw & 0x7FFF) - 880) * 0.47 mm
     while lib.estimator_update(e, f, 0.005) == 0:
         pass
     for _ in range(400):
         lib.estimator_update(e, f, 0.005)
     assert abs(e.phi) < 1e-5 and abs(e.theta) < 1e-5 and abs(e.dpsi) < 1e-5
     assert e.z == pytest.approx(1.0, abs=0.01)
-    roll = 0.2                                            # now rolled by 0.2 rad, at rest
+    roll = 0.2  # now rolled by 0.2 rad, at rest
     f.acc = [2048, 2048 + round(512 * math.sin(roll)), 2048 + round(512 * math.cos(roll))]
     for _ in range(2000):
         lib.estimator_update(e, f, 0.005)
-    assert e.phi == pytest.approx(math.atan2(round(512 * math.sin(roll)),
-                                             round(512 * math.cos(roll))), abs=1e-4)
+    assert e.phi == pytest.approx(
+        math.atan2(round(512 * math.sin(roll)), round(512 * math.cos(roll))), abs=1e-4
+    )
 
 
 # --- the host build of the whole firmware ------------------------------------------------------
+
 
 @pytest.fixture(scope="module")
 def host_firmware(tmp_path_factory):
@@ -364,8 +384,9 @@ int __wrap_clock_nanosleep(clockid_t c, int f, const struct timespec *r, struct 
 
 
 def _loop_test(cmd, *args):
-    out = subprocess.run([*cmd, "--loop-test", *args], capture_output=True, text=True,
-                         check=True, timeout=30).stdout.split()
+    out = subprocess.run(
+        [*cmd, "--loop-test", *args], capture_output=True, text=True, check=True, timeout=30
+    ).stdout.split()
     return float(out[out.index("elapsed") + 1]), int(out[out.index("overruns") + 1])
 
 
@@ -374,12 +395,17 @@ def test_loop_keeps_its_period_and_counts_overruns(host_firmware, tmp_path):
     0.5 s with no overrun; 7 ms of work a tick overruns every tick. And one short run in real
     time, as a smoke test: absolute deadlines never finish early."""
     (tmp_path / "clock.c").write_text(SHIM_CLOCK)
-    subprocess.run(["gcc", "-c", str(tmp_path / "clock.c"), "-o", str(tmp_path / "clock.o")],
-                   check=True)
-    virtual = firmware.relink_wrapped(host_firmware, [tmp_path / "clock.o"], tmp_path / "fw",
-                                      wrapped=("clock_gettime", "clock_nanosleep"))
+    subprocess.run(
+        ["gcc", "-c", str(tmp_path / "clock.c"), "-o", str(tmp_path / "clock.o")], check=True
+    )
+    virtual = firmware.relink_wrapped(
+        host_firmware,
+        [tmp_path / "clock.o"],
+        tmp_path / "fw",
+        wrapped=("clock_gettime", "clock_nanosleep"),
+    )
     elapsed, overruns = _loop_test([str(virtual)], "100")
-    assert overruns == 0 and elapsed == pytest.approx(0.5, abs=0.003)   # + a few 1 ms readings
+    assert overruns == 0 and elapsed == pytest.approx(0.5, abs=0.003)  # + a few 1 ms readings
     assert _loop_test([str(virtual)], "20", "--work-us", "7000")[1] == 20
     elapsed, overruns = _loop_test(host_firmware.command(), "100")
     assert 0.5 - 0.005 <= elapsed < 1.0 and overruns <= 100
@@ -387,10 +413,13 @@ def test_loop_keeps_its_period_and_counts_overruns(host_firmware, tmp_path):
 
 def _sim_session(build, frames):
     """Feed (y, ref, arm) frames to the firmware's sim HAL; returns (status, U, pwm) per tick."""
-    data = b"".join(struct.pack("<4sIII8d12d", b"ASMI", k, int(arm), 0, *y, *ref)
-                    for k, (y, ref, arm) in enumerate(frames))
-    proc = subprocess.run(build.command("--hal", "sim"), input=data, capture_output=True,
-                          check=True)
+    data = b"".join(
+        struct.pack("<4sIII8d12d", b"ASMI", k, int(arm), 0, *y, *ref)
+        for k, (y, ref, arm) in enumerate(frames)
+    )
+    proc = subprocess.run(
+        build.command("--hal", "sim"), input=data, capture_output=True, check=True
+    )
     out = []
     for k in range(len(frames)):
         magic, tick, status, _, *rest = struct.unpack_from("<4sIII4d4H", proc.stdout, 56 * k)
@@ -405,16 +434,21 @@ def test_motors_turn_only_when_armed_and_stop_on_a_non_finite_sample(host_firmwa
     ref = np.r_[1.0, np.zeros(11)]
     bad = hover.copy()
     bad[5] = math.nan
-    frames = ([(hover, ref, False)] * 3 + [(hover, ref, True)] * 3 + [(bad, ref, True)]
-              + [(hover, ref, True)] * 3 + [(hover, ref, False), (hover, ref, True)])
+    frames = (
+        [(hover, ref, False)] * 3
+        + [(hover, ref, True)] * 3
+        + [(bad, ref, True)]
+        + [(hover, ref, True)] * 3
+        + [(hover, ref, False), (hover, ref, True)]
+    )
     out = _sim_session(host_firmware, frames)
-    for status, u, pwm in out[:3]:                       # disarmed: nothing runs
+    for status, u, pwm in out[:3]:  # disarmed: nothing runs
         assert status & ARMED == 0 and not u.any() and not pwm.any()
-    for status, u, pwm in out[3:6]:                      # armed: the controller commands
+    for status, u, pwm in out[3:6]:  # armed: the controller commands
         assert status & ARMED and u[0] > 0 and pwm.min() > 0
-    for status, u, pwm in out[6:10]:                     # NaN: stopped, latched
+    for status, u, pwm in out[6:10]:  # NaN: stopped, latched
         assert status & NONFINITE and not pwm.any()
-    status, u, pwm = out[11]                             # disarm and re-arm clears it
+    status, u, pwm = out[11]  # disarm and re-arm clears it
     assert status & NONFINITE == 0 and pwm.min() > 0
 
 
@@ -446,10 +480,10 @@ int fw_main(int argc, char **argv);
 STDIN, MOTORS, NAV, GPIO = 0, 3, 4, 5
 PATHS = {b"/fake/motors": MOTORS, b"/fake/nav": NAV, b"/fake/gpio": GPIO}
 MS = 1_000_000
-SELECT = (171, 172, 173, 174)          # board motors 1..4
+SELECT = (171, 172, 173, 174)  # board motors 1..4
 CUTOUT_RESET, CUTOUT, NAV_RESET = 175, 176, 177
-CALIBRATION = 200                      # frames; README: FW_CALIBRATION_SAMPLES
-LEVEL = dict(acc=(2048, 2048, 2048 + 512), ultrasound=0x8000 | 880)   # at rest on the ground
+CALIBRATION = 200  # frames; README: FW_CALIBRATION_SAMPLES
+LEVEL = dict(acc=(2048, 2048, 2048 + 512), ultrasound=0x8000 | 880)  # at rest on the ground
 
 
 @pytest.fixture(scope="module")
@@ -458,12 +492,24 @@ def fake(tmp_path_factory):
     build = tmp_path_factory.mktemp("fake")
     from asmcgen.codegen.render import write_atomically
     from asmcgen.pipeline import generate
+
     _, files = generate(cfg)
     write_atomically(files, build / "ctrl")
-    subprocess.run(["make", "-s", "-C", str(firmware.firmware_dir()), "fake", f"BUILD={build}",
-                    f"CONTROLLER_DIR={build / 'ctrl'}", "NAME=ardrone2",
-                    f"FW_DEFS={' '.join(firmware.motor_defines(cfg))}"],
-                   check=True, capture_output=True)
+    subprocess.run(
+        [
+            "make",
+            "-s",
+            "-C",
+            str(firmware.firmware_dir()),
+            "fake",
+            f"BUILD={build}",
+            f"CONTROLLER_DIR={build / 'ctrl'}",
+            "NAME=ardrone2",
+            f"FW_DEFS={' '.join(firmware.motor_defines(cfg))}",
+        ],
+        check=True,
+        capture_output=True,
+    )
     ffi = cffi.FFI()
     ffi.cdef(FAKE_CDEF)
     return ffi, ffi.dlopen(str(build / "libfwfake.so"))
@@ -472,22 +518,32 @@ def fake(tmp_path_factory):
 class Boards:
     """The motor board, the navboard and the GPIO driver as ardrone2.md describes them."""
 
-    def __init__(self, fake, frame=lambda k: nav_bytes(k & 0xFFFF, **LEVEL), operator=(),
-                 answer_multicast=True, cutout_at=None, stop_at=None, flood=0):
+    def __init__(
+        self,
+        fake,
+        frame=lambda k: nav_bytes(k & 0xFFFF, **LEVEL),
+        operator=(),
+        answer_multicast=True,
+        cutout_at=None,
+        stop_at=None,
+        flood=0,
+    ):
         self.ffi, self.lib = fake
-        self.frame, self.operator = frame, dict(operator)   # tick -> bytes on stdin
+        self.frame, self.operator = frame, dict(operator)  # tick -> bytes on stdin
         self.answer_multicast, self.cutout_at, self.stop_at = answer_multicast, cutout_at, stop_at
-        self.flood = flood                  # extra bytes pushed every 5 ms
-        self.events = []                    # (t, kind, ...) in order
+        self.flood = flood  # extra bytes pushed every 5 ms
+        self.events = []  # (t, kind, ...) in order
         self.levels = {}
         self.tripped = False
         self.streaming, self.next_frame, self.k = False, None, 0
-        self.packets = []                   # (t, pwm of board motors 1..4, nav bytes consumed)
+        self.packets = []  # (t, pwm of board motors 1..4, nav bytes consumed)
         ffi = self.ffi
-        self._cb = [ffi.callback("int(const char *)", self.on_open),
-                    ffi.callback("int(int, const uint8_t *, size_t)", self.on_write),
-                    ffi.callback("int(int, int, int)", self.on_gpio),
-                    ffi.callback("void(plat_ns)", self.on_time)]
+        self._cb = [
+            ffi.callback("int(const char *)", self.on_open),
+            ffi.callback("int(int, const uint8_t *, size_t)", self.on_write),
+            ffi.callback("int(int, int, int)", self.on_gpio),
+            ffi.callback("void(plat_ns)", self.on_time),
+        ]
         self.hooks = ffi.new("fake_hooks *", self._cb)
 
     def now(self):
@@ -515,8 +571,14 @@ class Boards:
             if self.stop_at == tick:
                 self.lib.fake_request_stop()
             return 0
-        self.events.append((self.now(), "motors" if fd == MOTORS else "nav", data,
-                            self.lib.fake_get_stats().consumed[NAV]))
+        self.events.append(
+            (
+                self.now(),
+                "motors" if fd == MOTORS else "nav",
+                data,
+                self.lib.fake_get_stats().consumed[NAV],
+            )
+        )
         for b in data:
             if fd == NAV:
                 self.streaming = {0x01: True, 0x02: False}.get(b, self.streaming)
@@ -558,9 +620,19 @@ class Boards:
 
     def run(self, *args, log=None):
         self.lib.fake_reset(self.hooks, 1000 * MS)
-        self.push(NAV, bytes(range(256)) * 2)       # what the navboard sent before the stop
-        argv = [b"asmc-firmware", b"--motors", b"/fake/motors", b"--navboard", b"/fake/nav",
-                b"--gpio", b"/fake/gpio", b"--lock", b"/fake/lock", *args]
+        self.push(NAV, bytes(range(256)) * 2)  # what the navboard sent before the stop
+        argv = [
+            b"asmc-firmware",
+            b"--motors",
+            b"/fake/motors",
+            b"--navboard",
+            b"/fake/nav",
+            b"--gpio",
+            b"/fake/gpio",
+            b"--lock",
+            b"/fake/lock",
+            *args,
+        ]
         if log is not None:
             argv += [b"--log", str(log).encode()]
         keep = [self.ffi.new("char[]", a) for a in argv]
@@ -592,20 +664,20 @@ def test_motor_init_gpio_and_navboard_start_follow_the_facts(fake):
     assert init == _expected_init()
     t_low = next(e[0] for e in b.events if e[1:3] == ("write", CUTOUT_RESET))
     t_high = [e[0] for e in b.events if e[1:4] == ("write", CUTOUT_RESET, 1)][0]
-    assert t_high - t_low >= 1900 * MS                           # the flip-flop reset: ~2 s
+    assert t_high - t_low >= 1900 * MS  # the flip-flop reset: ~2 s
     # directions: never mode 0 on an output; 1 or 2 at most once per pin (none is fine)
     dirs = [(e[2], e[3]) for e in b.events if e[1] == "direction"]
     assert all(mode in (1, 2) for _, mode in dirs) and len({p for p, _ in dirs}) == len(dirs)
-    assert ("write", NAV_RESET, 0) not in [e[1:4] for e in b.events]   # a low 177 resets it
-    assert b.lib.fake_queued(MOTORS) == 0                        # every reply was read
+    assert ("write", NAV_RESET, 0) not in [e[1:4] for e in b.events]  # a low 177 resets it
+    assert b.lib.fake_queued(MOTORS) == 0  # every reply was read
     nav = [e for e in b.events if e[1] == "nav"]
-    assert [e[2] for e in nav] == [b"\x02", b"\x01"]             # stop, (drain), start
-    assert nav[1][3] >= 512                                      # the old bytes were drained
+    assert [e[2] for e in nav] == [b"\x02", b"\x01"]  # stop, (drain), start
+    assert nav[1][3] >= 512  # the old bytes were drained
     first_motor = next(e[0] for e in b.events if e[1] == "motors")
     assert nav[0][0] <= first_motor
     reads = [e for e in b.events if e[1] == "read"]
-    assert len(reads) == 5 and all(e[2] == CUTOUT for e in reads)    # 176 every tick
-    assert len(b.packets) == 5 + 1 and not b.pwm().any()   # one a tick, disarmed: 0; + the stop
+    assert len(reads) == 5 and all(e[2] == CUTOUT for e in reads)  # 176 every tick
+    assert len(b.packets) == 5 + 1 and not b.pwm().any()  # one a tick, disarmed: 0; + the stop
     st = b.lib.fake_get_stats()
     assert st.unpolled_reads == 0 and st.unbounded_polls == 0
 
@@ -626,98 +698,118 @@ def test_a_second_instance_is_refused(fake):
 
 def _tilted_rate(axis, counts, start):
     """Level frames; from frame `start` on, raw gyro `axis` reads `counts`."""
+
     def frame(k):
         gyro = [0, 0, 0]
         if k >= start:
             gyro[axis] = counts
         return nav_bytes(k & 0xFFFF, gyro=gyro, **LEVEL)
+
     return frame
 
 
-ARM_TICK = 10   # 'a' is queued after this many speed packets; calibration ends ~200 ticks later
+ARM_TICK = 10  # 'a' is queued after this many speed packets; calibration ends ~200 ticks later
 
 
 # Raw axes x forward, y left, z up (ardrone2.md), right-handed: a right-wing-down roll is a
 # positive rotation about x, a nose-up pitch a negative one about y (y is left), a nose-right
 # yaw a negative one about z (z is up). Each must raise the board motors that oppose it
 # (board: 1 front-left, 2 front-right, 3 rear-right, 4 rear-left; 1 and 3 clockwise).
-@pytest.mark.parametrize("axis,counts,raised,lowered", [
-    (0, +164, (2, 3), (1, 4)),      # right wing down: raise the right side
-    (1, -164, (3, 4), (1, 2)),      # nose up: raise the rear
-    (2, -164, (1, 3), (2, 4)),      # nose right: speed up the clockwise pair
-], ids=["roll", "pitch", "yaw"])
-def test_signed_rates_raise_the_board_motors_that_oppose_them(fake, axis, counts, raised,
-                                                               lowered):
+@pytest.mark.parametrize(
+    "axis,counts,raised,lowered",
+    [
+        (0, +164, (2, 3), (1, 4)),  # right wing down: raise the right side
+        (1, -164, (3, 4), (1, 2)),  # nose up: raise the rear
+        (2, -164, (1, 3), (2, 4)),  # nose right: speed up the clockwise pair
+    ],
+    ids=["roll", "pitch", "yaw"],
+)
+def test_signed_rates_raise_the_board_motors_that_oppose_them(fake, axis, counts, raised, lowered):
     start = CALIBRATION + 150
     b = Boards(fake, frame=_tilted_rate(axis, counts, start), operator={ARM_TICK: b"a\n"})
     assert b.run(b"--ticks", b"420") == 0
     pwm = b.pwm().astype(float)
     before = pwm[start - 10]
-    after = pwm[start + 8]                       # 40 ms into the 10 deg/s rate
-    assert before.min() > 0                      # flying
+    after = pwm[start + 8]  # 40 ms into the 10 deg/s rate
+    assert before.min() > 0  # flying
     d = after - before
     up = sum(d[m - 1] for m in raised) - sum(d[m - 1] for m in lowered)
     assert up > 0
     others = {0: [(1, 2), (1, 3)], 1: [(1, 4), (1, 3)], 2: [(1, 4), (1, 2)]}[axis]
-    for pair in others:                          # the response dominates the other two axes
+    for pair in others:  # the response dominates the other two axes
         rest = [m for m in (1, 2, 3, 4) if m not in pair]
         assert abs(sum(d[m - 1] for m in pair) - sum(d[m - 1] for m in rest)) < 0.5 * up
 
 
 def _status(log):
     rows = [line.split(",") for line in log.read_text().splitlines()[1:]]
-    return np.array([int(r[2], 16) for r in rows]), np.array([[int(x) for x in r[-4:]] for r in rows])
+    return np.array([int(r[2], 16) for r in rows]), np.array(
+        [[int(x) for x in r[-4:]] for r in rows]
+    )
 
 
 FLYING = CALIBRATION + 60
 
 
-@pytest.mark.parametrize("fault", ["silence", "frozen", "garbage", "checksum", "cutout",
-                                   "on its side"])
+@pytest.mark.parametrize(
+    "fault", ["silence", "frozen", "garbage", "checksum", "cutout", "on its side"]
+)
 def test_faults_stop_the_motors_within_10_ticks_latched_until_d_then_a(fake, tmp_path, fault):
-    at = FLYING + 20          # frame index (= tick, both at 200 Hz) where the fault begins
+    at = FLYING + 20  # frame index (= tick, both at 200 Hz) where the fault begins
     until = at + 40
 
     def frame(k):
         if not (at <= k < until) or fault == "cutout":
             return nav_bytes(k & 0xFFFF, **LEVEL)
-        return {"silence": None, "frozen": nav_bytes((at - 1) & 0xFFFF, **LEVEL),
-                "garbage": bytes((k * 7 + i * 13) % 256 for i in range(60)),
-                "checksum": nav_bytes(k & 0xFFFF, checksum_delta=1, **LEVEL),
-                # gravity along raw x (+1 g on the nose-up axis): the vehicle on its tail
-                "on its side": nav_bytes(k & 0xFFFF, acc=(2048 + 512, 2048, 2048),
-                                         ultrasound=LEVEL["ultrasound"])}[fault]
-    b = Boards(fake, frame=frame, operator={ARM_TICK: b"a", until + 20: b"d", until + 25: b"a"},
-               cutout_at=at if fault == "cutout" else None)
+        return {
+            "silence": None,
+            "frozen": nav_bytes((at - 1) & 0xFFFF, **LEVEL),
+            "garbage": bytes((k * 7 + i * 13) % 256 for i in range(60)),
+            "checksum": nav_bytes(k & 0xFFFF, checksum_delta=1, **LEVEL),
+            # gravity along raw x (+1 g on the nose-up axis): the vehicle on its tail
+            "on its side": nav_bytes(
+                k & 0xFFFF, acc=(2048 + 512, 2048, 2048), ultrasound=LEVEL["ultrasound"]
+            ),
+        }[fault]
+
+    b = Boards(
+        fake,
+        frame=frame,
+        operator={ARM_TICK: b"a", until + 20: b"d", until + 25: b"a"},
+        cutout_at=at if fault == "cutout" else None,
+    )
     log = tmp_path / "log.csv"
     assert b.run(b"--ticks", str(until + 60).encode(), log=log) == 0
     status, pwm = _status(log)
-    assert pwm[at - 1].min() > 0                               # flying before the fault
-    assert not pwm[at + 10:until + 21].any()                   # 0 within 10 ticks, latched
-    assert status[until + 10] & ARMED                          # still armed: a plain a won't do
-    assert pwm[until + 40].min() > 0                           # d then a: flying again
-    if fault == "cutout":   # the re-arm reset the flip-flop: 175 low, then high
+    assert pwm[at - 1].min() > 0  # flying before the fault
+    assert not pwm[at + 10 : until + 21].any()  # 0 within 10 ticks, latched
+    assert status[until + 10] & ARMED  # still armed: a plain a won't do
+    assert pwm[until + 40].min() > 0  # d then a: flying again
+    if fault == "cutout":  # the re-arm reset the flip-flop: 175 low, then high
         rearm = [e[1:4] for e in b.events if e[0] > b.packets[until + 20][0]]
         i = rearm.index(("write", CUTOUT_RESET, 0))
         assert rearm[i + 1] == ("write", CUTOUT_RESET, 1)
 
 
 def test_the_sequence_number_wrap_is_not_a_fault(fake, tmp_path):
-    b = Boards(fake, frame=lambda k: nav_bytes((65535 - FLYING - 10 + k) & 0xFFFF, **LEVEL),
-               operator={ARM_TICK: b"a"})
+    b = Boards(
+        fake,
+        frame=lambda k: nav_bytes((65535 - FLYING - 10 + k) & 0xFFFF, **LEVEL),
+        operator={ARM_TICK: b"a"},
+    )
     log = tmp_path / "log.csv"
     assert b.run(b"--ticks", str(FLYING + 40).encode(), log=log) == 0
     status, pwm = _status(log)
-    assert pwm[FLYING:].min() > 0 and not (status[FLYING:] & 0x006E0000).any()   # no fault bit
+    assert pwm[FLYING:].min() > 0 and not (status[FLYING:] & 0x006E0000).any()  # no fault bit
 
 
 def test_a_navboard_that_never_pauses_cannot_hold_the_loop(fake):
-    b = Boards(fake, flood=600, operator={ARM_TICK: b"a"})    # 600 extra bytes every 5 ms
+    b = Boards(fake, flood=600, operator={ARM_TICK: b"a"})  # 600 extra bytes every 5 ms
     assert b.run(b"--ticks", b"300") == 0
     t = np.array([p[0] for p in b.packets])
     consumed = np.diff([p[2] for p in b.packets])
-    assert len(b.packets) == 301 and np.all(np.diff(t[:300]) == 5 * MS)   # it keeps its rate
-    assert consumed.max() <= 256                                # bounded bytes per tick
+    assert len(b.packets) == 301 and np.all(np.diff(t[:300]) == 5 * MS)  # it keeps its rate
+    assert consumed.max() <= 256  # bounded bytes per tick
     st = b.lib.fake_get_stats()
     assert st.unpolled_reads == 0 and st.unbounded_polls == 0
 
@@ -728,21 +820,24 @@ def test_echo_a_arms_and_stays_armed(fake, tmp_path, text):
     log = tmp_path / "log.csv"
     assert b.run(b"--ticks", str(FLYING).encode(), log=log) == 0
     status, pwm = _status(log)
-    assert not (status[:ARM_TICK - 1] & ARMED).any() and np.all(status[ARM_TICK + 1:] & ARMED)
+    assert not (status[: ARM_TICK - 1] & ARMED).any() and np.all(status[ARM_TICK + 1 :] & ARMED)
     assert pwm[-1].min() > 0, [(i, hex(x)) for i, x in enumerate(status) if i < 30 or i % 20 == 0]
 
 
 def test_land_disarms_on_the_ground(fake, tmp_path):
-    ground = dict(acc=LEVEL["acc"], ultrasound=0x8000 | (880 + 100))      # 4.7 cm
-    b = Boards(fake, frame=lambda k: nav_bytes(k & 0xFFFF, **ground),
-               operator={ARM_TICK: b"a", FLYING: b"l\n"})
+    ground = dict(acc=LEVEL["acc"], ultrasound=0x8000 | (880 + 100))  # 4.7 cm
+    b = Boards(
+        fake,
+        frame=lambda k: nav_bytes(k & 0xFFFF, **ground),
+        operator={ARM_TICK: b"a", FLYING: b"l\n"},
+    )
     log = tmp_path / "log.csv"
     assert b.run(b"--ticks", str(FLYING + 80).encode(), log=log) == 0
     status, pwm = _status(log)
     assert status[FLYING - 2] & ARMED and pwm[FLYING - 2].min() > 0
     assert not status[-1] & ARMED and not pwm[-1].any()
     off = next(i for i in range(FLYING, len(status)) if not status[i] & ARMED)
-    assert off == FLYING + 39                       # the 40th tick below 0.10 m (README)
+    assert off == FLYING + 39  # the 40th tick below 0.10 m (README)
 
 
 def test_stop_sends_zero_and_exits_0(fake):
@@ -757,11 +852,12 @@ def test_motor_test_turns_each_board_motor_in_turn(fake):
     pwm = b.pwm()
     assert len(pwm) == 801 + 1 and not pwm[-2:].any()
     for m in range(4):
-        seg = pwm[200 * m:200 * (m + 1)]
+        seg = pwm[200 * m : 200 * (m + 1)]
         assert np.all(seg[:, m] == 50) and not np.delete(seg, m, axis=1).any()
 
 
 # --- the host binary on real devices: flags, lock, ports ---------------------------------------
+
 
 def test_bad_flags_exit_2_with_one_line(host_firmware):
     for args in (["--bogus"], ["--ticks"], ["--ticks", "x"], ["--alt", "5"], ["--hal", "pc"]):
@@ -771,18 +867,28 @@ def test_bad_flags_exit_2_with_one_line(host_firmware):
 
 def test_a_held_lock_refuses_a_second_instance(host_firmware, tmp_path):
     import fcntl
+
     lock = tmp_path / "lock"
     with open(lock, "w") as fh:
         fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        p = subprocess.run(host_firmware.command("--lock", str(lock), "--ticks", "1"),
-                           capture_output=True, text=True, stdin=subprocess.DEVNULL)
+        p = subprocess.run(
+            host_firmware.command("--lock", str(lock), "--ticks", "1"),
+            capture_output=True,
+            text=True,
+            stdin=subprocess.DEVNULL,
+        )
     assert p.returncode == 2 and "another instance" in p.stderr
     assert len(p.stderr.splitlines()) == 1
 
 
 def test_a_lock_that_cannot_be_taken_says_why(host_firmware, tmp_path):
-    p = subprocess.run(host_firmware.command("--lock", str(tmp_path / "no" / "lock")),
-                       capture_output=True, text=True, stdin=subprocess.DEVNULL, timeout=10)
+    p = subprocess.run(
+        host_firmware.command("--lock", str(tmp_path / "no" / "lock")),
+        capture_output=True,
+        text=True,
+        stdin=subprocess.DEVNULL,
+        timeout=10,
+    )
     assert p.returncode == 1 and len(p.stderr.splitlines()) == 1
     assert "cannot lock" in p.stderr and "No such file or directory" in p.stderr
 
@@ -790,18 +896,31 @@ def test_a_lock_that_cannot_be_taken_says_why(host_firmware, tmp_path):
 def test_a_motor_port_that_is_not_a_terminal_says_the_setup_failed(host_firmware, tmp_path):
     gpio = tmp_path / "gpio"
     gpio.write_bytes(b"")
-    p = subprocess.run(host_firmware.command("--motors", "/dev/null", "--gpio", str(gpio),
-                                             "--lock", str(tmp_path / "l")),
-                       capture_output=True, text=True, stdin=subprocess.DEVNULL, timeout=10)
+    p = subprocess.run(
+        host_firmware.command(
+            "--motors", "/dev/null", "--gpio", str(gpio), "--lock", str(tmp_path / "l")
+        ),
+        capture_output=True,
+        text=True,
+        stdin=subprocess.DEVNULL,
+        timeout=10,
+    )
     assert p.returncode == 1
     assert "/dev/null opened, but setting it up as a serial port failed" in p.stderr
 
 
-@pytest.mark.parametrize("flag", [["--ticks", "5"], ["--alt", "1.5"], ["--log", "x.csv"],
-                                  ["--no-step"]])
+@pytest.mark.parametrize(
+    "flag", [["--ticks", "5"], ["--alt", "1.5"], ["--log", "x.csv"], ["--no-step"]]
+)
 def test_the_motor_test_refuses_flags_it_would_ignore(host_firmware, tmp_path, flag):
-    p = subprocess.run(host_firmware.command("--motor-test", *flag), capture_output=True,
-                       text=True, stdin=subprocess.DEVNULL, timeout=10, cwd=tmp_path)
+    p = subprocess.run(
+        host_firmware.command("--motor-test", *flag),
+        capture_output=True,
+        text=True,
+        stdin=subprocess.DEVNULL,
+        timeout=10,
+        cwd=tmp_path,
+    )
     assert p.returncode == 2 and len(p.stderr.splitlines()) == 1 and flag[0] in p.stderr
     assert not (tmp_path / "x.csv").exists()
 
@@ -809,14 +928,28 @@ def test_the_motor_test_refuses_flags_it_would_ignore(host_firmware, tmp_path, f
 def test_ports_are_raw_with_clocal_and_cread(host_firmware, tmp_path):
     import os
     import termios
+
     ports = [os.openpty() for _ in range(2)]
     names = [os.ttyname(s) for _, s in ports]
-    gpio = tmp_path / "gpio"                   # a regular file: its first ioctl fails
+    gpio = tmp_path / "gpio"  # a regular file: its first ioctl fails
     gpio.write_bytes(b"")
-    p = subprocess.run(host_firmware.command("--motors", names[0], "--navboard", names[1],
-                                             "--gpio", str(gpio), "--lock", str(tmp_path / "l")),
-                       capture_output=True, text=True, stdin=subprocess.DEVNULL, timeout=10)
-    assert p.returncode == 1                  # a device error
+    p = subprocess.run(
+        host_firmware.command(
+            "--motors",
+            names[0],
+            "--navboard",
+            names[1],
+            "--gpio",
+            str(gpio),
+            "--lock",
+            str(tmp_path / "l"),
+        ),
+        capture_output=True,
+        text=True,
+        stdin=subprocess.DEVNULL,
+        timeout=10,
+    )
+    assert p.returncode == 1  # a device error
     for (_, slave), speed in zip(ports, (termios.B115200, termios.B460800)):
         iflag, oflag, cflag, lflag, ispeed, ospeed, _ = termios.tcgetattr(slave)
         assert cflag & termios.CLOCAL and cflag & termios.CREAD
@@ -831,20 +964,23 @@ def test_ports_are_raw_with_clocal_and_cread(host_firmware, tmp_path):
 # The controller's frame (firmware_stub/README.md, "Frames and motors"): +phi right wing down,
 # +theta nose down, +psi nose left. A measured rate in each sense must raise the board motors
 # that oppose it (board numbering of ardrone2.md), through the sim HAL's measurement.
-@pytest.mark.parametrize("index,rate,raised", [
-    (5, +0.5, (2, 3)),     # right-wing-down roll rate: the right side
-    (6, -0.5, (3, 4)),     # nose-up pitch rate: the rear
-    (7, -0.02, (1, 3)),    # nose-right yaw rate: the clockwise pair (k4 = 30: a small one)
-], ids=["roll", "pitch", "yaw"])
-def test_controller_frame_rates_raise_the_opposing_board_motors(host_firmware, index, rate,
-                                                                raised):
+@pytest.mark.parametrize(
+    "index,rate,raised",
+    [
+        (5, +0.5, (2, 3)),  # right-wing-down roll rate: the right side
+        (6, -0.5, (3, 4)),  # nose-up pitch rate: the rear
+        (7, -0.02, (1, 3)),  # nose-right yaw rate: the clockwise pair (k4 = 30: a small one)
+    ],
+    ids=["roll", "pitch", "yaw"],
+)
+def test_controller_frame_rates_raise_the_opposing_board_motors(host_firmware, index, rate, raised):
     hover = np.r_[1.0, np.zeros(7)]
     spun = hover.copy()
     spun[index] = rate
-    ref = np.r_[1.05, np.zeros(11)]      # 5 cm below the reference: a collective to work with
+    ref = np.r_[1.05, np.zeros(11)]  # 5 cm below the reference: a collective to work with
     _, _, level = _sim_session(host_firmware, [(hover, ref, True), (hover, ref, True)])[1]
     _, _, pwm = _sim_session(host_firmware, [(hover, ref, True), (spun, ref, True)])[1]
-    assert level.min() > 0 and pwm.max() < 500   # neither clamped
+    assert level.min() > 0 and pwm.max() < 500  # neither clamped
     d = pwm.astype(float) - level.astype(float)
     lowered = [m for m in (1, 2, 3, 4) if m not in raised]
     assert min(d[m - 1] for m in raised) > 0 and max(d[m - 1] for m in lowered) < 0
@@ -856,9 +992,14 @@ def test_stop_signals_end_the_run_with_status_0(host_firmware, sig):
     loop like SIGTERM (zeros sent, exit 0) instead of killing it mid-flight."""
     import signal
     import time
-    p = subprocess.Popen(host_firmware.command("--hal", "sim"), stdin=subprocess.PIPE,
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    time.sleep(0.2)                      # waiting in its first read
+
+    p = subprocess.Popen(
+        host_firmware.command("--hal", "sim"),
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    time.sleep(0.2)  # waiting in its first read
     p.send_signal(getattr(signal, sig))
     assert p.wait(timeout=5) == 0
     p.stdin.close()
@@ -867,6 +1008,7 @@ def test_stop_signals_end_the_run_with_status_0(host_firmware, sig):
 
 
 # --- the [motors] table: one thrust curve ------------------------------------------------------
+
 
 def test_the_shipped_thrust_curve_hovers_the_vehicle_at_paparazzis_pwm():
     """ardrone2.md: Paparazzi caps PWM at 500 and hovers the 0.42 kg indoor-hull vehicle at
@@ -882,11 +1024,14 @@ def test_the_shipped_thrust_curve_hovers_the_vehicle_at_paparazzis_pwm():
 
 def test_a_bad_motors_table_is_refused_naming_the_key(tmp_path):
     from asmcgen.errors import UserError
+
     text = shipped_config_path("ardrone2").read_text()
-    for old, new, key in (("pwm_max = 500", "pwm_max = 600", "motors.pwm_max"),
-                          ("pwm_max = 500", "pwm_max = 500.5", "motors.pwm_max"),
-                          ("pwm_max = 500", "pwm_mx = 500", "motors.pwm_mx"),
-                          ("thrust_k2 = 9.594e-6", "thrust_k2 = -1.0", "motors.thrust_k2")):
+    for old, new, key in (
+        ("pwm_max = 500", "pwm_max = 600", "motors.pwm_max"),
+        ("pwm_max = 500", "pwm_max = 500.5", "motors.pwm_max"),
+        ("pwm_max = 500", "pwm_mx = 500", "motors.pwm_mx"),
+        ("thrust_k2 = 9.594e-6", "thrust_k2 = -1.0", "motors.thrust_k2"),
+    ):
         assert old in text
         path = tmp_path / "c.toml"
         path.write_text(text.replace(old, new))
@@ -896,9 +1041,10 @@ def test_a_bad_motors_table_is_refused_naming_the_key(tmp_path):
 
 def test_a_firmware_build_without_a_motors_table_is_refused(tmp_path):
     from asmcgen.errors import UserError
+
     with pytest.raises(UserError, match=r"\[motors\]"):
         firmware.build(laws.load_config(), "host", tmp_path)
-    assert not any(tmp_path.iterdir())                    # nothing half-written
+    assert not any(tmp_path.iterdir())  # nothing half-written
 
 
 def test_the_flight_sequence_takes_off_holds_and_lands_a_vertical_plant(fake, tmp_path):
@@ -907,12 +1053,12 @@ def test_the_flight_sequence_takes_off_holds_and_lands_a_vertical_plant(fake, tm
     of ardrone2.md. `a` climbs to --alt, `l` lands and disarms on the ground."""
     cfg = laws.load_config(shipped_config_path("ardrone2"))
     mass, g, ts, alt = cfg.vehicle.m, 9.80665, 0.005, 0.8
-    s = {"z": 0.0, "dz": 0.0, "f": g}          # f: specific force along z, m/s^2
+    s = {"z": 0.0, "dz": 0.0, "f": g}  # f: specific force along z, m/s^2
     zs = []
 
     def frame(k):
-        acc_z = round(2048 + 512 * s["f"] / g)                 # neutral 2048, 512 LSB per g
-        sonar = 0x8000 | round(880 + s["z"] / 0.00047)         # 880 counts at 0 m
+        acc_z = round(2048 + 512 * s["f"] / g)  # neutral 2048, 512 LSB per g
+        sonar = 0x8000 | round(880 + s["z"] / 0.00047)  # 880 counts at 0 m
         return nav_bytes(k & 0xFFFF, acc=(2048, 2048, acc_z), ultrasound=sonar)
 
     b = Boards(fake, frame=frame, operator={10: b"a\n", 1200: b"l"})
@@ -923,7 +1069,7 @@ def test_the_flight_sequence_takes_off_holds_and_lands_a_vertical_plant(fake, tm
         if fd == MOTORS and n == 5:
             thrust = sum(cfg.motors.thrust(p) for p in b.packets[-1][1])
             a = thrust / mass - g
-            if s["z"] <= 0.0 and a < 0.0:                      # resting on the ground
+            if s["z"] <= 0.0 and a < 0.0:  # resting on the ground
                 a, s["dz"] = 0.0, 0.0
             s["f"] = a + g
             s["dz"] += a * ts
@@ -937,9 +1083,9 @@ def test_the_flight_sequence_takes_off_holds_and_lands_a_vertical_plant(fake, tm
     assert b.run(b"--ticks", b"2200", b"--alt", str(alt).encode(), log=log) == 0
     status, _ = _status(log)
     z = np.array(zs)
-    take_off = CALIBRATION + 10 + int(alt / 0.5 / ts)         # the 0.5 m/s ramp's end
-    assert np.abs(z[take_off + 100:1200] - alt).max() < 0.1   # holds --alt within 0.1 m
+    take_off = CALIBRATION + 10 + int(alt / 0.5 / ts)  # the 0.5 m/s ramp's end
+    assert np.abs(z[take_off + 100 : 1200] - alt).max() < 0.1  # holds --alt within 0.1 m
     assert z.max() < alt + 0.15
     landed = next(i for i in range(1200, len(status)) if not status[i] & ARMED)
     assert z[landed] < 0.1 and landed < 1200 + int(alt / 0.3 / ts) + 200
-    assert not (status[:landed] & 0x006E0000).any()          # no fault on the way
+    assert not (status[:landed] & 0x006E0000).any()  # no fault on the way

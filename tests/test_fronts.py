@@ -59,7 +59,7 @@ def test_integral_weights_place_the_documented_poles():
         s = np.log(np.array(g.poles)) / cfg.sample_time
         np.testing.assert_allclose(np.sort(np.abs(s)) / wi, expected, rtol=2e-2)
     pd = make_config(law="lqr", name="lqr", lqr=_lists(lqr.bandwidth_weights(w)))
-    for wi, g in zip(w, lqr.design(pd)):    # a Butterworth pair at w
+    for wi, g in zip(w, lqr.design(pd)):  # a Butterworth pair at w
         s = np.log(np.array(g.poles)) / pd.sample_time
         np.testing.assert_allclose(np.abs(s) / wi, 1.0, rtol=1e-2)
         np.testing.assert_allclose(np.abs(np.angle(s)), 3 * math.pi / 4, rtol=1e-2)
@@ -68,7 +68,7 @@ def test_integral_weights_place_the_documented_poles():
 def test_asmc_k_is_swept_only_where_the_sampled_loop_is_stable():
     base = laws.load_config()
     Ts, k, v = base.sample_time, base.params["k"], base.vehicle
-    betas = (v.m, v.Jx / v.L, v.Jy / v.L, v.Jz / v.f)   # the nominal betas of the reaching law
+    betas = (v.m, v.Jx / v.L, v.Jy / v.L, v.Jz / v.f)  # the nominal betas of the reaching law
     limit = min(2 * b / (Ts * ki) for b, ki in zip(betas, k))
     assert fronts.asmc_k_limit(base) == pytest.approx(limit)
     knob = fronts.KNOBS["asmc_k"]
@@ -79,9 +79,20 @@ def test_asmc_k_is_swept_only_where_the_sampled_loop_is_stable():
 
 
 def test_interpolation_finds_a_power_law_and_says_when_it_cannot():
-    pts = [fronts.Point("lqr", (s,) * 4, True, (s ** -2,) * 4, (0.0,) * 4, (10 * s ** 3,) * 4,
-                        (0.0,) * 4, (0.0,) * 4) for s in (1.0, 10.0, 100.0)]
-    scale, reached = fronts._interpolate(pts, "tv", 0, 10 * 30.0 ** 3)
+    pts = [
+        fronts.Point(
+            "lqr",
+            (s,) * 4,
+            True,
+            (s**-2,) * 4,
+            (0.0,) * 4,
+            (10 * s**3,) * 4,
+            (0.0,) * 4,
+            (0.0,) * 4,
+        )
+        for s in (1.0, 10.0, 100.0)
+    ]
+    scale, reached = fronts._interpolate(pts, "tv", 0, 10 * 30.0**3)
     assert reached and scale == pytest.approx(30.0)
     scale, reached = fronts._interpolate(pts, "tv", 0, 1e12)
     assert not reached and scale == 100.0
@@ -103,12 +114,11 @@ def test_shipped_baselines_hold_the_paper_scenario_at_asmcs_effort(flyer, asmc_p
 def test_shipped_bandwidth_variants_are_the_old_rule():
     c = np.asarray(laws.load_config().params["c"], dtype=float)
     l = laws.load_config(cfgmod.shipped_config_path("lqr_bandwidth"))
-    np.testing.assert_allclose(l.params["q_error"], c ** 4)
+    np.testing.assert_allclose(l.params["q_error"], c**4)
     np.testing.assert_allclose(l.params["r"], 1.0)
     assert not any(l.params["q_rate"]) and not any(l.params["q_integral"])
     a = laws.load_config(cfgmod.shipped_config_path("adrc_bandwidth"))
     np.testing.assert_allclose(np.asarray(a.params["omega_c"]) * BANDWIDTH_RATIO, c, rtol=1e-3)
-    np.testing.assert_allclose(a.params["omega_o"], 10 * np.asarray(a.params["omega_c"]),
-                               rtol=1e-3)
+    np.testing.assert_allclose(a.params["omega_o"], 10 * np.asarray(a.params["omega_c"]), rtol=1e-3)
     for cfg in (l, a):
         assert cfg.vehicle == laws.load_config().vehicle

@@ -22,7 +22,7 @@ def test_steps_survive_hostile_inputs(work, cfg):
     o = fuzzing.fuzz_law(cfg, ITERATIONS, seed=7, work=work)
     assert o.passed, o.detail
     steps, held = (int(x) for x in o.detail.split()[1::2])
-    assert steps == ITERATIONS and 0 < held < ITERATIONS    # hostile steps were caught
+    assert steps == ITERATIONS and 0 < held < ITERATIONS  # hostile steps were caught
 
 
 def test_firmware_input_handling_survives_garbage(work):
@@ -41,8 +41,11 @@ def test_fuzz_takes_a_configuration(tmp_path):
     from conftest import DEFAULT_TOML, run_cli
 
     path = tmp_path / "mine.toml"
-    path.write_text(DEFAULT_TOML.read_text().replace('name = "asmc"', 'name = "mine"')
-                    .replace('precision = "double"', 'precision = "float"'))
+    path.write_text(
+        DEFAULT_TOML.read_text()
+        .replace('name = "asmc"', 'name = "mine"')
+        .replace('precision = "double"', 'precision = "float"')
+    )
     proc = run_cli("fuzz", path, "--iterations", "2000")
     assert proc.returncode == 0, proc.stdout + proc.stderr
     results = [line for line in proc.stdout.splitlines() if line.startswith(("ok", "FAIL"))]
@@ -72,10 +75,18 @@ def test_no_clamp_or_projection_hides_an_overflow(work, seed):
     bmin = -rng.uniform(1, 100, 8)
     bmax = rng.uniform(1, 100, 8)
     dmax = rng.uniform(1, 100, 4)
-    cfg = make_config(name=f"prop{seed}", precision="float", strict=False, **{
-        "guards.u_min": lo.tolist(), "guards.u_max": hi.tolist(),
-        "asmc.beta_min": bmin.tolist(), "asmc.beta_max": bmax.tolist(),
-        "asmc.delta_max": dmax.tolist()})
+    cfg = make_config(
+        name=f"prop{seed}",
+        precision="float",
+        strict=False,
+        **{
+            "guards.u_min": lo.tolist(),
+            "guards.u_max": hi.tolist(),
+            "asmc.beta_min": bmin.tolist(),
+            "asmc.beta_max": bmax.tolist(),
+            "asmc.delta_max": dmax.tolist(),
+        },
+    )
     program, c = pipeline.c_controller(cfg, work / f"prop{seed}")
     p = cfg.params
     caught = committed = 0
@@ -89,8 +100,16 @@ def test_no_clamp_or_projection_hides_an_overflow(work, seed):
         y32 = y.astype(np.float32).astype(float)
         ref32 = ref.astype(np.float32).astype(float)
         with np.errstate(all="ignore"):
-            U, b, d = paper_numpy.asmc_step(p, cfg.vehicle.g, cfg.sample_time, y32[None],
-                                            ref32[None], beta, delta, cfg.guards.cos_floor)
+            U, b, d = paper_numpy.asmc_step(
+                p,
+                cfg.vehicle.g,
+                cfg.sample_time,
+                y32[None],
+                ref32[None],
+                beta,
+                delta,
+                cfg.guards.cos_floor,
+            )
         raw = np.abs(np.concatenate([U[0], b[0], d[0]]))
         u = c.step(y, ref)
         status = c.last_status
@@ -103,6 +122,5 @@ def test_no_clamp_or_projection_hides_an_overflow(work, seed):
         committed += 1
         assert not status & 1, (ref, raw.max())
         np.testing.assert_allclose(u, np.clip(U[0], lo, hi), rtol=1e-3, atol=1e-3)
-        np.testing.assert_allclose(c.state()[:8], np.clip(b[0], bmin, bmax), rtol=1e-3,
-                                   atol=1e-3)
+        np.testing.assert_allclose(c.state()[:8], np.clip(b[0], bmin, bmax), rtol=1e-3, atol=1e-3)
     assert caught > 20 and committed > 20, (caught, committed)

@@ -26,6 +26,7 @@ def _unlimited(law):
 
     def commands(y, ref, x):
         return np.asarray(f.map(len(y))(y.T, ref.T, x.T, p)[0]).T
+
     return program, commands
 
 
@@ -41,11 +42,13 @@ def limited(tmp_path_factory):
             program, commands = _unlimited(law)
             y, ref, x = random_samples(N_SAMPLES, program.state_size(), seed=16)
             lo, hi = np.percentile(commands(y, ref, x), [25, 75], axis=0)
-            cfg = make_config(law=law, name=law, **{"guards.u_min": lo.tolist(),
-                                                    "guards.u_max": hi.tolist()})
+            cfg = make_config(
+                law=law, name=law, **{"guards.u_min": lo.tolist(), "guards.u_max": hi.tolist()}
+            )
             work = tmp_path_factory.mktemp(f"limited-{law}")
             cache[law] = (np.c_[lo, hi], commands, *poisoned_controller(cfg, work))
         return cache[law]
+
     return get
 
 
@@ -62,18 +65,18 @@ def test_limits_clip_the_unlimited_law_and_say_so(limited, law):
         c.set_state(x[k])
         u = c.step(y[k], ref[k])
         np.testing.assert_allclose(u, expected[k], rtol=1e-12, atol=1e-12)
-        assert np.array_equal(u[outside[k]], expected[k][outside[k]])   # exactly the limit
+        assert np.array_equal(u[outside[k]], expected[k][outside[k]])  # exactly the limit
         assert bool(c.last_status & SATURATED) == bool(outside[k].any()), k
 
 
 @pytest.mark.parametrize("law", LAW_NAMES)
 def test_initialize_writes_the_whole_state_and_a_zero_held_command(limited, law):
     _, _, program, c = limited(law)
-    c.initialize()                                 # into a fresh, NaN-filled state
+    c.initialize()  # into a fresh, NaN-filled state
     np.testing.assert_array_equal(c.state(), program.initial_state())
     y = np.zeros(8)
     y[2] = math.nan
-    u = c.step(y, np.zeros(12))                    # into a fresh, NaN-filled command
+    u = c.step(y, np.zeros(12))  # into a fresh, NaN-filled command
     assert c.last_status == NONFINITE
     np.testing.assert_array_equal(u, np.zeros(4))  # the held command of initialize: zero
     np.testing.assert_array_equal(c.state(), program.initial_state())
@@ -86,7 +89,7 @@ def test_a_non_finite_input_anywhere_returns_the_last_valid_command(limited, law
     y = np.array([0.5, 0.05, -0.05, 0.1, 0.1, -0.1, 0.1, 0.0])
     ref = np.r_[1.0, 0.1, 0.1, 0.1, np.zeros(8)]
     c.step(y, ref)
-    u1 = c.step(y, ref)                            # a valid command that is not the first one
+    u1 = c.step(y, ref)  # a valid command that is not the first one
     x1 = c.state()
     assert np.all(np.isfinite(u1)) and u1.any()
     for where in range(8 + 12):
@@ -106,8 +109,7 @@ def test_a_non_finite_input_anywhere_returns_the_last_valid_command(limited, law
 # adaptation. The baselines: z and dz of opposite signs near the largest double make the error
 # and its rate overflow to infinities of opposite signs, and their weighted sum NaN (an infinity
 # alone could be clipped back into the limits; in ASMC they would cancel in s1 = c1 e + de).
-OVERFLOW = {"asmc": {4: 1e300}, "lqr": {0: 1.7e308, 4: -1.7e308},
-            "adrc": {0: 1.7e308, 4: -1.7e308}}
+OVERFLOW = {"asmc": {4: 1e300}, "lqr": {0: 1.7e308, 4: -1.7e308}, "adrc": {0: 1.7e308, 4: -1.7e308}}
 
 
 @pytest.mark.parametrize("law", LAW_NAMES)

@@ -37,9 +37,9 @@ def test_a_non_finite_input_holds_the_last_command_and_the_state(tmp_path, law):
     y, ref = _hover()
     bad = y.copy()
     bad[3] = math.nan
-    u0 = c.step(bad, ref)                         # before any valid command: zero
+    u0 = c.step(bad, ref)  # before any valid command: zero
     assert c.last_status == NONFINITE and not u0.any()
-    assert not c.state().any()                    # the initial state (all zeros), untouched
+    assert not c.state().any()  # the initial state (all zeros), untouched
     u1 = c.step(y, ref)
     x1 = c.state()
     assert c.last_status == 0 and u1.any()
@@ -58,7 +58,7 @@ def test_a_result_that_overflows_is_not_committed(tmp_path):
     c.step(y, ref)
     x = c.state()
     huge = y.copy()
-    huge[4] = 1e300                                # dz: s1 ~ 1e300, s1 * w1 overflows
+    huge[4] = 1e300  # dz: s1 ~ 1e300, s1 * w1 overflows
     u = c.step(huge, ref)
     assert c.last_status & NONFINITE
     assert np.all(np.isfinite(c.state())) and np.array_equal(c.state(), x)
@@ -70,7 +70,7 @@ def test_the_tilt_floor_clamps_near_a_right_angle_and_says_so(tmp_path):
     y, ref = _hover()
     c.step(y, ref)
     assert c.last_status == 0
-    y[1] = math.pi / 2 - 1e-9                      # cos(phi) ~ 0: U1 would be ~1e12
+    y[1] = math.pi / 2 - 1e-9  # cos(phi) ~ 0: U1 would be ~1e12
     c.initialize()
     u = c.step(y, ref)
     assert c.last_status == TILT_FLOOR
@@ -84,7 +84,7 @@ def test_the_tilt_floor_clamps_near_a_right_angle_and_says_so(tmp_path):
 def test_command_limits_clamp_and_say_so(tmp_path):
     cfg, program, c = _controller(tmp_path, **LIMITS)
     y, ref = _hover()
-    u = c.step(y, ref)                             # U1 = k1 s1 / tilt ~ 1000 N: clamped
+    u = c.step(y, ref)  # U1 = k1 s1 / tilt ~ 1000 N: clamped
     assert c.last_status == SATURATED and u[0] == 60.0
     a = step_agreement(program, c, n=3000, seed=4)  # the reference clamps the same way
     assert a.passed, a
@@ -100,10 +100,12 @@ def test_every_guard_off_is_exactly_the_papers_law(tmp_path):
         assert word not in body, word
     # and it computes the independent transcription of eqs. (17)-(42)
     from paper_numpy import asmc_step
+
     program, c = pipeline.c_controller(cfg, tmp_path)
     y, ref, x = random_samples(500, 12, seed=3)
-    U, beta, delta = asmc_step(cfg.params, cfg.vehicle.g, cfg.sample_time, y, ref, x[:, :8],
-                               x[:, 8:])
+    U, beta, delta = asmc_step(
+        cfg.params, cfg.vehicle.g, cfg.sample_time, y, ref, x[:, :8], x[:, 8:]
+    )
     for k in range(len(y)):
         c.set_state(x[k])
         np.testing.assert_allclose(c.step(y[k], ref[k]), U[k], rtol=1e-12, atol=1e-9)
@@ -117,6 +119,7 @@ def test_status_bits_are_named_in_the_header():
 
 
 # --- design checks ---------------------------------------------------------------------------
+
 
 def test_the_papers_gains_at_200_hz_are_refused_naming_the_altitude_k(tmp_path):
     bad = tmp_path / "p200.toml"
@@ -138,12 +141,17 @@ def test_strict_false_warns_and_generates(tmp_path):
     assert files and len(warnings) == 1 and "asmc.k[0]" in warnings[0]
 
 
-@pytest.mark.parametrize("changes,key", [
-    ({"sample_time": 0.05, "asmc.k": [10, 20, 20, 20]}, "asmc.k[1]"),   # 0.05*20/0.4 = 2.5
-    ({"sample_time": 0.6, "asmc.k": [1, 0.1, 0.1, 1]}, "asmc.c[1]"),   # c Ts = 2.4
-    ({"law": "adrc", "sample_time": 0.02, "adrc.omega_c": [1.554, 120, 6.215, 6.215]},
-     "adrc.omega_c[1]"),
-])
+@pytest.mark.parametrize(
+    "changes,key",
+    [
+        ({"sample_time": 0.05, "asmc.k": [10, 20, 20, 20]}, "asmc.k[1]"),  # 0.05*20/0.4 = 2.5
+        ({"sample_time": 0.6, "asmc.k": [1, 0.1, 0.1, 1]}, "asmc.c[1]"),  # c Ts = 2.4
+        (
+            {"law": "adrc", "sample_time": 0.02, "adrc.omega_c": [1.554, 120, 6.215, 6.215]},
+            "adrc.omega_c[1]",
+        ),
+    ],
+)
 def test_other_unstable_designs_are_refused(changes, key):
     with pytest.raises(UserError, match=re.escape(key)):
         pipeline.generate(make_config(**changes))

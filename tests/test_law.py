@@ -25,8 +25,9 @@ def test_symbolic_law_matches_independent_transcription(switching):
     program = laws.build(cfg)
     y, ref, x = random_samples(5000, 12, seed=7)
     u, xn = _evaluate(program, y, ref, x)
-    U, beta, delta = asmc_step(cfg.params, cfg.vehicle.g, cfg.sample_time, y, ref, x[:, :8],
-                               x[:, 8:], cfg.guards.cos_floor)
+    U, beta, delta = asmc_step(
+        cfg.params, cfg.vehicle.g, cfg.sample_time, y, ref, x[:, :8], x[:, 8:], cfg.guards.cos_floor
+    )
     np.testing.assert_allclose(u, U, rtol=1e-12, atol=1e-10)
     np.testing.assert_allclose(xn, np.hstack([beta, delta]), rtol=1e-12, atol=1e-12)
 
@@ -50,6 +51,7 @@ def test_pitch_and_yaw_surfaces_use_their_own_angles():
 def test_sign_of_zero_is_zero_and_saturation_definition():
     s = ca.SX.sym("s")
     from asmcgen.laws.asmc import _switch
+
     sign = ca.Function("f", [s], [_switch("sign", s, None)])
     sat = ca.Function("f", [s], [_switch("sat", s, 0.05)])
     tanh = ca.Function("f", [s], [_switch("tanh", s, 0.05)])
@@ -63,8 +65,12 @@ def test_fixed_step_semantics():
     """Step k's command uses the estimates held at step k; then each estimate advances by
     Ts times its adaptive law evaluated at step k (forward Euler, as Simulink's discrete
     integrator)."""
-    cfg = make_config(**{"asmc.beta0": [2.0, 0.01, 0.4, 0.1, 0.4, 0.2, 6.0, 0.1],
-                         "asmc.delta0": [0.5, 0.1, 0.1, 0.2]})
+    cfg = make_config(
+        **{
+            "asmc.beta0": [2.0, 0.01, 0.4, 0.1, 0.4, 0.2, 6.0, 0.1],
+            "asmc.delta0": [0.5, 0.1, 0.1, 0.2],
+        }
+    )
     ctrl = ReferenceController(laws.build(cfg))
     rng = np.random.default_rng(3)
     y1, y2 = rng.normal(size=8) * 0.3, rng.normal(size=8) * 0.3
@@ -72,21 +78,32 @@ def test_fixed_step_semantics():
     x0 = ctrl.state()
     u1 = ctrl.step(y1, ref)
     x1 = ctrl.state()
-    U, b, d = asmc_step(cfg.params, cfg.vehicle.g, cfg.sample_time, y1[None], ref[None],
-                        x0[None, :8], x0[None, 8:])
-    np.testing.assert_allclose(u1, U[0], rtol=1e-13)          # command from the held estimates
+    U, b, d = asmc_step(
+        cfg.params, cfg.vehicle.g, cfg.sample_time, y1[None], ref[None], x0[None, :8], x0[None, 8:]
+    )
+    np.testing.assert_allclose(u1, U[0], rtol=1e-13)  # command from the held estimates
     np.testing.assert_allclose(x1, np.r_[b[0], d[0]], rtol=1e-13)
-    u2 = ctrl.step(y2, ref)                                   # next command from x1, not x0
-    U2, _, _ = asmc_step(cfg.params, cfg.vehicle.g, cfg.sample_time, y2[None], ref[None],
-                         x1[None, :8], x1[None, 8:])
+    u2 = ctrl.step(y2, ref)  # next command from x1, not x0
+    U2, _, _ = asmc_step(
+        cfg.params, cfg.vehicle.g, cfg.sample_time, y2[None], ref[None], x1[None, :8], x1[None, 8:]
+    )
     np.testing.assert_allclose(u2, U2[0], rtol=1e-13)
 
 
 def test_law_never_uses_the_true_vehicle_parameters():
     """Only g reaches the law: changing every other Table 1 value changes nothing."""
     a = laws.build(make_config())
-    b = laws.build(make_config(**{"vehicle.m": 5.0, "vehicle.Jx": 1.0, "vehicle.kz": 0.5,
-                                  "vehicle.L": 0.2, "vehicle.f": 0.1}))
+    b = laws.build(
+        make_config(
+            **{
+                "vehicle.m": 5.0,
+                "vehicle.Jx": 1.0,
+                "vehicle.kz": 0.5,
+                "vehicle.L": 0.2,
+                "vehicle.f": 0.1,
+            }
+        )
+    )
     y, ref, x = random_samples(200, 12, seed=2)
     ua, xa = _evaluate(a, y, ref, x)
     ub, xb = _evaluate(b, y, ref, x)

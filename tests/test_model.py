@@ -31,8 +31,12 @@ def test_paper_model_is_eqs_9_and_15(vehicle):
     rng = np.random.default_rng(0)
     for _ in range(200):
         x, U, d = rng.normal(size=8), rng.normal(size=4) * 10, rng.normal(size=4)
-        np.testing.assert_allclose(np.asarray(f(x, U, d)).ravel(),
-                                   paper_plant_rhs(_vd(vehicle), x, U, d), rtol=1e-13, atol=1e-13)
+        np.testing.assert_allclose(
+            np.asarray(f(x, U, d)).ravel(),
+            paper_plant_rhs(_vd(vehicle), x, U, d),
+            rtol=1e-13,
+            atol=1e-13,
+        )
 
 
 def test_hover_is_an_equilibrium_and_free_fall_falls(vehicle):
@@ -47,7 +51,7 @@ def test_allocation_inverse_and_rotor_speeds(vehicle):
     np.testing.assert_allclose(ALLOCATION @ (ALLOCATION.T / 4), np.eye(4), atol=1e-15)
     U = ca.DM([vehicle.m * vehicle.g, 0.1, -0.2, 0.3])
     om = np.asarray(ca.evalf(rotor_speeds(vehicle, U))).ravel()
-    F = vehicle.kf * om ** 2
+    F = vehicle.kf * om**2
     np.testing.assert_allclose(ALLOCATION @ F, np.asarray(U).ravel(), rtol=1e-12)
 
 

@@ -20,9 +20,11 @@ REF = SCENARIOS["paper"].reference(0.0)
 
 def _scenario(dist, duration, plant):
     """The paper scenario with d_i = A_i sin(w_i t + p_i) on the plant's channels."""
+
     def disturbance(t):
         d = [A * ca.sin(w * t + p) for A, w, p in dist]
         return ([0, 0] + d) if plant == "paper" else d
+
     base = SCENARIOS["paper"]
     return Scenario("mc", duration, base.reference, disturbance, base.window, base.bounds)
 
@@ -31,8 +33,13 @@ def _reference_run(cfg, vehicle_row, dist, duration, plant="paper"):
     cfg = dataclasses.replace(cfg, vehicle=Vehicle(*vehicle_row))
     sc = _scenario(dist, duration, plant)
     program = laws.build(cfg)
-    return simulate(ReferenceController(program), make_plant(cfg, sc, plant), sc,
-                    cfg.sample_time, program.state_names())
+    return simulate(
+        ReferenceController(program),
+        make_plant(cfg, sc, plant),
+        sc,
+        cfg.sample_time,
+        program.state_names(),
+    )
 
 
 @pytest.fixture(scope="module")
@@ -48,19 +55,25 @@ def test_batch_loop_reproduces_the_python_reference(runners, plant):
     rng = np.random.default_rng(4)
     nominal = np.array([getattr(cfg.vehicle, f) for f in batch.VEHICLE_FIELDS])
     nd = len(PLANTS[plant].disturbances)
-    cases = [(nominal, np.tile([1.0, 1.0, 0.0], (nd, 1)))]       # the paper's sin(t)
+    cases = [(nominal, np.tile([1.0, 1.0, 0.0], (nd, 1)))]  # the paper's sin(t)
     perturbed = nominal.copy()
     perturbed[:10] *= rng.uniform(0.6, 1.4, 10)
-    perturbed[1] = nominal[1]                                     # g stays
-    cases.append((perturbed, np.column_stack([rng.uniform(0, 2, nd), rng.uniform(0.5, 2, nd),
-                                              rng.uniform(0, 6.28, nd)])))
+    perturbed[1] = nominal[1]  # g stays
+    cases.append(
+        (
+            perturbed,
+            np.column_stack(
+                [rng.uniform(0, 2, nd), rng.uniform(0.5, 2, nd), rng.uniform(0, 6.28, nd)]
+            ),
+        )
+    )
     steps = 20000 if plant == "paper" else 5000
     for v, d in cases:
         tr = _reference_run(cfg, v, d, steps * cfg.sample_time, plant)
         xs, us, _ = r[plant].trajectory(steps, v, d, REF, len(tr.plant_states))
         assert np.abs(xs - tr.x).max() <= 1e-9
         assert np.abs(us - tr.u).max() <= 1e-9 * np.abs(tr.u).max()
-        assert np.abs(xs[-1] - xs[0]).max() > 1      # it flew
+        assert np.abs(xs[-1] - xs[0]).max() > 1  # it flew
 
 
 def test_batch_figures_are_those_of_its_trajectory(runners):
@@ -72,14 +85,22 @@ def test_batch_figures_are_those_of_its_trajectory(runners):
         xs, us, _ = r["paper"].trajectory(steps, vehicles[k], dist[k], REF, 8)
         e = REF[:4] - xs[:, [0, 2, 4, 6]]
         row = dict(zip(batch.OUT_FIELDS, out[k]))
-        np.testing.assert_allclose([row[f"iae_{a}"] for a in ("z", "phi", "theta", "psi")],
-                                   cfg.sample_time * np.abs(e).sum(axis=0), rtol=1e-12)
-        np.testing.assert_allclose([row[f"max_e_{a}"] for a in ("z", "phi", "theta", "psi")],
-                                   np.abs(e[w0:]).max(axis=0), rtol=1e-15)
-        np.testing.assert_allclose([row[f"max_U{i}"] for i in range(1, 5)],
-                                   np.abs(us).max(axis=0), rtol=1e-15)
-        np.testing.assert_array_equal([row[f"final_e_{a}"] for a in ("z", "phi", "theta", "psi")],
-                                      e[-1])
+        np.testing.assert_allclose(
+            [row[f"iae_{a}"] for a in ("z", "phi", "theta", "psi")],
+            cfg.sample_time * np.abs(e).sum(axis=0),
+            rtol=1e-12,
+        )
+        np.testing.assert_allclose(
+            [row[f"max_e_{a}"] for a in ("z", "phi", "theta", "psi")],
+            np.abs(e[w0:]).max(axis=0),
+            rtol=1e-15,
+        )
+        np.testing.assert_allclose(
+            [row[f"max_U{i}"] for i in range(1, 5)], np.abs(us).max(axis=0), rtol=1e-15
+        )
+        np.testing.assert_array_equal(
+            [row[f"final_e_{a}"] for a in ("z", "phi", "theta", "psi")], e[-1]
+        )
         assert row["diverged"] == 0 and row["steps_flown"] == steps
 
 
@@ -89,18 +110,28 @@ def test_plant_substeps_converge_to_the_same_flight(runners, tmp_path):
     cfg, _ = runners
     v = np.array([getattr(cfg.vehicle, f) for f in batch.VEHICLE_FIELDS])
     d = np.tile([1.0, 1.0, 0.0], (4, 1))
-    xs = {n: batch.BatchRunner(batch.sources(cfg, "paper", n), tmp_path).trajectory(
-        5000, v, d, REF, 8)[0] for n in (1, 4, 8)}
+    xs = {
+        n: batch.BatchRunner(batch.sources(cfg, "paper", n), tmp_path).trajectory(
+            5000, v, d, REF, 8
+        )[0]
+        for n in (1, 4, 8)
+    }
     coarse, fine = np.abs(xs[1] - xs[8]).max(), np.abs(xs[4] - xs[8]).max()
     assert 0 < fine < coarse < 1e-6
 
 
 def test_a_diverging_run_is_flagged_and_stopped(runners, tmp_path):
-    cfg = make_config(sample_time=0.005, strict=False)   # the paper's k1 at 200 Hz diverges
+    cfg = make_config(sample_time=0.005, strict=False)  # the paper's k1 at 200 Hz diverges
     r = batch.BatchRunner(batch.sources(cfg), tmp_path)
     v = np.array([getattr(cfg.vehicle, f) for f in batch.VEHICLE_FIELDS])
-    out = r.run(4000, 2000, v[None], np.tile([1.0, 1.0, 0.0], (1, 4, 1)), REF,
-                np.array(montecarlo.DIVERGENCE))
+    out = r.run(
+        4000,
+        2000,
+        v[None],
+        np.tile([1.0, 1.0, 0.0], (1, 4, 1)),
+        REF,
+        np.array(montecarlo.DIVERGENCE),
+    )
     row = dict(zip(batch.OUT_FIELDS, out[0]))
     assert row["diverged"] == 1 and row["steps_flown"] < 4000
 
@@ -109,8 +140,9 @@ def test_a_diverging_run_is_flagged_and_stopped(runners, tmp_path):
 def campaign(tmp_path_factory):
     out = tmp_path_factory.mktemp("mc") / "results.npz"
     # The shortest campaign with a judged window: success is judged over t >= 10 s.
-    proc = run_cli("montecarlo", "--runs", 250, "--duration", 10.5, "--seed", 9, "--out", out,
-                   "--workers", 2)
+    proc = run_cli(
+        "montecarlo", "--runs", 250, "--duration", 10.5, "--seed", 9, "--out", out, "--workers", 2
+    )
     assert proc.returncode == 0, proc.stdout + proc.stderr
     return out, proc
 
@@ -124,7 +156,7 @@ def test_campaign_writes_results_summary_and_figures(campaign):
         assert data[k].shape == (250, 4) and np.all(np.isfinite(data[k]))
     assert data["diverged"].shape == (250,) and int(data["seed"]) == 9
     spread = data["vehicles"][:, 0] / make_config().vehicle.m
-    assert 0.5 <= spread.min() < 0.6 and 1.4 < spread.max() <= 1.5     # +-50 % of m
+    assert 0.5 <= spread.min() < 0.6 and 1.4 < spread.max() <= 1.5  # +-50 % of m
     assert "steps/s" in proc.stdout and "success" in proc.stdout
     for name in ("mc_success.png", "mc_iae.png", "mc_worst.png"):
         assert (out.with_suffix("") / name).stat().st_size > 10_000
@@ -145,11 +177,13 @@ def test_recorded_runs_resimulate_with_the_reference(campaign):
     cfg = laws.load_config()
     worst = int(np.argmax(data["iae"].sum(axis=1)))
     for k in (0, 117, worst):
-        tr = _reference_run(cfg, data["vehicles"][k], data["disturbances"][k],
-                            float(data["duration"]))
+        tr = _reference_run(
+            cfg, data["vehicles"][k], data["disturbances"][k], float(data["duration"])
+        )
         e = tr.tracking_error()
-        np.testing.assert_allclose(data["iae"][k], cfg.sample_time * np.abs(e).sum(axis=0),
-                                   rtol=1e-9)
+        np.testing.assert_allclose(
+            data["iae"][k], cfg.sample_time * np.abs(e).sum(axis=0), rtol=1e-9
+        )
         np.testing.assert_allclose(data["final_error"][k], e[-1], rtol=1e-6, atol=1e-12)
         np.testing.assert_allclose(data["max_U"][k], np.abs(tr.u).max(axis=0), rtol=1e-9)
 
@@ -158,19 +192,24 @@ def test_a_dask_cluster_gives_the_local_results(campaign):
     distributed = pytest.importorskip("distributed")
     out, _ = campaign
     cfg = laws.load_config()
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1",
-                                  dashboard_address=None, processes=True) as cluster:
-        r = montecarlo.run(cfg, montecarlo.Campaign(250, 10.5, seed=9),
-                           scheduler=cluster.scheduler_address)
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, host="127.0.0.1", dashboard_address=None, processes=True
+    ) as cluster:
+        r = montecarlo.run(
+            cfg, montecarlo.Campaign(250, 10.5, seed=9), scheduler=cluster.scheduler_address
+        )
     data = np.load(out)
     np.testing.assert_array_equal(r.block("iae"), data["iae"])
     np.testing.assert_array_equal(r.diverged, data["diverged"])
 
 
 def test_bad_campaign_arguments_are_refused(tmp_path):
-    for args, needle in ((["--spread", "1.5"], "--spread"), (["--duration", "-1"], "--duration"),
-                         (["--out", tmp_path / "no" / "r.npz"], "no folder"),
-                         (["--scheduler", "tcp://127.0.0.1:1"], "Dask scheduler")):
+    for args, needle in (
+        (["--spread", "1.5"], "--spread"),
+        (["--duration", "-1"], "--duration"),
+        (["--out", tmp_path / "no" / "r.npz"], "no folder"),
+        (["--scheduler", "tcp://127.0.0.1:1"], "Dask scheduler"),
+    ):
         proc = run_cli("montecarlo", "--runs", 10, "--duration", 11, *args)
         assert proc.returncode == 2 and needle in proc.stderr, proc.stderr
 
@@ -184,11 +223,12 @@ def test_batch_inputs_of_any_layout_and_type_give_the_same_results(runners):
     assert np.array_equal(bounds.astype(np.float32), bounds)
     expected = r["paper"].run(500, 100, vehicles, dist, REF, bounds)
     wide = np.zeros((vehicles.shape[0], 2 * vehicles.shape[1]))
-    wide[:, ::2] = vehicles                                         # a strided view
+    wide[:, ::2] = vehicles  # a strided view
     ref_wide = np.zeros(2 * len(REF))
     ref_wide[::2] = REF
-    got = r["paper"].run(500, 100, wide[:, ::2], np.asfortranarray(dist), ref_wide[::2],
-                         bounds.astype(np.float32))
+    got = r["paper"].run(
+        500, 100, wide[:, ::2], np.asfortranarray(dist), ref_wide[::2], bounds.astype(np.float32)
+    )
     np.testing.assert_array_equal(got, expected)
     got = r["paper"].run(500, 100, vehicles.tolist(), dist, list(REF), list(bounds))
     np.testing.assert_array_equal(got, expected)
@@ -196,8 +236,9 @@ def test_batch_inputs_of_any_layout_and_type_give_the_same_results(runners):
     want = r["paper"].trajectory(500, vehicles[0], dist[0], REF, 8, sigma=sigma, seed=3)
     sig_wide = np.zeros(16)
     sig_wide[::2] = sigma
-    got = r["paper"].trajectory(500, wide[0, ::2], np.asfortranarray(dist[0]), ref_wide[::2], 8,
-                                sigma=sig_wide[::2], seed=3)
+    got = r["paper"].trajectory(
+        500, wide[0, ::2], np.asfortranarray(dist[0]), ref_wide[::2], 8, sigma=sig_wide[::2], seed=3
+    )
     for a, b in zip(got, want):
         np.testing.assert_array_equal(a, b)
 
@@ -217,8 +258,10 @@ def test_the_runner_source_ends_with_a_newline():
 def test_a_runner_that_does_not_compile_says_why_in_words(tmp_path):
     src = batch.Sources("broken", {"broken_batch.c": "int broken(void) { return }\n"})
     from asmcgen.errors import ToolError
-    with pytest.raises(ToolError,
-                       match=r"gcc exited with status 1 \(compiling the batch runner\)") as e:
+
+    with pytest.raises(
+        ToolError, match=r"gcc exited with status 1 \(compiling the batch runner\)"
+    ) as e:
         batch.BatchRunner(src, tmp_path)
     assert "error: expected expression" in str(e.value)
     assert "b'" not in str(e.value) and "\\n" not in str(e.value)

@@ -2,7 +2,6 @@
 mutants whose fates are known, so that the harness itself stays working."""
 
 import re
-from pathlib import Path
 
 import pytest
 
@@ -38,19 +37,28 @@ def test_c_mutants_cover_every_operator_and_only_code():
     muts = _mutants(C_SNIPPET)
     assert {op for op, _ in muts} == set(c_operators.OPERATORS)
     expect = [
-        ("arithmetic", "out[0] = a/b - K;"), ("arithmetic", "out[0] = a*b + K;"),
+        ("arithmetic", "out[0] = a/b - K;"),
+        ("arithmetic", "out[0] = a*b + K;"),
         ("arithmetic", "out[1] = -a * b;"),
-        ("comparison", "if (!(a <= b) &&"), ("comparison", "a > 0.0"), ("comparison", "b != 2.0"),
-        ("boolean", "if ((a < b) &&"), ("boolean", "a >= 0.0 && b == 2.0"),
+        ("comparison", "if (!(a <= b) &&"),
+        ("comparison", "a > 0.0"),
+        ("comparison", "b != 2.0"),
+        ("boolean", "if ((a < b) &&"),
+        ("boolean", "a >= 0.0 && b == 2.0"),
         ("boolean", "if (!(a < b) || a >= 0.0"),
-        ("bitwise", "return flags & 1u;"), ("bitwise", "flags &= 4u;"),
-        ("constant", "flags |= 5u;"), ("constant", "K = 2.5;"), ("constant", "b == 3.0"),
-        ("sign", "out[1] = a / b;"), ("sign", "out[0] = -(a*b - K);"),
-        ("statement", "    ;\n    out[1]"), ("statement", "    ;\n    return"),
+        ("bitwise", "return flags & 1u;"),
+        ("bitwise", "flags &= 4u;"),
+        ("constant", "flags |= 5u;"),
+        ("constant", "K = 2.5;"),
+        ("constant", "b == 3.0"),
+        ("sign", "out[1] = a / b;"),
+        ("sign", "out[0] = -(a*b - K);"),
+        ("statement", "    ;\n    out[1]"),
+        ("statement", "    ;\n    return"),
     ]
     for op, fragment in expect:
         assert any(o == op and fragment in t for o, t in muts), (op, fragment)
-    for o, t in muts:       # comments, strings, directives and Jinja tags are left alone
+    for o, t in muts:  # comments, strings, directives and Jinja tags are left alone
         assert "/* a comment: a + b, x < y */" in t and ('"x - y"' in t or o == "statement")
         assert "#define TWICE(x) (2 * (x))" in t and "{{ a + b }}" in t and "<math.h>" in t
     # negating a zero changes nothing; negating anything else does
@@ -62,12 +70,21 @@ def test_c_mutants_cover_every_operator_and_only_code():
 
 
 def test_python_mutants_cover_every_operator():
-    src = ("def f(a, b):\n    c = a + b\n    if a < b and not c:\n        return -a\n"
-           "    g(c)\n    return 2\n")
+    src = (
+        "def f(a, b):\n    c = a + b\n    if a < b and not c:\n        return -a\n"
+        "    g(c)\n    return 2\n"
+    )
     got = {(s.operator, s.apply(src)) for s in python_operators.sites(src)}
-    expect = [("arithmetic", "c = a - b"), ("comparison", "if a <= b"), ("boolean", "a < b or"),
-              ("boolean", "and  c:"), ("constant", "return 3"), ("sign", "return +a"),
-              ("statement", "    pass\n    if"), ("statement", "    pass\n    return 2")]
+    expect = [
+        ("arithmetic", "c = a - b"),
+        ("comparison", "if a <= b"),
+        ("boolean", "a < b or"),
+        ("boolean", "and  c:"),
+        ("constant", "return 3"),
+        ("sign", "return +a"),
+        ("statement", "    pass\n    if"),
+        ("statement", "    pass\n    return 2"),
+    ]
     for op, fragment in expect:
         assert any(o == op and fragment in t for o, t in got), (op, fragment)
     for _, t in got:
@@ -86,25 +103,36 @@ def test_a_smoke_campaign_of_three_mutants():
     template: the working tree's would pass); the printer's refusal of an unknown operation
     deleted, run against a test of the configuration only, survives; a template that no longer
     compiles is not viable."""
-    held = "tests/test_guard_semantics.py::" \
-           "test_a_non_finite_input_anywhere_returns_the_last_valid_command[asmc]"
+    held = (
+        "tests/test_guard_semantics.py::"
+        "test_a_non_finite_input_anywhere_returns_the_last_valid_command[asmc]"
+    )
     choice = "tests/test_config.py::test_a_bad_choice_is_refused_naming_every_allowed_value"
     template = campaign.Target("templates/law.c.j2", (held,), "template")
     printer = campaign.Target("asmcgen/codegen/printer.py", (choice,), "python")
     text = (ROOT / template.path).read_text()
-    broken = c_operators.Site(text.index("uint32_t status"), text.index("uint32_t status") + 15,
-                              "uint32_t status status", "statement")
-    mutants = [campaign.Mutant(t, s, 0, "") for t, s in (
-        (template, _site(template.path, "statement", "*u = state->held; -> ;")),
-        (printer, _site(printer.path, "statement", "raise NotImplementedError")),
-        (template, broken))]
+    broken = c_operators.Site(
+        text.index("uint32_t status"),
+        text.index("uint32_t status") + 15,
+        "uint32_t status status",
+        "statement",
+    )
+    mutants = [
+        campaign.Mutant(t, s, 0, "")
+        for t, s in (
+            (template, _site(template.path, "statement", "*u = state->held; -> ;")),
+            (printer, _site(printer.path, "statement", "raise NotImplementedError")),
+            (template, broken),
+        )
+    ]
     report = campaign.run(ROOT, mutants, (), threshold=0.5, jobs=1)
-    assert [r.outcome for r in report.results] == ["killed", "survived", "not viable"], \
-        [(r.outcome, r.detail) for r in report.results]
+    assert [r.outcome for r in report.results] == ["killed", "survived", "not viable"], [
+        (r.outcome, r.detail) for r in report.results
+    ]
     assert held in report.results[0].detail
     assert report.score == 0.5 and report.passed
     assert "asmcgen/codegen/printer.py" in report.text().split("survivors:")[1]
-    assert (ROOT / template.path).read_text() == text     # the working tree is untouched
+    assert (ROOT / template.path).read_text() == text  # the working tree is untouched
 
 
 def test_a_red_baseline_stops_the_campaign():

@@ -16,12 +16,59 @@ from asmcgen.sil import DOUBLE_REL_TOL, FLOAT_ULP_TOL, magnitude_function, step_
 from conftest import make_config
 
 # Every elementwise operation CasADi has, whether or not the table knows it.
-ELEMENTWISE_UNARY = ("NEG", "NOT", "ASSIGN", "SQ", "TWICE", "INV", "FABS", "FLOOR", "CEIL", "SIN",
-                     "COS", "TAN", "ASIN", "ACOS", "ATAN", "EXP", "LOG", "SQRT", "TANH", "SINH",
-                     "COSH", "ASINH", "ACOSH", "ATANH", "ERF", "ERFINV", "LOG1P", "EXPM1", "SIGN")
-ELEMENTWISE_BINARY = ("ADD", "SUB", "MUL", "DIV", "POW", "CONSTPOW", "ATAN2", "HYPOT", "FMOD",
-                      "REMAINDER", "COPYSIGN", "FMIN", "FMAX", "LT", "LE", "EQ", "NE", "AND", "OR",
-                      "IF_ELSE_ZERO")
+ELEMENTWISE_UNARY = (
+    "NEG",
+    "NOT",
+    "ASSIGN",
+    "SQ",
+    "TWICE",
+    "INV",
+    "FABS",
+    "FLOOR",
+    "CEIL",
+    "SIN",
+    "COS",
+    "TAN",
+    "ASIN",
+    "ACOS",
+    "ATAN",
+    "EXP",
+    "LOG",
+    "SQRT",
+    "TANH",
+    "SINH",
+    "COSH",
+    "ASINH",
+    "ACOSH",
+    "ATANH",
+    "ERF",
+    "ERFINV",
+    "LOG1P",
+    "EXPM1",
+    "SIGN",
+)
+ELEMENTWISE_BINARY = (
+    "ADD",
+    "SUB",
+    "MUL",
+    "DIV",
+    "POW",
+    "CONSTPOW",
+    "ATAN2",
+    "HYPOT",
+    "FMOD",
+    "REMAINDER",
+    "COPYSIGN",
+    "FMIN",
+    "FMAX",
+    "LT",
+    "LE",
+    "EQ",
+    "NE",
+    "AND",
+    "OR",
+    "IF_ELSE_ZERO",
+)
 
 
 def _expression(name: str) -> tuple[ca.SX, list[ca.SX], int]:
@@ -29,7 +76,7 @@ def _expression(name: str) -> tuple[ca.SX, list[ca.SX], int]:
     op = getattr(ca, f"OP_{name}")
     if name in ELEMENTWISE_UNARY:
         return ca.SX.unary(op, a), [a], op
-    if name == "CONSTPOW":   # a power by a constant that CasADi does not turn into products
+    if name == "CONSTPOW":  # a power by a constant that CasADi does not turn into products
         return ca.SX.binary(op, a, ca.SX(1.7)), [a], op
     return ca.SX.binary(op, a, b), [a, b], op
 
@@ -66,25 +113,41 @@ def test_an_operation_prints_exactly_when_it_has_a_rounding_rule(name):
 def test_the_table_covers_every_operation_the_paper_laws_need_and_more():
     names = {n for n in dir(ca) if n.startswith("OP_")}
     covered = {n for n in names if getattr(ca, n) in OPERATIONS}
-    assert {"OP_EXP", "OP_TAN", "OP_ATAN2", "OP_SQRT", "OP_POW", "OP_TWICE", "OP_INV",
-            "OP_AND", "OP_IF_ELSE_ZERO"} <= covered
+    assert {
+        "OP_EXP",
+        "OP_TAN",
+        "OP_ATAN2",
+        "OP_SQRT",
+        "OP_POW",
+        "OP_TWICE",
+        "OP_INV",
+        "OP_AND",
+        "OP_IF_ELSE_ZERO",
+    } <= covered
     # float builds call the f variants of libm, never a double function
     assert OPERATIONS[ca.OP_EXP].c_name("float") == "expf"
-    assert OPERATIONS[ca.OP_FMIN].c_name("float") == "min"   # a helper of the printer
+    assert OPERATIONS[ca.OP_FMIN].c_name("float") == "min"  # a helper of the printer
 
 
 def _exotic_program() -> Program:
     """A made-up law whose every line uses operations the paper's laws do not."""
-    prog = Program("operations beyond the paper's", [
-        StateArray("q", ("q1", "q2"), (0.5, -0.25), "two made-up states")])
+    prog = Program(
+        "operations beyond the paper's",
+        [StateArray("q", ("q1", "q2"), (0.5, -0.25), "two made-up states")],
+    )
     y, ref, q = prog.y, prog.ref, prog.state["q"]
     gain = prog.constant("gain", 0.75, "a made-up gain")
     e = prog.let("e", ref["z"] - y["z"], "error")
     prog.command("U1", gain * ca.exp(0.1 * e) + ca.tan(0.5 * y["phi"]))
     prog.command("U2", ca.atan2(y["theta"], 1 + y["dz"] ** 2) * ca.sqrt(1 + y["psi"] ** 2))
     prog.command("U3", ca.log(1 + y["dphi"] ** 2) - ca.hypot(q[0], y["dtheta"]) / (2 + q[1] ** 2))
-    prog.command("U4", ca.sinh(0.2 * e) * ca.cosh(0.1 * y["dpsi"]) + ca.asinh(q[1]) + ca.erf(e)
-                 + ca.if_else(e > 0, ca.expm1(0.01 * e), ca.log1p(0.01 * e * e)))
+    prog.command(
+        "U4",
+        ca.sinh(0.2 * e) * ca.cosh(0.1 * y["dpsi"])
+        + ca.asinh(q[1])
+        + ca.erf(e)
+        + ca.if_else(e > 0, ca.expm1(0.01 * e), ca.log1p(0.01 * e * e)),
+    )
     prog.update("q", 0, q[0] + 0.01 * ca.atan(e) * ca.power(1.5 + ca.sin(q[1]), 1.3))
     prog.update("q", 1, q[1] - 0.01 * ca.tanh(e) * ca.acos(0.5 * ca.cos(q[0])))
     return prog
@@ -103,7 +166,7 @@ def test_a_law_with_exp_and_tan_prints_and_passes_the_sil_step_check(tmp_path, p
         assert a.passed and a.max_rel_error <= DOUBLE_REL_TOL, a
     else:
         assert a.passed and a.max_ulps <= FLOAT_ULP_TOL, a
-        assert a.max_ulps > 0   # float really rounded: the bound was exercised
+        assert a.max_ulps > 0  # float really rounded: the bound was exercised
 
 
 def test_the_float_bound_of_exp_and_tan_catches_a_wrong_constant(tmp_path):
@@ -112,8 +175,9 @@ def test_the_float_bound_of_exp_and_tan_catches_a_wrong_constant(tmp_path):
     cfg = make_config(name="ops", precision="float")
     program = _exotic_program()
     wrong = _exotic_program()
-    wrong.constants[0] = type(wrong.constants[0])(wrong.constants[0].sym, 0.75 * (1 + 1e-5),
-                                                  wrong.constants[0].doc)
+    wrong.constants[0] = type(wrong.constants[0])(
+        wrong.constants[0].sym, 0.75 * (1 + 1e-5), wrong.constants[0].doc
+    )
     write_atomically(render(cfg, wrong), tmp_path / "ops")
     c = CController(tmp_path / "ops", "ops", tmp_path / "build")
     a = step_agreement(program, c, n=3000, seed=7)

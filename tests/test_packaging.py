@@ -15,9 +15,21 @@ from conftest import ROOT
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory):
     out = tmp_path_factory.mktemp("wheel")
-    proc = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps",
-                           "--no-build-isolation", "-w", str(out), str(ROOT)],
-                          capture_output=True, text=True)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "--no-deps",
+            "--no-build-isolation",
+            "-w",
+            str(out),
+            str(ROOT),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 0, proc.stdout + proc.stderr
     return next(out.glob("asmcgen-*.whl"))
 
@@ -37,15 +49,24 @@ def test_wheel_contains_templates_and_default_config(wheel):
 def test_unpacked_wheel_generates_the_committed_code(wheel, tmp_path):
     site = tmp_path / "site"
     zipfile.ZipFile(wheel).extractall(site)
-    code = ("import sys; from asmcgen.codegen.render import templates_dir; "
-            "from asmcgen.firmware import firmware_dir; "
-            "print(templates_dir()); print(firmware_dir()); from asmcgen.cli import main; "
-            f"sys.exit(main(['generate', '--check', '-o', {str(ROOT / 'generated')!r}]))")
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          cwd=tmp_path, env={"PYTHONPATH": str(site), "PATH": "/usr/bin:/bin"})
+    code = (
+        "import sys; from asmcgen.codegen.render import templates_dir; "
+        "from asmcgen.firmware import firmware_dir; "
+        "print(templates_dir()); print(firmware_dir()); from asmcgen.cli import main; "
+        f"sys.exit(main(['generate', '--check', '-o', {str(ROOT / 'generated')!r}]))"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        env={"PYTHONPATH": str(site), "PATH": "/usr/bin:/bin"},
+    )
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    assert proc.stdout.splitlines()[:2] == [str(site / "asmcgen" / "templates"),
-                                            str(site / "asmcgen" / "firmware_stub")]
+    assert proc.stdout.splitlines()[:2] == [
+        str(site / "asmcgen" / "templates"),
+        str(site / "asmcgen" / "firmware_stub"),
+    ]
 
 
 def test_console_script_is_installed():

@@ -19,18 +19,37 @@ def _compile(tmp_path, exprs, precision):
     real = "real_t"
     p = Printer(real=real, precision=precision, helper_prefix="t_")
     body = p.assignments([(f"out[{i}]", e, False) for i, e in enumerate(exprs)])
-    src = "\n".join([
-        "#include <math.h>",
-        f"typedef {precision} {real};",
-        *p.helpers(),
-        f"void f(const {real} *in, {real} *out);",
-        f"void f(const {real} *in, {real} *out)",
-        "{", *("    " + line for line in body), "}", ""])
+    src = "\n".join(
+        [
+            "#include <math.h>",
+            f"typedef {precision} {real};",
+            *p.helpers(),
+            f"void f(const {real} *in, {real} *out);",
+            f"void f(const {real} *in, {real} *out)",
+            "{",
+            *("    " + line for line in body),
+            "}",
+            "",
+        ]
+    )
     (tmp_path / "f.c").write_text(src)
     lib = tmp_path / "libf.so"
-    proc = subprocess.run([host_compiler(), C_STANDARD, *C_WARNINGS, C_OPTIMIZE, "-fPIC",
-                           "-shared", str(tmp_path / "f.c"), "-o", str(lib), "-lm"],
-                          capture_output=True, text=True)
+    proc = subprocess.run(
+        [
+            host_compiler(),
+            C_STANDARD,
+            *C_WARNINGS,
+            C_OPTIMIZE,
+            "-fPIC",
+            "-shared",
+            str(tmp_path / "f.c"),
+            "-o",
+            str(lib),
+            "-lm",
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 0, proc.stderr + src
     ffi = cffi.FFI()
     ffi.cdef(f"typedef {precision} {real}; void f(const {real} *in, {real} *out);")
@@ -44,16 +63,33 @@ def _inputs():
 def _random_tree(rng, leaves, depth):
     """An expression over every operation the printer spells, built by CasADi's own operators."""
     if depth == 0 or rng.random() < 0.15:
-        return leaves[rng.integers(len(leaves))] if rng.random() < 0.8 else ca.SX(
-            float(rng.choice([-2.5, 0.5, 3.0, 1e-3, 1.0, -1.0])))
+        return (
+            leaves[rng.integers(len(leaves))]
+            if rng.random() < 0.8
+            else ca.SX(float(rng.choice([-2.5, 0.5, 3.0, 1e-3, 1.0, -1.0])))
+        )
     a = _random_tree(rng, leaves, depth - 1)
     b = _random_tree(rng, leaves, depth - 1)
     ops = [
-        lambda: a + b, lambda: a - b, lambda: a * b, lambda: a / (2.0 + b * b), lambda: -a,
-        lambda: ca.sin(a), lambda: ca.cos(a), lambda: ca.tanh(a), lambda: ca.fabs(a),
-        lambda: ca.sign(a), lambda: ca.fmin(a, b), lambda: ca.fmax(a, b), lambda: a * a,
-        lambda: 2 * a, lambda: ca.sqrt(1.0 + a * a), lambda: ca.exp(ca.tanh(a)),
-        lambda: ca.atan2(a, b), lambda: ca.if_else(a < b, a, b), lambda: ca.log(1.0 + a * a),
+        lambda: a + b,
+        lambda: a - b,
+        lambda: a * b,
+        lambda: a / (2.0 + b * b),
+        lambda: -a,
+        lambda: ca.sin(a),
+        lambda: ca.cos(a),
+        lambda: ca.tanh(a),
+        lambda: ca.fabs(a),
+        lambda: ca.sign(a),
+        lambda: ca.fmin(a, b),
+        lambda: ca.fmax(a, b),
+        lambda: a * a,
+        lambda: 2 * a,
+        lambda: ca.sqrt(1.0 + a * a),
+        lambda: ca.exp(ca.tanh(a)),
+        lambda: ca.atan2(a, b),
+        lambda: ca.if_else(a < b, a, b),
+        lambda: ca.log(1.0 + a * a),
     ]
     return ops[rng.integers(len(ops))]()
 
@@ -94,8 +130,10 @@ def test_order_of_evaluation_is_kept():
     """a - (b - c) and a / (b * c) keep their parentheses; (a - b) - c needs none."""
     a, b, c = (ca.SX.sym(n) for n in "abc")
     p = Printer(real="r", precision="double")
+
     def line(e):
         return p.assignments([("o", e, False)])[-1]
+
     assert line(a - (b - c)) == "o = a - (b - c);"
     assert line((a - b) - c) == "o = a - b - c;"
     assert line(a / (b * c)) == "o = a/(b*c);"

@@ -21,8 +21,12 @@ def _build(cfg) -> Program:
     y, ref, xi = prog.y, prog.ref, prog.state["xi"]
     kp, kd = prog.constant("kp", p["kp"], "1/s^2"), prog.constant("kd", p["kd"], "1/s")
     tilt = prog.thrust_tilt(cfg.guards.cos_floor)
-    for axis, command, inertia in (("z", "U1", v.m), ("phi", "U2", v.Jx / v.L),
-                                   ("theta", "U3", v.Jy / v.L), ("psi", "U4", v.Jz / v.f)):
+    for axis, command, inertia in (
+        ("z", "U1", v.m),
+        ("phi", "U2", v.Jx / v.L),
+        ("theta", "U3", v.Jy / v.L),
+        ("psi", "U4", v.Jz / v.f),
+    ):
         e = prog.let(f"e_{axis}", ref[axis] - y[axis])
         pd = kp * e + kd * (ref["d" + axis] - y["d" + axis])
         if axis == "z":
@@ -38,24 +42,42 @@ def _check(cfg) -> list[Finding]:
     return [] if kd * cfg.sample_time < 1 else [Finding("pd.kd", "too fast for the step")]
 
 
-TOY_LAW = Law("pd", "Toy PD law", {
-    "kp": Field("real", "proportional gain", domain="positive", default=4.0),
-    "kd": Field("real", "derivative gain", domain="positive", default=4.0),
-}, _build, _check)
+TOY_LAW = Law(
+    "pd",
+    "Toy PD law",
+    {
+        "kp": Field("real", "proportional gain", domain="positive", default=4.0),
+        "kd": Field("real", "derivative gain", domain="positive", default=4.0),
+    },
+    _build,
+    _check,
+)
 
 
 def _decoupled(v, x, U, d):
     """Four double integrators, thrust tilted: the paper's model without drag and coupling."""
     _, dz, phi, dphi, theta, dtheta, _, dpsi = ca.vertsplit(x)
-    return ca.vertcat(dz, U[0] * ca.cos(phi) * ca.cos(theta) / v.m - v.g + d[0],
-                      dphi, v.L * U[1] / v.Jx + d[1], dtheta, v.L * U[2] / v.Jy + d[2],
-                      dpsi, v.f * U[3] / v.Jz + d[3])
+    return ca.vertcat(
+        dz,
+        U[0] * ca.cos(phi) * ca.cos(theta) / v.m - v.g + d[0],
+        dphi,
+        v.L * U[1] / v.Jx + d[1],
+        dtheta,
+        v.L * U[2] / v.Jy + d[2],
+        dpsi,
+        v.f * U[3] / v.Jz + d[3],
+    )
 
 
-TOY_PLANT = PlantModel("decoupled", "four double integrators",
-                       ("z", "dz", "phi", "dphi", "theta", "dtheta", "psi", "dpsi"), _decoupled,
-                       lambda x: x[[0, 2, 4, 6, 1, 3, 5, 7]], ("z", "phi", "theta", "psi"),
-                       "four double integrators")
+TOY_PLANT = PlantModel(
+    "decoupled",
+    "four double integrators",
+    ("z", "dz", "phi", "dphi", "theta", "dtheta", "psi", "dpsi"),
+    _decoupled,
+    lambda x: x[[0, 2, 4, 6, 1, 3, 5, 7]],
+    ("z", "phi", "theta", "psi"),
+    "four double integrators",
+)
 
 TOML = """name = "toy"
 law = "{law}"
@@ -92,13 +114,13 @@ def test_a_toy_law_and_plant_flow_through_generate_and_sil(tmp_path, capsys):
         assert cli.main(["sil", str(path), "--plant", "decoupled", "--samples", "300"]) == 0
         out = capsys.readouterr().out
         assert "SIL of toy (pd, double" in out and "on the decoupled plant" in out
-        assert "(reported)" in out   # not held to the paper's claims for ASMC
+        assert "(reported)" in out  # not held to the paper's claims for ASMC
         assert out.rstrip().endswith("SIL passed")
         # It really flew: of the paper's 8 m step, less than half a metre is left for t >= 10 s
         # (the sin(t) disturbance alone leaves 1/|kp - 1 + j kd| = 0.2 m with these gains).
         e_z = next(line for line in out.splitlines() if line.startswith("(c) C loop, max |e_z|"))
         assert 0.2 * 0.9 < float(e_z.split()[-3]) < 0.5
-        with pytest.raises(SystemExit):   # argparse refuses an unregistered plant
+        with pytest.raises(SystemExit):  # argparse refuses an unregistered plant
             cli.main(["sil", str(path), "--plant", "rigidd"])
     # Outside the block neither exists any more: [pd] is an unknown section again.
     with pytest.raises(UserError, match="toy.toml: pd: unknown key 'pd'"):

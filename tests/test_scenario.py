@@ -14,10 +14,16 @@ from asmcgen.sim import SCENARIOS, scenario_of
 
 from conftest import DEFAULT_TOML, run_cli
 
-OWN = {"name": "wave", "duration": 12.0, "step": [1.0, 0.0, 0.1, 0.0],
-       "ramp": [0.05, 0.0, 0.0, 0.01], "amplitude": [0.5, 0.1, 0.0, 0.2],
-       "frequency": [0.7, 2.0, 0.0, 1.3], "disturbance": [0, 0, 0.5, 0.2, 0.2, 0.1],
-       "disturbance_frequency": [1, 1, 2, 3, 3, 0.5]}
+OWN = {
+    "name": "wave",
+    "duration": 12.0,
+    "step": [1.0, 0.0, 0.1, 0.0],
+    "ramp": [0.05, 0.0, 0.0, 0.01],
+    "amplitude": [0.5, 0.1, 0.0, 0.2],
+    "frequency": [0.7, 2.0, 0.0, 1.3],
+    "disturbance": [0, 0, 0.5, 0.2, 0.2, 0.1],
+    "disturbance_frequency": [1, 1, 2, 3, 3, 0.5],
+}
 
 
 def _cfg(scenario=None):
@@ -37,9 +43,11 @@ def test_the_reference_and_its_derivatives_agree_by_finite_differences():
         np.testing.assert_allclose((rp[4:8] - rm[4:8]) / (2 * h), r0[8:12], atol=1e-6)
     assert sc.reference(0.0)[0] == 1.0
     d = ca.Function("d", [t := ca.SX.sym("t")], [ca.vertcat(*sc.disturbance(t))])
-    np.testing.assert_allclose(np.array(d(0.4)).ravel(),
-                               np.array(OWN["disturbance"]) * np.sin(
-                                   np.array(OWN["disturbance_frequency"]) * 0.4), atol=1e-15)
+    np.testing.assert_allclose(
+        np.array(d(0.4)).ravel(),
+        np.array(OWN["disturbance"]) * np.sin(np.array(OWN["disturbance_frequency"]) * 0.4),
+        atol=1e-15,
+    )
 
 
 def test_a_configuration_without_scenario_flies_the_papers_and_keeps_its_hash():
@@ -53,12 +61,15 @@ def test_a_configuration_without_scenario_flies_the_papers_and_keeps_its_hash():
         scenario_of(own, "hover")
 
 
-@pytest.mark.parametrize("change, words", [
-    ({"window": [8.0, 30.0]}, "scenario.window"),
-    ({"name": "paper"}, "scenario.name"),
-    ({"bounds": [0.02, 0.0, 0.01, 0.01]}, "scenario.bounds[1]"),
-    ({"stepp": [1, 0, 0, 0]}, "did you mean 'step'"),
-])
+@pytest.mark.parametrize(
+    "change, words",
+    [
+        ({"window": [8.0, 30.0]}, "scenario.window"),
+        ({"name": "paper"}, "scenario.name"),
+        ({"bounds": [0.02, 0.0, 0.01, 0.01]}, "scenario.bounds[1]"),
+        ({"stepp": [1, 0, 0, 0]}, "did you mean 'step'"),
+    ],
+)
 def test_a_bad_scenario_is_refused_naming_the_key(change, words):
     with pytest.raises(UserError, match=words.replace("[", r"\[").replace("]", r"\]")):
         _cfg({**OWN, **change})
@@ -67,8 +78,10 @@ def test_a_bad_scenario_is_refused_naming_the_key(change, words):
 def test_simulate_flies_the_configurations_scenario_by_default(tmp_path):
     raw = cfgmod.read_toml(DEFAULT_TOML)
     path = tmp_path / "hover.toml"
-    path.write_text(DEFAULT_TOML.read_text() + '\n[scenario]\nname = "hover"\nduration = 10.0\n'
-                    'step = [1.0, 0.0, 0.0, 0.0]\n')
+    path.write_text(
+        DEFAULT_TOML.read_text() + '\n[scenario]\nname = "hover"\nduration = 10.0\n'
+        "step = [1.0, 0.0, 0.0, 0.0]\n"
+    )
     r = run_cli("simulate", path, "-o", tmp_path / "out")
     assert r.returncode == 0, r.stderr
     assert r.stdout.startswith("hover: 10 s") and (tmp_path / "out" / "hover.csv").is_file()

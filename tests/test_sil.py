@@ -49,11 +49,14 @@ def test_per_step_check_catches_a_wrong_coefficient(tmp_path):
     assert not a.passed and a.worst_output == "next beta7_hat"
 
 
-@pytest.mark.parametrize("key,value,output", [
-    ("asmc.gamma", [4, 0.005, 3.2, 10, 3.2, 15, 220 * (1 + 1e-5), 1], "next beta7_hat"),
-    ("asmc.k", [1000 * (1 + 1e-5), 20, 20, 1000], "u.U1"),
-    ("asmc.c", [1, 4, 4, 4 * (1 + 1e-5)], "u.U4"),
-])
+@pytest.mark.parametrize(
+    "key,value,output",
+    [
+        ("asmc.gamma", [4, 0.005, 3.2, 10, 3.2, 15, 220 * (1 + 1e-5), 1], "next beta7_hat"),
+        ("asmc.k", [1000 * (1 + 1e-5), 20, 20, 1000], "u.U1"),
+        ("asmc.c", [1, 4, 4, 4 * (1 + 1e-5)], "u.U4"),
+    ],
+)
 def test_float_check_catches_a_gain_wrong_by_1e_5(tmp_path, key, value, output):
     program, _ = pipeline.generate(make_config(precision="float"))
     _, c_wrong = pipeline.c_controller(make_config(precision="float", **{key: value}), tmp_path)
@@ -64,8 +67,9 @@ def test_float_check_catches_a_gain_wrong_by_1e_5(tmp_path, key, value, output):
 def test_closed_loop_agreement_in_double(compiled):
     cfg, program, c = compiled("double", "sat")
     sc = SCENARIOS["paper"]
-    loop, tc, tr = closed_loop_agreement(program, c, make_plant(cfg, sc), sc, cfg.sample_time,
-                                         CLOSED_LOOP_TOL["double"])
+    loop, tc, tr = closed_loop_agreement(
+        program, c, make_plant(cfg, sc), sc, cfg.sample_time, CLOSED_LOOP_TOL["double"]
+    )
     assert loop.passed and loop.max_state_error <= 1e-9, loop
     assert loop.steps == 20001
     assert np.abs(tc.x[-1] - tc.x[0]).max() > 1  # it flew: an identity would also "agree"
@@ -81,8 +85,11 @@ def test_sil_report_in_float_passes_with_the_tracking_the_paper_claims(compiled)
     assert r.lines()[-1] == "SIL passed"
     assert any(line.startswith("(a) per step, max error [ulps of terms]") for line in r.lines())
     # (b) gives each of its three measures its own verdict against the same limit
-    rows = [line for line in r.lines() if line.startswith(("(b) closed loop", "    max |U_C",
-                                                           "    max |est_C"))]
+    rows = [
+        line
+        for line in r.lines()
+        if line.startswith(("(b) closed loop", "    max |U_C", "    max |est_C"))
+    ]
     limit = f"{CLOSED_LOOP_TOL['float']:12.1e}"
     assert len(rows) == 3 and all(row.endswith(f"{limit}  ok") for row in rows), rows
     assert r.loop.state_passed and r.loop.command_passed and r.loop.estimate_passed
@@ -96,9 +103,10 @@ def test_sil_report_fails_on_tracking_that_misses_the_scenario_bounds(compiled):
     sc = dataclasses.replace(SCENARIOS["paper"], duration=2.0, window=(1.0, 2.0))
     r = sil.run(cfg, program, c, make_plant(cfg, sc), sc, samples=500)
     assert r.step.passed and r.loop.passed and not r.tracking_passed and not r.passed
-    assert r.tracking_error[0] > 1.0   # metres: exp(-1) of the 8 m step is still to go
+    assert r.tracking_error[0] > 1.0  # metres: exp(-1) of the 8 m step is still to go
     assert r.lines()[-1] == "SIL FAILED" and any(
-        line.startswith("(c) C loop, max |e_z|") and line.endswith("FAIL") for line in r.lines())
+        line.startswith("(c) C loop, max |e_z|") and line.endswith("FAIL") for line in r.lines()
+    )
 
 
 def test_sil_command_prints_the_report_and_passes():
@@ -124,8 +132,19 @@ def test_generated_c_agrees_with_casadis_own_code_generation(compiled, tmp_path)
     cg.add(f)
     cg.generate(str(tmp_path) + "/")
     lib = tmp_path / "liboracle.so"
-    subprocess.run([host_compiler(), "-O2", "-fPIC", "-shared", str(tmp_path / "oracle.c"),
-                    "-o", str(lib), "-lm"], check=True)
+    subprocess.run(
+        [
+            host_compiler(),
+            "-O2",
+            "-fPIC",
+            "-shared",
+            str(tmp_path / "oracle.c"),
+            "-o",
+            str(lib),
+            "-lm",
+        ],
+        check=True,
+    )
     ffi = cffi.FFI()
     ffi.cdef("int oracle(const double** arg, double** res, long long* iw, double* w, int mem);")
     so = ffi.dlopen(str(lib))
@@ -160,8 +179,10 @@ def test_two_instances_do_not_share_state(compiled):
     interleaved = [[], []]
     for y in ys:
         for i in (0, 1):
-            meas = ffi.new("asmc_measurement *", dict(zip(
-                ("z", "phi", "theta", "psi", "dz", "dphi", "dtheta", "dpsi"), y.tolist())))
+            meas = ffi.new(
+                "asmc_measurement *",
+                dict(zip(("z", "phi", "theta", "psi", "dz", "dphi", "dtheta", "dpsi"), y.tolist())),
+            )
             assert lib.asmc_step(states[i], meas, refs[i], u) == 0
             interleaved[i].append((u.U1, u.U2, u.U3, u.U4))
     for i in (0, 1):
@@ -208,8 +229,10 @@ def test_float_check_rounds_its_inputs_to_float_first():
     for k in range(500):
         c.set_state(x[k])
         u_ref = np.asarray(f(y[k], ref[k], x[k], p)[0], float).ravel()
-        worst = max(worst, float(np.max(np.abs(c.step(y[k], ref[k]) - u_ref)
-                                        / np.maximum(np.abs(u_ref), 1e-300))))
+        worst = max(
+            worst,
+            float(np.max(np.abs(c.step(y[k], ref[k]) - u_ref) / np.maximum(np.abs(u_ref), 1e-300))),
+        )
     assert worst > 1e3 * DOUBLE_REL_TOL
 
 
@@ -228,12 +251,14 @@ def test_closed_loop_check_catches_a_controller_that_flies_differently(compiled,
     """The closed-loop check can fail: over 1 s of the paper scenario, C built from a law with
     gamma7 wrong by 1e-3 relative flies finitely but apart from the reference."""
     import dataclasses
+
     cfg, program, _ = compiled("double", "sat")
     wrong = make_config(**{"asmc.gamma": [4, 0.005, 3.2, 10, 3.2, 15, 220 * (1 + 1e-3), 1]})
     _, c_wrong = pipeline.c_controller(wrong, tmp_path)
     sc = dataclasses.replace(SCENARIOS["paper"], duration=1.0)
-    loop, tc, _ = closed_loop_agreement(program, c_wrong, make_plant(cfg, sc), sc,
-                                        cfg.sample_time, CLOSED_LOOP_TOL["double"])
+    loop, tc, _ = closed_loop_agreement(
+        program, c_wrong, make_plant(cfg, sc), sc, cfg.sample_time, CLOSED_LOOP_TOL["double"]
+    )
     assert np.all(np.isfinite(tc.x)) and loop.max_estimate_error > CLOSED_LOOP_TOL["double"]
     assert not loop.passed, loop
 

@@ -17,7 +17,7 @@ def test_paper_scenario_tracks_within_bounds_with_the_c_controller(compiled, pla
     sc = SCENARIOS["paper"]
     tr = simulate(c, make_plant(cfg, sc, plant), sc, cfg.sample_time, program.state_names())
     err = tr.max_tracking_error((10.0, 20.0))
-    assert err[0] <= 0.02, err          # |e_z| <= 0.02 m
+    assert err[0] <= 0.02, err  # |e_z| <= 0.02 m
     assert np.all(err[1:] <= 0.01), err  # |e_phi|, |e_theta|, |e_psi| <= 0.01 rad
     # The estimate of beta1 = m settles near the true mass (Fig. 3), though Remark 4 promises no
     # convergence in general.
@@ -29,8 +29,13 @@ def test_simulate_writes_csv_and_figures(tmp_path):
     proc = run_cli("simulate", "--scenario", "paper", "-o", out)
     assert proc.returncode == 0, proc.stderr
     names = sorted(p.name for p in out.iterdir())
-    assert names == ["fig3_beta_estimates.png", "fig4_delta_estimates.png", "fig5_commands.png",
-                     "fig6_tracking.png", "paper.csv"]
+    assert names == [
+        "fig3_beta_estimates.png",
+        "fig4_delta_estimates.png",
+        "fig5_commands.png",
+        "fig6_tracking.png",
+        "paper.csv",
+    ]
     for png in out.glob("*.png"):
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
     with open(out / "paper.csv") as fh:

@@ -33,12 +33,15 @@ def _table(report: str) -> list[list[str]]:
 def test_every_file_is_written(paper):
     out, proc = paper
     names = {p.name for p in out.iterdir()}
-    assert names == ({f"{e}-{c}.csv" for e, c in study.RUNS} | {n for n, _ in study.FIGURES}
-                     | {"report.md", "fronts.csv", "matched.csv"})
+    assert names == (
+        {f"{e}-{c}.csv" for e, c in study.RUNS}
+        | {n for n, _ in study.FIGURES}
+        | {"report.md", "fronts.csv", "matched.csv"}
+    )
     for name, _ in study.FIGURES:
         data = (out / name).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 20_000, name
-    assert f"[{len(study.RUNS)}/{len(study.RUNS)}]" in proc.stderr   # progress was shown
+    assert f"[{len(study.RUNS)}/{len(study.RUNS)}]" in proc.stderr  # progress was shown
     assert "fronts: " in proc.stderr and "matched in" in proc.stderr
 
 
@@ -55,7 +58,7 @@ def test_report_numbers_recompute_from_the_csvs(paper):
         assert rows == [r for r in table if r[0] == key]
     for tuning, (where, _, _) in study.TUNINGS.items():
         verdicts = study.claims(metrics, WINDOW, tuning)
-        assert len(verdicts) == (6 if tuning == "bandwidth" else 5)   # none on a matched number
+        assert len(verdicts) == (6 if tuning == "bandwidth" else 5)  # none on a matched number
         section = report.split(f"### {where[0].upper()}{where[1:]}\n", 1)[1].split("###")[0]
         for c in verdicts:
             assert f"- **{c.verdict.capitalize()}:** {c.text} {c.evidence}" in section
@@ -73,10 +76,12 @@ def test_report_numbers_recompute_from_the_csvs(paper):
     # the matched rows are the runs: the same configuration flown again in the same loop
     for r in matched:
         for i, axis in enumerate(hover.AXES):
-            assert metrics[f"nominal-{r['name']}"][axis][0].steady_state_error == \
-                pytest.approx(r[f"max_e_{axis}"], rel=1e-12)
-            assert metrics[f"noise-{r['name']}"][axis][1].chattering == \
-                pytest.approx(r[f"tv_U{i + 1}"], rel=1e-12)
+            assert metrics[f"nominal-{r['name']}"][axis][0].steady_state_error == pytest.approx(
+                r[f"max_e_{axis}"], rel=1e-12
+            )
+            assert metrics[f"noise-{r['name']}"][axis][1].chattering == pytest.approx(
+                r[f"tv_U{i + 1}"], rel=1e-12
+            )
 
 
 def test_matched_points_match_asmc_per_channel(paper):
@@ -85,18 +90,28 @@ def test_matched_points_match_asmc_per_channel(paper):
     out, _ = paper
     asmc, *matched = fronts.read_front_csv(out / "matched.csv")
     kinds = {r["name"]: r["quantity"] for r in matched}
-    assert kinds == {"lqr": "tv", "adrc": "tv", "lqr_int": "tv", "lqr_trk": "max_e",
-                     "adrc_trk": "max_e", "lqr_bw": "bandwidth", "adrc_bw": "bandwidth"}
-    m = {k: study.metrics_of(study.read_csv(out / f"noise-{k}.csv"), WINDOW)
-         for k in ("asmc", "lqr", "adrc", "lqr_int")}
+    assert kinds == {
+        "lqr": "tv",
+        "adrc": "tv",
+        "lqr_int": "tv",
+        "lqr_trk": "max_e",
+        "adrc_trk": "max_e",
+        "lqr_bw": "bandwidth",
+        "adrc_bw": "bandwidth",
+    }
+    m = {
+        k: study.metrics_of(study.read_csv(out / f"noise-{k}.csv"), WINDOW)
+        for k in ("asmc", "lqr", "adrc", "lqr_int")
+    }
     for r in matched:
         for i, axis in enumerate(hover.AXES):
-            assert r[f"reached_{axis}"] == 1.0    # on the front, not its closest end
+            assert r[f"reached_{axis}"] == 1.0  # on the front, not its closest end
             if r["quantity"] == "tv":
                 assert r[f"tv_U{i + 1}"] == pytest.approx(asmc[f"tv_U{i + 1}"], rel=0.10)
                 # and in the run's CSV, against ASMC's noisy run
                 assert m[r["name"]][axis][1].chattering == pytest.approx(
-                    m["asmc"][axis][1].chattering, rel=0.10)
+                    m["asmc"][axis][1].chattering, rel=0.10
+                )
             elif r["quantity"] == "max_e":
                 assert r[f"max_e_{axis}"] == pytest.approx(asmc[f"max_e_{axis}"], rel=0.10)
 
@@ -112,9 +127,16 @@ def test_fronts_are_monotone_where_theory_says(paper):
     rows = fronts.read_front_csv(out / "fronts.csv")
     for name in ("lqr", "lqr_int", "adrc", "asmc_phi"):
         knob = fronts.KNOBS[name]
-        pts = sorted((r for r in rows if r["knob"] == name and r["stable"]
-                      and max(r[f"max_e_{a}"] for a in hover.AXES[1:]) < 0.1),
-                     key=lambda r: knob.aggressive * r["scale_z"])
+        pts = sorted(
+            (
+                r
+                for r in rows
+                if r["knob"] == name
+                and r["stable"]
+                and max(r[f"max_e_{a}"] for a in hover.AXES[1:]) < 0.1
+            ),
+            key=lambda r: knob.aggressive * r["scale_z"],
+        )
         assert len(pts) >= 3, name
         for i, axis in enumerate(hover.AXES):
             e = np.array([r[f"max_e_{axis}"] for r in pts])
@@ -137,7 +159,7 @@ def test_noise_is_the_documented_seeded_gaussian_and_common_to_all_controllers(p
         np.testing.assert_allclose(n, noises[0], atol=1e-12)
     sigma = noises[0].std(axis=0)
     expected = [study.NOISE_SIGMA[f] for f in MEASUREMENT_FIELDS]
-    np.testing.assert_allclose(sigma, expected, rtol=0.03)     # 20001 samples: ~0.5 % sampling
+    np.testing.assert_allclose(sigma, expected, rtol=0.03)  # 20001 samples: ~0.5 % sampling
     assert np.abs(noises[0].mean(axis=0) / expected).max() < 0.05
     np.testing.assert_allclose(noises[0], study.measurement_noise(20000, 3), atol=1e-12)
 
@@ -187,9 +209,12 @@ def test_a_bad_configuration_writes_nothing(tmp_path):
 def test_an_unstable_asmc_design_is_refused_before_any_sweep(tmp_path):
     """k1 = 5000 at 1 kHz: Ts k1 / m = 2.15 > 2, the sampled reaching dynamics diverge."""
     bad = tmp_path / "bad.toml"
-    bad.write_text(shipped_config_path("asmc").read_text()
-                   .replace("k = [1000, 20, 20, 1000]", "k = [5000, 20, 20, 1000]"))
+    bad.write_text(
+        shipped_config_path("asmc")
+        .read_text()
+        .replace("k = [1000, 20, 20, 1000]", "k = [5000, 20, 20, 1000]")
+    )
     proc = run_cli("paper", bad, "--quick", "-o", tmp_path / "out")
     assert proc.returncode == 2 and "asmc.k[0]" in proc.stderr, proc.stderr
-    assert len(proc.stderr.strip().splitlines()) <= 2     # the progress line, then the error
+    assert len(proc.stderr.strip().splitlines()) <= 2  # the progress line, then the error
     assert not (tmp_path / "out").exists()

@@ -36,7 +36,7 @@ def test_wrap_breaks_before_operators_and_after_commas_only():
     lines = wrap(code, 60)
     assert all(len(line) <= 60 for line in lines) and len(lines) > 1
     assert all(line.startswith("    + ") for line in lines[1:])
-    assert " ".join(line.strip() for line in lines) == code   # nothing lost or reordered
+    assert " ".join(line.strip() for line in lines) == code  # nothing lost or reordered
     call = "y = f(" + ", ".join(f"argument{i}" for i in range(12)) + ");"
     assert all(line.endswith(",") for line in wrap(call, 50)[:-1])
 
@@ -50,7 +50,7 @@ def test_the_readme_commands_table_is_one_table_covering_every_command():
 
     text = (ROOT / "README.md").read_text(encoding="utf-8")
     start = text.index("| command | what it does |")
-    table = text[start:text.index("\n\n", start)].splitlines()
+    table = text[start : text.index("\n\n", start)].splitlines()
     assert all(line.startswith("| ") and line.endswith(" |") for line in table)
     parser = cli._parser()
     commands = next(a for a in parser._actions if a.dest == "command").choices

@@ -29,16 +29,22 @@ def test_no_c_syntax_in_the_law_layer(module):
     (docstrings, which may write `f(x) -> y`, aside)."""
     tree = ast.parse((LAWS_DIR / module).read_text(encoding="utf-8"))
     docstrings = {id(node.value) for node in ast.walk(tree) if isinstance(node, ast.Expr)}
-    strings = [node.value for node in ast.walk(tree) if isinstance(node, ast.Constant)
-               and isinstance(node.value, str) and id(node) not in docstrings]
+    strings = [
+        node.value
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Constant)
+        and isinstance(node.value, str)
+        and id(node) not in docstrings
+    ]
     for s in strings:
         assert "->" not in s and "next." not in s and "cmd." not in s, (module, s)
 
 
 @pytest.mark.parametrize("law", laws.LAWS.names())
 def test_every_symbol_a_law_reads_is_typed(law):
-    program = laws.build(make_config(law=law, **{"guards.u_min": [-1e4] * 4,
-                                                 "guards.u_max": [1e4] * 4}))
+    program = laws.build(
+        make_config(law=law, **{"guards.u_min": [-1e4] * 4, "guards.u_max": [1e4] * 4})
+    )
     lets = {st.sym.name() for st in program.statements if isinstance(st, Let)}
     constants = {c.name for c in program.constants}
     for st in program.statements:

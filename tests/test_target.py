@@ -15,7 +15,7 @@ from conftest import ROOT, make_config, run_cli
 
 
 def _nominal_betas(v):
-    return (v.m, v.Jx / v.L, v.Jy / v.L, v.Jz / v.f)   # beta1, beta3, beta5, beta7 (Sec. 3)
+    return (v.m, v.Jx / v.L, v.Jy / v.L, v.Jz / v.f)  # beta1, beta3, beta5, beta7 (Sec. 3)
 
 
 def test_shipped_drone_gains_contract_at_200_hz_where_the_papers_diverge():
@@ -24,24 +24,30 @@ def test_shipped_drone_gains_contract_at_200_hz_where_the_papers_diverge():
     assert cfg.sample_time <= 1 / 200 and cfg.precision == "float"
     for k, beta in zip(cfg.params["k"], _nominal_betas(cfg.vehicle)):
         assert abs(1 - cfg.sample_time * k / beta) < 0.6
-    paper = make_config()   # Tables 1-2
+    paper = make_config()  # Tables 1-2
     assert 1 - 0.005 * paper.params["k"][0] / paper.vehicle.m < -1
 
 
 @pytest.fixture(scope="module")
 def arm_builds(tmp_path_factory):
     cfg = laws.load_config(shipped_config_path("ardrone2"))
-    return {t: firmware.build(cfg, t, tmp_path_factory.mktemp(t))
-            for t in ("ardrone2", "ardrone2-armel")}
+    return {
+        t: firmware.build(cfg, t, tmp_path_factory.mktemp(t))
+        for t in ("ardrone2", "ardrone2-armel")
+    }
 
 
 @pytest.mark.parametrize("target", ["ardrone2", "ardrone2-armel"])
 def test_firmware_is_a_static_arm_binary(arm_builds, target):
     b = arm_builds[target]
-    header = subprocess.run([b.target.tool("readelf"), "-h", "-l", str(b.binary)],
-                            capture_output=True, text=True, check=True).stdout
+    header = subprocess.run(
+        [b.target.tool("readelf"), "-h", "-l", str(b.binary)],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
     assert "Machine:                           ARM" in header
-    assert "INTERP" not in header and "DYNAMIC" not in header     # no loader, no shared libs
+    assert "INTERP" not in header and "DYNAMIC" not in header  # no loader, no shared libs
     flags = "hard-float ABI" if target == "ardrone2" else "soft-float ABI"
     assert flags in header
     out = subprocess.run(b.command("--bench", "100"), capture_output=True, text=True, check=True)
@@ -51,9 +57,13 @@ def test_firmware_is_a_static_arm_binary(arm_builds, target):
 def test_arm_and_host_builds_compute_the_same(arm_builds, tmp_path):
     cfg = laws.load_config(shipped_config_path("ardrone2"))
     host = firmware.build(cfg, "host", tmp_path)
-    outs = {subprocess.run(b.command("--bench", "3000"), capture_output=True, text=True,
-                           check=True).stdout for b in (host, *arm_builds.values())}
-    assert len(outs) == 1, outs   # the checksum of 3000 steps' commands, bit for bit
+    outs = {
+        subprocess.run(
+            b.command("--bench", "3000"), capture_output=True, text=True, check=True
+        ).stdout
+        for b in (host, *arm_builds.values())
+    }
+    assert len(outs) == 1, outs  # the checksum of 3000 steps' commands, bit for bit
 
 
 def test_sizes_stack_and_instructions_are_measured(arm_builds):
@@ -61,15 +71,19 @@ def test_sizes_stack_and_instructions_are_measured(arm_builds):
     assert 0 < b.controller_text() < 4096 < b.firmware_text()
     assert 0 < b.step_stack() <= 512
     hf, el = b.instructions_per_step(), arm_builds["ardrone2-armel"].instructions_per_step()
-    assert 50 < hf < el   # armel's libm emulates its float math in double soft-float
+    assert 50 < hf < el  # armel's libm emulates its float math in double soft-float
 
 
 def test_build_command_reports_the_figures(tmp_path):
     proc = run_cli("build", "--target", "ardrone2", "-o", tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert (tmp_path / "ardrone2" / "asmc-firmware").is_file()
-    for what in (".text of the controller", ".text of the firmware", "stack of ardrone2_step",
-                 "instructions per controller step"):
+    for what in (
+        ".text of the controller",
+        ".text of the firmware",
+        "stack of ardrone2_step",
+        "instructions per controller step",
+    ):
         assert what in proc.stdout
 
 
@@ -77,24 +91,49 @@ def test_cppcheck_finds_nothing():
     cfg = laws.load_config(shipped_config_path("ardrone2"))
     files = [str(p) for p in (ROOT / "firmware_stub").glob("*.c")]
     files += [str(p) for p in (ROOT / "generated").glob("*/*.c")]
-    proc = subprocess.run(["cppcheck", "--enable=warning,style,performance,portability",
-                           "--error-exitcode=1", "--inline-suppr", "--quiet", "--std=c99",
-                           "-DCONTROLLER=ardrone2_", "-DCONTROLLER_UPPER=ARDRONE2_",
-                           '-DCONTROLLER_HEADER="ardrone2.h"', *firmware.motor_defines(cfg),
-                           f"-I{ROOT / 'generated' / 'ardrone2'}", *files],
-                          capture_output=True, text=True)
+    proc = subprocess.run(
+        [
+            "cppcheck",
+            "--enable=warning,style,performance,portability",
+            "--error-exitcode=1",
+            "--inline-suppr",
+            "--quiet",
+            "--std=c99",
+            "-DCONTROLLER=ardrone2_",
+            "-DCONTROLLER_UPPER=ARDRONE2_",
+            '-DCONTROLLER_HEADER="ardrone2.h"',
+            *firmware.motor_defines(cfg),
+            f"-I{ROOT / 'generated' / 'ardrone2'}",
+            *files,
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 0, proc.stdout + proc.stderr
 
 
 @pytest.mark.skipif(shutil.which("cmake") is None, reason="cmake is installed by ./setup.sh")
 def test_generated_cmake_files_cross_compile_the_controller(tmp_path):
     src = ROOT / "generated" / "ardrone2"
-    subprocess.run(["cmake", f"-DCMAKE_TOOLCHAIN_FILE={src / 'toolchain-ardrone2.cmake'}",
-                    "-S", str(src), "-B", str(tmp_path)], check=True, capture_output=True)
+    subprocess.run(
+        [
+            "cmake",
+            f"-DCMAKE_TOOLCHAIN_FILE={src / 'toolchain-ardrone2.cmake'}",
+            "-S",
+            str(src),
+            "-B",
+            str(tmp_path),
+        ],
+        check=True,
+        capture_output=True,
+    )
     subprocess.run(["cmake", "--build", str(tmp_path)], check=True, capture_output=True)
-    objdump = subprocess.run([TARGETS["ardrone2"].tool("objdump"), "-d",
-                              str(tmp_path / "libardrone2.a")], capture_output=True, text=True,
-                             check=True).stdout
+    objdump = subprocess.run(
+        [TARGETS["ardrone2"].tool("objdump"), "-d", str(tmp_path / "libardrone2.a")],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
     assert "ardrone2_step" in objdump and "vmul.f32" in objdump
 
 
@@ -107,21 +146,71 @@ def test_pil_agrees_tick_by_tick_and_tracks():
 
 # Every way a program can touch the OS, wait or tell the time that the firmware might call
 # directly (libc wrappers); only the platform layer may reference any of them.
-OS_CALLS = {"open", "open64", "openat", "close", "read", "write", "ioctl", "poll", "ppoll",
-            "select", "pselect", "epoll_wait", "fcntl", "fcntl64", "flock", "lockf", "tcgetattr",
-            "tcsetattr", "cfsetispeed", "cfsetospeed", "cfmakeraw", "clock_gettime",
-            "clock_nanosleep", "nanosleep", "usleep", "sleep", "time", "gettimeofday", "alarm",
-            "setitimer", "timer_create", "signal", "sigaction", "pthread_create", "mmap",
-            "__clock_gettime64", "__clock_nanosleep_time64", "__ioctl_time64", "__poll_chk"}
+OS_CALLS = {
+    "open",
+    "open64",
+    "openat",
+    "close",
+    "read",
+    "write",
+    "ioctl",
+    "poll",
+    "ppoll",
+    "select",
+    "pselect",
+    "epoll_wait",
+    "fcntl",
+    "fcntl64",
+    "flock",
+    "lockf",
+    "tcgetattr",
+    "tcsetattr",
+    "cfsetispeed",
+    "cfsetospeed",
+    "cfmakeraw",
+    "clock_gettime",
+    "clock_nanosleep",
+    "nanosleep",
+    "usleep",
+    "sleep",
+    "time",
+    "gettimeofday",
+    "alarm",
+    "setitimer",
+    "timer_create",
+    "signal",
+    "sigaction",
+    "pthread_create",
+    "mmap",
+    "__clock_gettime64",
+    "__clock_nanosleep_time64",
+    "__ioctl_time64",
+    "__poll_chk",
+}
 # What only platform_linux.c may call, and what it does call (platform.h lists the same).
-PLATFORM_CALLS = {"open", "close", "read", "write", "ioctl", "poll", "flock", "tcgetattr",
-                  "tcsetattr", "cfsetispeed", "cfsetospeed", "cfmakeraw", "clock_gettime",
-                  "clock_nanosleep", "sigaction"}
+PLATFORM_CALLS = {
+    "open",
+    "close",
+    "read",
+    "write",
+    "ioctl",
+    "poll",
+    "flock",
+    "tcgetattr",
+    "tcsetattr",
+    "cfsetispeed",
+    "cfsetospeed",
+    "cfmakeraw",
+    "clock_gettime",
+    "clock_nanosleep",
+    "sigaction",
+}
 
 
 def _undefined(b, obj):
-    out = subprocess.run([b.target.tool("nm"), "-u", str(obj)], capture_output=True, text=True,
-                         check=True).stdout.split()
+    out = subprocess.run(
+        [b.target.tool("nm"), "-u", str(obj)], capture_output=True, text=True, check=True
+    ).stdout.split()
     return {s for s in out if s != "U"}
 
 
@@ -161,18 +250,30 @@ int __wrap_clock_nanosleep(clockid_t c, int f, const struct timespec *r, struct 
 
 @pytest.mark.parametrize("target", ["host", "ardrone2"])
 def test_relink_wrapped_puts_a_shim_under_the_same_objects(arm_builds, tmp_path, target):
-    b = arm_builds[target] if target in arm_builds else firmware.build(
-        laws.load_config(shipped_config_path("ardrone2")), "host", tmp_path / "host")
+    b = (
+        arm_builds[target]
+        if target in arm_builds
+        else firmware.build(
+            laws.load_config(shipped_config_path("ardrone2")), "host", tmp_path / "host"
+        )
+    )
     (tmp_path / "shim.c").write_text(SHIM)
     shim = tmp_path / "shim.o"
-    subprocess.run([b.target.cc, *b.target.cflags, "-c", str(tmp_path / "shim.c"), "-o",
-                    str(shim)], check=True)
-    out = firmware.relink_wrapped(b, [shim], tmp_path / "wrapped",
-                                  wrapped=("clock_gettime", "clock_nanosleep"))
+    subprocess.run(
+        [b.target.cc, *b.target.cflags, "-c", str(tmp_path / "shim.c"), "-o", str(shim)], check=True
+    )
+    out = firmware.relink_wrapped(
+        b, [shim], tmp_path / "wrapped", wrapped=("clock_gettime", "clock_nanosleep")
+    )
     # 10 s of loop on the shim's clock: it returns at once, and the loop saw virtual time
-    line = subprocess.run([*b.target.runner, str(out), "--loop-test", "2000"], capture_output=True,
-                          text=True, check=True, timeout=20).stdout.split()
+    line = subprocess.run(
+        [*b.target.runner, str(out), "--loop-test", "2000"],
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=20,
+    ).stdout.split()
     elapsed = float(line[line.index("elapsed") + 1])
     assert elapsed == pytest.approx(10.0, abs=0.01)
     assert int(line[line.index("overruns") + 1]) == 0
-    assert b.binary.is_file() and out != b.binary     # the shipped binary is untouched
+    assert b.binary.is_file() and out != b.binary  # the shipped binary is untouched

@@ -7,9 +7,9 @@ without the tuning rule in view: a 650 mm hexa-class frame flown as a quad."""
 import math
 import tomllib
 
+import casadi as ca
 import numpy as np
 import pytest
-import casadi as ca
 
 from asmcgen import batch, laws, pipeline
 from asmcgen import config as cfgmod
@@ -38,7 +38,7 @@ name = "climb"
 step = [1.0, 0.2, 0.2, 0.2]
 disturbance = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]
 """
-STEPS = (1.0, 0.2, 0.2, 0.2)     # m, rad: a 1 m climb and 0.2 rad on every angle
+STEPS = (1.0, 0.2, 0.2, 0.2)  # m, rad: a 1 m climb and 0.2 rad on every angle
 
 
 def _tuned(tmp_path, text=HEXA):
@@ -62,7 +62,7 @@ def test_a_tuned_vehicle_not_shipped_holds_its_scenario_30_percent_heavier(tmp_p
     runner = batch.BatchRunner(batch.sources(cfg, "rigid"), tmp_path / "runner")
     v = np.array([getattr(cfg.vehicle, f) for f in batch.VEHICLE_FIELDS])
     v[batch.VEHICLE_FIELDS.index("m")] *= 1.3
-    dist = np.tile([1.0, 1.0, 0.0], (6, 1))                # A sin(w t + p): sin(t)
+    dist = np.tile([1.0, 1.0, 0.0], (6, 1))  # A sin(w t + p): sin(t)
     ref = np.zeros(12)
     ref[:4] = STEPS
     duration = 20.0
@@ -89,8 +89,17 @@ def test_every_tuned_value_says_how_it_was_derived(tmp_path):
             nxt = lines[i + 1] if i + 1 < len(lines) else ""
             assert "#" in line or nxt.lstrip().startswith("#"), line
     raw = tomllib.loads(text)
-    assert set(raw["asmc"]) >= {"c", "k", "gamma", "lambda", "boundary_layer", "beta0",
-                                "beta_min", "beta_max", "delta_max"}
+    assert set(raw["asmc"]) >= {
+        "c",
+        "k",
+        "gamma",
+        "lambda",
+        "boundary_layer",
+        "beta0",
+        "beta_min",
+        "beta_max",
+        "delta_max",
+    }
 
 
 def test_the_tuned_values_follow_the_rule_of_the_sampled_dynamics(tmp_path):
@@ -100,8 +109,16 @@ def test_the_tuned_values_follow_the_rule_of_the_sampled_dynamics(tmp_path):
     [-0.5, 1) for every beta the projection allows."""
     cfg = laws.load_config(_tuned(tmp_path))
     p, v, Ts = cfg.params, cfg.vehicle, cfg.sample_time
-    betas = [1.9, 0.015, 0.031 / 0.325, (0.033 - 0.058) / 0.325, 0.033 / 0.325,
-             (0.058 - 0.031) / 0.325, 0.058 / 0.018, (0.031 - 0.033) / 0.018]
+    betas = [
+        1.9,
+        0.015,
+        0.031 / 0.325,
+        (0.033 - 0.058) / 0.325,
+        0.033 / 0.325,
+        (0.058 - 0.031) / 0.325,
+        0.058 / 0.018,
+        (0.031 - 0.033) / 0.018,
+    ]
     np.testing.assert_allclose(p["beta0"], betas, rtol=1e-5)
     assert cfg.guards.u_max == (36.0, 18.0, 18.0, 18.0)
     assert cfg.guards.u_min == (0.0, -18.0, -18.0, -18.0)
@@ -109,7 +126,7 @@ def test_the_tuned_values_follow_the_rule_of_the_sampled_dynamics(tmp_path):
         factor = 1 - Ts * p["k"][i] / betas[j]
         assert 0 <= factor < 1
         assert p["beta_min"][j] <= betas[j] <= p["beta_max"][j]
-        assert p["beta_max"][j] >= 1.3 * betas[j]            # room for the heavier vehicle
+        assert p["beta_max"][j] >= 1.3 * betas[j]  # room for the heavier vehicle
         gain = p["k"][i] + p["delta_max"][i] / p["boundary_layer"][i]
         for b in (p["beta_min"][j], p["beta_max"][j]):
             assert -0.5 - 1e-9 <= 1 - Ts * gain / b < 1
@@ -119,18 +136,23 @@ def test_the_tuned_values_follow_the_rule_of_the_sampled_dynamics(tmp_path):
 
 
 def test_values_given_in_the_input_are_kept(tmp_path):
-    text = HEXA + '[asmc]\nc = [0.5, 3, 3, 2]\n'
+    text = HEXA + "[asmc]\nc = [0.5, 3, 3, 2]\n"
     raw = tomllib.loads(_tuned(tmp_path, text).read_text())
     assert raw["asmc"]["c"] == [0.5, 3, 3, 2]
 
 
-@pytest.mark.parametrize("edit, words", [
-    (lambda t: t.replace("thrust_max = 9.0             # N per rotor\n", ""),
-     "vehicle.thrust_max: missing"),
-    (lambda t: t.replace("thrust_max = 9.0", "thrust_max = 4.0"), "cannot hover"),
-    (lambda t: t + "[tuning]\ncontraktion = 0.4\n", "did you mean 'contraction'"),
-    (lambda t: t.replace('sample_time = 0.002', 'sample_time = -1'), "sample_time"),
-])
+@pytest.mark.parametrize(
+    "edit, words",
+    [
+        (
+            lambda t: t.replace("thrust_max = 9.0             # N per rotor\n", ""),
+            "vehicle.thrust_max: missing",
+        ),
+        (lambda t: t.replace("thrust_max = 9.0", "thrust_max = 4.0"), "cannot hover"),
+        (lambda t: t + "[tuning]\ncontraktion = 0.4\n", "did you mean 'contraction'"),
+        (lambda t: t.replace("sample_time = 0.002", "sample_time = -1"), "sample_time"),
+    ],
+)
 def test_a_bad_input_gives_one_line_and_writes_nothing(tmp_path, edit, words):
     src = tmp_path / "in.toml"
     src.write_text(edit(HEXA))
@@ -143,11 +165,11 @@ def test_a_bad_input_gives_one_line_and_writes_nothing(tmp_path, edit, words):
 def test_the_rotor_range_in_the_configuration():
     raw = cfgmod.read_toml(DEFAULT_TOML)
     plain = _parse(raw)
-    assert "thrust_max" not in plain.normalized()["vehicle"]     # older files keep their hash
+    assert "thrust_max" not in plain.normalized()["vehicle"]  # older files keep their hash
     assert math.isinf(plain.vehicle.thrust_max) and plain.guards.u_min == ()
     raw["vehicle"]["thrust_max"] = 12.0
     cfg = _parse(raw)
-    assert cfg.guards.u_min == (0.0, -24.0, -24.0, -24.0)         # limits follow the rotors
+    assert cfg.guards.u_min == (0.0, -24.0, -24.0, -24.0)  # limits follow the rotors
     assert cfg.guards.u_max == (48.0, 24.0, 24.0, 24.0)
     raw["vehicle"]["thrust_min"] = 13.0
     with pytest.raises(cfgmod.UserError, match="not above thrust_min"):
@@ -158,18 +180,30 @@ def test_the_rotor_range_in_the_configuration():
 
 
 def test_rotor_saturation_clamps_each_rotor_and_nothing_else():
-    v = _parse({**cfgmod.read_toml(DEFAULT_TOML),
-                "vehicle": {**cfgmod.read_toml(DEFAULT_TOML)["vehicle"],
-                            "thrust_max": 9.0, "thrust_min": 1.0}}).vehicle
-    within = ca.DM([20.0, 1.0, -2.0, 0.5])      # rotor forces 4.875..5.375 N
-    np.testing.assert_allclose(np.array(rotor_saturation(v, within)).ravel(), within.full().ravel(),
-                               rtol=1e-14)
-    np.testing.assert_allclose(np.array(rotor_saturation(v, ca.DM([100, 0, 0, 0]))).ravel(),
-                               [36, 0, 0, 0], atol=1e-12)
+    v = _parse(
+        {
+            **cfgmod.read_toml(DEFAULT_TOML),
+            "vehicle": {
+                **cfgmod.read_toml(DEFAULT_TOML)["vehicle"],
+                "thrust_max": 9.0,
+                "thrust_min": 1.0,
+            },
+        }
+    ).vehicle
+    within = ca.DM([20.0, 1.0, -2.0, 0.5])  # rotor forces 4.875..5.375 N
+    np.testing.assert_allclose(
+        np.array(rotor_saturation(v, within)).ravel(), within.full().ravel(), rtol=1e-14
+    )
+    np.testing.assert_allclose(
+        np.array(rotor_saturation(v, ca.DM([100, 0, 0, 0]))).ravel(), [36, 0, 0, 0], atol=1e-12
+    )
     # rotor 1 asked for 15 N, rotor 2 for -3 N: each clamped, then summed by eq. (5)
     U = ALLOCATION @ np.array([15.0, -3.0, 5.0, 5.0])
-    np.testing.assert_allclose(np.array(rotor_saturation(v, ca.DM(U))).ravel(),
-                               ALLOCATION @ np.array([9.0, 1.0, 5.0, 5.0]), atol=1e-12)
+    np.testing.assert_allclose(
+        np.array(rotor_saturation(v, ca.DM(U))).ravel(),
+        ALLOCATION @ np.array([9.0, 1.0, 5.0, 5.0]),
+        atol=1e-12,
+    )
 
 
 def test_the_batch_plant_saturates_as_the_python_plant_does(tmp_path):
@@ -179,14 +213,14 @@ def test_the_batch_plant_saturates_as_the_python_plant_does(tmp_path):
     runner = batch.BatchRunner(batch.sources(cfg, "rigid"), tmp_path / "runner")
     ref = np.zeros(12)
     ref[:4] = STEPS
-    scen = Scenario("climb", 0.4, lambda t: ref, lambda t: [ca.sin(t)] * 6, (0.0, 0.4),
-                    (0.02, 0.01, 0.01, 0.01))
+    scen = Scenario(
+        "climb", 0.4, lambda t: ref, lambda t: [ca.sin(t)] * 6, (0.0, 0.4), (0.02, 0.01, 0.01, 0.01)
+    )
     steps = 200
     v = np.array([getattr(cfg.vehicle, f) for f in batch.VEHICLE_FIELDS])
     xs, us, _ = runner.trajectory(steps, v, np.tile([1.0, 1.0, 0.0], (6, 1)), ref, 12)
     program, c = pipeline.c_controller(cfg, tmp_path / "c")
-    tr = simulate(c, make_plant(cfg, scen, "rigid"), scen, cfg.sample_time,
-                  program.state_names())
+    tr = simulate(c, make_plant(cfg, scen, "rigid"), scen, cfg.sample_time, program.state_names())
     assert us[:, 0].max() == pytest.approx(36.0)
     np.testing.assert_allclose(xs, tr.x, atol=1e-9)
 
@@ -194,8 +228,9 @@ def test_the_batch_plant_saturates_as_the_python_plant_does(tmp_path):
 def test_the_float_sil_of_a_tuned_vehicle_has_a_limit_and_a_true_verdict_on_every_row(tmp_path):
     """No FAIL beside a value under its limit, no ok beside one above it; the estimates are
     compared relative to their own scale (beta_hat1 in kg, delta_hat4 in N)."""
-    tuned = _tuned(tmp_path).read_text().replace('law = "asmc"',
-                                                 'law = "asmc"\nprecision = "float"')
+    tuned = (
+        _tuned(tmp_path).read_text().replace('law = "asmc"', 'law = "asmc"\nprecision = "float"')
+    )
     path = tmp_path / "float.toml"
     path.write_text(tuned)
     r = run_cli("sil", path, "--samples", "300")
@@ -205,7 +240,7 @@ def test_the_float_sil_of_a_tuned_vehicle_has_a_limit_and_a_true_verdict_on_ever
         *_, measured, limit, verdict = row.split()
         assert (verdict == "ok") == (float(measured) <= float(limit)), row
     assert r.returncode == 0 and "SIL passed" in r.stdout
-    assert "scenario 'climb'" in r.stdout          # the configuration's own scenario
+    assert "scenario 'climb'" in r.stdout  # the configuration's own scenario
 
 
 FLEET = ("crazyflie", "f450", "ardrone2_tuned", "paper_tuned")
@@ -223,8 +258,9 @@ def test_the_fleet_is_tuned_from_its_vehicles_and_flies_its_own_scenario(tmp_pat
     from conftest import ROOT
 
     vehicle = cfgmod.shipped_config_path("vehicles/" + name)
-    assert tunemod.tune_file(vehicle) == cfgmod.shipped_config_path(name).read_text(), \
+    assert tunemod.tune_file(vehicle) == cfgmod.shipped_config_path(name).read_text(), (
         "stale: run `make tune`"
+    )
     cfg = laws.load_config(cfgmod.shipped_config_path(name))
     assert not stale_diff(pipeline.generate(cfg)[1], ROOT / "generated" / name)
     sc = scenario_of(cfg)
@@ -252,20 +288,30 @@ def test_campaign_noise_streams_are_those_the_worst_runs_are_reflown_with(tmp_pa
     from asmcgen import montecarlo
 
     cfg = laws.load_config(cfgmod.shipped_config_path("f450"))
-    c = montecarlo.Campaign(3, 2.0, 7, 0.3, noise=(0.01, 0.005, 0.005, 0.005, 0.05, 0.02,
-                                                   0.02, 0.02))
+    c = montecarlo.Campaign(
+        3, 2.0, 7, 0.3, noise=(0.01, 0.005, 0.005, 0.005, 0.05, 0.02, 0.02, 0.02)
+    )
     vehicles, dist = montecarlo.sample(cfg, c)
     runner = batch.BatchRunner(batch.sources(cfg, "paper"), tmp_path / "runner")
     ref = np.zeros(12)
     ref[:4] = STEPS
     steps = c.steps(cfg)
-    out = runner.run(steps, 0, vehicles, dist, ref, np.array(montecarlo.DIVERGENCE),
-                     np.asarray(c.noise), c.noise_seed(0))
+    out = runner.run(
+        steps,
+        0,
+        vehicles,
+        dist,
+        ref,
+        np.array(montecarlo.DIVERGENCE),
+        np.asarray(c.noise),
+        c.noise_seed(0),
+    )
     quiet = runner.run(steps, 0, vehicles, dist, ref, np.array(montecarlo.DIVERGENCE))
     for r in range(3):
-        xs, _, _ = runner.trajectory(steps, vehicles[r], dist[r], ref, 8, np.asarray(c.noise),
-                                     c.noise_seed(r))
+        xs, _, _ = runner.trajectory(
+            steps, vehicles[r], dist[r], ref, 8, np.asarray(c.noise), c.noise_seed(r)
+        )
         e = np.abs(ref[:4] - xs[:, [0, 2, 4, 6]])
         i = batch.OUT_FIELDS.index("max_e_z")
-        np.testing.assert_allclose(out[r, i:i + 4], e.max(axis=0), rtol=1e-12)
-    assert not np.allclose(out[:, :4], quiet[:, :4])      # the noise did reach the controller
+        np.testing.assert_allclose(out[r, i : i + 4], e.max(axis=0), rtol=1e-12)
+    assert not np.allclose(out[:, :4], quiet[:, :4])  # the noise did reach the controller

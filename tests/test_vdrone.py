@@ -26,19 +26,28 @@ CFG = laws.load_config(shipped_config_path("ardrone2"))
 VEHICLE = CFG.vehicle
 
 
-def client_flight(tmp_path, mode="ok", pwm=(330, 330, 330, 330), events=(), ticks=200,
-                  bench=True):
+def client_flight(tmp_path, mode="ok", pwm=(330, 330, 330, 330), events=(), ticks=200, bench=True):
     # A stiff mount: the drone stays within 0.2 mm of 1 m whatever the rotors do.
     stiff = Bench(stiffness=2e4, damping=130.0)
-    drone = VirtualDrone(VEHICLE, tmp_path, bench=stiff if bench else None, events=events,
-                         duration=10.0)
-    cmd = [sys.executable, str(CLIENT), str(drone.motor_path), str(drone.nav_path), mode,
-           *map(str, pwm)]
+    drone = VirtualDrone(
+        VEHICLE, tmp_path, bench=stiff if bench else None, events=events, duration=10.0
+    )
+    cmd = [
+        sys.executable,
+        str(CLIENT),
+        str(drone.motor_path),
+        str(drone.nav_path),
+        mode,
+        *map(str, pwm),
+    ]
     out_path = tmp_path / "client.json"
     # The client prints its JSON on stdout; the emulator sends a firmware's to /dev/null, so it
     # writes through a shell redirection.
-    run = drone.fly(["sh", "-c", f'exec "$0" "$@" > {out_path}', *cmd],
-                    env_extra={"CLIENT_TICKS": str(ticks)}, stop_at_end=False)
+    run = drone.fly(
+        ["sh", "-c", f'exec "$0" "$@" > {out_path}', *cmd],
+        env_extra={"CLIENT_TICKS": str(ticks)},
+        stop_at_end=False,
+    )
     drone.close()
     return run, json.loads(out_path.read_text())
 
@@ -49,10 +58,13 @@ def test_motor_board_answers_the_init_of_the_facts(tmp_path):
     assert run.returncode == 0, run.stderr
     assert run.errors == []
     # 0xE0 -> E0 00, the address -> one byte, each 0xA0 -> one byte (fact: ardrone2.md)
-    assert out["replies"] == ["e000", "01", "e000", "02", "e000", "03", "e000", "04",
-                              *["a0"] * 5]
-    assert run.motor.init_log == ["cut-out reset", *[x for m in range(1, 5) for x in (
-        f"motor {m} 0xE0", f"motor {m} address {m}")], *["0xA0"] * 5, "start pulse"]
+    assert out["replies"] == ["e000", "01", "e000", "02", "e000", "03", "e000", "04", *["a0"] * 5]
+    assert run.motor.init_log == [
+        "cut-out reset",
+        *[x for m in range(1, 5) for x in (f"motor {m} 0xE0", f"motor {m} address {m}")],
+        *["0xA0"] * 5,
+        "start pulse",
+    ]
     assert run.motor.started
     # the speed packets reached the rotors, and pin 176 reads "not tripped" after the init
     assert run.samples["pwm1"][-1] == 330
@@ -73,7 +85,7 @@ def frames_of(hexdata: str) -> list[dict]:
     data = bytes.fromhex(hexdata)
     start = data.index(bytes((0x3A, 0x00)))
     data = data[start:]
-    return [parse_frame(data[i:i + 60]) for i in range(0, len(data) - 59, 60)]
+    return [parse_frame(data[i : i + 60]) for i in range(0, len(data) - 59, 60)]
 
 
 def test_navboard_frames_follow_the_table(tmp_path):
@@ -86,10 +98,9 @@ def test_navboard_frames_follow_the_table(tmp_path):
     acc = np.array([f["acc"] for f in frames], dtype=float)
     # Level and still on the bench: 1 g up on raw z, nothing on x and y (raw x forward,
     # y left, z up; neutral 2048, 512 LSB/g), within bias and noise.
-    assert np.allclose(acc.mean(axis=0), [2048, 2048, 2048 + 512 * VEHICLE.g / facts.G0],
-                       atol=12)
+    assert np.allclose(acc.mean(axis=0), [2048, 2048, 2048 + 512 * VEHICLE.g / facts.G0], atol=12)
     gyro = np.array([f["gyro"] for f in frames], dtype=float)
-    assert np.all(np.abs(gyro.mean(axis=0)) < 40)        # biases only: the bench is still
+    assert np.all(np.abs(gyro.mean(axis=0)) < 40)  # biases only: the bench is still
     # Sonar on the bench at 1 m: 1 / 0.00047 + 880 counts, bit 15 on the frames with an echo.
     echoes = [f["sonar"] for f in frames if f["sonar"] & 0x8000]
     assert echoes and all(abs((s & 0x7FFF) - (1 / 0.00047 + 880)) < 15 for s in echoes)
@@ -100,11 +111,12 @@ def test_navboard_frames_follow_the_table(tmp_path):
 
 
 def test_blocked_motor_trips_the_cutout(tmp_path):
-    run, out = client_flight(tmp_path, events=[Event(0.5, "block-motor", 3, after="init")],
-                             ticks=200)
+    run, out = client_flight(
+        tmp_path, events=[Event(0.5, "block-motor", 3, after="init")], ticks=200
+    )
     assert out["cutout"][0] != facts.CUTOUT_TRIPPED_LEVEL
     assert out["cutout"][-1] == facts.CUTOUT_TRIPPED_LEVEL
-    assert run.samples["pwm1"][-1] == 0          # the flip-flop cuts every motor
+    assert run.samples["pwm1"][-1] == 0  # the flip-flop cuts every motor
 
 
 def test_speed_packet_bit_layout():
@@ -118,6 +130,7 @@ def test_speed_packet_bit_layout():
 def test_motors_stop_when_the_speed_packets_stop():
     from asmcgen.vdrone.gpio import Gpio
     from asmcgen.vdrone.motorboard import MotorBoard
+
     board = MotorBoard(Gpio())
     board.started, board.tripped = True, False
     board.receive(0, encode_speed((300, 301, 302, 303)))
@@ -128,8 +141,10 @@ def test_motors_stop_when_the_speed_packets_stop():
 def test_plant_torques_follow_the_board_positions():
     p = Plant(VEHICLE)
     hover = VEHICLE.m * VEHICLE.g / 4
+
     def torque(d):
         return p.body_torque(hover + np.array(d, dtype=float))
+
     # Right side (2 front-right, 3 rear-right) up: right wing rises, a negative roll (x fwd).
     assert torque([0, 0.1, 0.1, 0])[0] < 0 and abs(torque([0, 0.1, 0.1, 0])[1]) < 1e-12
     # Rear pair (3, 4) up: nose goes down, a positive pitch about +y (left).
@@ -163,6 +178,7 @@ def test_gpio_refuses_mode_0_on_an_output_and_a_floating_select_addresses_nobody
     sent then reaches no motor and gets no reply."""
     from asmcgen.vdrone.gpio import Gpio
     from asmcgen.vdrone.motorboard import MotorBoard
+
     gpio = Gpio()
     board = MotorBoard(gpio)
     gpio.on_change = board.on_gpio
@@ -195,13 +211,19 @@ def test_emulator_imports_nothing_from_the_firmware():
 
 # -- the interposer, with a probe making the contract's system calls -----------------------------
 def probe_flight(tmp_path, binary, preload=None, strip=False, runner=(), extra=(), hang=30.0):
-    drone = VirtualDrone(VEHICLE, tmp_path, duration=30.0, strip_nonblock=strip,
-                         hang_timeout=hang)
+    drone = VirtualDrone(VEHICLE, tmp_path, duration=30.0, strip_nonblock=strip, hang_timeout=hang)
     out_path = tmp_path / "probe.txt"
-    cmd = [*runner, str(binary), str(drone.motor_path), str(drone.nav_path), str(drone.gpio_path),
-           *extra]
-    run = drone.fly(["sh", "-c", f'exec "$0" "$@" > {out_path}', *cmd], preload=preload,
-                    stop_at_end=False)
+    cmd = [
+        *runner,
+        str(binary),
+        str(drone.motor_path),
+        str(drone.nav_path),
+        str(drone.gpio_path),
+        *extra,
+    ]
+    run = drone.fly(
+        ["sh", "-c", f'exec "$0" "$@" > {out_path}', *cmd], preload=preload, stop_at_end=False
+    )
     drone.close()
     text = out_path.read_text().split() if out_path.is_file() else []
     return run, dict(kv.split("=") for kv in text)
@@ -210,7 +232,7 @@ def probe_flight(tmp_path, binary, preload=None, strip=False, runner=(), extra=(
 def check_probe(run, out):
     assert run.returncode == 0, run.stderr
     assert int(out["write"]) == 0
-    assert float(out["slept"]) == pytest.approx(2.0, abs=1e-9)     # a virtual 2 s
+    assert float(out["slept"]) == pytest.approx(2.0, abs=1e-9)  # a virtual 2 s
     assert int(out["reply_poll"]) == 1 and out["reply"] == "e000" and int(out["n"]) == 2
     # the reply came after the board's latency, not after the poll's timeout
     assert 0 < float(out["reply_wait"]) < 0.005
@@ -224,13 +246,15 @@ def check_probe(run, out):
 @pytest.fixture(scope="module")
 def probe_host(tmp_path_factory):
     out = tmp_path_factory.mktemp("probe") / "probe"
-    subprocess.run(["gcc", "-O1", "-o", str(out), str(Path(__file__).with_name("vdrone_probe.c"))],
-                   check=True)
+    subprocess.run(
+        ["gcc", "-O1", "-o", str(out), str(Path(__file__).with_name("vdrone_probe.c"))], check=True
+    )
     return out
 
 
 def test_interposer_virtualises_clock_poll_and_gpio(tmp_path, probe_host):
     from asmcgen.vdrone import shim
+
     run, out = probe_flight(tmp_path, probe_host, preload=shim.host_preload())
     check_probe(run, out)
     assert int(out["nonblock"]) == 1
@@ -238,6 +262,7 @@ def test_interposer_virtualises_clock_poll_and_gpio(tmp_path, probe_host):
 
 def test_interposer_strips_nonblock_from_the_navboard(tmp_path, probe_host):
     from asmcgen.vdrone import shim
+
     run, out = probe_flight(tmp_path, probe_host, preload=shim.host_preload(), strip=True)
     check_probe(run, out)
     assert int(out["nonblock"]) == 0
@@ -247,20 +272,34 @@ def test_a_read_loop_without_poll_hangs_on_the_stripped_port(tmp_path, probe_hos
     """Issue 10, item 3: `while (read(...) > 0)` on a port that ignores O_NONBLOCK never ends;
     the emulator sees the firmware stop making system calls."""
     from asmcgen.vdrone import shim
-    run, _ = probe_flight(tmp_path, probe_host, preload=shim.host_preload(), strip=True,
-                          extra=("naive",), hang=1.0)
+
+    run, _ = probe_flight(
+        tmp_path, probe_host, preload=shim.host_preload(), strip=True, extra=("naive",), hang=1.0
+    )
     assert any("firmware hung" in e for e in run.errors)
 
 
 def test_interposer_wraps_a_static_arm_link_under_qemu(tmp_path):
     from asmcgen.targets import TARGETS
     from asmcgen.vdrone import shim
+
     t = TARGETS["ardrone2"]
     exe = tmp_path / "probe-arm"
     wrap = ",".join(f"--wrap={s}" for s in shim.WRAPPED)
-    subprocess.run([t.cc, *t.cflags, "-O1", "-static", f"-Wl,{wrap}", "-o", str(exe),
-                    str(Path(__file__).with_name("vdrone_probe.c")), str(shim.wrap_object(t))],
-                   check=True)
+    subprocess.run(
+        [
+            t.cc,
+            *t.cflags,
+            "-O1",
+            "-static",
+            f"-Wl,{wrap}",
+            "-o",
+            str(exe),
+            str(Path(__file__).with_name("vdrone_probe.c")),
+            str(shim.wrap_object(t)),
+        ],
+        check=True,
+    )
     run, out = probe_flight(tmp_path, exe, runner=t.runner)
     check_probe(run, out)
 
@@ -269,10 +308,9 @@ def test_interposer_wraps_a_static_arm_link_under_qemu(tmp_path):
 # Each flight starts with the firmware's init; events count from its first speed packet ("init").
 # PWM 0 "within 10 control ticks" of a fault: at most 10 speed packets with a non-zero PWM go
 # out after the fault begins (the loop sends one per tick).
+import vdrone_firmware  # noqa: E402
 from asmcgen.vdrone import scenarios  # noqa: E402
 from asmcgen.vdrone.fly import fly, prepare  # noqa: E402
-
-import vdrone_firmware  # noqa: E402
 
 ARM = scenarios.ARM_AFTER_INIT_S
 FAULT_TICKS = 10
@@ -313,8 +351,12 @@ def hover(host_fw, tmp_path_factory):
 def test_firmware_init_follows_the_facts(hover):
     run = hover.run
     assert run.errors == [], run.errors[:5]
-    assert run.motor.init_log == ["cut-out reset", *[x for m in range(1, 5) for x in (
-        f"motor {m} 0xE0", f"motor {m} address {m}")], *["0xA0"] * 5, "start pulse"]
+    assert run.motor.init_log == [
+        "cut-out reset",
+        *[x for m in range(1, 5) for x in (f"motor {m} 0xE0", f"motor {m} address {m}")],
+        *["0xA0"] * 5,
+        "start pulse",
+    ]
 
 
 def test_firmware_gpio_modes_and_levels(hover):
@@ -335,13 +377,14 @@ def test_firmware_navboard_start_sequence(hover):
     """Item 6: 0x02 stop, drain, then 0x01 start (0x17 calibration allowed in between)."""
     cmds = [b for _, b in hover.run.nav.commands]
     assert cmds and cmds[0] == 0x02 and 0x01 in cmds
-    assert set(cmds[:cmds.index(0x01)]) <= {0x02, 0x17}
+    assert set(cmds[: cmds.index(0x01)]) <= {0x02, 0x17}
 
 
 def test_firmware_sets_the_ports_raw_at_their_baud_rates(hover):
     """Item 6: raw mode, CLOCAL | CREAD, 115200 baud on the motors, 460800 on the navboard
     (fact: ardrone2.md), as read back from the pseudo-terminals after the init."""
     import termios
+
     ports = hover.run.port_termios
     for name, baud in (("motors", termios.B115200), ("navboard", termios.B460800)):
         iflag, oflag, cflag, lflag, ispeed, ospeed, _ = ports[name]
@@ -354,6 +397,7 @@ def test_firmware_sets_the_ports_raw_at_their_baud_rates(hover):
 
 def test_the_binary_flown_is_the_shipped_build(hover, host_build):
     import hashlib
+
     assert hover.run.exe_sha256 == hashlib.sha256(host_build.binary.read_bytes()).hexdigest()
 
 
@@ -364,14 +408,19 @@ def test_hover_takes_off_holds_lands_and_disarms(hover):
     assert m["max abs roll, pitch in hold (rad)"] < 0.05
     assert m["height at the end (m)"] == 0.0 and m["PWM at the end"] == 0.0
     log = firmware_log(hover.run)
-    assert log["armed"][-1] == 0                   # disarmed by the landing, not by us
+    assert log["armed"][-1] == 0  # disarmed by the landing, not by us
     assert not any(ev.value == b"d" for _, ev in hover.run.applied if ev.kind == "stdin")
 
 
 @pytest.fixture(scope="module")
 def bench(host_fw, tmp_path_factory):
-    return scenarios.fly_bench(host_fw, CFG, tmp_path_factory.mktemp("bench"), "case1",
-                               duration=scenarios.BENCH_SETTLE_S + 3.0)
+    return scenarios.fly_bench(
+        host_fw,
+        CFG,
+        tmp_path_factory.mktemp("bench"),
+        "case1",
+        duration=scenarios.BENCH_SETTLE_S + 3.0,
+    )
 
 
 def test_bench_case1_holds_the_attitude(bench):
@@ -381,9 +430,11 @@ def test_bench_case1_holds_the_attitude(bench):
     assert m["max abs pitch (rad)"] < scenarios.BENCH_BOUND_RAD
 
 
-KICKS = {"roll right wing down": (0, (1.0, 0.0, 0.0)),
-         "pitch nose up": (1, (0.0, -1.0, 0.0)),
-         "yaw nose right": (2, (0.0, 0.0, -1.0))}
+KICKS = {
+    "roll right wing down": (0, (1.0, 0.0, 0.0)),
+    "pitch nose up": (1, (0.0, -1.0, 0.0)),
+    "yaw nose right": (2, (0.0, 0.0, -1.0)),
+}
 
 
 @pytest.fixture(scope="module")
@@ -391,8 +442,14 @@ def kicked(host_fw, tmp_path_factory):
     events = [stdin(ARM, b"a")]
     for i, (_, rate) in enumerate(KICKS.values()):
         events.append(Event(ARM + 2.0 + 1.5 * i, "kick", rate, after="init"))
-    run = fly(host_fw, CFG, tmp_path_factory.mktemp("kick"), duration=ARM + 6.5,
-              events=events, bench=Bench(height=1.0, free=(0, 1, 2)))
+    run = fly(
+        host_fw,
+        CFG,
+        tmp_path_factory.mktemp("kick"),
+        duration=ARM + 6.5,
+        events=events,
+        bench=Bench(height=1.0, free=(0, 1, 2)),
+    )
     return run
 
 
@@ -402,14 +459,15 @@ def test_signed_response_on_the_board_motors(kicked, name):
     pitch rate raises 3 and 4; a nose-right yaw rate speeds up the clockwise 1 and 3; each
     response dominates the other two axes."""
     axis, _ = KICKS[name]
-    t_kick = next(t for t, ev in kicked.applied if ev.kind == "kick" and
-                  tuple(ev.value) == KICKS[name][1])
+    t_kick = next(
+        t for t, ev in kicked.applied if ev.kind == "kick" and tuple(ev.value) == KICKS[name][1]
+    )
     before = pwm_between(kicked, t_kick - 0.1, t_kick).mean(axis=0)
     after = pwm_between(kicked, t_kick, t_kick + 0.015).mean(axis=0)
     d = after - before
-    roll = d[1] + d[2] - d[0] - d[3]        # right side up
-    pitch = d[2] + d[3] - d[0] - d[1]       # rear up
-    yaw = d[0] + d[2] - d[1] - d[3]         # clockwise pair up
+    roll = d[1] + d[2] - d[0] - d[3]  # right side up
+    pitch = d[2] + d[3] - d[0] - d[1]  # rear up
+    yaw = d[0] + d[2] - d[1] - d[3]  # clockwise pair up
     resp = np.array([roll, pitch, yaw])
     assert resp[axis] > 0, resp
     assert abs(resp[axis]) > 2 * np.delete(np.abs(resp), axis).max(), resp
@@ -420,22 +478,26 @@ def test_props_off_motor_test_runs_each_motor_in_order(host_fw, tmp_path):
     assert run.returncode == 0 and run.errors == []
     _, pwm = run.pwm()
     on = pwm > 0
-    assert not (on.sum(axis=1) > 1).any()          # never two motors at once
+    assert not (on.sum(axis=1) > 1).any()  # never two motors at once
     spinning = [int(np.flatnonzero(row)[0]) + 1 for row in on if row.any()]
     order = [m for i, m in enumerate(spinning) if i == 0 or spinning[i - 1] != m]
     assert order == [1, 2, 3, 4]
     for m in range(4):
         ticks = int(on[:, m].sum())
-        assert 190 <= ticks <= 210                 # about 1 s at 200 Hz each
-        assert pwm[on[:, m], m].max() < 100        # a low PWM: props off, but still
+        assert 190 <= ticks <= 210  # about 1 s at 200 Hz each
+        assert pwm[on[:, m], m].max() < 100  # a low PWM: props off, but still
     assert not pwm[-1].any()
 
 
 # The failsafe, one flight: each fault in turn, then a fresh arm ("d" then "a"); the cut-out
 # last (the flip-flop stays tripped until the next init).
-FAULTS = [("silence", "nav-fault", "silence"), ("frozen", "nav-fault", "frozen"),
-          ("garbage", "nav-fault", "garbage"), ("badsum", "nav-fault", "badsum")]
-SEGMENT = 2.5     # s per fault: 0.5 s of fault, 1 s latched, then d, a and 1 s armed
+FAULTS = [
+    ("silence", "nav-fault", "silence"),
+    ("frozen", "nav-fault", "frozen"),
+    ("garbage", "nav-fault", "garbage"),
+    ("badsum", "nav-fault", "badsum"),
+]
+SEGMENT = 2.5  # s per fault: 0.5 s of fault, 1 s latched, then d, a and 1 s armed
 FIRST_FAULT = ARM + 1.5
 # The first frame after the start command carries this sequence number: the wrap 65535 -> 0
 # comes 500 frames (2.5 s) later, 0.5 s after the arm.
@@ -447,12 +509,23 @@ def failsafe(host_fw, tmp_path_factory):
     events = [stdin(ARM, b"a")]
     for i, (_, kind, value) in enumerate(FAULTS):
         t = FIRST_FAULT + SEGMENT * i
-        events += [Event(t, kind, value, after="init"), Event(t + 0.5, kind, None, after="init"),
-                   stdin(t + 1.5, b"d"), stdin(t + 1.6, b"a")]
+        events += [
+            Event(t, kind, value, after="init"),
+            Event(t + 0.5, kind, None, after="init"),
+            stdin(t + 1.5, b"d"),
+            stdin(t + 1.6, b"a"),
+        ]
     t_cut = FIRST_FAULT + SEGMENT * len(FAULTS)
     events.append(Event(t_cut, "block-motor", 2, after="init"))
-    return fly(host_fw, CFG, tmp_path_factory.mktemp("failsafe"), duration=t_cut + 1.0,
-               events=events, bench=Bench(height=1.0), seq_start=SEQ_AT_START)
+    return fly(
+        host_fw,
+        CFG,
+        tmp_path_factory.mktemp("failsafe"),
+        duration=t_cut + 1.0,
+        events=events,
+        bench=Bench(height=1.0),
+        seq_start=SEQ_AT_START,
+    )
 
 
 def fault_time(run, value):
@@ -497,8 +570,14 @@ def firmware_log(run):
 @pytest.fixture(scope="module")
 def tilted(host_fw, tmp_path_factory):
     events = [stdin(ARM, b"a"), Event(ARM + 1.5, "nav-fault", "tilt90", after="init")]
-    return fly(host_fw, CFG, tmp_path_factory.mktemp("tilt90"), duration=ARM + 3.0,
-               events=events, bench=Bench(height=1.0))
+    return fly(
+        host_fw,
+        CFG,
+        tmp_path_factory.mktemp("tilt90"),
+        duration=ARM + 3.0,
+        events=events,
+        bench=Bench(height=1.0),
+    )
 
 
 def test_failsafe_on_a_tilt_of_90_degrees(tilted):
@@ -511,10 +590,10 @@ def test_failsafe_on_a_tilt_of_90_degrees(tilted):
     assert bad.any(), "the raw data drove the estimate to 90 degrees"
     k = int(np.flatnonzero(bad)[0])
     pwm = np.stack([log[f"pwm{i}"] for i in range(1, 5)], axis=1)
-    assert not pwm[k + FAULT_TICKS:].any()
+    assert not pwm[k + FAULT_TICKS :].any()
     # the firmware's log says what the speed packets say
     _, sent = tilted.pwm()
-    assert np.array_equal(sent[-len(pwm):][-50:], pwm[-50:])
+    assert np.array_equal(sent[-len(pwm) :][-50:], pwm[-50:])
 
 
 # Wrong sensor readings while hovering at 1 m (a reviewer's reproductions): the sonar reads
@@ -538,14 +617,18 @@ def _acc_z_full(w):
     return w
 
 
-WRONG_READINGS = {"sonar 0.3 m for 1 s": (_sonar_03, 200), "sonar raw 0": (_sonar_0, None),
-                  "accelerometer z full scale 0.1 s": (_acc_z_full, 20)}
-WRONG_AT = ARM + 4.0      # hovering at 1 m by then
-HOLD_BOUND_M = 0.3        # held: within 0.3 m of 1 m
+WRONG_READINGS = {
+    "sonar 0.3 m for 1 s": (_sonar_03, 200),
+    "sonar raw 0": (_sonar_0, None),
+    "accelerometer z full scale 0.1 s": (_acc_z_full, 20),
+}
+WRONG_AT = ARM + 4.0  # hovering at 1 m by then
+HOLD_BOUND_M = 0.3  # held: within 0.3 m of 1 m
 
 
 def _corrupt(mod, frames):
     import struct
+
     from asmcgen.vdrone.navboard import NavBoard, checksum
 
     def install(drone):
@@ -560,7 +643,9 @@ def _corrupt(mod, frames):
             w = mod(list(struct.unpack("<30H", out)))
             w[facts.W_CHECKSUM] = checksum(w)
             return struct.pack("<30H", *w)
+
         nav.frame = frame
+
     return install
 
 
@@ -568,8 +653,9 @@ def _corrupt(mod, frames):
 def wrong_reading(request, host_fw, tmp_path_factory):
     mod, frames = WRONG_READINGS[request.param]
     events = [stdin(ARM, b"a"), Event(WRONG_AT, "call", _corrupt(mod, frames), after="init")]
-    return fly(host_fw, CFG, tmp_path_factory.mktemp("wrong"), duration=WRONG_AT + 8.0,
-               events=events)
+    return fly(
+        host_fw, CFG, tmp_path_factory.mktemp("wrong"), duration=WRONG_AT + 8.0, events=events
+    )
 
 
 def test_a_wrong_altitude_reading_holds_or_lands(wrong_reading):
@@ -577,7 +663,7 @@ def test_a_wrong_altitude_reading_holds_or_lands(wrong_reading):
     s = run.samples
     after = s["t"] > run.init_end + WRONG_AT
     assert abs(s["z"][after][0] - 1.0) < 0.05, "hovering at 1 m when the reading goes wrong"
-    assert s["z"][after].max() < 1.0 + HOLD_BOUND_M        # never climbs away
+    assert s["z"][after].max() < 1.0 + HOLD_BOUND_M  # never climbs away
     _, pwm = run.pwm()
     held = abs(s["z"][-1] - 1.0) < HOLD_BOUND_M and pwm[-1].all()
     landed = s["z"][-1] < 0.05 and not pwm[-1].any() and "landed, disarmed" in run.stderr
@@ -588,12 +674,22 @@ def test_a_wrong_altitude_reading_holds_or_lands(wrong_reading):
 def test_a_navboard_that_never_pauses_with_nonblock_stripped(host_fw, tmp_path):
     """Item 3: the port ignores O_NONBLOCK (the interposer strips it) and the stream never
     pauses; the loop keeps its 200 Hz and the failsafe still runs."""
-    events = [stdin(ARM, b"a"), Event(ARM + 1.0, "nav-fault", "flood", after="init"),
-              Event(ARM + 2.5, "block-motor", 1, after="init")]
-    run = fly(host_fw, CFG, tmp_path, duration=ARM + 3.0, events=events, bench=Bench(),
-              strip_nonblock=True)
+    events = [
+        stdin(ARM, b"a"),
+        Event(ARM + 1.0, "nav-fault", "flood", after="init"),
+        Event(ARM + 2.5, "block-motor", 1, after="init"),
+    ]
+    run = fly(
+        host_fw,
+        CFG,
+        tmp_path,
+        duration=ARM + 3.0,
+        events=events,
+        bench=Bench(),
+        strip_nonblock=True,
+    )
     assert not any("hung" in e for e in run.errors), run.errors
-    assert run.nav_overruns > 0                     # the port's buffer stayed full
+    assert run.nav_overruns > 0  # the port's buffer stayed full
     t, pwm = run.pwm()
     t_flood = ARM + 1.0 + run.init_end
     t_cut = next(tt for tt, ev in run.applied if ev.kind == "block-motor")
@@ -616,8 +712,15 @@ def test_the_firmware_reads_the_sonar_as_published(hover):
     assert np.max(np.abs(log["z"][hold] - truth[hold])) < 0.02
 
 
-ARMING = [(b"a\n", "echo a"), (b"d", None), (b"x", None), (b"a\r\n", "printf 'a\\r\\n'"),
-          (b"d\n", None), (b"a", "echo -n a"), (b" d ", None)]
+ARMING = [
+    (b"a\n", "echo a"),
+    (b"d", None),
+    (b"x", None),
+    (b"a\r\n", "printf 'a\\r\\n'"),
+    (b"d\n", None),
+    (b"a", "echo -n a"),
+    (b" d ", None),
+]
 
 
 @pytest.fixture(scope="module")
@@ -626,17 +729,27 @@ def arming(host_fw, tmp_path_factory):
 
     def start_second(drone):
         """A second firmware on the same devices and lock, while the first runs."""
-        log = drone.work / "firmware-log.txt"     # the running instance's --log
+        log = drone.work / "firmware-log.txt"  # the running instance's --log
         second["log_before"] = log.read_bytes()
-        proc = subprocess.run([*host_fw.command, *drone.device_args(), "--log", str(log)],
-                              capture_output=True, text=True, timeout=20,
-                              stdin=subprocess.DEVNULL)
+        proc = subprocess.run(
+            [*host_fw.command, *drone.device_args(), "--log", str(log)],
+            capture_output=True,
+            text=True,
+            timeout=20,
+            stdin=subprocess.DEVNULL,
+        )
         second["rc"], second["stderr"] = proc.returncode, proc.stderr
         second["log_after"] = log.read_bytes()
+
     events = [stdin(ARM + 0.6 * i, data) for i, (data, _) in enumerate(ARMING)]
     events.append(Event(ARM + 0.3, "call", start_second, after="init"))
-    run = fly(host_fw, CFG, tmp_path_factory.mktemp("arming"), events=events,
-              duration=ARM + 0.6 * len(ARMING))
+    run = fly(
+        host_fw,
+        CFG,
+        tmp_path_factory.mktemp("arming"),
+        events=events,
+        duration=ARM + 0.6 * len(ARMING),
+    )
     return run, second
 
 
@@ -650,10 +763,10 @@ def test_arming_bytes(arming, i):
     armed_before = pwm_between(run, t0 - 0.1, t0 - 0.01).any()
     after = pwm_between(run, t0 + 0.3, t0 + 0.55)
     if b"a" in data:
-        assert after.any(axis=1).all()            # armed: the motors run (each packet)
+        assert after.any(axis=1).all()  # armed: the motors run (each packet)
     elif b"d" in data:
         assert not after.any()
-    else:                                     # "x": nothing changes, and it is logged
+    else:  # "x": nothing changes, and it is logged
         assert after.any() == armed_before
         assert "0x78" in run.stderr or "'x'" in run.stderr
 
@@ -661,10 +774,13 @@ def test_arming_bytes(arming, i):
 @pytest.fixture(scope="module")
 def operator_words(host_fw, tmp_path_factory):
     """`echo disarm` on the ground, an arm, `aaaaaaaad` in flight, then 10000 garbage tokens."""
-    events = [stdin(ARM, b"disarm\n"), stdin(ARM + 1.0, b"a\n"),
-              stdin(ARM + 4.0, b"aaaaaaaad"), stdin(ARM + 4.5, b"x\n" * 10000)]
-    return fly(host_fw, CFG, tmp_path_factory.mktemp("words"), duration=ARM + 7.0,
-               events=events)
+    events = [
+        stdin(ARM, b"disarm\n"),
+        stdin(ARM + 1.0, b"a\n"),
+        stdin(ARM + 4.0, b"aaaaaaaad"),
+        stdin(ARM + 4.5, b"x\n" * 10000),
+    ]
+    return fly(host_fw, CFG, tmp_path_factory.mktemp("words"), duration=ARM + 7.0, events=events)
 
 
 def test_disarm_never_arms_and_a_d_is_never_dropped(operator_words):
@@ -701,8 +817,9 @@ def test_the_arm_build_flies_under_qemu(tmp_path):
     build = vdrone_firmware.build("asmc", "ardrone2", tmp_path / "fw")
     fl = prepare(build, tmp_path / "fly", relink=vdrone_firmware.relink)
     assert fl.command[:3] == ("qemu-arm", "-r", "2.6.32.9")
-    run = fly(fl, CFG, tmp_path / "run", duration=ARM + 1.5, events=[stdin(ARM, b"a")],
-              bench=Bench())
+    run = fly(
+        fl, CFG, tmp_path / "run", duration=ARM + 1.5, events=[stdin(ARM, b"a")], bench=Bench()
+    )
     assert run.errors == [], run.errors[:5]
     assert run.motor.started
     assert pwm_between(run, run.init_end + ARM + 0.5, run.init_end + ARM + 1.4).all()
@@ -723,16 +840,25 @@ def test_real_time_smoke(host_fw, tmp_path):
 def test_cli_vdrone_refuses_a_bad_output_path(tmp_path):
     f = tmp_path / "a-file"
     f.write_text("")
-    proc = subprocess.run([sys.executable, "-m", "asmcgen", "vdrone", "-o", str(f)],
-                          capture_output=True, text=True, cwd=ROOT)
+    proc = subprocess.run(
+        [sys.executable, "-m", "asmcgen", "vdrone", "-o", str(f)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     assert proc.returncode == 2
     assert proc.stderr.strip().count("\n") == 0 and "a-file" in proc.stderr
 
 
 def _vdrone_cli(*args, cwd=ROOT):
-    return subprocess.run([sys.executable, "-m", "asmcgen", "vdrone", *args],
-                          capture_output=True, text=True, cwd=cwd, timeout=60,
-                          env={**__import__("os").environ, "PYTHONPATH": str(ROOT)})
+    return subprocess.run(
+        [sys.executable, "-m", "asmcgen", "vdrone", *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        timeout=60,
+        env={**__import__("os").environ, "PYTHONPATH": str(ROOT)},
+    )
 
 
 @pytest.mark.parametrize("name", [".", "..", "", "sub/.."])
@@ -759,9 +885,11 @@ def test_cli_vdrone_refuses_a_folder_that_is_not_its_output(tmp_path):
 def test_a_flight_cut_short_is_one_line_naming_the_exit_status(tmp_path):
     """The firmware exits early: report.run raises FlightFailed (the CLI prints it, exit 1)
     with the firmware's exit status, and writes nothing."""
-    from asmcgen.vdrone import report
     import types
+
+    from asmcgen.vdrone import report
     from asmcgen.vdrone.fly import Flyable
+
     script = tmp_path / "dies"
     script.write_text("#!/bin/sh\necho 'asmc-firmware: no devices' >&2\nexit 3\n")
     script.chmod(0o755)
@@ -769,7 +897,8 @@ def test_a_flight_cut_short_is_one_line_naming_the_exit_status(tmp_path):
     orig = report.prepare
     try:
         report.prepare = lambda build, work, relink=None: Flyable(
-            "host", (str(script),), script, script, None, False)
+            "host", (str(script),), script, script, None, False
+        )
         with pytest.raises(report.FlightFailed, match="status 3: asmc-firmware: no devices"):
             report.run(CFG, "host", "hover", out, build=lambda c, t, d: types.SimpleNamespace())
     finally:
@@ -782,8 +911,9 @@ def test_cli_vdrone_motor_test(tmp_path):
     proc = _vdrone_cli("--scenario", "motor-test", "-o", str(out))
     assert proc.returncode == 0, proc.stderr
     table = (out / "metrics.md").read_text().splitlines()
-    assert [row.split("|")[1].strip() for row in table[2:]] == \
-        [f"board motor {m}" for m in (1, 2, 3, 4)]
+    assert [row.split("|")[1].strip() for row in table[2:]] == [
+        f"board motor {m}" for m in (1, 2, 3, 4)
+    ]
     assert [float(row.split("|")[2]) for row in table[2:]] == [1, 2, 3, 4]
     assert (out / ".asmcgen-vdrone").is_file() and (out / "motor-test.csv").is_file()
     # a second run replaces its own earlier output
@@ -792,9 +922,13 @@ def test_cli_vdrone_motor_test(tmp_path):
 
 def test_cli_vdrone_hover(tmp_path):
     out = tmp_path / "out"
-    proc = subprocess.run([sys.executable, "-m", "asmcgen", "vdrone", "--scenario", "hover",
-                           "-o", str(out)], capture_output=True, text=True, cwd=ROOT,
-                          timeout=300)
+    proc = subprocess.run(
+        [sys.executable, "-m", "asmcgen", "vdrone", "--scenario", "hover", "-o", str(out)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=300,
+    )
     assert proc.returncode == 0, proc.stderr
     assert "flew" in proc.stdout and "sha256" in proc.stdout
     rows = (out / "hover.csv").read_text().splitlines()

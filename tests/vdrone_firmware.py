@@ -32,17 +32,33 @@ def build(law: str, target: str, out: Path):
     """(FirmwareBuild-like object with .binary, .target, and the build folder) via the CLI."""
     from asmcgen import firmware
     from asmcgen.targets import TARGETS
+
     out.mkdir(parents=True, exist_ok=True)
     cfg_path = config_file(law, out)
     repo = os.environ.get("VDRONE_FIRMWARE_REPO")
     name = "ardrone2" if law == "asmc" else f"ardrone2_{law}"
     if not repo:
         from asmcgen import laws
+
         return firmware.build(laws.load_config(cfg_path), target, out / target)
     env = {**os.environ, "PYTHONPATH": repo}
-    subprocess.run([sys.executable, "-m", "asmcgen", "build", str(cfg_path), "--target", target,
-                    "-o", str(out)], check=True, capture_output=True, env=env,
-                   cwd=repo or ROOT)
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "asmcgen",
+            "build",
+            str(cfg_path),
+            "--target",
+            target,
+            "-o",
+            str(out),
+        ],
+        check=True,
+        capture_output=True,
+        env=env,
+        cwd=repo or ROOT,
+    )
     return firmware.FirmwareBuild(TARGETS[target], name, out / target)
 
 
@@ -51,14 +67,23 @@ def relink(build, shim_objects, out, wrapped):
     repo = os.environ.get("VDRONE_FIRMWARE_REPO")
     if not repo:
         from asmcgen import firmware
+
         return firmware.relink_wrapped(build, shim_objects, out, wrapped=wrapped)
-    code = ("import sys; from pathlib import Path; from asmcgen import firmware; "
-            "from asmcgen.targets import TARGETS; "
-            f"b = firmware.FirmwareBuild(TARGETS[{build.target.name!r}], {build.name!r}, "
-            f"Path({str(build.build_dir)!r})); "
-            f"objs = [Path(p) for p in {[str(p) for p in shim_objects]!r}]; "
-            f"print(firmware.relink_wrapped(b, objs, Path({str(out)!r}), "
-            f"wrapped={tuple(wrapped)!r}))")
-    res = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
-                         text=True, env={**os.environ, "PYTHONPATH": repo}, cwd=repo)
+    code = (
+        "import sys; from pathlib import Path; from asmcgen import firmware; "
+        "from asmcgen.targets import TARGETS; "
+        f"b = firmware.FirmwareBuild(TARGETS[{build.target.name!r}], {build.name!r}, "
+        f"Path({str(build.build_dir)!r})); "
+        f"objs = [Path(p) for p in {[str(p) for p in shim_objects]!r}]; "
+        f"print(firmware.relink_wrapped(b, objs, Path({str(out)!r}), "
+        f"wrapped={tuple(wrapped)!r}))"
+    )
+    res = subprocess.run(
+        [sys.executable, "-c", code],
+        check=True,
+        capture_output=True,
+        text=True,
+        env={**os.environ, "PYTHONPATH": repo},
+        cwd=repo,
+    )
     return Path(res.stdout.strip().splitlines()[-1])

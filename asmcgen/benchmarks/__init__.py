@@ -41,12 +41,16 @@ from ..sim import SCENARIOS, make_plant, simulate
 
 SHIPPED = pipeline.shipped_configs()
 IMPLEMENTATIONS = ("generated", "casadi", "hand")
-IMPLEMENTATIONS_C = ("generated", "hand", "casadi")   # harness.c's IMPL 0, 1, 2
-TARGETS = {"generated/hand instructions": 1.05, "generated/casadi instructions": 0.7,
-           "batch steps/s (one core)": 5e6, "batch / Python reference": 300.0,
-           "batch scalar lanes/scalar loop instructions": 1.0,
-           "batch AVX2/scalar loop instructions": 0.25,
-           "batch widest/scalar loop vehicle-steps/s": 3.0}
+IMPLEMENTATIONS_C = ("generated", "hand", "casadi")  # harness.c's IMPL 0, 1, 2
+TARGETS = {
+    "generated/hand instructions": 1.05,
+    "generated/casadi instructions": 0.7,
+    "batch steps/s (one core)": 5e6,
+    "batch / Python reference": 300.0,
+    "batch scalar lanes/scalar loop instructions": 1.0,
+    "batch AVX2/scalar loop instructions": 0.25,
+    "batch widest/scalar loop vehicle-steps/s": 3.0,
+}
 
 
 def _here() -> Path:
@@ -85,8 +89,12 @@ def build_harness(work: Path, guards: bool = False, cfg: Config | None = None) -
     write_atomically(files, src)
     (work / "law.c").write_text(casadi_source(program))
     exe = work / "harness"
-    flags = [f"-I{src}", f"-DCONTROLLER={cfg.name}_", f'-DCONTROLLER_HEADER="{cfg.name}.h"',
-             f"-DNSTATE={program.state_size()}"]
+    flags = [
+        f"-I{src}",
+        f"-DCONTROLLER={cfg.name}_",
+        f'-DCONTROLLER_HEADER="{cfg.name}.h"',
+        f"-DNSTATE={program.state_size()}",
+    ]
     if cfg.precision == "float":
         flags.append("-DREAL_IS_FLOAT")
     for k, impl in enumerate(IMPLEMENTATIONS_C):
@@ -97,8 +105,9 @@ def build_harness(work: Path, guards: bool = False, cfg: Config | None = None) -
         if impl == "hand":
             sources.append(_here() / "asmc_hand.c")
             extra.append("-DWITH_HAND")
-        cmd = host_command([str(s) for s in sources], f"{exe}-{impl}", warnings=False,
-                           flags=(*flags, *extra))
+        cmd = host_command(
+            [str(s) for s in sources], f"{exe}-{impl}", warnings=False, flags=(*flags, *extra)
+        )
         tools.run(cmd, what="building the benchmark harness")
     return exe
 
@@ -107,12 +116,22 @@ def instructions(exe: Path, impl: str, steps: int = 2000) -> float:
     """Instructions per step: callgrind's total for `steps` steps minus that for none."""
     totals = []
     for n in (steps, 0):
-        proc = tools.run(["valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null",
-                          f"{exe}-{impl}", str(n)], what="callgrind")
+        proc = tools.run(
+            [
+                "valgrind",
+                "--tool=callgrind",
+                "--callgrind-out-file=/dev/null",
+                f"{exe}-{impl}",
+                str(n),
+            ],
+            what="callgrind",
+        )
         m = re.search(r"Collected\s*:\s*(\d+)", proc.stderr)
         if m is None:
-            raise ToolError(f"valgrind (callgrind) printed no instruction count: "
-                            f"{' '.join(proc.stderr.split())[-300:]}")
+            raise ToolError(
+                f"valgrind (callgrind) printed no instruction count: "
+                f"{' '.join(proc.stderr.split())[-300:]}"
+            )
         totals.append(int(m.group(1)))
     return (totals[0] - totals[1]) / steps
 
@@ -124,9 +143,13 @@ def checksum(exe: Path, impl: str, steps: int = 20000) -> str:
 def ns_per_step(exe: Path, impl: str, steps: int = 1_000_000, repeats: int = 7) -> float:
     """The fastest of `repeats` runs of `steps` steps, on one core."""
     core = _one_core()
-    out = subprocess.run([f"{exe}-{impl}", str(steps), "time", str(repeats)],
-                         preexec_fn=lambda: os.sched_setaffinity(0, {core}), capture_output=True,
-                         text=True, check=True).stdout
+    out = subprocess.run(
+        [f"{exe}-{impl}", str(steps), "time", str(repeats)],
+        preexec_fn=lambda: os.sched_setaffinity(0, {core}),
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
     return float(out)
 
 
@@ -140,12 +163,13 @@ def closed_loop_rates(work: Path, user: Config | None = None) -> dict[str, float
     program, controller = pipeline.c_controller(cfg, work / "cffi")
     short = type(sc)(sc.name, 2.0, sc.reference, sc.disturbance, sc.window, sc.bounds)
     rates = {}
-    for name, ctrl in (("Python reference", ReferenceController(program)),
-                       ("per-step cffi", controller)):
-        start = time.thread_time()   # CPU time, as for the batch loops
+    for name, ctrl in (
+        ("Python reference", ReferenceController(program)),
+        ("per-step cffi", controller),
+    ):
+        start = time.thread_time()  # CPU time, as for the batch loops
         simulate(ctrl, plant, short, cfg.sample_time, program.state_names())
-        rates[name] = ((int(short.duration / cfg.sample_time) + 1)
-                       / (time.thread_time() - start))
+        rates[name] = (int(short.duration / cfg.sample_time) + 1) / (time.thread_time() - start)
     return rates
 
 
@@ -157,13 +181,13 @@ def batch_loops() -> tuple[str, ...]:
     """The batch loops measured: the one-vehicle-at-a-time loop ("scalar loop"), the scalar
     lanes ("off", the portable path) and every vector width this machine runs."""
     have = batch.cpu_flags() if batch.machine_isa() != "off" else set()
-    return ("scalar loop", "off") + tuple(i for i in ("sse2", "avx2", "avx512")
-                                          if batch.ISAS[i][2] in have)
+    return ("scalar loop", "off") + tuple(
+        i for i in ("sse2", "avx2", "avx512") if batch.ISAS[i][2] in have
+    )
 
 
 def _campaign_data(cfg, n: int, steps: int):
-    vehicles, dist = montecarlo.sample(
-        cfg, montecarlo.Campaign(n, steps * cfg.sample_time, seed=1))
+    vehicles, dist = montecarlo.sample(cfg, montecarlo.Campaign(n, steps * cfg.sample_time, seed=1))
     return vehicles, dist, SCENARIOS["paper"].reference(0.0), np.array(montecarlo.DIVERGENCE)
 
 
@@ -202,13 +226,21 @@ def batch_rates(cfg, work: Path, n: int = 96, steps: int = 5000, repeats: int = 
     scalar = outs["scalar loop"]
     vehicle_steps = float((scalar[:, 17] + 1).sum())
     ok = scalar[:, 16] == 0
-    rel = {k: float((np.abs(o[ok] - scalar[ok]) / np.maximum(np.abs(scalar[ok]), 1e-300)).max())
-           for k, o in outs.items()}
+    rel = {
+        k: float((np.abs(o[ok] - scalar[ok]) / np.maximum(np.abs(scalar[ok]), 1e-300)).max())
+        for k, o in outs.items()
+    }
     same_fate = {k: bool(np.array_equal(o[:, 16:], scalar[:, 16:])) for k, o in outs.items()}
-    return {"vehicle_steps_per_s": {k: vehicle_steps / t for k, t in best.items()},
-            "vehicle_steps_per_wall_s": {k: vehicle_steps / t for k, t in wall.items()},
-            "max_relative_difference": rel, "same_divergence": same_fate,
-            "runs": n, "steps": steps, "repeats": repeats, "core": _one_core()}
+    return {
+        "vehicle_steps_per_s": {k: vehicle_steps / t for k, t in best.items()},
+        "vehicle_steps_per_wall_s": {k: vehicle_steps / t for k, t in wall.items()},
+        "max_relative_difference": rel,
+        "same_divergence": same_fate,
+        "runs": n,
+        "steps": steps,
+        "repeats": repeats,
+        "core": _one_core(),
+    }
 
 
 def build_batch_driver(work: Path) -> Path:
@@ -225,8 +257,9 @@ def batch_instructions(cfg, work: Path, n: int = 16, steps: int = 400) -> dict[s
     vehicles, dist, ref, bounds = _campaign_data(cfg, n, steps)
     work.mkdir(parents=True, exist_ok=True)
     data = work / "batch-data.bin"
-    np.concatenate([[n, vehicles.shape[1], dist.shape[1]], vehicles.ravel(), dist.ravel(), ref,
-                    bounds]).astype(float).tofile(data)
+    np.concatenate(
+        [[n, vehicles.shape[1], dist.shape[1]], vehicles.ravel(), dist.ravel(), ref, bounds]
+    ).astype(float).tofile(data)
     exe = build_batch_driver(work)
     runners = batch_runners(cfg, work)
     out = {}
@@ -235,9 +268,20 @@ def batch_instructions(cfg, work: Path, n: int = 16, steps: int = 400) -> dict[s
         fn = f"{cfg.name}_{'batch' if how == 'batch' else 'lanes'}"
         totals = []
         for s in (steps, 0):
-            proc = subprocess.run(["valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null",
-                                   str(exe), str(runner.library), fn, str(data), str(s)],
-                                  capture_output=True, text=True)
+            proc = subprocess.run(
+                [
+                    "valgrind",
+                    "--tool=callgrind",
+                    "--callgrind-out-file=/dev/null",
+                    str(exe),
+                    str(runner.library),
+                    fn,
+                    str(data),
+                    str(s),
+                ],
+                capture_output=True,
+                text=True,
+            )
             m = re.search(r"Collected\s*:\s*(\d+)", proc.stderr)
             if proc.returncode != 0 or m is None:
                 raise RuntimeError(f"callgrind failed:\n{proc.stderr}")
@@ -263,8 +307,10 @@ def run(progress=lambda what: None, cfg: Config | None = None) -> dict:
     if cfg is not None:
         return run_config(cfg, progress)
     if shutil.which("valgrind") is None:
-        raise UserError("asmcgen bench needs valgrind (callgrind): apt-get install valgrind "
-                        "(the README's set-up does)")
+        raise UserError(
+            "asmcgen bench needs valgrind (callgrind): apt-get install valgrind "
+            "(the README's set-up does)"
+        )
     with tempfile.TemporaryDirectory(prefix="asmcgen-bench-") as tmp:
         work = Path(tmp)
         progress("building the harness")
@@ -275,7 +321,8 @@ def run(progress=lambda what: None, cfg: Config | None = None) -> dict:
         progress("counting instructions (callgrind)")
         instr = {i: instructions(exe, i) for i in IMPLEMENTATIONS}
         instr["generated, default guards"] = instructions(
-            build_harness(work / "guarded", guards=True), "generated")
+            build_harness(work / "guarded", guards=True), "generated"
+        )
         progress("timing steps")
         ns = {i: ns_per_step(exe, i) for i in IMPLEMENTATIONS}
         progress("timing closed loops")
@@ -293,16 +340,21 @@ def run(progress=lambda what: None, cfg: Config | None = None) -> dict:
     rates["batch C loop"] = vs[widest]
     ratios = {}
     if "avx2" in batch_instr:
-        ratios["batch AVX2/scalar loop instructions"] = \
+        ratios["batch AVX2/scalar loop instructions"] = (
             batch_instr["avx2"] / batch_instr["scalar loop"]
+        )
     return {
-        "instructions_per_step": instr, "ns_per_step": ns, "checksum": sums["generated"],
-        "closed_loop_steps_per_s": rates, "generate_compile_s": times,
-        "batch_instructions_per_vehicle_step": batch_instr, "batch_loops": loops,
+        "instructions_per_step": instr,
+        "ns_per_step": ns,
+        "checksum": sums["generated"],
+        "closed_loop_steps_per_s": rates,
+        "generate_compile_s": times,
+        "batch_instructions_per_vehicle_step": batch_instr,
+        "batch_loops": loops,
         "batch_widest": widest,
         "ratios": {
-            "batch scalar lanes/scalar loop instructions":
-                batch_instr["off"] / batch_instr["scalar loop"],
+            "batch scalar lanes/scalar loop instructions": batch_instr["off"]
+            / batch_instr["scalar loop"],
             **ratios,
             "batch widest/scalar loop vehicle-steps/s": vs[widest] / vs["scalar loop"],
             "generated/hand instructions": instr["generated"] / instr["hand"],
@@ -319,8 +371,10 @@ def run_config(cfg: Config, progress=lambda what: None) -> dict:
     same law, its closed loops, its generate + compile time. No targets: those are claims about
     the shipped asmc.toml."""
     if shutil.which("valgrind") is None:
-        raise UserError("asmcgen bench needs valgrind (callgrind): apt-get install valgrind "
-                        "(the README's set-up does)")
+        raise UserError(
+            "asmcgen bench needs valgrind (callgrind): apt-get install valgrind "
+            "(the README's set-up does)"
+        )
     impls = ("generated", "casadi")
     with tempfile.TemporaryDirectory(prefix="asmcgen-bench-") as tmp:
         work = Path(tmp)
@@ -344,10 +398,16 @@ def run_config(cfg: Config, progress=lambda what: None) -> dict:
         progress("generating and compiling")
         times = generate_compile_times(work, cfg)
     return {
-        "config": cfg.name, "source": cfg.source,
-        "instructions_per_step": instr, "ns_per_step": ns, "checksum": sums["generated"],
-        "closed_loop_steps_per_s": rates, "generate_compile_s": times,
-        "batch_instructions_per_vehicle_step": {}, "batch_loops": loops, "batch_widest": widest,
+        "config": cfg.name,
+        "source": cfg.source,
+        "instructions_per_step": instr,
+        "ns_per_step": ns,
+        "checksum": sums["generated"],
+        "closed_loop_steps_per_s": rates,
+        "generate_compile_s": times,
+        "batch_instructions_per_vehicle_step": {},
+        "batch_loops": loops,
+        "batch_widest": widest,
         "ratios": {
             "generated/casadi instructions": instr["generated"] / instr["casadi"],
             "batch / Python reference": rates["batch C loop"] / rates["Python reference"],
@@ -358,39 +418,55 @@ def run_config(cfg: Config, progress=lambda what: None) -> dict:
 
 def table(r: dict) -> list[str]:
     i, ns, rates = r["instructions_per_step"], r["ns_per_step"], r["closed_loop_steps_per_s"]
-    what = (f"step of {r['config']} (as configured, gcc -O2)" if "config" in r
-            else "ASMC step (asmc.toml, guards off, gcc -O2)")
+    what = (
+        f"step of {r['config']} (as configured, gcc -O2)"
+        if "config" in r
+        else "ASMC step (asmc.toml, guards off, gcc -O2)"
+    )
     lines = [f"{what:<44} {'instructions':>12} {'ns':>8}"]
-    for impl, label in (("generated", "generated by asmcgen"),
-                        ("casadi", "CasADi Function.generate (cse)"),
-                        ("hand", "hand-written C")):
+    for impl, label in (
+        ("generated", "generated by asmcgen"),
+        ("casadi", "CasADi Function.generate (cse)"),
+        ("hand", "hand-written C"),
+    ):
         if impl in i:
             lines.append(f"  {label:<42} {i[impl]:12.1f} {ns[impl]:8.2f}")
-    lines.append(f"  (the three print the same checksum: {r['checksum']})" if "hand" in i else
-                 f"  (checksum of the generated code: {r['checksum']})")
+    lines.append(
+        f"  (the three print the same checksum: {r['checksum']})"
+        if "hand" in i
+        else f"  (checksum of the generated code: {r['checksum']})"
+    )
     if "generated, default guards" in i:
-        lines.append(f"  {'generated, with the default guards':<42} "
-                     f"{i['generated, default guards']:12.1f}")
+        lines.append(
+            f"  {'generated, with the default guards':<42} {i['generated, default guards']:12.1f}"
+        )
     lines.append(f"{'closed loop, paper scenario, one core':<44} {'steps/s':>12}")
     for k, v in rates.items():
         lines.append(f"  {k:<42} {v:12.4g}")
     b = r["batch_loops"]
     of = r.get("config", "asmc.toml")
-    lines.append(f"{f'batch loop, paper scenario ({of})':<44} {'vehicle-steps/s':>15} "
-                 f"{'ratio':>6} {'instr/step':>10} {'max rel diff':>12}")
+    lines.append(
+        f"{f'batch loop, paper scenario ({of})':<44} {'vehicle-steps/s':>15} "
+        f"{'ratio':>6} {'instr/step':>10} {'max rel diff':>12}"
+    )
     scalar = b["vehicle_steps_per_s"]["scalar loop"]
     for k, v in b["vehicle_steps_per_s"].items():
         n = r["batch_instructions_per_vehicle_step"].get(k)
-        label = {"scalar loop": "scalar loop (one vehicle at a time)",
-                 "off": "scalar lanes (--simd off, W = 1)"}.get(k) \
-            or f"{k} lanes (W = {batch.ISAS[k][0]})"
-        lines.append(f"  {label:<42} {v:15.4g} {v / scalar:6.2f} "
-                     f"{(f'{n:10.1f}' if n else '   (timed)'):>10} "
-                     f"{b['max_relative_difference'][k]:12.3g}")
-    lines.append(f"  ({b['runs']} sampled runs x {b['steps']} steps, one process pinned to core "
-                 f"{b['core']}, fastest of {b['repeats']} runs taken in turn, per second of its "
-                 f"CPU time; max rel diff: largest relative difference of any figure from the "
-                 f"scalar loop's)")
+        label = {
+            "scalar loop": "scalar loop (one vehicle at a time)",
+            "off": "scalar lanes (--simd off, W = 1)",
+        }.get(k) or f"{k} lanes (W = {batch.ISAS[k][0]})"
+        lines.append(
+            f"  {label:<42} {v:15.4g} {v / scalar:6.2f} "
+            f"{(f'{n:10.1f}' if n else '   (timed)'):>10} "
+            f"{b['max_relative_difference'][k]:12.3g}"
+        )
+    lines.append(
+        f"  ({b['runs']} sampled runs x {b['steps']} steps, one process pinned to core "
+        f"{b['core']}, fastest of {b['repeats']} runs taken in turn, per second of its "
+        f"CPU time; max rel diff: largest relative difference of any figure from the "
+        f"scalar loop's)"
+    )
     lines.append(f"{'generate + compile':<44} {'s':>12}")
     for k, v in r["generate_compile_s"].items():
         lines.append(f"  {k:<42} {v:12.2f}")

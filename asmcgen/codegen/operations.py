@@ -36,7 +36,7 @@ class Operation:
     square `a*a`; twice `2*a`; inverse `1/a`; select `(c ? a : 0)`; identity (a copy)."""
 
     op: int
-    name: str                 # the C operator or the double-precision function name
+    name: str  # the C operator or the double-precision function name
     form: str
     precedence: int
     arity: int
@@ -89,17 +89,23 @@ def _smooth(fn: Callable[[SX], SX]) -> Rule:
     def rule(x, mx, y, my, tol):
         v = fn(x)
         return v, ca.fmax(ca.fabs(derivative(x)) * mx, ca.fabs(v)), _ONE
+
     return rule
 
 
-def _smooth2(fn: Callable[[SX, SX], SX], dx: Callable[[SX, SX, SX], SX],
-             dy: Callable[[SX, SX, SX], SX] | None) -> Rule:
+def _smooth2(
+    fn: Callable[[SX, SX], SX],
+    dx: Callable[[SX, SX, SX], SX],
+    dy: Callable[[SX, SX, SX], SX] | None,
+) -> Rule:
     """A differentiable function of two arguments, |df/dx| M(x) + |df/dy| M(y) and at least
     |f|; `dy` None: the second argument is a constant of the program."""
+
     def rule(x, mx, y, my, tol):
         v = fn(x, y)
         m = ca.fabs(dx(x, y, v)) * mx + (ca.fabs(dy(x, y, v)) * my if dy is not None else 0)
         return v, ca.fmax(m, ca.fabs(v)), _ONE
+
     return rule
 
 
@@ -127,8 +133,7 @@ def _sign(x, mx, y, my, tol):
 
 def _step(fn):
     """floor and ceil: exact, with a jump at every integer."""
-    return lambda x, mx, y, my, tol: (fn(x), ca.SX(0),
-                                      ca.fabs(x - ca.floor(x + 0.5)) > tol * mx)
+    return lambda x, mx, y, my, tol: (fn(x), ca.SX(0), ca.fabs(x - ca.floor(x + 0.5)) > tol * mx)
 
 
 def _logic(fn):
@@ -136,6 +141,7 @@ def _logic(fn):
         if y is None:
             return fn(x), ca.SX(0), _away(x, mx, tol)
         return fn(x, y), ca.SX(0), _away(x, mx, tol) * _away(y, my, tol)
+
     return rule
 
 
@@ -156,52 +162,92 @@ def _row(op: int, name: str, form: str, precedence: int, arity: int, rule: Rule)
 
 
 _MATH1 = {
-    ca.OP_SIN: ("sin", ca.sin), ca.OP_COS: ("cos", ca.cos), ca.OP_TAN: ("tan", ca.tan),
-    ca.OP_ASIN: ("asin", ca.asin), ca.OP_ACOS: ("acos", ca.acos), ca.OP_ATAN: ("atan", ca.atan),
-    ca.OP_EXP: ("exp", ca.exp), ca.OP_LOG: ("log", ca.log), ca.OP_SQRT: ("sqrt", ca.sqrt),
-    ca.OP_TANH: ("tanh", ca.tanh), ca.OP_SINH: ("sinh", ca.sinh), ca.OP_COSH: ("cosh", ca.cosh),
-    ca.OP_ASINH: ("asinh", ca.asinh), ca.OP_ACOSH: ("acosh", ca.acosh),
-    ca.OP_ATANH: ("atanh", ca.atanh), ca.OP_ERF: ("erf", ca.erf),
-    ca.OP_LOG1P: ("log1p", ca.log1p), ca.OP_EXPM1: ("expm1", ca.expm1),
+    ca.OP_SIN: ("sin", ca.sin),
+    ca.OP_COS: ("cos", ca.cos),
+    ca.OP_TAN: ("tan", ca.tan),
+    ca.OP_ASIN: ("asin", ca.asin),
+    ca.OP_ACOS: ("acos", ca.acos),
+    ca.OP_ATAN: ("atan", ca.atan),
+    ca.OP_EXP: ("exp", ca.exp),
+    ca.OP_LOG: ("log", ca.log),
+    ca.OP_SQRT: ("sqrt", ca.sqrt),
+    ca.OP_TANH: ("tanh", ca.tanh),
+    ca.OP_SINH: ("sinh", ca.sinh),
+    ca.OP_COSH: ("cosh", ca.cosh),
+    ca.OP_ASINH: ("asinh", ca.asinh),
+    ca.OP_ACOSH: ("acosh", ca.acosh),
+    ca.OP_ATANH: ("atanh", ca.atanh),
+    ca.OP_ERF: ("erf", ca.erf),
+    ca.OP_LOG1P: ("log1p", ca.log1p),
+    ca.OP_EXPM1: ("expm1", ca.expm1),
 }
 
-OPERATIONS: dict[int, Operation] = {o.op: o for o in [
-    _row(ca.OP_ADD, "+", "infix", ADD, 2, _sum),
-    _row(ca.OP_SUB, "-", "infix", ADD, 2, _difference),
-    _row(ca.OP_MUL, "*", "infix", MUL, 2, _product),
-    _row(ca.OP_DIV, "/", "infix", MUL, 2, _quotient),
-    _row(ca.OP_NEG, "-", "prefix", UNARY, 1, _exact(lambda x: -x)),
-    _row(ca.OP_NOT, "!", "prefix", UNARY, 1, _logic(ca.logic_not)),
-    _row(ca.OP_ASSIGN, "", "identity", ATOM, 1, _exact(lambda x: x)),
-    _row(ca.OP_SQ, "*", "square", MUL, 1, _square),
-    _row(ca.OP_TWICE, "*", "twice", MUL, 1, _twice),
-    _row(ca.OP_INV, "/", "inverse", MUL, 1, _smooth(lambda x: 1 / x)),
-    _row(ca.OP_FABS, "fabs", "call", ATOM, 1, _exact(ca.fabs)),
-    _row(ca.OP_FLOOR, "floor", "call", ATOM, 1, _step(ca.floor)),
-    _row(ca.OP_CEIL, "ceil", "call", ATOM, 1, _step(ca.ceil)),
-    *[_row(op, name, "call", ATOM, 1, _smooth(fn)) for op, (name, fn) in _MATH1.items()],
-    _row(ca.OP_POW, "pow", "call", ATOM, 2, _smooth2(
-        ca.power, lambda x, y, v: y * v / x, lambda x, y, v: v * ca.log(ca.fabs(x)))),
-    # x^c, c a constant of the program: only x carries rounding
-    _row(ca.OP_CONSTPOW, "pow", "call", ATOM, 2, _smooth2(
-        ca.constpow, lambda x, y, v: y * v / x, None)),
-    _row(ca.OP_ATAN2, "atan2", "call", ATOM, 2, _smooth2(
-        ca.atan2, lambda a, b, v: b / (a * a + b * b), lambda a, b, v: a / (a * a + b * b))),
-    _row(ca.OP_HYPOT, "hypot", "call", ATOM, 2, _smooth2(
-        ca.hypot, lambda a, b, v: a / v, lambda a, b, v: b / v)),
-    _row(ca.OP_FMOD, "fmod", "call", ATOM, 2, _fmod),
-    _row(ca.OP_COPYSIGN, "copysign", "call", ATOM, 2, _exact(ca.copysign)),
-    _row(ca.OP_SIGN, "sign", "helper", ATOM, 1, _sign),
-    _row(ca.OP_FMIN, "min", "helper", ATOM, 2, _extreme(ca.fmin)),
-    _row(ca.OP_FMAX, "max", "helper", ATOM, 2, _extreme(ca.fmax)),
-    _row(ca.OP_LT, "<", "compare", REL, 2, _compare(lambda x, y: x < y)),
-    _row(ca.OP_LE, "<=", "compare", REL, 2, _compare(lambda x, y: x <= y)),
-    _row(ca.OP_EQ, "==", "compare", EQ, 2, _compare(lambda x, y: x == y)),
-    _row(ca.OP_NE, "!=", "compare", EQ, 2, _compare(lambda x, y: x != y)),
-    _row(ca.OP_AND, "&&", "compare", AND, 2, _logic(ca.logic_and)),
-    _row(ca.OP_OR, "||", "compare", OR, 2, _logic(ca.logic_or)),
-    _row(ca.OP_IF_ELSE_ZERO, "?:", "select", ATOM, 2, _select),
-]}
+OPERATIONS: dict[int, Operation] = {
+    o.op: o
+    for o in [
+        _row(ca.OP_ADD, "+", "infix", ADD, 2, _sum),
+        _row(ca.OP_SUB, "-", "infix", ADD, 2, _difference),
+        _row(ca.OP_MUL, "*", "infix", MUL, 2, _product),
+        _row(ca.OP_DIV, "/", "infix", MUL, 2, _quotient),
+        _row(ca.OP_NEG, "-", "prefix", UNARY, 1, _exact(lambda x: -x)),
+        _row(ca.OP_NOT, "!", "prefix", UNARY, 1, _logic(ca.logic_not)),
+        _row(ca.OP_ASSIGN, "", "identity", ATOM, 1, _exact(lambda x: x)),
+        _row(ca.OP_SQ, "*", "square", MUL, 1, _square),
+        _row(ca.OP_TWICE, "*", "twice", MUL, 1, _twice),
+        _row(ca.OP_INV, "/", "inverse", MUL, 1, _smooth(lambda x: 1 / x)),
+        _row(ca.OP_FABS, "fabs", "call", ATOM, 1, _exact(ca.fabs)),
+        _row(ca.OP_FLOOR, "floor", "call", ATOM, 1, _step(ca.floor)),
+        _row(ca.OP_CEIL, "ceil", "call", ATOM, 1, _step(ca.ceil)),
+        *[_row(op, name, "call", ATOM, 1, _smooth(fn)) for op, (name, fn) in _MATH1.items()],
+        _row(
+            ca.OP_POW,
+            "pow",
+            "call",
+            ATOM,
+            2,
+            _smooth2(ca.power, lambda x, y, v: y * v / x, lambda x, y, v: v * ca.log(ca.fabs(x))),
+        ),
+        # x^c, c a constant of the program: only x carries rounding
+        _row(
+            ca.OP_CONSTPOW,
+            "pow",
+            "call",
+            ATOM,
+            2,
+            _smooth2(ca.constpow, lambda x, y, v: y * v / x, None),
+        ),
+        _row(
+            ca.OP_ATAN2,
+            "atan2",
+            "call",
+            ATOM,
+            2,
+            _smooth2(
+                ca.atan2, lambda a, b, v: b / (a * a + b * b), lambda a, b, v: a / (a * a + b * b)
+            ),
+        ),
+        _row(
+            ca.OP_HYPOT,
+            "hypot",
+            "call",
+            ATOM,
+            2,
+            _smooth2(ca.hypot, lambda a, b, v: a / v, lambda a, b, v: b / v),
+        ),
+        _row(ca.OP_FMOD, "fmod", "call", ATOM, 2, _fmod),
+        _row(ca.OP_COPYSIGN, "copysign", "call", ATOM, 2, _exact(ca.copysign)),
+        _row(ca.OP_SIGN, "sign", "helper", ATOM, 1, _sign),
+        _row(ca.OP_FMIN, "min", "helper", ATOM, 2, _extreme(ca.fmin)),
+        _row(ca.OP_FMAX, "max", "helper", ATOM, 2, _extreme(ca.fmax)),
+        _row(ca.OP_LT, "<", "compare", REL, 2, _compare(lambda x, y: x < y)),
+        _row(ca.OP_LE, "<=", "compare", REL, 2, _compare(lambda x, y: x <= y)),
+        _row(ca.OP_EQ, "==", "compare", EQ, 2, _compare(lambda x, y: x == y)),
+        _row(ca.OP_NE, "!=", "compare", EQ, 2, _compare(lambda x, y: x != y)),
+        _row(ca.OP_AND, "&&", "compare", AND, 2, _logic(ca.logic_and)),
+        _row(ca.OP_OR, "||", "compare", OR, 2, _logic(ca.logic_or)),
+        _row(ca.OP_IF_ELSE_ZERO, "?:", "select", ATOM, 2, _select),
+    ]
+}
 
 # Operations whose operand is referred to twice in the emitted C: it must be a name, not an
 # expression, or the work would be done twice.
@@ -212,6 +258,7 @@ def operation(op: int) -> Operation:
     try:
         return OPERATIONS[op]
     except KeyError:
-        raise NotImplementedError(f"CasADi operation {op} has no entry in the operation table "
-                                  f"(codegen/operations.py): no C spelling, no rounding rule"
-                                  ) from None
+        raise NotImplementedError(
+            f"CasADi operation {op} has no entry in the operation table "
+            f"(codegen/operations.py): no C spelling, no rounding rule"
+        ) from None

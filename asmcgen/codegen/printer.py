@@ -33,7 +33,7 @@ from .operations import ADD, ATOM, MUL, NEEDS_NAMED_OPERAND, OR, UNARY, operatio
 class _Value:
     text: str
     prec: int
-    simple: bool = False   # a name or a literal: free to repeat, never worth a temporary
+    simple: bool = False  # a name or a literal: free to repeat, never worth a temporary
     bare: str | None = None  # a comparison without its conversion to the real type
 
 
@@ -42,9 +42,9 @@ class Printer:
     """Prints assignments of SX expressions for one C function; temporaries are numbered per
     printer so that several statements of one function never collide."""
 
-    real: str                      # the C type name, e.g. "asmc_real"
-    precision: str                 # "double" | "float"
-    helper_prefix: str = ""        # of the emitted helpers: PREFIXsign, PREFIXmin, PREFIXmax
+    real: str  # the C type name, e.g. "asmc_real"
+    precision: str  # "double" | "float"
+    helper_prefix: str = ""  # of the emitted helpers: PREFIXsign, PREFIXmin, PREFIXmax
     temp_prefix: str = "t"
     # How free symbols are spelled in C, by symbol name (`y->z` for a measurement field); a
     # symbol not in it is spelled by its name.
@@ -73,10 +73,13 @@ class Printer:
         """C statements computing each (lvalue, expression, declare) in order; `declare` makes
         the target a new `const REAL` local. Free symbols are spelled by `spelling`, else by their
         SX names."""
+
         def output(i: int, v: _Value, lines: list[str]) -> None:
             lvalue, _, declare = targets[i]
-            lines.append(f"const {self.real} {lvalue} = {v.text};" if declare
-                         else f"{lvalue} = {v.text};")
+            lines.append(
+                f"const {self.real} {lvalue} = {v.text};" if declare else f"{lvalue} = {v.text};"
+            )
+
         return self._walk([e for _, e, _ in targets], output)
 
     def condition(self, expr: ca.SX) -> tuple[list[str], str]:
@@ -92,8 +95,10 @@ class Printer:
         fn = ca.Function("stmt", syms, exprs, {"cse": True})
         names = [s.name() for s in syms]
         n = fn.n_instructions()
-        ops = [(fn.instruction_id(k), fn.instruction_input(k), fn.instruction_output(k))
-               for k in range(n)]
+        ops = [
+            (fn.instruction_id(k), fn.instruction_input(k), fn.instruction_output(k))
+            for k in range(n)
+        ]
 
         # Pass 1: single static assignment over CasADi's reused work registers, and use counts.
         reg: dict[int, int] = {}
@@ -186,20 +191,23 @@ class Printer:
             out.append(
                 f"/* sgn(x) with sgn(0) = 0; NaN passes through. */\n"
                 f"static inline {r} {pre}sign({r} x)\n"
-                f"{{\n    return x > {zero} ? {one} : (x < {zero} ? -{one} : x);\n}}")
+                f"{{\n    return x > {zero} ? {one} : (x < {zero} ? -{one} : x);\n}}"
+            )
         for name, cmp in (("min", "<"), ("max", ">")):
             if name in self.helpers_used:
                 out.append(
                     f"/* f{name}(a, b) inlined; a NaN in b passes through. */\n"
                     f"static inline {r} {pre}{name}({r} a, {r} b)\n"
-                    f"{{\n    return a {cmp} b ? a : b;\n}}")
+                    f"{{\n    return a {cmp} b ? a : b;\n}}"
+                )
         return out
 
 
 # A long statement is broken before a binary operator or after a comma, never inside a name,
 # a literal or a call's name, so every piece still reads as C.
-_BREAK_BEFORE = frozenset(("+", "-", "*", "/", "<", "<=", ">", ">=", "==", "!=", "&&", "||",
-                           "?", ":"))
+_BREAK_BEFORE = frozenset(
+    ("+", "-", "*", "/", "<", "<=", ">", ">=", "==", "!=", "&&", "||", "?", ":")
+)
 
 
 def wrap(code: str, width: int, indent: str = "    ") -> list[str]:

@@ -47,16 +47,27 @@ from .printer import Printer, wrap
 CASADI_VERSION: str = ca.__version__  # type: ignore[attr-defined]  # casadi's stubs omit it
 
 # One template per output file: (template, file name pattern).
-OUTPUTS = (("law.h.j2", "{name}.h"), ("law.c.j2", "{name}.c"), ("Makefile.j2", "Makefile"),
-           ("CMakeLists.txt.j2", "CMakeLists.txt"),
-           ("toolchain-ardrone2.cmake.j2", "toolchain-ardrone2.cmake"))
+OUTPUTS = (
+    ("law.h.j2", "{name}.h"),
+    ("law.c.j2", "{name}.c"),
+    ("Makefile.j2", "Makefile"),
+    ("CMakeLists.txt.j2", "CMakeLists.txt"),
+    ("toolchain-ardrone2.cmake.j2", "toolchain-ardrone2.cmake"),
+)
 
 FIELD_DOCS = {
-    "z": "altitude, m", "phi": "roll angle, rad", "theta": "pitch angle, rad",
-    "psi": "yaw angle, rad", "dz": "vertical speed, m/s", "dphi": "roll rate, rad/s",
-    "dtheta": "pitch rate, rad/s", "dpsi": "yaw rate, rad/s",
-    "ddz": "vertical acceleration, m/s^2", "ddphi": "roll acceleration, rad/s^2",
-    "ddtheta": "pitch acceleration, rad/s^2", "ddpsi": "yaw acceleration, rad/s^2",
+    "z": "altitude, m",
+    "phi": "roll angle, rad",
+    "theta": "pitch angle, rad",
+    "psi": "yaw angle, rad",
+    "dz": "vertical speed, m/s",
+    "dphi": "roll rate, rad/s",
+    "dtheta": "pitch rate, rad/s",
+    "dpsi": "yaw rate, rad/s",
+    "ddz": "vertical acceleration, m/s^2",
+    "ddphi": "roll acceleration, rad/s^2",
+    "ddtheta": "pitch acceleration, rad/s^2",
+    "ddpsi": "yaw acceleration, rad/s^2",
 }
 COMMAND_DOCS = {
     "U1": "total thrust F1+F2+F3+F4, N (eq. 5)",
@@ -74,8 +85,8 @@ GUARDED_COMMAND = "cmd"
 GUARDED_STATE = "next"
 
 _COMMENT_COLUMN = 56
-LINE_LIMIT = 110      # of every generated line
-_INDENT = 4           # of a statement in a function body
+LINE_LIMIT = 110  # of every generated line
+_INDENT = 4  # of a statement in a function body
 
 
 def templates_dir() -> Path:
@@ -90,8 +101,12 @@ def environment() -> jinja2.Environment:
     """The one Jinja2 environment over templates/: strict, no autoescape (C, not HTML)."""
     return jinja2.Environment(
         loader=jinja2.FileSystemLoader(str(templates_dir())),
-        undefined=jinja2.StrictUndefined, keep_trailing_newline=True,
-        trim_blocks=True, lstrip_blocks=True, autoescape=False)
+        undefined=jinja2.StrictUndefined,
+        keep_trailing_newline=True,
+        trim_blocks=True,
+        lstrip_blocks=True,
+        autoescape=False,
+    )
 
 
 def comment(doc: str, width: int) -> list[str]:
@@ -156,8 +171,9 @@ def _unclamped(program: Program) -> tuple[list, list[str]]:
     tests those, so that no clamp can turn an overflow into a finite command or estimate."""
     constants = {c.name for c in program.constants}
     lets = {st.sym.name(): st.expr for st in program.statements if isinstance(st, Let)}
-    element = {StateElement(a.name, i): n for a in program.states
-               for i, n in enumerate(a.element_names)}
+    element = {
+        StateElement(a.name, i): n for a in program.states for i, n in enumerate(a.element_names)
+    }
     out: list[Statement] = []
     raw_commands: list[str] = []
     raw_states: list[str] = []
@@ -168,7 +184,7 @@ def _unclamped(program: Program) -> tuple[list, list[str]]:
         is_state = isinstance(st.target, StateElement)
         raw_names = raw_states if is_state else raw_commands
         expr = st.expr
-        if expr.is_symbolic() and expr.name() in lets:      # a command's `U1_limited`
+        if expr.is_symbolic() and expr.name() in lets:  # a command's `U1_limited`
             raw, chain = _clamp_chain(lets[expr.name()], constants)
         else:
             raw, chain = _clamp_chain(expr, constants)
@@ -178,7 +194,7 @@ def _unclamped(program: Program) -> tuple[list, list[str]]:
         elif raw.is_symbolic():
             out.append(st)
             raw_names.append(raw.name())
-        else:       # a projection: name the value before it
+        else:  # a projection: name the value before it
             name = element[st.target] if isinstance(st.target, StateElement) else st.target.field
             sym = ca.SX.sym(f"{name}_raw")
             rebuilt = sym
@@ -189,8 +205,13 @@ def _unclamped(program: Program) -> tuple[list, list[str]]:
     return out, raw_commands + raw_states
 
 
-def _body(program: Program, printer: Printer, status_prefix: str, guarded: bool,
-          all_statements: list | None = None) -> list[dict]:
+def _body(
+    program: Program,
+    printer: Printer,
+    status_prefix: str,
+    guarded: bool,
+    all_statements: list | None = None,
+) -> list[dict]:
     """The step function's statements, grouped under the program's section headings.
 
     Unguarded, a state value that no statement reads after its own update is spelled as the
@@ -234,8 +255,11 @@ def _body(program: Program, printer: Printer, status_prefix: str, guarded: bool,
             blocks[-1]["lines"] += [w for t in temps for w in wrap(t, LINE_LIMIT - _INDENT)]
             blocks[-1]["lines"] += _with_comment(code, st.doc)
             continue
-        lvalue, declare = ((st.sym.name(), True) if isinstance(st, Let)
-                           else (spell_target(st.target, guarded), False))
+        lvalue, declare = (
+            (st.sym.name(), True)
+            if isinstance(st, Let)
+            else (spell_target(st.target, guarded), False)
+        )
         lines = printer.assignments([(lvalue, st.expr, declare)])
         width = LINE_LIMIT - _INDENT
         blocks[-1]["lines"] += [w for line in lines[:-1] for w in wrap(line, width)]
@@ -245,20 +269,39 @@ def _body(program: Program, printer: Printer, status_prefix: str, guarded: bool,
 
 def _guards_doc(cfg: Config) -> list[str]:
     g = cfg.guards
-    out = [f"non-finite guard: {'on' if g.nonfinite else 'off'}",
-           f"floor of |cos(phi) cos(theta)|: {g.cos_floor:g}" if g.cos_floor > 0
-           else "floor of |cos(phi) cos(theta)|: off"]
+    out = [
+        f"non-finite guard: {'on' if g.nonfinite else 'off'}",
+        f"floor of |cos(phi) cos(theta)|: {g.cos_floor:g}"
+        if g.cos_floor > 0
+        else "floor of |cos(phi) cos(theta)|: off",
+    ]
     if g.limits:
-        out.append("command limits: " + ", ".join(f"U{i + 1} in [{lo:g}, {hi:g}]"
-                                                  for i, (lo, hi) in enumerate(g.limits)))
+        out.append(
+            "command limits: "
+            + ", ".join(f"U{i + 1} in [{lo:g}, {hi:g}]" for i, (lo, hi) in enumerate(g.limits))
+        )
     else:
         out.append("command limits: none")
     return out
 
 
 # The names after the prefix that the C API and the printer's helpers already use.
-_PREFIXED_API = frozenset(("real", "measurement", "reference", "command", "state", "initialize",
-                           "step", "sign", "min", "max", "batch", "trajectory"))
+_PREFIXED_API = frozenset(
+    (
+        "real",
+        "measurement",
+        "reference",
+        "command",
+        "state",
+        "initialize",
+        "step",
+        "sign",
+        "min",
+        "max",
+        "batch",
+        "trajectory",
+    )
+)
 
 
 def _status_lines(cfg: Config) -> list[str]:
@@ -266,19 +309,25 @@ def _status_lines(cfg: Config) -> list[str]:
     NAME = cfg.name.upper()
     # each guard's description kept on one line: its spaces do not break while wrapping
     guards = "; ".join(g.replace(" ", "\0") for g in _guards_doc(cfg))
-    out = [line.replace("\0", " ") for line in comment(
-        f"Status bits of {cfg.name}_step. Guards of this configuration: {guards}.", LINE_LIMIT)]
+    out = [
+        line.replace("\0", " ")
+        for line in comment(
+            f"Status bits of {cfg.name}_step. Guards of this configuration: {guards}.", LINE_LIMIT
+        )
+    ]
     out.append(f"#define {NAME}_STATUS_OK 0u /* nothing unusual */")
     for bit, (value, doc) in STATUS_BITS.items():
         line = f"#define {NAME}_STATUS_{bit} {value}u"
-        out += ([f"{line} /* {doc} */"] if len(line) + len(doc) + 7 <= LINE_LIMIT
-                else comment(doc, LINE_LIMIT) + [line])
+        out += (
+            [f"{line} /* {doc} */"]
+            if len(line) + len(doc) + 7 <= LINE_LIMIT
+            else comment(doc, LINE_LIMIT) + [line]
+        )
     return out
 
 
 def _constant_line(printer: Printer, c: Constant) -> str:
-    code = (f"static const {printer.real} {printer.spelling[c.name]} = "
-            f"{printer.literal(c.value)};")
+    code = f"static const {printer.real} {printer.spelling[c.name]} = {printer.literal(c.value)};"
     if len(code) + len(c.doc) + 7 <= LINE_LIMIT:
         return f"{code} /* {c.doc} */"
     return "\n".join(comment(c.doc, LINE_LIMIT) + wrap(code, LINE_LIMIT))
@@ -296,16 +345,20 @@ def _check_names(cfg: Config, program: Program, printer: Printer) -> None:
     declared = [(f"{cfg.name}_{s}", "the C API") for s in _API_SUFFIXES]
     helpers = [re.search(r"(\w+)\(", h.split("static inline", 1)[1]) for h in printer.helpers()]
     declared += [(m.group(1), "an inline helper") for m in helpers if m is not None]
-    declared += [(printer.spelling.get(c.name, c.name), "a parameter of the law")
-                 for c in program.constants]
-    declared += [(st.sym.name(), "a value of the step") for st in program.statements
-                 if isinstance(st, Let)]
+    declared += [
+        (printer.spelling.get(c.name, c.name), "a parameter of the law") for c in program.constants
+    ]
+    declared += [
+        (st.sym.name(), "a value of the step") for st in program.statements if isinstance(st, Let)
+    ]
     declared += [(n, "a local of the step") for n in _STEP_LOCALS]
     for ident, what in declared:
         if ident in owners and owners[ident] != what:
-            raise UserError(f"{cfg.source}: name: {cfg.name!r} makes {what} and "
-                            f"{owners[ident]} both '{ident}' in the generated C; choose "
-                            f"another name")
+            raise UserError(
+                f"{cfg.source}: name: {cfg.name!r} makes {what} and "
+                f"{owners[ident]} both '{ident}' in the generated C; choose "
+                f"another name"
+            )
         owners.setdefault(ident, what)
 
 
@@ -315,13 +368,16 @@ def _check_float_literals(cfg: Config, program: Program) -> None:
     if cfg.precision != "float":
         return
     values = [(c.name, c.value) for c in program.constants]
-    values += [(f"the initial {a.name}[{i}]", v) for a in program.states
-               for i, v in enumerate(a.initial)]
+    values += [
+        (f"the initial {a.name}[{i}]", v) for a in program.states for i, v in enumerate(a.initial)
+    ]
     for what, v in values:
         if v != 0 and not FLT_MIN <= abs(v) <= FLT_MAX:
-            raise UserError(f"{cfg.source}: {what} = {v:g} is not a normal float (its magnitude "
-                            f"must lie in [{FLT_MIN:.7g}, {FLT_MAX:.7g}]); precision = "
-                            f"\"float\" cannot hold this configuration")
+            raise UserError(
+                f"{cfg.source}: {what} = {v:g} is not a normal float (its magnitude "
+                f"must lie in [{FLT_MIN:.7g}, {FLT_MAX:.7g}]); precision = "
+                f'"float" cannot hold this configuration'
+            )
 
 
 def context(cfg: Config, program: Program) -> dict:
@@ -332,16 +388,20 @@ def context(cfg: Config, program: Program) -> dict:
     # so that no two generated files linked together clash.
     for c in program.constants:
         if c.name in _PREFIXED_API:
-            raise ValueError(f"constant {c.name!r} would be spelled like {cfg.name}_{c.name} of "
-                             f"the C API")
+            raise ValueError(
+                f"constant {c.name!r} would be spelled like {cfg.name}_{c.name} of the C API"
+            )
         printer.spelling[c.name] = f"{cfg.name}_{c.name}"
     guarded = cfg.guards.nonfinite
     statements, checked = _unclamped(program) if guarded else (program.statements, [])
     body = _body(program, printer, f"{cfg.name.upper()}_STATUS_", guarded, statements)
     _check_names(cfg, program, printer)
     _check_float_literals(cfg, program)
-    updates = [st.target for st in program.statements
-               if isinstance(st, Assign) and isinstance(st.target, StateElement)]
+    updates = [
+        st.target
+        for st in program.statements
+        if isinstance(st, Assign) and isinstance(st.target, StateElement)
+    ]
     state_used = guarded or bool(set(program.state_names()) & program.symbols_used()) or updates
     return {
         "name": cfg.name,
@@ -357,14 +417,21 @@ def context(cfg: Config, program: Program) -> dict:
         "measurement": [(f, FIELD_DOCS[f]) for f in MEASUREMENT_FIELDS],
         "reference": [(f, FIELD_DOCS[f]) for f in REFERENCE_FIELDS],
         "command": [(f, COMMAND_DOCS[f]) for f in COMMAND_FIELDS],
-        "states": [{"name": a.name, "size": len(a.element_names), "doc": a.doc,
-                    "initial": [printer.literal(v) for v in a.initial]} for a in program.states],
+        "states": [
+            {
+                "name": a.name,
+                "size": len(a.element_names),
+                "doc": a.doc,
+                "initial": [printer.literal(v) for v in a.initial],
+            }
+            for a in program.states
+        ],
         "constants": [_constant_line(printer, c) for c in program.constants],
         "state_unused": not state_used,
         "guarded": guarded,
         "zero": printer.literal(0.0),
         "inputs": [f"{MEASUREMENT_ARG}->{f}" for f in MEASUREMENT_FIELDS]
-                  + [f"{REFERENCE_ARG}->{f}" for f in REFERENCE_FIELDS],
+        + [f"{REFERENCE_ARG}->{f}" for f in REFERENCE_FIELDS],
         "commits": [(state_member(e), state_member(e, f"{GUARDED_STATE}.")) for e in updates],
         "checked": checked,
         "status_bits": [(b, v, d) for b, (v, d) in STATUS_BITS.items()],
@@ -383,20 +450,23 @@ def render(cfg: Config, program: Program) -> dict[str, str]:
     """File name -> content of every generated file."""
     env = environment()
     ctx = context(cfg, program)
-    return {pattern.format(name=cfg.name): env.get_template(tpl).render(ctx)
-            for tpl, pattern in OUTPUTS}
+    return {
+        pattern.format(name=cfg.name): env.get_template(tpl).render(ctx) for tpl, pattern in OUTPUTS
+    }
 
 
 def write_atomically(files: Mapping[str, str | bytes], target: Path) -> None:
     """Replace the folder `target` by exactly `files`. At every instant, whatever happens to this
     process (an error, Ctrl-C, SIGKILL) and however many write the same folder at once, `target`
     is either the old complete folder or the new one. See `atomic.replace_folder`."""
+
     def fill(folder: Path) -> None:
         for name, content in files.items():
             if isinstance(content, bytes):
                 (folder / name).write_bytes(content)
             else:
                 (folder / name).write_text(content, encoding="utf-8", newline="\n")
+
     replace_folder(Path(target), fill)
 
 
@@ -412,6 +482,10 @@ def stale_diff(files: dict[str, str], target: Path) -> str:
         except (OSError, UnicodeDecodeError):
             old = "<unreadable>\n"
         if old != files[name]:
-            out += difflib.unified_diff(old.splitlines(True), files[name].splitlines(True),
-                                        f"{path} (on disk)", f"{path} (regenerated)")
+            out += difflib.unified_diff(
+                old.splitlines(True),
+                files[name].splitlines(True),
+                f"{path} (on disk)",
+                f"{path} (regenerated)",
+            )
     return "".join(out)

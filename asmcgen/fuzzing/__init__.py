@@ -27,8 +27,10 @@ from ..laws.base import STATUS_BITS
 from ..pipeline import generate
 
 SANITIZE = ("-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-g")
-ENV = {"ASAN_OPTIONS": "detect_leaks=0:abort_on_error=1",
-       "UBSAN_OPTIONS": "print_stacktrace=1:halt_on_error=1"}
+ENV = {
+    "ASAN_OPTIONS": "detect_leaks=0:abort_on_error=1",
+    "UBSAN_OPTIONS": "print_stacktrace=1:halt_on_error=1",
+}
 FIRMWARE_SOURCES = ("fuzz_parsers.c", "navdata.c", "motorboard.c", "mixer.c", "estimator.c")
 
 
@@ -43,13 +45,22 @@ class Outcome:
 def _run(cmd: list[str], what: str, iterations: int) -> Outcome:
     proc = tools.run(cmd, check=False, env={**os.environ, **ENV}, what=what)
     detail = (proc.stdout + proc.stderr).strip()
-    return Outcome(what, iterations, proc.returncode == 0, detail.splitlines()[-1] if
-                   proc.returncode == 0 else detail[-2000:])
+    return Outcome(
+        what,
+        iterations,
+        proc.returncode == 0,
+        detail.splitlines()[-1] if proc.returncode == 0 else detail[-2000:],
+    )
 
 
 def _compile(sources: list[str], includes: list[Path], defines: list[str], exe: Path) -> None:
-    cmd = host_command(sources, str(exe), warnings=False, optimize="-O1",
-                       flags=(*SANITIZE, *defines, *(f"-I{i}" for i in includes)))
+    cmd = host_command(
+        sources,
+        str(exe),
+        warnings=False,
+        optimize="-O1",
+        flags=(*SANITIZE, *defines, *(f"-I{i}" for i in includes)),
+    )
     tools.run(cmd, what=f"building {exe.name} with the sanitizers")
 
 
@@ -62,18 +73,28 @@ def fuzz_law(cfg: Config, iterations: int, seed: int, work: Path, guard: bool = 
     write_atomically(files, src)
     exe = work / f"fuzz_{cfg.name}"
     here = Path(str(resources.files("asmcgen"))) / "fuzzing"
-    _compile([str(here / "fuzz_step.c"), str(src / f"{cfg.name}.c")], [src],
-             [f"-DCONTROLLER={cfg.name}_", f'-DCONTROLLER_HEADER="{cfg.name}.h"'], exe)
-    return _run([str(exe), str(iterations), str(seed)],
-                f"{cfg.name} step ({cfg.law}, {cfg.precision})", iterations)
+    _compile(
+        [str(here / "fuzz_step.c"), str(src / f"{cfg.name}.c")],
+        [src],
+        [f"-DCONTROLLER={cfg.name}_", f'-DCONTROLLER_HEADER="{cfg.name}.h"'],
+        exe,
+    )
+    return _run(
+        [str(exe), str(iterations), str(seed)],
+        f"{cfg.name} step ({cfg.law}, {cfg.precision})",
+        iterations,
+    )
 
 
 def fuzz_firmware(iterations: int, seed: int, work: Path) -> Outcome:
     exe = work / "fuzz_parsers"
     fw = firmware_dir()
     _compile([str(fw / s) for s in FIRMWARE_SOURCES], [fw], [], exe)
-    return _run([str(exe), str(iterations), str(seed)],
-                "firmware: navdata parser, speed packets, mixer, estimator", iterations)
+    return _run(
+        [str(exe), str(iterations), str(seed)],
+        "firmware: navdata parser, speed packets, mixer, estimator",
+        iterations,
+    )
 
 
 def configurations() -> list[Config]:
@@ -98,23 +119,37 @@ class Reproduction:
     what: str
     guards: dict
     asmc: dict
-    reference: dict        # field index -> value; every other input is 0
+    reference: dict  # field index -> value; every other input is 0
 
     def config(self) -> Config:
         base = laws.with_law(laws.load_config(), "asmc", self.name)
         params = dict(base.law_sections["asmc"], **self.asmc)
-        return replace(base, precision="float", guards=replace(base.guards, **self.guards),
-                       law_sections={**base.law_sections, "asmc": params}, strict=False)
+        return replace(
+            base,
+            precision="float",
+            guards=replace(base.guards, **self.guards),
+            law_sections={**base.law_sections, "asmc": params},
+            strict=False,
+        )
 
 
 REPRODUCTIONS = (
     # k1*s1 = 1000 * 1e36 overflows float; the input sum (1e36) is finite; U1_max then clamps it.
-    Reproduction("repro_limits", "command limits, ref.z = 1e36",
-                 {"u_min": (0.0, -5.0, -5.0, -5.0), "u_max": (40.0, 5.0, 5.0, 5.0)}, {},
-                 {0: 1e36}),
+    Reproduction(
+        "repro_limits",
+        "command limits, ref.z = 1e36",
+        {"u_min": (0.0, -5.0, -5.0, -5.0), "u_max": (40.0, 5.0, 5.0, 5.0)},
+        {},
+        {0: 1e36},
+    ),
     # s1 = 1e21, so beta1's rate gamma1*s1*w1 ~ 1e43 overflows; the projection then bounds it.
-    Reproduction("repro_bounds", "projection bounds, ref.dz = 1e21", {},
-                 {"beta_min": (-10.0,) * 8, "beta_max": (10.0,) * 8}, {4: 1e21}),
+    Reproduction(
+        "repro_bounds",
+        "projection bounds, ref.dz = 1e21",
+        {},
+        {"beta_min": (-10.0,) * 8, "beta_max": (10.0,) * 8},
+        {4: 1e21},
+    ),
 )
 
 
@@ -133,17 +168,21 @@ def replay_reproductions(work: Path) -> Outcome:
             ref[i] = v
         u = c.step(np.zeros(8), ref)
         nonfinite = STATUS_BITS["NONFINITE"][0]
-        if not (c.last_status & nonfinite and np.array_equal(c.state(), before)
-                and np.all(u == 0)):
-            failures.append(f"{r.what}: status {c.last_status}, state max "
-                            f"{np.abs(c.state()).max():.3g}, U {u}")
-    return Outcome("reproductions: overflow hidden by a clamp", len(REPRODUCTIONS),
-                   not failures, "; ".join(failures) or
-                   f"all {len(REPRODUCTIONS)} caught by the non-finite guard")
+        if not (c.last_status & nonfinite and np.array_equal(c.state(), before) and np.all(u == 0)):
+            failures.append(
+                f"{r.what}: status {c.last_status}, state max {np.abs(c.state()).max():.3g}, U {u}"
+            )
+    return Outcome(
+        "reproductions: overflow hidden by a clamp",
+        len(REPRODUCTIONS),
+        not failures,
+        "; ".join(failures) or f"all {len(REPRODUCTIONS)} caught by the non-finite guard",
+    )
 
 
-def run(iterations: int, seed: int, work: Path, progress=lambda what: None,
-        cfg: Config | None = None) -> list[Outcome]:
+def run(
+    iterations: int, seed: int, work: Path, progress=lambda what: None, cfg: Config | None = None
+) -> list[Outcome]:
     """Every law in both precisions, the drone's configuration, the firmware's parsers and the
     reproductions of overflows hidden by a clamp; or (`cfg`) the step of that one
     configuration."""

@@ -39,17 +39,27 @@ BANDWIDTH_RATIO = math.sqrt(math.sqrt(2.0) - 1.0)
 _DEFAULT_OMEGA_C = tuple(round(c / BANDWIDTH_RATIO, 3) for c in (1.0, 4.0, 4.0, 4.0))
 
 SCHEMA = {
-    "omega_c": Field("reals", "rad/s, controller bandwidths of z, phi, theta, psi", length=4,
-                     domain="positive", default=_DEFAULT_OMEGA_C),
-    "omega_o": Field("reals", "rad/s, observer bandwidths", length=4, domain="positive",
-                     default=tuple(round(10 * w, 2) for w in _DEFAULT_OMEGA_C)),
+    "omega_c": Field(
+        "reals",
+        "rad/s, controller bandwidths of z, phi, theta, psi",
+        length=4,
+        domain="positive",
+        default=_DEFAULT_OMEGA_C,
+    ),
+    "omega_o": Field(
+        "reals",
+        "rad/s, observer bandwidths",
+        length=4,
+        domain="positive",
+        default=tuple(round(10 * w, 2) for w in _DEFAULT_OMEGA_C),
+    ),
 }
+
 
 def observer_gains(omega_o: float, T: float) -> tuple[float, float, float]:
     """Lc of the ZOH current estimator with its three poles at exp(-omega_o T)."""
     beta = math.exp(-omega_o * T)
-    return (1.0 - beta ** 3, 1.5 * (1.0 - beta) ** 2 * (1.0 + beta) / T,
-            (1.0 - beta) ** 3 / T ** 2)
+    return (1.0 - beta**3, 1.5 * (1.0 - beta) ** 2 * (1.0 + beta) / T, (1.0 - beta) ** 3 / T**2)
 
 
 def _per_axis(prefix: str) -> tuple[str, ...]:
@@ -58,14 +68,24 @@ def _per_axis(prefix: str) -> tuple[str, ...]:
 
 def build(config: Config) -> Program:
     p, T, v = config.params, config.sample_time, config.vehicle
-    prog = Program(TITLE, [
-        StateArray("x1", _per_axis("x1"), (0.0,) * 4, "observer estimates of z, phi, theta, psi"),
-        StateArray("x2", _per_axis("x2"), (0.0,) * 4, "observer estimates of their rates"),
-        StateArray("x3", _per_axis("x3"), (0.0,) * 4,
-                   "observer estimates of the total disturbances f"),
-        StateArray("u_last", _per_axis("u_last"), (0.0,) * 4,
-                   "inputs u of the last step: U1 cos(phi) cos(theta), U2, U3, U4"),
-    ])
+    prog = Program(
+        TITLE,
+        [
+            StateArray(
+                "x1", _per_axis("x1"), (0.0,) * 4, "observer estimates of z, phi, theta, psi"
+            ),
+            StateArray("x2", _per_axis("x2"), (0.0,) * 4, "observer estimates of their rates"),
+            StateArray(
+                "x3", _per_axis("x3"), (0.0,) * 4, "observer estimates of the total disturbances f"
+            ),
+            StateArray(
+                "u_last",
+                _per_axis("u_last"),
+                (0.0,) * 4,
+                "inputs u of the last step: U1 cos(phi) cos(theta), U2, U3, U4",
+            ),
+        ],
+    )
     y, ref, st = prog.y, prog.ref, prog.state
     dt = prog.constant("T", T, "s, sample time")
     half_t2 = prog.constant("T2_2", T * T / 2, "s^2, T^2/2 of the sampled model")
@@ -77,25 +97,29 @@ def build(config: Config) -> Program:
         b0 = prog.constant(f"b0_{n}", ch.b, "nominal input gain of the hover linearization")
         g1 = prog.constant(f"g1_{n}", ch.b * T * T / 2, "Gamma(1) = b0 T^2/2")
         g2 = prog.constant(f"g2_{n}", ch.b * T, "Gamma(2) = b0 T")
-        l1, l2, l3 = (prog.constant(f"l{j + 1}_{n}", lj,
-                                    f"observer gain Lc({j + 1}), poles at exp(-{wo:g} T)")
-                      for j, lj in enumerate(observer_gains(wo, T)))
+        l1, l2, l3 = (
+            prog.constant(
+                f"l{j + 1}_{n}", lj, f"observer gain Lc({j + 1}), poles at exp(-{wo:g} T)"
+            )
+            for j, lj in enumerate(observer_gains(wo, T))
+        )
         kp = prog.constant(f"kp{n}", wc * wc, f"omega_c^2, omega_c = {wc:g} rad/s")
         kd = prog.constant(f"kd{n}", 2 * wc, "2 omega_c")
         x1, x2, x3, u_last = (st[a][i] for a in ("x1", "x2", "x3", "u_last"))
-        p1 = prog.let(f"p1_{axis}", x1 + dt * x2 + half_t2 * x3 + g1 * u_last,
-                      "predicted output")
+        p1 = prog.let(f"p1_{axis}", x1 + dt * x2 + half_t2 * x3 + g1 * u_last, "predicted output")
         p2 = prog.let(f"p2_{axis}", x2 + dt * x3 + g2 * u_last, "predicted rate")
         innov = prog.let(f"eo_{axis}", y[axis] - p1, "innovation")
         z1 = prog.let(f"z1_{axis}", p1 + l1 * innov, "corrected output estimate")
         z2 = prog.let(f"z2_{axis}", p2 + l2 * innov, "corrected rate estimate")
         z3 = prog.let(f"z3_{axis}", x3 + l3 * innov, "corrected total disturbance")
-        u0 = prog.let(f"u0_{axis}", kp * (ref[axis] - z1) + kd * (ref["d" + axis] - z2)
-                      + ref["dd" + axis], "PD law on the estimates")
+        u0 = prog.let(
+            f"u0_{axis}",
+            kp * (ref[axis] - z1) + kd * (ref["d" + axis] - z2) + ref["dd" + axis],
+            "PD law on the estimates",
+        )
         u = prog.let(f"u_{axis}", (u0 - z3) / b0, "cancel the total disturbance")
         if axis == "z":
-            prog.command("U1", u / tilt,
-                         "u = U1 cos(phi) cos(theta)")
+            prog.command("U1", u / tilt, "u = U1 cos(phi) cos(theta)")
         else:
             prog.command(COMMAND_FIELDS[i], u)
         for name, value in (("x1", z1), ("x2", z2), ("x3", z3), ("u_last", u)):
@@ -111,7 +135,7 @@ def closed_loop(ch: hover.Channel, omega_c: float, omega_o: float, T: float) -> 
     Phi = np.array([[1, T, T * T / 2], [0, 1, T], [0, 0, 1]])
     Gam = ch.b * np.array([T * T / 2, T, 0.0])
     Lc = np.array(observer_gains(omega_o, T))
-    K = np.array([omega_c ** 2, 2 * omega_c, 1.0]) / ch.b
+    K = np.array([omega_c**2, 2 * omega_c, 1.0]) / ch.b
     # x_hat = (I - Lc C) (Phi x_hat_prev + Gam u_prev) + Lc y,  u = -K x_hat
     IL = np.eye(3) - np.outer(Lc, [1.0, 0.0, 0.0])
     est = np.zeros((3, 6))
@@ -134,10 +158,16 @@ def check(config: Config) -> list[Finding]:
         wc, wo = p["omega_c"][i], p["omega_o"][i]
         r = max(abs(np.linalg.eigvals(closed_loop(ch, wc, wo, T))))
         if not r < 1:
-            out.append(Finding(f"adrc.omega_c[{i}]", (
-                f"{ch.title.lower()} channel diverges at sample_time = {T:g} s: its nominal "
-                f"sampled loop (observer omega_o = {wo:g}, controller omega_c = {wc:g} rad/s) "
-                f"has a pole of magnitude {r:.4g}; lower omega_c[{i}] or shorten sample_time")))
+            out.append(
+                Finding(
+                    f"adrc.omega_c[{i}]",
+                    (
+                        f"{ch.title.lower()} channel diverges at sample_time = {T:g} s: its nominal "
+                        f"sampled loop (observer omega_o = {wo:g}, controller omega_c = {wc:g} rad/s) "
+                        f"has a pole of magnitude {r:.4g}; lower omega_c[{i}] or shorten sample_time"
+                    ),
+                )
+            )
     return out
 
 

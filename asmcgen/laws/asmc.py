@@ -22,31 +22,71 @@ TITLE = "Adaptive sliding mode control (Huang et al. 2021, eqs. 17-42)"
 SWITCHINGS = ("sign", "sat", "tanh")
 
 SCHEMA = {
-    "c": Field("reals", "slopes c1..c4 of the sliding surfaces (17), (28), s3, s4",
-               length=4, domain="positive"),
-    "k": Field("reals", "reaching gains k1..k4 of (18), (29), (39), (41)",
-               length=4, domain="positive"),
-    "gamma": Field("reals", "learning gains gamma1..gamma8 of (19), (30), (40), (42)",
-                   length=8, domain="positive"),
-    "lambda": Field("reals", "learning gains lambda1..lambda4 of the disturbance bounds",
-                    length=4, domain="positive"),
-    "switching": Field("choice", "sgn(s) of the paper, or the saturation of Remark 1, or tanh",
-                       choices=SWITCHINGS, default="sat"),
-    "boundary_layer": Field("reals", "boundary-layer widths Phi1..Phi4 of sat and tanh",
-                            length=4, domain="positive", default=(0.05,) * 4),
+    "c": Field(
+        "reals",
+        "slopes c1..c4 of the sliding surfaces (17), (28), s3, s4",
+        length=4,
+        domain="positive",
+    ),
+    "k": Field(
+        "reals", "reaching gains k1..k4 of (18), (29), (39), (41)", length=4, domain="positive"
+    ),
+    "gamma": Field(
+        "reals",
+        "learning gains gamma1..gamma8 of (19), (30), (40), (42)",
+        length=8,
+        domain="positive",
+    ),
+    "lambda": Field(
+        "reals",
+        "learning gains lambda1..lambda4 of the disturbance bounds",
+        length=4,
+        domain="positive",
+    ),
+    "switching": Field(
+        "choice",
+        "sgn(s) of the paper, or the saturation of Remark 1, or tanh",
+        choices=SWITCHINGS,
+        default="sat",
+    ),
+    "boundary_layer": Field(
+        "reals",
+        "boundary-layer widths Phi1..Phi4 of sat and tanh",
+        length=4,
+        domain="positive",
+        default=(0.05,) * 4,
+    ),
     "beta0": Field("reals", "initial estimates of beta1..beta8", length=8, default=(0.0,) * 8),
-    "delta0": Field("reals", "initial estimates of delta1..delta4", length=4,
-                    default=(0.0,) * 4),
+    "delta0": Field("reals", "initial estimates of delta1..delta4", length=4, default=(0.0,) * 4),
     # Bounded adaptation, each off unless given (the paper's laws have none of them):
-    "beta_min": Field("reals", "projection of the estimates of beta1..beta8 onto "
-                      "[beta_min, beta_max]", length=8, default=()),
+    "beta_min": Field(
+        "reals",
+        "projection of the estimates of beta1..beta8 onto [beta_min, beta_max]",
+        length=8,
+        default=(),
+    ),
     "beta_max": Field("reals", "upper ends of that projection", length=8, default=()),
-    "delta_max": Field("reals", "projection of the estimates of delta1..delta4 onto "
-                       "[0, delta_max]", length=4, domain="positive", default=()),
-    "dead_zone": Field("reals", "per channel: no adaptation while |s| is below this width",
-                       length=4, domain="nonnegative", default=()),
-    "leakage": Field("reals", "per channel: sigma-modification, each estimate's rate loses "
-                     "sigma times the estimate", length=4, domain="nonnegative", default=()),
+    "delta_max": Field(
+        "reals",
+        "projection of the estimates of delta1..delta4 onto [0, delta_max]",
+        length=4,
+        domain="positive",
+        default=(),
+    ),
+    "dead_zone": Field(
+        "reals",
+        "per channel: no adaptation while |s| is below this width",
+        length=4,
+        domain="nonnegative",
+        default=(),
+    ),
+    "leakage": Field(
+        "reals",
+        "per channel: sigma-modification, each estimate's rate loses sigma times the estimate",
+        length=4,
+        domain="nonnegative",
+        default=(),
+    ),
 }
 
 # Per channel: the measured angle/altitude, its reference fields, which estimates it owns, and
@@ -75,12 +115,14 @@ def _bounds(config: Config):
     p = config.params
     if bool(p["beta_min"]) != bool(p["beta_max"]):
         missing = "beta_max" if p["beta_min"] else "beta_min"
-        raise UserError(f"{config.source}: asmc.{missing}: missing; beta_min and beta_max come "
-                        f"together")
+        raise UserError(
+            f"{config.source}: asmc.{missing}: missing; beta_min and beta_max come together"
+        )
     for i, (lo, hi) in enumerate(zip(p["beta_min"], p["beta_max"])):
         if not lo < hi:
-            raise UserError(f"{config.source}: asmc.beta_max[{i}]: {hi:g} is not above "
-                            f"beta_min[{i}] = {lo:g}")
+            raise UserError(
+                f"{config.source}: asmc.beta_max[{i}]: {hi:g} is not above beta_min[{i}] = {lo:g}"
+            )
     beta: list[tuple[float, float] | None] = [*zip(p["beta_min"], p["beta_max"])] or [None] * 8
     delta: list[tuple[float, float] | None] = [(0.0, hi) for hi in p["delta_max"]] or [None] * 4
     return beta, delta
@@ -90,34 +132,62 @@ def build(config: Config) -> Program:
     p = config.params
     Ts, switching = config.sample_time, p["switching"]
     beta_bounds, delta_bounds = _bounds(config)
-    prog = Program(TITLE, [
-        StateArray("beta", tuple(f"beta{i}_hat" for i in range(1, 9)), tuple(p["beta0"]),
-                   "estimates of the lumped parameters beta1..beta8 (Sec. 3)"),
-        StateArray("delta", tuple(f"delta{i}_hat" for i in range(1, 5)), tuple(p["delta0"]),
-                   "estimates of the disturbance bounds delta1..delta4 (Assumption 1)"),
-    ])
+    prog = Program(
+        TITLE,
+        [
+            StateArray(
+                "beta",
+                tuple(f"beta{i}_hat" for i in range(1, 9)),
+                tuple(p["beta0"]),
+                "estimates of the lumped parameters beta1..beta8 (Sec. 3)",
+            ),
+            StateArray(
+                "delta",
+                tuple(f"delta{i}_hat" for i in range(1, 5)),
+                tuple(p["delta0"]),
+                "estimates of the disturbance bounds delta1..delta4 (Assumption 1)",
+            ),
+        ],
+    )
     y, ref = prog.y, prog.ref
     beta, delta = prog.state["beta"], prog.state["delta"]
 
     g = prog.constant("g", config.vehicle.g, "m/s^2, gravity (Table 1)")
     dt = prog.constant("Ts", Ts, "s, sample time of the forward-Euler adaptation")
-    c = [prog.constant(f"c{i + 1}", v, "sliding-surface slope (Table 2)")
-         for i, v in enumerate(p["c"])]
+    c = [
+        prog.constant(f"c{i + 1}", v, "sliding-surface slope (Table 2)")
+        for i, v in enumerate(p["c"])
+    ]
     k = [prog.constant(f"k{i + 1}", v, "reaching gain (Table 2)") for i, v in enumerate(p["k"])]
-    gamma = [prog.constant(f"gamma{i + 1}", v, "learning gain of beta (Table 2)")
-             for i, v in enumerate(p["gamma"])]
-    lam = [prog.constant(f"lambda{i + 1}", v, "learning gain of delta (Table 2)")
-           for i, v in enumerate(p["lambda"])]
-    Phi = [prog.constant(f"Phi{i + 1}", v, "boundary-layer width (Remark 1)")
-           for i, v in enumerate(p["boundary_layer"])] if switching != "sign" else [None] * 4
-    switch_doc = {"sign": "sgn(s), sgn(0) = 0", "sat": "sat(s/Phi), Remark 1",
-                  "tanh": "tanh(s/Phi) for sgn(s), Remark 1"}[switching]
+    gamma = [
+        prog.constant(f"gamma{i + 1}", v, "learning gain of beta (Table 2)")
+        for i, v in enumerate(p["gamma"])
+    ]
+    lam = [
+        prog.constant(f"lambda{i + 1}", v, "learning gain of delta (Table 2)")
+        for i, v in enumerate(p["lambda"])
+    ]
+    Phi = (
+        [
+            prog.constant(f"Phi{i + 1}", v, "boundary-layer width (Remark 1)")
+            for i, v in enumerate(p["boundary_layer"])
+        ]
+        if switching != "sign"
+        else [None] * 4
+    )
+    switch_doc = {
+        "sign": "sgn(s), sgn(0) = 0",
+        "sat": "sat(s/Phi), Remark 1",
+        "tanh": "tanh(s/Phi) for sgn(s), Remark 1",
+    }[switching]
 
     tilt = prog.thrust_tilt(config.guards.cos_floor)
     for ch, (title, axis, (bi, bj), cross, (eq_s, eq_u, eq_adapt)) in enumerate(CHANNELS):
         n = ch + 1
-        prog.section(f"{title} channel: sliding surface {eq_s}, control eq. {eq_u}, "
-                     f"adaptation eq. {eq_adapt}")
+        prog.section(
+            f"{title} channel: sliding surface {eq_s}, control eq. {eq_u}, "
+            f"adaptation eq. {eq_adapt}"
+        )
         e = prog.let(f"e_{axis}", ref[axis] - y[axis], "tracking error (Sec. 2.2)")
         de = prog.let(f"de_{axis}", ref["d" + axis] - y["d" + axis], "its rate")
         # Eq. (17), (28); for pitch and yaw the paper's text below (42) prints phi and theta where
@@ -129,10 +199,14 @@ def build(config: Config) -> Program:
             coupling = y["dz"]  # the regressor of beta2: the drag term kz z'
         else:
             assert cross is not None  # every attitude channel has its coupling rates
-            w = prog.let(f"w{n}", c[ch] * de + ref["dd" + axis],
-                         f"regressor of beta{bi + 1} in {eq_u}, {eq_adapt}")
-            coupling = prog.let(f"r{n}", y[cross[0]] * y[cross[1]],
-                                f"regressor of beta{bj + 1}: the coupling rates")
+            w = prog.let(
+                f"w{n}",
+                c[ch] * de + ref["dd" + axis],
+                f"regressor of beta{bi + 1} in {eq_u}, {eq_adapt}",
+            )
+            coupling = prog.let(
+                f"r{n}", y[cross[0]] * y[cross[1]], f"regressor of beta{bj + 1}: the coupling rates"
+            )
         sw = prog.let(f"sw{n}", _switch(switching, s, Phi[ch]), switch_doc)
 
         # The adaptive laws advance by forward Euler, x + Ts*x'. Each rate is written
@@ -140,24 +214,29 @@ def build(config: Config) -> Program:
         if axis == "z":
             # Eq. (18):
             # U1 = (b1 (c1 de_z + z_d'' + g) + b2 z' + d1 sgn(s1) + k1 s1)/(cos phi cos theta)
-            prog.command("U1", (beta[bi] * w + beta[bj] * coupling + delta[ch] * sw + k[ch] * s)
-                         / tilt, f"eq. {eq_u}")
+            prog.command(
+                "U1",
+                (beta[bi] * w + beta[bj] * coupling + delta[ch] * sw + k[ch] * s) / tilt,
+                f"eq. {eq_u}",
+            )
             # Eq. (19): beta2' = gamma2 s1 z'
             step_j = dt * gamma[bj] * s * coupling
         else:
             # Eqs. (29), (39), (41): U = d sgn(s) + k s + b_i (c de + x_d'') - b_j (rate product)
-            prog.command(f"U{n}", delta[ch] * sw + k[ch] * s + beta[bi] * w - beta[bj] * coupling,
-                         f"eq. {eq_u}")
+            prog.command(
+                f"U{n}",
+                delta[ch] * sw + k[ch] * s + beta[bi] * w - beta[bj] * coupling,
+                f"eq. {eq_u}",
+            )
             # Eqs. (30), (40), (42): beta_j' = -gamma_j s (rate product)
             step_j = -(dt * gamma[bj] * s * coupling)
-        step_i = dt * gamma[bi] * s * w                 # beta_i' = gamma_i s (regressor)
-        step_d = dt * lam[ch] * ca.fabs(s)              # delta' = lambda |s|
+        step_i = dt * gamma[bi] * s * w  # beta_i' = gamma_i s (regressor)
+        step_d = dt * lam[ch] * ca.fabs(s)  # delta' = lambda |s|
         doc = f"forward Euler of eq. {eq_adapt}"
         bounded = _Bounded(prog, p, ch, n, s, dt)
         prog.update("beta", bi, bounded(beta[bi], step_i, beta_bounds[bi], f"beta{bi + 1}"), doc)
         prog.update("beta", bj, bounded(beta[bj], step_j, beta_bounds[bj], f"beta{bj + 1}"), doc)
-        prog.update("delta", ch, bounded(delta[ch], step_d, delta_bounds[ch], f"delta{n}"),
-                    doc)
+        prog.update("delta", ch, bounded(delta[ch], step_d, delta_bounds[ch], f"delta{n}"), doc)
     prog.limit_commands(config.guards.limits)
     return prog
 
@@ -165,8 +244,12 @@ def build(config: Config) -> Program:
 def nominal_betas(config: Config) -> tuple[tuple[str, float], ...]:
     """The lumped parameters that divide each channel's reaching gain (Sec. 3), from [vehicle]."""
     v = config.vehicle
-    return (("beta1 = m", v.m), ("beta3 = Jx/L", v.Jx / v.L), ("beta5 = Jy/L", v.Jy / v.L),
-            ("beta7 = Jz/f", v.Jz / v.f))
+    return (
+        ("beta1 = m", v.m),
+        ("beta3 = Jx/L", v.Jx / v.L),
+        ("beta5 = Jy/L", v.Jy / v.L),
+        ("beta7 = Jz/f", v.Jz / v.f),
+    )
 
 
 def check(config: Config) -> list[Finding]:
@@ -179,17 +262,29 @@ def check(config: Config) -> list[Finding]:
     for i, ((title, *_), (bname, beta)) in enumerate(zip(CHANNELS, nominal_betas(config))):
         k, c, n = p["k"][i], p["c"][i], i + 1
         if not Ts * k / beta < 2:
-            out.append(Finding(f"asmc.k[{i}]", (
-                f"{title.lower()} channel diverges at sample_time = {Ts:g} s: the sampled "
-                f"sliding dynamics contract by 1 - Ts*k{n}/beta{2 * i + 1} = 1 - {Ts:g}*{k:g}/"
-                f"{beta:.4g} = {1 - Ts * k / beta:.3g} per step (nominal {bname} from [vehicle]), "
-                f"and |1 - Ts*k/beta| < 1 needs k[{i}] < {2 * beta / Ts:.4g} at this step, or "
-                f"sample_time < {2 * beta / k:.4g} s with k[{i}] = {k:g}")))
+            out.append(
+                Finding(
+                    f"asmc.k[{i}]",
+                    (
+                        f"{title.lower()} channel diverges at sample_time = {Ts:g} s: the sampled "
+                        f"sliding dynamics contract by 1 - Ts*k{n}/beta{2 * i + 1} = 1 - {Ts:g}*{k:g}/"
+                        f"{beta:.4g} = {1 - Ts * k / beta:.3g} per step (nominal {bname} from [vehicle]), "
+                        f"and |1 - Ts*k/beta| < 1 needs k[{i}] < {2 * beta / Ts:.4g} at this step, or "
+                        f"sample_time < {2 * beta / k:.4g} s with k[{i}] = {k:g}"
+                    ),
+                )
+            )
         if not Ts * c < 2:
-            out.append(Finding(f"asmc.c[{i}]", (
-                f"{title.lower()} channel diverges at sample_time = {Ts:g} s: on the sliding "
-                f"surface the error contracts by 1 - Ts*c{n} = {1 - Ts * c:.3g} per step; "
-                f"it needs c[{i}] < {2 / Ts:.4g}, or sample_time < {2 / c:.4g} s")))
+            out.append(
+                Finding(
+                    f"asmc.c[{i}]",
+                    (
+                        f"{title.lower()} channel diverges at sample_time = {Ts:g} s: on the sliding "
+                        f"surface the error contracts by 1 - Ts*c{n} = {1 - Ts * c:.3g} per step; "
+                        f"it needs c[{i}] < {2 / Ts:.4g}, or sample_time < {2 / c:.4g} s"
+                    ),
+                )
+            )
     return out
 
 
@@ -203,10 +298,14 @@ class _Bounded:
         self.active = None
         if p["dead_zone"]:
             width = prog.constant(f"dead_zone{n}", p["dead_zone"][ch], "adaptation dead zone")
-            self.active = prog.let(f"adapting{n}", ca.fabs(s) >= width,
-                                   "1 outside the dead zone, 0 inside")
-        self.sigma = (prog.constant(f"sigma{n}", p["leakage"][ch], "sigma-modification")
-                      if p["leakage"] else None)
+            self.active = prog.let(
+                f"adapting{n}", ca.fabs(s) >= width, "1 outside the dead zone, 0 inside"
+            )
+        self.sigma = (
+            prog.constant(f"sigma{n}", p["leakage"][ch], "sigma-modification")
+            if p["leakage"]
+            else None
+        )
 
     def __call__(self, x: ca.SX, step: ca.SX, bounds, name: str) -> ca.SX:
         if self.active is not None:

@@ -29,7 +29,6 @@ REFERENCE_FIELDS = MEASUREMENT_FIELDS + ("ddz", "ddphi", "ddtheta", "ddpsi")
 COMMAND_FIELDS = ("U1", "U2", "U3", "U4")
 
 
-
 # Typed references to what a law reads and writes. The law layer knows no C: the renderer alone
 # spells them (`y->z`, `state->beta[0]`, or the locals of the non-finite guard).
 @dataclass(frozen=True)
@@ -129,7 +128,7 @@ class Finding:
 
     key: str
     message: str
-    severity: str = "error"    # "error": refuses a strict configuration; "warning": only warns
+    severity: str = "error"  # "error": refuses a strict configuration; "warning": only warns
 
 
 @dataclass(frozen=True)
@@ -137,11 +136,11 @@ class Law:
     """A control law as the registry (`laws.LAWS`) knows it: adding a law means one module that
     defines one of these, and its registration."""
 
-    name: str                                      # `law = "NAME"`, and its section [NAME]
-    title: str                                     # the first line of the emitted C
-    section: Schema                              # the keys of [NAME], with their defaults
-    build: Callable[[Config], Program]           # the configured law as a Program
-    check: Callable[[Config], list[Finding]]     # design checks at the configured step
+    name: str  # `law = "NAME"`, and its section [NAME]
+    title: str  # the first line of the emitted C
+    section: Schema  # the keys of [NAME], with their defaults
+    build: Callable[[Config], Program]  # the configured law as a Program
+    check: Callable[[Config], list[Finding]]  # design checks at the configured step
     # whether the closed loop must meet the scenario's tracking bounds (`asmcgen sil`, (c)):
     # they are what the paper claims for ASMC; a baseline's tracking is only reported
     meets_scenario_bounds: bool = False
@@ -158,11 +157,14 @@ class Program:
         self._names: set[str] = set()
         # Every free symbol a statement may read, by its name: the renderer spells each.
         self.inputs: dict[str, Input] = {}
-        self.y = {f: self._input(f"measurement:{f}", MeasurementField(f))
-                  for f in MEASUREMENT_FIELDS}
+        self.y = {
+            f: self._input(f"measurement:{f}", MeasurementField(f)) for f in MEASUREMENT_FIELDS
+        }
         self.ref = {f: self._input(f"reference:{f}", ReferenceField(f)) for f in REFERENCE_FIELDS}
-        self.state = {a.name: [self._input(n, StateElement(a.name, i))
-                               for i, n in enumerate(a.element_names)] for a in self.states}
+        self.state = {
+            a.name: [self._input(n, StateElement(a.name, i)) for i, n in enumerate(a.element_names)]
+            for a in self.states
+        }
         self._command: dict[str, ca.SX] = {}
         self._next: dict[tuple[str, int], ca.SX] = {}
 
@@ -217,10 +219,12 @@ class Program:
             hi = self.constant(f"{field}_max", limits[i][1], "command limit (guards.u_max)")
             raw = self._sym(f"{field}_raw")
             clamped = self._sym(f"{field}_limited")
-            out += [Let(raw, st.expr, st.doc),
-                    Let(clamped, ca.fmin(hi, ca.fmax(lo, raw)), "within its limits"),
-                    Flag("SATURATED", clamped != raw, f"{field} was outside its limits"),
-                    Assign(st.target, clamped, "")]
+            out += [
+                Let(raw, st.expr, st.doc),
+                Let(clamped, ca.fmin(hi, ca.fmax(lo, raw)), "within its limits"),
+                Flag("SATURATED", clamped != raw, f"{field} was outside its limits"),
+                Assign(st.target, clamped, ""),
+            ]
             self._command[field] = clamped
         self.statements = out
 
@@ -247,14 +251,20 @@ class Program:
         computed first (its two calls then happen before any other value is live). With a
         positive `cos_floor`, |tilt| is kept at or above it, with status bit TILT_FLOOR, so that
         dividing by it stays finite near phi or theta = pi/2 (Assumption 2)."""
-        tilt = self.let("tilt", ca.cos(self.y["phi"]) * ca.cos(self.y["theta"]),
-                        "cos(phi) cos(theta), the vertical share of the thrust (eqs. 9, 18)")
+        tilt = self.let(
+            "tilt",
+            ca.cos(self.y["phi"]) * ca.cos(self.y["theta"]),
+            "cos(phi) cos(theta), the vertical share of the thrust (eqs. 9, 18)",
+        )
         if cos_floor <= 0:
             return tilt
         floor = self.constant("cos_floor", cos_floor, "floor of |cos(phi) cos(theta)| (guards)")
         self.flag("TILT_FLOOR", ca.fabs(tilt) < floor, "Assumption 2 violated")
-        return self.let("tilt_floored", ca.copysign(ca.fmax(ca.fabs(tilt), floor), tilt),
-                        "the tilt, at least cos_floor in magnitude")
+        return self.let(
+            "tilt_floored",
+            ca.copysign(ca.fmax(ca.fabs(tilt), floor), tilt),
+            "the tilt, at least cos_floor in magnitude",
+        )
 
     def symbols_used(self) -> set[str]:
         """Names of every symbol some statement reads."""
@@ -285,14 +295,19 @@ class Program:
 
         u = ca.vertcat(*[inline(self._command[f]) for f in COMMAND_FIELDS])
         x = ca.vertcat(*[s for a in self.states for s in self.state[a.name]])
-        x_next = ca.vertcat(*[
-            inline(self._next.get((a.name, i), self.state[a.name][i]))
-            for a in self.states for i in range(len(a.element_names))])
+        x_next = ca.vertcat(
+            *[
+                inline(self._next.get((a.name, i), self.state[a.name][i]))
+                for a in self.states
+                for i in range(len(a.element_names))
+            ]
+        )
         y = ca.vertcat(*self.y.values())
         ref = ca.vertcat(*self.ref.values())
         p = ca.vertcat(*[c.sym for c in self.constants])
-        return ca.Function(name, [y, ref, x, p], [u, x_next], ["y", "ref", "x", "p"],
-                           ["u", "x_next"])
+        return ca.Function(
+            name, [y, ref, x, p], [u, x_next], ["y", "ref", "x", "p"], ["u", "x_next"]
+        )
 
 
 class ReferenceController:

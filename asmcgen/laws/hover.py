@@ -32,16 +32,18 @@ TITLES = ("Altitude", "Roll", "Pitch", "Yaw")
 class Channel:
     axis: str
     title: str
-    a: float        # 1/s, velocity damping
-    b: float        # input gain: 1/kg for z, 1/(kg m) for the angles (moment arm over inertia)
+    a: float  # 1/s, velocity damping
+    b: float  # input gain: 1/kg for z, 1/(kg m) for the angles (moment arm over inertia)
     inertia: float  # 1/b: m, Jx/L, Jy/L, Jz/f
-    drag: float     # a/b: kz for z, 0 for the angles
+    drag: float  # a/b: kz for z, 0 for the angles
 
 
 def channels(v: Vehicle) -> tuple[Channel, ...]:
     pairs = ((v.kz / v.m, 1.0 / v.m), (0.0, v.L / v.Jx), (0.0, v.L / v.Jy), (0.0, v.f / v.Jz))
-    return tuple(Channel(axis, title, a, b, 1.0 / b, a / b)
-                 for axis, title, (a, b) in zip(AXES, TITLES, pairs))
+    return tuple(
+        Channel(axis, title, a, b, 1.0 / b, a / b)
+        for axis, title, (a, b) in zip(AXES, TITLES, pairs)
+    )
 
 
 def continuous(ch: Channel) -> tuple[np.ndarray, np.ndarray]:

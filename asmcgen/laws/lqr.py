@@ -32,15 +32,32 @@ from .base import COMMAND_FIELDS, Finding, Law, Program, StateArray
 TITLE = "Discrete LQR per channel about hover (baseline [35] of Huang et al. 2021)"
 
 SCHEMA = {
-    "q_error": Field("reals", "weights of the tracking errors e_z, e_phi, e_theta, e_psi",
-                     length=4, domain="positive", default=(1.0, 256.0, 256.0, 256.0)),
-    "q_rate": Field("reals", "weights of their rates", length=4, domain="nonnegative",
-                    default=(0.0,) * 4),
-    "q_integral": Field("reals", "weights of their integrals; 0 leaves the channel without "
-                        "integral action", length=4, domain="nonnegative", default=(0.0,) * 4),
-    "r": Field("reals", "weights of the commanded accelerations b*u", length=4,
-               domain="positive", default=(1.0,) * 4),
+    "q_error": Field(
+        "reals",
+        "weights of the tracking errors e_z, e_phi, e_theta, e_psi",
+        length=4,
+        domain="positive",
+        default=(1.0, 256.0, 256.0, 256.0),
+    ),
+    "q_rate": Field(
+        "reals", "weights of their rates", length=4, domain="nonnegative", default=(0.0,) * 4
+    ),
+    "q_integral": Field(
+        "reals",
+        "weights of their integrals; 0 leaves the channel without integral action",
+        length=4,
+        domain="nonnegative",
+        default=(0.0,) * 4,
+    ),
+    "r": Field(
+        "reals",
+        "weights of the commanded accelerations b*u",
+        length=4,
+        domain="positive",
+        default=(1.0,) * 4,
+    ),
 }
+
 
 def bandwidth_weights(omega, integral: bool = False) -> dict[str, tuple[float, ...]]:
     """The weights that give each channel's nominal loop the bandwidth omega (rad/s, one per
@@ -52,16 +69,19 @@ def bandwidth_weights(omega, integral: bool = False) -> dict[str, tuple[float, .
     pair of magnitude 1.10 omega with damping 0.60 (the roots of x^6 + x^2 - 1 = 0, x = s/omega,
     in the left half plane)."""
     w = np.asarray(omega, dtype=float)
-    return {"q_error": tuple(w ** 4), "q_rate": (0.0,) * w.size,
-            "q_integral": tuple(w ** 6) if integral else (0.0,) * w.size,
-            "r": (1.0,) * w.size}
+    return {
+        "q_error": tuple(w**4),
+        "q_rate": (0.0,) * w.size,
+        "q_integral": tuple(w**6) if integral else (0.0,) * w.size,
+        "r": (1.0,) * w.size,
+    }
 
 
 @dataclass(frozen=True)
 class Gains:
     kp: float
     kd: float
-    ki: float                 # 0 without integral action
+    ki: float  # 0 without integral action
     poles: tuple[complex, ...]  # of the nominal sampled closed loop, z-plane
 
 
@@ -81,11 +101,11 @@ def design(cfg: Config) -> tuple[Gains, ...]:
         else:
             A, B = Ad, Bd
         Q = np.diag(weights) * Ts
-        R = np.array([[p["r"][i] * ch.b ** 2 * Ts]])
+        R = np.array([[p["r"][i] * ch.b**2 * Ts]])
         P = solve_discrete_are(A, B, Q, R)
         K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A).ravel()
         poles = tuple(complex(z) for z in np.linalg.eigvals(A - B @ K[None, :]))
-        ki, kp, kd = (K if K.size == 3 else np.r_[0.0, K])
+        ki, kp, kd = K if K.size == 3 else np.r_[0.0, K]
         out.append(Gains(float(kp), float(kd), float(ki), poles))
     return tuple(out)
 
@@ -93,14 +113,24 @@ def design(cfg: Config) -> tuple[Gains, ...]:
 def build(config: Config) -> Program:
     Ts, v = config.sample_time, config.vehicle
     gains = design(config)
-    prog = Program(TITLE, [
-        StateArray("xi", tuple(f"xi_{a}" for a in hover.AXES), (0.0,) * 4,
-                   "integrals of the tracking errors (zero where q_integral = 0)"),
-    ])
+    prog = Program(
+        TITLE,
+        [
+            StateArray(
+                "xi",
+                tuple(f"xi_{a}" for a in hover.AXES),
+                (0.0,) * 4,
+                "integrals of the tracking errors (zero where q_integral = 0)",
+            ),
+        ],
+    )
     y, ref, xi = prog.y, prog.ref, prog.state["xi"]
     g = prog.constant("g", v.g, "m/s^2, gravity (Table 1)")
-    dt = (prog.constant("Ts", Ts, "s, sample time of the integrators")
-          if any(k.ki for k in gains) else None)
+    dt = (
+        prog.constant("Ts", Ts, "s, sample time of the integrators")
+        if any(k.ki for k in gains)
+        else None
+    )
     tilt = prog.thrust_tilt(config.guards.cos_floor)
     for i, (ch, K) in enumerate(zip(hover.channels(v), gains)):
         axis, n = ch.axis, i + 1
@@ -108,8 +138,11 @@ def build(config: Config) -> Program:
         how = f"DARE gain at Ts = {Ts:g} s"
         kp = prog.constant(f"Kp{n}", K.kp, f"{how}, on e_{axis}")
         kd = prog.constant(f"Kd{n}", K.kd, f"{how}, on de_{axis}")
-        inertia = prog.constant(f"inertia{n}", ch.inertia,
-                                "1/b of the hover linearization" + (": m" if axis == "z" else ""))
+        inertia = prog.constant(
+            f"inertia{n}",
+            ch.inertia,
+            "1/b of the hover linearization" + (": m" if axis == "z" else ""),
+        )
         e = prog.let(f"e_{axis}", ref[axis] - y[axis], "tracking error")
         de = prog.let(f"de_{axis}", ref["d" + axis] - y["d" + axis], "its rate")
         feedback = kp * e + kd * de
@@ -124,8 +157,11 @@ def build(config: Config) -> Program:
             ff = ff + drag * ref["d" + axis]
         u = prog.let(f"u_{axis}", ff + feedback, "feed-forward of the nominal channel + feedback")
         if axis == "z":
-            prog.command("U1", (inertia * g + u) / tilt,
-                         "hover thrust m g plus u, tilt-compensated as eq. (18)")
+            prog.command(
+                "U1",
+                (inertia * g + u) / tilt,
+                "hover thrust m g plus u, tilt-compensated as eq. (18)",
+            )
         else:
             prog.command(COMMAND_FIELDS[i], u)
     prog.limit_commands(config.guards.limits)
@@ -139,9 +175,15 @@ def check(config: Config) -> list[Finding]:
     for i, (ch, g) in enumerate(zip(hover.channels(config.vehicle), design(config))):
         r = max(abs(z) for z in g.poles)
         if not r < 1:
-            out.append(Finding(f"lqr.q_error[{i}]", (
-                f"{ch.title.lower()} channel: the sampled closed loop has a pole of magnitude "
-                f"{r:.6g} at sample_time = {config.sample_time:g} s")))
+            out.append(
+                Finding(
+                    f"lqr.q_error[{i}]",
+                    (
+                        f"{ch.title.lower()} channel: the sampled closed loop has a pole of magnitude "
+                        f"{r:.6g} at sample_time = {config.sample_time:g} s"
+                    ),
+                )
+            )
     return out
 
 

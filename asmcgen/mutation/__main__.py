@@ -18,46 +18,71 @@ ROOT = Path(__file__).resolve().parents[2]
 def main(argv: list[str] | None = None) -> int:
     settings = campaign.load_settings()
     ap = argparse.ArgumentParser(prog="python -m asmcgen.mutation", description=__doc__)
-    ap.add_argument("--sample", type=int, default=settings.sample,
-                    help=f"number of mutants (default {settings.sample})")
+    ap.add_argument(
+        "--sample",
+        type=int,
+        default=settings.sample,
+        help=f"number of mutants (default {settings.sample})",
+    )
     ap.add_argument("--seed", type=int, default=settings.seed)
-    ap.add_argument("--jobs", type=int, default=settings.jobs,
-                    help="mutants run at once, each in its own copy of the tree")
-    ap.add_argument("--files", nargs="+", metavar="PATH",
-                    help="only these files of targets.toml")
+    ap.add_argument(
+        "--jobs",
+        type=int,
+        default=settings.jobs,
+        help="mutants run at once, each in its own copy of the tree",
+    )
+    ap.add_argument("--files", nargs="+", metavar="PATH", help="only these files of targets.toml")
     args = ap.parse_args(argv)
     known = {t.path: t for t in settings.targets}
     targets = settings.targets
     if args.files:
         unknown = [f for f in args.files if f not in known]
         if unknown:
-            print(f"asmcgen.mutation: error: {unknown[0]} is not a file of "
-                  f"{campaign.SETTINGS}", file=sys.stderr)
+            print(
+                f"asmcgen.mutation: error: {unknown[0]} is not a file of {campaign.SETTINGS}",
+                file=sys.stderr,
+            )
             return 2
         targets = tuple(known[f] for f in args.files)
     if not (ROOT / "tests").is_dir():
-        print(f"asmcgen.mutation: error: {ROOT} is not a source checkout (no tests/ beside the "
-              f"package)", file=sys.stderr)
+        print(
+            f"asmcgen.mutation: error: {ROOT} is not a source checkout (no tests/ beside the "
+            f"package)",
+            file=sys.stderr,
+        )
         return 2
     missing = [t.path for t in targets if not (ROOT / t.path).is_file()]
     if missing:
-        print(f"asmcgen.mutation: error: {campaign.SETTINGS} names {missing[0]}, which does not "
-              f"exist; update its [files]", file=sys.stderr)
+        print(
+            f"asmcgen.mutation: error: {campaign.SETTINGS} names {missing[0]}, which does not "
+            f"exist; update its [files]",
+            file=sys.stderr,
+        )
         return 2
     if args.sample < 1 or args.jobs < 1:
         print("asmcgen.mutation: error: --sample and --jobs must be at least 1", file=sys.stderr)
         return 2
     if any(t.kind == "python" for t in targets) and not python_operators.available():
-        print("asmcgen.mutation: error: the Python mutants need cosmic-ray: "
-              "pip install -e '.[test]'", file=sys.stderr)
+        print(
+            "asmcgen.mutation: error: the Python mutants need cosmic-ray: pip install -e '.[test]'",
+            file=sys.stderr,
+        )
         return 2
     t0 = time.monotonic()
     mutants = campaign.sample(ROOT, targets, args.sample, args.seed)
-    print(f"{len(mutants)} mutants of {len(targets)} files, seed {args.seed}, "
-          f"{args.jobs} at a time", flush=True)
+    print(
+        f"{len(mutants)} mutants of {len(targets)} files, seed {args.seed}, {args.jobs} at a time",
+        flush=True,
+    )
     try:
-        report = campaign.run(ROOT, mutants, settings.deselect, settings.threshold, args.jobs,
-                              progress=lambda s: print(s, flush=True))
+        report = campaign.run(
+            ROOT,
+            mutants,
+            settings.deselect,
+            settings.threshold,
+            args.jobs,
+            progress=lambda s: print(s, flush=True),
+        )
     except campaign.CampaignError as exc:
         print(f"asmcgen.mutation: error: {exc}", file=sys.stderr)
         return 2

@@ -34,7 +34,7 @@ class Site:
     operator: str
 
     def apply(self, text: str) -> str:
-        return text[:self.start] + self.replacement + text[self.end:]
+        return text[: self.start] + self.replacement + text[self.end :]
 
     def line(self, text: str) -> int:
         return text.count("\n", 0, self.start) + 1
@@ -56,7 +56,7 @@ def code_mask(text: str) -> list[bool]:
     line_start = True
     while i < n:
         c = text[i]
-        two = text[i:i + 2]
+        two = text[i : i + 2]
         end = None
         if two == "/*":
             end = text.find("*/", i + 2)
@@ -75,7 +75,7 @@ def code_mask(text: str) -> list[bool]:
             end = min(j + 1, n)
         elif c == "#" and line_start:
             j = i
-            while True:                   # a directive runs on over backslash-newlines
+            while True:  # a directive runs on over backslash-newlines
                 k = text.find("\n", j)
                 if k < 0:
                     j = n
@@ -112,7 +112,7 @@ def _prev(text: str, mask: list[bool], i: int) -> tuple[str, bool]:
     if j < 0:
         return "", j < i - 1
     if not mask[j]:
-        return ("x" if text[j] == "}" and text[j - 1:j + 1] == "}}" else "#"), j < i - 1
+        return ("x" if text[j] == "}" and text[j - 1 : j + 1] == "}}" else "#"), j < i - 1
     return text[j], j < i - 1
 
 
@@ -123,7 +123,7 @@ def _next(text: str, mask: list[bool], i: int) -> tuple[str, bool]:
     if j >= len(text):
         return "", j > i
     if not mask[j]:
-        return ("x" if text[j:j + 2] == "{{" else "#"), j > i
+        return ("x" if text[j : j + 2] == "{{" else "#"), j > i
     return text[j], j > i
 
 
@@ -133,34 +133,63 @@ def _binary(text: str, mask: list[bool], start: int, end: int) -> bool:
     p, space_before = _prev(text, mask, start)
     q, space_after = _next(text, mask, end)
     if p == ")" and re.search(r"\*\s*\)\s*$", text[:start]):
-        return False                    # after a pointer cast: `(T *)&x`, `(T *)*p`
-    return bool(p and q and _OPERAND_END.match(p) and (_OPERAND_START.match(q) or q == "-")
-                and space_before == space_after)
+        return False  # after a pointer cast: `(T *)&x`, `(T *)*p`
+    return bool(
+        p
+        and q
+        and _OPERAND_END.match(p)
+        and (_OPERAND_START.match(q) or q == "-")
+        and space_before == space_after
+    )
 
 
 _SYMBOLS = [
     # (regex, replacement, operator, needs binary context)
-    (r"\+=", "-=", "arithmetic", False), (r"-=", "+=", "arithmetic", False),
-    (r"\*=", "/=", "arithmetic", False), (r"/=", "*=", "arithmetic", False),
+    (r"\+=", "-=", "arithmetic", False),
+    (r"-=", "+=", "arithmetic", False),
+    (r"\*=", "/=", "arithmetic", False),
+    (r"/=", "*=", "arithmetic", False),
     (r"(?<![+])\+(?![+=])", "-", "arithmetic", True),
     (r"(?<![-])-(?![-=>])", "+", "arithmetic", True),
     (r"(?<![*/])\*(?![=/])", "/", "arithmetic", True),
     (r"(?<![*/])/(?![=*/])", "*", "arithmetic", True),
-    (r"<=", "<", "comparison", False), (r">=", ">", "comparison", False),
+    (r"<=", "<", "comparison", False),
+    (r">=", ">", "comparison", False),
     (r"(?<![<-])<(?![<=])", "<=", "comparison", True),
     (r"(?<![>-])>(?![>=])", ">=", "comparison", True),
-    (r"==", "!=", "comparison", False), (r"!=", "==", "comparison", False),
-    (r"&&", "||", "boolean", False), (r"\|\|", "&&", "boolean", False),
+    (r"==", "!=", "comparison", False),
+    (r"!=", "==", "comparison", False),
+    (r"&&", "||", "boolean", False),
+    (r"\|\|", "&&", "boolean", False),
     (r"!(?!=)", "", "boolean", False),
-    (r"\|=", "&=", "bitwise", False), (r"&=", "|=", "bitwise", False),
+    (r"\|=", "&=", "bitwise", False),
+    (r"&=", "|=", "bitwise", False),
     (r"(?<![|])\|(?![|=])", "&", "bitwise", True),
     (r"(?<![&])&(?![&=])", "|", "bitwise", True),
 ]
-_NUMBER = re.compile(r"(?<![\w.])(0[xX][0-9a-fA-F]+|\d+\.\d*(?:[eE][-+]?\d+)?|\.\d+(?:[eE][-+]?\d+)?"
-                     r"|\d+(?:[eE][-+]?\d+)?)([uUlLfF]*)(?![\w.])")
+_NUMBER = re.compile(
+    r"(?<![\w.])(0[xX][0-9a-fA-F]+|\d+\.\d*(?:[eE][-+]?\d+)?|\.\d+(?:[eE][-+]?\d+)?"
+    r"|\d+(?:[eE][-+]?\d+)?)([uUlLfF]*)(?![\w.])"
+)
 _DECLARATION = re.compile(r"(\{\{[^}]*\}\}\w*|[A-Za-z_]\w*)(\s+|\s*\*+\s*)[A-Za-z_]\w*\s*[=;\[]")
-_NOT_STATEMENTS = ("return", "for", "if", "while", "do", "else", "case", "default", "goto",
-                   "typedef", "const", "static", "extern", "struct", "enum", "union")
+_NOT_STATEMENTS = (
+    "return",
+    "for",
+    "if",
+    "while",
+    "do",
+    "else",
+    "case",
+    "default",
+    "goto",
+    "typedef",
+    "const",
+    "static",
+    "extern",
+    "struct",
+    "enum",
+    "union",
+)
 
 
 def _all_code(mask: list[bool], start: int, end: int) -> bool:
@@ -195,9 +224,9 @@ def sites(text: str) -> list[Site]:
         s, e = m.span(1)
         if _all_code(mask, s, m.end()):
             out.add(Site(s, e, _plus_one(m.group(1)), "constant"))
-    for m in re.finditer(r"-", text):          # a unary minus removed
+    for m in re.finditer(r"-", text):  # a unary minus removed
         s = m.start()
-        if not mask[s] or text[s + 1:s + 2] in ("-", "=", ">") or text[s - 1:s] == "-":
+        if not mask[s] or text[s + 1 : s + 2] in ("-", "=", ">") or text[s - 1 : s] == "-":
             continue
         p, _ = _prev(text, mask, s)
         q, space = _next(text, mask, s + 1)
@@ -229,12 +258,16 @@ def _line_sites(text: str, mask: list[bool]) -> set[Site]:
         first = re.match(r"\w+", body)
         if first and first.group() in _NOT_STATEMENTS or _DECLARATION.match(body):
             continue
-        if ";" in body[:-1] and all(mask[s:e]):   # two statements on one line
+        if ";" in body[:-1] and all(mask[s:e]):  # two statements on one line
             continue
         out.add(Site(s, e, ";", "statement"))
         m = re.match(r"([^=]*[^=!<>+\-*/%&|^])=(?!=)\s*(.*);$", body)
-        zero = re.fullmatch(r"\(?\s*0*\.?0*(?:[eE][-+]?\d+)?[uUlLfF]*\s*\)?", m.group(2)) if m else None
-        if m and not zero and re.search(r"[+*/(]|-(?!>)|\d", m.group(2)):   # -(0) is 0
+        zero = (
+            re.fullmatch(r"\(?\s*0*\.?0*(?:[eE][-+]?\d+)?[uUlLfF]*\s*\)?", m.group(2))
+            if m
+            else None
+        )
+        if m and not zero and re.search(r"[+*/(]|-(?!>)|\d", m.group(2)):  # -(0) is 0
             eq = s + len(m.group(1))
             if mask[eq]:
                 out.add(Site(eq, semi, f"= -({m.group(2)})", "sign"))

@@ -25,17 +25,26 @@ import threading
 import time
 import tomllib
 import xml.etree.ElementTree as ET
+from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Sequence
 
 from . import c_operators, python_operators
 
 SETTINGS = Path(__file__).with_name("targets.toml")
 # What the copy leaves out: version control, caches and build products.
-_IGNORE = shutil.ignore_patterns(".git", "__pycache__", ".pytest_cache", "out", "build", "*.so",
-                                 "*.o", "*.egg-info", ".mutation-*")
+_IGNORE = shutil.ignore_patterns(
+    ".git",
+    "__pycache__",
+    ".pytest_cache",
+    "out",
+    "build",
+    "*.so",
+    "*.o",
+    "*.egg-info",
+    ".mutation-*",
+)
 
 
 class CampaignError(Exception):
@@ -44,9 +53,9 @@ class CampaignError(Exception):
 
 @dataclass(frozen=True)
 class Target:
-    path: str                      # relative to the tree's root
-    tests: tuple[str, ...]         # pytest paths or node ids, relative to the root
-    kind: str                      # "python", "template" or "firmware": how it builds
+    path: str  # relative to the tree's root
+    tests: tuple[str, ...]  # pytest paths or node ids, relative to the root
+    kind: str  # "python", "template" or "firmware": how it builds
 
     def module(self) -> str:
         return self.path[:-3].replace("/", ".")
@@ -68,14 +77,20 @@ def load_settings(path: Path = SETTINGS) -> Settings:
     for p, t in raw["files"].items():
         kind = "python" if p.endswith(".py") else "template" if p.endswith(".j2") else "firmware"
         targets.append(Target(p, tuple(t["tests"]), kind))
-    return Settings(float(raw["threshold"]), int(raw["seed"]), int(raw["sample"]),
-                    int(raw["jobs"]), tuple(raw["deselect"]), tuple(targets))
+    return Settings(
+        float(raw["threshold"]),
+        int(raw["seed"]),
+        int(raw["sample"]),
+        int(raw["jobs"]),
+        tuple(raw["deselect"]),
+        tuple(targets),
+    )
 
 
 @dataclass(frozen=True)
 class Mutant:
     target: Target
-    site: object                   # c_operators.Site or python_operators.PySite
+    site: object  # c_operators.Site or python_operators.PySite
     line: int
     description: str
 
@@ -86,15 +101,14 @@ class Mutant:
 @dataclass
 class Result:
     mutant: Mutant
-    outcome: str                   # killed | survived | not viable
+    outcome: str  # killed | survived | not viable
     seconds: float
     detail: str = ""
 
 
 def sites_of(root: Path, target: Target) -> list:
     text = (root / target.path).read_text()
-    return (python_operators.sites(text) if target.kind == "python" else
-            c_operators.sites(text))
+    return python_operators.sites(text) if target.kind == "python" else c_operators.sites(text)
 
 
 def sample(root: Path, targets: Sequence[Target], n: int, seed: int) -> list[Mutant]:
@@ -140,12 +154,20 @@ _live: set[subprocess.Popen] = set()
 _live_lock = threading.Lock()
 
 
-def _run(cmd: list[str], cwd: Path, env: dict, timeout: float | None = None
-         ) -> tuple[int | None, str]:
+def _run(
+    cmd: list[str], cwd: Path, env: dict, timeout: float | None = None
+) -> tuple[int | None, str]:
     """(exit status, or None on time-out; output). Each command gets its own process group, so
     that a time-out or an interrupted campaign ends it with everything it started."""
-    proc = subprocess.Popen(cmd, cwd=cwd, env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    proc = subprocess.Popen(
+        cmd,
+        cwd=cwd,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
     with _live_lock:
         _live.add(proc)
     try:
@@ -175,6 +197,7 @@ def _kill_all() -> None:
 
 # --- the copy -------------------------------------------------------------------------------
 
+
 class Workspace:
     """One worker's copy of the tree."""
 
@@ -183,14 +206,17 @@ class Workspace:
         shutil.copytree(root, self.root, ignore=_IGNORE, symlinks=True)
         self.tmp = where / "tmp"
         self.tmp.mkdir()
-        self.env = dict(os.environ, PYTHONPATH=str(self.root), PYTHONDONTWRITEBYTECODE="1",
-                        PYTHONHASHSEED="0")
+        self.env = dict(
+            os.environ, PYTHONPATH=str(self.root), PYTHONDONTWRITEBYTECODE="1", PYTHONHASHSEED="0"
+        )
 
     def check_isolated(self) -> None:
         """The copy imports its own package and finds its own templates and firmware: else its
         tests would run the working tree's code and a mutant would prove nothing."""
-        code = ("import asmcgen, asmcgen.codegen.render as r, asmcgen.firmware as f; "
-                "print(asmcgen.__file__); print(r.templates_dir()); print(f.firmware_dir())")
+        code = (
+            "import asmcgen, asmcgen.codegen.render as r, asmcgen.firmware as f; "
+            "print(asmcgen.__file__); print(r.templates_dir()); print(f.firmware_dir())"
+        )
         status, out = _run([sys.executable, "-c", code], self.root, self.env, 120)
         if status != 0:
             raise CampaignError(f"the copy does not import asmcgen:\n{out}")
@@ -198,12 +224,27 @@ class Workspace:
             if not Path(line).resolve().is_relative_to(self.root.resolve()):
                 raise CampaignError(f"the copy in {self.root} uses {line}, outside the copy")
 
-    def pytest(self, tests: Sequence[str], deselect: Sequence[str], timeout: float | None,
-               junit: Path | None = None, first_failure: bool = True) -> tuple[int | None, str]:
+    def pytest(
+        self,
+        tests: Sequence[str],
+        deselect: Sequence[str],
+        timeout: float | None,
+        junit: Path | None = None,
+        first_failure: bool = True,
+    ) -> tuple[int | None, str]:
         basetemp = self.tmp / "pytest"
-        cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
-               f"--basetemp={basetemp}", *(["-x"] if first_failure else []),
-               *(f"--deselect={d}" for d in deselect), *tests]
+        cmd = [
+            sys.executable,
+            "-m",
+            "pytest",
+            "-q",
+            "-p",
+            "no:cacheprovider",
+            f"--basetemp={basetemp}",
+            *(["-x"] if first_failure else []),
+            *(f"--deselect={d}" for d in deselect),
+            *tests,
+        ]
         if junit:
             cmd.append(f"--junitxml={junit}")
         return _run(cmd, self.root, self.env, timeout)
@@ -240,7 +281,7 @@ class Workspace:
                 return Result(mutant, "survived", time.monotonic() - t0)
             if status == 1:
                 return Result(mutant, "killed", time.monotonic() - t0, _failed(text))
-            if status < 0:       # the tests crashed (a signal, e.g. SIGSEGV in the C)
+            if status < 0:  # the tests crashed (a signal, e.g. SIGSEGV in the C)
                 return Result(mutant, "killed", time.monotonic() - t0, f"signal {-status}")
             if status == 2 and "error" not in text.lower():
                 return Result(mutant, "killed", time.monotonic() - t0, text[-2000:])
@@ -257,6 +298,7 @@ def _failed(out: str) -> str:
 
 # --- the campaign ---------------------------------------------------------------------------
 
+
 @dataclass
 class Report:
     results: list[Result]
@@ -267,9 +309,11 @@ class Report:
     def __post_init__(self):
         for r in self.results:
             k, s, nv = self.per_file.get(r.mutant.target.path, (0, 0, 0))
-            self.per_file[r.mutant.target.path] = (k + (r.outcome == "killed"),
-                                                   s + (r.outcome == "survived"),
-                                                   nv + (r.outcome == "not viable"))
+            self.per_file[r.mutant.target.path] = (
+                k + (r.outcome == "killed"),
+                s + (r.outcome == "survived"),
+                nv + (r.outcome == "not viable"),
+            )
 
     @property
     def killed(self) -> int:
@@ -289,26 +333,38 @@ class Report:
         return self.score >= self.threshold
 
     def text(self) -> str:
-        rows = [f"{'file':44} {'mutants':>7} {'killed':>6} {'survived':>8} {'not viable':>10} "
-                f"{'score':>6}"]
+        rows = [
+            f"{'file':44} {'mutants':>7} {'killed':>6} {'survived':>8} {'not viable':>10} "
+            f"{'score':>6}"
+        ]
         for path, (k, s, nv) in self.per_file.items():
             score = f"{100 * k / (k + s):5.1f}%" if k + s else "    -"
             rows.append(f"{path:44} {k + s + nv:7d} {k:6d} {s:8d} {nv:10d} {score:>6}")
         n_nv = sum(r.outcome == "not viable" for r in self.results)
-        rows.append(f"{'all':44} {len(self.results):7d} {self.killed:6d} {len(self.survived):8d} "
-                    f"{n_nv:10d} {100 * self.score:5.1f}%")
+        rows.append(
+            f"{'all':44} {len(self.results):7d} {self.killed:6d} {len(self.survived):8d} "
+            f"{n_nv:10d} {100 * self.score:5.1f}%"
+        )
         rows.append("")
         rows.append("survivors:" if self.survived else "survivors: none")
         for r in self.survived:
             rows.append(f"  {r.mutant.target.path}:{r.mutant.line}: {r.mutant.description}")
         verdict = "passed" if self.passed else "FAILED"
-        rows.append(f"\nmutation score {100 * self.score:.1f}% (threshold "
-                    f"{100 * self.threshold:.0f}%): {verdict}")
+        rows.append(
+            f"\nmutation score {100 * self.score:.1f}% (threshold "
+            f"{100 * self.threshold:.0f}%): {verdict}"
+        )
         return "\n".join(rows)
 
 
-def run(root: Path, mutants: Sequence[Mutant], deselect: Sequence[str], threshold: float,
-        jobs: int = 1, progress: Callable[[str], None] | None = None) -> Report:
+def run(
+    root: Path,
+    mutants: Sequence[Mutant],
+    deselect: Sequence[str],
+    threshold: float,
+    jobs: int = 1,
+    progress: Callable[[str], None] | None = None,
+) -> Report:
     """The baseline, then every mutant; raises CampaignError if the baseline is red."""
     say = progress or (lambda s: None)
     where = Path(tempfile.mkdtemp(prefix="asmcgen-mutate-"))
@@ -325,8 +381,10 @@ def run(root: Path, mutants: Sequence[Mutant], deselect: Sequence[str], threshol
         status, out = spaces[0].pytest(tests, deselect, None, junit, first_failure=False)
         baseline = time.monotonic() - t0
         if status != 0:
-            raise CampaignError("the covering tests fail without any mutant (exit status "
-                                f"{status}); fix them first:\n" + out[-3000:])
+            raise CampaignError(
+                "the covering tests fail without any mutant (exit status "
+                f"{status}); fix them first:\n" + out[-3000:]
+            )
         per_file = _seconds_per_file(junit)
         say(f"baseline passed in {baseline:.0f} s")
 
@@ -347,8 +405,11 @@ def run(root: Path, mutants: Sequence[Mutant], deselect: Sequence[str], threshol
                 r = space.run(m, deselect, timeout(m))
                 with lock:
                     results[i] = r
-                    say(f"[{len(results)}/{len(mutants)}] {r.outcome:10} {r.seconds:5.0f} s  "
-                        f"{m.target.path}:{m.line}: {m.description}")
+                    say(
+                        f"[{len(results)}/{len(mutants)}] {r.outcome:10} {r.seconds:5.0f} s  "
+                        f"{m.target.path}:{m.line}: {m.description}"
+                    )
+
         with ThreadPoolExecutor(len(spaces)) as pool:
             futures = [pool.submit(work, s) for s in spaces]
             try:

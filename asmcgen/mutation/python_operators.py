@@ -15,16 +15,29 @@ from dataclasses import dataclass
 # floor-division variants of cosmic-ray's binary replacements mostly give code that raises on
 # floats, which tells nothing about the tests.
 COSMIC_RAY = {
-    "arithmetic": ("core/ReplaceBinaryOperator_Add_Sub", "core/ReplaceBinaryOperator_Sub_Add",
-                   "core/ReplaceBinaryOperator_Mul_Div", "core/ReplaceBinaryOperator_Div_Mul"),
-    "comparison": ("core/ReplaceComparisonOperator_Lt_LtE", "core/ReplaceComparisonOperator_LtE_Lt",
-                   "core/ReplaceComparisonOperator_Gt_GtE", "core/ReplaceComparisonOperator_GtE_Gt",
-                   "core/ReplaceComparisonOperator_Eq_NotEq",
-                   "core/ReplaceComparisonOperator_NotEq_Eq",
-                   "core/ReplaceComparisonOperator_Is_IsNot",
-                   "core/ReplaceComparisonOperator_IsNot_Is"),
-    "boolean": ("core/ReplaceAndWithOr", "core/ReplaceOrWithAnd", "core/ReplaceTrueWithFalse",
-                "core/ReplaceFalseWithTrue", "core/ReplaceUnaryOperator_Delete_Not"),
+    "arithmetic": (
+        "core/ReplaceBinaryOperator_Add_Sub",
+        "core/ReplaceBinaryOperator_Sub_Add",
+        "core/ReplaceBinaryOperator_Mul_Div",
+        "core/ReplaceBinaryOperator_Div_Mul",
+    ),
+    "comparison": (
+        "core/ReplaceComparisonOperator_Lt_LtE",
+        "core/ReplaceComparisonOperator_LtE_Lt",
+        "core/ReplaceComparisonOperator_Gt_GtE",
+        "core/ReplaceComparisonOperator_GtE_Gt",
+        "core/ReplaceComparisonOperator_Eq_NotEq",
+        "core/ReplaceComparisonOperator_NotEq_Eq",
+        "core/ReplaceComparisonOperator_Is_IsNot",
+        "core/ReplaceComparisonOperator_IsNot_Is",
+    ),
+    "boolean": (
+        "core/ReplaceAndWithOr",
+        "core/ReplaceOrWithAnd",
+        "core/ReplaceTrueWithFalse",
+        "core/ReplaceFalseWithTrue",
+        "core/ReplaceUnaryOperator_Delete_Not",
+    ),
     "constant": ("core/NumberReplacer",),
     "sign": ("core/ReplaceUnaryOperator_USub_UAdd",),
 }
@@ -55,8 +68,11 @@ def _delete_statement_operator():
         if node.type in ("return_stmt", "raise_stmt"):
             return True
         # a call on its own line (not a docstring, not a bare name)
-        return node.type in ("atom_expr", "power") and node.children[-1].type == "trailer" \
+        return (
+            node.type in ("atom_expr", "power")
+            and node.children[-1].type == "trailer"
             and node.children[-1].children[0].value == "("
+        )
 
     class DeleteStatement(Operator):
         def mutation_positions(self, node):
@@ -88,10 +104,12 @@ class PySite:
         if self.name == STATEMENT:
             return _delete_statement_operator()
         import cosmic_ray.plugins
+
         return cosmic_ray.plugins.get_operator(self.name)()
 
     def apply(self, text: str) -> str:
         from cosmic_ray.mutating import mutate_code
+
         out = mutate_code(text, self._operator(), self.occurrence)
         if out is None:
             raise ValueError(f"no occurrence {self.occurrence} of {self.name}")
@@ -110,11 +128,15 @@ def sites(text: str) -> list[PySite]:
     """Every mutant of the module's source `text`."""
     import cosmic_ray.plugins
     from cosmic_ray.ast import ast_nodes, get_ast
+
     tree = get_ast(text)
     nodes = list(ast_nodes(tree))
     out = []
-    ops = [(name, op, cosmic_ray.plugins.get_operator(name)())
-           for op, names in COSMIC_RAY.items() for name in names]
+    ops = [
+        (name, op, cosmic_ray.plugins.get_operator(name)())
+        for op, names in COSMIC_RAY.items()
+        for name in names
+    ]
     ops.append((STATEMENT, STATEMENT, _delete_statement_operator()))
     lines = text.splitlines()
     for name, op, operator in ops:

@@ -20,16 +20,30 @@ from pathlib import Path
 def _compile(files: list[Path], include: Path) -> None:
     from ..build import host_compiler
     from ..codegen.render import C_OPTIMIZE, C_STANDARD, C_WARNINGS
+
     for f in files:
-        subprocess.run([host_compiler(), C_STANDARD, *C_WARNINGS, C_OPTIMIZE,
-                        f"-I{include}", "-c", str(f), "-o", "/dev/null"],
-                       check=True, capture_output=True)
+        subprocess.run(
+            [
+                host_compiler(),
+                C_STANDARD,
+                *C_WARNINGS,
+                C_OPTIMIZE,
+                f"-I{include}",
+                "-c",
+                str(f),
+                "-o",
+                "/dev/null",
+            ],
+            check=True,
+            capture_output=True,
+        )
 
 
 def templates(out: Path) -> None:
     from .. import batch, laws, pipeline
     from ..codegen.render import write_atomically
     from ..config import shipped_config_path
+
     for name in ("asmc", "lqr", "adrc", "ardrone2"):
         cfg = laws.load_config(shipped_config_path(name))
         _, files = pipeline.generate(cfg)
@@ -45,6 +59,7 @@ def firmware(out: Path) -> None:
     from .. import firmware as fw
     from .. import laws
     from ..config import shipped_config_path
+
     fw.build(laws.load_config(shipped_config_path("ardrone2")), "host", out)
 
 

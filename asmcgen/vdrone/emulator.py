@@ -34,15 +34,16 @@ OP_HELLO, OP_GPIO_DIR, OP_GPIO_READ, OP_GPIO_WRITE, OP_ADVANCE = 1, 2, 3, 4, 5
 FLAG_VIRTUAL_CLOCK, FLAG_STRIP_NONBLOCK = 1, 2
 REQUEST = struct.Struct("<iiiiq")
 REPLY = struct.Struct("<iiq")
-T0_NS = 1_000 * 1_000_000_000          # the virtual clock starts at 1000 s
-PLANT_DT_NS = 2_500_000                # 2.5 ms steps of the plant (RK4), two per frame
+T0_NS = 1_000 * 1_000_000_000  # the virtual clock starts at 1000 s
+PLANT_DT_NS = 2_500_000  # 2.5 ms steps of the plant (RK4), two per frame
 FRAME_NS = int(facts.FRAME_PERIOD_S * 1e9)
-SAMPLE_EVERY_NS = 5_000_000            # the record of the plant, at 200 Hz
+SAMPLE_EVERY_NS = 5_000_000  # the record of the plant, at 200 Hz
 
 
 def _exe_sha256(pid: int) -> str | None:
     """The hash of the file a process runs: what flew, whatever path it was started by."""
     import hashlib
+
     try:
         return hashlib.sha256(Path(f"/proc/{pid}/exe").read_bytes()).hexdigest()
     except OSError:
@@ -52,8 +53,9 @@ def _exe_sha256(pid: int) -> str | None:
 @dataclass
 class Event:
     """Something the scenario does at a virtual time: operator bytes, a fault, a push."""
-    t: float                 # s since the start of the run, or since `after`
-    kind: str                # "stdin", "nav-fault", "block-motor", "kick", "call"
+
+    t: float  # s since the start of the run, or since `after`
+    kind: str  # "stdin", "nav-fault", "block-motor", "kick", "call"
     value: object = None
     after: str | None = None  # "init": t counts from the firmware's first speed packet
 
@@ -61,6 +63,7 @@ class Event:
 @dataclass
 class Run:
     """What a flight left behind."""
+
     returncode: int
     stderr: str
     samples: dict
@@ -71,11 +74,11 @@ class Run:
     errors: list
     applied: list = field(default_factory=list)
     firmware_log: object = None
-    init_end: float | None = None        # s: the first speed packet
-    exe_sha256: str | None = None        # of the program that connected (/proc/PID/exe)
-    frames: tuple = ()                   # (times s, sequence numbers) of the frames sent
-    nav_overruns: int = 0                # frames the port had no room for
-    port_termios: dict | None = None     # tcgetattr of each port after the firmware's init
+    init_end: float | None = None  # s: the first speed packet
+    exe_sha256: str | None = None  # of the program that connected (/proc/PID/exe)
+    frames: tuple = ()  # (times s, sequence numbers) of the frames sent
+    nav_overruns: int = 0  # frames the port had no room for
+    port_termios: dict | None = None  # tcgetattr of each port after the firmware's init
     speed_packet_times: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def pwm(self):
@@ -87,11 +90,23 @@ class Run:
 
 
 class VirtualDrone:
-    def __init__(self, vehicle, workdir: Path, *, bench: Bench | None = None, seed: int = 1,
-                 events: list[Event] = (), duration: float = 10.0, realtime: bool = False,
-                 strip_nonblock: bool = False, seq_start: int | None = None,
-                 wind_torque=None, hang_timeout: float = 30.0, after_init: bool = False,
-                 motors=None):
+    def __init__(
+        self,
+        vehicle,
+        workdir: Path,
+        *,
+        bench: Bench | None = None,
+        seed: int = 1,
+        events: list[Event] = (),
+        duration: float = 10.0,
+        realtime: bool = False,
+        strip_nonblock: bool = False,
+        seq_start: int | None = None,
+        wind_torque=None,
+        hang_timeout: float = 30.0,
+        after_init: bool = False,
+        motors=None,
+    ):
         self.vehicle = vehicle
         self.work = Path(workdir)
         self.work.mkdir(parents=True, exist_ok=True)
@@ -103,19 +118,37 @@ class VirtualDrone:
         self.gpio.on_change = self._on_gpio
         self.events = list(events)
         self.duration = duration
-        self.after_init = after_init         # the duration counts from the first speed packet
+        self.after_init = after_init  # the duration counts from the first speed packet
         self.realtime = realtime
         self.strip_nonblock = strip_nonblock
-        self.wind_torque = wind_torque       # t -> body torque (N m), or None
+        self.wind_torque = wind_torque  # t -> body torque (N m), or None
         self.hang_timeout = hang_timeout
         self.now = T0_NS
         self.plant_t = T0_NS
         self.next_frame = T0_NS + FRAME_NS
         self.next_sample = T0_NS
-        self.deliveries: list[tuple[int, int, int, bytes]] = []   # heap (t, order, fd, data)
+        self.deliveries: list[tuple[int, int, int, bytes]] = []  # heap (t, order, fd, data)
         self._order = 0
-        self.samples = {k: [] for k in ("t", "x", "y", "z", "roll", "pitch", "yaw", "p", "q",
-                                         "r", "pwm1", "pwm2", "pwm3", "pwm4", "wind_torque")}
+        self.samples = {
+            k: []
+            for k in (
+                "t",
+                "x",
+                "y",
+                "z",
+                "roll",
+                "pitch",
+                "yaw",
+                "p",
+                "q",
+                "r",
+                "pwm1",
+                "pwm2",
+                "pwm3",
+                "pwm4",
+                "wind_torque",
+            )
+        }
         self.errors: list[str] = []
         self.stdin_log: list[tuple[int, bytes]] = []
         self.applied: list[tuple[int, Event]] = []
@@ -123,7 +156,7 @@ class VirtualDrone:
         self.port_termios: dict | None = None
         self.frame_times: list[int] = []
         self.frame_seqs: list[int] = []
-        self.nav_overruns = 0             # frames lost to a full port buffer
+        self.nav_overruns = 0  # frames lost to a full port buffer
         self._open_devices()
 
     # -- devices -----------------------------------------------------------------------------------
@@ -149,12 +182,19 @@ class VirtualDrone:
         self.sock, self.child_sock = socket.socketpair()
 
     def device_args(self) -> list[str]:
-        return ["--motors", str(self.motor_path), "--navboard", str(self.nav_path),
-                "--gpio", str(self.gpio_path), "--lock", str(self.lock_path)]
+        return [
+            "--motors",
+            str(self.motor_path),
+            "--navboard",
+            str(self.nav_path),
+            "--gpio",
+            str(self.gpio_path),
+            "--lock",
+            str(self.lock_path),
+        ]
 
     def close(self):
-        for fd in (self.motor_m, self.motor_s, self.nav_m, self.nav_s, self.stdin_r,
-                   self.stdin_w):
+        for fd in (self.motor_m, self.motor_s, self.nav_m, self.nav_s, self.stdin_r, self.stdin_w):
             try:
                 os.close(fd)
             except OSError:
@@ -188,8 +228,10 @@ class VirtualDrone:
                 board.receive(self.now, data)
         if self.motor.packets and self.port_termios is None:
             # The ports as the firmware set them up, once its init is over.
-            self.port_termios = {name: termios.tcgetattr(fd) for name, fd in
-                                 (("motors", self.motor_s), ("navboard", self.nav_s))}
+            self.port_termios = {
+                name: termios.tcgetattr(fd)
+                for name, fd in (("motors", self.motor_s), ("navboard", self.nav_s))
+            }
         for board, fd in ((self.motor, self.motor_m), (self.nav, self.nav_m)):
             for due, data in board.replies:
                 self._deliver(due, fd, data)
@@ -200,7 +242,7 @@ class VirtualDrone:
             os.write(fd, data)
             return True
         except BlockingIOError:
-            return False          # the port's buffer is full: an overrun, the bytes are lost
+            return False  # the port's buffer is full: an overrun, the bytes are lost
 
     def _apply_event(self, ev: Event):
         self.applied.append((self.now, ev))
@@ -234,8 +276,11 @@ class VirtualDrone:
         return min(times) if times else None
 
     def _due_events(self, t: int) -> list[Event]:
-        due = [(et, i, ev) for i, ev in enumerate(self.events)
-               if (et := self.event_time(ev)) is not None and et <= t]
+        due = [
+            (et, i, ev)
+            for i, ev in enumerate(self.events)
+            if (et := self.event_time(ev)) is not None and et <= t
+        ]
         due.sort(key=lambda x: (x[0], x[1]))
         for _, _, ev in due:
             self.events.remove(ev)
@@ -313,7 +358,8 @@ class VirtualDrone:
         if op == OP_HELLO:
             self.exe_sha256 = _exe_sha256(a)
             value = (0 if self.realtime else FLAG_VIRTUAL_CLOCK) | (
-                FLAG_STRIP_NONBLOCK if self.strip_nonblock else 0)
+                FLAG_STRIP_NONBLOCK if self.strip_nonblock else 0
+            )
         elif op == OP_GPIO_DIR:
             status = self.gpio.direction(self.now, a, b)
         elif op == OP_GPIO_WRITE:
@@ -332,7 +378,7 @@ class VirtualDrone:
         while len(buf) < REQUEST.size:
             try:
                 chunk = self.sock.recv(REQUEST.size - len(buf))
-            except socket.timeout:
+            except TimeoutError:
                 if buf:
                     continue
                 return None
@@ -342,8 +388,13 @@ class VirtualDrone:
         return buf
 
     # -- running the firmware ----------------------------------------------------------------------
-    def fly(self, command: list[str], env_extra: dict | None = None, preload: Path | None = None,
-            stop_at_end: bool = True) -> Run:
+    def fly(
+        self,
+        command: list[str],
+        env_extra: dict | None = None,
+        preload: Path | None = None,
+        stop_at_end: bool = True,
+    ) -> Run:
         env = dict(os.environ)
         env["VDRONE_FD"] = str(self.child_sock.fileno())
         if preload is not None:
@@ -353,9 +404,15 @@ class VirtualDrone:
         env.update(env_extra or {})
         err_path = self.work / "firmware.stderr"
         with open(err_path, "wb") as err:
-            proc = subprocess.Popen(command, stdin=self.stdin_r, stdout=subprocess.DEVNULL,
-                                    stderr=err, env=env, pass_fds=(self.child_sock.fileno(),),
-                                    cwd=self.work)
+            proc = subprocess.Popen(
+                command,
+                stdin=self.stdin_r,
+                stdout=subprocess.DEVNULL,
+                stderr=err,
+                env=env,
+                pass_fds=(self.child_sock.fileno(),),
+                cwd=self.work,
+            )
         self.child_sock.close()
         try:
             if self.realtime:
@@ -368,16 +425,28 @@ class VirtualDrone:
                 proc.wait()
         self._take_firmware_bytes()
         stderr = err_path.read_text(errors="replace")
-        errors = [f"motor board: {e}" for e in self.motor.errors] + \
-                 [f"navboard: {e}" for e in self.nav.errors] + \
-                 [f"gpio: {e}" for e in self.gpio.errors] + self.errors
-        return Run(proc.returncode, stderr, {k: np.array(v) for k, v in self.samples.items()},
-                   list(self.motor.packets), self.gpio, self.motor, self.nav, errors,
-                   [((t - T0_NS) * 1e-9, ev) for t, ev in self.applied],
-                   init_end=(self.motor.packets[0][0] - T0_NS) * 1e-9 if self.motor.packets
-                   else None, exe_sha256=self.exe_sha256, nav_overruns=self.nav_overruns,
-                   port_termios=self.port_termios,
-                   frames=((np.array(self.frame_times) - T0_NS) * 1e-9, np.array(self.frame_seqs)))
+        errors = (
+            [f"motor board: {e}" for e in self.motor.errors]
+            + [f"navboard: {e}" for e in self.nav.errors]
+            + [f"gpio: {e}" for e in self.gpio.errors]
+            + self.errors
+        )
+        return Run(
+            proc.returncode,
+            stderr,
+            {k: np.array(v) for k, v in self.samples.items()},
+            list(self.motor.packets),
+            self.gpio,
+            self.motor,
+            self.nav,
+            errors,
+            [((t - T0_NS) * 1e-9, ev) for t, ev in self.applied],
+            init_end=(self.motor.packets[0][0] - T0_NS) * 1e-9 if self.motor.packets else None,
+            exe_sha256=self.exe_sha256,
+            nav_overruns=self.nav_overruns,
+            port_termios=self.port_termios,
+            frames=((np.array(self.frame_times) - T0_NS) * 1e-9, np.array(self.frame_seqs)),
+        )
 
     def _serve_virtual(self, proc, stop_at_end: bool):
         stopping = False
@@ -385,12 +454,15 @@ class VirtualDrone:
             end = T0_NS + int(self.duration * 1e9)
             if self.after_init:
                 # At most 10 s for the init; then the duration from the first speed packet.
-                end = (self.motor.packets[0][0] if self.motor.packets else T0_NS + 10**10) + \
-                    int(self.duration * 1e9)
+                end = (self.motor.packets[0][0] if self.motor.packets else T0_NS + 10**10) + int(
+                    self.duration * 1e9
+                )
             data = self._recv_request(self.hang_timeout)
             if data is None:
-                self.errors.append(f"firmware hung: no system call for {self.hang_timeout:g} s "
-                                   f"of real time at t={(self.now - T0_NS) * 1e-9:.3f} s")
+                self.errors.append(
+                    f"firmware hung: no system call for {self.hang_timeout:g} s "
+                    f"of real time at t={(self.now - T0_NS) * 1e-9:.3f} s"
+                )
                 proc.kill()
                 return
             if data == b"":
@@ -403,7 +475,7 @@ class VirtualDrone:
                 stopping = True
             try:
                 self.sock.sendall(reply)
-            except (BrokenPipeError, ConnectionResetError):   # the firmware has exited
+            except (BrokenPipeError, ConnectionResetError):  # the firmware has exited
                 proc.wait()
                 return
             if stopping and self.now >= end + 2_000_000_000 and proc.poll() is None:
@@ -413,6 +485,7 @@ class VirtualDrone:
 
     def _serve_realtime(self, proc, stop_at_end: bool):
         import select
+
         start = time.monotonic_ns()
         end = start + int(self.duration * 1e9)
         self.sock.setblocking(False)
@@ -440,7 +513,7 @@ class VirtualDrone:
                     return
                 buf += chunk or b""
                 while len(buf) >= REQUEST.size:
-                    data, buf = buf[:REQUEST.size], buf[REQUEST.size:]
+                    data, buf = buf[: REQUEST.size], buf[REQUEST.size :]
                     self._take_firmware_bytes()
                     self.sock.setblocking(True)
                     self.sock.sendall(self._answer(data))

@@ -12,7 +12,7 @@ from . import facts
 @dataclass
 class GpioEvent:
     t: float
-    op: str          # "dir", "write", "read"
+    op: str  # "dir", "write", "read"
     pin: int
     value: int
 
@@ -23,13 +23,18 @@ class Gpio:
     errors: list[str] = field(default_factory=list)
     # unverified: chosen. The stock system leaves the pins outputs (fact: ardrone2.md); their
     # levels at power-up are not given: selects and the cut-out reset high, navboard running.
-    level: dict[int, int] = field(default_factory=lambda: {
-        **{p: 1 for p in facts.PIN_MOTOR_SELECT}, facts.PIN_CUTOUT_RESET: 1,
-        facts.PIN_NAV_RESET: 1, **{p: 0 for p in facts.PIN_LEDS}})
+    level: dict[int, int] = field(
+        default_factory=lambda: {
+            **{p: 1 for p in facts.PIN_MOTOR_SELECT},
+            facts.PIN_CUTOUT_RESET: 1,
+            facts.PIN_NAV_RESET: 1,
+            **{p: 0 for p in facts.PIN_LEDS},
+        }
+    )
     output: dict[int, bool] = field(default_factory=lambda: {p: True for p in facts.OUTPUT_PINS})
     directions_set: set[int] = field(default_factory=set)
-    cutout_line: callable = lambda: 0           # the motor board's cut-out flip-flop
-    on_change: callable = lambda pin, t: None   # the boards watching their lines
+    cutout_line: callable = lambda: 0  # the motor board's cut-out flip-flop
+    on_change: callable = lambda pin, t: None  # the boards watching their lines
 
     def driven(self, pin: int) -> int:
         """The level a board sees. An output set to input floats; taken as high (pull-up,
@@ -49,12 +54,14 @@ class Gpio:
             self.errors.append(f"t={t:.3f}: pin {pin}: direction mode {mode} is not 0, 1 or 2")
             return -errno.EINVAL
         if pin in self.directions_set:
-            self.errors.append(f"t={t:.3f}: pin {pin}: direction set again (at most once, at "
-                               "start-up)")
+            self.errors.append(
+                f"t={t:.3f}: pin {pin}: direction set again (at most once, at start-up)"
+            )
         self.directions_set.add(pin)
         if pin in facts.OUTPUT_PINS and mode == facts.MODE_INPUT:
-            self.errors.append(f"t={t:.3f}: pin {pin} is an output; mode 0 makes it an undriven "
-                               "input")
+            self.errors.append(
+                f"t={t:.3f}: pin {pin} is an output; mode 0 makes it an undriven input"
+            )
         if pin in facts.INPUT_PINS and mode != facts.MODE_INPUT:
             self.errors.append(f"t={t:.3f}: pin {pin} is the cut-out input; mode {mode} drives it")
         before = self.driven(pin)

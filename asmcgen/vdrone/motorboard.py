@@ -29,8 +29,8 @@ def encode_speed(pwm) -> bytes:
 
 @dataclass
 class Controller:
-    position: int                 # board motor 1..4
-    state: str = "off"            # off -> awaiting-address (after 0xE0) -> addressed
+    position: int  # board motor 1..4
+    state: str = "off"  # off -> awaiting-address (after 0xE0) -> addressed
     address: int | None = None
 
 
@@ -38,15 +38,15 @@ class Controller:
 class MotorBoard:
     gpio: object
     errors: list[str] = field(default_factory=list)
-    replies: list[tuple[int, bytes]] = field(default_factory=list)   # (due ns, bytes)
+    replies: list[tuple[int, bytes]] = field(default_factory=list)  # (due ns, bytes)
     packets: list[tuple[int, tuple[int, int, int, int]]] = field(default_factory=list)
     leds: list[tuple[int, bytes]] = field(default_factory=list)
-    tripped: bool = True          # the cut-out flip-flop, set at power-up (unverified: chosen)
+    tripped: bool = True  # the cut-out flip-flop, set at power-up (unverified: chosen)
     multicast: int = 0
     started: bool = False
     reset_low_since: int | None = None
     first_reset_done: bool = False
-    blocked: int | None = None    # fault injection: board motor 1..4 blocked
+    blocked: int | None = None  # fault injection: board motor 1..4 blocked
     init_log: list[str] = field(default_factory=list)
     _buf: bytearray = field(default_factory=bytearray)
 
@@ -75,8 +75,9 @@ class MotorBoard:
             self.first_reset_done = True
             self.init_log.append("cut-out reset")
             if held < facts.CUTOUT_RESET_MIN_S:
-                self.errors.append(f"t={t * 1e-9:.3f}: cut-out reset held low {held:.3f} s, "
-                                   f"not ~2 s")
+                self.errors.append(
+                    f"t={t * 1e-9:.3f}: cut-out reset held low {held:.3f} s, not ~2 s"
+                )
         elif self.multicast >= facts.MULTICAST_COUNT and not self.started:
             self.started = True
             self.init_log.append("start pulse")
@@ -112,24 +113,24 @@ class MotorBoard:
                 c.address, c.state = b, "addressed"
                 self.init_log.append(f"motor {c.position} address {b}")
                 if b != c.position:
-                    self.errors.append(f"{when}: motor {c.position} (select pin "
-                                       f"{facts.PIN_MOTOR_SELECT[sel[0]]}) given address {b}")
-                self._reply(t, bytes((b,)))      # unverified: chosen, the reply echoes it
+                    self.errors.append(
+                        f"{when}: motor {c.position} (select pin "
+                        f"{facts.PIN_MOTOR_SELECT[sel[0]]}) given address {b}"
+                    )
+                self._reply(t, bytes((b,)))  # unverified: chosen, the reply echoes it
             elif b == facts.CMD_MOTOR_INIT:
                 c.state = "awaiting-address"
                 self.init_log.append(f"motor {c.position} 0xE0")
                 self._reply(t, facts.REPLY_MOTOR_INIT)
             else:
-                self.errors.append(f"{when}: motor {c.position}: byte 0x{b:02X} where 0xE0 "
-                                   "was due")
+                self.errors.append(f"{when}: motor {c.position}: byte 0x{b:02X} where 0xE0 was due")
         elif len(sel) == 4:
             if b != facts.CMD_MULTICAST_START:
                 self.errors.append(f"{when}: byte 0x{b:02X} to all motors before the start")
                 return
             missing = [c.position for c in self.controllers if c.state != "addressed"]
             if missing:
-                self.errors.append(f"{when}: multicast start with motors {missing} not "
-                                   "addressed")
+                self.errors.append(f"{when}: multicast start with motors {missing} not addressed")
                 return
             self.multicast += 1
             self.init_log.append("0xA0")
@@ -139,15 +140,17 @@ class MotorBoard:
         elif not sel:
             self.errors.append(f"{when}: byte 0x{b:02X} with no motor selected")
         else:
-            self.errors.append(f"{when}: byte 0x{b:02X} with motors "
-                               f"{[k + 1 for k in sel]} selected at once")
+            self.errors.append(
+                f"{when}: byte 0x{b:02X} with motors {[k + 1 for k in sel]} selected at once"
+            )
 
     def _speed_byte(self, t: int, b: int) -> None:
         buf = self._buf
         if not buf:
             if b >> 5 not in (0b001, 0b011):
-                self.errors.append(f"t={t * 1e-9:.3f}: byte 0x{b:02X} is not the start of a "
-                                   "speed or LED command")
+                self.errors.append(
+                    f"t={t * 1e-9:.3f}: byte 0x{b:02X} is not the start of a speed or LED command"
+                )
                 return
         buf.append(b)
         need = facts.SPEED_PACKET_LEN if buf[0] >> 5 == 0b001 else facts.LED_PACKET_LEN

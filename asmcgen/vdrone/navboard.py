@@ -23,8 +23,10 @@ def checksum(words) -> int:
 
 def calibration_reply() -> bytes:
     """The 22-byte big-endian BMP180 calibration (fact: ardrone2.md, values chosen)."""
-    fmt = ">" + "".join("H" if i in facts.UNSIGNED_CALIBRATION else "h"
-                        for i in range(len(facts.BMP180_CALIBRATION)))
+    fmt = ">" + "".join(
+        "H" if i in facts.UNSIGNED_CALIBRATION else "h"
+        for i in range(len(facts.BMP180_CALIBRATION))
+    )
     return struct.pack(fmt, *facts.BMP180_CALIBRATION)
 
 
@@ -44,7 +46,7 @@ class NavBoard:
     seed: int = 1
     errors: list[str] = field(default_factory=list)
     commands: list[tuple[int, int]] = field(default_factory=list)
-    streaming: bool = True        # the stock system left it streaming (unverified: chosen)
+    streaming: bool = True  # the stock system left it streaming (unverified: chosen)
     seen_stop: bool = False
     in_reset: bool = False
     seq: int = 0
@@ -100,7 +102,7 @@ class NavBoard:
         if self.fault != "frozen":
             self.seq = (self.seq + 1) & 0xFFFF
         w[facts.W_SEQ] = self.seq
-        f_body = plant.specific_force_body()                     # x forward, y left, z up
+        f_body = plant.specific_force_body()  # x forward, y left, z up
         rate = np.asarray(plant.w, dtype=float)
         if self.fault == "tilt90":
             # Raw data of a nose pointing straight up and pitching up fast.
@@ -109,11 +111,18 @@ class NavBoard:
         gauss = self.gauss
         f_body, rate = f_body.tolist(), rate.tolist()
         for i in range(3):
-            acc = (facts.ACC_NEUTRAL + f_body[i] / facts.G0 * facts.ACC_LSB_PER_G
-                   + facts.ACC_BIAS_COUNTS[i] + gauss(0.0, facts.ACC_NOISE_COUNTS))
-            gyro = (rate[i] / facts.DEG * facts.GYRO_LSB_PER_DPS + facts.GYRO_BIAS_COUNTS[i]
-                    + gauss(0.0, facts.GYRO_NOISE_COUNTS))
-            w[facts.W_ACC + i] = min(max(round(acc), 0), 4095)                 # 12-bit ADC
+            acc = (
+                facts.ACC_NEUTRAL
+                + f_body[i] / facts.G0 * facts.ACC_LSB_PER_G
+                + facts.ACC_BIAS_COUNTS[i]
+                + gauss(0.0, facts.ACC_NOISE_COUNTS)
+            )
+            gyro = (
+                rate[i] / facts.DEG * facts.GYRO_LSB_PER_DPS
+                + facts.GYRO_BIAS_COUNTS[i]
+                + gauss(0.0, facts.GYRO_NOISE_COUNTS)
+            )
+            w[facts.W_ACC + i] = min(max(round(acc), 0), 4095)  # 12-bit ADC
             w[facts.W_GYRO + i] = min(max(round(gyro), -32768), 32767) & 0xFFFF
         w[facts.W_TEMP_ACC], w[facts.W_TEMP_GYRO] = facts.TEMP_ACC, facts.TEMP_GYRO
         new_echo = self.frames_sent % facts.SONAR_EVERY_N_FRAMES == 0
@@ -130,11 +139,11 @@ class NavBoard:
         w[facts.W_GRADIENT] = (-25) & 0xFFFF
         w[facts.W_ECHO_INIT] = 1
         up = int(facts.BMP180_UP + facts.BMP180_UP_PER_M * plant.p[2])
-        w[facts.W_PRESSURE] = swap16(up & 0xFFFF)        # bytes 0 and 1 swapped
+        w[facts.W_PRESSURE] = swap16(up & 0xFFFF)  # bytes 0 and 1 swapped
         w[facts.W_PRESSURE + 1] = (up >> 16) & 0xFFFF
         w[facts.W_PRESSURE_TEMP] = swap16(facts.BMP180_UT)
         mag = plant_mag(plant)
-        for i, axis in enumerate((1, 0, 2)):              # magnetometer y, x, z in that order
+        for i, axis in enumerate((1, 0, 2)):  # magnetometer y, x, z in that order
             w[facts.W_MAG + i] = int(round(mag[axis])) & 0xFFFF
         w[facts.W_CHECKSUM] = checksum(w)
         if self.fault == "badsum":
@@ -149,6 +158,7 @@ class NavBoard:
 def plant_mag(plant):
     """The Earth's field in the raw frame (unverified: chosen axes and values)."""
     from .plant import rotation
+
     R = rotation(plant.q)
     return (R.T @ np.array(facts.MAG_FIELD_COUNTS)).tolist()
 
@@ -159,7 +169,15 @@ def parse_frame(data: bytes) -> dict:
     s16 = [v - 65536 if v >= 32768 else v for v in w]
     up = swap16(w[facts.W_PRESSURE]) | (w[facts.W_PRESSURE + 1] << 16)
     return {
-        "size": w[0], "seq": w[1], "acc": w[2:5], "gyro": s16[5:8], "sonar": w[10],
-        "gradient": s16[21], "pressure": up, "pressure_temp": swap16(w[25]),
-        "mag_yxz": s16[26:29], "checksum": w[29], "checksum_ok": checksum(w) == w[29],
+        "size": w[0],
+        "seq": w[1],
+        "acc": w[2:5],
+        "gyro": s16[5:8],
+        "sonar": w[10],
+        "gradient": s16[21],
+        "pressure": up,
+        "pressure_temp": swap16(w[25]),
+        "mag_yxz": s16[26:29],
+        "checksum": w[29],
+        "checksum_ok": checksum(w) == w[29],
     }

@@ -14,9 +14,8 @@ The attitude is a unit quaternion body -> world; the state is integrated with RK
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import math
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -32,34 +31,46 @@ def thrust_curve(vehicle, motors=None):
     about PWM 330 (fact: ardrone2.md), with the configuration's kf and mass."""
     kf = vehicle.kf
     if motors is not None:
+
         def speed(pwm):
-            f = np.maximum(motors.thrust_k2 * np.square(pwm) + motors.thrust_k1 * np.asarray(pwm),
-                           0.0)
+            f = np.maximum(
+                motors.thrust_k2 * np.square(pwm) + motors.thrust_k1 * np.asarray(pwm), 0.0
+            )
             return np.sqrt(f / kf)
+
         return speed, kf
     hover_thrust = vehicle.m * vehicle.g / 4.0
     omega_per_pwm = float(np.sqrt(hover_thrust / kf)) / facts.PWM_HOVER
 
     def speed(pwm):
         return omega_per_pwm * np.asarray(pwm, dtype=float)
+
     return speed, kf
 
 
 def quat_mul(a, b):
     w1, x1, y1, z1 = a
     w2, x2, y2, z2 = b
-    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-                     w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-                     w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+    return np.array(
+        [
+            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+            w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+        ]
+    )
 
 
 def rotation(q):
     """Body -> world rotation matrix of the unit quaternion q = (w, x, y, z)."""
     w, x, y, z = q
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def euler(q):
@@ -75,8 +86,14 @@ def from_euler(roll, pitch, yaw):
     cr, sr = np.cos(roll / 2), np.sin(roll / 2)
     cp, sp = np.cos(pitch / 2), np.sin(pitch / 2)
     cy, sy = np.cos(yaw / 2), np.sin(yaw / 2)
-    return np.array([cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-                     cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy])
+    return np.array(
+        [
+            cr * cp * cy + sr * sp * sy,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+        ]
+    )
 
 
 @dataclass
@@ -88,21 +105,22 @@ class Bench:
     rigid one would leave the firmware's altitude loop, which keeps running on the bench, an
     error it can never remove, and its adaptation would wind up. At 300 N/m a newton of thrust
     moves the drone 3 mm."""
+
     height: float = 1.0
     free: tuple[int, ...] = (0, 1)
-    stiffness: float = 300.0        # N/m
-    damping: float = 15.0           # N s/m: about 0.7 of critical for 0.42 kg
+    stiffness: float = 300.0  # N/m
+    damping: float = 15.0  # N s/m: about 0.7 of critical for 0.42 kg
 
 
 @dataclass
 class Plant:
     vehicle: object
     bench: Bench | None = None
-    motors: object = None          # the configuration's [motors] table, if it has one
+    motors: object = None  # the configuration's [motors] table, if it has one
     p: np.ndarray = field(default_factory=lambda: np.zeros(3))
     v: np.ndarray = field(default_factory=lambda: np.zeros(3))
     q: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0, 0.0]))
-    w: np.ndarray = field(default_factory=lambda: np.zeros(3))     # body rates
+    w: np.ndarray = field(default_factory=lambda: np.zeros(3))  # body rates
     omega: np.ndarray = field(default_factory=lambda: np.zeros(4))  # rotor speeds, rad/s
     disturbance_torque: np.ndarray = field(default_factory=lambda: np.zeros(3))  # body, N m
     acc_world: np.ndarray = field(default_factory=lambda: np.zeros(3))
@@ -113,7 +131,7 @@ class Plant:
         self.speed_of_pwm, self.kf = thrust_curve(veh, self.motors)
         self.J = np.diag([veh.Jx, veh.Jy, veh.Jz])
         self.J_inv = np.linalg.inv(self.J)
-        a = veh.L / np.sqrt(2.0)     # L is centre to rotor axis; the rotors sit on the diagonals
+        a = veh.L / np.sqrt(2.0)  # L is centre to rotor axis; the rotors sit on the diagonals
         self.rotor_xy = np.array([[sx * a, sy * a] for sx, sy in facts.MOTOR_POSITION_SIGNS])
         # +1 for a counter-clockwise rotor (angular velocity +z), -1 for a clockwise one.
         self.spin = np.array([-1.0 if cw else 1.0 for cw in facts.MOTOR_CLOCKWISE])
@@ -148,7 +166,7 @@ class Plant:
         fx = 2 * (qx * qz + qw * qy) * T - self.drag[0] * vx
         fy = 2 * (qy * qz - qw * qx) * T - self.drag[1] * vy
         fz = (1 - 2 * (qx * qx + qy * qy)) * T - self.drag[2] * vz
-        if self.bench is not None:      # the mount: x and y held, z on its spring
+        if self.bench is not None:  # the mount: x and y held, z on its spring
             b = self.bench
             fx = fy = 0.0
             fz -= b.stiffness * (s[2] - b.height) + b.damping * vz
@@ -173,24 +191,33 @@ class Plant:
     # -- integration -------------------------------------------------------------------------
     def step(self, dt, pwm):
         """Advance dt seconds with the four board motors at `pwm` (held over the step)."""
-        if (self.on_ground and not pwm.any() and not self.omega.any()
-                and not self.disturbance_torque.any()):
+        if (
+            self.on_ground
+            and not pwm.any()
+            and not self.omega.any()
+            and not self.disturbance_torque.any()
+        ):
             self.acc_world = np.zeros(3)
-            return                      # resting on the ground, motors stopped: nothing moves
+            return  # resting on the ground, motors stopped: nothing moves
         target = self.speed_of_pwm(pwm)
         # First-order motor lag, exact over the step; a rotor slower than 1e-3 rad/s is stopped.
         decay = math.exp(-dt / facts.MOTOR_TAU_S)
-        omega = self.omega = np.where(np.abs(target + (self.omega - target) * decay) < 1e-3, 0.0,
-                                      target + (self.omega - target) * decay)
+        omega = self.omega = np.where(
+            np.abs(target + (self.omega - target) * decay) < 1e-3,
+            0.0,
+            target + (self.omega - target) * decay,
+        )
         o = omega.tolist()
         kf = self.kf
         thrusts = [kf * x * x for x in o]
         x, y = self._rotor_x, self._rotor_y
         sp = self._spin
         fy = self.vehicle.f
-        self._rotor_torque = [sum(y[i] * thrusts[i] for i in range(4)),
-                              -sum(x[i] * thrusts[i] for i in range(4)),
-                              sum(-sp[i] * fy * thrusts[i] for i in range(4))]
+        self._rotor_torque = [
+            sum(y[i] * thrusts[i] for i in range(4)),
+            -sum(x[i] * thrusts[i] for i in range(4)),
+            sum(-sp[i] * fy * thrusts[i] for i in range(4)),
+        ]
         h_rotor = self.vehicle.Jr * sum(sp[i] * o[i] for i in range(4))
         tau = self.disturbance_torque.tolist()
         s0 = [*map(float, self.p), *map(float, self.v), *map(float, self.q), *map(float, self.w)]
@@ -199,8 +226,9 @@ class Plant:
         k2 = f([a + 0.5 * dt * b for a, b in zip(s0, k1)], thrusts, h_rotor, tau)
         k3 = f([a + 0.5 * dt * b for a, b in zip(s0, k2)], thrusts, h_rotor, tau)
         k4 = f([a + dt * b for a, b in zip(s0, k3)], thrusts, h_rotor, tau)
-        s1 = np.array([a + dt / 6 * (b + 2 * c + 2 * d + e)
-                       for a, b, c, d, e in zip(s0, k1, k2, k3, k4)])
+        s1 = np.array(
+            [a + dt / 6 * (b + 2 * c + 2 * d + e) for a, b, c, d, e in zip(s0, k1, k2, k3, k4)]
+        )
         p, v, q, w = s1[0:3], s1[3:6], s1[6:10], s1[10:13]
         q = q / np.linalg.norm(q)
         acc = (v - self.v) / dt
@@ -212,7 +240,7 @@ class Plant:
             if held:
                 w = w.copy()
                 w[held] = 0.0
-                if 2 in held:           # hold the heading: remove the yaw of q
+                if 2 in held:  # hold the heading: remove the yaw of q
                     r, pch, _ = euler(q)
                     q = from_euler(r, pch, 0.0)
         elif p[2] <= 0.0:
@@ -238,7 +266,7 @@ class Plant:
     def height(self):
         """The sonar's range: straight down from the body to the ground (level floor)."""
         R = rotation(self.q)
-        down = R[2, 2]          # cosine of the tilt
+        down = R[2, 2]  # cosine of the tilt
         return self.p[2] / down if down > 0.1 else float("inf")
 
     def attitude(self):

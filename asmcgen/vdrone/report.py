@@ -21,7 +21,7 @@ def law_config(cfg, law: str):
     return cfg if law == cfg.law else laws.with_law(cfg, law, name=f"{cfg.name}_{law}")
 
 
-MARKER = ".asmcgen-vdrone"   # in every output folder: what may be replaced by the next run
+MARKER = ".asmcgen-vdrone"  # in every output folder: what may be replaced by the next run
 
 
 class FlightFailed(Exception):
@@ -38,13 +38,18 @@ def check_output(out: Path) -> None:
     if out.exists() and not out.is_dir():
         raise UserError(f"-o {out}: a file is in the way")
     if out.is_dir() and any(out.iterdir()) and not (out / MARKER).is_file():
-        raise UserError(f"-o {out}: a non-empty folder that is not an asmcgen vdrone output "
-                        f"(no {MARKER}); name a new or empty folder")
+        raise UserError(
+            f"-o {out}: a non-empty folder that is not an asmcgen vdrone output "
+            f"(no {MARKER}); name a new or empty folder"
+        )
     parent = out.resolve().parent
     while not parent.exists():
         parent = parent.parent
-    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK) or \
-            (out.is_dir() and not os.access(out, os.W_OK | os.X_OK)):
+    if (
+        not parent.is_dir()
+        or not os.access(parent, os.W_OK | os.X_OK)
+        or (out.is_dir() and not os.access(out, os.W_OK | os.X_OK))
+    ):
         raise UserError(f"-o {out}: not writable")
 
 
@@ -54,31 +59,34 @@ def _check_flight(f, label: str) -> None:
     if rc not in (0, None):
         raise FlightFailed(f"{label}: the firmware exited with status {rc}: {last}")
     if not len(f.run.samples.get("t", ())):
-        raise FlightFailed(f"{label}: the firmware stopped before the flight "
-                           f"(exit status {rc}): {last}")
+        raise FlightFailed(
+            f"{label}: the firmware stopped before the flight (exit status {rc}): {last}"
+        )
 
 
 def _metrics(metrics, f, label):
     _check_flight(f, label)
     try:
         return metrics(f)
-    except ValueError:   # a flight cut short: no sample in the phase the metric reads
-        raise FlightFailed(f"{label}: the firmware stopped before the flight's end (exit status "
-                           f"{f.run.returncode})") from None
+    except ValueError:  # a flight cut short: no sample in the phase the metric reads
+        raise FlightFailed(
+            f"{label}: the firmware stopped before the flight's end (exit status "
+            f"{f.run.returncode})"
+        ) from None
 
 
-MOTOR_TEST_S = 8.0   # the firmware's test: 4 motors x 1 s after the init, then exit
+MOTOR_TEST_S = 8.0  # the firmware's test: 4 motors x 1 s after the init, then exit
 
 
 def _motor_test(f, cfg, work: Path, out: Path):
     """The props-off motor test (`--motor-test`) on the virtual drone: each board motor alone
     in turn, in the order 1, 2, 3, 4 (FlightFailed otherwise)."""
     import numpy as np
+
     run = fly(f, cfg, work, duration=MOTOR_TEST_S, args=("--motor-test",), log=False)
     if run.returncode not in (0, None):
         last = (run.stderr.strip().splitlines() or ["(nothing on stderr)"])[-1]
-        raise FlightFailed(f"motor-test: the firmware exited with status {run.returncode}: "
-                           f"{last}")
+        raise FlightFailed(f"motor-test: the firmware exited with status {run.returncode}: {last}")
     t, pwm = run.pwm()
     with open(out / "motor-test.csv", "w") as fh:
         fh.write("t,pwm1,pwm2,pwm3,pwm4\n")
@@ -88,12 +96,22 @@ def _motor_test(f, cfg, work: Path, out: Path):
     spinning = [int(np.flatnonzero(r)[0]) + 1 for r in on if r.any()]
     order = [m for i, m in enumerate(spinning) if i == 0 or spinning[i - 1] != m]
     if order != [1, 2, 3, 4] or (on.sum(axis=1) > 1).any():
-        raise FlightFailed(f"motor-test: the board motors turned in the order {order}"
-                           + (", two at once" if (on.sum(axis=1) > 1).any() else "")
-                           + "; expected 1, 2, 3, 4, one at a time")
-    return [(f"board motor {m + 1}", {"turn in the order": float(order.index(m + 1) + 1),
-                                       "ticks on": float(on[:, m].sum()),
-                                       "max PWM": float(pwm[:, m].max())}) for m in range(4)]
+        raise FlightFailed(
+            f"motor-test: the board motors turned in the order {order}"
+            + (", two at once" if (on.sum(axis=1) > 1).any() else "")
+            + "; expected 1, 2, 3, 4, one at a time"
+        )
+    return [
+        (
+            f"board motor {m + 1}",
+            {
+                "turn in the order": float(order.index(m + 1) + 1),
+                "ticks on": float(on[:, m].sum()),
+                "max PWM": float(pwm[:, m].max()),
+            },
+        )
+        for m in range(4)
+    ]
 
 
 def _install(staged: Path, final: Path) -> None:
@@ -115,16 +133,22 @@ def run(cfg, target: str, scenario: str, out: Path, build=None, relink=None) -> 
     lines = []
     with tempfile.TemporaryDirectory(prefix="asmcgen-vdrone-") as work:
         work = Path(work)
-        final, out = out, work / "out"     # written here, moved into place at the end
+        final, out = out, work / "out"  # written here, moved into place at the end
         out.mkdir()
 
         def flyable(c):
             b = build(c, target, work / c.name / target)
             f = prepare(b, work / c.name, relink=relink)
-            lines.append(f"{c.name} ({c.law}): flew {f.binary} (sha256 {f.sha256()[:16]})"
-                         + ("" if f.binary == f.shipped else ", the test link of the shipped "
-                            "objects with the GPIO shim"))
+            lines.append(
+                f"{c.name} ({c.law}): flew {f.binary} (sha256 {f.sha256()[:16]})"
+                + (
+                    ""
+                    if f.binary == f.shipped
+                    else ", the test link of the shipped objects with the GPIO shim"
+                )
+            )
             return f
+
         if scenario == "motor-test":
             rows = _motor_test(flyable(cfg), cfg, work / "motor-test", out)
         elif scenario == "hover":
@@ -142,16 +166,18 @@ def run(cfg, target: str, scenario: str, out: Path, build=None, relink=None) -> 
                     f = scenarios.fly_bench(fl[law], cfg, work / f"{law}-{case}", case)
                     flights[law] = f
                     scenarios.write_csv(f, out / f"bench-{case}-{law}.csv")
-                    rows.append((f"{law} {case}",
-                                 _metrics(scenarios.bench_metrics, f, f"{law} {case}")))
+                    rows.append(
+                        (f"{law} {case}", _metrics(scenarios.bench_metrics, f, f"{law} {case}"))
+                    )
                     _board_errors(f, lines, f"{law} {case}")
                 scenarios.plot_bench(flights, cfg, out, case)
         table = scenarios.metrics_table(rows)
         (out / "metrics.md").write_text(table)
-        (out / MARKER).write_text("written by asmcgen vdrone; the next run may replace this "
-                                  "folder\n")
+        (out / MARKER).write_text(
+            "written by asmcgen vdrone; the next run may replace this folder\n"
+        )
         final.parent.mkdir(parents=True, exist_ok=True)
-        staged = final.with_name(f".{final.name}.new")   # same file system: renames are atomic
+        staged = final.with_name(f".{final.name}.new")  # same file system: renames are atomic
         shutil.rmtree(staged, ignore_errors=True)
         shutil.move(str(out), staged)
         _install(staged, final)
@@ -164,5 +190,7 @@ def _board_errors(f, lines, label=""):
     for e in f.run.errors[:20]:
         lines.append(f"  {label} {e}".rstrip())
     if f.run.returncode not in (0, None):
-        lines.append(f"  {label} firmware exit status {f.run.returncode}: "
-                     f"{f.run.stderr.strip().splitlines()[-1:]}")
+        lines.append(
+            f"  {label} firmware exit status {f.run.returncode}: "
+            f"{f.run.stderr.strip().splitlines()[-1:]}"
+        )

@@ -21,20 +21,20 @@ from .emulator import T0_NS, Event, Run
 from .fly import fly
 from .plant import Bench
 
-C_WIND = 1.0e-3                        # N m / (m/s)^2: an assumption (see above)
-WIND_AXES = (1.0, 0.4, 0.0)            # roll mostly, some pitch: the fan is off the side axis
-ARM_AFTER_INIT_S = 2.0                 # s after the first speed packet: calibration done
+C_WIND = 1.0e-3  # N m / (m/s)^2: an assumption (see above)
+WIND_AXES = (1.0, 0.4, 0.0)  # roll mostly, some pitch: the fan is off the side axis
+ARM_AFTER_INIT_S = 2.0  # s after the first speed packet: calibration done
 # The bench starts level: the firmware calibrates its biases while the drone sits still before
 # arming, as on the ground (see the README for what a tilted start does).
 BENCH_INITIAL_ATTITUDE = (0.0, 0.0, 0.0)
-BENCH_DURATION_S = 30.0                # s of flight after arming (the paper's figures: ~30 s)
-BENCH_SETTLE_S = 5.0                   # s after arming before the attitude bound applies
-BENCH_BOUND_RAD = 0.05                 # the README's bound on |roll|, |pitch| in bench
+BENCH_DURATION_S = 30.0  # s of flight after arming (the paper's figures: ~30 s)
+BENCH_SETTLE_S = 5.0  # s after arming before the attitude bound applies
+BENCH_BOUND_RAD = 0.05  # the README's bound on |roll|, |pitch| in bench
 HOVER_ALT_M = 1.0
-HOVER_HOLD = (5.0, 10.0)               # s after arming: the window of the altitude bound
-HOVER_LAND_AT_S = 10.0                 # s after arming: the land command
-HOVER_END_S = 16.0                     # s after arming
-HOVER_BOUND_M = 0.1                    # the README's bound on |z - 1 m| in the hold window
+HOVER_HOLD = (5.0, 10.0)  # s after arming: the window of the altitude bound
+HOVER_LAND_AT_S = 10.0  # s after arming: the land command
+HOVER_END_S = 16.0  # s after arming
+HOVER_BOUND_M = 0.1  # the README's bound on |z - 1 m| in the hold window
 
 
 def wind_case1(t: float) -> float:
@@ -45,8 +45,10 @@ def wind_case1(t: float) -> float:
 def wind_case2(t: float) -> float:
     """Case 2: a time-varying wind like the paper's Fig. 14 (a slow swell between about 1.5
     and 4 m/s with faster gusts on it; the figure's exact trace is not published as data)."""
-    return max(0.0, 2.7 + 1.0 * math.sin(2 * math.pi * t / 12.0)
-               + 0.4 * math.sin(2 * math.pi * t / 3.1 + 0.7))
+    return max(
+        0.0,
+        2.7 + 1.0 * math.sin(2 * math.pi * t / 12.0) + 0.4 * math.sin(2 * math.pi * t / 3.1 + 0.7),
+    )
 
 
 WINDS = {"case1": wind_case1, "case2": wind_case2}
@@ -61,6 +63,7 @@ def wind_torque(speed, start: float):
             return np.zeros(3)
         v = speed(t - start)
         return C_WIND * v * abs(v) * axes
+
     return torque
 
 
@@ -68,7 +71,7 @@ def wind_torque(speed, start: float):
 class Flight:
     name: str
     run: Run
-    arm_time: float             # s, virtual
+    arm_time: float  # s, virtual
 
     def window(self, t0: float, t1: float):
         t = self.run.samples["t"] - self.arm_time
@@ -76,15 +79,31 @@ class Flight:
 
 
 def fly_hover(flyable, cfg, workdir: Path, seed: int = 1) -> Flight:
-    events = [Event(ARM_AFTER_INIT_S, "stdin", b"a", after="init"),
-              Event(ARM_AFTER_INIT_S + HOVER_LAND_AT_S, "stdin", b"l", after="init")]
-    run = fly(flyable, cfg, workdir, duration=ARM_AFTER_INIT_S + HOVER_END_S,
-              events=events, args=("--alt", str(HOVER_ALT_M)), seed=seed)
+    events = [
+        Event(ARM_AFTER_INIT_S, "stdin", b"a", after="init"),
+        Event(ARM_AFTER_INIT_S + HOVER_LAND_AT_S, "stdin", b"l", after="init"),
+    ]
+    run = fly(
+        flyable,
+        cfg,
+        workdir,
+        duration=ARM_AFTER_INIT_S + HOVER_END_S,
+        events=events,
+        args=("--alt", str(HOVER_ALT_M)),
+        seed=seed,
+    )
     return Flight("hover", run, _arm_time(run))
 
 
-def fly_bench(flyable, cfg, workdir: Path, case: str, duration: float = BENCH_DURATION_S,
-              seed: int = 1, free=(0, 1)) -> Flight:
+def fly_bench(
+    flyable,
+    cfg,
+    workdir: Path,
+    case: str,
+    duration: float = BENCH_DURATION_S,
+    seed: int = 1,
+    free=(0, 1),
+) -> Flight:
     events = [Event(ARM_AFTER_INIT_S, "stdin", b"a", after="init")]
     # The wind starts at arming; the first speed packet comes after the cut-out reset (~2 s).
     holder = {}
@@ -96,11 +115,20 @@ def fly_bench(flyable, cfg, workdir: Path, case: str, duration: float = BENCH_DU
 
     def start_wind(drone):
         holder["f"] = wind_torque(WINDS[case], (drone.now - T0_NS) * 1e-9)
+
     events.append(Event(ARM_AFTER_INIT_S, "call", start_wind, after="init"))
-    run = fly(flyable, cfg, workdir, duration=ARM_AFTER_INIT_S + duration, events=events,
-              bench=Bench(height=HOVER_ALT_M, free=tuple(free)), seed=seed,
-              args=("--alt", str(HOVER_ALT_M)), wind_torque=torque,
-              initial_attitude=BENCH_INITIAL_ATTITUDE)
+    run = fly(
+        flyable,
+        cfg,
+        workdir,
+        duration=ARM_AFTER_INIT_S + duration,
+        events=events,
+        bench=Bench(height=HOVER_ALT_M, free=tuple(free)),
+        seed=seed,
+        args=("--alt", str(HOVER_ALT_M)),
+        wind_torque=torque,
+        initial_attitude=BENCH_INITIAL_ATTITUDE,
+    )
     return Flight(f"bench-{case}", run, _arm_time(run))
 
 
@@ -119,8 +147,9 @@ def hover_metrics(f: Flight) -> dict:
     after_end = t_pwm > f.arm_time + HOVER_END_S - 1.0
     return {
         "max abs(z - 1 m) in hold (m)": float(np.max(np.abs(s["z"][hold] - HOVER_ALT_M))),
-        "max abs roll, pitch in hold (rad)": float(np.max(np.abs(
-            np.concatenate([s["roll"][hold], s["pitch"][hold]])))),
+        "max abs roll, pitch in hold (rad)": float(
+            np.max(np.abs(np.concatenate([s["roll"][hold], s["pitch"][hold]])))
+        ),
         "height at the end (m)": float(s["z"][-1]),
         "PWM at the end": float(np.max(pwm[after_end])) if after_end.any() else float("nan"),
     }
@@ -131,9 +160,9 @@ def bench_metrics(f: Flight) -> dict:
     w = f.window(BENCH_SETTLE_S, 1e9)
     roll, pitch = s["roll"][w], s["pitch"][w]
     return {
-        "rms roll (rad)": float(np.sqrt(np.mean(roll ** 2))),
+        "rms roll (rad)": float(np.sqrt(np.mean(roll**2))),
         "max abs roll (rad)": float(np.max(np.abs(roll))),
-        "rms pitch (rad)": float(np.sqrt(np.mean(pitch ** 2))),
+        "rms pitch (rad)": float(np.sqrt(np.mean(pitch**2))),
         "max abs pitch (rad)": float(np.max(np.abs(pitch))),
     }
 
@@ -153,17 +182,20 @@ def commanded_torques(run: Run, cfg):
     """Roll, pitch and yaw torques the firmware's PWMs ask for, through the thrust curve: the
     controller outputs as the motors see them."""
     from .plant import Plant
+
     plant = Plant(cfg.vehicle, motors=getattr(cfg, "motors", None))
     t, pwm = run.pwm()
     speed = plant.speed_of_pwm(pwm)
-    thrust = plant.kf * speed ** 2
+    thrust = plant.kf * speed**2
     return t, np.array([plant.body_torque(row) for row in thrust]).reshape(-1, 3)
 
 
 def plot_bench(flights: dict, cfg, out: Path, case: str) -> list[Path]:
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     paths = []
     fig, ax = plt.subplots(2, 1, sharex=True, figsize=(8, 5))
     for law, f in flights.items():
@@ -207,8 +239,9 @@ def firmware_log(run: Run) -> dict | None:
     if run.firmware_log is None:
         return None
     rows = [line.split(",") for line in Path(run.firmware_log).read_text().splitlines()]
-    log = {k: np.array([float(r[i]) for r in rows[1:]]) for i, k in enumerate(rows[0])
-           if k != "status"}
+    log = {
+        k: np.array([float(r[i]) for r in rows[1:]]) for i, k in enumerate(rows[0]) if k != "status"
+    }
     t_pwm, _ = run.pwm()
     n = min(len(t_pwm), len(log["tick"]))
     log = {k: v[-n:] for k, v in log.items()}
@@ -220,8 +253,10 @@ def plot_estimates(flights: dict, out: Path, case: str) -> list[Path]:
     """The firmware's attitude estimate (from its log) against the plant's (cf. Figs. 10, 15:
     the paper's adaptive estimates are not in the log; these are the estimator's)."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     fig, ax = plt.subplots(2, 1, sharex=True, figsize=(8, 5))
     for law, f in flights.items():
         log = firmware_log(f.run)
@@ -229,9 +264,15 @@ def plot_estimates(flights: dict, out: Path, case: str) -> list[Path]:
             continue
         s = f.run.samples
         for i, (k, lk) in enumerate((("roll", "phi"), ("pitch", "theta"))):
-            line, = ax[i].plot(s["t"] - f.arm_time, s[k], lw=0.8, label=f"{law.upper()} plant")
-            ax[i].plot(log["t"] - f.arm_time, log[lk], lw=0.8, ls="--", color=line.get_color(),
-                       label=f"{law.upper()} firmware's estimate")
+            (line,) = ax[i].plot(s["t"] - f.arm_time, s[k], lw=0.8, label=f"{law.upper()} plant")
+            ax[i].plot(
+                log["t"] - f.arm_time,
+                log[lk],
+                lw=0.8,
+                ls="--",
+                color=line.get_color(),
+                label=f"{law.upper()} firmware's estimate",
+            )
     ax[0].set_ylabel("roll (rad)")
     ax[1].set_ylabel("pitch (rad)")
     ax[1].set_xlabel("time since arming (s)")
@@ -242,8 +283,10 @@ def plot_estimates(flights: dict, out: Path, case: str) -> list[Path]:
 
 def plot_hover(f: Flight, out: Path) -> list[Path]:
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     s = f.run.samples
     t = s["t"] - f.arm_time
     fig, ax = plt.subplots(3, 1, sharex=True, figsize=(8, 7))
@@ -267,6 +310,7 @@ def _save(fig, path: Path) -> Path:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     import matplotlib.pyplot as plt
+
     plt.close(fig)
     return path
 
