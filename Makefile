@@ -40,13 +40,14 @@ pil:
 fuzz:
 	$(ASMCGEN) fuzz --iterations 1000000
 
-# ruff (lint) and mypy (types) as configured in pyproject.toml. Not yet a step of `make test`:
-# files that came with later work still have findings (see `make lint`).
+# ruff (lint and format) and mypy (types) as configured in pyproject.toml; the first step of
+# `make test`, so a finding fails the tests. `ruff format asmcgen tests` fixes the formatting.
 lint:
 	$(PYTHON) -m ruff check asmcgen tests
+	$(PYTHON) -m ruff format --check asmcgen tests
 	$(PYTHON) -m mypy
 
-test:
+test: lint
 	$(PYTHON) -m pytest -q
 
 # Mutation testing (not in CI: about 40 minutes on two cores): a seeded sample of mutants of the
@@ -56,4 +57,4 @@ mutate:
 	$(PYTHON) -m asmcgen.mutation
 
 clean:
-	rm -rf out build .pytest_cache
+	rm -rf out build .pytest_cache .mypy_cache .ruff_cache

@@ -126,7 +126,7 @@ def _remove_leftovers(parent: Path, name: str) -> None:
             shutil.rmtree(p, ignore_errors=True)
 
 
-def replace_folder(target: Path, fill: Callable[[Path], None]) -> None:
+def replace_folder(target: Path, fill: Callable[[Path], object]) -> None:
     """Make `target` the folder that `fill(folder)` writes, atomically (module docstring)."""
     target = Path(target)
     check_folder_target(target)

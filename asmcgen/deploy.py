@@ -19,6 +19,7 @@ Nothing here trusts the drone's side to behave:
 
 from __future__ import annotations
 
+import contextlib
 import ftplib
 import re
 import shlex
@@ -90,10 +91,8 @@ class Deadline:
     def _expire(self) -> None:
         self.expired = True
         for s in self._sockets:
-            try:
+            with contextlib.suppress(OSError):
                 s.shutdown(socket.SHUT_RDWR)
-            except OSError:
-                pass
 
     def error(self, exc: BaseException) -> str:
         if self.expired or isinstance(exc, TimeoutError):

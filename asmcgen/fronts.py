@@ -423,7 +423,8 @@ def match(
     k = KNOBS[knob]
     flown = list(front)
     target = tuple(float(x) for x in target)
-    point, reached = None, (False,) * 4
+    point: Point | None = None
+    reached: tuple[bool, ...] = (False,) * 4
     for _ in range(rounds):
         picks = [_interpolate(flown, quantity, i, target[i]) for i in range(4)]
         scale = tuple(p for p, _ in picks)
@@ -433,6 +434,7 @@ def match(
         got = np.asarray(getattr(point, quantity)) / np.asarray(target) - 1
         if point.stable and all(abs(g) <= tolerance or not r for g, r in zip(got, reached)):
             break
+    assert point is not None, "rounds >= 1 flies at least one point"
     return Match(knob, quantity, target, point, reached)
 
 

@@ -145,7 +145,7 @@ def rk4_step(f: ca.Function, disturbance: ca.Function, h: float, substeps: int =
     return ca.Function("rk4", [x0, U, t0], [x], ["x", "U", "t"], ["x_next"])
 
 
-def rk4_expr(xdot, x0: ca.SX, t0: ca.SX, h: float, substeps: int = 1) -> ca.SX:
+def rk4_expr(xdot, x0: ca.SX, t0: ca.SX, h: float | ca.SX, substeps: int = 1) -> ca.SX:
     """x(t0 + h) by classical Runge-Kutta with `substeps` steps; xdot(x, t) is the right side."""
     dt = h / substeps
     x, t = x0, t0

@@ -184,10 +184,11 @@ def run(
     sigma = np.asarray(c.noise, dtype=float) if c.noise else None
     start = time.perf_counter()
     batch.BatchRunner(src, work)  # compile once, before the workers start
-    results: list[np.ndarray | None] = [None] * len(blocks)
+    results: list[np.ndarray]
     if scheduler:
         results = _on_cluster(scheduler, src, steps, window_start, blocks, progress, ref, sigma)
     else:
+        by_block: dict[int, np.ndarray] = {}
         with ProcessPoolExecutor(max_workers=workers) as pool:
             futures = {
                 pool.submit(
@@ -196,9 +197,10 @@ def run(
                 for i, (v, d, ns) in enumerate(blocks)
             }
             for done, fut in enumerate(as_completed(futures), 1):
-                results[futures[fut]] = fut.result()
+                by_block[futures[fut]] = fut.result()
                 if progress:
                     progress(done / len(blocks))
+        results = [by_block[i] for i in range(len(blocks))]
     return Results(
         c,
         vehicles,

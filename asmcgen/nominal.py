@@ -27,6 +27,7 @@ import subprocess
 import tempfile
 from dataclasses import dataclass, fields
 from pathlib import Path
+from typing import cast
 
 import casadi as ca
 import cffi
@@ -148,7 +149,8 @@ def _source(program: Program, scenario: Scenario) -> str:
     x = ca.vertcat(*[ca.SX.sym(f"x[{i}]") for i in range(8)])
     U = ca.vertcat(*[ca.SX.sym(f"U[{i}]") for i in range(4)])
     t, h = ca.SX.sym("t"), ca.SX.sym("h")
-    v = Vehicle(*[ca.SX.sym(f"v[{i}]") for i in range(len(VEHICLE_FIELDS))])
+    # The vehicle's parameters as symbols v[i]: paper_xdot is the same formula, symbolic.
+    v = Vehicle(*cast(list[float], [ca.SX.sym(f"v[{i}]") for i in range(len(VEHICLE_FIELDS))]))
     Usat = rotor_saturation(v, U)
     dist = lambda tt: ca.vertcat(*scenario.disturbance(tt)[2:])  # noqa: E731 (dz, dphi, ...)
     x_next = rk4_expr(lambda xx, tt: paper_xdot(v, xx, Usat, dist(tt)), x, t, h, 1)
@@ -315,22 +317,23 @@ def findings(cfg: Config, program: Program, scenario: Scenario | None = None) ->
     where += ", rotors saturated)" if cfg.vehicle.has_rotor_range else ")"
     if fl.diverged_at is not None:
         i = fl.diverged_channel
-        e, lim, u = fl.max_error[i], DIVERGED[i], UNITS[i]
+        assert i is not None, fl  # set with diverged_at
+        e, lim, unit = fl.max_error[i], DIVERGED[i], UNITS[i]
         if not e <= lim:
-            how = f"|e_{AXES[i]}| = {e:.3g} {u}, beyond {lim:g} {u}"
+            how = f"|e_{AXES[i]}| = {e:.3g} {unit}, beyond {lim:g} {unit}"
         elif not np.isfinite(fl.max_command[i]):
             how = f"U{i + 1} is not finite"
         else:
             how = (
-                f"over the last quarter |e_{AXES[i]}| = {fl.final_error[i]:.3g} {u}, above "
+                f"over the last quarter |e_{AXES[i]}| = {fl.final_error[i]:.3g} {unit}, above "
                 f"its initial value and 10 times the scenario's bound: it does not settle"
             )
         out.append(
             Finding(
                 gains[i].split(",")[0].strip(),
                 (
-                    f"{where} diverges in {AXES[i]} at t = {fl.diverged_at:.4g} s ({how}), with the "
-                    f"per-channel checks of k and c passed; the loop is shaped by {gains[i]}"
+                    f"{where} diverges in {AXES[i]} at t = {fl.diverged_at:.4g} s ({how}), with "
+                    f"the per-channel checks of k and c passed; the loop is shaped by {gains[i]}"
                 ),
             )
         )

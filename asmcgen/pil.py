@@ -10,6 +10,7 @@ then the four PWM values as uint16, in the board's motor numbering (firmware_stu
 
 from __future__ import annotations
 
+import contextlib
 import struct
 import subprocess
 from collections.abc import Callable
@@ -42,9 +43,11 @@ class FirmwareProcess:
         self.proc = tools.start(build.command("--hal", "sim"), self.what)
 
     def send(self, tick: int, y: np.ndarray, ref: np.ndarray, arm: bool = True) -> None:
+        stdin = self.proc.stdin
+        assert stdin is not None, "tools.start() pipes it"
         try:
-            self.proc.stdin.write(IN_FRAME.pack(b"ASMI", tick, FLAG_ARM if arm else 0, 0, *y, *ref))
-            self.proc.stdin.flush()
+            stdin.write(IN_FRAME.pack(b"ASMI", tick, FLAG_ARM if arm else 0, 0, *y, *ref))
+            stdin.flush()
         except BrokenPipeError:
             raise tools.stopped(self.proc, self.what) from None
 
@@ -59,17 +62,17 @@ class FirmwareProcess:
         return tick, status, overruns, np.array(rest[:4]), np.array(rest[4:], dtype=np.uint16)
 
     def close(self) -> int:
-        try:
-            self.proc.stdin.close()
-        except BrokenPipeError:
-            pass
+        stdin, stdout, stderr = self.proc.stdin, self.proc.stdout, self.proc.stderr
+        assert stdin and stdout and stderr, "tools.start() pipes all three"
+        with contextlib.suppress(BrokenPipeError):
+            stdin.close()
         try:
             rc = self.proc.wait(timeout=30)
         except subprocess.TimeoutExpired:
             self.proc.kill()
             rc = self.proc.wait()
-        self.proc.stdout.close()
-        self.proc.stderr.close()
+        stdout.close()
+        stderr.close()
         return rc
 
 

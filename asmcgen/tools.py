@@ -7,6 +7,7 @@ The only module that starts tools and waits for them; the code that needs one ca
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import signal
@@ -39,8 +40,10 @@ def timeout_limit(default: float = DEFAULT_TIMEOUT) -> float:
 _TAIL = 400  # characters of a failing tool's output quoted in the one-line message
 
 
-def tool_name(cmd: Sequence[str]) -> str:
-    return os.path.basename(str(cmd[0]))
+def tool_name(cmd: str | bytes | os.PathLike | Sequence[str | bytes | os.PathLike]) -> str:
+    """The file name of the program `cmd` runs: a command line, or a `Popen`'s `args`."""
+    program = cmd if isinstance(cmd, (str, bytes, os.PathLike)) else cmd[0]
+    return os.path.basename(os.fsdecode(program))
 
 
 def require(*tools: str, hint: str = "") -> None:
@@ -78,7 +81,7 @@ def run(
     env: Mapping[str, str] | None = None,
     what: str = "",
     cwd: str | None = None,
-    input: str | bytes | None = None,
+    input: str | bytes | None = None,  # noqa: A002 (subprocess's own name for it)
 ) -> subprocess.CompletedProcess:
     """Run `cmd` with its output captured. With `check`, a non-zero exit is a `ToolError`;
     without, the caller reads `returncode` (a fuzzer that fails is a result, not an error).
@@ -125,10 +128,8 @@ def run(
 
 
 def _kill_group(child: subprocess.Popen) -> None:
-    try:
+    with contextlib.suppress(ProcessLookupError):
         os.killpg(child.pid, signal.SIGKILL)
-    except ProcessLookupError:
-        pass
 
 
 # A running tool that answers frame by frame (the firmware under qemu-arm in `asmcgen pil`) gets
@@ -158,6 +159,7 @@ def read_exactly(
 
     timeout = timeout_limit(ANSWER_TIMEOUT) if timeout is None else timeout
     deadline = time.monotonic() + timeout
+    assert proc.stdout is not None, "started by start(), which pipes it"
     fd = proc.stdout.fileno()
     buf = b""
     while len(buf) < n:

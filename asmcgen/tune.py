@@ -183,7 +183,7 @@ def rule(v: Vehicle, Ts: float, t: dict[str, Any]) -> dict[str, Value]:
     rho, c, k, alpha, phi, dmax, lam = ([0.0] * 4 for _ in range(7))
     why_c, gamma, why_g = [""] * 4, [0.0] * 8, [""] * 8
     for i in range(4):
-        b, (lo, hi) = beta[main[i]], bounds[main[i]]
+        b, (lo, _) = beta[main[i]], bounds[main[i]]
         rho[i] = min(t["contraction"], lo / b)
         k[i] = rho[i] * b / Ts
         step = t["step"][i]
@@ -192,7 +192,7 @@ def rule(v: Vehicle, Ts: float, t: dict[str, Any]) -> dict[str, Value]:
             "(k/beta)/10": rho[i] / (10 * Ts),
             "rotors": math.sqrt(acc[i] / (2 * step)),
         }
-        which = min(options, key=options.get)
+        which = min(options, key=options.__getitem__)
         c[i] = options[which]
         why_c[i] = {
             "tuning.bandwidth": "the requested bandwidth",
@@ -356,7 +356,7 @@ def tune(raw: dict[str, Any], source: str) -> str:
         elif key in raw:
             out.append(f"{key} = {_fmt(raw[key])}")
     out += ["", "[vehicle]"]
-    for key, f in VEHICLE_SCHEMA.items():
+    for key in VEHICLE_SCHEMA:
         if key in vehicle_raw:
             out.append(f"{key} = {_fmt(vd[key])}")
     out += ["", "[asmc]  # channel order z, phi, theta, psi"]
@@ -372,7 +372,7 @@ def tune(raw: dict[str, Any], source: str) -> str:
     parse_section(guards, GUARDS_SCHEMA, "guards.", source)
     out += ["", "[guards]"]
     lo, hi = v.rotor_limits()
-    for key, f in GUARDS_SCHEMA.items():
+    for key in GUARDS_SCHEMA:
         if key in guards:
             out.append(f"{key} = {_fmt(guards[key])}  # as given in the input")
         elif key == "u_min":

@@ -7,6 +7,7 @@ folder) and whose `killall` and `pidof` see only a process table of the test's o
 The hostile drones: servers that close early, drip a byte at a time, flood, lie about uploads,
 or run no command at all. Each is refused with one line within the step's deadline."""
 
+import contextlib
 import os
 import re
 import shlex
@@ -102,10 +103,8 @@ def fake_drone(tmp_path):
     shell.shutdown()
     shell.server_close()
     for p in shell.procs.iterdir():  # the test's own firmware processes
-        try:
+        with contextlib.suppress(ValueError, ProcessLookupError):
             os.kill(int(p.read_text()), 9)
-        except (ValueError, ProcessLookupError):
-            pass
 
 
 def _commands(shell):
@@ -225,10 +224,8 @@ class _Server(socketserver.ThreadingTCPServer):
 
     def __init__(self, behaviour):
         def handle(h):
-            try:
+            with contextlib.suppress(OSError):
                 behaviour(h.request)
-            except OSError:
-                pass
 
         super().__init__(
             ("127.0.0.1", 0), type("H", (socketserver.BaseRequestHandler,), {"handle": handle})

@@ -108,7 +108,7 @@ def test_the_tuned_values_follow_the_rule_of_the_sampled_dynamics(tmp_path):
     1 - Ts k/beta in [0, 1) at the nominal beta, and with the boundary layer's gain stay in
     [-0.5, 1) for every beta the projection allows."""
     cfg = laws.load_config(_tuned(tmp_path))
-    p, v, Ts = cfg.params, cfg.vehicle, cfg.sample_time
+    p, Ts = cfg.params, cfg.sample_time
     betas = [
         1.9,
         0.015,

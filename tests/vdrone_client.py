@@ -5,6 +5,7 @@ pseudo-terminals, so the emulator's boards are checked against an implementation
 python vdrone_client.py MOTORS NAVBOARD MODE [PWM1 PWM2 PWM3 PWM4] -> JSON on stdout
 """
 
+import contextlib
 import json
 import os
 import select
@@ -106,12 +107,10 @@ def main():
     os.write(n, bytes((0x01,)))
     frames = b""
     cutout = []
-    for tick in range(int(os.environ.get("CLIENT_TICKS", "200"))):
+    for _ in range(int(os.environ.get("CLIENT_TICKS", "200"))):
         os.write(m, speed(pwm))
-        try:
+        with contextlib.suppress(BlockingIOError):
             frames += os.read(n, 4096)
-        except BlockingIOError:
-            pass
         cutout.append(call(3, 176)[1])
         advance(0.005)
     out["frames"] = frames.hex()

@@ -162,9 +162,10 @@ def check(config: Config) -> list[Finding]:
                 Finding(
                     f"adrc.omega_c[{i}]",
                     (
-                        f"{ch.title.lower()} channel diverges at sample_time = {T:g} s: its nominal "
-                        f"sampled loop (observer omega_o = {wo:g}, controller omega_c = {wc:g} rad/s) "
-                        f"has a pole of magnitude {r:.4g}; lower omega_c[{i}] or shorten sample_time"
+                        f"{ch.title.lower()} channel diverges at sample_time = {T:g} s: its "
+                        f"nominal sampled loop (observer omega_o = {wo:g}, controller omega_c = "
+                        f"{wc:g} rad/s) has a pole of magnitude {r:.4g}; lower omega_c[{i}] or "
+                        f"shorten sample_time"
                     ),
                 )
             )

@@ -266,11 +266,12 @@ def check(config: Config) -> list[Finding]:
                 Finding(
                     f"asmc.k[{i}]",
                     (
-                        f"{title.lower()} channel diverges at sample_time = {Ts:g} s: the sampled "
-                        f"sliding dynamics contract by 1 - Ts*k{n}/beta{2 * i + 1} = 1 - {Ts:g}*{k:g}/"
-                        f"{beta:.4g} = {1 - Ts * k / beta:.3g} per step (nominal {bname} from [vehicle]), "
-                        f"and |1 - Ts*k/beta| < 1 needs k[{i}] < {2 * beta / Ts:.4g} at this step, or "
-                        f"sample_time < {2 * beta / k:.4g} s with k[{i}] = {k:g}"
+                        f"{title.lower()} channel diverges at sample_time = {Ts:g} s: the "
+                        f"sampled sliding dynamics contract by 1 - Ts*k{n}/beta{2 * i + 1} = "
+                        f"1 - {Ts:g}*{k:g}/{beta:.4g} = {1 - Ts * k / beta:.3g} per step (nominal "
+                        f"{bname} from [vehicle]), and |1 - Ts*k/beta| < 1 needs k[{i}] < "
+                        f"{2 * beta / Ts:.4g} at this step, or sample_time < {2 * beta / k:.4g} s "
+                        f"with k[{i}] = {k:g}"
                     ),
                 )
             )
@@ -279,9 +280,9 @@ def check(config: Config) -> list[Finding]:
                 Finding(
                     f"asmc.c[{i}]",
                     (
-                        f"{title.lower()} channel diverges at sample_time = {Ts:g} s: on the sliding "
-                        f"surface the error contracts by 1 - Ts*c{n} = {1 - Ts * c:.3g} per step; "
-                        f"it needs c[{i}] < {2 / Ts:.4g}, or sample_time < {2 / c:.4g} s"
+                        f"{title.lower()} channel diverges at sample_time = {Ts:g} s: on the "
+                        f"sliding surface the error contracts by 1 - Ts*c{n} = {1 - Ts * c:.3g} "
+                        f"per step; it needs c[{i}] < {2 / Ts:.4g}, or sample_time < {2 / c:.4g} s"
                     ),
                 )
             )

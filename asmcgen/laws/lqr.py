@@ -179,8 +179,8 @@ def check(config: Config) -> list[Finding]:
                 Finding(
                     f"lqr.q_error[{i}]",
                     (
-                        f"{ch.title.lower()} channel: the sampled closed loop has a pole of magnitude "
-                        f"{r:.6g} at sample_time = {config.sample_time:g} s"
+                        f"{ch.title.lower()} channel: the sampled closed loop has a pole of "
+                        f"magnitude {r:.6g} at sample_time = {config.sample_time:g} s"
                     ),
                 )
             )

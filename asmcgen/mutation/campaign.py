@@ -14,6 +14,7 @@ nor survived). The score of a file is killed / (killed + survived).
 
 from __future__ import annotations
 
+import contextlib
 import os
 import random
 import shutil
@@ -90,7 +91,7 @@ def load_settings(path: Path = SETTINGS) -> Settings:
 @dataclass(frozen=True)
 class Mutant:
     target: Target
-    site: object  # c_operators.Site or python_operators.PySite
+    site: c_operators.Site | python_operators.PySite
     line: int
     description: str
 
@@ -183,10 +184,8 @@ def _run(
 
 
 def _kill(proc: subprocess.Popen) -> None:
-    try:
+    with contextlib.suppress(ProcessLookupError):
         os.killpg(proc.pid, signal.SIGKILL)
-    except ProcessLookupError:
-        pass
 
 
 def _kill_all() -> None:

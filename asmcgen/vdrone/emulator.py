@@ -10,6 +10,7 @@ costs no real time for the 2 s cut-out reset or the calibration.
 
 from __future__ import annotations
 
+import contextlib
 import heapq
 import os
 import signal
@@ -19,6 +20,7 @@ import subprocess
 import termios
 import time
 import tty
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -73,7 +75,7 @@ class Run:
     nav: NavBoard
     errors: list
     applied: list = field(default_factory=list)
-    firmware_log: object = None
+    firmware_log: Path | None = None
     init_end: float | None = None  # s: the first speed packet
     exe_sha256: str | None = None  # of the program that connected (/proc/PID/exe)
     frames: tuple = ()  # (times s, sequence numbers) of the frames sent
@@ -97,7 +99,7 @@ class VirtualDrone:
         *,
         bench: Bench | None = None,
         seed: int = 1,
-        events: list[Event] = (),
+        events: Sequence[Event] = (),
         duration: float = 10.0,
         realtime: bool = False,
         strip_nonblock: bool = False,
@@ -129,7 +131,7 @@ class VirtualDrone:
         self.next_sample = T0_NS
         self.deliveries: list[tuple[int, int, int, bytes]] = []  # heap (t, order, fd, data)
         self._order = 0
-        self.samples = {
+        self.samples: dict[str, list[float]] = {
             k: []
             for k in (
                 "t",
@@ -195,15 +197,11 @@ class VirtualDrone:
 
     def close(self):
         for fd in (self.motor_m, self.motor_s, self.nav_m, self.nav_s, self.stdin_r, self.stdin_w):
-            try:
+            with contextlib.suppress(OSError):
                 os.close(fd)
-            except OSError:
-                pass
         self.sock.close()
-        try:
+        with contextlib.suppress(OSError):
             self.child_sock.close()
-        except OSError:
-            pass
 
     def _on_gpio(self, pin: int, t: int) -> None:
         self.motor.on_gpio(pin, t)
@@ -247,15 +245,19 @@ class VirtualDrone:
     def _apply_event(self, ev: Event):
         self.applied.append((self.now, ev))
         if ev.kind == "stdin":
+            assert isinstance(ev.value, bytes), ev
             self.stdin_log.append((self.now, ev.value))
             os.write(self.stdin_w, ev.value)
         elif ev.kind == "nav-fault":
+            assert ev.value is None or isinstance(ev.value, str), ev
             self.nav.fault = ev.value
         elif ev.kind == "block-motor":
+            assert isinstance(ev.value, int), ev
             self.motor.block(ev.value)
         elif ev.kind == "kick":
             self.plant.w = self.plant.w + np.asarray(ev.value, dtype=float)
         elif ev.kind == "call":
+            assert callable(ev.value), ev
             ev.value(self)
         else:
             raise ValueError(ev.kind)

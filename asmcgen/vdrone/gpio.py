@@ -4,6 +4,7 @@ direction, write and read recorded with its virtual time, and checked against th
 from __future__ import annotations
 
 import errno
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from . import facts
@@ -33,8 +34,8 @@ class Gpio:
     )
     output: dict[int, bool] = field(default_factory=lambda: {p: True for p in facts.OUTPUT_PINS})
     directions_set: set[int] = field(default_factory=set)
-    cutout_line: callable = lambda: 0  # the motor board's cut-out flip-flop
-    on_change: callable = lambda pin, t: None  # the boards watching their lines
+    cutout_line: Callable[[], int] = lambda: 0  # the motor board's cut-out flip-flop
+    on_change: Callable[[int, int], None] = lambda pin, t: None  # boards watching their lines
 
     def driven(self, pin: int) -> int:
         """The level a board sees. An output set to input floats; taken as high (pull-up,
@@ -44,7 +45,7 @@ class Gpio:
             return 1
         return self.level.get(pin, 0)
 
-    def direction(self, t: float, pin: int, mode: int) -> int:
+    def direction(self, t: int, pin: int, mode: int) -> int:
         self.events.append(GpioEvent(t, "dir", pin, mode))
         known = set(facts.OUTPUT_PINS) | set(facts.INPUT_PINS)
         if pin not in known:
@@ -72,7 +73,7 @@ class Gpio:
             self.on_change(pin, t)
         return 0
 
-    def write(self, t: float, pin: int, value: int) -> int:
+    def write(self, t: int, pin: int, value: int) -> int:
         self.events.append(GpioEvent(t, "write", pin, value))
         if pin not in facts.OUTPUT_PINS:
             self.errors.append(f"t={t:.3f}: write to pin {pin}, not an output")

@@ -7,6 +7,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from . import facts
+from .gpio import Gpio
 
 # unverified: chosen. When a controller answers: a few byte times at 115200 baud.
 REPLY_LATENCY_NS = 300_000
@@ -16,7 +17,8 @@ def decode_speed(packet: bytes) -> tuple[int, int, int, int]:
     """`001aaaaa aaaabbbb bbbbbccc ccccccdd ddddddd0` -> (a, b, c, d), motors 1..4
     (fact: ardrone2.md)."""
     v = int.from_bytes(packet, "big")
-    return tuple((v >> s) & 0x1FF for s in (28, 19, 10, 1))
+    a, b, c, d = ((v >> s) & 0x1FF for s in (28, 19, 10, 1))
+    return a, b, c, d
 
 
 def encode_speed(pwm) -> bytes:
@@ -36,7 +38,7 @@ class Controller:
 
 @dataclass
 class MotorBoard:
-    gpio: object
+    gpio: Gpio
     errors: list[str] = field(default_factory=list)
     replies: list[tuple[int, bytes]] = field(default_factory=list)  # (due ns, bytes)
     packets: list[tuple[int, tuple[int, int, int, int]]] = field(default_factory=list)
@@ -146,12 +148,11 @@ class MotorBoard:
 
     def _speed_byte(self, t: int, b: int) -> None:
         buf = self._buf
-        if not buf:
-            if b >> 5 not in (0b001, 0b011):
-                self.errors.append(
-                    f"t={t * 1e-9:.3f}: byte 0x{b:02X} is not the start of a speed or LED command"
-                )
-                return
+        if not buf and b >> 5 not in (0b001, 0b011):
+            self.errors.append(
+                f"t={t * 1e-9:.3f}: byte 0x{b:02X} is not the start of a speed or LED command"
+            )
+            return
         buf.append(b)
         need = facts.SPEED_PACKET_LEN if buf[0] >> 5 == 0b001 else facts.LED_PACKET_LEN
         if len(buf) < need:
@@ -175,4 +176,5 @@ class MotorBoard:
         t_last, pwm = self.packets[-1]
         if (t - t_last) * 1e-9 > facts.SPEED_TIMEOUT_S:
             return (0, 0, 0, 0)
-        return tuple(min(p, facts.PWM_MAX) for p in pwm)
+        a, b, c, d = (min(p, facts.PWM_MAX) for p in pwm)
+        return a, b, c, d

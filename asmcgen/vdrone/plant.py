@@ -19,10 +19,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..config import Motors, Vehicle
 from . import facts
 
 
-def thrust_curve(vehicle, motors=None):
+def thrust_curve(vehicle: Vehicle, motors: Motors | None = None):
     """PWM -> steady rotor speed (rad/s), and the thrust coefficient kf (N per (rad/s)^2).
 
     One curve: the configuration's [motors] table when it has one (F = thrust_k2 pwm^2 +
@@ -32,13 +33,13 @@ def thrust_curve(vehicle, motors=None):
     kf = vehicle.kf
     if motors is not None:
 
-        def speed(pwm):
+        def table_speed(pwm):
             f = np.maximum(
                 motors.thrust_k2 * np.square(pwm) + motors.thrust_k1 * np.asarray(pwm), 0.0
             )
             return np.sqrt(f / kf)
 
-        return speed, kf
+        return table_speed, kf
     hover_thrust = vehicle.m * vehicle.g / 4.0
     omega_per_pwm = float(np.sqrt(hover_thrust / kf)) / facts.PWM_HOVER
 
@@ -114,9 +115,9 @@ class Bench:
 
 @dataclass
 class Plant:
-    vehicle: object
+    vehicle: Vehicle
     bench: Bench | None = None
-    motors: object = None  # the configuration's [motors] table, if it has one
+    motors: Motors | None = None  # the configuration's [motors] table, if it has one
     p: np.ndarray = field(default_factory=lambda: np.zeros(3))
     v: np.ndarray = field(default_factory=lambda: np.zeros(3))
     q: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0, 0.0]))

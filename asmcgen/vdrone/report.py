@@ -131,8 +131,8 @@ def run(cfg, target: str, scenario: str, out: Path, build=None, relink=None) -> 
     check_output(out)
     firmware.require(firmware.TARGETS[target], run=True)
     lines = []
-    with tempfile.TemporaryDirectory(prefix="asmcgen-vdrone-") as work:
-        work = Path(work)
+    with tempfile.TemporaryDirectory(prefix="asmcgen-vdrone-") as tmp:
+        work = Path(tmp)
         final, out = out, work / "out"  # written here, moved into place at the end
         out.mkdir()
 

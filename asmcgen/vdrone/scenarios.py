@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import csv
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -106,7 +107,7 @@ def fly_bench(
 ) -> Flight:
     events = [Event(ARM_AFTER_INIT_S, "stdin", b"a", after="init")]
     # The wind starts at arming; the first speed packet comes after the cut-out reset (~2 s).
-    holder = {}
+    holder: dict[str, Callable[[float], np.ndarray]] = {}
 
     def torque(t):
         if "f" not in holder:
