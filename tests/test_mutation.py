@@ -148,7 +148,12 @@ def test_settings_name_existing_files_and_tests():
     for t in s.targets:
         assert (ROOT / t.path).is_file(), t.path
         for test in t.tests:
-            assert (ROOT / test.split("::")[0]).is_file(), test
+            path, _, name = test.partition("::")
+            assert (ROOT / path).is_file(), test
+            if name:  # a test named in the file exists there
+                assert re.search(rf"^def {re.escape(name)}\(", (ROOT / path).read_text(), re.M), (
+                    test
+                )
     for d in s.deselect:
         path, name = d.split("::")
         assert re.search(rf"^def {re.escape(name)}\(", (ROOT / path).read_text(), re.M), d
