@@ -17,13 +17,15 @@ demo: generate
 tune:
 	for c in $(FLEET); do $(ASMCGEN) tune asmcgen/configs/vehicles/$$c.toml -o asmcgen/configs/$$c.toml || exit 1; done
 
-# Refresh the committed generated code.
+# Refresh the committed generated code, and the firmware Makefile's flags from asmcgen/cflags.py.
 generate:
 	for c in $(SHIPPED); do $(ASMCGEN) generate asmcgen/configs/$$c.toml || exit 1; done
+	$(PYTHON) -m asmcgen.flags_mk firmware_stub/flags.mk
 
 # Fail, with a diff, if the committed generated code is stale.
 check:
 	for c in $(SHIPPED); do $(ASMCGEN) generate --check asmcgen/configs/$$c.toml || exit 1; done
+	$(PYTHON) -m asmcgen.flags_mk --check firmware_stub/flags.mk
 
 # Section 4.1 with ASMC, LQR and ADRC: figures, CSVs and report.md in out/paper/.
 paper:

@@ -20,6 +20,7 @@ from .config import shipped_config_path
 from .errors import UserError
 from .plants import PLANTS
 from .sim import SCENARIOS, make_plant, scenario_of, simulate
+from .targets import DEFAULT_TARGET, TARGETS
 
 AXES = ("z", "phi", "theta", "psi")
 
@@ -40,7 +41,7 @@ def cmd_generate(args) -> int:
     target = Path(args.output) / cfg.name
     if not args.check:
         check_folder_target(target)
-    _, files = pipeline.generate(cfg)
+    _, files = pipeline.generate(cfg, target=args.target)
     if args.check:
         diff = stale_diff(files, target)
         if diff:
@@ -232,10 +233,6 @@ def _drone_config(path):
     return laws.load_config(path if path else shipped_config_path("ardrone2"))
 
 
-# The rate at which each target's sensors deliver a measurement: the AR.Drone 2.0's navigation
-# board sends its frames at 200 Hz (../shared/target/ardrone2.md). A controller stepped at another
-# rate would integrate its adaptation with the wrong Ts.
-SENSOR_RATES = {"ardrone2": 200.0, "ardrone2-armel": 200.0}
 INSTRUCTIONS_TARGET = 300  # per ASMC step on the drone
 
 
@@ -243,9 +240,10 @@ def cmd_build(args) -> int:
     from . import firmware
 
     cfg = _drone_config(args.config)
-    from .targets import TARGETS
-
-    rate = getattr(TARGETS[args.target], "sensor_rate", None) or SENSOR_RATES.get(args.target)
+    target = firmware.TARGETS[args.target]
+    # A controller stepped at another rate than the sensors' would integrate its adaptation with
+    # the wrong Ts.
+    rate = target.sensor_rate
     if rate and not args.any_rate and abs(cfg.sample_time * rate - 1) > 1e-9:
         raise UserError(
             f"{cfg.source}: sample_time: {cfg.sample_time:g} s ({1 / cfg.sample_time:g}"
@@ -254,8 +252,7 @@ def cmd_build(args) -> int:
         )
     out = Path(args.output) / args.target
     check_folder_target(out)
-    target = firmware.TARGETS[args.target]
-    firmware.require(target, run=bool(target.runner))  # before anything is written
+    firmware.require(target, run=bool(target.emulator))  # before anything is written
     b = firmware.build(cfg, args.target, out)
     print(
         f"{b.binary}: firmware of controller '{cfg.name}' ({cfg.law}, {cfg.precision}, "
@@ -264,7 +261,7 @@ def cmd_build(args) -> int:
     print(f"  .text of the controller ({cfg.name}.o): {b.controller_text()} bytes")
     print(f"  .text of the firmware:                {b.firmware_text()} bytes")
     print(f"  stack of {cfg.name}_step:               {b.step_stack()} bytes (-fstack-usage)")
-    if b.target.runner:
+    if b.target.emulator:
         n = b.instructions_per_step()
         verdict = "met" if n <= INSTRUCTIONS_TARGET else "NOT MET"
         print(
@@ -479,6 +476,13 @@ def _parser() -> argparse.ArgumentParser:
         action="store_true",
         help="write nothing; exit 1 with a diff if OUTPUT/<name>/ is stale",
     )
+    g.add_argument(
+        "--target",
+        choices=sorted(TARGETS),
+        default=DEFAULT_TARGET,
+        help="the files of this target beside the controller's, e.g. its CMake toolchain file "
+        f"(default: {DEFAULT_TARGET})",
+    )
     g.set_defaults(func=cmd_generate)
 
     s = sub.add_parser("sil", help="software-in-the-loop: generated C against the reference")
@@ -604,11 +608,9 @@ def _parser() -> argparse.ArgumentParser:
     fz.set_defaults(func=cmd_fuzz)
 
     drone_help = "configuration file (TOML); default: the shipped ardrone2.toml"
-    from .targets import TARGETS
-
     b = sub.add_parser("build", help="the firmware of a configuration for a target")
     b.add_argument("config", nargs="?", help=drone_help)
-    b.add_argument("--target", choices=sorted(TARGETS), default="ardrone2")
+    b.add_argument("--target", choices=sorted(TARGETS), default=DEFAULT_TARGET)
     b.add_argument(
         "-o",
         "--output",
@@ -629,7 +631,9 @@ def _parser() -> argparse.ArgumentParser:
     )
     q.add_argument("config", nargs="?", help=drone_help)
     q.add_argument(
-        "--target", choices=[t for t in sorted(TARGETS) if TARGETS[t].runner], default="ardrone2"
+        "--target",
+        choices=[t for t in sorted(TARGETS) if TARGETS[t].emulator],
+        default=DEFAULT_TARGET,
     )
     q.add_argument("--scenario", default=None, help=SCENARIO_HELP)
     _plant_argument(q)

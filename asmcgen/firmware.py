@@ -13,6 +13,7 @@ from pathlib import Path
 
 from . import tools
 from .atomic import replace_folder
+from .cflags import make_variables
 from .codegen.render import write_atomically
 from .config import Config
 from .errors import UserError
@@ -30,19 +31,27 @@ def firmware_dir() -> Path:
     return Path(__file__).resolve().parents[1] / "firmware_stub"
 
 
+def platform_source(target: Target) -> Path:
+    """The target's platform file: one of `firmware_stub/`, or the absolute path it names."""
+    return firmware_dir() / target.platform
+
+
 def require(target: Target, run: bool = False) -> None:
-    """Refuse, naming the packages to install, when the target's compiler (or runner) is absent."""
-    missing = [t for t in (target.cc, *(target.runner[:1] if run else ())) if not shutil.which(t)]
+    """Refuse, naming the packages to install, when the target's compiler (or emulator) is
+    absent, or its platform file."""
+    missing = [t for t in (target.cc, *(target.emulator[:1] if run else ())) if not shutil.which(t)]
     if missing:
-        pkgs = " ".join(target.packages + (("qemu-user",) if run and target.runner else ()))
         raise UserError(
             f"target {target.name}: {', '.join(missing)} not found; install it with "
-            f"`apt-get install {pkgs}` (the README's set-up does)"
+            f"`apt-get install {' '.join(target.packages)}` (the README's set-up does)"
         )
-    if run and target.runner:
-        # A runner that is there but broken or hanging is refused now, not after the build.
+    platform = platform_source(target)
+    if not platform.is_file():
+        raise UserError(f"target {target.name}: {platform}: no such platform file")
+    if run and target.emulator:
+        # An emulator that is there but broken or hanging is refused now, not after the build.
         tools.run(
-            [target.runner[0], "--version"],
+            [target.emulator[0], "--version"],
             timeout=tools.timeout_limit(10.0),
             what="checking that it runs",
         )
@@ -60,15 +69,20 @@ class FirmwareBuild:
 
     def command(self, *args: str) -> list[str]:
         """How to run the firmware on this machine (under qemu-arm for the drone)."""
-        return [*self.target.runner, str(self.binary), *args]
+        return [*self.target.emulator, str(self.binary), *args]
 
     @property
     def obj_dir(self) -> Path:
         return self.build_dir / "obj"
 
     def objects(self) -> list[Path]:
-        """The object files the binary was linked from (for `relink_wrapped`)."""
+        """The object files built for the binary, those of the HAL library included."""
         return sorted(self.obj_dir.glob("*.o"))
+
+    @property
+    def hal_library(self) -> Path:
+        """The HALs (`hal_*.o`) as one library: the link takes those the platform names."""
+        return self.obj_dir / "libhal.a"
 
     def text_size(self, path: Path) -> int:
         """Bytes of .text of an object or binary (Berkeley `size`)."""
@@ -95,14 +109,14 @@ class FirmwareBuild:
         """Instructions executed per controller step, libm included: the bench loop with the step
         minus the same loop without it, counted one instruction per block with
         `qemu-arm -singlestep -d nochain,exec`."""
-        if not self.target.runner:
+        if not self.target.emulator:
             raise ValueError("instruction counts need an emulated target")
         counts = []
         with tempfile.TemporaryDirectory(prefix="asmcgen-count-") as tmp:
             log = Path(tmp) / "exec.log"
             for extra in ((), ("--no-step",)):
                 cmd = [
-                    *self.target.runner,
+                    *self.target.emulator,
                     "-singlestep",
                     "-d",
                     "nochain,exec",
@@ -144,7 +158,7 @@ def build(cfg: Config, target_name: str, out_dir: Path) -> FirmwareBuild:
     # Recorded beside the objects. Every build makes all of them afresh (below), so none built
     # with other -D flags can be reused.
     flags = " ".join([target.cc, *target.cflags, *defines]) + "\n"
-    _, files = generate(cfg)
+    _, files = generate(cfg, target=target)
     # make cannot name paths with spaces or its special characters, so the firmware is made in
     # a private folder of the system's temporary directory, then put in place as one folder.
     with tempfile.TemporaryDirectory(prefix="asmcgen-fw-") as tmp:
@@ -154,6 +168,12 @@ def build(cfg: Config, target_name: str, out_dir: Path) -> FirmwareBuild:
                 f"{work}: the temporary folder's path has characters make cannot "
                 f"handle; set TMPDIR to a plain path"
             )
+        platform = platform_source(target)
+        if not _MAKE_SAFE.match(str(platform)):
+            raise UserError(
+                f"target {target.name}: {platform}: make cannot handle the characters of this "
+                f"platform file's path; use a plain path"
+            )
         src = work / "controller" / cfg.name
         write_atomically(files, src)
         cmd = [
@@ -162,6 +182,9 @@ def build(cfg: Config, target_name: str, out_dir: Path) -> FirmwareBuild:
             "-C",
             str(firmware_dir()),
             f"CC={target.cc}",
+            f"AR={target.tool('ar')}",
+            f"PLATFORM={platform}",
+            *(f"{k}={v}" for k, v in make_variables().items()),
             f"NAME={cfg.name}",
             f"CONTROLLER_DIR={src}",
             f"BUILD={work}",
@@ -171,7 +194,11 @@ def build(cfg: Config, target_name: str, out_dir: Path) -> FirmwareBuild:
         ]
         tools.run(cmd, what=f"firmware build for {target.name}")
         (work / "obj" / "defines.txt").write_text(flags)
-        replace_folder(out_dir, lambda folder: shutil.copytree(work, folder, dirs_exist_ok=True))
+
+        def fill(folder: Path) -> None:
+            shutil.copytree(work, folder, dirs_exist_ok=True)
+
+        replace_folder(out_dir, fill)
     return FirmwareBuild(target, cfg.name, out_dir)
 
 
@@ -191,7 +218,8 @@ def relink_wrapped(
     against `shim_objects` (which define `__wrap_SYM` and may call `__real_SYM`), with the
     build's own compiler and flags. A test link for the virtual drone only: the binary that
     flies is `build.binary`."""
-    objects = build.objects()
+    # linked as the Makefile links them: the HALs from their library
+    objects = [o for o in build.objects() if not o.name.startswith("hal_")]
     if not objects:
         raise RuntimeError(f"{build.obj_dir}: no object files to relink")
     out = Path(out)
@@ -203,6 +231,7 @@ def relink_wrapped(
         "-o",
         str(out),
         *map(str, objects),
+        str(build.hal_library),
         *map(str, shim_objects),
         *(f"-Wl,--wrap={s}" for s in wrapped),
         "-lm",

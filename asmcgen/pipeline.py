@@ -15,18 +15,22 @@ from .codegen.render import render, write_atomically
 from .config import Config, shipped_config_path
 from .errors import UserError
 from .laws.base import Program
+from .targets import Target
 
 
 def generate(
-    cfg: Config, warn: Callable[[str], None] | None = None
+    cfg: Config,
+    warn: Callable[[str], None] | None = None,
+    target: str | Target | None = None,
 ) -> tuple[Program, dict[str, str]]:
-    """The law's program and the text of every generated file. The design checks run first: with
+    """The law's program and the text of every file generated for `target` (a name or an entry
+    of `targets.TARGETS`; default the default target). The design checks run first: with
     `strict` (the default) a failing one refuses the configuration; otherwise each is passed to
     `warn` (stderr by default) and the code is generated anyway."""
     program = laws.build(cfg)
     # Rendering first: a configuration that cannot be printed (a name collision) says so before
     # any flight is judged. Nothing is written here either way.
-    files = render(cfg, program)
+    files = render(cfg, program, target)
     findings = laws.check(cfg)
     if not findings:  # the per-channel checks pass: fly the whole loop, adaptation included
         findings = nominal.findings(cfg, program)

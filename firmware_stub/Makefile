@@ -1,7 +1,7 @@
 # The firmware around a generated controller. `asmcgen build` drives this Makefile; by hand:
 #   make CONTROLLER_DIR=../generated/ardrone2 NAME=ardrone2 FW_DEFS="..."    host build
 #   make CONTROLLER_DIR=../generated/ardrone2 NAME=ardrone2 FW_DEFS="..." \
-#        CC=arm-linux-gnueabihf-gcc \
+#        CC=arm-linux-gnueabihf-gcc AR=arm-linux-gnueabihf-ar \
 #        TARGET_CFLAGS="-march=armv7-a -mtune=cortex-a8 -mfpu=vfpv3 -mfloat-abi=hard" \
 #        TARGET_LDFLAGS=-static BUILD=build/ardrone2                          the drone
 #   make proto BUILD=build/host         protocol and core library for the host tests
@@ -9,6 +9,11 @@
 # FW_DEFS carries the configuration's [motors] table: -DFW_THRUST_K2=.. -DFW_THRUST_K1=..
 # -DFW_PWM_MAX=.. (asmcgen.firmware passes it). Objects go to $(BUILD)/obj/, the binary to
 # $(BUILD)/asmc-firmware.
+#
+# PLATFORM is the platform file the target names (asmcgen/targets.py): the layer under the HAL
+# that alone knows the OS, its clock and its sleep (platform.h), and that names the HALs this
+# build offers (plat_hals[]). Every hal_*.c goes into a library, so the link takes exactly the
+# HALs the platform names. A path outside this folder is fine.
 CC ?= cc
 NAME ?= ardrone2
 CONTROLLER_DIR ?= ../generated/$(NAME)
@@ -17,24 +22,33 @@ OBJ = $(BUILD)/obj
 TARGET_CFLAGS ?=
 TARGET_LDFLAGS ?=
 FW_DEFS ?=
-CSTD = -std=c99
-WARN = -Wall -Wextra -Wpedantic -Wconversion -Wdouble-promotion -Wshadow -Werror
-OPT = -O2
+PLATFORM ?= platform_linux.c
+# CSTD, WARN, OPT: written from asmcgen/cflags.py (`asmcgen build` passes them again)
+include flags.mk
 NAME_UPPER := $(shell echo $(NAME) | tr a-z A-Z)
 CONTROLLER_DEFS = -DCONTROLLER=$(NAME)_ -DCONTROLLER_UPPER=$(NAME_UPPER)_ \
                   -DCONTROLLER_HEADER='"$(NAME).h"' -I$(CONTROLLER_DIR)
 
 # the core and the protocols: no OS calls
 PROTO = motorboard.c navdata.c mixer.c estimator.c failsafe.c sequence.c
-CORE = run.c loop.c hal_sim.c hal_ardrone2.c $(PROTO)
-FIRMWARE = main.c platform_linux.c $(CORE)
-OBJECTS = $(FIRMWARE:%.c=$(OBJ)/%.o) $(OBJ)/$(NAME).o
+CORE = run.c loop.c $(PROTO)
+HALS = $(sort $(wildcard hal_*.c))
+PLATFORM_OBJ = $(OBJ)/$(basename $(notdir $(PLATFORM))).o
+OBJECTS = $(OBJ)/main.o $(CORE:%.c=$(OBJ)/%.o) $(PLATFORM_OBJ) $(OBJ)/$(NAME).o
+HAL_LIB = $(OBJ)/libhal.a
 
 .PHONY: all proto fake clean
 all: $(BUILD)/asmc-firmware
 
-$(BUILD)/asmc-firmware: $(OBJECTS)
-	$(CC) $(TARGET_CFLAGS) $(TARGET_LDFLAGS) -o $@ $(OBJECTS) -lm
+$(BUILD)/asmc-firmware: $(OBJECTS) $(HAL_LIB)
+	$(CC) $(TARGET_CFLAGS) $(TARGET_LDFLAGS) -o $@ $(OBJECTS) $(HAL_LIB) -lm
+
+$(HAL_LIB): $(HALS:%.c=$(OBJ)/%.o)
+	rm -f $@
+	$(AR) rcs $@ $^
+
+$(PLATFORM_OBJ): $(PLATFORM) *.h | $(OBJ)
+	$(CC) $(CSTD) $(WARN) $(OPT) $(TARGET_CFLAGS) -fstack-usage -I$(CURDIR) $(FW_DEFS) -c $< -o $@
 
 # -fstack-usage leaves a .su file per object: the stack each function needs.
 $(OBJ)/%.o: %.c *.h $(CONTROLLER_DIR)/$(NAME).h | $(OBJ)
@@ -50,9 +64,9 @@ $(BUILD)/libfwproto.so: $(PROTO) *.h | $(BUILD)
 # The firmware with platform_fake.c instead of platform_linux.c: its main as fw_main, for
 # driving the drone HAL from the host tests on a virtual clock with scripted devices.
 fake: $(BUILD)/libfwfake.so
-$(BUILD)/libfwfake.so: main.c platform_fake.c $(CORE) *.h $(CONTROLLER_DIR)/$(NAME).c | $(BUILD)
+$(BUILD)/libfwfake.so: main.c platform_fake.c $(CORE) $(HALS) *.h $(CONTROLLER_DIR)/$(NAME).c | $(BUILD)
 	$(CC) $(CSTD) $(WARN) $(OPT) -fPIC -shared $(CONTROLLER_DEFS) $(FW_DEFS) -Dmain=fw_main \
-	    -o $@ main.c platform_fake.c $(CORE) $(CONTROLLER_DIR)/$(NAME).c -lm
+	    -o $@ main.c platform_fake.c $(CORE) $(HALS) $(CONTROLLER_DIR)/$(NAME).c -lm
 
 $(BUILD) $(OBJ):
 	mkdir -p $@

@@ -2,7 +2,8 @@
  * The hardware abstraction: where a tick's inputs come from and where its outputs go.
  * Two implementations: `hal_sim` (frames on stdin and stdout, for processor-in-the-loop runs)
  * and `hal_ardrone2` (the drone's navigation board, motor board and GPIO, through the
- * platform layer of platform.h).
+ * platform layer of platform.h). Which of them a build offers is the platform's choice
+ * (`plat_hals`).
  */
 #ifndef HAL_H
 #define HAL_H
@@ -61,5 +62,11 @@ typedef struct hal {
 
 extern hal hal_sim;
 extern hal hal_ardrone2;
+
+/* The HALs this build offers, the default first, NULL-terminated. Defined by the platform file
+ * the target names (like the Crazyflie's platform configurations name their sensor drivers):
+ * platform_linux.c offers the drone's boards and the simulation frames; a platform that reaches
+ * no boards offers only the frames, and the link then takes no code of the drone's HAL. */
+extern hal *const plat_hals[];
 
 #endif /* HAL_H */

@@ -14,13 +14,14 @@
 #include "run.h"
 
 static const char USAGE[] =
-    "usage: asmc-firmware [--hal ardrone2|sim] [--motors PATH] [--navboard PATH] [--gpio PATH]\n"
+    "usage: asmc-firmware [--hal NAME] [--motors PATH] [--navboard PATH] [--gpio PATH]\n"
     "                     [--lock PATH] [--ticks N] [--alt METRES] [--log PATH]\n"
     "       asmc-firmware --motor-test [--motors PATH] [--navboard PATH] [--gpio PATH] [--lock PATH]\n"
     "       asmc-firmware --bench N [--no-step] | --loop-test N [--work-us U]\n"
-    "  --hal ardrone2 (default): the drone's boards; operator commands on standard input:\n"
-    "      a arms, d disarms, l lands (space, newline, carriage return ignored)\n"
-    "  --hal sim: one input frame per tick on stdin, one output frame on stdout (PIL)\n"
+    "  --hal NAME: one of this build's HALs (below; its platform names them, the first is the\n"
+    "      default). ardrone2: the drone's boards; operator commands on standard input:\n"
+    "      a arms, d disarms, l lands (space, newline, carriage return ignored).\n"
+    "      sim: one input frame per tick on stdin, one output frame on stdout (PIL)\n"
     "  --motors, --navboard, --gpio, --lock: default /dev/ttyO0, /dev/ttyO1, /dev/gpio,\n"
     "      /tmp/asmc-firmware.lock\n"
     "  --ticks N: stop after N ticks; 0 or none: run until SIGTERM, SIGINT, SIGHUP,\n"
@@ -42,6 +43,26 @@ static int bad(const char *what, const char *value)
         fprintf(stderr, "asmc-firmware: %s (--help for the usage)\n", what);
     }
     return 2;
+}
+
+/* The HAL of this build named `name`, or NULL. */
+static hal *find_hal(const char *name)
+{
+    for (hal *const *h = plat_hals; *h != NULL; ++h) {
+        if (strcmp((*h)->name, name) == 0) {
+            return *h;
+        }
+    }
+    return NULL;
+}
+
+static void print_hals(FILE *out)
+{
+    fputs("HALs of this build:", out);
+    for (hal *const *h = plat_hals; *h != NULL; ++h) {
+        fprintf(out, " %s", (*h)->name);
+    }
+    fputc('\n', out);
 }
 
 static int takes_value(const char *flag)
@@ -122,7 +143,7 @@ static int loop_test(long ticks, long work_us)
 
 int main(int argc, char **argv)
 {
-    hal *h = &hal_ardrone2;
+    hal *h = plat_hals[0];
     hal_devices dev = {"/dev/ttyO0", "/dev/ttyO1", "/dev/gpio", "/tmp/asmc-firmware.lock"};
     fw_options opt = {0, FW_DEFAULT_ALT_M, NULL};
     long ticks = 0, bench_steps = -1, loop_ticks = -1, work_us = 0;
@@ -133,6 +154,7 @@ int main(int argc, char **argv)
         const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
         if (strcmp(a, "--help") == 0 || strcmp(a, "-h") == 0) {
             fputs(USAGE, stdout);
+            print_hals(stdout);
             return 0;
         }
         if (strcmp(a, "--no-step") == 0) {
@@ -156,9 +178,9 @@ int main(int argc, char **argv)
             not_for_test = a;
         }
         if (strcmp(a, "--hal") == 0) {
-            h = strcmp(v, "sim") == 0 ? &hal_sim : strcmp(v, "ardrone2") == 0 ? &hal_ardrone2 : NULL;
+            h = find_hal(v);
             if (h == NULL) {
-                return bad("bad value for --hal (sim or ardrone2)", v);
+                return bad("bad value for --hal (not a HAL of this build; see --help)", v);
             }
         } else if (strcmp(a, "--ticks") == 0) {
             if (parse_count(v, &ticks) < 0) {
@@ -205,8 +227,8 @@ int main(int argc, char **argv)
         return loop_test(loop_ticks, work_us);
     }
     if (motor_test) {
-        if (h != &hal_ardrone2) {
-            return bad("--motor-test needs the drone's HAL", NULL);
+        if (!h->paced) {   /* frames, not boards: no motor to turn */
+            return bad("--motor-test needs a HAL that drives the boards, not", h->name);
         }
         return fw_motor_test(h, &dev);
     }

@@ -10,6 +10,8 @@
 
 #include <string.h>
 
+#include "hal.h"
+
 #define FAKE_FDS 8
 #define FAKE_QUEUE 65536
 
@@ -229,3 +231,6 @@ const char *plat_error(void)
 {
     return "fake device error";
 }
+
+/* The HALs of the Linux build, which the host tests drive through fw_main. */
+hal *const plat_hals[] = {&hal_ardrone2, &hal_sim, NULL};

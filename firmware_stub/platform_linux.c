@@ -6,6 +6,8 @@
 #define _DEFAULT_SOURCE
 #include "platform.h"
 
+#include "hal.h"
+
 #include <errno.h>
 #include <fcntl.h>
 #include <poll.h>
@@ -212,3 +214,6 @@ const char *plat_error(void)
 {
     return strerror(errno);
 }
+
+/* The HALs of a Linux build: the drone's boards by default, the simulation frames for PIL. */
+hal *const plat_hals[] = {&hal_ardrone2, &hal_sim, NULL};

@@ -2,12 +2,13 @@
 cross-compiles -Werror clean and static for both ARM ABIs, the generated CMake files build it, and
 the ARM build, under qemu-arm, flies the plant exactly as the host build does (PIL)."""
 
+import re
 import shutil
 import subprocess
 
 import pytest
 
-from asmcgen import firmware, laws
+from asmcgen import cflags, firmware, flags_mk, laws
 from asmcgen.config import shipped_config_path
 from asmcgen.targets import TARGETS
 
@@ -267,7 +268,7 @@ def test_relink_wrapped_puts_a_shim_under_the_same_objects(arm_builds, tmp_path,
     )
     # 10 s of loop on the shim's clock: it returns at once, and the loop saw virtual time
     line = subprocess.run(
-        [*b.target.runner, str(out), "--loop-test", "2000"],
+        [*b.target.emulator, str(out), "--loop-test", "2000"],
         capture_output=True,
         text=True,
         check=True,
@@ -277,3 +278,45 @@ def test_relink_wrapped_puts_a_shim_under_the_same_objects(arm_builds, tmp_path,
     assert elapsed == pytest.approx(10.0, abs=0.01)
     assert int(line[line.index("overruns") + 1]) == 0
     assert b.binary.is_file() and out != b.binary  # the shipped binary is untouched
+
+
+# The files that spell the project's flags from cflags.py rather than on their own.
+GENERATED_FLAGS = ("firmware_stub/flags.mk",)
+
+
+def test_the_warning_flags_are_spelled_only_in_cflags():
+    """Every build takes its warnings from asmcgen/cflags.py: no other file of the code (Python,
+    C, templates, Makefiles, scripts) spells one. Documentation and the tests' expectations are
+    not builds; generated files are checked fresh (below, and by `make check`)."""
+    tracked = subprocess.run(
+        ["git", "-C", str(ROOT), "ls-files"], capture_output=True, text=True, check=True
+    ).stdout.split()
+    pattern = re.compile("|".join(rf"(?<![\w-]){re.escape(w)}(?![\w-])" for w in cflags.C_WARNINGS))
+    code = [
+        f
+        for f in tracked
+        if not f.startswith(("generated/", "tests/"))
+        and not f.endswith(".md")
+        and f not in ("asmcgen/cflags.py", *GENERATED_FLAGS)
+    ]
+    assert "firmware_stub/Makefile" in code and "asmcgen/vdrone/shim.py" in code
+    found = [
+        f"{f}:{n}: {line.strip()}"
+        for f in code
+        for n, line in enumerate((ROOT / f).read_text(errors="replace").splitlines(), 1)
+        if pattern.search(line)
+    ]
+    assert not found, "\n".join(found)
+
+
+def test_the_firmware_makefile_takes_its_flags_from_cflags():
+    """firmware_stub/flags.mk is what cflags.py writes, and the Makefile compiles with it."""
+    assert (ROOT / "firmware_stub" / "flags.mk").read_text() == flags_mk.flags_mk()
+    assert "include flags.mk" in (ROOT / "firmware_stub" / "Makefile").read_text()
+    dry = subprocess.run(
+        ["make", "-n", "-C", str(ROOT / "firmware_stub"), "proto", "BUILD=/nonexistent"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    assert " ".join((cflags.C_STANDARD, *cflags.C_WARNINGS, cflags.C_OPTIMIZE)) in dry

@@ -300,7 +300,7 @@ def test_interposer_wraps_a_static_arm_link_under_qemu(tmp_path):
         ],
         check=True,
     )
-    run, out = probe_flight(tmp_path, exe, runner=t.runner)
+    run, out = probe_flight(tmp_path, exe, runner=t.emulator)
     check_probe(run, out)
 
 

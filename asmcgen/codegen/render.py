@@ -40,19 +40,20 @@ from ..laws.base import (
     Statement,
     Target,
 )
-from ..targets import TARGETS
+from ..targets import DEFAULT_TARGET, TARGETS
+from ..targets import Target as Machine
 from .printer import Printer, wrap
 
 # stamped into every file
 CASADI_VERSION: str = ca.__version__  # type: ignore[attr-defined]  # casadi's stubs omit it
 
-# One template per output file: (template, file name pattern).
+# One template per output file: (template, file name pattern). These every target gets; a
+# target adds its own (`targets.Target.templates`, such as a CMake toolchain file).
 OUTPUTS = (
     ("law.h.j2", "{name}.h"),
     ("law.c.j2", "{name}.c"),
     ("Makefile.j2", "Makefile"),
     ("CMakeLists.txt.j2", "CMakeLists.txt"),
-    ("toolchain-ardrone2.cmake.j2", "toolchain-ardrone2.cmake"),
 )
 
 FIELD_DOCS = {
@@ -380,8 +381,25 @@ def _check_float_literals(cfg: Config, program: Program) -> None:
             )
 
 
-def context(cfg: Config, program: Program) -> dict:
-    """The plain-data context every template renders from."""
+def machine(target: str | Machine | None) -> Machine:
+    """The target named (or given), or the default target when None."""
+    if isinstance(target, Machine):
+        return target
+    return TARGETS[DEFAULT_TARGET if target is None else target]
+
+
+def outputs(cfg: Config, target: Machine) -> tuple[tuple[str, str], ...]:
+    """(template, file name) of every file generated for `target`."""
+    return tuple(
+        (tpl, pattern.format(name=cfg.name, target=target.name))
+        for tpl, pattern in OUTPUTS + target.templates
+    )
+
+
+def context(cfg: Config, program: Program, target: str | Machine | None = None) -> dict:
+    """The plain-data context every template renders from, for `target` (default: the default
+    target's)."""
+    board = machine(target)
     real = f"{cfg.name}_real"
     printer = Printer(real=real, precision=cfg.precision, helper_prefix=f"{cfg.name}_")
     # File-scope constants carry the configuration's prefix, like the helpers and the types,
@@ -442,17 +460,21 @@ def context(cfg: Config, program: Program) -> dict:
         "c_standard": C_STANDARD,
         "c_warnings": " ".join(C_WARNINGS),
         "c_optimize": C_OPTIMIZE,
-        "target": TARGETS["ardrone2"],
+        "target": board,
+        # the CMake toolchain file generated beside, if the target has one
+        "toolchain": next(
+            (f for _, f in outputs(cfg, board)[len(OUTPUTS) :] if f.endswith(".cmake")), None
+        ),
     }
 
 
-def render(cfg: Config, program: Program) -> dict[str, str]:
-    """File name -> content of every generated file."""
+def render(cfg: Config, program: Program, target: str | Machine | None = None) -> dict[str, str]:
+    """File name -> content of every file generated for `target` (default: the default
+    target)."""
     env = environment()
-    ctx = context(cfg, program)
-    return {
-        pattern.format(name=cfg.name): env.get_template(tpl).render(ctx) for tpl, pattern in OUTPUTS
-    }
+    board = machine(target)
+    ctx = context(cfg, program, board)
+    return {name: env.get_template(tpl).render(ctx) for tpl, name in outputs(cfg, board)}
 
 
 def write_atomically(files: Mapping[str, str | bytes], target: Path) -> None:

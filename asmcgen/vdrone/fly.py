@@ -35,7 +35,7 @@ def prepare(build, workdir: Path, relink=None) -> Flyable:
     with -Wl,--wrap to the shim: a test link, for the virtual drone only."""
     from .. import firmware
 
-    if not build.target.runner:
+    if not build.target.emulator:
         binary, preload = build.binary, shim.host_preload()
     else:
         relink = relink or getattr(firmware, "relink_wrapped", None)
@@ -53,7 +53,7 @@ def prepare(build, workdir: Path, relink=None) -> Flyable:
             )
         )
         preload = None
-    command = (*build.target.runner, str(binary))
+    command = (*build.target.emulator, str(binary))
     help_text = subprocess.run([*command, "--help"], capture_output=True, text=True, timeout=30)
     return Flyable(
         build.target.name,

@@ -10,6 +10,8 @@ import tempfile
 from importlib import resources
 from pathlib import Path
 
+from ..cflags import C_OPTIMIZE, POSIX_WARNINGS
+
 WRAPPED = ("ioctl", "clock_gettime", "clock_nanosleep", "poll")
 
 
@@ -36,13 +38,13 @@ def _compile(out: Path, cmd: list[str]) -> Path:
 
 def host_preload() -> Path:
     """The LD_PRELOAD library for the host build."""
-    flags = ["-O2", "-Wall", "-Wextra", "-shared", "-fPIC", "-DVDRONE_PRELOAD"]
+    flags = [C_OPTIMIZE, *POSIX_WARNINGS, "-shared", "-fPIC", "-DVDRONE_PRELOAD"]
     out, ok = _cached("preload.so", "gcc", flags)
     return out if ok else _compile(out, ["gcc", *flags, str(source()), "-ldl"])
 
 
 def wrap_object(target) -> Path:
     """The shim as an object of `target`'s compiler and flags, defining __wrap_SYMBOL."""
-    flags = ["-O2", "-Wall", "-Wextra", "-c", *target.cflags]
+    flags = [C_OPTIMIZE, *POSIX_WARNINGS, "-c", *target.cflags]
     out, ok = _cached("wrap.o", target.cc, flags)
     return out if ok else _compile(out, [target.cc, *flags, str(source())])
