@@ -10,6 +10,8 @@
  * sigaction for SIGTERM/SIGINT/SIGHUP/SIGQUIT/SIGPIPE. All timing and waiting goes through plat_now, plat_sleep_until
  * and plat_wait_readable (poll with a finite timeout); nothing sleeps any other way.
  * platform_fake.c implements it for the host tests: a virtual clock and scripted devices.
+ * Each platform file also names the HALs its build offers (`plat_hals`, declared in hal.h);
+ * the target names the platform file (asmcgen/targets.py), the Makefile takes it as PLATFORM.
  */
 #ifndef PLATFORM_H
 #define PLATFORM_H

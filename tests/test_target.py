@@ -138,6 +138,38 @@ def test_generated_cmake_files_cross_compile_the_controller(tmp_path):
     assert "ardrone2_step" in objdump and "vmul.f32" in objdump
 
 
+@pytest.mark.skipif(shutil.which("cmake") is None, reason="cmake is installed by ./setup.sh")
+def test_each_arm_target_generates_its_own_toolchain_file(tmp_path):
+    """`generate --target ardrone2-armel` writes that target's toolchain file, and CMake builds
+    the controller with it for the drone's soft-float calling convention."""
+    cfg = shipped_config_path("ardrone2")
+    assert run_cli("generate", cfg, "--target", "ardrone2-armel", "-o", tmp_path).returncode == 0
+    src = tmp_path / "ardrone2"
+    assert sorted(p.name for p in src.iterdir()) == [
+        "CMakeLists.txt",
+        "Makefile",
+        "ardrone2.c",
+        "ardrone2.h",
+        "toolchain-ardrone2-armel.cmake",
+    ]
+    assert (src / "ardrone2.c").read_text() == (ROOT / "generated/ardrone2/ardrone2.c").read_text()
+    build = tmp_path / "build"
+    toolchain = f"-DCMAKE_TOOLCHAIN_FILE={src / 'toolchain-ardrone2-armel.cmake'}"
+    subprocess.run(
+        ["cmake", toolchain, "-S", str(src), "-B", str(build)], check=True, capture_output=True
+    )
+    subprocess.run(["cmake", "--build", str(build)], check=True, capture_output=True)
+    armel = TARGETS["ardrone2-armel"]
+    subprocess.run([armel.tool("ar"), "x", str(build / "libardrone2.a")], cwd=build, check=True)
+    (obj,) = build.glob("*.o")
+    attributes = subprocess.run(
+        [armel.tool("readelf"), "-A", str(obj)], capture_output=True, text=True, check=True
+    ).stdout
+    # the Cortex-A8's VFPv3 for the arithmetic, the core registers for float arguments (softfp)
+    assert 'Tag_CPU_name: "7-A"' in attributes and "Tag_FP_arch: VFPv3" in attributes
+    assert "Tag_ABI_VFP_args" not in attributes
+
+
 def test_pil_agrees_tick_by_tick_and_tracks():
     proc = run_cli("pil")
     assert proc.returncode == 0, proc.stdout + proc.stderr
