@@ -5,6 +5,7 @@ the ARM build, under qemu-arm, flies the plant exactly as the host build does (P
 import re
 import shutil
 import subprocess
+from pathlib import Path
 
 import pytest
 
@@ -250,10 +251,11 @@ def _undefined(b, obj):
 def test_only_the_platform_layer_calls_the_os(arm_builds):
     b = arm_builds["ardrone2"]
     objs = {o.stem: o for o in b.objects()}
-    assert "platform_linux" in objs and len(objs) > 10
+    platform = Path(b.target.platform).stem  # the platform file the target names
+    assert platform == "platform_linux" and platform in objs and len(objs) > 10
     for name, obj in objs.items():
         calls = _undefined(b, obj) & OS_CALLS
-        if name == "platform_linux":
+        if name == platform:
             assert calls == PLATFORM_CALLS, calls ^ PLATFORM_CALLS
         else:
             assert not calls, (name, calls)
