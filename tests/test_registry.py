@@ -5,6 +5,7 @@ with no other module touched; the registered entries are what the command line o
 import struct
 import subprocess
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import casadi as ca
@@ -12,7 +13,7 @@ import numpy as np
 import pytest
 
 import asmcgen
-from asmcgen import cli, laws, pipeline
+from asmcgen import cli, firmware, laws, pipeline
 from asmcgen.config import Field
 from asmcgen.errors import UserError
 from asmcgen.laws.base import Finding, Law, Program, StateArray
@@ -260,3 +261,10 @@ def test_registering_a_name_twice_is_refused():
         laws.LAWS.add(laws.LAWS["asmc"])
     with pytest.raises(KeyError, match="did you mean 'asmc'"):
         laws.LAWS["asmcc"]
+
+
+def test_a_target_whose_platform_file_is_missing_is_refused_before_building(tmp_path):
+    lost = replace(TOY_TARGET, name="lost", platform=str(tmp_path / "platform_lost.c"))
+    with pytest.raises(UserError, match=r"target lost: .*platform_lost.c: no such platform file"):
+        firmware.require(lost)
+    firmware.require(TOY_TARGET)  # the toy's is there
