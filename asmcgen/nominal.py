@@ -23,7 +23,6 @@ from __future__ import annotations
 import hashlib
 import os
 import shutil
-import subprocess
 import tempfile
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -32,6 +31,7 @@ import casadi as ca
 import cffi
 import numpy as np
 
+from . import tools
 from .build import host_compiler
 from .codegen.printer import Printer
 from .codegen.render import C_STANDARD
@@ -200,9 +200,7 @@ def _runner(source: str):
                 str(own / lib.name),
                 "-lm",
             ]
-            proc = subprocess.run(cmd, capture_output=True, text=True)
-            if proc.returncode != 0:
-                raise RuntimeError(f"compiling the nominal flight failed:\n{proc.stderr}")
+            tools.run(cmd, what="compiling the nominal flight")
             os.replace(own / lib.name, lib)  # atomic: other processes never see half a file
         finally:
             shutil.rmtree(own, ignore_errors=True)
@@ -329,8 +327,9 @@ def findings(cfg: Config, program: Program, scenario: Scenario | None = None) ->
             Finding(
                 gains[i].split(",")[0].strip(),
                 (
-                    f"{where} diverges in {AXES[i]} at t = {fl.diverged_at:.4g} s ({how}), with the "
-                    f"per-channel checks of k and c passed; the loop is shaped by {gains[i]}"
+                    f"{where} diverges in {AXES[i]} at t = {fl.diverged_at:.4g} s ({how}), "
+                    f"with the per-channel checks of k and c passed; the loop is shaped by "
+                    f"{gains[i]}"
                 ),
             )
         )

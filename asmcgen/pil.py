@@ -11,7 +11,6 @@ then the four PWM values as uint16, in the board's motor numbering (firmware_stu
 from __future__ import annotations
 
 import struct
-import subprocess
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -43,8 +42,10 @@ class FirmwareProcess:
 
     def send(self, tick: int, y: np.ndarray, ref: np.ndarray, arm: bool = True) -> None:
         try:
-            self.proc.stdin.write(IN_FRAME.pack(b"ASMI", tick, FLAG_ARM if arm else 0, 0, *y, *ref))
-            self.proc.stdin.flush()
+            stdin = self.proc.stdin
+            assert stdin is not None  # tools.start pipes it
+            stdin.write(IN_FRAME.pack(b"ASMI", tick, FLAG_ARM if arm else 0, 0, *y, *ref))
+            stdin.flush()
         except BrokenPipeError:
             raise tools.stopped(self.proc, self.what) from None
 
@@ -59,18 +60,7 @@ class FirmwareProcess:
         return tick, status, overruns, np.array(rest[:4]), np.array(rest[4:], dtype=np.uint16)
 
     def close(self) -> int:
-        try:
-            self.proc.stdin.close()
-        except BrokenPipeError:
-            pass
-        try:
-            rc = self.proc.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            rc = self.proc.wait()
-        self.proc.stdout.close()
-        self.proc.stderr.close()
-        return rc
+        return tools.finish(self.proc)
 
 
 @dataclass(frozen=True)

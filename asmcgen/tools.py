@@ -7,11 +7,13 @@ The only module that starts tools and waits for them; the code that needs one ca
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import signal
 import subprocess
 from collections.abc import Mapping, Sequence
+from typing import IO
 
 from .errors import ToolError
 
@@ -41,6 +43,18 @@ _TAIL = 400  # characters of a failing tool's output quoted in the one-line mess
 
 def tool_name(cmd: Sequence[str]) -> str:
     return os.path.basename(str(cmd[0]))
+
+
+def _started_name(proc: subprocess.Popen) -> str:
+    """The tool's name of a process that `start` began (always with a list of arguments)."""
+    args = proc.args
+    return tool_name([str(a) for a in args] if isinstance(args, list) else [str(args)])
+
+
+def _pipe(stream: IO | None) -> IO:
+    """A pipe of a process that `start` began (all three are pipes)."""
+    assert stream is not None, "started without a pipe"
+    return stream
 
 
 def require(*tools: str, hint: str = "") -> None:
@@ -78,11 +92,14 @@ def run(
     env: Mapping[str, str] | None = None,
     what: str = "",
     cwd: str | None = None,
-    input: str | bytes | None = None,
+    feed: str | bytes | None = None,
+    core: int | None = None,
 ) -> subprocess.CompletedProcess:
     """Run `cmd` with its output captured. With `check`, a non-zero exit is a `ToolError`;
     without, the caller reads `returncode` (a fuzzer that fails is a result, not an error).
-    `what` says what the call was for, in the message."""
+    `feed` is written to its standard input; `what` says what the call was for, in the message;
+    `core`, if given, is the one CPU the tool may run on (a timing that another core's load
+    must not disturb)."""
     cmd = [str(c) for c in cmd]
     tool = tool_name(cmd)
     timeout = timeout_limit() if timeout is None else timeout
@@ -92,20 +109,21 @@ def run(
         # which would otherwise hold the pipes open.
         child = subprocess.Popen(
             cmd,
-            stdin=subprocess.PIPE if input is not None else subprocess.DEVNULL,
+            stdin=subprocess.PIPE if feed is not None else subprocess.DEVNULL,
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=text,
             cwd=cwd,
             env=dict(env) if env is not None else None,
             start_new_session=True,
+            preexec_fn=None if core is None else lambda: os.sched_setaffinity(0, {core}),
         )
     except FileNotFoundError:
         raise ToolError(f"{tool}{doing}: not found; install it (see the README's set-up)") from None
     except PermissionError as exc:
         raise ToolError(f"{tool}{doing}: cannot run: {exc.strerror}") from None
     try:
-        out, err = child.communicate(input, timeout=timeout)
+        out, err = child.communicate(feed, timeout=timeout)
     except subprocess.TimeoutExpired:
         _kill_group(child)
         out, err = child.communicate()
@@ -125,10 +143,8 @@ def run(
 
 
 def _kill_group(child: subprocess.Popen) -> None:
-    try:
+    with contextlib.suppress(ProcessLookupError):
         os.killpg(child.pid, signal.SIGKILL)
-    except ProcessLookupError:
-        pass
 
 
 # A running tool that answers frame by frame (the firmware under qemu-arm in `asmcgen pil`) gets
@@ -158,7 +174,7 @@ def read_exactly(
 
     timeout = timeout_limit(ANSWER_TIMEOUT) if timeout is None else timeout
     deadline = time.monotonic() + timeout
-    fd = proc.stdout.fileno()
+    fd = _pipe(proc.stdout).fileno()
     buf = b""
     while len(buf) < n:
         remaining = deadline - time.monotonic()
@@ -168,13 +184,28 @@ def read_exactly(
             proc.wait()
             doing = f" ({what})" if what else ""
             raise ToolError(
-                f"{tool_name(proc.args)}{doing}: no answer within {timeout:g} s; stopped"
+                f"{_started_name(proc)}{doing}: no answer within {timeout:g} s; stopped"
             )
         chunk = os.read(fd, n - len(buf))
         if not chunk:
             break
         buf += chunk
     return buf
+
+
+def finish(proc: subprocess.Popen, timeout: float = 30.0) -> int:
+    """Close the standard input of a tool started by `start` and wait for it to exit; one that
+    does not within `timeout` is killed. Its exit status."""
+    with contextlib.suppress(BrokenPipeError):
+        _pipe(proc.stdin).close()
+    try:
+        rc = proc.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        rc = proc.wait()
+    _pipe(proc.stdout).close()
+    _pipe(proc.stderr).close()
+    return rc
 
 
 def stopped(proc: subprocess.Popen, what: str = "") -> ToolError:
@@ -186,4 +217,4 @@ def stopped(proc: subprocess.Popen, what: str = "") -> ToolError:
         proc.wait()
     err = proc.stderr.read() if proc.stderr else b""
     doing = f" ({what})" if what else ""
-    return ToolError(f"{describe_status(tool_name(proc.args), proc.returncode)}{doing}{_tail(err)}")
+    return ToolError(f"{describe_status(_started_name(proc), proc.returncode)}{doing}{_tail(err)}")

@@ -251,3 +251,36 @@ def test_a_frame_tool_that_stops_answering_is_stopped_and_reported():
     assert tools.read_exactly(proc, 16, timeout=10) == b""
     err = tools.stopped(proc, "a failing firmware")
     assert "sh exited with status 3 (a failing firmware): bad frame" in str(err)
+
+
+# Modules that manage a long-running child themselves, and why; each must still stop it.
+OWN_CHILDREN = {
+    "tools.py": "the runner itself",
+    "vdrone/emulator.py": "the firmware flies for the whole scenario, served over a socket pair "
+    "and pseudo-terminals; killed after hang_timeout s without a system call, and always at the "
+    "end of the flight",
+    "mutation/campaign.py": "pytest runs of mutated copies in worker threads, each in its own "
+    "process group with a time limit; a Ctrl-C of the campaign kills every live group",
+}
+_STARTS = ("subprocess.", "import subprocess", "os.system(", "os.popen(", "os.spawn", "os.exec")
+
+
+def test_every_external_tool_goes_through_the_timeout_runner():
+    import re
+
+    package = ROOT / "asmcgen"
+    outside = []
+    for path in sorted(package.rglob("*.py")):
+        rel = path.relative_to(package).as_posix()
+        text = path.read_text()
+        if rel in OWN_CHILDREN:
+            if rel != "tools.py":
+                assert re.search(r"\.kill\(|killpg\(", text), f"{rel}: no kill path"
+                assert "timeout" in text, f"{rel}: no time limit"
+            continue
+        outside += [
+            f"{rel}:{n}: {line.strip()}"
+            for n, line in enumerate(text.splitlines(), 1)
+            if any(s in line for s in _STARTS)
+        ]
+    assert outside == [], "\n".join(outside)

@@ -21,7 +21,6 @@ import math
 import os
 import re
 import shutil
-import subprocess
 import tempfile
 import time
 from dataclasses import replace
@@ -143,14 +142,13 @@ def checksum(exe: Path, impl: str, steps: int = 20000) -> str:
 def ns_per_step(exe: Path, impl: str, steps: int = 1_000_000, repeats: int = 7) -> float:
     """The fastest of `repeats` runs of `steps` steps, on one core."""
     core = _one_core()
-    out = subprocess.run(
-        [f"{exe}-{impl}", str(steps), "time", str(repeats)],
-        preexec_fn=lambda: os.sched_setaffinity(0, {core}),
-        capture_output=True,
-        text=True,
-        check=True,
+    out = tools.run(
+        [f"{exe}-{impl}", str(steps), "time", str(repeats)], core=core, what="timing"
     ).stdout
-    return float(out)
+    try:
+        return float(out)
+    except ValueError:
+        raise ToolError(f"{exe.name}-{impl} (timing) printed no time: {out[-200:]!r}") from None
 
 
 def closed_loop_rates(work: Path, user: Config | None = None) -> dict[str, float]:
@@ -268,7 +266,7 @@ def batch_instructions(cfg, work: Path, n: int = 16, steps: int = 400) -> dict[s
         fn = f"{cfg.name}_{'batch' if how == 'batch' else 'lanes'}"
         totals = []
         for s in (steps, 0):
-            proc = subprocess.run(
+            proc = tools.run(
                 [
                     "valgrind",
                     "--tool=callgrind",
@@ -279,12 +277,14 @@ def batch_instructions(cfg, work: Path, n: int = 16, steps: int = 400) -> dict[s
                     str(data),
                     str(s),
                 ],
-                capture_output=True,
-                text=True,
+                what=f"callgrind of the batch driver, {loop}",
             )
             m = re.search(r"Collected\s*:\s*(\d+)", proc.stderr)
-            if proc.returncode != 0 or m is None:
-                raise RuntimeError(f"callgrind failed:\n{proc.stderr}")
+            if m is None:
+                raise ToolError(
+                    f"valgrind (callgrind of the batch driver, {loop}) printed no instruction "
+                    f"count: {' '.join(proc.stderr.split())[-300:]}"
+                )
             totals.append(int(m.group(1)))
         out[loop] = (totals[0] - totals[1]) / (n * steps)
     return out

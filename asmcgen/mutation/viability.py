@@ -12,9 +12,10 @@ A mutant that does not build is neither killed nor survived: no test could run i
 
 from __future__ import annotations
 
-import subprocess
 import sys
 from pathlib import Path
+
+from .. import tools
 
 
 def _compile(files: list[Path], include: Path) -> None:
@@ -22,7 +23,7 @@ def _compile(files: list[Path], include: Path) -> None:
     from ..codegen.render import C_OPTIMIZE, C_STANDARD, C_WARNINGS
 
     for f in files:
-        subprocess.run(
+        tools.run(
             [
                 host_compiler(),
                 C_STANDARD,
@@ -34,8 +35,7 @@ def _compile(files: list[Path], include: Path) -> None:
                 "-o",
                 "/dev/null",
             ],
-            check=True,
-            capture_output=True,
+            what=f"compiling {f.name}",
         )
 
 

@@ -4,10 +4,10 @@ host, under the interposer; the ARM build's test link under qemu-arm), and one f
 from __future__ import annotations
 
 import hashlib
-import subprocess
 from dataclasses import dataclass
 from pathlib import Path
 
+from .. import tools
 from ..errors import UserError
 from . import shim
 from .emulator import Event, Run, VirtualDrone
@@ -54,7 +54,9 @@ def prepare(build, workdir: Path, relink=None) -> Flyable:
         )
         preload = None
     command = (*build.target.runner, str(binary))
-    help_text = subprocess.run([*command, "--help"], capture_output=True, text=True, timeout=30)
+    help_text = tools.run(
+        [*command, "--help"], check=False, timeout=30, what="asking the firmware for its options"
+    )
     return Flyable(
         build.target.name,
         command,

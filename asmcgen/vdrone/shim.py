@@ -5,10 +5,11 @@ from __future__ import annotations
 
 import hashlib
 import os
-import subprocess
 import tempfile
 from importlib import resources
 from pathlib import Path
+
+from .. import tools
 
 WRAPPED = ("ioctl", "clock_gettime", "clock_nanosleep", "poll")
 
@@ -27,10 +28,11 @@ def _cached(kind: str, cc: str, flags: list[str]) -> tuple[Path, bool]:
 def _compile(out: Path, cmd: list[str]) -> Path:
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(out.name + f".{os.getpid()}.tmp")
-    proc = subprocess.run([*cmd, "-o", str(tmp)], capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise RuntimeError(f"shim build failed: {' '.join(cmd)}\n{proc.stderr}")
-    os.replace(tmp, out)
+    try:
+        tools.run([*cmd, "-o", str(tmp)], what="building the virtual drone's shim")
+        os.replace(tmp, out)
+    finally:
+        tmp.unlink(missing_ok=True)
     return out
 
 
