@@ -14,6 +14,11 @@ permissions of the umask, like `mkdir` and `cp`.
 
 A path that is a regular file or a symbolic link is refused: this replaces folders only, and
 never deletes what it did not write.
+
+Result files (`write_file`) are written to a hidden sibling (`.NAME.tmp-PID-*`) and renamed over
+the path in one `rename`, which replaces a file atomically: the path holds the old or the new
+file. A sibling left by a killed run (its process gone) is removed by the next write. A folder,
+a device or FIFO, or a symbolic link at the path is refused.
 """
 
 from __future__ import annotations
@@ -75,9 +80,21 @@ def _pause(step: str) -> None:
     os.write(2, f"asmcgen-test: leave {step}\n".encode())
 
 
-def check_folder_target(target: Path) -> None:
+def _nameable(path: Path, option: str) -> None:
+    """Refuse a path whose last component names no entry that could be replaced."""
+    if str(path) == "":
+        raise UserError(f"{option} '': an empty path; name a file or folder")
+    if Path(path).name in ("", ".", ".."):
+        raise UserError(
+            f"{option} {path}: names the folder itself (., .. or /), not an entry in it; "
+            f"name a folder inside it"
+        )
+
+
+def check_folder_target(target: Path, option: str = "output folder") -> None:
     """Refuse, before any work, a folder path that is a file or a link, or that cannot be
     created or written."""
+    _nameable(target, option)
     target = Path(target)
     try:
         info = os.lstat(target)
@@ -116,6 +133,85 @@ def writable_parent(path: Path) -> None:
         raise UserError(f"{path}: cannot write there: {ancestor}: {exc.strerror}") from None
     os.close(fd)
     os.unlink(probe)
+
+
+def check_file_target(path: Path, option: str, *, not_same_as: Path | None = None) -> None:
+    """Refuse, before any work, an output file path that is empty, a folder, a device or FIFO,
+    a symbolic link (dangling or not: the write would replace the link, not what it points to),
+    the input file `not_same_as`, or a place where no file can be created."""
+    _nameable(path, option)
+    path = Path(path)
+    try:
+        info = os.lstat(path)
+    except FileNotFoundError:
+        info = None
+    except OSError as exc:
+        raise UserError(f"{option} {path}: cannot write there: {exc.strerror}") from None
+    if info is not None:
+        if stat.S_ISLNK(info.st_mode):
+            where = "nothing" if not path.exists() else os.readlink(path)
+            raise UserError(
+                f"{option} {path}: is a symbolic link (to {where}); asmcgen replaces files, "
+                f"not links: remove it, or name the file itself"
+            )
+        if stat.S_ISDIR(info.st_mode):
+            raise UserError(f"{option} {path}: is a folder; expected a file name")
+        if not stat.S_ISREG(info.st_mode):
+            raise UserError(f"{option} {path}: not a regular file (a device, FIFO or socket)")
+        if not_same_as is not None and _same_file(path, Path(not_same_as)):
+            raise UserError(
+                f"{option} {path}: the same file as the input {not_same_as}; write to another "
+                f"file (the input would be lost if anything went wrong)"
+            )
+    writable_parent(path)
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return False
+
+
+def write_file(path: Path, data: str | bytes) -> None:
+    """Replace the file `path` by `data` atomically (module docstring); permissions from the
+    umask."""
+    path = Path(path)
+    check_file_target(path, "output file")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    _remove_dead_temporaries(path)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}-{time.monotonic_ns()}")
+    raw = data.encode("utf-8") if isinstance(data, str) else data
+    try:
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)  # the umask applies
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(raw)
+        _pause("before-rename")
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def _remove_dead_temporaries(path: Path) -> None:
+    """The `write_file` siblings of `path` whose writer no longer runs (killed mid-write)."""
+    prefix = f".{path.name}.tmp-"
+    for p in path.parent.iterdir():
+        if not p.name.startswith(prefix):
+            continue
+        pid = p.name[len(prefix) :].split("-")[0]
+        if pid.isdigit() and not _alive(int(pid)):
+            p.unlink(missing_ok=True)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 def _remove_leftovers(parent: Path, name: str) -> None:

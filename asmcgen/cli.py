@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__, laws, pipeline, sil
-from .atomic import check_folder_target, writable_parent
+from .atomic import check_file_target, check_folder_target, write_file
 from .codegen.render import stale_diff, write_atomically
 from .config import shipped_config_path
 from .errors import UserError
@@ -159,24 +159,20 @@ def _diverged(tr) -> tuple[str, float] | None:
 
 
 def cmd_tune(args) -> int:
-    from . import tune
+    import tomllib
 
-    text = tune.tune_file(args.input)
+    from . import config, tune
+
     out = Path(args.output)
+    check_file_target(out, "-o", not_same_as=Path(args.input))
     if not out.parent.is_dir():
         raise UserError(f"-o {out}: no folder {out.parent}")
+    text = tune.tune(config.read_toml(args.input), args.input)
     # The tuned file must load and pass every design check before it is written.
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".toml", dir=out.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        cfg = laws.load_config(tmp)
-        warnings: list[str] = []
-        pipeline.generate(cfg, warn=warnings.append)
-        os.replace(tmp, out)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    cfg = config.parse(tomllib.loads(text), str(out), laws.sections())
+    warnings: list[str] = []
+    pipeline.generate(cfg, warn=warnings.append)
+    write_file(out, text)
     for w in warnings:
         print(f"asmcgen: warning: {w}", file=sys.stderr)
     p = cfg.params
@@ -339,7 +335,7 @@ def cmd_montecarlo(args) -> int:
             f"over t >= {window[0]:g} s) and at most {MAX_DURATION:g}, got "
             f"{args.duration:g}"
         )
-    if args.scheduler:
+    if args.scheduler is not None:
         _check_scheduler(args.scheduler)
     out = Path(args.out)
     if out.suffix != ".npz":
@@ -349,7 +345,7 @@ def cmd_montecarlo(args) -> int:
         )
     if not out.parent.is_dir():
         raise UserError(f"--out {out}: no folder {out.parent}")
-    _check_file_target(out, "--out")
+    check_file_target(out, "--out")
     figures = Path(args.plots) if args.plots else out.with_suffix("")
     if os.path.abspath(figures) == os.path.abspath(out):
         raise UserError(f"--plots {figures}: the same path as --out; choose another folder")
@@ -399,13 +395,13 @@ def cmd_bench(args) -> int:
     from . import benchmarks
 
     if args.json:
-        _check_file_target(Path(args.json), "--json")
+        check_file_target(Path(args.json), "--json")
     cfg = laws.load_config(args.config) if args.config else None
     r = benchmarks.run(lambda what: print(f"bench: {what}", file=sys.stderr, flush=True), cfg)
     for line in benchmarks.table(r):
         print(line)
     if args.json:
-        _write_file_atomically(Path(args.json), json.dumps(r, indent=2, sort_keys=True) + "\n")
+        write_file(Path(args.json), json.dumps(r, indent=2, sort_keys=True) + "\n")
         print(args.json)
     return 0
 
@@ -458,8 +454,8 @@ def _parser() -> argparse.ArgumentParser:
     p = _Parser(
         prog="asmcgen",
         description=(
-            "Compile the adaptive sliding mode control of Huang et al. (2021), and its LQR and ADRC "
-            "baselines, into fixed-step C, and check it against its Python reference."
+            "Compile the adaptive sliding mode control of Huang et al. (2021), and its LQR and "
+            "ADRC baselines, into fixed-step C, and check it against its Python reference."
         ),
     )
     p.add_argument("--version", action="version", version=f"asmcgen {__version__}")
@@ -467,10 +463,11 @@ def _parser() -> argparse.ArgumentParser:
     cfg_help = "configuration file (TOML); default: the paper's Tables 1-2"
 
     g = sub.add_parser("generate", help="write the C code of a configuration")
-    g.add_argument("config", nargs="?", help=cfg_help)
+    g.add_argument("config", nargs="?", type=_path, help=cfg_help)
     g.add_argument(
         "-o",
         "--output",
+        type=_path,
         default="generated",
         help="parent folder; files go to OUTPUT/<name>/ (default: generated)",
     )
@@ -482,10 +479,10 @@ def _parser() -> argparse.ArgumentParser:
     g.set_defaults(func=cmd_generate)
 
     s = sub.add_parser("sil", help="software-in-the-loop: generated C against the reference")
-    s.add_argument("config", nargs="?", help=cfg_help)
+    s.add_argument("config", nargs="?", type=_path, help=cfg_help)
     s.add_argument(
         "--samples",
-        type=_positive_int,
+        type=_count(10**7),
         default=10_000,
         help="random samples of the per-step check (default 10000)",
     )
@@ -495,10 +492,12 @@ def _parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_sil)
 
     m = sub.add_parser("simulate", help="fly a scenario with the generated C; CSV and plots")
-    m.add_argument("config", nargs="?", help=cfg_help)
+    m.add_argument("config", nargs="?", type=_path, help=cfg_help)
     m.add_argument("--scenario", default=None, help=SCENARIO_HELP)
     _plant_argument(m)
-    m.add_argument("-o", "--output", help="output folder (default: out/<name>-<scenario>)")
+    m.add_argument(
+        "-o", "--output", type=_path, help="output folder (default: out/<name>-<scenario>)"
+    )
     m.set_defaults(func=cmd_simulate)
 
     tu = sub.add_parser(
@@ -508,10 +507,13 @@ def _parser() -> argparse.ArgumentParser:
     )
     tu.add_argument(
         "input",
+        type=_path,
         help="configuration with [vehicle] (thrust_max required), "
         "name, sample_time; [asmc] and [tuning] optional",
     )
-    tu.add_argument("-o", "--output", required=True, help="the tuned configuration to write")
+    tu.add_argument(
+        "-o", "--output", type=_path, required=True, help="the tuned configuration to write"
+    )
     tu.set_defaults(func=cmd_tune)
 
     r = sub.add_parser(
@@ -521,6 +523,7 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument(
         "config",
         nargs="?",
+        type=_path,
         help=cfg_help + "; its vehicle, step and ASMC gains "
         "serve all three laws, the baselines' gains coming from their fronts",
     )
@@ -529,14 +532,16 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument(
         "--quick", action="store_true", help="a few points per front instead of the full sweep"
     )
-    r.add_argument("-o", "--output", default="out/paper", help="output folder (default: out/paper)")
+    r.add_argument(
+        "-o", "--output", type=_path, default="out/paper", help="output folder (default: out/paper)"
+    )
     r.set_defaults(func=cmd_paper)
 
     mc = sub.add_parser(
         "montecarlo", help="the paper scenario flown by many perturbed vehicles, in C, on all cores"
     )
-    mc.add_argument("config", nargs="?", help=cfg_help)
-    mc.add_argument("--runs", type=_positive_int, default=1000)
+    mc.add_argument("config", nargs="?", type=_path, help=cfg_help)
+    mc.add_argument("--runs", type=_count(10**7), default=1000)
     mc.add_argument("--duration", type=float, default=20.0, help="s per run (default 20)")
     mc.add_argument("--seed", type=_seed, default=1)
     mc.add_argument(
@@ -547,7 +552,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     mc.add_argument(
         "--substeps",
-        type=_positive_int,
+        type=_count(1000),
         default=1,
         help="RK4 steps of the plant per controller sample (default 1)",
     )
@@ -562,11 +567,15 @@ def _parser() -> argparse.ArgumentParser:
         action="store_true",
         help="the controller reads the measurement noise of `asmcgen paper` (Fig. 7)",
     )
-    mc.add_argument("--out", default="results.npz", help="results file (default results.npz)")
-    mc.add_argument("--plots", help="folder of the figures (default: --out without .npz)")
+    mc.add_argument(
+        "--out", type=_path, default="results.npz", help="results file (default results.npz)"
+    )
+    mc.add_argument(
+        "--plots", type=_path, help="folder of the figures (default: --out without .npz)"
+    )
     mc.add_argument(
         "--workers",
-        type=_positive_int,
+        type=_count(1024),
         default=os.cpu_count() or 1,
         help="local worker processes (default: one per core)",
     )
@@ -581,11 +590,12 @@ def _parser() -> argparse.ArgumentParser:
     be.add_argument(
         "config",
         nargs="?",
+        type=_path,
         help="configuration file (TOML) to measure as "
         "configured; default: the shipped asmc.toml against CasADi's and "
         "hand-written C, with the targets",
     )
-    be.add_argument("--json", help="also write the figures to this JSON file")
+    be.add_argument("--json", type=_path, help="also write the figures to this JSON file")
     be.set_defaults(func=cmd_bench)
 
     fz = sub.add_parser(
@@ -596,10 +606,11 @@ def _parser() -> argparse.ArgumentParser:
     fz.add_argument(
         "config",
         nargs="?",
+        type=_path,
         help="configuration file (TOML) whose step to fuzz; "
         "default: every law in both precisions, ardrone2.toml and the firmware",
     )
-    fz.add_argument("--iterations", type=_positive_int, default=100_000)
+    fz.add_argument("--iterations", type=_count(10**9), default=100_000)
     fz.add_argument("--seed", type=_seed, default=1)
     fz.set_defaults(func=cmd_fuzz)
 
@@ -607,11 +618,12 @@ def _parser() -> argparse.ArgumentParser:
     from .targets import TARGETS
 
     b = sub.add_parser("build", help="the firmware of a configuration for a target")
-    b.add_argument("config", nargs="?", help=drone_help)
+    b.add_argument("config", nargs="?", type=_path, help=drone_help)
     b.add_argument("--target", choices=sorted(TARGETS), default="ardrone2")
     b.add_argument(
         "-o",
         "--output",
+        type=_path,
         default="build",
         help="parent folder; the firmware goes to OUTPUT/<target>/ (default: build)",
     )
@@ -627,7 +639,7 @@ def _parser() -> argparse.ArgumentParser:
         help="processor-in-the-loop: the ARM firmware under qemu-arm flies "
         "the plant, the host build shadows it",
     )
-    q.add_argument("config", nargs="?", help=drone_help)
+    q.add_argument("config", nargs="?", type=_path, help=drone_help)
     q.add_argument(
         "--target", choices=[t for t in sorted(TARGETS) if TARGETS[t].runner], default="ardrone2"
     )
@@ -640,7 +652,7 @@ def _parser() -> argparse.ArgumentParser:
         help="fly the firmware, unchanged, on the virtual AR.Drone 2.0: "
         "its boards on pseudo-terminals, a virtual clock",
     )
-    v.add_argument("config", nargs="?", help=drone_help)
+    v.add_argument("config", nargs="?", type=_path, help=drone_help)
     # ardrone2-armel is not offered: the virtual drone flies the hard-float build's test link
     v.add_argument(
         "--target",
@@ -651,15 +663,20 @@ def _parser() -> argparse.ArgumentParser:
         "with the GPIO shim, under qemu-arm (a test link, not the file you flash)",
     )
     v.add_argument("--scenario", choices=("bench", "hover", "motor-test"), default="hover")
-    v.add_argument("-o", "--output", help="output folder (default: out/vdrone-<scenario>)")
+    v.add_argument(
+        "-o", "--output", type=_path, help="output folder (default: out/vdrone-<scenario>)"
+    )
     v.set_defaults(func=cmd_vdrone)
 
     d = sub.add_parser("deploy", help="FTP the firmware to the drone and start it over telnet")
-    d.add_argument("--host", default="192.168.1.1", help="the drone (default 192.168.1.1)")
+    d.add_argument(
+        "--host", type=_host, default="192.168.1.1", help="the drone (default 192.168.1.1)"
+    )
     d.add_argument("--ftp-port", type=_port, default=21)
     d.add_argument("--telnet-port", type=_port, default=23)
     d.add_argument(
         "--binary",
+        type=_path,
         default="build/ardrone2/asmc-firmware",
         help="the firmware (default: build/ardrone2/asmc-firmware)",
     )
@@ -681,26 +698,6 @@ def _plant_argument(p: argparse.ArgumentParser) -> None:
 MAX_DURATION = 1e5
 
 
-def _check_file_target(path: Path, option: str) -> None:
-    """Refuse, before any work, an output file path that is a folder or cannot be written."""
-    if path.is_dir():
-        raise UserError(f"{option} {path}: is a folder; expected a file name")
-    if path.exists() and not path.is_file():
-        raise UserError(f"{option} {path}: not a regular file")
-    writable_parent(path)
-
-
-def _write_file_atomically(path: Path, text: str) -> None:
-    """Write a file through a temporary sibling and a rename: the old or the new, never half."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        tmp.write_text(text)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-
-
 _SCHEDULER = re.compile(
     r"((tcp|tls|ucx|ws|wss)://)?(\[[0-9a-fA-F:]+\]|[A-Za-z0-9_.-]+):"
     r"(\d{1,5})/?\Z|inproc://\S+\Z"
@@ -714,6 +711,19 @@ def _check_scheduler(address: str) -> None:
             f"--scheduler {address!r}: expected the address of a Dask scheduler, "
             f"HOST:PORT or tcp://HOST:PORT"
         )
+
+
+def _path(text: str) -> str:
+    """A path argument: an empty one would name the working folder (or nothing) by accident."""
+    if not text:
+        raise argparse.ArgumentTypeError("expected a path, got an empty string")
+    return text
+
+
+def _host(text: str) -> str:
+    if not text.strip() or any(c.isspace() or ord(c) < 32 for c in text):
+        raise argparse.ArgumentTypeError(f"expected a host name or address, got {text!r}")
+    return text
 
 
 def _seed(text: str) -> int:
@@ -738,14 +748,23 @@ def _port(text: str) -> int:
     return n
 
 
-def _positive_int(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if n <= 0:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return n
+def _count(most: int):
+    """A positive integer of at most `most`: beyond, a typo that would exhaust the memory or
+    run for days (10^7 samples or runs, 1000 RK4 substeps, 1024 workers, 10^9 iterations)."""
+
+    def parse(text: str) -> int:
+        try:
+            n = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+        if not 1 <= n <= most:
+            raise argparse.ArgumentTypeError(
+                f"expected a positive integer of at most {most:_}, got {text!r}"
+            )
+        return n
+
+    parse.__name__ = "count"  # what argparse names in "invalid count value"
+    return parse
 
 
 class _Parser(argparse.ArgumentParser):

@@ -617,7 +617,8 @@ def read_toml(path: str | Path) -> dict[str, Any]:
     if len(data) > MAX_CONFIG_BYTES:
         raise UserError(f"{p}: more than {MAX_CONFIG_BYTES} bytes; a configuration is smaller")
     try:
-        return tomllib.loads(data.decode("utf-8"))
+        # utf-8-sig: a byte-order mark, which some editors write first, is not part of the TOML
+        return tomllib.loads(data.decode("utf-8-sig"))
     except UnicodeDecodeError:
         raise UserError(f"{p}: not a text (UTF-8) file") from None
     except tomllib.TOMLDecodeError as exc:

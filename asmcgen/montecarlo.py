@@ -9,6 +9,7 @@ Each block of runs is one call of the batch runner in C (`batch`).
 
 from __future__ import annotations
 
+import io
 import math
 import os
 import tempfile
@@ -17,10 +18,12 @@ from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from . import batch
+from .atomic import write_file
 from .config import Config
 from .errors import UserError
 from .plants import PLANTS
@@ -130,9 +133,9 @@ class Results:
 
     def save(self, path: Path) -> None:
         c = self.campaign
-        tmp = Path(path).with_name(f".{Path(path).name}.tmp.npz")
+        buffer = io.BytesIO()
         np.savez_compressed(
-            tmp,
+            buffer,
             vehicles=self.vehicles,
             vehicle_fields=np.array(batch.VEHICLE_FIELDS),
             disturbances=self.dist,
@@ -153,7 +156,7 @@ class Results:
             isa=self.isa,
             config_sha256=self.config_sha256,
         )
-        os.replace(tmp, path)
+        write_file(Path(path), buffer.getvalue())  # the old file or the new, never half of one
 
 
 def run(
@@ -184,7 +187,7 @@ def run(
     sigma = np.asarray(c.noise, dtype=float) if c.noise else None
     start = time.perf_counter()
     batch.BatchRunner(src, work)  # compile once, before the workers start
-    results: list[np.ndarray | None] = [None] * len(blocks)
+    results: list[Any] = [None] * len(blocks)  # every slot filled below, one per block
     if scheduler:
         results = _on_cluster(scheduler, src, steps, window_start, blocks, progress, ref, sigma)
     else:

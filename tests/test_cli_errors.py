@@ -3,9 +3,12 @@ and status 2, refused before any work and with nothing written; a bug keeps its 
 with status 1 and asks for a report; a reader that goes away (`| head`) is not an error."""
 
 import os
+import signal
 import stat
 import subprocess
 import sys
+from dataclasses import replace
+from pathlib import Path
 
 import pytest
 
@@ -284,3 +287,350 @@ def test_every_external_tool_goes_through_the_timeout_runner():
             if any(s in line for s in _STARTS)
         ]
     assert outside == [], "\n".join(outside)
+
+
+# --- option values, for every command -----------------------------------------------------------
+
+_HEAVY = (
+    ("asmcgen.montecarlo", "run"),
+    ("asmcgen.study", "fly"),
+    ("asmcgen.benchmarks", "run"),
+    ("asmcgen.fuzzing", "run"),
+    ("asmcgen.firmware", "build"),
+    ("asmcgen.tune", "tune"),
+    ("asmcgen.pipeline", "c_controller"),
+    ("asmcgen.vdrone.report", "run"),
+    ("asmcgen.deploy", "upload"),
+)
+
+
+@pytest.fixture
+def no_work(monkeypatch):
+    """Every command's work fails the test: a refusal must come before it."""
+    import importlib
+
+    for module, name in _HEAVY:
+        monkeypatch.setattr(
+            importlib.import_module(module), name, lambda *a, **k: pytest.fail("the work ran")
+        )
+
+
+TOML = str(ROOT / "asmcgen" / "configs" / "asmc.toml")
+BIG = str(2**70)
+
+
+@pytest.mark.parametrize(
+    "argv,needle",
+    [
+        (["sil", "--samples", "0"], "argument --samples"),
+        (["sil", "--samples", "-3"], "argument --samples"),
+        (["sil", "--samples", "1e12"], "argument --samples"),
+        (["sil", "--samples", 10**12], "argument --samples"),
+        (["sil", "--seed", BIG], "argument --seed"),
+        (["sil", "--scenario", ""], "--scenario"),
+        (["sil", ""], "argument config: expected a path"),
+        (["simulate", "-o", ""], "argument -o/--output"),
+        (["simulate", "--scenario", "nope"], "--scenario nope: unknown"),
+        (["generate", "-o", ""], "argument -o/--output"),
+        (["generate", ""], "argument config"),
+        (["tune", TOML, "-o", ""], "argument -o/--output"),
+        (["tune", "", "-o", "x.toml"], "argument input"),
+        (["paper", "-o", ""], "argument -o/--output"),
+        (["paper", "-o", "."], "names the folder itself"),
+        (["paper", "-o", ".."], "names the folder itself"),
+        (["paper", "-o", "/"], "names the folder itself"),
+        (["paper", "--seed", BIG], "argument --seed"),
+        (["paper", "--plant", "nope"], "argument --plant"),
+        (["simulate", "-o", "."], "names the folder itself"),
+        (["montecarlo", "--runs", "0"], "argument --runs"),
+        (["montecarlo", "--runs", 10**12], "argument --runs"),
+        (["montecarlo", "--workers", "0"], "argument --workers"),
+        (["montecarlo", "--workers", 10**6], "argument --workers"),
+        (["montecarlo", "--substeps", "0"], "argument --substeps"),
+        (["montecarlo", "--substeps", 10**9], "argument --substeps"),
+        (["montecarlo", "--seed", BIG], "argument --seed"),
+        (["montecarlo", "--spread", "2"], "--spread"),
+        (["montecarlo", "--spread", "1"], "--spread"),
+        (["montecarlo", "--spread", "-0.1"], "--spread"),
+        (["montecarlo", "--spread", "nan"], "--spread"),
+        (["montecarlo", "--duration", "-1"], "--duration"),
+        (["montecarlo", "--duration", "1e400"], "--duration"),
+        (["montecarlo", "--duration", "1e9"], "--duration"),
+        (["montecarlo", "--out", ""], "argument --out"),
+        (["montecarlo", "--plots", ""], "argument --plots"),
+        (["montecarlo", "--plots", "."], "names the folder itself"),
+        (["montecarlo", "--scheduler", ""], "--scheduler"),
+        (["montecarlo", "--simd", "mmx"], "--simd 'mmx'"),
+        (["bench", "--json", ""], "argument --json"),
+        (["fuzz", "--iterations", "0"], "argument --iterations"),
+        (["fuzz", "--iterations", BIG], "argument --iterations"),
+        (["fuzz", "--seed", BIG], "argument --seed"),
+        (["build", "-o", ""], "argument -o/--output"),
+        (["build", "--target", "nope"], "argument --target"),
+        (["pil", "--scenario", "nope"], "--scenario nope: unknown"),
+        (["pil", "--target", "host"], "argument --target"),
+        (["vdrone", "-o", ""], "argument -o/--output"),
+        (["vdrone", "--scenario", "nope"], "argument --scenario"),
+        (["deploy", "--binary", ""], "argument --binary"),
+        (["deploy", "--host", ""], "argument --host"),
+        (["deploy", "--host", "a b"], "argument --host"),
+        (["deploy", "--ftp-port", "-1"], "argument --ftp-port"),
+        (["deploy", "--telnet-port", BIG], "argument --telnet-port"),
+    ],
+)
+def test_every_command_refuses_a_bad_option_value_in_one_line(
+    tmp_path, capsys, monkeypatch, no_work, argv, needle
+):
+    monkeypatch.chdir(tmp_path)
+    _refused(capsys, argv, needle)
+    assert os.listdir(tmp_path) == []
+
+
+@pytest.fixture
+def read_only(tmp_path):
+    """A folder in which no file can be created, even by root (the immutable flag then)."""
+    folder = tmp_path / "ro"
+    folder.mkdir()
+    folder.chmod(0o555)
+    immutable = False
+    try:
+        (folder / "probe").touch()
+    except OSError:
+        pass
+    else:
+        (folder / "probe").unlink()
+        immutable = (
+            subprocess.run(["chattr", "+i", str(folder)], capture_output=True).returncode == 0
+        )
+        if not immutable:
+            pytest.skip("no way to make a read-only folder here")
+    yield folder
+    if immutable:
+        subprocess.run(["chattr", "-i", str(folder)], check=True)
+    folder.chmod(0o755)
+
+
+def _output_argvs(where):
+    """Every command that writes, pointed at `where` (a folder path for folder outputs, a file
+    name derived from it for file outputs)."""
+    return [
+        ["generate", "-o", where],
+        ["simulate", "-o", where],
+        ["paper", "-o", where],
+        ["build", "-o", where],
+        ["tune", TOML, "-o", f"{where}.toml" if not where.endswith("/") else where],
+        ["montecarlo", "--out", f"{where}.npz"],
+        ["bench", "--json", f"{where}.json"],
+    ]
+
+
+@pytest.mark.parametrize("k", range(7))
+def test_a_read_only_parent_folder_is_refused_before_any_work(
+    read_only, capsys, no_work, monkeypatch, k
+):
+    monkeypatch.setattr("asmcgen.pipeline.generate", lambda *a, **k: pytest.fail("the work ran"))
+    argv = _output_argvs(str(read_only / "out"))[k]
+    _refused(capsys, argv, "cannot write there")
+    assert os.listdir(read_only) == []
+
+
+@pytest.mark.parametrize("k", range(7))
+def test_a_dangling_symlink_as_output_is_refused_and_kept(
+    tmp_path, capsys, no_work, monkeypatch, k
+):
+    monkeypatch.setattr("asmcgen.pipeline.generate", lambda *a, **k: pytest.fail("the work ran"))
+    argv = _output_argvs(str(tmp_path / "out"))[k]
+    # generate and build write into OUTPUT/<name>: the link is that entry
+    link = {0: tmp_path / "out" / "asmc", 3: tmp_path / "out" / "ardrone2"}.get(k, Path(argv[-1]))
+    link.parent.mkdir(exist_ok=True)
+    link.symlink_to(tmp_path / "nowhere")
+    _refused(capsys, argv, "symbolic link")
+    assert link.is_symlink() and not (tmp_path / "nowhere").exists()
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [["generate", "{d}"], ["sil", "{d}"], ["tune", "{d}", "-o", "{t}/x.toml"], ["paper", "{d}"]],
+)
+def test_a_config_that_is_a_folder_is_one_line(tmp_path, capsys, no_work, monkeypatch, argv):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "cfg").mkdir()
+    argv = [a.format(d=tmp_path / "cfg", t=tmp_path) for a in argv]
+    _refused(capsys, argv, "is a directory, not a configuration file", [tmp_path / "x.toml"])
+
+
+# --- tune -o -------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "make_out,needle",
+    [
+        (lambda d, src: src, "the same file as the input"),
+        (lambda d, src: _link(d / "same.toml", src), "symbolic link"),
+        (lambda d, src: _mkdir(d / "folder.toml"), "is a folder"),
+        (lambda d, src: d / "missing" / "x.toml", "no folder"),
+        (lambda d, src: _fifo(d / "fifo.toml"), "not a regular file"),
+        (lambda d, src: Path("/proc/x.toml"), "cannot write there"),
+    ],
+)
+def test_tune_output_is_checked_before_tuning(tmp_path, capsys, no_work, make_out, needle):
+    src = tmp_path / "in.toml"
+    src.write_text((ROOT / "asmcgen" / "configs" / "vehicles" / "f450.toml").read_text())
+    before = src.read_text()
+    out = make_out(tmp_path, src)
+    _refused(capsys, ["tune", src, "-o", out], needle)
+    assert src.read_text() == before and not (tmp_path / "missing").exists()
+
+
+def _link(path, to):
+    path.symlink_to(to)
+    return path
+
+
+def _mkdir(path):
+    path.mkdir()
+    return path
+
+
+def _fifo(path):
+    os.mkfifo(path)
+    return path
+
+
+def test_tune_replaces_an_existing_output_whole_with_the_umask(tmp_path):
+    src = ROOT / "asmcgen" / "configs" / "vehicles" / "f450.toml"
+    out = tmp_path / "f450-tuned.toml"
+    out.write_text("an older tuning\n")
+    out.chmod(0o600)
+    old = os.umask(0o022)
+    try:
+        from conftest import run_cli
+
+        proc = run_cli("tune", src, "-o", out)
+    finally:
+        os.umask(old)
+    assert proc.returncode == 0, proc.stderr
+    assert laws.load_config(out).name == laws.load_config(ROOT / "asmcgen/configs/f450.toml").name
+    assert stat.S_IMODE(os.stat(out).st_mode) == 0o644
+    assert sorted(os.listdir(tmp_path)) == ["f450-tuned.toml"]
+
+
+# --- Ctrl-C and SIGKILL during tune, paper and montecarlo ---------------------------------------
+
+# Each command runs with its work stubbed (the write path is the real one) and every step of
+# its write paused by the test hook; the signal goes in as the step is entered.
+_STUB = """
+import os, sys, time
+import numpy as np
+from asmcgen import batch, cli, montecarlo, study
+
+def work():
+    os.write(2, b"asmcgen-test: enter work\\n")
+    time.sleep(float(os.environ.get("TEST_WORK", "0")))
+
+def fly(*a, **k):
+    work()
+    return type("Study", (), {"runs": ()})()
+
+def write_outputs(st, scenario, plant, seed, results):
+    for name in ("report.md", "nominal.csv"):
+        (results / name).write_text("new " + name)
+    return {}
+
+def run(cfg, c, *a, **k):
+    work()
+    n = c.runs
+    return montecarlo.Results(
+        c, np.zeros((n, len(batch.VEHICLE_FIELDS))), np.zeros((n, 3)),
+        np.zeros((n, len(batch.OUT_FIELDS))), 0.0, cfg.sha256())
+
+study.fly, study.write_outputs, study.TUNINGS, montecarlo.run = fly, write_outputs, (), run
+sys.exit(cli.main(sys.argv[1:]))
+"""
+
+
+def _signalled(argv, step, sig, work=0.0):
+    """(whether `sig` landed inside `step`, exit status, stderr without the hook's lines)."""
+    from asmcgen import atomic
+
+    env = {
+        **os.environ,
+        atomic.PAUSE_ENV: "1",
+        "TEST_WORK": str(work),
+        "PYTHONPATH": str(ROOT),
+    }
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _STUB, *map(str, argv)],
+        stderr=subprocess.PIPE,
+        stdout=subprocess.DEVNULL,
+        text=True,
+        env=env,
+    )
+    for line in proc.stderr:
+        if line.strip() == f"asmcgen-test: enter {step}":
+            break
+    else:
+        proc.wait()
+        pytest.fail(f"never reached {step}")
+    proc.send_signal(sig)
+    rest = proc.stderr.read()
+    status = proc.wait(timeout=60)
+    said = [x for x in rest.splitlines() if not x.startswith(("asmcgen-test:", "Monte Carlo:"))]
+    return f"leave {step}" not in rest, status, said
+
+
+@pytest.mark.parametrize(
+    "command,step,work",
+    [
+        ("tune", "before-rename", 0),
+        ("montecarlo", "work", 30),
+        ("montecarlo", "before-rename", 0),
+        ("paper", "work", 30),
+        ("paper", "before-swap", 0),
+    ],
+)
+def test_ctrl_c_leaves_the_old_output_whole_and_says_one_line(tmp_path, command, step, work):
+    if command == "tune":
+        out = tmp_path / "t.toml"
+        out.write_text("old\n")
+        argv = ["tune", ROOT / "asmcgen/configs/vehicles/f450.toml", "-o", out]
+    elif command == "montecarlo":
+        out = tmp_path / "r.npz"
+        out.write_text("old\n")
+        argv = ["montecarlo", "--runs", "2", "--workers", "1", "--out", out]
+    else:
+        out = tmp_path / "paper"
+        out.mkdir()
+        (out / "report.md").write_text("old\n")
+        argv = ["paper", "-o", out]
+    before = sorted(os.listdir(tmp_path))
+    landed, status, said = _signalled(argv, step, signal.SIGINT, work)
+    assert landed
+    assert status == 130 and said == ["asmcgen: interrupted"], (status, said)
+    if out.is_dir():
+        assert os.listdir(out) == ["report.md"] and (out / "report.md").read_text() == "old\n"
+    else:
+        assert out.read_text() == "old\n"
+    leftovers = sorted(set(os.listdir(tmp_path)) - set(before) - {".paper.lock"})
+    assert leftovers == []
+
+
+def test_a_file_write_killed_before_its_rename_keeps_the_old_file_and_the_next_cleans_up(tmp_path):
+    from asmcgen import atomic
+
+    out = tmp_path / "t.toml"
+    out.write_text("old\n")
+    argv = ["tune", ROOT / "asmcgen/configs/vehicles/f450.toml", "-o", out]
+    landed, status, _ = _signalled(argv, "before-rename", signal.SIGKILL)
+    assert landed and status == -signal.SIGKILL
+    assert out.read_text() == "old\n" and len(os.listdir(tmp_path)) == 2  # and the temporary
+    atomic.write_file(out, "new\n")
+    assert os.listdir(tmp_path) == ["t.toml"] and out.read_text() == "new\n"
+
+
+def test_a_config_with_a_byte_order_mark_reads_like_one_without(tmp_path):
+    """Some editors write a UTF-8 byte-order mark first; it is not part of the TOML."""
+    plain = ROOT / "asmcgen" / "configs" / "asmc.toml"
+    marked = tmp_path / "asmc.toml"
+    marked.write_bytes(b"\xef\xbb\xbf" + plain.read_bytes())
+    assert laws.load_config(marked) == replace(laws.load_config(plain), source=str(marked))
