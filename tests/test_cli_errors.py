@@ -579,53 +579,65 @@ def _signalled(argv, step, sig, work=0.0):
     return f"leave {step}" not in rest, status, said
 
 
-@pytest.mark.parametrize(
-    "command,step,work",
-    [
-        ("tune", "before-rename", 0),
-        ("montecarlo", "work", 30),
-        ("montecarlo", "before-rename", 0),
-        ("paper", "work", 30),
-        ("paper", "before-swap", 0),
-    ],
-)
-def test_ctrl_c_leaves_the_old_output_whole_and_says_one_line(tmp_path, command, step, work):
+def _old_output(tmp_path, command):
+    """(argv of `command` writing an output that already exists, that output)."""
     if command == "tune":
         out = tmp_path / "t.toml"
         out.write_text("old\n")
-        argv = ["tune", ROOT / "asmcgen/configs/vehicles/f450.toml", "-o", out]
-    elif command == "montecarlo":
+        return ["tune", ROOT / "asmcgen/configs/vehicles/f450.toml", "-o", out], out
+    if command == "montecarlo":
         out = tmp_path / "r.npz"
         out.write_text("old\n")
-        argv = ["montecarlo", "--runs", "2", "--workers", "1", "--out", out]
-    else:
-        out = tmp_path / "paper"
-        out.mkdir()
-        (out / "report.md").write_text("old\n")
-        argv = ["paper", "-o", out]
-    before = sorted(os.listdir(tmp_path))
-    landed, status, said = _signalled(argv, step, signal.SIGINT, work)
-    assert landed
-    assert status == 130 and said == ["asmcgen: interrupted"], (status, said)
-    if out.is_dir():
-        assert os.listdir(out) == ["report.md"] and (out / "report.md").read_text() == "old\n"
-    else:
-        assert out.read_text() == "old\n"
-    leftovers = sorted(set(os.listdir(tmp_path)) - set(before) - {".paper.lock"})
-    assert leftovers == []
+        return ["montecarlo", "--runs", "2", "--workers", "1", "--out", out], out
+    out = tmp_path / "paper"
+    out.mkdir()
+    (out / "report.md").write_text("old\n")
+    return ["paper", "-o", out], out
 
 
-def test_a_file_write_killed_before_its_rename_keeps_the_old_file_and_the_next_cleans_up(tmp_path):
+# (command, the step the signal lands in, seconds of stubbed work, the signal)
+_INTERRUPTIONS = [
+    ("tune", "before-rename", 0, signal.SIGINT),
+    ("montecarlo", "work", 30, signal.SIGINT),
+    ("montecarlo", "before-rename", 0, signal.SIGINT),
+    ("paper", "work", 30, signal.SIGINT),
+    ("paper", "before-swap", 0, signal.SIGINT),
+    ("tune", "before-rename", 0, signal.SIGKILL),
+]
+
+
+def test_ctrl_c_or_sigkill_mid_run_leaves_the_old_output_whole(tmp_path):
+    """Ctrl-C: status 130, one line, the old output as it was, nothing left behind. SIGKILL:
+    the old output as it was; the next write removes the temporary. The cases run at once
+    (each mostly waits), to keep the suite fast."""
+    from concurrent.futures import ThreadPoolExecutor
+
     from asmcgen import atomic
 
-    out = tmp_path / "t.toml"
-    out.write_text("old\n")
-    argv = ["tune", ROOT / "asmcgen/configs/vehicles/f450.toml", "-o", out]
-    landed, status, _ = _signalled(argv, "before-rename", signal.SIGKILL)
-    assert landed and status == -signal.SIGKILL
-    assert out.read_text() == "old\n" and len(os.listdir(tmp_path)) == 2  # and the temporary
-    atomic.write_file(out, "new\n")
-    assert os.listdir(tmp_path) == ["t.toml"] and out.read_text() == "new\n"
+    folders = [tmp_path / str(k) for k in range(len(_INTERRUPTIONS))]
+    setups = []
+    for folder, (command, step, work, sig) in zip(folders, _INTERRUPTIONS):
+        folder.mkdir()
+        argv, out = _old_output(folder, command)
+        setups.append((argv, out, step, sig, work))
+    with ThreadPoolExecutor(len(setups)) as pool:
+        results = list(pool.map(lambda a: _signalled(a[0], a[2], a[3], a[4]), setups))
+    for folder, (argv, out, step, sig, _), (landed, status, said) in zip(folders, setups, results):
+        case = f"{argv[0]} {sig.name} in {step}"
+        assert landed, case
+        if out.is_dir():
+            assert os.listdir(out) == ["report.md"], case
+            assert (out / "report.md").read_text() == "old\n", case
+        else:
+            assert out.read_text() == "old\n", case
+        left = sorted(set(os.listdir(folder)) - {out.name, ".paper.lock"})
+        if sig == signal.SIGINT:
+            assert status == 130 and said == ["asmcgen: interrupted"], (case, status, said)
+            assert left == [], case
+        else:
+            assert status == -signal.SIGKILL and len(left) == 1, (case, left)
+            atomic.write_file(out, "new\n")
+            assert os.listdir(folder) == [out.name] and out.read_text() == "new\n", case
 
 
 def test_a_config_with_a_byte_order_mark_reads_like_one_without(tmp_path):

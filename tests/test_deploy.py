@@ -7,6 +7,7 @@ folder) and whose `killall` and `pidof` see only a process table of the test's o
 The hostile drones: servers that close early, drip a byte at a time, flood, lie about uploads,
 or run no command at all. Each is refused with one line within the step's deadline."""
 
+import contextlib
 import os
 import re
 import shlex
@@ -102,10 +103,8 @@ def fake_drone(tmp_path):
     shell.shutdown()
     shell.server_close()
     for p in shell.procs.iterdir():  # the test's own firmware processes
-        try:
+        with contextlib.suppress(ValueError, ProcessLookupError):
             os.kill(int(p.read_text()), 9)
-        except (ValueError, ProcessLookupError):
-            pass
 
 
 def _commands(shell):
@@ -225,10 +224,8 @@ class _Server(socketserver.ThreadingTCPServer):
 
     def __init__(self, behaviour):
         def handle(h):
-            try:
+            with contextlib.suppress(OSError):
                 behaviour(h.request)
-            except OSError:
-                pass
 
         super().__init__(
             ("127.0.0.1", 0), type("H", (socketserver.BaseRequestHandler,), {"handle": handle})
@@ -377,3 +374,94 @@ def test_deploy_refuses_a_missing_binary_and_an_unreachable_drone(tmp_path):
         port = s.getsockname()[1]
     proc = run_cli("deploy", "--host", "127.0.0.1", "--ftp-port", port, "--binary", binary)
     assert proc.returncode == 2 and f"FTP to 127.0.0.1:{port} failed" in proc.stderr
+
+
+def _ftp_silent_after_upload(conn):
+    """Takes the whole upload, then never answers 226."""
+    f = conn.makefile("rwb", buffering=0)
+    f.write(b"220 fake\r\n")
+    data = None
+    for line in f:
+        cmd = line.decode().split(" ")[0].strip()
+        if cmd == "PASV":
+            data = socket.create_server(("127.0.0.1", 0))
+            port = data.getsockname()[1]
+            f.write(f"227 ok (127,0,0,1,{port >> 8},{port & 255})\r\n".encode())
+        elif cmd == "STOR":
+            f.write(b"150 go\r\n")
+            c, _ = data.accept()
+            while c.recv(65536):
+                pass
+            time.sleep(60)  # the 226 never comes
+            return
+        else:
+            f.write(b"200 ok\r\n" if cmd != "USER" else b"331 ok\r\n")
+
+
+def test_an_ftp_server_that_never_confirms_the_upload_is_one_line_within_the_deadline(tmp_path):
+    ftp = _serve(_Server(_ftp_silent_after_upload))
+    binary = tmp_path / "asmc-firmware"
+    binary.write_bytes(FIRMWARE)
+    start = time.monotonic()
+    with pytest.raises(UserError, match="no complete answer within") as e:
+        deploy.upload(deploy.Drone("127.0.0.1", ftp.port, 9, timeout=DEADLINE), binary)
+    assert time.monotonic() - start < DEADLINE + 1.5
+    assert "\n" not in str(e.value)
+    ftp.shutdown()
+
+
+def _prompt_then(reply):
+    """A shell that greets with its prompt, reads one command, then `reply(conn)`."""
+
+    def behaviour(conn):
+        conn.sendall(b"BusyBox\r\n# ")
+        conn.recv(4096)
+        reply(conn)
+
+    return behaviour
+
+
+@pytest.mark.parametrize(
+    "reply,needle",
+    [
+        (lambda conn: _drip(b"true\r\n@@asmc-status 0@@\r\n# ", 0.3)(conn), "no complete answer"),
+        (lambda conn: conn.close(), "closed the telnet connection"),
+        (lambda conn: _flood(8)(conn), "more than"),
+    ],
+)
+def test_a_command_whose_answer_drips_stops_or_floods_is_one_line_within_the_deadline(
+    fake_drone, reply, needle
+):
+    """The greeting is fine; the answer to the first command is not."""
+    _, ftp_port, _ = fake_drone
+    shell = _serve(_Server(_prompt_then(reply)))
+    drone = deploy.Drone("127.0.0.1", ftp_port, shell.port, timeout=DEADLINE)
+    start = time.monotonic()
+    with pytest.raises(UserError, match=f"failed at `true`: .*{needle}") as e:
+        deploy._shell(drone, [("true", deploy._succeeded)], log=lambda line: None)
+    assert time.monotonic() - start < DEADLINE + 1.5
+    assert "\n" not in str(e.value)
+    shell.shutdown()
+
+
+def test_a_firmware_that_does_not_stop_is_not_replaced(fake_drone, tmp_path, monkeypatch):
+    """killall reports success but kills nothing: the old firmware still runs after the wait,
+    so the upload is never renamed over it."""
+    root, ftp_port, shell = fake_drone
+    monkeypatch.setattr(deploy, "STOP_WAIT", 1)
+    (shell.bin / "killall").write_text("#!/bin/sh\nexit 0\n")
+    (root / "asmc-firmware").write_bytes(b"the old firmware")
+    old = subprocess.Popen(["sleep", "60"])
+    (shell.procs / "asmc-firmware").write_text(str(old.pid))
+    binary = tmp_path / "asmc-firmware"
+    binary.write_bytes(FIRMWARE)
+    drone = deploy.Drone("127.0.0.1", ftp_port, shell.server_address[1], timeout=5)
+    try:
+        with pytest.raises(UserError, match=r"`killall asmc-firmware .* failed with status 1"):
+            deploy.deploy(drone, binary, log=lambda line: None)
+        assert old.poll() is None  # still running, and still the old file on disk
+    finally:
+        old.kill()
+        old.wait()
+    assert (root / "asmc-firmware").read_bytes() == b"the old firmware"
+    assert not any(c.startswith("mv ") for c in _commands(shell))
