@@ -37,7 +37,8 @@ MAX_CONFIG_BYTES = 1 << 20
 # it prints as a literal that overflows to infinity or flushes to zero or a subnormal.
 FLT_MIN = 1.1754943508222875e-38
 FLT_MAX = 3.4028234663852886e38
-# The shortest step accepted: every flight, the design check's included, takes duration / step steps.
+# The shortest step accepted: every flight, the design check's included, takes duration / step
+# steps.
 MIN_SAMPLE_TIME = 1e-5
 
 
@@ -452,7 +453,7 @@ def parse(raw: Mapping[str, Any], source: str, law_schemas: Mapping[str, Schema]
         **law_schemas,
     }
     flat = {k: v for k, v in raw.items() if k not in sections}
-    for key, value in flat.items():
+    for key in flat:
         if key not in top_schema:
             raise _unknown_key(key, list(top_schema) + list(sections), f"{source}: {key}")
     top = parse_section(flat, top_schema, "", source)

@@ -148,10 +148,12 @@ def _source(program: Program, scenario: Scenario) -> str:
     x = ca.vertcat(*[ca.SX.sym(f"x[{i}]") for i in range(8)])
     U = ca.vertcat(*[ca.SX.sym(f"U[{i}]") for i in range(4)])
     t, h = ca.SX.sym("t"), ca.SX.sym("h")
-    v = Vehicle(*[ca.SX.sym(f"v[{i}]") for i in range(len(VEHICLE_FIELDS))])
+    # The vehicle's fields as CasADi symbols: the printed flight takes them as inputs.
+    v = Vehicle(*[ca.SX.sym(f"v[{i}]") for i in range(len(VEHICLE_FIELDS))])  # type: ignore[arg-type]
     Usat = rotor_saturation(v, U)
     dist = lambda tt: ca.vertcat(*scenario.disturbance(tt)[2:])  # noqa: E731 (dz, dphi, ...)
-    x_next = rk4_expr(lambda xx, tt: paper_xdot(v, xx, Usat, dist(tt)), x, t, h, 1)
+    # h, the step, is a symbol too (an input of the printed step)
+    x_next = rk4_expr(lambda xx, tt: paper_xdot(v, xx, Usat, dist(tt)), x, t, h, 1)  # type: ignore[arg-type]
     plant_printer = Printer(
         real="double", precision="double", helper_prefix="plant_", temp_prefix="b"
     )
@@ -313,6 +315,7 @@ def findings(cfg: Config, program: Program, scenario: Scenario | None = None) ->
     where += ", rotors saturated)" if cfg.vehicle.has_rotor_range else ")"
     if fl.diverged_at is not None:
         i = fl.diverged_channel
+        assert i is not None  # set together with diverged_at
         e, lim, u = fl.max_error[i], DIVERGED[i], UNITS[i]
         if not e <= lim:
             how = f"|e_{AXES[i]}| = {e:.3g} {u}, beyond {lim:g} {u}"
@@ -339,15 +342,15 @@ def findings(cfg: Config, program: Program, scenario: Scenario | None = None) ->
         lo, hi = 4 * v.thrust_min, 4 * v.thrust_max
         moment = 2 * (v.thrust_max - v.thrust_min)
         allowed = (hi, moment, moment, moment)
-        for i, (u, a) in enumerate(zip(fl.max_command, allowed)):
-            if u > a * (1 + 1e-9):
+        for i, (peak, a) in enumerate(zip(fl.max_command, allowed)):
+            if peak > a * (1 + 1e-9):
                 out.append(
                     Finding(
                         "vehicle.thrust_max",
                         (
-                            f"{where}: peak |U{i + 1}| = {u:.4g} N exceeds the {a:.4g} N that four "
-                            f"rotors of thrust_max = {v.thrust_max:g} N can deliver; the rotors "
-                            f"saturate (set guards.u_min/u_max, or `asmcgen tune` the gains)"
+                            f"{where}: peak |U{i + 1}| = {peak:.4g} N exceeds the {a:.4g} N that "
+                            f"four rotors of thrust_max = {v.thrust_max:g} N can deliver; the "
+                            f"rotors saturate (set guards.u_min/u_max, or `asmcgen tune` the gains)"
                         ),
                         severity="warning",
                     )

@@ -421,20 +421,22 @@ def _output_argvs(where):
         ["tune", TOML, "-o", f"{where}.toml" if not where.endswith("/") else where],
         ["montecarlo", "--out", f"{where}.npz"],
         ["bench", "--json", f"{where}.json"],
+        ["vdrone", "-o", where],
     ]
 
 
-@pytest.mark.parametrize("k", range(7))
+@pytest.mark.parametrize("k", range(8))
 def test_a_read_only_parent_folder_is_refused_before_any_work(
     read_only, capsys, no_work, monkeypatch, k
 ):
     monkeypatch.setattr("asmcgen.pipeline.generate", lambda *a, **k: pytest.fail("the work ran"))
     argv = _output_argvs(str(read_only / "out"))[k]
-    _refused(capsys, argv, "cannot write there")
+    # vdrone checks its folder first with access(2): "not writable" where that tells
+    _refused(capsys, argv, "writ" if argv[0] == "vdrone" else "cannot write there")
     assert os.listdir(read_only) == []
 
 
-@pytest.mark.parametrize("k", range(7))
+@pytest.mark.parametrize("k", range(8))
 def test_a_dangling_symlink_as_output_is_refused_and_kept(
     tmp_path, capsys, no_work, monkeypatch, k
 ):
