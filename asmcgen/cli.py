@@ -395,7 +395,8 @@ def cmd_bench(args) -> int:
     from . import benchmarks
 
     if args.json:
-        check_file_target(Path(args.json), "--json")
+        same = Path(args.config) if args.config else None
+        check_file_target(Path(args.json), "--json", not_same_as=same)
     cfg = laws.load_config(args.config) if args.config else None
     r = benchmarks.run(lambda what: print(f"bench: {what}", file=sys.stderr, flush=True), cfg)
     for line in benchmarks.table(r):

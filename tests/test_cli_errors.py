@@ -362,6 +362,7 @@ BIG = str(2**70)
         (["montecarlo", "--scheduler", ""], "--scheduler"),
         (["montecarlo", "--simd", "mmx"], "--simd 'mmx'"),
         (["bench", "--json", ""], "argument --json"),
+        (["bench", TOML, "--json", TOML], "the same file as the input"),
         (["fuzz", "--iterations", "0"], "argument --iterations"),
         (["fuzz", "--iterations", BIG], "argument --iterations"),
         (["fuzz", "--seed", BIG], "argument --seed"),
