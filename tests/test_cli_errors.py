@@ -649,3 +649,22 @@ def test_a_config_with_a_byte_order_mark_reads_like_one_without(tmp_path):
     marked = tmp_path / "asmc.toml"
     marked.write_bytes(b"\xef\xbb\xbf" + plain.read_bytes())
     assert laws.load_config(marked) == replace(laws.load_config(plain), source=str(marked))
+
+
+def test_a_failing_compiler_of_the_nominal_flight_is_one_line_and_nothing_is_written(
+    tmp_path, capsys, monkeypatch
+):
+    """The design check compiles the nominal flight: its gcc goes through the same runner."""
+    import tempfile
+
+    from asmcgen import nominal
+
+    fake = tmp_path / "bin"
+    _fake_tool(fake, "gcc", "echo 'gcc: fatal error: killed' >&2; exit 4")
+    monkeypatch.setenv("PATH", f"{fake}{os.pathsep}{os.environ['PATH']}")
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))  # no compiled flight cached there
+    monkeypatch.setattr(nominal, "_LOADED", {})
+    out = tmp_path / "out"
+    _refused(
+        capsys, ["generate", "-o", out], "gcc exited with status 4 (compiling the nominal", [out]
+    )
