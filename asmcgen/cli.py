@@ -167,7 +167,7 @@ def cmd_tune(args) -> int:
     check_file_target(out, "-o", not_same_as=Path(args.input))
     if not out.parent.is_dir():
         raise UserError(f"-o {out}: no folder {out.parent}")
-    text = tune.tune(config.read_toml(args.input), args.input)
+    text = tune.tune_file(args.input)
     # The tuned file must load and pass every design check before it is written.
     cfg = config.parse(tomllib.loads(text), str(out), laws.sections())
     warnings: list[str] = []
