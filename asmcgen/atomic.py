@@ -149,7 +149,7 @@ def check_file_target(path: Path, option: str, *, not_same_as: Path | None = Non
         raise UserError(f"{option} {path}: cannot write there: {exc.strerror}") from None
     if info is not None:
         if stat.S_ISLNK(info.st_mode):
-            where = "nothing" if not path.exists() else os.readlink(path)
+            where = os.readlink(path) + ("" if path.exists() else ", which does not exist")
             raise UserError(
                 f"{option} {path}: is a symbolic link (to {where}); asmcgen replaces files, "
                 f"not links: remove it, or name the file itself"

@@ -89,7 +89,7 @@ def cmd_simulate(args) -> int:
     cfg = laws.load_config(args.config)
     scenario = scenario_of(cfg, args.scenario)
     out = Path(args.output) if args.output else Path("out") / f"{cfg.name}-{scenario.name}"
-    check_folder_target(out)
+    check_folder_target(out, "-o")
 
     def run(program, controller):
         plant = make_plant(cfg, scenario, args.plant)
@@ -191,7 +191,7 @@ def cmd_paper(args) -> int:
     base = laws.load_config(args.config)
     scenario = SCENARIOS["paper"]
     out = Path(args.output)
-    check_folder_target(out)
+    check_folder_target(out, "-o")
     start = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="asmcgen-paper-") as work:
         print(
@@ -349,7 +349,7 @@ def cmd_montecarlo(args) -> int:
     figures = Path(args.plots) if args.plots else out.with_suffix("")
     if os.path.abspath(figures) == os.path.abspath(out):
         raise UserError(f"--plots {figures}: the same path as --out; choose another folder")
-    check_folder_target(figures)
+    check_folder_target(figures, "--plots")
     noise: tuple[float, ...] = ()
     if args.noise:  # the measurement noise of the paper study (Fig. 7)
         from .laws.base import MEASUREMENT_FIELDS
@@ -431,7 +431,7 @@ def cmd_vdrone(args) -> int:
 
     out = Path(f"out/vdrone-{args.scenario}" if args.output is None else args.output)
     report.check_output(out)
-    check_folder_target(out)
+    check_folder_target(out, "-o")
     try:
         lines = report.run(_drone_config(args.config), args.target, args.scenario, out)
     except report.FlightFailed as exc:
