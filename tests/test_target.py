@@ -2,12 +2,14 @@
 cross-compiles -Werror clean and static for both ARM ABIs, the generated CMake files build it, and
 the ARM build, under qemu-arm, flies the plant exactly as the host build does (PIL)."""
 
+import re
 import shutil
 import subprocess
+from pathlib import Path
 
 import pytest
 
-from asmcgen import firmware, laws
+from asmcgen import cflags, firmware, flags_mk, laws
 from asmcgen.config import shipped_config_path
 from asmcgen.targets import TARGETS
 
@@ -137,6 +139,38 @@ def test_generated_cmake_files_cross_compile_the_controller(tmp_path):
     assert "ardrone2_step" in objdump and "vmul.f32" in objdump
 
 
+@pytest.mark.skipif(shutil.which("cmake") is None, reason="cmake is installed by ./setup.sh")
+def test_each_arm_target_generates_its_own_toolchain_file(tmp_path):
+    """`generate --target ardrone2-armel` writes that target's toolchain file, and CMake builds
+    the controller with it for the drone's soft-float calling convention."""
+    cfg = shipped_config_path("ardrone2")
+    assert run_cli("generate", cfg, "--target", "ardrone2-armel", "-o", tmp_path).returncode == 0
+    src = tmp_path / "ardrone2"
+    assert sorted(p.name for p in src.iterdir()) == [
+        "CMakeLists.txt",
+        "Makefile",
+        "ardrone2.c",
+        "ardrone2.h",
+        "toolchain-ardrone2-armel.cmake",
+    ]
+    assert (src / "ardrone2.c").read_text() == (ROOT / "generated/ardrone2/ardrone2.c").read_text()
+    build = tmp_path / "build"
+    toolchain = f"-DCMAKE_TOOLCHAIN_FILE={src / 'toolchain-ardrone2-armel.cmake'}"
+    subprocess.run(
+        ["cmake", toolchain, "-S", str(src), "-B", str(build)], check=True, capture_output=True
+    )
+    subprocess.run(["cmake", "--build", str(build)], check=True, capture_output=True)
+    armel = TARGETS["ardrone2-armel"]
+    subprocess.run([armel.tool("ar"), "x", str(build / "libardrone2.a")], cwd=build, check=True)
+    (obj,) = build.glob("*.o")
+    attributes = subprocess.run(
+        [armel.tool("readelf"), "-A", str(obj)], capture_output=True, text=True, check=True
+    ).stdout
+    # the Cortex-A8's VFPv3 for the arithmetic, the core registers for float arguments (softfp)
+    assert 'Tag_CPU_name: "7-A"' in attributes and "Tag_FP_arch: VFPv3" in attributes
+    assert "Tag_ABI_VFP_args" not in attributes
+
+
 def test_pil_agrees_tick_by_tick_and_tracks():
     proc = run_cli("pil")
     assert proc.returncode == 0, proc.stdout + proc.stderr
@@ -217,10 +251,11 @@ def _undefined(b, obj):
 def test_only_the_platform_layer_calls_the_os(arm_builds):
     b = arm_builds["ardrone2"]
     objs = {o.stem: o for o in b.objects()}
-    assert "platform_linux" in objs and len(objs) > 10
+    platform = Path(b.target.platform).stem  # the platform file the target names
+    assert platform == "platform_linux" and platform in objs and len(objs) > 10
     for name, obj in objs.items():
         calls = _undefined(b, obj) & OS_CALLS
-        if name == "platform_linux":
+        if name == platform:
             assert calls == PLATFORM_CALLS, calls ^ PLATFORM_CALLS
         else:
             assert not calls, (name, calls)
@@ -267,7 +302,7 @@ def test_relink_wrapped_puts_a_shim_under_the_same_objects(arm_builds, tmp_path,
     )
     # 10 s of loop on the shim's clock: it returns at once, and the loop saw virtual time
     line = subprocess.run(
-        [*b.target.runner, str(out), "--loop-test", "2000"],
+        [*b.target.emulator, str(out), "--loop-test", "2000"],
         capture_output=True,
         text=True,
         check=True,
@@ -277,3 +312,45 @@ def test_relink_wrapped_puts_a_shim_under_the_same_objects(arm_builds, tmp_path,
     assert elapsed == pytest.approx(10.0, abs=0.01)
     assert int(line[line.index("overruns") + 1]) == 0
     assert b.binary.is_file() and out != b.binary  # the shipped binary is untouched
+
+
+# The files that spell the project's flags from cflags.py rather than on their own.
+GENERATED_FLAGS = ("firmware_stub/flags.mk",)
+
+
+def test_the_warning_flags_are_spelled_only_in_cflags():
+    """Every build takes its warnings from asmcgen/cflags.py: no other file of the code (Python,
+    C, templates, Makefiles, scripts) spells one. Documentation and the tests' expectations are
+    not builds; generated files are checked fresh (below, and by `make check`)."""
+    tracked = subprocess.run(
+        ["git", "-C", str(ROOT), "ls-files"], capture_output=True, text=True, check=True
+    ).stdout.split()
+    pattern = re.compile("|".join(rf"(?<![\w-]){re.escape(w)}(?![\w-])" for w in cflags.C_WARNINGS))
+    code = [
+        f
+        for f in tracked
+        if not f.startswith(("generated/", "tests/"))
+        and not f.endswith(".md")
+        and f not in ("asmcgen/cflags.py", *GENERATED_FLAGS)
+    ]
+    assert "firmware_stub/Makefile" in code and "asmcgen/vdrone/shim.py" in code
+    found = [
+        f"{f}:{n}: {line.strip()}"
+        for f in code
+        for n, line in enumerate((ROOT / f).read_text(errors="replace").splitlines(), 1)
+        if pattern.search(line)
+    ]
+    assert not found, "\n".join(found)
+
+
+def test_the_firmware_makefile_takes_its_flags_from_cflags():
+    """firmware_stub/flags.mk is what cflags.py writes, and the Makefile compiles with it."""
+    assert (ROOT / "firmware_stub" / "flags.mk").read_text() == flags_mk.flags_mk()
+    assert "include flags.mk" in (ROOT / "firmware_stub" / "Makefile").read_text()
+    dry = subprocess.run(
+        ["make", "-n", "-C", str(ROOT / "firmware_stub"), "proto", "BUILD=/nonexistent"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    assert " ".join((cflags.C_STANDARD, *cflags.C_WARNINGS, cflags.C_OPTIMIZE)) in dry
