@@ -9,6 +9,7 @@ Each block of runs is one call of the batch runner in C (`batch`).
 
 from __future__ import annotations
 
+import io
 import math
 import os
 import tempfile
@@ -21,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from . import batch
+from .atomic import write_file
 from .config import Config
 from .errors import UserError
 from .plants import PLANTS
@@ -130,9 +132,9 @@ class Results:
 
     def save(self, path: Path) -> None:
         c = self.campaign
-        tmp = Path(path).with_name(f".{Path(path).name}.tmp.npz")
+        buffer = io.BytesIO()
         np.savez_compressed(
-            tmp,
+            buffer,
             vehicles=self.vehicles,
             vehicle_fields=np.array(batch.VEHICLE_FIELDS),
             disturbances=self.dist,
@@ -153,7 +155,7 @@ class Results:
             isa=self.isa,
             config_sha256=self.config_sha256,
         )
-        os.replace(tmp, path)
+        write_file(Path(path), buffer.getvalue())  # the old file or the new, never half of one
 
 
 def run(

@@ -23,7 +23,6 @@ from __future__ import annotations
 import hashlib
 import os
 import shutil
-import subprocess
 import tempfile
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -33,6 +32,7 @@ import casadi as ca
 import cffi
 import numpy as np
 
+from . import tools
 from .build import host_compiler
 from .codegen.printer import Printer
 from .codegen.render import C_STANDARD
@@ -153,6 +153,7 @@ def _source(program: Program, scenario: Scenario) -> str:
     v = Vehicle(*cast(list[float], [ca.SX.sym(f"v[{i}]") for i in range(len(VEHICLE_FIELDS))]))
     Usat = rotor_saturation(v, U)
     dist = lambda tt: ca.vertcat(*scenario.disturbance(tt)[2:])  # noqa: E731 (dz, dphi, ...)
+    # h, the step, is a symbol too (an input of the printed step)
     x_next = rk4_expr(lambda xx, tt: paper_xdot(v, xx, Usat, dist(tt)), x, t, h, 1)
     plant_printer = Printer(
         real="double", precision="double", helper_prefix="plant_", temp_prefix="b"
@@ -202,9 +203,7 @@ def _runner(source: str):
                 str(own / lib.name),
                 "-lm",
             ]
-            proc = subprocess.run(cmd, capture_output=True, text=True)
-            if proc.returncode != 0:
-                raise RuntimeError(f"compiling the nominal flight failed:\n{proc.stderr}")
+            tools.run(cmd, what="compiling the nominal flight")
             os.replace(own / lib.name, lib)  # atomic: other processes never see half a file
         finally:
             shutil.rmtree(own, ignore_errors=True)
@@ -343,15 +342,15 @@ def findings(cfg: Config, program: Program, scenario: Scenario | None = None) ->
         lo, hi = 4 * v.thrust_min, 4 * v.thrust_max
         moment = 2 * (v.thrust_max - v.thrust_min)
         allowed = (hi, moment, moment, moment)
-        for i, (u, a) in enumerate(zip(fl.max_command, allowed)):
-            if u > a * (1 + 1e-9):
+        for i, (peak, a) in enumerate(zip(fl.max_command, allowed)):
+            if peak > a * (1 + 1e-9):
                 out.append(
                     Finding(
                         "vehicle.thrust_max",
                         (
-                            f"{where}: peak |U{i + 1}| = {u:.4g} N exceeds the {a:.4g} N that four "
-                            f"rotors of thrust_max = {v.thrust_max:g} N can deliver; the rotors "
-                            f"saturate (set guards.u_min/u_max, or `asmcgen tune` the gains)"
+                            f"{where}: peak |U{i + 1}| = {peak:.4g} N exceeds the {a:.4g} N that "
+                            f"four rotors of thrust_max = {v.thrust_max:g} N can deliver; the "
+                            f"rotors saturate (set guards.u_min/u_max, or `asmcgen tune` the gains)"
                         ),
                         severity="warning",
                     )

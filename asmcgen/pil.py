@@ -10,9 +10,7 @@ then the four PWM values as uint16, in the board's motor numbering (firmware_stu
 
 from __future__ import annotations
 
-import contextlib
 import struct
-import subprocess
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -43,9 +41,9 @@ class FirmwareProcess:
         self.proc = tools.start(build.command("--hal", "sim"), self.what)
 
     def send(self, tick: int, y: np.ndarray, ref: np.ndarray, arm: bool = True) -> None:
-        stdin = self.proc.stdin
-        assert stdin is not None, "tools.start() pipes it"
         try:
+            stdin = self.proc.stdin
+            assert stdin is not None  # tools.start pipes it
             stdin.write(IN_FRAME.pack(b"ASMI", tick, FLAG_ARM if arm else 0, 0, *y, *ref))
             stdin.flush()
         except BrokenPipeError:
@@ -62,18 +60,7 @@ class FirmwareProcess:
         return tick, status, overruns, np.array(rest[:4]), np.array(rest[4:], dtype=np.uint16)
 
     def close(self) -> int:
-        stdin, stdout, stderr = self.proc.stdin, self.proc.stdout, self.proc.stderr
-        assert stdin and stdout and stderr, "tools.start() pipes all three"
-        with contextlib.suppress(BrokenPipeError):
-            stdin.close()
-        try:
-            rc = self.proc.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            rc = self.proc.wait()
-        stdout.close()
-        stderr.close()
-        return rc
+        return tools.finish(self.proc)
 
 
 @dataclass(frozen=True)
