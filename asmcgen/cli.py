@@ -368,6 +368,7 @@ def cmd_montecarlo(args) -> int:
         substeps=args.substeps,
         noise=noise,
         simd=batch.resolve_simd(args.simd),
+        perturbed=montecarlo.parse_perturb(args.perturb),
     )
     where = (
         f"the Dask cluster at {args.scheduler}"
@@ -543,7 +544,13 @@ def _parser() -> argparse.ArgumentParser:
         "--spread",
         type=float,
         default=0.5,
-        help="relative spread of every Table 1 parameter (default 0.5: +-50 %%)",
+        help="relative spread of each perturbed parameter (default 0.5: +-50 %%)",
+    )
+    mc.add_argument(
+        "--perturb",
+        default="all",
+        help="which Table 1 parameters each run draws within --spread: a comma-separated "
+        "subset of m,L,Jx,Jy,Jz,kx,ky,kz,f, or 'all' (default), or 'mass-inertia' (m,Jx,Jy,Jz)",
     )
     mc.add_argument(
         "--substeps",

@@ -26,8 +26,11 @@ from .errors import UserError
 from .plants import PLANTS
 from .sim import SCENARIOS, scenario_of
 
-# Table 1's parameters that a run perturbs; g (and Jr, kf, which only the rigid plant uses) stay.
+# Table 1's parameters that a run may perturb (by default all of them); g (and Jr, kf, which only
+# the rigid plant uses) stay.
 PERTURBED = ("m", "L", "Jx", "Jy", "Jz", "kx", "ky", "kz", "f")
+# Named sets for `--perturb`: issue 12's fleet campaign perturbs mass and inertia only.
+PERTURB_PRESETS = {"all": PERTURBED, "mass-inertia": ("m", "Jx", "Jy", "Jz")}
 AMPLITUDE = (0.0, 2.0)  # m/s^2 or rad/s^2
 FREQUENCY = (0.5, 2.0)  # rad/s
 # A run has diverged once |e| exceeds these (m, rad; Assumption 2 needs |phi|, |theta| < pi/2).
@@ -46,6 +49,7 @@ class Campaign:
     substeps: int = 1  # RK4 steps of the plant per sample
     simd: str = "auto"  # the lane loop's instruction set (batch.SIMD_CHOICES)
     noise: tuple = ()  # 8 deviations of the measurement noise; (): none
+    perturbed: tuple[str, ...] = PERTURBED  # which of PERTURBED each run draws within +-spread
 
     def noise_seed(self, first_run: int) -> int:
         """The noise stream of run `first_run` (the C loop adds the golden step per run)."""
@@ -55,12 +59,29 @@ class Campaign:
         return int(round(self.duration / cfg.sample_time))
 
 
+def parse_perturb(text: str) -> tuple[str, ...]:
+    """`--perturb`: a preset of PERTURB_PRESETS or a comma-separated subset of PERTURBED, in
+    PERTURBED's order (so the draws of a set do not depend on how it was spelled)."""
+    if text in PERTURB_PRESETS:
+        return PERTURB_PRESETS[text]
+    names = [n.strip() for n in text.split(",")]
+    for n in names:
+        if n not in PERTURBED:
+            raise UserError(
+                f"--perturb {text}: {n!r} is not a perturbable parameter; expected a comma-"
+                f"separated subset of {','.join(PERTURBED)} or one of {', '.join(PERTURB_PRESETS)}"
+            )
+    if len(set(names)) != len(names):
+        raise UserError(f"--perturb {text}: a parameter is named twice")
+    return tuple(n for n in PERTURBED if n in names)
+
+
 def sample(cfg: Config, c: Campaign) -> tuple[np.ndarray, np.ndarray]:
     """(vehicles (runs x len(VEHICLE_FIELDS)), disturbances (runs x channels x (A, w, p)))."""
     rng = np.random.default_rng(c.seed)
     nominal = np.array([getattr(cfg.vehicle, f) for f in batch.VEHICLE_FIELDS])
     vehicles = np.tile(nominal, (c.runs, 1))
-    idx = [batch.VEHICLE_FIELDS.index(f) for f in PERTURBED]
+    idx = [batch.VEHICLE_FIELDS.index(f) for f in c.perturbed]
     vehicles[:, idx] *= rng.uniform(1 - c.spread, 1 + c.spread, (c.runs, len(idx)))
     nd = len(PLANTS[c.plant].disturbances)
     dist = np.empty((c.runs, nd, 3))
@@ -148,6 +169,7 @@ class Results:
             duration=c.duration,
             seed=c.seed,
             spread=c.spread,
+            perturbed=np.array(c.perturbed),
             plant=c.plant,
             substeps=c.substeps,
             isa=self.isa,
@@ -298,7 +320,8 @@ def summary(r: Results, worst: int = 5) -> list[str]:
         f"{c.runs} runs x {c.duration:g} s ({steps:.3g} steps) in {r.seconds:.1f} s: "
         f"{steps / r.seconds:.3g} steps/s (batch loop: {r.isa}, "
         f"{batch.ISAS[r.isa][0]} vehicle{'s' if batch.ISAS[r.isa][0] > 1 else ''} per lane group)",
-        f"parameters within +-{100 * c.spread:g} % of [vehicle]; disturbances A in "
+        f"{', '.join(c.perturbed)} within +-{100 * c.spread:g} % of [vehicle] (the rest "
+        f"nominal); disturbances A in "
         f"{list(AMPLITUDE)}, w in {list(FREQUENCY)} rad/s, phase in [0, 2 pi); seed {c.seed}"
         + (f"; measurement noise sigma {', '.join(f'{x:g}' for x in c.noise)}" if c.noise else ""),
         f"success (no divergence, max |e| within the scenario's bounds for t >= "

@@ -9,6 +9,7 @@ import pytest
 
 from asmcgen import batch, laws, montecarlo
 from asmcgen.config import Vehicle
+from asmcgen.errors import UserError
 from asmcgen.laws.base import ReferenceController
 from asmcgen.plants import PLANTS
 from asmcgen.sim import SCENARIOS, Scenario, make_plant, simulate
@@ -209,9 +210,31 @@ def test_bad_campaign_arguments_are_refused(tmp_path):
         (["--duration", "-1"], "--duration"),
         (["--out", tmp_path / "no" / "r.npz"], "no folder"),
         (["--scheduler", "tcp://127.0.0.1:1"], "Dask scheduler"),
+        (["--perturb", "m,mass"], "'mass' is not a perturbable parameter"),
     ):
         proc = run_cli("montecarlo", "--runs", 10, "--duration", 11, *args)
         assert proc.returncode == 2 and needle in proc.stderr, proc.stderr
+
+
+def test_a_campaign_perturbs_only_the_parameters_it_names():
+    """`--perturb mass-inertia` (issue 12's fleet campaign): m, Jx, Jy, Jz each drawn within
+    +-spread of the nominal, every other vehicle field exactly nominal."""
+    cfg = make_config()
+    names = montecarlo.parse_perturb("mass-inertia")
+    assert names == montecarlo.parse_perturb("Jz,Jy,Jx,m") == ("m", "Jx", "Jy", "Jz")
+    vehicles, _ = montecarlo.sample(
+        cfg, montecarlo.Campaign(400, 1.0, seed=3, spread=0.3, perturbed=names)
+    )
+    for j, field in enumerate(batch.VEHICLE_FIELDS):
+        nominal = getattr(cfg.vehicle, field)
+        if field in ("m", "Jx", "Jy", "Jz"):
+            ratio = vehicles[:, j] / nominal
+            assert 0.7 <= ratio.min() < 0.72 and 1.28 < ratio.max() <= 1.3, field
+        else:  # thrust_max included, infinite here
+            assert np.all(vehicles[:, j] == nominal), field
+    assert montecarlo.parse_perturb("all") == montecarlo.PERTURBED
+    with pytest.raises(UserError, match="named twice"):
+        montecarlo.parse_perturb("m,m")
 
 
 def test_batch_inputs_of_any_layout_and_type_give_the_same_results(runners):
