@@ -208,7 +208,7 @@ def run(
     batch.BatchRunner(src, work)  # compile once, before the workers start
     results: list[np.ndarray | None] = [None] * len(blocks)
     if scheduler:
-        results = _on_cluster(scheduler, src, steps, window_start, blocks, progress, ref, sigma)
+        results[:] = _on_cluster(scheduler, src, steps, window_start, blocks, progress, ref, sigma)
     else:
         with ProcessPoolExecutor(max_workers=workers) as pool:
             futures = {
@@ -225,7 +225,7 @@ def run(
         c,
         vehicles,
         dist,
-        np.vstack(results),
+        np.vstack([r for r in results if r is not None]),  # every block has answered
         time.perf_counter() - start,
         cfg.sha256(),
         tuple(sc.bounds),

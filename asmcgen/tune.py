@@ -15,7 +15,12 @@ parameter that divides the channel's command, Sec. 3), in the terms of the paper
 3. Sliding slope. c_i = min(tuning.bandwidth_i, rho_i / (10 Ts), sqrt(a_i / (2 r_i))): at most
    the requested bandwidth; ten times slower than the reaching dynamics (k/beta) / 10; and a
    sliding motion e' = -c e from a step of r_i (`tuning.step`) whose peak acceleration c^2 r
-   uses at most half of a_i, the acceleration the rotors give the channel about hover.
+   uses at most half of a_i, what the channel can accelerate either way about hover. For z that
+   is the smaller of climbing, 4 thrust_max/m - g, and falling, g - 4 thrust_min/m: after a
+   climb the sliding motion decelerates by letting the vehicle fall, which gravity bounds, not
+   the rotors. For the angles, two rotors up and two down by the smaller margin of hover to
+   the rotors' range. Sampled, the motion on s = 0 is e_{k+1} = (1 - Ts c) e_k, whose
+   acceleration (e'_{k+1} - e'_k) / Ts = c^2 e_k peaks at c^2 r as well.
 4. Adaptation. On the sliding surface the estimate of beta_i and s form a second-order loop
    (beta s' = -k s + beta_err w, beta_err' = -gamma s w) with its slow pole at gamma w^2/k;
    gamma = alpha c k / w^2 puts it at alpha c (`tuning.adaptation`, the estimates converge at a
@@ -51,6 +56,7 @@ from .config import (
     read_toml,
 )
 from .errors import UserError
+from .sim import SCENARIOS
 
 AXES = ("z", "phi", "theta", "psi")
 
@@ -93,6 +99,9 @@ TUNING_SCHEMA: dict[str, Field] = {
         "real", "alpha: the estimates converge at alpha c", domain="positive", default=0.5
     ),
 }
+
+# The least guards.cos_floor `tune` writes: the configuration's default.
+COS_FLOOR_LEAST = float(GUARDS_SCHEMA["cos_floor"].default)
 
 # The least `tuning.step` taken from a [scenario]: m, rad, rad, rad.
 STEP_FLOOR = (1.0, 0.2, 0.2, 0.2)
@@ -156,9 +165,10 @@ def lumped_bounds(v: Vehicle, u: float) -> list[tuple[float, float]]:
 
 
 def _authority(v: Vehicle) -> tuple[float, float, float, float]:
-    """The acceleration each channel gets from the rotors about hover (m/s^2, rad/s^2): for z
-    the smaller of climbing and sinking; for the angles two rotors up and two down by the
-    smaller margin of hover thrust mg/4 to the rotors' range, U = 4 margin."""
+    """The acceleration each channel has either way about hover (m/s^2, rad/s^2): for z the
+    smaller of climbing (4 thrust_max/m - g) and falling (g - 4 thrust_min/m, gravity against
+    the least thrust); for the angles two rotors up and two down by the smaller margin of hover
+    thrust mg/4 to the rotors' range, U = 4 margin."""
     hover = v.m * v.g / 4
     if not v.thrust_min < hover < v.thrust_max:
         raise UserError(
@@ -168,6 +178,27 @@ def _authority(v: Vehicle) -> tuple[float, float, float, float]:
     margin = min(v.thrust_max - hover, hover - v.thrust_min)
     az = min(4 * v.thrust_max - v.m * v.g, v.m * v.g - 4 * v.thrust_min) / v.m
     return (az, 4 * margin * v.L / v.Jx, 4 * margin * v.L / v.Jy, 4 * margin * v.f / v.Jz)
+
+
+def _authority_doc(v: Vehicle, i: int) -> str:
+    """What bounds channel i's acceleration in `_authority`, in words and numbers. For z the
+    sliding motion after a climb decelerates by letting the vehicle fall: with the rotors at
+    thrust_min the most it sinks is g - 4 thrust_min/m (gravity, not the rotors); after a
+    descent it decelerates by climbing, at most 4 thrust_max/m - g."""
+    a = _authority(v)[i]
+    if i == 0:
+        climb = 4 * v.thrust_max / v.m - v.g
+        fall = v.g - 4 * v.thrust_min / v.m
+        return (
+            f"{a:.3g} m/s^2, the smaller of falling with the rotors at thrust_min "
+            f"(g - 4 thrust_min/m = {fall:.3g}) and climbing with them at thrust_max "
+            f"(4 thrust_max/m - g = {climb:.3g})"
+        )
+    lever = ("L", "L", "f")[i - 1]
+    return (
+        f"{a:.3g} rad/s^2, two rotors up and two down by the smaller margin of hover to the "
+        f"rotors' range (4 margin {lever}/J)"
+    )
 
 
 def rule(v: Vehicle, Ts: float, t: dict[str, Any]) -> dict[str, Value]:
@@ -183,7 +214,7 @@ def rule(v: Vehicle, Ts: float, t: dict[str, Any]) -> dict[str, Value]:
     rho, c, k, alpha, phi, dmax, lam = ([0.0] * 4 for _ in range(7))
     why_c, gamma, why_g = [""] * 4, [0.0] * 8, [""] * 8
     for i in range(4):
-        b, (lo, hi) = beta[main[i]], bounds[main[i]]
+        b, (lo, _) = beta[main[i]], bounds[main[i]]
         rho[i] = min(t["contraction"], lo / b)
         k[i] = rho[i] * b / Ts
         step = t["step"][i]
@@ -192,13 +223,14 @@ def rule(v: Vehicle, Ts: float, t: dict[str, Any]) -> dict[str, Value]:
             "(k/beta)/10": rho[i] / (10 * Ts),
             "rotors": math.sqrt(acc[i] / (2 * step)),
         }
-        which = min(options, key=options.get)
+        which = min(options, key=lambda name: options[name])
         c[i] = options[which]
         why_c[i] = {
             "tuning.bandwidth": "the requested bandwidth",
             "(k/beta)/10": "ten times slower than the reaching dynamics k/beta",
-            "rotors": f"c^2 step = {c[i] ** 2 * step:.3g} is half the {acc[i]:.3g} "
-            f"the rotors give about hover",
+            "rotors": f"the sliding motion e' = -c e from a step of {step:g} "
+            f"{('m', 'rad')[i > 0]} peaks at the "
+            f"acceleration c^2 step = {c[i] ** 2 * step:.3g}, half of {_authority_doc(v, i)}",
         }[which]
         # step 4: cap alpha so that mu = Ts alpha c rho <= rho^2 / 4 with regressors
         # REGRESSOR_MARGIN times their scale
@@ -335,9 +367,9 @@ def tune(raw: dict[str, Any], source: str) -> str:
     tuned = rule(v, Ts, t)
 
     out = [
-        f"# Tuned by `asmcgen tune` from {Path(source).name}: every value of [asmc] and",
-        '# [guards] says how it was derived (the rule is in the README, "Bringing your own',
-        '# vehicle"). Values given in the input are kept as given.',
+        f"# Tuned by `asmcgen tune` from {Path(source).name}: every value of [asmc],",
+        "# [guards] and [scenario] says how it was derived (the rule is in the README,",
+        '# "Bringing your own vehicle"). Values given in the input are kept as given.',
     ]
     out += [
         ln.lstrip()
@@ -356,9 +388,11 @@ def tune(raw: dict[str, Any], source: str) -> str:
         elif key in raw:
             out.append(f"{key} = {_fmt(raw[key])}")
     out += ["", "[vehicle]"]
-    for key, f in VEHICLE_SCHEMA.items():
+    for key in VEHICLE_SCHEMA:
         if key in vehicle_raw:
             out.append(f"{key} = {_fmt(vd[key])}")
+        elif key == "thrust_min":
+            out.append(f"{key} = {_fmt(vd[key])}  # the default: a rotor can stop")
     out += ["", "[asmc]  # channel order z, phi, theta, psi"]
     for key, val in tuned.items():
         if key in given:
@@ -372,9 +406,28 @@ def tune(raw: dict[str, Any], source: str) -> str:
     parse_section(guards, GUARDS_SCHEMA, "guards.", source)
     out += ["", "[guards]"]
     lo, hi = v.rotor_limits()
-    for key, f in GUARDS_SCHEMA.items():
+    for key in GUARDS_SCHEMA:
         if key in guards:
             out.append(f"{key} = {_fmt(guards[key])}  # as given in the input")
+        elif key == "nonfinite":
+            out += _comment(
+                key,
+                "true",
+                "on (the default): a non-finite input or result leaves the estimates untouched "
+                "and holds the last valid command; turn it off only where the firmware checks "
+                "every input and command itself (as ardrone2.toml's does)",
+            )
+        elif key == "cos_floor":
+            floor, hover = cos_floor(v)
+            out += _comment(
+                key,
+                _fmt(floor),
+                f"max({COS_FLOOR_LEAST:g}, m g / (4 thrust_max) = {hover:.4g}): below this "
+                f"tilt cosine U1 = m g / (cos phi cos theta) about hover asks for more than "
+                f"four rotors at thrust_max deliver, so a smaller floor only adds saturation; "
+                f"it acts beyond {math.degrees(math.acos(floor)):.0f} deg of combined tilt "
+                f"(Assumption 2)",
+            )
         elif key == "u_min":
             out += _comment(
                 key,
@@ -386,10 +439,50 @@ def tune(raw: dict[str, Any], source: str) -> str:
             out += _comment(
                 key, _fmt(list(hi)), "U1 <= 4 thrust_max; U2, U3, U4 <= 2 (thrust_max - thrust_min)"
             )
-    for section in ("scenario", "lqr", "adrc"):
+    out += _scenario_lines(raw, source)
+    for section in ("lqr", "adrc"):
         if section in raw:
             out += ["", f"[{section}]"] + [f"{k} = {_fmt(x)}" for k, x in raw[section].items()]
     return "\n".join(out) + "\n"
+
+
+def cos_floor(v: Vehicle) -> tuple[float, float]:
+    """(guards.cos_floor, m g / (4 thrust_max)): the tilt cosine at which four rotors at
+    thrust_max just carry the weight, at least COS_FLOOR_LEAST."""
+    hover = v.m * v.g / (4 * v.thrust_max)
+    return max(COS_FLOOR_LEAST, hover), hover
+
+
+def _scenario_lines(raw: dict[str, Any], source: str) -> list[str]:
+    """[scenario] as the input gives it, with the duration, window and bounds it is judged by
+    written out; without one, a comment naming the paper's scenario that the gains and the
+    design checks' nominal flight use."""
+    paper = SCENARIOS["paper"]
+    if "scenario" not in raw:
+        return [
+            "",
+            "# No [scenario]: tuned for and flown on the paper's section 4.1 (`--scenario paper`),",
+            f"# {paper.duration:g} s, judged over t in {list(paper.window)} s by max |e| <= "
+            f"{', '.join(f'{b:g}' for b in paper.bounds)} (m, rad).",
+        ]
+    given = raw["scenario"]
+    sc = parse_section(given, SCENARIO_SCHEMA, "scenario.", source)
+    out = ["", "[scenario]"]
+    for key, val in given.items():
+        out.append(f"{key} = {_fmt(val)}")
+    why = {
+        "duration": "the default flight length",
+        "window": f"the second half of the {sc['duration']:g} s flight (the default): "
+        "the tracking bounds apply once the steps are reached",
+        "bounds": "the default: max |e| of 0.02 m in altitude and 0.01 rad on each angle "
+        "over the window, what `sil`, `simulate` and `pil` require of ASMC",
+    }
+    if not sc["window"]:
+        sc["window"] = (sc["duration"] / 2, sc["duration"])
+    for key, text in why.items():
+        if key not in given:
+            out += _comment(key, _fmt(list(sc[key]) if key != "duration" else sc[key]), text)
+    return out
 
 
 def tune_file(path: str | Path) -> str:

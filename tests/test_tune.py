@@ -89,6 +89,13 @@ def test_every_tuned_value_says_how_it_was_derived(tmp_path):
             nxt = lines[i + 1] if i + 1 < len(lines) else ""
             assert "#" in line or nxt.lstrip().startswith("#"), line
     raw = tomllib.loads(text)
+    # a complete configuration: the guards and what the scenario is judged by, written out
+    assert set(raw["guards"]) == {"nonfinite", "cos_floor", "u_min", "u_max"}
+    assert raw["scenario"]["duration"] == 20.0 and raw["scenario"]["window"] == [10.0, 20.0]
+    assert raw["scenario"]["bounds"] == [0.02, 0.01, 0.01, 0.01]
+    assert raw["vehicle"]["thrust_min"] == 0.0
+    for key in ("duration", "window", "bounds"):
+        assert lines[lines.index(f"{key} = {_toml(raw['scenario'][key])}") + 1].lstrip()[0] == "#"
     assert set(raw["asmc"]) >= {
         "c",
         "k",
@@ -108,7 +115,7 @@ def test_the_tuned_values_follow_the_rule_of_the_sampled_dynamics(tmp_path):
     1 - Ts k/beta in [0, 1) at the nominal beta, and with the boundary layer's gain stay in
     [-0.5, 1) for every beta the projection allows."""
     cfg = laws.load_config(_tuned(tmp_path))
-    p, v, Ts = cfg.params, cfg.vehicle, cfg.sample_time
+    p, Ts = cfg.params, cfg.sample_time
     betas = [
         1.9,
         0.015,
@@ -133,6 +140,50 @@ def test_the_tuned_values_follow_the_rule_of_the_sampled_dynamics(tmp_path):
         assert Ts * p["c"][i] < 0.1
     # and it passes every design check, the nominal flight included
     assert pipeline.generate(cfg)[1]
+
+
+def _toml(x):
+    return "[" + ", ".join(map(repr, x)) + "]" if isinstance(x, list) else repr(x)
+
+
+def test_the_cosine_floor_is_where_the_rotors_stop_carrying_the_weight(tmp_path):
+    """1.9 kg on four 9 N rotors: at |cos phi cos theta| = 1.9 * 9.81 / 36 the full thrust
+    36 N just holds the weight; the floor sits there, and the nominal flight is unchanged by it
+    (its 0.2 rad tilts keep the cosine at 0.96)."""
+    cfg = laws.load_config(_tuned(tmp_path))
+    assert cfg.guards.cos_floor == pytest.approx(1.9 * 9.81 / 36.0, rel=1e-9)
+    assert cfg.guards.nonfinite is True
+    # a vehicle with a thrust-to-weight ratio of 12 keeps the default floor
+    strong = HEXA.replace("thrust_max = 9.0", "thrust_max = 56.0")
+    raw = tomllib.loads(_tuned(tmp_path, strong).read_text())
+    assert raw["guards"]["cos_floor"] == 0.1
+
+
+@pytest.mark.parametrize(
+    "thrust_min, accel",
+    [
+        (0.0, 36.0 / 1.9 - 9.81),  # climbing binds: 9.137 m/s^2 up against g = 9.81 down
+        (2.0, 9.81 - 8.0 / 1.9),  # falling binds: four 2 N rotors slow the fall to 5.60 m/s^2
+    ],
+    ids=["climbing", "falling"],
+)
+def test_the_altitude_slope_comment_names_the_limit_that_binds(tmp_path, thrust_min, accel):
+    """An 8 m step makes the rotors bound c1 = sqrt(a / (2 * 8)); a is the smaller of climbing
+    (4 thrust_max/m - g) and falling (g - 4 thrust_min/m, gravity, not the rotors)."""
+    text = HEXA.replace("thrust_max = 9.0", f"thrust_max = 9.0\nthrust_min = {thrust_min}")
+    text += "[tuning]\nstep = [8.0, 0.2, 0.2, 0.2]\n"
+    out = _tuned(tmp_path, text).read_text()
+    c1 = tomllib.loads(out)["asmc"]["c"][0]
+    assert c1 == pytest.approx(math.sqrt(accel / 16.0), rel=1e-9)
+    lines = out.splitlines()
+    i = next(j for j, ln in enumerate(lines) if ln.startswith("c = "))
+    comment = " ".join(ln.strip("# ") for ln in lines[i + 1 : i + 5]).split("; phi:")[0]
+    assert f"half of {accel:.3g} m/s^2" in comment, comment
+    falling, climbing = 9.81 - 4 * thrust_min / 1.9, 36.0 / 1.9 - 9.81
+    assert f"(g - 4 thrust_min/m = {falling:.3g})" in comment
+    assert f"(4 thrust_max/m - g = {climbing:.3g})" in comment
+    assert "the rotors give" not in comment
+    assert min(falling, climbing) == pytest.approx(accel)
 
 
 def test_values_given_in_the_input_are_kept(tmp_path):
