@@ -328,6 +328,10 @@ MOTORS_SCHEMA: dict[str, Field] = {
 }
 
 
+# How closely vehicle.thrust_max must match the [motors] curve at pwm_max when both are given.
+MOTORS_THRUST_RTOL = 1e-4
+
+
 @dataclass(frozen=True)
 class Motors:
     """PWM cap and thrust curve of one rotor, F = thrust_k2 pwm^2 + thrust_k1 pwm (N)."""
@@ -527,6 +531,16 @@ def parse(raw: Mapping[str, Any], source: str, law_schemas: Mapping[str, Schema]
             f"{source}: motors.pwm_max: expected a whole number up to 511 (a 9-bit "
             f"speed command), got {motors.pwm_max:g}"
         )
+    if motors is not None and vehicle["thrust_max"] != math.inf:
+        # One thrust range: the firmware's mixer clamps each rotor to the curve's top (at
+        # pwm_max), the plants and the command limits to thrust_max; they must be the same.
+        top_thrust = motors.f_max
+        if not math.isclose(vehicle["thrust_max"], top_thrust, rel_tol=MOTORS_THRUST_RTOL):
+            raise UserError(
+                f"{source}: vehicle.thrust_max: {vehicle['thrust_max']:g} N is not the [motors] "
+                f"curve's {top_thrust:.6g} N at pwm_max = {motors.pwm_max:g} (thrust_k2 pwm^2 + "
+                f"thrust_k1 pwm); make them agree or leave thrust_max out"
+            )
     cfg = Config(
         vehicle=Vehicle(**vehicle),
         guards=Guards(**guards),

@@ -127,11 +127,24 @@ def motor_defines(cfg: Config) -> list[str]:
             f"thrust curve and PWM cap (see asmcgen/configs/ardrone2.toml)"
         )
     m = cfg.motors
+    lo, hi = rotor_range(cfg)
     return [
         f"-DFW_THRUST_K2={m.thrust_k2!r}",
         f"-DFW_THRUST_K1={m.thrust_k1!r}",
         f"-DFW_PWM_MAX={int(m.pwm_max)}",
+        f"-DFW_THRUST_MIN={lo!r}",
+        f"-DFW_THRUST_MAX={hi!r}",
     ]
+
+
+def rotor_range(cfg: Config) -> tuple[float, float]:
+    """N, the range the firmware's mixer keeps each rotor in: vehicle.thrust_min/thrust_max
+    when given (the configuration refuses a thrust_max that is not the [motors] curve at
+    pwm_max), else the curve at PWM 0 and at pwm_max."""
+    assert cfg.motors is not None
+    if cfg.vehicle.has_rotor_range:
+        return cfg.vehicle.thrust_min, cfg.vehicle.thrust_max
+    return cfg.motors.thrust(0.0), cfg.motors.f_max
 
 
 def build(cfg: Config, target_name: str, out_dir: Path) -> FirmwareBuild:
@@ -171,7 +184,11 @@ def build(cfg: Config, target_name: str, out_dir: Path) -> FirmwareBuild:
         ]
         tools.run(cmd, what=f"firmware build for {target.name}")
         (work / "obj" / "defines.txt").write_text(flags)
-        replace_folder(out_dir, lambda folder: shutil.copytree(work, folder, dirs_exist_ok=True))
+
+        def fill(folder: Path) -> None:
+            shutil.copytree(work, folder, dirs_exist_ok=True)
+
+        replace_folder(out_dir, fill)
     return FirmwareBuild(target, cfg.name, out_dir)
 
 

@@ -7,7 +7,8 @@
 #   make proto BUILD=build/host         protocol and core library for the host tests
 #   make fake FW_DEFS="..." ...         the whole firmware on the fake platform, as a library
 # FW_DEFS carries the configuration's [motors] table: -DFW_THRUST_K2=.. -DFW_THRUST_K1=..
-# -DFW_PWM_MAX=.. (asmcgen.firmware passes it). Objects go to $(BUILD)/obj/, the binary to
+# -DFW_PWM_MAX=.., and the rotor range -DFW_THRUST_MIN=.. -DFW_THRUST_MAX=..
+# (asmcgen.firmware.motor_defines passes them). Objects go to $(BUILD)/obj/, the binary to
 # $(BUILD)/asmc-firmware.
 CC ?= cc
 NAME ?= ardrone2

@@ -7,7 +7,9 @@
  * The thrust curve and the PWM cap are not here: they come from the configuration's [motors]
  * table (asmcgen/configs/ardrone2.toml), which `asmcgen build` passes as -DFW_THRUST_K2,
  * -DFW_THRUST_K1 and -DFW_PWM_MAX, so that the firmware, the virtual drone and the vehicle's
- * thrust limit read one curve.
+ * thrust limit read one curve; and the rotor range the mixer keeps each rotor in, as
+ * -DFW_THRUST_MIN and -DFW_THRUST_MAX: vehicle.thrust_min/thrust_max, which the configuration
+ * refuses unless thrust_max is the curve at pwm_max (without them, the curve at the PWM limits).
  */
 #ifndef FW_CONFIG_H
 #define FW_CONFIG_H

@@ -11,19 +11,23 @@
 #include "platform.h"
 #include "sequence.h"
 
-/* The thrust curve and the PWM cap come from the configuration's [motors] table. */
+/* The thrust curve and the PWM cap come from the configuration's [motors] table, the rotor
+ * range from vehicle.thrust_min/thrust_max (which the configuration checks against the curve
+ * at pwm_max; without thrust_max, the curve at the PWM limits). */
 #if !defined(FW_THRUST_K2) || !defined(FW_THRUST_K1) || !defined(FW_PWM_MAX)
 #error "build with -DFW_THRUST_K2=... -DFW_THRUST_K1=... -DFW_PWM_MAX=... (asmcgen build passes the configuration's [motors] table)"
+#endif
+#if !defined(FW_THRUST_MIN) || !defined(FW_THRUST_MAX)
+#error "build with -DFW_THRUST_MIN=... -DFW_THRUST_MAX=... (asmcgen build passes the vehicle's rotor range)"
 #endif
 
 typedef CTRL(real) real;
 
-static mixer_params motor_params(void)
+mixer_params fw_motor_params(void)
 {
-    mixer_params p = {0.0f, 0.0f, (float)FW_THRUST_K2, (float)FW_THRUST_K1, FW_PWM_MIN,
-                      FW_PWM_MAX};
-    p.f_min = mixer_thrust(&p, p.pwm_min);
-    p.f_max = mixer_thrust(&p, p.pwm_max);
+    /* the mixer's attitude priority keeps every rotor in [thrust_min, thrust_max] */
+    mixer_params p = {(float)FW_THRUST_MIN, (float)FW_THRUST_MAX, (float)FW_THRUST_K2,
+                      (float)FW_THRUST_K1, FW_PWM_MIN, FW_PWM_MAX};
     return p;
 }
 
@@ -107,7 +111,7 @@ int fw_run(hal *h, const hal_devices *d, const fw_options *o)
     failsafe fs;
     flight fl;
     fw_loop loop;
-    const mixer_params mp = motor_params();
+    const mixer_params mp = fw_motor_params();
     int rc = HAL_OK, status = 0;
 
     plat_catch_stop_signals();

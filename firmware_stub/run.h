@@ -10,6 +10,7 @@
 #include <stdio.h>
 
 #include "hal.h"
+#include "mixer.h"
 
 typedef struct {
     uint64_t max_ticks;   /* 0: run until stopped */
@@ -17,6 +18,9 @@ typedef struct {
     const char *log_path; /* one CSV line per tick into this file, or NULL; opened (and
                              truncated) only once the HAL holds the lock */
 } fw_options;
+
+/* The mixer's parameters: the [motors] curve and PWM cap, the vehicle's rotor range. */
+mixer_params fw_motor_params(void);
 
 /* The flight loop; returns the process's exit status (0, 1 device error, 2 lock held). */
 int fw_run(hal *h, const hal_devices *d, const fw_options *o);

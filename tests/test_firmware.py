@@ -13,6 +13,8 @@ import pytest
 from asmcgen import firmware, laws
 from asmcgen.config import shipped_config_path
 
+from conftest import run_cli
+
 CDEF = """
 void mb_speed_packet(const uint16_t pwm[4], uint8_t out[5]);
 int mb_parse_speed_packet(const uint8_t in[5], uint16_t pwm[4]);
@@ -446,7 +448,7 @@ def test_motors_turn_only_when_armed_and_stop_on_a_non_finite_sample(host_firmwa
         assert status & ARMED == 0 and not u.any() and not pwm.any()
     for status, u, pwm in out[3:6]:  # armed: the controller commands
         assert status & ARMED and u[0] > 0 and pwm.min() > 0
-    for status, u, pwm in out[6:10]:  # NaN: stopped, latched
+    for status, _u, pwm in out[6:10]:  # NaN: stopped, latched
         assert status & NONFINITE and not pwm.any()
     status, u, pwm = out[11]  # disarm and re-arm clears it
     assert status & NONFINITE == 0 and pwm.min() > 0
@@ -1037,6 +1039,86 @@ def test_a_bad_motors_table_is_refused_naming_the_key(tmp_path):
         path.write_text(text.replace(old, new))
         with pytest.raises(UserError, match=key):
             laws.load_config(path)
+
+
+# A thrust curve of the test's own: F = 1e-5 pwm^2 + 1e-3 pwm, capped at PWM 400, so one rotor
+# delivers 1e-5 * 400^2 + 1e-3 * 400 = 2.0 N at most.
+CURVE = "[motors]\npwm_max = 400\nthrust_k2 = 1e-5\nthrust_k1 = 1e-3\n"
+CURVE_TOP = 1e-5 * 400**2 + 1e-3 * 400
+
+
+def _with_curve(tmp_path, vehicle_extra):
+    text = shipped_config_path("ardrone2").read_text().split("[motors]")[0]
+    text = text.replace("[vehicle]\n", "[vehicle]\n" + vehicle_extra, 1)
+    # the paper's scenario on 2 N rotors: the nominal flight may warn, the test is the mixer's
+    text = text.replace("sample_time = 0.005", "sample_time = 0.005\nstrict = false", 1)
+    path = tmp_path / "curve.toml"
+    path.write_text(text + CURVE)
+    return path
+
+
+def test_thrust_max_is_the_motor_curve_or_the_configuration_is_refused(tmp_path):
+    cfg = laws.load_config(_with_curve(tmp_path, f"thrust_max = {CURVE_TOP}\n"))
+    assert CURVE_TOP == pytest.approx(2.0, rel=1e-12)
+    assert firmware.rotor_range(cfg) == (0.0, pytest.approx(2.0, rel=1e-12))
+    defs = firmware.motor_defines(cfg)
+    assert "-DFW_THRUST_MIN=0.0" in defs and "-DFW_THRUST_MAX=2.0" in defs
+    # without thrust_max the mixer's range is the curve at PWM 0 and at pwm_max
+    bare = laws.load_config(_with_curve(tmp_path, ""))
+    assert firmware.rotor_range(bare) == (0.0, pytest.approx(2.0, rel=1e-12))
+    # thrust_max beyond what the curve gives at pwm_max: one line, exit 2, nothing written
+    path = _with_curve(tmp_path, "thrust_max = 2.1\n")
+    r = run_cli("generate", path, "-o", tmp_path / "out")
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert "vehicle.thrust_max: 2.1 N is not the [motors] curve's 2 N at pwm_max = 400" in r.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_the_firmware_mixer_keeps_each_rotor_in_the_vehicles_thrust_range(tmp_path):
+    """The firmware built from the configuration: its mixer's range is vehicle.thrust_min
+    (0.3 N, an idle floor above the curve's 0 at PWM 0) to thrust_max (the curve's 2 N at
+    PWM 400); a collective beyond it is clamped there with the attitude kept, and the PWMs are
+    the curve inverted."""
+    cfg = laws.load_config(_with_curve(tmp_path, "thrust_max = 2.0\nthrust_min = 0.3\n"))
+    from asmcgen.codegen.render import write_atomically
+    from asmcgen.pipeline import generate
+
+    write_atomically(generate(cfg)[1], tmp_path / "ctrl")
+    subprocess.run(
+        [
+            "make",
+            "-s",
+            "-C",
+            str(firmware.firmware_dir()),
+            "fake",
+            f"BUILD={tmp_path / 'fw'}",
+            f"CONTROLLER_DIR={tmp_path / 'ctrl'}",
+            f"NAME={cfg.name}",
+            f"FW_DEFS={' '.join(firmware.motor_defines(cfg))}",
+        ],
+        check=True,
+        capture_output=True,
+    )
+    ffi = cffi.FFI()
+    ffi.cdef(
+        "typedef struct { float f_min, f_max; float k2, k1; uint16_t pwm_min, pwm_max; }"
+        " mixer_params; mixer_params fw_motor_params(void);"
+        " uint32_t mixer_forces(const mixer_params *p, const float U[4], float F[4]);"
+        " uint16_t mixer_pwm(const mixer_params *p, float F);"
+    )
+    lib = ffi.dlopen(str(tmp_path / "fw" / "libfwfake.so"))
+    p = ffi.new("mixer_params *", lib.fw_motor_params())
+    assert (p.f_min, p.f_max) == (pytest.approx(0.3, rel=1e-6), pytest.approx(2.0, rel=1e-6))
+    F = ffi.new("float[4]")
+    # 10 N asked of four 2 N rotors, with a roll moment: attitude kept, collective clamped
+    assert lib.mixer_forces(p, [10.0, 0.4, 0.0, 0.0], F) != 0
+    assert max(F) == pytest.approx(2.0, rel=1e-6) and min(F) == pytest.approx(1.8, rel=1e-6)
+    # nothing asked: every rotor at the idle floor
+    lib.mixer_forces(p, [0.0, 0.0, 0.0, 0.0], F)
+    assert list(F) == [pytest.approx(0.3, rel=1e-6)] * 4
+    # PWMs from the curve: 2 N at 400; 0.3 N where 1e-5 x^2 + 1e-3 x = 0.3
+    idle = (-1e-3 + math.sqrt(1e-6 + 4 * 1e-5 * 0.3)) / (2 * 1e-5)
+    assert lib.mixer_pwm(p, 2.0) == 400 and lib.mixer_pwm(p, 0.3) == round(idle) == 130
 
 
 def test_a_firmware_build_without_a_motors_table_is_refused(tmp_path):
