@@ -84,7 +84,8 @@ def cmd_sil(args) -> int:
 
 
 def cmd_simulate(args) -> int:
-    from .plots import paper_figures  # matplotlib is slow to import; only this command needs it
+    # matplotlib is slow to import; only this command needs it
+    from .plots import paper_figures, projection_bounds
 
     cfg = laws.load_config(args.config)
     scenario = scenario_of(cfg, args.scenario)
@@ -110,6 +111,10 @@ def cmd_simulate(args) -> int:
                 Path(tmp),
                 f"{cfg.name} ({cfg.law}, C)",
                 cfg.vehicle if cfg.law == "asmc" else None,
+                estimate_bounds=projection_bounds(cfg.params) if cfg.law == "asmc" else None,
+                limits=(cfg.guards.u_min, cfg.guards.u_max),
+                bounds=scenario.bounds,
+                window=scenario.window,
             )
             files = {p.name: p.read_bytes() for p in paths}
         write_atomically(files, out)

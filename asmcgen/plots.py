@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 import numpy as np
@@ -60,24 +62,53 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
+def projection_bounds(params: Mapping[str, Any]) -> dict[str, tuple[float, float]]:
+    """estimate name -> (lower, upper) of the ASMC section's opt-in projection: beta_min and
+    beta_max of beta1..beta8, [0, delta_max] of delta1..delta4; {} where it is off."""
+    out: dict[str, tuple[float, float]] = {}
+    if params.get("beta_min") and params.get("beta_max"):
+        for i, (lo, hi) in enumerate(zip(params["beta_min"], params["beta_max"]), 1):
+            out[f"beta{i}_hat"] = (float(lo), float(hi))
+    if params.get("delta_max"):
+        for i, hi in enumerate(params["delta_max"], 1):
+            out[f"delta{i}_hat"] = (0.0, float(hi))
+    return out
+
+
 def estimates_figure(
-    tr: Trajectory, prefix: str, title: str, path: Path, vehicle: Vehicle | None = None
+    tr: Trajectory,
+    prefix: str,
+    title: str,
+    path: Path,
+    vehicle: Vehicle | None = None,
+    bounds: Mapping[str, tuple[float, float]] | None = None,
 ) -> Path:
     """Figs. 3 and 4: the estimates whose names start with `prefix`, in their units; with
-    `vehicle`, the nominal beta each estimate of beta1..beta8 would approach (dashed). Remark 4:
-    the estimates need not converge to them."""
+    `vehicle`, the nominal beta each estimate of beta1..beta8 would approach (dashed; Remark 4:
+    the estimates need not converge to them); with `bounds` (`projection_bounds`), the interval
+    the projection keeps each estimate in (dotted)."""
     idx = [i for i, n in enumerate(tr.estimate_names) if n.startswith(prefix)]
     fig, axs = _grid(len(idx), title)
     nominal = dict(zip((f"beta{i}_hat" for i in range(1, 9)), lumped(vehicle))) if vehicle else {}
+    bounds = bounds or {}
     for ax, i in zip(axs, idx):
         name = tr.estimate_names[i]
+        unit = ESTIMATE_UNITS.get(name, "")
         ax.plot(tr.t, tr.estimates[:, i], label="estimate")
         if name in nominal:
             ax.axhline(
-                nominal[name], color="k", ls="--", lw=1, label=f"nominal {nominal[name]:.4g}"
+                nominal[name],
+                color="k",
+                ls="--",
+                lw=1,
+                label=f"nominal {nominal[name]:.4g} {unit}".rstrip(),
             )
+        if name in bounds:
+            lo, hi = bounds[name]
+            ax.axhline(lo, color="tab:red", ls=":", lw=1, label=f"projection {lo:.4g}..{hi:.4g}")
+            ax.axhline(hi, color="tab:red", ls=":", lw=1, label="_projection upper")
+        if name in nominal or name in bounds:
             ax.legend(fontsize=7)
-        unit = ESTIMATE_UNITS.get(name)
         ax.set_title(name.replace("_hat", " estimate") + (f" [{unit}]" if unit else ""), fontsize=9)
     for ax in axs[-min(len(idx), 4) :]:
         ax.set_xlabel("t [s]")
@@ -95,23 +126,37 @@ def commands_figure(
     path: Path,
     window: tuple[float, float] | None = None,
     scale_after: float = 0.0,
+    limits: tuple[tuple[float, ...], tuple[float, ...]] | None = None,
 ) -> Path:
     """Fig. 5: the control inputs U1..U4 of one or more runs, optionally over a time window.
     With `scale_after`, the axes fit the signals from that time on, so that the initial peak of
-    a step (noted in the title) does not flatten the rest."""
+    a step (noted in the title) does not flatten the rest. With `limits` (guards.u_min, u_max),
+    each command's limits as horizontal lines, inside the axis: how much of the rotors'
+    authority a command uses is what they show."""
     fig, axs = _grid(4, title)
     for label, tr in runs.items():
         m = slice(None) if window is None else (tr.t >= window[0]) & (tr.t <= window[1])
         for i, ax in enumerate(axs):
             ax.plot(tr.t[m], tr.u[m, i], lw=0.8, label=label)
+    have_limits = limits is not None and bool(limits[0]) and bool(limits[1])
     for i, ax in enumerate(axs):
         name = f"U{i + 1} [N]"
+        edges: list[float] = []
+        if have_limits:
+            assert limits is not None
+            edges = [float(limits[0][i]), float(limits[1][i])]
+            ax.axhline(edges[0], color="tab:red", ls=":", lw=1, label=f"limits {edges[0]:.4g}")
+            ax.axhline(edges[1], color="tab:red", ls=":", lw=1, label=f"_limit {edges[1]:.4g}")
+            name += f", limits [{edges[0]:.4g}, {edges[1]:.4g}]"
         if scale_after:
             late = np.concatenate([tr.u[tr.t >= scale_after, i] for tr in runs.values()])
             late = late[np.isfinite(late)]  # a diverged run leaves gaps, not a NaN axis
             peak = max(float(np.abs(tr.u[:, i]).max()) for tr in runs.values())
-            _fit(ax, late)
+            _fit(ax, np.concatenate([late, edges]))
             name += f", axis from t = {scale_after:g} s (peak |U| {peak:.4g})"
+        elif edges:
+            every = np.concatenate([tr.u[:, i] for tr in runs.values()] + [np.array(edges)])
+            _fit(ax, every)
         ax.set_title(name, fontsize=9)
         ax.set_xlabel("t [s]")
     if len(runs) > 1:
@@ -119,10 +164,17 @@ def commands_figure(
     return _save(fig, path)
 
 
-def tracking_figure(runs: dict[str, Trajectory], title: str, path: Path) -> Path:
+def tracking_figure(
+    runs: dict[str, Trajectory],
+    title: str,
+    path: Path,
+    bounds: tuple[float, ...] | None = None,
+    window: tuple[float, float] | None = None,
+) -> Path:
     """Figs. 6 and 8: altitude and attitude of one or more runs against the reference (top
     row), and the tracking errors e = x_d - x on their own axes (bottom row): an 8 m step and a
-    millimetre error do not share a scale."""
+    millimetre error do not share a scale. With `bounds` (the scenario's, over its `window`,
+    default the whole flight), +-bound as horizontal lines on each error axis, inside it."""
     fig, grid = plt.subplots(2, 4, figsize=(16.8, 5.6), sharex=True, squeeze=False)
     fig.suptitle(title)
     first = next(iter(runs.values()))
@@ -137,12 +189,20 @@ def tracking_figure(runs: dict[str, Trajectory], title: str, path: Path) -> Path
         late = np.concatenate(
             [tr.tracking_error()[tr.t >= 0.25 * tr.t[-1], i] for tr in runs.values()]
         )
+        if bounds is not None:
+            b = float(bounds[i])
+            span = window if window is not None else (float(first.t[0]), float(first.t[-1]))
+            ex.plot(span, [b, b], color="tab:red", ls=":", lw=1, label=f"bound +-{b:g}")
+            ex.plot(span, [-b, -b], color="tab:red", ls=":", lw=1, label="_bound lower")
+            late = np.concatenate([late, [-b, b]])
         if _fit(ex, late):  # the initial step would flatten the rest: fit the last 3 quarters
             ex.set_title(
                 f"error e_{name} [{unit}], axis from t = {0.25 * first.t[-1]:g} s", fontsize=9
             )
         ex.set_xlabel("t [s]")
     grid[0, 0].legend(fontsize=8)
+    if bounds is not None:
+        grid[1, 0].legend(fontsize=7)
     return _save(fig, path)
 
 
@@ -158,9 +218,19 @@ def noise_figure(t, noise, names: tuple[str, ...], title: str, path: Path) -> Pa
 
 
 def paper_figures(
-    tr: Trajectory, out: Path, label: str, vehicle: Vehicle | None = None
+    tr: Trajectory,
+    out: Path,
+    label: str,
+    vehicle: Vehicle | None = None,
+    *,
+    estimate_bounds: Mapping[str, tuple[float, float]] | None = None,
+    limits: tuple[tuple[float, ...], tuple[float, ...]] | None = None,
+    bounds: tuple[float, ...] | None = None,
+    window: tuple[float, float] | None = None,
 ) -> list[Path]:
-    """The figures of `asmcgen simulate`; the commands zoomed as `asmcgen paper` zooms them."""
+    """The figures of `asmcgen simulate`; the commands zoomed as `asmcgen paper` zooms them.
+    Optional lines: the estimates' nominal values (`vehicle`) and projection (`estimate_bounds`),
+    the command limits, the scenario's tracking bounds over its window."""
     return [
         estimates_figure(
             tr,
@@ -168,6 +238,7 @@ def paper_figures(
             f"{label}: estimates of beta1..beta8 (cf. Fig. 3)",
             out / "fig3_beta_estimates.png",
             vehicle,
+            estimate_bounds,
         ),
         estimates_figure(
             tr,
@@ -175,14 +246,22 @@ def paper_figures(
             f"{label}: estimates of delta1..delta4 (cf. Fig. 4)",
             out / "fig4_delta_estimates.png",
             vehicle,
+            estimate_bounds,
         ),
         commands_figure(
             {label: tr},
             f"{label}: control inputs (cf. Fig. 5)",
             out / "fig5_commands.png",
             scale_after=COMMANDS_SCALE_AFTER,
+            limits=limits,
         ),
-        tracking_figure({label: tr}, f"{label}: tracking (cf. Fig. 6)", out / "fig6_tracking.png"),
+        tracking_figure(
+            {label: tr},
+            f"{label}: tracking (cf. Fig. 6)",
+            out / "fig6_tracking.png",
+            bounds,
+            window,
+        ),
     ]
 
 

@@ -731,6 +731,32 @@ FIGURES = (
 FIGURE_RUNS = ("asmc", "lqr", "adrc")  # the controllers of Figs. 5, 6 and 8
 
 
+def estimate_figures(base: Config, asmc: Trajectory, out: Path) -> list[Path]:
+    """Figs. 3 and 4 of the study: ASMC's estimates with the nominal values of CONFIG's vehicle
+    (beta0 of the nominal vehicle) and the projection where CONFIG has one."""
+    from . import plots
+
+    projection = plots.projection_bounds(base.law_sections.get("asmc", {}))
+    return [
+        plots.estimates_figure(
+            asmc,
+            "beta",
+            "ASMC: estimates of beta1..beta8 (cf. Fig. 3)",
+            out / FIGURES[0][0],
+            base.vehicle,
+            projection,
+        ),
+        plots.estimates_figure(
+            asmc,
+            "delta",
+            "ASMC: estimates of delta1..delta4 (cf. Fig. 4)",
+            out / FIGURES[1][0],
+            base.vehicle,
+            projection,
+        ),
+    ]
+
+
 def write_outputs(
     st: Study, scenario: Scenario, plant_kind: str, seed: int, out: Path
 ) -> dict[str, dict[str, tuple[StepMetrics, CommandMetrics]]]:
@@ -758,22 +784,20 @@ def write_outputs(
     nominal = {LABELS[c]: by[f"nominal-{c}"].trajectory for c in FIGURE_RUNS}
     noisy = {LABELS[c]: by[f"noise-{c}"].trajectory for c in FIGURE_RUNS}
     asmc = by["nominal-asmc"].trajectory
-    plots.estimates_figure(
-        asmc, "beta", "ASMC: estimates of beta1..beta8 (cf. Fig. 3)", out / FIGURES[0][0]
-    )
-    plots.estimates_figure(
-        asmc, "delta", "ASMC: estimates of delta1..delta4 (cf. Fig. 4)", out / FIGURES[1][0]
-    )
+    estimate_figures(st.base, asmc, out)
     plots.commands_figure(
         nominal,
         "Control inputs, baselines at matched effort (cf. Fig. 5)",
         out / FIGURES[2][0],
         scale_after=0.5,
+        limits=(st.base.guards.u_min, st.base.guards.u_max),
     )
     plots.tracking_figure(
         nominal,
         "Tracking under sin(t) disturbances, baselines at matched effort (cf. Fig. 6)",
         out / FIGURES[3][0],
+        scenario.bounds,
+        scenario.window,
     )
     plots.noise_figure(
         asmc.t, st.noise, MEASUREMENT_FIELDS, "Measurement noise (cf. Fig. 7)", out / FIGURES[4][0]
@@ -782,6 +806,8 @@ def write_outputs(
         noisy,
         "Tracking under measurement noise, baselines at matched effort (cf. Fig. 8)",
         out / FIGURES[5][0],
+        scenario.bounds,
+        scenario.window,
     )
     plots.commands_figure(
         {"sat(s/Phi)": asmc, "sgn(s)": by["sign-asmc_sign"].trajectory},
