@@ -47,10 +47,12 @@ from typing import Any
 
 from .config import (
     GUARDS_SCHEMA,
+    MOTORS_SCHEMA,
     SCENARIO_SCHEMA,
     TOP_SCHEMA,
     VEHICLE_SCHEMA,
     Field,
+    Motors,
     Vehicle,
     parse_section,
     read_toml,
@@ -324,13 +326,19 @@ def tune(raw: dict[str, Any], source: str) -> str:
     unknown = (
         set(raw)
         - set(TOP_SCHEMA)
-        - {"vehicle", "guards", "asmc", "tuning", "lqr", "adrc", "scenario"}
+        - {"vehicle", "guards", "asmc", "tuning", "lqr", "adrc", "scenario", "motors"}
     )
     if unknown:
         raise UserError(f"{source}: {sorted(unknown)[0]}: unknown key for `asmcgen tune`")
     if "vehicle" not in raw:
         raise UserError(f"{source}: [vehicle]: missing section (Table 1 parameters)")
     vehicle_raw = raw["vehicle"]
+    motors = None
+    if "motors" in raw:
+        motors = Motors(**parse_section(raw["motors"], MOTORS_SCHEMA, "motors.", source))
+        if isinstance(vehicle_raw, dict) and "thrust_max" not in vehicle_raw:
+            # one thrust range: the curve's top is the rotor's (the firmware's mixer uses it)
+            vehicle_raw = {**vehicle_raw, "thrust_max": motors.f_max}
     if isinstance(vehicle_raw, dict) and "thrust_max" not in vehicle_raw:
         raise UserError(
             f"{source}: vehicle.thrust_max: missing; `asmcgen tune` needs the most "
@@ -389,7 +397,11 @@ def tune(raw: dict[str, Any], source: str) -> str:
             out.append(f"{key} = {_fmt(raw[key])}")
     out += ["", "[vehicle]"]
     for key in VEHICLE_SCHEMA:
-        if key in vehicle_raw:
+        if key == "thrust_max" and motors is not None and key not in raw["vehicle"]:
+            out.append(
+                f"{key} = {_fmt(vd[key])}  # N: the [motors] curve at pwm_max = {motors.pwm_max:g}"
+            )
+        elif key in vehicle_raw:
             out.append(f"{key} = {_fmt(vd[key])}")
         elif key == "thrust_min":
             out.append(f"{key} = {_fmt(vd[key])}  # the default: a rotor can stop")
@@ -440,7 +452,7 @@ def tune(raw: dict[str, Any], source: str) -> str:
                 key, _fmt(list(hi)), "U1 <= 4 thrust_max; U2, U3, U4 <= 2 (thrust_max - thrust_min)"
             )
     out += _scenario_lines(raw, source)
-    for section in ("lqr", "adrc"):
+    for section in ("motors", "lqr", "adrc"):
         if section in raw:
             out += ["", f"[{section}]"] + [f"{k} = {_fmt(x)}" for k, x in raw[section].items()]
     return "\n".join(out) + "\n"

@@ -186,6 +186,27 @@ def test_the_altitude_slope_comment_names_the_limit_that_binds(tmp_path, thrust_
     assert min(falling, climbing) == pytest.approx(accel)
 
 
+def test_a_motor_curve_gives_the_rotors_thrust_range(tmp_path):
+    """[motors] without thrust_max: the rotor delivers the curve at pwm_max, here
+    5e-5 * 400^2 + 2.5e-3 * 400 = 9 N, the hexa's own thrust_max; so the same gains and limits
+    come out, and [motors] goes into OUT, which loads (its thrust_max agrees with the curve)."""
+    from asmcgen import tune as tunemod
+
+    curve = "[motors]\npwm_max = 400\nthrust_k2 = 5e-5\nthrust_k1 = 2.5e-3\n"
+    text = HEXA.replace("thrust_max = 9.0             # N per rotor\n", "") + curve
+    assert "thrust_max" not in text
+    tuned = tomllib.loads(tunemod.tune(tomllib.loads(text), "motors.toml"))
+    plain = tomllib.loads(tunemod.tune(tomllib.loads(HEXA), "hexa.toml"))
+    assert tuned["vehicle"]["thrust_max"] == pytest.approx(9.0, rel=1e-12)
+    assert tuned["motors"] == {"pwm_max": 400, "thrust_k2": 5e-5, "thrust_k1": 2.5e-3}
+    for section in ("asmc", "guards"):
+        for key, value in plain[section].items():
+            assert tuned[section][key] == pytest.approx(value, rel=1e-9), (section, key)
+    path = tmp_path / "out.toml"
+    path.write_text(tunemod.tune(tomllib.loads(text), "motors.toml"))
+    assert laws.load_config(path).motors.f_max == pytest.approx(9.0, rel=1e-12)
+
+
 def test_values_given_in_the_input_are_kept(tmp_path):
     text = HEXA + "[asmc]\nc = [0.5, 3, 3, 2]\n"
     raw = tomllib.loads(_tuned(tmp_path, text).read_text())
