@@ -142,21 +142,27 @@ def test_the_tuned_values_follow_the_rule_of_the_sampled_dynamics(tmp_path):
     assert pipeline.generate(cfg)[1]
 
 
+def _tune_text(text):
+    """`tune`'s output in this process (the design checks of the CLI path are tested above)."""
+    from asmcgen import tune as tunemod
+
+    return tunemod.tune(tomllib.loads(text), "in.toml")
+
+
 def _toml(x):
     return "[" + ", ".join(map(repr, x)) + "]" if isinstance(x, list) else repr(x)
 
 
-def test_the_cosine_floor_is_where_the_rotors_stop_carrying_the_weight(tmp_path):
+def test_the_cosine_floor_is_where_the_rotors_stop_carrying_the_weight():
     """1.9 kg on four 9 N rotors: at |cos phi cos theta| = 1.9 * 9.81 / 36 the full thrust
-    36 N just holds the weight; the floor sits there, and the nominal flight is unchanged by it
-    (its 0.2 rad tilts keep the cosine at 0.96)."""
-    cfg = laws.load_config(_tuned(tmp_path))
+    36 N just holds the weight; the floor sits there (the scenario's 0.2 rad tilts keep the
+    cosine at 0.96, far above it)."""
+    cfg = _parse(tomllib.loads(_tune_text(HEXA)))
     assert cfg.guards.cos_floor == pytest.approx(1.9 * 9.81 / 36.0, rel=1e-9)
     assert cfg.guards.nonfinite is True
     # a vehicle with a thrust-to-weight ratio of 12 keeps the default floor
     strong = HEXA.replace("thrust_max = 9.0", "thrust_max = 56.0")
-    raw = tomllib.loads(_tuned(tmp_path, strong).read_text())
-    assert raw["guards"]["cos_floor"] == 0.1
+    assert tomllib.loads(_tune_text(strong))["guards"]["cos_floor"] == 0.1
 
 
 @pytest.mark.parametrize(
@@ -167,12 +173,12 @@ def test_the_cosine_floor_is_where_the_rotors_stop_carrying_the_weight(tmp_path)
     ],
     ids=["climbing", "falling"],
 )
-def test_the_altitude_slope_comment_names_the_limit_that_binds(tmp_path, thrust_min, accel):
+def test_the_altitude_slope_comment_names_the_limit_that_binds(thrust_min, accel):
     """An 8 m step makes the rotors bound c1 = sqrt(a / (2 * 8)); a is the smaller of climbing
     (4 thrust_max/m - g) and falling (g - 4 thrust_min/m, gravity, not the rotors)."""
     text = HEXA.replace("thrust_max = 9.0", f"thrust_max = 9.0\nthrust_min = {thrust_min}")
     text += "[tuning]\nstep = [8.0, 0.2, 0.2, 0.2]\n"
-    out = _tuned(tmp_path, text).read_text()
+    out = _tune_text(text)
     c1 = tomllib.loads(out)["asmc"]["c"][0]
     assert c1 == pytest.approx(math.sqrt(accel / 16.0), rel=1e-9)
     lines = out.splitlines()
