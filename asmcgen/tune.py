@@ -36,6 +36,11 @@ parameter that divides the channel's command, Sec. 3), in the terms of the paper
    while |s| is at the boundary layer.
 6. Command limits. U1 in [4 thrust_min, 4 thrust_max]; U2, U3, U4 (two rotors minus two, eq. 5)
    in +-2 (thrust_max - thrust_min).
+7. Guards. cos_floor = max(0.1, m g / (4 thrust_max)): below that tilt cosine the hover thrust
+   m g / (cos phi cos theta) is more than four rotors deliver, so dividing by a smaller cosine
+   only saturates U1. The non-finite guard stays on.
+8. The scenario. OUT writes the duration, window and bounds it is judged by (the defaults
+   where IN leaves them out); without [scenario], a comment names the paper's section 4.1.
 """
 
 from __future__ import annotations
