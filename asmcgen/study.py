@@ -814,6 +814,7 @@ def write_outputs(
         "ASMC inputs with sat and with sgn (Remark 1)",
         out / FIGURES[6][0],
         scale_after=0.5,
+        limits=(st.base.guards.u_min, st.base.guards.u_max),
     )
     plots.tradeoff_figure(
         tradeoff_fronts(front_rows),
