@@ -23,7 +23,6 @@ from __future__ import annotations
 import hashlib
 import os
 import shutil
-import subprocess
 import tempfile
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -32,6 +31,7 @@ import casadi as ca
 import cffi
 import numpy as np
 
+from . import tools
 from .build import host_compiler
 from .codegen.printer import Printer
 from .codegen.render import C_STANDARD
@@ -148,10 +148,12 @@ def _source(program: Program, scenario: Scenario) -> str:
     x = ca.vertcat(*[ca.SX.sym(f"x[{i}]") for i in range(8)])
     U = ca.vertcat(*[ca.SX.sym(f"U[{i}]") for i in range(4)])
     t, h = ca.SX.sym("t"), ca.SX.sym("h")
-    v = Vehicle(*[ca.SX.sym(f"v[{i}]") for i in range(len(VEHICLE_FIELDS))])
+    # The vehicle's fields as CasADi symbols: the printed flight takes them as inputs.
+    v = Vehicle(*[ca.SX.sym(f"v[{i}]") for i in range(len(VEHICLE_FIELDS))])  # type: ignore[arg-type]
     Usat = rotor_saturation(v, U)
     dist = lambda tt: ca.vertcat(*scenario.disturbance(tt)[2:])  # noqa: E731 (dz, dphi, ...)
-    x_next = rk4_expr(lambda xx, tt: paper_xdot(v, xx, Usat, dist(tt)), x, t, h, 1)
+    # h, the step, is a symbol too (an input of the printed step)
+    x_next = rk4_expr(lambda xx, tt: paper_xdot(v, xx, Usat, dist(tt)), x, t, h, 1)  # type: ignore[arg-type]
     plant_printer = Printer(
         real="double", precision="double", helper_prefix="plant_", temp_prefix="b"
     )
@@ -200,9 +202,7 @@ def _runner(source: str):
                 str(own / lib.name),
                 "-lm",
             ]
-            proc = subprocess.run(cmd, capture_output=True, text=True)
-            if proc.returncode != 0:
-                raise RuntimeError(f"compiling the nominal flight failed:\n{proc.stderr}")
+            tools.run(cmd, what="compiling the nominal flight")
             os.replace(own / lib.name, lib)  # atomic: other processes never see half a file
         finally:
             shutil.rmtree(own, ignore_errors=True)
@@ -315,6 +315,7 @@ def findings(cfg: Config, program: Program, scenario: Scenario | None = None) ->
     where += ", rotors saturated)" if cfg.vehicle.has_rotor_range else ")"
     if fl.diverged_at is not None:
         i = fl.diverged_channel
+        assert i is not None  # set together with diverged_at
         e, lim, u = fl.max_error[i], DIVERGED[i], UNITS[i]
         if not e <= lim:
             how = f"|e_{AXES[i]}| = {e:.3g} {u}, beyond {lim:g} {u}"
@@ -329,8 +330,9 @@ def findings(cfg: Config, program: Program, scenario: Scenario | None = None) ->
             Finding(
                 gains[i].split(",")[0].strip(),
                 (
-                    f"{where} diverges in {AXES[i]} at t = {fl.diverged_at:.4g} s ({how}), with the "
-                    f"per-channel checks of k and c passed; the loop is shaped by {gains[i]}"
+                    f"{where} diverges in {AXES[i]} at t = {fl.diverged_at:.4g} s ({how}), "
+                    f"with the per-channel checks of k and c passed; the loop is shaped by "
+                    f"{gains[i]}"
                 ),
             )
         )
@@ -340,15 +342,15 @@ def findings(cfg: Config, program: Program, scenario: Scenario | None = None) ->
         lo, hi = 4 * v.thrust_min, 4 * v.thrust_max
         moment = 2 * (v.thrust_max - v.thrust_min)
         allowed = (hi, moment, moment, moment)
-        for i, (u, a) in enumerate(zip(fl.max_command, allowed)):
-            if u > a * (1 + 1e-9):
+        for i, (peak, a) in enumerate(zip(fl.max_command, allowed)):
+            if peak > a * (1 + 1e-9):
                 out.append(
                     Finding(
                         "vehicle.thrust_max",
                         (
-                            f"{where}: peak |U{i + 1}| = {u:.4g} N exceeds the {a:.4g} N that four "
-                            f"rotors of thrust_max = {v.thrust_max:g} N can deliver; the rotors "
-                            f"saturate (set guards.u_min/u_max, or `asmcgen tune` the gains)"
+                            f"{where}: peak |U{i + 1}| = {peak:.4g} N exceeds the {a:.4g} N that "
+                            f"four rotors of thrust_max = {v.thrust_max:g} N can deliver; the "
+                            f"rotors saturate (set guards.u_min/u_max, or `asmcgen tune` the gains)"
                         ),
                         severity="warning",
                     )
