@@ -37,7 +37,8 @@ MAX_CONFIG_BYTES = 1 << 20
 # it prints as a literal that overflows to infinity or flushes to zero or a subnormal.
 FLT_MIN = 1.1754943508222875e-38
 FLT_MAX = 3.4028234663852886e38
-# The shortest step accepted: every flight, the design check's included, takes duration / step steps.
+# The shortest step accepted: every flight, the design check's included, takes duration / step
+# steps.
 MIN_SAMPLE_TIME = 1e-5
 
 
@@ -45,8 +46,9 @@ MIN_SAMPLE_TIME = 1e-5
 class Field:
     """One key of a section: what it holds and which values are acceptable.
 
-    kind: "real" (one number), "reals" (a list of `length` numbers), "choice" (one of `choices`),
-    "identifier" (a C identifier), "boolean". domain: "any", "positive" or "nonnegative".
+    kind: "real" (one number), "reals" (a list of `length` numbers), "rows" (a list of lists of
+    `length` numbers each), "choice" (one of `choices`), "identifier" (a C identifier),
+    "boolean". domain: "any", "positive" or "nonnegative".
     `default` None means the key is required.
     """
 
@@ -67,6 +69,8 @@ def _describe(f: Field) -> str:
         return f"a finite {what}number"
     if f.kind == "reals":
         return f"a list of {f.length} finite {what}numbers"
+    if f.kind == "rows":
+        return f"a list of rows of {f.length} finite {what}numbers each"
     if f.kind == "choice":
         return "one of " + ", ".join(f'"{c}"' for c in f.choices)
     if f.kind == "boolean":
@@ -125,6 +129,11 @@ def _check_value(value: Any, f: Field, where: str) -> Any:
                 )
             out.append(x)
         return tuple(out)
+    if f.kind == "rows":
+        if not isinstance(value, list):
+            raise bad
+        row = replace(f, kind="reals")
+        return tuple(_check_value(item, row, f"{where}[{i}]") for i, item in enumerate(value))
     if f.kind == "choice":
         if value not in f.choices:
             raise bad
@@ -153,6 +162,11 @@ def _unknown_key(key: str, known: list[str], where: str) -> UserError:
     hint = same_letters or difflib.get_close_matches(key, known, n=1)
     more = f" (did you mean '{hint[0]}'?)" if hint else ""
     return UserError(f"{where}: unknown key '{key}'{more}; known keys: {', '.join(known)}")
+
+
+def _plain(value: Any) -> Any:
+    """Tuples (of tuples) as lists, for JSON."""
+    return [_plain(v) for v in value] if isinstance(value, tuple) else value
 
 
 def parse_section(raw: Any, schema: Schema, prefix: str, source: str) -> dict[str, Any]:
@@ -252,9 +266,12 @@ GUARDS_SCHEMA: dict[str, Field] = {
 }
 
 
-# The configuration's own scenario (`[scenario]`, optional): per channel z, phi, theta, psi the
-# reference x_d(t) = step + ramp t + amplitude sin(frequency t); per disturbance channel x, y, z,
-# phi, theta, psi the acceleration d(t) = disturbance sin(disturbance_frequency t).
+# The configuration's own scenarios (`[scenario]`, or several as `[[scenario]]`, optional): per
+# channel z, phi, theta, psi the reference x_d(t) = step + ramp t + amplitude sin(frequency t) +
+# the waypoints' quintic blend (`reference.py`); per disturbance channel x, y, z, phi, theta, psi
+# the acceleration d(t) = disturbance sin(disturbance_frequency t).
+# The waypoints a scenario may list: the batch loop in C scans them at every step.
+MAX_WAYPOINTS = 256
 SCENARIO_SCHEMA: dict[str, Field] = {
     "name": Field("identifier", "the scenario's name (`--scenario NAME`)", default="custom"),
     "duration": Field("real", "s, the flight's length", domain="positive", default=20.0),
@@ -276,6 +293,14 @@ SCENARIO_SCHEMA: dict[str, Field] = {
     ),
     "frequency": Field(
         "reals", "rad/s, its angular frequency", length=4, domain="nonnegative", default=(0.0,) * 4
+    ),
+    "waypoints": Field(
+        "rows",
+        "rows [t (s), z (m), phi, theta, psi (rad)], t increasing: the reference passes through "
+        "them with a quintic rest-to-rest blend between consecutive rows, added to the other "
+        "terms (none: no waypoints)",
+        length=5,
+        default=(),
     ),
     "disturbance": Field(
         "reals",
@@ -403,7 +428,10 @@ class Config:
     guards: Guards = Guards()
     law_sections: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     source: str = "<defaults>"
-    scenario: Mapping[str, Any] | None = None  # [scenario], when the file has one
+    scenario: Mapping[str, Any] | None = (
+        None  # the scenario flown by default, when the file has one
+    )
+    scenarios: tuple[Mapping[str, Any], ...] = ()  # all of [scenario] or [[scenario]], in order
     motors: Motors | None = None  # the optional [motors] table
 
     @property
@@ -416,7 +444,16 @@ class Config:
         top = {
             f.name: getattr(self, f.name)
             for f in fields(self)
-            if f.name not in ("vehicle", "guards", "law_sections", "source", "scenario", "motors")
+            if f.name
+            not in (
+                "vehicle",
+                "guards",
+                "law_sections",
+                "source",
+                "scenario",
+                "scenarios",
+                "motors",
+            )
         }
         top["vehicle"] = {f.name: getattr(self.vehicle, f.name) for f in fields(self.vehicle)}
         if not self.vehicle.has_rotor_range:  # absent keys keep the hash of older files
@@ -426,9 +463,11 @@ class Config:
             for f in fields(self.guards)
         }
         if self.scenario is not None:  # absent: the hash of older files is unchanged
-            top["scenario"] = {
-                k: list(v) if isinstance(v, tuple) else v for k, v in self.scenario.items()
-            }
+            own = [
+                {k: _plain(v) for k, v in sc.items() if k != "waypoints" or v}
+                for sc in (self.scenarios or (self.scenario,))
+            ]
+            top["scenario"] = own[0] if len(own) == 1 else own
         if self.motors is not None:
             top["motors"] = {f.name: getattr(self.motors, f.name) for f in fields(self.motors)}
         for law, section in sorted(self.law_sections.items()):
@@ -438,6 +477,59 @@ class Config:
     def sha256(self) -> str:
         text = json.dumps(self.normalized(), sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()
+
+
+def parse_scenario(raw: Any, source: str, prefix: str = "scenario.") -> dict[str, Any]:
+    """One validated scenario table: defaults filled in, the window resolved, the waypoints'
+    times checked."""
+    sc = parse_section(raw, SCENARIO_SCHEMA, prefix, source)
+    if sc["name"] == "paper":
+        raise UserError(
+            f"{source}: {prefix}name: 'paper' is the paper's scenario; give yours another name"
+        )
+    w = sc["window"] or (sc["duration"] / 2, sc["duration"])
+    if not 0 <= w[0] < w[1] <= sc["duration"]:
+        raise UserError(
+            f"{source}: {prefix}window: expected 0 <= start < end <= duration "
+            f"= {sc['duration']:g}, got {list(w)}"
+        )
+    sc["window"] = tuple(w)
+    rows = sc["waypoints"]
+    if len(rows) > MAX_WAYPOINTS:
+        raise UserError(
+            f"{source}: {prefix}waypoints: {len(rows)} rows, at most {MAX_WAYPOINTS} are accepted"
+        )
+    for j, row in enumerate(rows):
+        where = f"{source}: {prefix}waypoints[{j}][0]"
+        if not 0 <= row[0] <= sc["duration"]:
+            raise UserError(
+                f"{where}: t = {row[0]:g} s is outside the flight [0, {sc['duration']:g}] s"
+            )
+        if j and not row[0] > rows[j - 1][0]:
+            raise UserError(
+                f"{where}: t = {row[0]:g} s is not after the previous waypoint's "
+                f"{rows[j - 1][0]:g} s; times must increase"
+            )
+    return sc
+
+
+def parse_scenarios(raw: Any, source: str) -> tuple[dict[str, Any], ...]:
+    """`[scenario]` (one table) or `[[scenario]]` (several, each named; the first is flown by
+    default): validated, names distinct."""
+    if isinstance(raw, list):
+        if not raw:
+            raise UserError(f"{source}: scenario: expected a table or tables, got an empty list")
+        out = tuple(parse_scenario(item, source, f"scenario[{i}].") for i, item in enumerate(raw))
+        seen: dict[str, int] = {}
+        for i, sc in enumerate(out):
+            if sc["name"] in seen:
+                raise UserError(
+                    f"{source}: scenario[{i}].name: {sc['name']!r} is also the name of "
+                    f"scenario[{seen[sc['name']]}]; `--scenario NAME` needs distinct names"
+                )
+            seen[sc["name"]] = i
+        return out
+    return (parse_scenario(raw, source),)
 
 
 def parse(raw: Mapping[str, Any], source: str, law_schemas: Mapping[str, Schema]) -> Config:
@@ -452,7 +544,7 @@ def parse(raw: Mapping[str, Any], source: str, law_schemas: Mapping[str, Schema]
         **law_schemas,
     }
     flat = {k: v for k, v in raw.items() if k not in sections}
-    for key, value in flat.items():
+    for key in flat:
         if key not in top_schema:
             raise _unknown_key(key, list(top_schema) + list(sections), f"{source}: {key}")
     top = parse_section(flat, top_schema, "", source)
@@ -503,20 +595,7 @@ def parse(raw: Mapping[str, Any], source: str, law_schemas: Mapping[str, Schema]
                 **{f"{law}.": sec for law, sec in law_sections.items()},
             },
         )
-    scenario = None
-    if "scenario" in raw:
-        scenario = parse_section(raw["scenario"], SCENARIO_SCHEMA, "scenario.", source)
-        if scenario["name"] == "paper":
-            raise UserError(
-                f"{source}: scenario.name: 'paper' is the paper's scenario; give yours another name"
-            )
-        w = scenario["window"] or (scenario["duration"] / 2, scenario["duration"])
-        if not 0 <= w[0] < w[1] <= scenario["duration"]:
-            raise UserError(
-                f"{source}: scenario.window: expected 0 <= start < end <= duration "
-                f"= {scenario['duration']:g}, got {list(w)}"
-            )
-        scenario["window"] = tuple(w)
+    scenarios = parse_scenarios(raw["scenario"], source) if "scenario" in raw else ()
     motors = (
         Motors(**parse_section(raw["motors"], MOTORS_SCHEMA, "motors.", source))
         if "motors" in raw
@@ -532,7 +611,8 @@ def parse(raw: Mapping[str, Any], source: str, law_schemas: Mapping[str, Schema]
         guards=Guards(**guards),
         law_sections=law_sections,
         source=source,
-        scenario=scenario,
+        scenario=scenarios[0] if scenarios else None,
+        scenarios=scenarios,
         motors=motors,
         **top,
     )

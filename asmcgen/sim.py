@@ -20,6 +20,7 @@ from .errors import UserError
 from .laws.base import COMMAND_FIELDS, MEASUREMENT_FIELDS, REFERENCE_FIELDS
 from .model import rk4_step
 from .plants import PLANTS
+from .reference import Generator
 
 
 class Controller(Protocol):
@@ -38,19 +39,13 @@ class Scenario:
     bounds: tuple[float, float, float, float]  # max |e| of z (m), phi, theta, psi (rad) there
 
 
-def _paper_reference(t: float) -> np.ndarray:
-    ref = np.zeros(len(REFERENCE_FIELDS))
-    ref[:4] = (8.0, 0.5, 0.5, 0.5)  # steps to z_d = 8 m, phi_d = theta_d = psi_d = 0.5 rad
-    return ref
-
-
 # Section 4.1: from rest at 0 m and 0 rad, steps to 8 m and 0.5 rad on all three angles, with
 # d_x = d_y = d_z = d_phi = d_theta = d_psi = sin(t), for 20 s.
 SCENARIOS = {
     "paper": Scenario(
         "paper",
         20.0,
-        _paper_reference,
+        Generator(step=(8.0, 0.5, 0.5, 0.5)),  # z_d = 8 m, phi_d = theta_d = psi_d = 0.5 rad
         lambda t: [ca.sin(t)] * 6,
         window=(10.0, 20.0),
         bounds=(0.02, 0.01, 0.01, 0.01),
@@ -60,20 +55,16 @@ SCENARIOS = {
 
 def scenario_from(section) -> Scenario:
     """The Scenario of a validated `[scenario]` table: per channel the reference
-    x_d = step + ramp t + A sin(w t) with its two derivatives, per disturbance channel
-    D sin(W t)."""
-    step, ramp = np.asarray(section["step"]), np.asarray(section["ramp"])
-    amp, freq = np.asarray(section["amplitude"]), np.asarray(section["frequency"])
+    x_d = step + ramp t + A sin(w t) + the waypoints' blend with its two derivatives
+    (`reference.Generator`), per disturbance channel D sin(W t)."""
     dist, dfreq = section["disturbance"], section["disturbance_frequency"]
-
-    def reference(t: float) -> np.ndarray:
-        ref = np.zeros(len(REFERENCE_FIELDS))
-        s, c = np.sin(freq * t), np.cos(freq * t)
-        ref[0:4] = step + ramp * t + amp * s
-        ref[4:8] = ramp + amp * freq * c
-        ref[8:12] = -amp * freq**2 * s
-        return ref
-
+    reference = Generator(
+        tuple(section["step"]),
+        tuple(section["ramp"]),
+        tuple(section["amplitude"]),
+        tuple(section["frequency"]),
+        tuple(tuple(row) for row in section.get("waypoints", ())),
+    )
     return Scenario(
         section["name"],
         float(section["duration"]),
@@ -85,17 +76,18 @@ def scenario_from(section) -> Scenario:
 
 
 def scenarios_of(cfg: Config) -> dict[str, Scenario]:
-    """The scenarios a configuration can fly: the paper's, and its own `[scenario]`."""
+    """The scenarios a configuration can fly: the paper's, and its own (`[scenario]`, or every
+    table of `[[scenario]]`)."""
     out = dict(SCENARIOS)
-    if cfg.scenario is not None:
-        own = scenario_from(cfg.scenario)
+    for section in cfg.scenarios or ((cfg.scenario,) if cfg.scenario is not None else ()):
+        own = scenario_from(section)
         out[own.name] = own
     return out
 
 
 def scenario_of(cfg: Config, name: str | None = None) -> Scenario:
-    """The scenario named `name`, or by default the configuration's own (the paper's when it
-    has none)."""
+    """The scenario named `name`, or by default the configuration's own (the first of several;
+    the paper's when it has none)."""
     known = scenarios_of(cfg)
     if name is None:
         return known[cfg.scenario["name"]] if cfg.scenario is not None else SCENARIOS["paper"]
