@@ -1,5 +1,6 @@
 """The closed loop in C for many vehicles: the generated controller, the plant printed from its
-CasADi model by the same printer as the law, sinusoidal disturbances and a constant reference.
+CasADi model by the same printer as the law, sinusoidal disturbances and the scenario's reference
+generator (`reference.Generator`: steps, ramps, sinusoids, waypoints), printed in C.
 No Python in the inner loop: one call flies a whole block of runs and writes into numpy arrays.
 
 The plant takes the vehicle as run-time parameters, so one compiled runner serves every sampled
@@ -30,6 +31,7 @@ from .laws.base import MEASUREMENT_FIELDS, REFERENCE_FIELDS, Assign, Program, St
 from .model import rk4_expr, rotor_saturation
 from .pipeline import generate
 from .plants import PLANTS
+from .reference import Generator
 
 VEHICLE_FIELDS = tuple(f.name for f in fields(Vehicle))
 OUT_FIELDS = (
@@ -58,10 +60,18 @@ void {name}_batch(long n, long steps, long window_start, const double *vehicles,
                   const double *sigma, unsigned long long seed);
 void {name}_lanes(long n, long steps, long window_start, const double *vehicles,
                   const double *dist, const double *ref, const double *bounds, double *out);
+void {name}_batch_reference(const double *g, double t, double *r);
 void {name}_trajectory(long steps, long every, const double *v, const double *d,
                        const double *ref, const double *sigma, unsigned long long seed,
                        long nest, double *xs, double *us, double *est);
 """
+
+
+def reference_parameters(ref) -> np.ndarray:
+    """What the runner's `ref` argument takes: the numbers of a `reference.Generator`, or of a
+    constant reference given as its 12 fields (their derivatives zero)."""
+    gen = ref if isinstance(ref, Generator) else Generator.constant(ref)
+    return np.ascontiguousarray(gen.packed(), dtype=float)
 
 
 def plant_expr(
@@ -367,20 +377,22 @@ class BatchRunner:
         window_start: int,
         vehicles: np.ndarray,
         dist: np.ndarray,
-        ref: np.ndarray,
+        ref: Generator | np.ndarray,
         bounds: np.ndarray,
         sigma: np.ndarray | None = None,
         seed: int = 0,
         loop: str | None = None,
     ) -> np.ndarray:
         """(n, len(OUT_FIELDS)) results of n runs; max |e| is taken from sample window_start on.
+        `ref`: a `reference.Generator`, or a constant reference's 12 fields
+        (`reference_parameters`).
         With `sigma` (8 values) each run's controller reads seeded Gaussian measurement noise of
         those deviations, run r from the stream seed + r. Flown by the lane loop when the sources
         have one and there is no noise, else (or with loop="batch") by the one-vehicle-at-a-time
         loop."""
         vehicles = np.ascontiguousarray(vehicles, dtype=float)
         dist = np.ascontiguousarray(dist, dtype=float)
-        ref = np.ascontiguousarray(ref, dtype=float)
+        ref = reference_parameters(ref)
         bounds = np.ascontiguousarray(bounds, dtype=float)
         n = len(vehicles)
         out = np.empty((n, len(OUT_FIELDS)))
@@ -417,7 +429,7 @@ class BatchRunner:
         steps: int,
         vehicle: np.ndarray,
         dist: np.ndarray,
-        ref: np.ndarray,
+        ref: Generator | np.ndarray,
         nx: int,
         sigma: np.ndarray | None = None,
         seed: int = 0,
@@ -428,7 +440,7 @@ class BatchRunner:
         controller reads the measurement plus seeded Gaussian noise of those deviations."""
         vehicle = np.ascontiguousarray(vehicle, dtype=float)
         dist = np.ascontiguousarray(dist, dtype=float)
-        ref = np.ascontiguousarray(ref, dtype=float)
+        ref = reference_parameters(ref)
         rows = steps // every + 1
         xs, us = np.empty((rows, nx)), np.empty((rows, 4))
         est = np.empty((rows, max(n_estimates, 1)))
@@ -448,3 +460,12 @@ class BatchRunner:
             self._ptr(est),
         )
         return xs, us, est[:, :n_estimates]
+
+    def reference(self, ref, t: np.ndarray) -> np.ndarray:
+        """The runner's reference (`NAME_batch_reference`) at the times t: (len(t), 12)."""
+        g = reference_parameters(ref)
+        out = np.empty((len(t), len(REFERENCE_FIELDS)))
+        fn = getattr(self.lib, f"{self.name}_batch_reference")
+        for k, tk in enumerate(np.asarray(t, dtype=float)):
+            fn(self._ptr(g), float(tk), self._ptr(out[k]))
+        return out

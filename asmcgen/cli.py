@@ -19,7 +19,7 @@ from .codegen.render import stale_diff, write_atomically
 from .config import shipped_config_path
 from .errors import UserError
 from .plants import PLANTS
-from .sim import SCENARIOS, make_plant, scenario_of, simulate
+from .sim import DIVERGENCE, SCENARIOS, make_plant, scenario_of, simulate
 
 AXES = ("z", "phi", "theta", "psi")
 
@@ -100,6 +100,7 @@ def cmd_simulate(args) -> int:
             cfg.sample_time,
             program.state_names(),
             _progress(f"simulating {scenario.name}"),
+            stop_beyond=DIVERGENCE,
         )
         files = {}
         with tempfile.TemporaryDirectory(prefix="asmcgen-plots-") as tmp:
@@ -113,21 +114,25 @@ def cmd_simulate(args) -> int:
             )
             files = {p.name: p.read_bytes() for p in paths}
         write_atomically(files, out)
-        err = tr.max_tracking_error(scenario.window)
         w = scenario.window
         print(
             f"{scenario.name}: {tr.t[-1]:g} s at Ts = {cfg.sample_time} s on the {plant.name} "
             f"plant, generated C controller '{cfg.name}'"
         )
-        for axis, e, b in zip(AXES, err, scenario.bounds):
-            print(f"  max |e_{axis}| for t in [{w[0]:g}, {w[1]:g}] s: {e:.3e}  (bound {b:g})")
+        if tr.stopped is None:
+            err = tr.max_tracking_error(scenario.window)
+            for axis, e, b in zip(AXES, err, scenario.bounds):
+                print(f"  max |e_{axis}| for t in [{w[0]:g}, {w[1]:g}] s: {e:.3e}  (bound {b:g})")
         print(f"  max |U| = {', '.join(f'{v:.4g}' for v in np.abs(tr.u).max(axis=0))} N")
         for name in files:
             print(out / name)
-        gone = _diverged(tr)
-        if gone:
-            axis, t = gone
-            print(f"simulate: the flight diverged in {axis} at t = {t:g} s", file=sys.stderr)
+        if tr.stopped is not None:
+            print(
+                f"simulate: the flight diverged in {tr.stopped.channel} "
+                f"({tr.stopped.describe()}); stopped there, the data and figures end at "
+                f"t = {tr.t[-1]:g} s",
+                file=sys.stderr,
+            )
             return 1
         # The scenario's bounds are what the paper claims for ASMC; a baseline's are reported.
         missed = [a for a, e, b in zip(AXES, err, scenario.bounds) if not e <= b]
@@ -141,21 +146,6 @@ def cmd_simulate(args) -> int:
         return 0
 
     return _with_controller(cfg, run)
-
-
-# |e| beyond which a flight has diverged: the Monte Carlo's limits (m, rad)
-DIVERGED = (50.0, 1.5, 1.5, 1.5)
-
-
-def _diverged(tr) -> tuple[str, float] | None:
-    """(channel, first time) of a non-finite or runaway tracking error, or None."""
-    e = tr.tracking_error()
-    bad = ~(np.abs(e) <= np.asarray(DIVERGED))  # NaN compares false: counted as diverged
-    bad |= ~np.isfinite(tr.u)
-    if not bad.any():
-        return None
-    k, i = np.argwhere(bad)[0]
-    return AXES[i], float(tr.t[k])
 
 
 def cmd_tune(args) -> int:
@@ -458,8 +448,8 @@ def _parser() -> argparse.ArgumentParser:
     p = _Parser(
         prog="asmcgen",
         description=(
-            "Compile the adaptive sliding mode control of Huang et al. (2021), and its LQR and ADRC "
-            "baselines, into fixed-step C, and check it against its Python reference."
+            "Compile the adaptive sliding mode control of Huang et al. (2021), and its LQR and "
+            "ADRC baselines, into fixed-step C, and check it against its Python reference."
         ),
     )
     p.add_argument("--version", action="version", version=f"asmcgen {__version__}")

@@ -1,4 +1,5 @@
-"""Monte Carlo campaigns: the paper scenario flown by thousands of perturbed vehicles with the same
+"""Monte Carlo campaigns: the configuration's scenario (its reference: steps, ramps, sinusoids,
+waypoints; the paper's without [scenario]) flown by thousands of perturbed vehicles with the same
 gains, to check the claim of a controller for "all kinds of quadrotors" under "severe parametric
 uncertainties".
 
@@ -20,18 +21,19 @@ from pathlib import Path
 
 import numpy as np
 
-from . import batch
+from . import batch, sim
 from .config import Config
 from .errors import UserError
 from .plants import PLANTS
-from .sim import SCENARIOS, scenario_of
+from .reference import Generator
+from .sim import SCENARIOS, Scenario, scenario_of
 
 # Table 1's parameters that a run perturbs; g (and Jr, kf, which only the rigid plant uses) stay.
 PERTURBED = ("m", "L", "Jx", "Jy", "Jz", "kx", "ky", "kz", "f")
 AMPLITUDE = (0.0, 2.0)  # m/s^2 or rad/s^2
 FREQUENCY = (0.5, 2.0)  # rad/s
-# A run has diverged once |e| exceeds these (m, rad; Assumption 2 needs |phi|, |theta| < pi/2).
-DIVERGENCE = (50.0, 1.5, 1.5, 1.5)
+# A run has diverged once |e| exceeds these (m, rad): sim.DIVERGENCE, for every flight alike.
+DIVERGENCE = sim.DIVERGENCE
 BLOCK = 128  # runs per call of the batch runner (a multiple of every lane width)
 _GOLDEN = 0x9E3779B97F4A7C15  # the noise stream of run r starts at seed + r * this (mod 2^64)
 
@@ -77,22 +79,20 @@ def _fly_block(
     window_start: int,
     vehicles: np.ndarray,
     dist: np.ndarray,
-    ref=None,
+    ref: Generator | None = None,
     sigma=None,
     noise_seed: int = 0,
 ) -> np.ndarray:
     """One block of runs, in whatever process or cluster worker runs it (the runner is compiled
-    from `src` into `cache` there if it is not already). `ref`: the constant reference, by
+    from `src` into `cache` there if it is not already). `ref`: the scenario's reference, by
     default the paper's steps."""
-    if ref is None:
-        ref = SCENARIOS["paper"].reference(0.0)
     runner = batch.BatchRunner(src, Path(cache))
     return runner.run(
         steps,
         window_start,
         vehicles,
         dist,
-        np.asarray(ref),
+        ref if ref is not None else _generator(SCENARIOS["paper"]),
         np.array(DIVERGENCE),
         sigma,
         noise_seed,
@@ -175,7 +175,8 @@ def run(
     vehicles, dist = sample(cfg, c)
     src = batch.sources(cfg, c.plant, c.substeps, c.simd)
     steps = c.steps(cfg)
-    sc, ref = _constant_scenario(cfg)
+    sc = scenario_of(cfg)
+    ref = _generator(sc)
     window_start = int(math.ceil(sc.window[0] / cfg.sample_time - 1e-9))
     blocks = [
         (vehicles[i : i + BLOCK], dist[i : i + BLOCK], c.noise_seed(i))
@@ -184,10 +185,11 @@ def run(
     sigma = np.asarray(c.noise, dtype=float) if c.noise else None
     start = time.perf_counter()
     batch.BatchRunner(src, work)  # compile once, before the workers start
-    results: list[np.ndarray | None] = [None] * len(blocks)
+    results: list[np.ndarray] = []
     if scheduler:
         results = _on_cluster(scheduler, src, steps, window_start, blocks, progress, ref, sigma)
     else:
+        done_blocks: dict[int, np.ndarray] = {}
         with ProcessPoolExecutor(max_workers=workers) as pool:
             futures = {
                 pool.submit(
@@ -196,9 +198,10 @@ def run(
                 for i, (v, d, ns) in enumerate(blocks)
             }
             for done, fut in enumerate(as_completed(futures), 1):
-                results[futures[fut]] = fut.result()
+                done_blocks[futures[fut]] = fut.result()
                 if progress:
                     progress(done / len(blocks))
+        results = [done_blocks[i] for i in range(len(blocks))]
     return Results(
         c,
         vehicles,
@@ -212,18 +215,11 @@ def run(
     )
 
 
-def _constant_scenario(cfg: Config):
-    """The configuration's scenario (the paper's without [scenario]) and its constant
-    reference: the batch loop holds the reference constant."""
-    sc = scenario_of(cfg)
-    ref = sc.reference(0.0)
-    for key in ("ramp", "amplitude"):
-        if cfg.scenario is not None and any(cfg.scenario[key]):
-            raise UserError(
-                f"{cfg.source}: scenario.{key}: Monte Carlo campaigns fly constant "
-                f"references (steps) only"
-            )
-    return sc, ref
+def _generator(sc: Scenario) -> Generator:
+    """The scenario's reference as the batch loop in C prints it."""
+    if not isinstance(sc.reference, Generator):
+        raise UserError(f"scenario {sc.name!r}: its reference is not a reference.Generator")
+    return sc.reference
 
 
 def _on_cluster(
@@ -268,13 +264,17 @@ def worst_indices(r: Results, n: int) -> np.ndarray:
 
 
 def worst_runs(cfg: Config, r: Results, work: Path, n: int = 3) -> dict[str, tuple]:
-    """label -> (t, z/phi/theta/psi per sample, reference) of the n worst runs, re-flown by the
-    runner that `run` compiled into `work`."""
+    """label -> (t, z/phi/theta/psi per sample, the final reference) of the n worst runs,
+    re-flown by the runner that `run` compiled into `work`; a time-varying reference comes
+    first, as "reference"."""
     c = r.campaign
     runner = batch.BatchRunner(batch.sources(cfg, c.plant, c.substeps, r.isa), work)
     t = np.arange(c.steps(cfg) + 1) * cfg.sample_time
-    _, ref = _constant_scenario(cfg)
-    out = {}
+    ref = _generator(scenario_of(cfg))
+    samples = runner.reference(ref, t)[:, :4]
+    out: dict[str, tuple] = {}
+    if not ref.is_constant():  # the reference each run followed, beside the runs
+        out["reference"] = (t, samples, samples[-1])
     for k in worst_indices(r, n):
         xs, _, _ = runner.trajectory(
             c.steps(cfg),
@@ -285,7 +285,7 @@ def worst_runs(cfg: Config, r: Results, work: Path, n: int = 3) -> dict[str, tup
             np.asarray(c.noise) if c.noise else None,
             c.noise_seed(int(k)),
         )
-        out[f"run {k}"] = (t, xs[:, [0, 2, 4, 6]], ref[:4])
+        out[f"run {k}"] = (t, xs[:, [0, 2, 4, 6]], samples[-1])
     return out
 
 

@@ -38,15 +38,15 @@ from .codegen.render import C_STANDARD
 from .config import Config, Vehicle
 from .laws.base import Finding, Program
 from .model import paper_measurement, paper_xdot, rk4_expr, rotor_saturation
-from .sim import Scenario, scenario_of
+from .sim import AXES, DIVERGENCE, UNITS, Scenario, scenario_of
 
-AXES = ("z", "phi", "theta", "psi")
-UNITS = ("m", "rad", "rad", "rad")
-DIVERGED = (50.0, 1.5, 1.5, 1.5)  # m, rad: the Monte Carlo's divergence limits
+DIVERGED = DIVERGENCE  # m, rad: every flight's divergence limits
 VEHICLE_FIELDS = tuple(f.name for f in fields(Vehicle))
 # out[]: per channel max |e|, max |e| over the last quarter, max |U|; then min U1, the step at
-# which the flight diverged (-1: it did not) and the channel that did.
-_OUT = 4 * 3 + 3
+# which the flight first failed (-1: it did not) and the channel that did; then per channel the
+# step at which it failed (-1: it did not), why (FAILURE_REASONS) and its |e| (or |U|) there.
+_OUT = 4 * 3 + 3 + 3 * 4
+FAILURE_REASONS = ("beyond", "command", "settle", "nonfinite")
 
 _CDEF = """
 void fly(long steps, double h, const double *v, const double *p, const double *s0,
@@ -80,34 +80,64 @@ void fly(long steps, double h, const double *v, const double *p, const double *s
          const double *ref, const double *limit, double *out)
 {{
     double x[8], xn[8], y[8], u[4], s[{ns}], sn[{ns}], e0[4];
+    int failed = 0;
     memset(x, 0, sizeof x);
     memcpy(s, s0, sizeof s);
     memset(out, 0, {nout} * sizeof(double));
     out[12] = INFINITY;
     out[13] = -1.0;
     out[14] = -1.0;
+    for (int i = 0; i < 4; ++i) {{
+        out[15 + i] = -1.0;
+    }}
+    /* A failing channel is recorded and the flight goes on, so that every channel that fails
+     * is reported; it ends when all have failed or a value is no longer finite. */
     for (long k = 0; k <= steps; ++k) {{
         const double *rk = ref + 12 * k;
+        int finite = 1;
         measure(x, y);
         law(y, rk, s, p, u, sn);
         for (int i = 0; i < 4; ++i) {{
             const double e = fabs(rk[i] - y[i]);
+            int why = -1;
             if (k == 0) {{
                 e0[i] = e;
+            }}
+            finite = finite && isfinite(e) && isfinite(u[i]);
+            if (out[15 + i] >= 0.0) {{
+                continue;
             }}
             out[i] = fmax(out[i], e);
             if (4 * k >= 3 * steps) {{
                 out[4 + i] = fmax(out[4 + i], e);
             }}
             out[8 + i] = fmax(out[8 + i], fabs(u[i]));
-            if (!(e <= limit[i]) || !isfinite(u[i])
-                || (4 * k >= 3 * steps && e > e0[i] && e > limit[4 + i])) {{
-                out[13] = (double)k;
-                out[14] = (double)i;
-                return;
+            if (!isfinite(e)) {{
+                why = 3;
+            }} else if (!(e <= limit[i])) {{
+                why = 0;
+            }} else if (!isfinite(u[i])) {{
+                why = 1;
+            }} else if (4 * k >= 3 * steps && e > e0[i] && e > limit[4 + i]) {{
+                why = 2;
+            }}
+            if (why >= 0) {{
+                out[15 + i] = (double)k;
+                out[19 + i] = (double)why;
+                out[23 + i] = why == 1 ? fabs(u[i]) : e;
+                if (out[13] < 0.0) {{
+                    out[13] = (double)k;
+                    out[14] = (double)i;
+                }}
+                ++failed;
             }}
         }}
-        out[12] = fmin(out[12], u[0]);
+        if (failed == 4 || !finite) {{
+            return;
+        }}
+        if (failed == 0) {{
+            out[12] = fmin(out[12], u[0]);
+        }}
         if (k < steps) {{
             plant(x, u, v, h * (double)k, h, xn);
             memcpy(x, xn, sizeof x);
@@ -126,8 +156,10 @@ class Flight:
     final_error: tuple[float, ...]  # per channel, over the last quarter
     max_command: tuple[float, ...]  # max |U1..U4|
     min_thrust: float  # min U1
-    diverged_at: float | None  # s, or None
+    diverged_at: float | None  # s, or None: when the first channel failed
     diverged_channel: int | None
+    # every failing channel: (channel, t (s), reason of FAILURE_REASONS, |e| or |U| there)
+    failures: tuple[tuple[int, float, str, float], ...] = ()
 
 
 def _source(program: Program, scenario: Scenario) -> str:
@@ -148,10 +180,12 @@ def _source(program: Program, scenario: Scenario) -> str:
     x = ca.vertcat(*[ca.SX.sym(f"x[{i}]") for i in range(8)])
     U = ca.vertcat(*[ca.SX.sym(f"U[{i}]") for i in range(4)])
     t, h = ca.SX.sym("t"), ca.SX.sym("h")
-    v = Vehicle(*[ca.SX.sym(f"v[{i}]") for i in range(len(VEHICLE_FIELDS))])
+    fields_sx = [ca.SX.sym(f"v[{i}]") for i in range(len(VEHICLE_FIELDS))]
+    v = Vehicle(*fields_sx)  # type: ignore[arg-type]  # symbols where Vehicle declares floats
     Usat = rotor_saturation(v, U)
     dist = lambda tt: ca.vertcat(*scenario.disturbance(tt)[2:])  # noqa: E731 (dz, dphi, ...)
-    x_next = rk4_expr(lambda xx, tt: paper_xdot(v, xx, Usat, dist(tt)), x, t, h, 1)
+    xdot = lambda xx, tt: paper_xdot(v, xx, Usat, dist(tt))  # noqa: E731
+    x_next = rk4_expr(xdot, x, t, h, 1)  # type: ignore[arg-type]  # the step h is a symbol here
     plant_printer = Printer(
         real="double", precision="double", helper_prefix="plant_", temp_prefix="b"
     )
@@ -279,6 +313,11 @@ def fly(cfg: Config, program: Program, scenario: Scenario | None = None) -> Flig
         p = np.zeros(1)
     lib.fly(steps, Ts, ptr(v), ptr(p), ptr(s0), ptr(ref), ptr(limit), ptr(out))
     k = int(out[13])
+    failures = tuple(
+        (i, float(out[15 + i] * Ts), FAILURE_REASONS[int(out[19 + i])], float(out[23 + i]))
+        for i in sorted(range(4), key=lambda i: (out[15 + i], i))
+        if out[15 + i] >= 0
+    )
     return Flight(
         tuple(out[0:4]),
         tuple(out[4:8]),
@@ -286,6 +325,7 @@ def fly(cfg: Config, program: Program, scenario: Scenario | None = None) -> Flig
         float(out[12]),
         None if k < 0 else k * Ts,
         None if k < 0 else int(out[14]),
+        failures,
     )
 
 
@@ -301,6 +341,52 @@ def channel_keys(law: str, i: int) -> str:
     return f"adrc.omega_c[{i}], adrc.omega_o[{i}]"
 
 
+def _failed(where: str, fl: Flight, gains: dict[int, str]) -> str:
+    """One sentence naming every failing channel: when, why and which keys shape its loop.
+    "Diverges" only for what crosses DIVERGED or turns non-finite."""
+    diverged, unsettled = [], []
+    for i, t, why, value in fl.failures:
+        a, u, lim = AXES[i], UNITS[i], DIVERGED[i]
+        if why == "beyond":
+            diverged.append(
+                f"in {a} at t = {t:.4g} s (|e_{a}| = {_above(value, lim)} {u}, beyond {lim:g} {u})"
+            )
+        elif why == "nonfinite":
+            diverged.append(f"in {a} at t = {t:.4g} s (e_{a} is not finite)")
+        elif why == "command":
+            diverged.append(f"in {a} at t = {t:.4g} s (U{i + 1} is not finite)")
+        else:
+            unsettled.append(
+                f"in {a} (|e_{a}| = {value:.3g} {u} at t = {t:.4g} s, in the last quarter of the "
+                f"flight: above its initial value and 10 times the scenario's bound)"
+            )
+    parts = []
+    if diverged:
+        parts.append("diverges " + _and(diverged))
+    if unsettled:
+        parts.append("does not settle " + _and(unsettled))
+    failing = [i for i, *_ in fl.failures]
+    shaped = (
+        f"the loop is shaped by {gains[failing[0]]}"
+        if len(failing) == 1
+        else "the loops are shaped by " + "; ".join(f"{gains[i]} ({AXES[i]})" for i in failing)
+    )
+    return f"{where} {_and(parts)}, with the per-channel checks of k and c passed; {shaped}"
+
+
+def _above(value: float, limit: float) -> str:
+    """`value` with the fewest digits (at least 3) that still print it above `limit`."""
+    for digits in range(3, 17):
+        text = f"{value:.{digits}g}"
+        if float(text) > limit:
+            return text
+    return repr(value)
+
+
+def _and(items: list[str]) -> str:
+    return items[0] if len(items) == 1 else ", ".join(items[:-1]) + " and " + items[-1]
+
+
 def findings(cfg: Config, program: Program, scenario: Scenario | None = None) -> list[Finding]:
     """The nominal flight's objections: an error if it diverges, warnings for commands the
     rotors cannot deliver."""
@@ -313,26 +399,9 @@ def findings(cfg: Config, program: Program, scenario: Scenario | None = None) ->
         f"{cfg.sample_time:g} s (paper's model, nominal [vehicle]"
     )
     where += ", rotors saturated)" if cfg.vehicle.has_rotor_range else ")"
-    if fl.diverged_at is not None:
-        i = fl.diverged_channel
-        e, lim, u = fl.max_error[i], DIVERGED[i], UNITS[i]
-        if not e <= lim:
-            how = f"|e_{AXES[i]}| = {e:.3g} {u}, beyond {lim:g} {u}"
-        elif not np.isfinite(fl.max_command[i]):
-            how = f"U{i + 1} is not finite"
-        else:
-            how = (
-                f"over the last quarter |e_{AXES[i]}| = {fl.final_error[i]:.3g} {u}, above "
-                f"its initial value and 10 times the scenario's bound: it does not settle"
-            )
+    if fl.failures:
         out.append(
-            Finding(
-                gains[i].split(",")[0].strip(),
-                (
-                    f"{where} diverges in {AXES[i]} at t = {fl.diverged_at:.4g} s ({how}), with the "
-                    f"per-channel checks of k and c passed; the loop is shaped by {gains[i]}"
-                ),
-            )
+            Finding(gains[fl.failures[0][0]].split(",")[0].strip(), _failed(where, fl, gains))
         )
         return out
     v = cfg.vehicle

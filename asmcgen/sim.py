@@ -22,6 +22,13 @@ from .model import rk4_step
 from .plants import PLANTS
 from .reference import Generator
 
+# |e| of z (m), phi, theta, psi (rad) beyond which a flight has diverged: `simulate` stops
+# there, the nominal flight of the design checks refuses, a Monte Carlo run counts as diverged
+# (Assumption 2 needs |phi|, |theta| < pi/2).
+DIVERGENCE = (50.0, 1.5, 1.5, 1.5)
+AXES = ("z", "phi", "theta", "psi")
+UNITS = ("m", "rad", "rad", "rad")
+
 
 class Controller(Protocol):
     def initialize(self) -> None: ...
@@ -122,6 +129,46 @@ def make_plant(cfg: Config, scenario: Scenario, kind: str = "paper", substeps: i
     )
 
 
+@dataclass(frozen=True)
+class Divergence:
+    """Where a flight stopped: the first sample with a non-finite value or |e| beyond
+    DIVERGENCE. `channel` names a tracked axis (z, phi, theta, psi), a plant state or a
+    command (U1..U4)."""
+
+    channel: str
+    t: float  # s
+    value: float  # |e| of the axis, or the non-finite value
+    limit: float | None  # the threshold crossed; None for a non-finite value
+
+    def describe(self) -> str:
+        if self.limit is None:
+            return f"{self.channel} is {self.value} at t = {self.t:g} s"
+        unit = UNITS[AXES.index(self.channel)]
+        return (
+            f"|e_{self.channel}| = {self.value:.3g} {unit} at t = {self.t:g} s, beyond "
+            f"{self.limit:g} {unit}"
+        )
+
+
+def _divergence(
+    t: float, x: np.ndarray, states: tuple[str, ...], err: np.ndarray, u: np.ndarray, limit
+) -> Divergence | None:
+    """The first reason in (non-finite state, non-finite or runaway error, non-finite command)
+    that sample t is beyond the flight, or None."""
+    for name, value in zip(states, x):
+        if not np.isfinite(value):
+            return Divergence(name, t, float(value), None)
+    for i, (e, lim) in enumerate(zip(err, limit)):
+        if not np.isfinite(e):
+            return Divergence(AXES[i], t, float(e), None)
+        if not abs(e) <= lim:
+            return Divergence(AXES[i], t, float(abs(e)), float(lim))
+    for i, value in enumerate(u):
+        if not np.isfinite(value):
+            return Divergence(f"U{i + 1}", t, float(value), None)
+    return None
+
+
 @dataclass
 class Trajectory:
     """Sampled closed loop: row k holds the values at t_k, the estimates being those held at t_k
@@ -136,6 +183,7 @@ class Trajectory:
     plant_states: tuple[str, ...]
     estimate_names: tuple[str, ...]
     y_measured: np.ndarray | None = None  # what the controller read, when noise was added to y
+    stopped: Divergence | None = None  # why the flight ended early, if it did
 
     def columns(self) -> dict[str, np.ndarray]:
         cols = {"t": self.t}
@@ -175,9 +223,13 @@ def simulate(
     estimate_names: tuple[str, ...],
     progress: Callable[[float], None] | None = None,
     noise: np.ndarray | None = None,
+    stop_beyond: tuple[float, ...] | None = None,
 ) -> Trajectory:
     """Fly `scenario`. `noise`, one row of 8 per sample, is added to the measurement the
-    controller reads (Remark 2); the trajectory keeps the true output too."""
+    controller reads (Remark 2); the trajectory keeps the true output too. With `stop_beyond`
+    (|e| limits of z, phi, theta, psi, e.g. DIVERGENCE) the flight stops at the first sample
+    with a non-finite value or an error beyond them: the trajectory ends there (that sample
+    included when it is finite) and `stopped` says where and why."""
     steps = int(round(scenario.duration / sample_time))
     if noise is not None and noise.shape != (steps + 1, len(MEASUREMENT_FIELDS)):
         raise ValueError(f"noise must be {(steps + 1, len(MEASUREMENT_FIELDS))}, got {noise.shape}")
@@ -195,18 +247,28 @@ def simulate(
         )
     }
     t = np.arange(steps + 1) * sample_time
+    stopped, rows = None, steps + 1
     for k in range(steps + 1):
         y = np.asarray(plant.measure(x), dtype=float).ravel()
         ref = scenario.reference(t[k])
         rec["est"][k] = controller.state()
         u = controller.step(y if noise is None else y + noise[k], ref)
         rec["x"][k], rec["y"][k], rec["ref"][k], rec["u"][k] = x, y, ref, u
+        if stop_beyond is not None:
+            with np.errstate(invalid="ignore"):  # inf - inf is judged, not warned about
+                err = ref[:4] - y[:4]
+            stopped = _divergence(float(t[k]), x, plant.states, err, u, stop_beyond)
+            if stopped is not None:
+                finite = all(np.isfinite(rec[key][k]).all() for key in rec)
+                rows = k + 1 if finite or k == 0 else k
+                break
         if k < steps:
             x = np.asarray(plant.step(x, u, t[k]), dtype=float).ravel()
         if progress is not None and k % 1000 == 0:
             progress(k / steps)
+    rec = {key: a[:rows] for key, a in rec.items()}
     return Trajectory(
-        t,
+        t[:rows],
         rec["x"],
         rec["y"],
         rec["ref"],
@@ -214,5 +276,6 @@ def simulate(
         rec["est"],
         plant.states,
         estimate_names,
-        None if noise is None else rec["y"] + noise,
+        None if noise is None else rec["y"] + noise[:rows],
+        stopped,
     )

@@ -108,6 +108,62 @@ def test_the_refused_micro_flight_diverges_in_the_python_reference_loop_too():
     assert fl.diverged_at == pytest.approx(tr.t[first])
 
 
+def test_every_failing_channel_is_named_in_the_one_message_at_its_own_time():
+    """The micro vehicle fails in phi, theta and psi: all three in the one refusal, each at the
+    time the Python reference loop first crosses 1.5 rad on it; z, which the Python loop keeps
+    within 50 m over that time, is not named."""
+    cfg = _parse(_micro())
+    program = laws.build(cfg)
+    fl = nominal.fly(cfg, program)
+    with pytest.raises(UserError) as exc:
+        pipeline.generate(cfg)
+    msg = str(exc.value)
+    assert "\n" not in msg and msg.count("diverges") == 1 and "z at" not in msg
+    short = Scenario("paper-0.05", 0.05, *_paper_parts())
+    tr = simulate(ReferenceController(program), make_plant(cfg, short), short, cfg.sample_time, ())
+    e = np.abs(tr.tracking_error())
+    crossed = {
+        i: float(tr.t[np.argmax(~(e[:, i] <= nominal.DIVERGED[i]))])
+        for i in range(4)
+        if not np.all(e[:, i] <= nominal.DIVERGED[i])
+    }
+    reported = {i: t for i, t, *_ in fl.failures}
+    assert set(reported) == {1, 2, 3} and set(crossed) >= set(reported)
+    for i, t in reported.items():
+        assert t == pytest.approx(crossed[i])
+        axis = nominal.AXES[i]
+        assert f"in {axis} at t = {t:.4g} s (|e_{axis}| = " in msg
+        assert nominal.channel_keys("asmc", i) in msg
+    assert 0 not in crossed or crossed[0] > max(reported.values())
+
+
+def test_a_loop_that_does_not_settle_below_the_limit_is_not_called_divergent():
+    """The paper's vehicle climbing 8 m with its thrust capped just under its weight: it sinks,
+    its error grows to about 10 m over the last quarter, below 50 m: refused as not settling."""
+    cfg = _parse(
+        _paper(
+            **{
+                "guards.u_min": [0.0, -50.0, -50.0, -50.0],
+                "guards.u_max": [22.8, 50.0, 50.0, 50.0],  # m g = 22.86 N
+                "scenario.name": "climb",
+                "scenario.step": [8.0, 0.0, 0.0, 0.0],
+            }
+        )
+    )
+    with pytest.raises(UserError) as exc:
+        pipeline.generate(cfg)
+    msg = str(exc.value)
+    assert "does not settle in z (|e_z| = " in msg and "diverges" not in msg
+    fl = nominal.fly(cfg, laws.build(cfg))
+    assert [(i, why) for i, _, why, _ in fl.failures] == [(0, "settle")]
+    assert 8.0 < fl.max_error[0] < nominal.DIVERGED[0]
+
+
+def _paper_parts():
+    p = SCENARIOS["paper"]
+    return p.reference, p.disturbance, (0.0, 0.05), p.bounds
+
+
 def test_the_nominal_flight_reproduces_the_reference_closed_loop():
     """Final errors of the C flight against the Python loop over a 2 s piece of the scenario."""
     cfg = _parse(_paper())
@@ -246,5 +302,12 @@ def test_simulate_of_a_diverging_design_exits_1_naming_the_channel_without_a_war
         text=True,
     )
     assert r.returncode == 1, r.stderr
-    assert "the flight diverged in z at t = " in r.stderr
+    assert "the flight diverged in z (|e_z| = " in r.stderr and "beyond 50 m" in r.stderr
     assert "Traceback" not in r.stderr and "Warning" not in r.stderr.replace("warning:", "")
+    # stopped at the first sample beyond 50 m: the data end there, finite, and so do the figures
+    data = np.genfromtxt(tmp_path / "out" / "paper.csv", delimiter=",", names=True)
+    e_z = np.abs(data["refz"] - data["xz"])
+    assert np.all(np.isfinite(data.view((float, len(data.dtype)))))
+    assert e_z[-1] > 50 and np.all(e_z[:-1] <= 50) and data["t"][-1] < 20
+    t_stop = float(r.stderr.split("t = ")[1].split(" s")[0])
+    assert t_stop == pytest.approx(data["t"][-1])

@@ -2,18 +2,20 @@
 files, their reproducibility whatever the workers, and their records re-simulated."""
 
 import dataclasses
+import math
 
 import casadi as ca
 import numpy as np
 import pytest
 
 from asmcgen import batch, laws, montecarlo
+from asmcgen import config as cfgmod
 from asmcgen.config import Vehicle
 from asmcgen.laws.base import ReferenceController
 from asmcgen.plants import PLANTS
-from asmcgen.sim import SCENARIOS, Scenario, make_plant, simulate
+from asmcgen.sim import SCENARIOS, Scenario, make_plant, scenario_from, simulate
 
-from conftest import make_config, run_cli
+from conftest import DEFAULT_TOML, make_config, run_cli
 
 REF = SCENARIOS["paper"].reference(0.0)
 
@@ -265,3 +267,109 @@ def test_a_runner_that_does_not_compile_says_why_in_words(tmp_path):
         batch.BatchRunner(src, tmp_path)
     assert "error: expected expression" in str(e.value)
     assert "b'" not in str(e.value) and "\\n" not in str(e.value)
+
+
+# A scenario with every part of the reference generator: steps, ramps, sinusoids, waypoints.
+WAVY = {
+    "name": "wavy",
+    "duration": 4.0,
+    "step": [1.0, 0.05, 0.0, 0.1],
+    "ramp": [0.1, 0.0, 0.01, 0.0],
+    "amplitude": [0.3, 0.05, 0.1, 0.0],
+    "frequency": [1.5, 2.0, 0.7, 0.0],
+    "waypoints": [[0.5, 0, 0, 0, 0], [2.0, 1.0, 0.1, -0.1, 0.2], [3.0, 0.5, 0.0, 0.0, 0.0]],
+    "disturbance": [0, 0, 0.5, 0.3, 0.3, 0.2],
+}
+
+
+def _written_reference(t):
+    """x_d, dx_d, ddx_d of WAVY at t, written out: step + ramp t + A sin(w t), plus the quintic
+    10 s^3 - 15 s^4 + 6 s^5 between waypoints (held outside them)."""
+    out = np.zeros(12)
+    rows = WAVY["waypoints"]
+    for i in range(4):
+        a, w = WAVY["amplitude"][i], WAVY["frequency"][i]
+        x = WAVY["step"][i] + WAVY["ramp"][i] * t + a * math.sin(w * t)
+        dx = WAVY["ramp"][i] + a * w * math.cos(w * t)
+        ddx = -a * w * w * math.sin(w * t)
+        if t <= rows[0][0]:
+            x += rows[0][1 + i]
+        elif t >= rows[-1][0]:
+            x += rows[-1][1 + i]
+        else:
+            j = max(j for j in range(len(rows)) if rows[j][0] <= t)
+            (t0, *p0), (t1, *p1) = rows[j], rows[j + 1]
+            T, d = t1 - t0, p1[i] - p0[i]
+            s = (t - t0) / T
+            x += p0[i] + d * (10 * s**3 - 15 * s**4 + 6 * s**5)
+            dx += d * (30 * s**2 - 60 * s**3 + 30 * s**4) / T
+            ddx += d * (60 * s - 180 * s**2 + 120 * s**3) / T**2
+        out[i], out[4 + i], out[8 + i] = x, dx, ddx
+    return out
+
+
+def _wavy(cfg):
+    return scenario_from(cfgmod.parse_scenario(WAVY, "<test>"))
+
+
+def test_the_batch_reference_is_the_scenarios_sample_by_sample(runners):
+    cfg, r = runners
+    sc = _wavy(cfg)
+    t = np.arange(int(round(sc.duration / cfg.sample_time)) + 1) * cfg.sample_time
+    c = r["paper"].reference(sc.reference, t)
+    np.testing.assert_allclose(c, [_written_reference(tk) for tk in t], rtol=0, atol=1e-12)
+    # the same operations in the same order as the Python generator: the same numbers
+    np.testing.assert_array_equal(c, [sc.reference(tk) for tk in t])
+
+
+def test_the_batch_loop_flies_ramps_sinusoids_and_waypoints_like_the_python_loop(runners, tmp_path):
+    cfg, r = runners
+    sc = _wavy(cfg)
+    program = laws.build(cfg)
+    tr = simulate(
+        ReferenceController(program),
+        make_plant(cfg, sc),
+        sc,
+        cfg.sample_time,
+        program.state_names(),
+    )
+    v = np.array([getattr(cfg.vehicle, f) for f in batch.VEHICLE_FIELDS])
+    d = np.array([[a, 1.0, 0.0] for a in WAVY["disturbance"][2:]])  # the paper plant's channels
+    steps = len(tr.t) - 1
+    xs, us, _ = r["paper"].trajectory(steps, v, d, sc.reference, 8)
+    assert np.abs(xs - tr.x).max() <= 1e-9
+    assert np.abs(us - tr.u).max() <= 1e-9 * np.abs(tr.u).max()
+    assert np.abs(tr.ref[:, 4]).max() > 0.5  # the reference moved
+    # the lane loop reads the same generator
+    lanes = batch.BatchRunner(batch.sources(cfg, "paper", 1, batch.machine_isa()), tmp_path)
+    vs, ds = np.tile(v, (3, 1)), np.tile(d, (3, 1, 1))
+    bounds = np.array(montecarlo.DIVERGENCE)
+    np.testing.assert_array_equal(
+        lanes.run(steps, steps // 2, vs, ds, sc.reference, bounds),
+        lanes.run(steps, steps // 2, vs, ds, sc.reference, bounds, loop="batch"),
+    )
+    row = dict(zip(batch.OUT_FIELDS, lanes.run(steps, 0, vs, ds, sc.reference, bounds)[0]))
+    e = tr.tracking_error()
+    np.testing.assert_allclose(
+        [row[f"max_e_{a}"] for a in ("z", "phi", "theta", "psi")],
+        np.abs(e).max(axis=0),
+        rtol=1e-6,
+    )
+
+
+def test_a_campaign_flies_the_configurations_ramp_and_sinusoid(tmp_path):
+    path = tmp_path / "wavy.toml"
+    path.write_text(
+        DEFAULT_TOML.read_text()
+        + '\n[scenario]\nname = "wavy"\nduration = 3.0\nwindow = [1.0, 3.0]\n'
+        "ramp = [0.2, 0.0, 0.0, 0.0]\namplitude = [0.0, 0.1, 0.1, 0.0]\n"
+        "frequency = [0.0, 2.0, 1.0, 0.0]\nbounds = [0.05, 0.02, 0.02, 0.02]\n"
+    )
+    out = tmp_path / "mc.npz"
+    proc = run_cli("montecarlo", path, "--runs", 8, "--duration", 3, "--out", out, "--workers", 1)
+    assert proc.returncode == 0, proc.stderr
+    data = np.load(out)
+    assert not data["diverged"].any()
+    # along a 0.2 m/s climb a run ends near z = 0.6 m: its final error is small, not 0.6 m
+    assert np.abs(data["final_error"][:, 0]).max() < 0.05
+    assert (out.with_suffix("") / "mc_worst.png").stat().st_size > 10_000

@@ -188,7 +188,8 @@ def batch_loops() -> tuple[str, ...]:
 
 def _campaign_data(cfg, n: int, steps: int):
     vehicles, dist = montecarlo.sample(cfg, montecarlo.Campaign(n, steps * cfg.sample_time, seed=1))
-    return vehicles, dist, SCENARIOS["paper"].reference(0.0), np.array(montecarlo.DIVERGENCE)
+    ref = batch.reference_parameters(SCENARIOS["paper"].reference)
+    return vehicles, dist, ref, np.array(montecarlo.DIVERGENCE)
 
 
 def batch_runners(cfg, work: Path) -> dict[str, tuple[batch.BatchRunner, str | None]]:

@@ -2,8 +2,9 @@
  * Runs one batch loop of a compiled runner on fixed data, for callgrind:
  *   batch-driver LIB.so FUNCTION DATA STEPS
  * DATA holds, as doubles: n, NV, ND, then vehicles (n x NV), disturbances (n x ND x 3), the
- * reference (12) and the divergence bounds (4). Prints the sum of the results, so that the two
- * counts subtracted (STEPS and 0) are of the same work.
+ * reference generator (17 numbers: Generator.packed of asmcgen/reference.py, no waypoints) and
+ * the divergence bounds (4). Prints the sum of the results, so that the two counts subtracted
+ * (STEPS and 0) are of the same work.
  */
 #include <dlfcn.h>
 #include <stdio.h>
@@ -32,7 +33,7 @@ int main(int argc, char **argv)
         return 1;
     }
     const long n = (long)head[0], nv = (long)head[1], nd = (long)head[2];
-    const size_t count = (size_t)(n * nv + n * nd * 3 + 16);
+    const size_t count = (size_t)(n * nv + n * nd * 3 + 17 + 4);
     double *data = malloc(count * sizeof *data), *out = malloc((size_t)n * 18 * sizeof *out);
     if (data == NULL || out == NULL || fread(data, sizeof *data, count, f) != count) {
         fprintf(stderr, "%s: short\n", argv[3]);
@@ -40,7 +41,7 @@ int main(int argc, char **argv)
     }
     fclose(f);
     const double *vehicles = data, *dist = data + n * nv, *ref = dist + n * nd * 3;
-    fn(n, atol(argv[4]), 0, vehicles, dist, ref, ref + 12, out);
+    fn(n, atol(argv[4]), 0, vehicles, dist, ref, ref + 17, out);
     double sum = 0.0;
     for (long i = 0; i < n * 18; ++i) {
         sum += out[i];
