@@ -2,6 +2,7 @@
 `--scenario NAME`."""
 
 import copy
+import dataclasses
 import re
 import tomllib
 
@@ -12,7 +13,7 @@ import pytest
 from asmcgen import config as cfgmod
 from asmcgen import laws
 from asmcgen.errors import UserError
-from asmcgen.sim import SCENARIOS, scenario_of
+from asmcgen.sim import DIVERGENCE, SCENARIOS, make_plant, scenario_of, simulate
 
 from conftest import DEFAULT_TOML, run_cli
 
@@ -189,3 +190,52 @@ def test_several_named_scenarios_are_chosen_by_name(tmp_path):
         cfgmod.parse(tomllib.loads(same), "<t>", laws.sections())
     with pytest.raises(UserError, match=re.escape("scenario[1].window")):
         cfgmod.parse(tomllib.loads(text + "window = [1.0, 9.0]\n"), "<t>", laws.sections())
+
+
+class _Scripted:
+    """A controller that commands `u(k)` at its k-th step."""
+
+    def __init__(self, u):
+        self.u, self.k = u, 0
+
+    def initialize(self):
+        self.k = 0
+
+    def state(self):
+        return np.zeros(1)
+
+    def step(self, y, ref):
+        self.k += 1
+        return np.asarray(self.u(self.k - 1), dtype=float)
+
+
+def test_a_flight_stops_at_its_first_sample_beyond_the_threshold_or_not_finite():
+    cfg = _cfg()
+    sc = SCENARIOS["paper"]
+    plant = make_plant(cfg, sc)
+    Ts = cfg.sample_time
+    # 2000 N of thrust on 2.33 kg: z runs away, beyond 50 m + 8 m at t = sqrt(2 * 58 / a)
+    tr = simulate(
+        _Scripted(lambda k: [2000.0, 0, 0, 0]), plant, sc, Ts, ("b",), stop_beyond=DIVERGENCE
+    )
+    e = np.abs(tr.tracking_error()[:, 0])
+    assert tr.stopped.channel == "z" and tr.stopped.limit == 50.0
+    assert e[-1] > 50 and np.all(e[:-1] <= 50) and tr.stopped.t == tr.t[-1]
+    a = (2000.0 - cfg.vehicle.m * cfg.vehicle.g) / cfg.vehicle.m
+    assert tr.t[-1] == pytest.approx(np.sqrt(2 * 58 / a), abs=0.01)
+    assert "|e_z| = " in tr.stopped.describe() and "beyond 50 m" in tr.stopped.describe()
+    # a non-finite command at step 7: the data end at the sample before it
+    tr = simulate(
+        _Scripted(lambda k: [np.nan if k == 7 else 20.0, 0, 0, 0]),
+        plant,
+        sc,
+        Ts,
+        ("b",),
+        stop_beyond=DIVERGENCE,
+    )
+    assert tr.stopped.channel == "U1" and tr.stopped.t == pytest.approx(7 * Ts)
+    assert len(tr.t) == 7 and np.isfinite(tr.u).all()
+    # without stop_beyond the whole scenario is flown, as before
+    short = dataclasses.replace(sc, duration=1.0)
+    tr = simulate(_Scripted(lambda k: [2000.0, 0, 0, 0]), plant, short, Ts, ("b",))
+    assert tr.stopped is None and len(tr.t) == int(round(short.duration / Ts)) + 1
