@@ -322,7 +322,7 @@ def cmd_montecarlo(args) -> int:
     cfg = laws.load_config(args.config)
     if not 0 <= args.spread < 1:
         raise UserError(f"--spread: expected a number in [0, 1), got {args.spread}")
-    window = scenario_of(cfg).window
+    window = scenario_of(cfg, args.scenario).window
     if not (math.isfinite(args.duration) and window[0] < args.duration <= MAX_DURATION):
         raise UserError(
             f"--duration: expected seconds above {window[0]:g} (success is judged "
@@ -358,6 +358,7 @@ def cmd_montecarlo(args) -> int:
         substeps=args.substeps,
         noise=noise,
         simd=batch.resolve_simd(args.simd),
+        scenario=args.scenario,
     )
     where = (
         f"the Dask cluster at {args.scheduler}"
@@ -439,8 +440,8 @@ def cmd_vdrone(args) -> int:
 
 
 SCENARIO_HELP = (
-    "paper (section 4.1), or the name of the configuration's [scenario]; default: "
-    "the configuration's [scenario] if it has one, else paper"
+    "paper (section 4.1), or the name of one of the configuration's [scenario] tables; "
+    "default: the configuration's (the first of [[scenario]]) if it has one, else paper"
 )
 
 
@@ -523,10 +524,12 @@ def _parser() -> argparse.ArgumentParser:
     r.set_defaults(func=cmd_paper)
 
     mc = sub.add_parser(
-        "montecarlo", help="the paper scenario flown by many perturbed vehicles, in C, on all cores"
+        "montecarlo",
+        help="the configuration's scenario flown by many perturbed vehicles, in C, on all cores",
     )
     mc.add_argument("config", nargs="?", help=cfg_help)
     mc.add_argument("--runs", type=_positive_int, default=1000)
+    mc.add_argument("--scenario", default=None, help=SCENARIO_HELP)
     mc.add_argument("--duration", type=float, default=20.0, help="s per run (default 20)")
     mc.add_argument("--seed", type=_seed, default=1)
     mc.add_argument(

@@ -48,6 +48,7 @@ class Campaign:
     substeps: int = 1  # RK4 steps of the plant per sample
     simd: str = "auto"  # the lane loop's instruction set (batch.SIMD_CHOICES)
     noise: tuple = ()  # 8 deviations of the measurement noise; (): none
+    scenario: str | None = None  # the name of the scenario flown; None: the configuration's own
 
     def noise_seed(self, first_run: int) -> int:
         """The noise stream of run `first_run` (the C loop adds the golden step per run)."""
@@ -175,7 +176,7 @@ def run(
     vehicles, dist = sample(cfg, c)
     src = batch.sources(cfg, c.plant, c.substeps, c.simd)
     steps = c.steps(cfg)
-    sc = scenario_of(cfg)
+    sc = scenario_of(cfg, c.scenario)
     ref = _generator(sc)
     window_start = int(math.ceil(sc.window[0] / cfg.sample_time - 1e-9))
     blocks = [
@@ -270,7 +271,7 @@ def worst_runs(cfg: Config, r: Results, work: Path, n: int = 3) -> dict[str, tup
     c = r.campaign
     runner = batch.BatchRunner(batch.sources(cfg, c.plant, c.substeps, r.isa), work)
     t = np.arange(c.steps(cfg) + 1) * cfg.sample_time
-    ref = _generator(scenario_of(cfg))
+    ref = _generator(scenario_of(cfg, c.scenario))
     samples = runner.reference(ref, t)[:, :4]
     out: dict[str, tuple] = {}
     if not ref.is_constant():  # the reference each run followed, beside the runs

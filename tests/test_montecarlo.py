@@ -361,13 +361,28 @@ def test_a_campaign_flies_the_configurations_ramp_and_sinusoid(tmp_path):
     path = tmp_path / "wavy.toml"
     path.write_text(
         DEFAULT_TOML.read_text()
-        + '\n[scenario]\nname = "wavy"\nduration = 3.0\nwindow = [1.0, 3.0]\n'
+        + '\n[[scenario]]\nname = "hover"\nduration = 3.0\n'
+        + '\n[[scenario]]\nname = "wavy"\nduration = 3.0\nwindow = [1.0, 3.0]\n'
         "ramp = [0.2, 0.0, 0.0, 0.0]\namplitude = [0.0, 0.1, 0.1, 0.0]\n"
         "frequency = [0.0, 2.0, 1.0, 0.0]\nbounds = [0.05, 0.02, 0.02, 0.02]\n"
     )
     out = tmp_path / "mc.npz"
-    proc = run_cli("montecarlo", path, "--runs", 8, "--duration", 3, "--out", out, "--workers", 1)
+    proc = run_cli(
+        "montecarlo",
+        path,
+        "--scenario",
+        "wavy",
+        "--runs",
+        8,
+        "--duration",
+        3,
+        "--out",
+        out,
+        "--workers",
+        1,
+    )
     assert proc.returncode == 0, proc.stderr
+    assert "for t >= 1 s" in proc.stdout  # wavy's window, not hover's second half
     data = np.load(out)
     assert not data["diverged"].any()
     # along a 0.2 m/s climb a run ends near z = 0.6 m: its final error is small, not 0.6 m
