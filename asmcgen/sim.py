@@ -7,10 +7,10 @@ reference of a law or its generated C loaded through cffi.
 from __future__ import annotations
 
 import csv
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
 import casadi as ca
 import numpy as np
@@ -86,9 +86,12 @@ def scenarios_of(cfg: Config) -> dict[str, Scenario]:
     """The scenarios a configuration can fly: the paper's, and its own (`[scenario]`, or every
     table of `[[scenario]]`)."""
     out = dict(SCENARIOS)
-    for section in cfg.scenarios or ((cfg.scenario,) if cfg.scenario is not None else ()):
-        own = scenario_from(section)
-        out[own.name] = own
+    sections: tuple[Mapping[str, Any], ...] = (cfg.scenario,) if cfg.scenario is not None else ()
+    if cfg.scenarios and cfg.scenarios[0] == cfg.scenario:  # else `scenario` was replaced alone
+        sections = cfg.scenarios
+    for section in sections:
+        sc = scenario_from(section)
+        out[sc.name] = sc
     return out
 
 
