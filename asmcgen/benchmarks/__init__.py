@@ -188,8 +188,7 @@ def batch_loops() -> tuple[str, ...]:
 
 def _campaign_data(cfg, n: int, steps: int):
     vehicles, dist = montecarlo.sample(cfg, montecarlo.Campaign(n, steps * cfg.sample_time, seed=1))
-    ref = batch.reference_parameters(SCENARIOS["paper"].reference)
-    return vehicles, dist, ref, np.array(montecarlo.DIVERGENCE)
+    return vehicles, dist, SCENARIOS["paper"].reference, np.array(montecarlo.DIVERGENCE)
 
 
 def batch_runners(cfg, work: Path) -> dict[str, tuple[batch.BatchRunner, str | None]]:
@@ -259,7 +258,13 @@ def batch_instructions(cfg, work: Path, n: int = 16, steps: int = 400) -> dict[s
     work.mkdir(parents=True, exist_ok=True)
     data = work / "batch-data.bin"
     np.concatenate(
-        [[n, vehicles.shape[1], dist.shape[1]], vehicles.ravel(), dist.ravel(), ref, bounds]
+        [
+            [n, vehicles.shape[1], dist.shape[1]],
+            vehicles.ravel(),
+            dist.ravel(),
+            batch.reference_parameters(ref),
+            bounds,
+        ]
     ).astype(float).tofile(data)
     exe = build_batch_driver(work)
     runners = batch_runners(cfg, work)
