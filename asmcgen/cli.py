@@ -19,7 +19,7 @@ from .codegen.render import stale_diff, write_atomically
 from .config import shipped_config_path
 from .errors import UserError
 from .plants import PLANTS
-from .sim import SCENARIOS, make_plant, scenario_of, simulate
+from .sim import DIVERGENCE, SCENARIOS, make_plant, scenario_of, simulate
 from .targets import DEFAULT_TARGET, TARGETS
 
 AXES = ("z", "phi", "theta", "psi")
@@ -101,6 +101,7 @@ def cmd_simulate(args) -> int:
             cfg.sample_time,
             program.state_names(),
             _progress(f"simulating {scenario.name}"),
+            stop_beyond=DIVERGENCE,
         )
         files = {}
         with tempfile.TemporaryDirectory(prefix="asmcgen-plots-") as tmp:
@@ -114,21 +115,25 @@ def cmd_simulate(args) -> int:
             )
             files = {p.name: p.read_bytes() for p in paths}
         write_atomically(files, out)
-        err = tr.max_tracking_error(scenario.window)
         w = scenario.window
         print(
             f"{scenario.name}: {tr.t[-1]:g} s at Ts = {cfg.sample_time} s on the {plant.name} "
             f"plant, generated C controller '{cfg.name}'"
         )
-        for axis, e, b in zip(AXES, err, scenario.bounds):
-            print(f"  max |e_{axis}| for t in [{w[0]:g}, {w[1]:g}] s: {e:.3e}  (bound {b:g})")
+        if tr.stopped is None:
+            err = tr.max_tracking_error(scenario.window)
+            for axis, e, b in zip(AXES, err, scenario.bounds):
+                print(f"  max |e_{axis}| for t in [{w[0]:g}, {w[1]:g}] s: {e:.3e}  (bound {b:g})")
         print(f"  max |U| = {', '.join(f'{v:.4g}' for v in np.abs(tr.u).max(axis=0))} N")
         for name in files:
             print(out / name)
-        gone = _diverged(tr)
-        if gone:
-            axis, t = gone
-            print(f"simulate: the flight diverged in {axis} at t = {t:g} s", file=sys.stderr)
+        if tr.stopped is not None:
+            print(
+                f"simulate: the flight diverged in {tr.stopped.channel} "
+                f"({tr.stopped.describe()}); stopped there, the data and figures end at "
+                f"t = {tr.t[-1]:g} s",
+                file=sys.stderr,
+            )
             return 1
         # The scenario's bounds are what the paper claims for ASMC; a baseline's are reported.
         missed = [a for a, e, b in zip(AXES, err, scenario.bounds) if not e <= b]
@@ -142,21 +147,6 @@ def cmd_simulate(args) -> int:
         return 0
 
     return _with_controller(cfg, run)
-
-
-# |e| beyond which a flight has diverged: the Monte Carlo's limits (m, rad)
-DIVERGED = (50.0, 1.5, 1.5, 1.5)
-
-
-def _diverged(tr) -> tuple[str, float] | None:
-    """(channel, first time) of a non-finite or runaway tracking error, or None."""
-    e = tr.tracking_error()
-    bad = ~(np.abs(e) <= np.asarray(DIVERGED))  # NaN compares false: counted as diverged
-    bad |= ~np.isfinite(tr.u)
-    if not bad.any():
-        return None
-    k, i = np.argwhere(bad)[0]
-    return AXES[i], float(tr.t[k])
 
 
 def cmd_tune(args) -> int:
@@ -325,7 +315,7 @@ def cmd_montecarlo(args) -> int:
     cfg = laws.load_config(args.config)
     if not 0 <= args.spread < 1:
         raise UserError(f"--spread: expected a number in [0, 1), got {args.spread}")
-    window = scenario_of(cfg).window
+    window = scenario_of(cfg, args.scenario).window
     if not (math.isfinite(args.duration) and window[0] < args.duration <= MAX_DURATION):
         raise UserError(
             f"--duration: expected seconds above {window[0]:g} (success is judged "
@@ -361,6 +351,7 @@ def cmd_montecarlo(args) -> int:
         substeps=args.substeps,
         noise=noise,
         simd=batch.resolve_simd(args.simd),
+        scenario=args.scenario,
     )
     where = (
         f"the Dask cluster at {args.scheduler}"
@@ -443,8 +434,8 @@ def cmd_vdrone(args) -> int:
 
 
 SCENARIO_HELP = (
-    "paper (section 4.1), or the name of the configuration's [scenario]; default: "
-    "the configuration's [scenario] if it has one, else paper"
+    "paper (section 4.1), or the name of one of the configuration's [scenario] tables; "
+    "default: the configuration's (the first of [[scenario]]) if it has one, else paper"
 )
 
 
@@ -543,10 +534,12 @@ def _parser() -> argparse.ArgumentParser:
     r.set_defaults(func=cmd_paper)
 
     mc = sub.add_parser(
-        "montecarlo", help="the paper scenario flown by many perturbed vehicles, in C, on all cores"
+        "montecarlo",
+        help="the configuration's scenario flown by many perturbed vehicles, in C, on all cores",
     )
     mc.add_argument("config", nargs="?", type=_path, help=cfg_help)
     mc.add_argument("--runs", type=_count(10**7), default=1000)
+    mc.add_argument("--scenario", default=None, help=SCENARIO_HELP)
     mc.add_argument("--duration", type=float, default=20.0, help="s per run (default 20)")
     mc.add_argument("--seed", type=_seed, default=1)
     mc.add_argument(
