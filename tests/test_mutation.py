@@ -5,7 +5,7 @@ import re
 
 import pytest
 
-from asmcgen.mutation import c_operators, campaign, python_operators
+from asmcgen.mutation import c_operators, campaign, equivalents, python_operators
 
 from conftest import ROOT
 
@@ -152,3 +152,54 @@ def test_settings_name_existing_files_and_tests():
     for d in s.deselect:
         path, name = d.split("::")
         assert re.search(rf"^def {re.escape(name)}\(", (ROOT / path).read_text(), re.M), d
+
+
+def test_equivalence_markers_name_their_line_operators_and_reason(tmp_path):
+    c = (
+        "int f(int z) {\n"
+        "    /* mutation: equivalent (comparison): at z == 3 both\n"
+        "     * branches give 3 */\n"
+        "    int r = z < 3 ? z : 3;\n"
+        "    r += 1; /* mutation: equivalent (constant, sign): r is never read */\n"
+        "    {# mutation: equivalent (statement): a blank line #}\n"
+        "\n"
+        "    g(r);\n"
+        "    return r;\n"
+        "}\n"
+    )
+    assert equivalents.marks(c) == {
+        4: [(frozenset({"comparison"}), "at z == 3 both branches give 3")],
+        5: [(frozenset({"constant", "sign"}), "r is never read")],
+        8: [(frozenset({"statement"}), "a blank line")],
+    }
+    py = "# mutation: equivalent (constant): only the order\n# of the levels matters\nA = 9\n"
+    assert equivalents.reason(py, 3, "constant") == "only the order of the levels matters"
+    assert equivalents.reason(py, 3, "sign") is None  # another operator on that line
+    assert equivalents.reason(py, 1, "constant") is None  # the comment's own line
+    # a marked mutant is drawn into the sample like any other, carrying its reason
+    (tmp_path / "m.py").write_text(py + "B = 2\n")
+    target = campaign.Target("m.py", (), "python")
+    drawn = campaign.sample(tmp_path, [target], 100, seed=0)
+    assert {m.line for m in drawn} == {3, 4}
+    for m in drawn:
+        marked = m.line == 3 and m.site.operator == "constant"
+        assert m.equivalent == ("only the order of the levels matters" if marked else None)
+
+
+def _result(outcome):
+    t = campaign.Target("f.c", (), "firmware")
+    return campaign.Result(
+        campaign.Mutant(t, c_operators.Site(0, 1, "", "sign"), 1, ""), outcome, 0
+    )
+
+
+def test_equivalents_count_apart_and_within_their_share():
+    runs = ["killed"] * 18 + ["survived", "equivalent"]
+    report = campaign.Report([_result(o) for o in runs], 0, threshold=0.9, max_equivalent=0.05)
+    assert report.score == 18 / 19 and len(report.equivalent) == 1 and report.passed
+    assert report.per_file["f.c"] == (18, 1, 0, 1)
+    assert "equivalent (marked in the source)" in report.text()
+    over = campaign.Report(
+        [_result(o) for o in runs + ["equivalent"]], 0, threshold=0.9, max_equivalent=0.05
+    )
+    assert over.score == 18 / 19 and not over.passed and "FAILED" in over.text()

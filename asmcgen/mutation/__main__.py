@@ -81,6 +81,7 @@ def main(argv: list[str] | None = None) -> int:
             settings.deselect,
             settings.threshold,
             args.jobs,
+            settings.max_equivalent,
             progress=lambda s: print(s, flush=True),
         )
     except campaign.CampaignError as exc:

@@ -9,11 +9,13 @@ temporary folder, which it removes.
 
 Outcomes: `killed` (a covering test failed, or the tests ran past their time-out), `survived`
 (every covering test passed), `not viable` (the mutant does not build or import: neither killed
-nor survived). The score of a file is killed / (killed + survived).
+nor survived), `equivalent` (marked so in the source, with its reason: see `equivalents`; not
+run). The score of a file is killed / (killed + survived).
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import random
 import shutil
@@ -29,8 +31,9 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Protocol
 
-from . import c_operators, python_operators
+from . import c_operators, equivalents, python_operators
 
 SETTINGS = Path(__file__).with_name("targets.toml")
 # What the copy leaves out: version control, caches and build products.
@@ -64,6 +67,7 @@ class Target:
 @dataclass(frozen=True)
 class Settings:
     threshold: float
+    max_equivalent: float  # the share of the sample that may be marked equivalent
     seed: int
     sample: int
     jobs: int
@@ -79,6 +83,7 @@ def load_settings(path: Path = SETTINGS) -> Settings:
         targets.append(Target(p, tuple(t["tests"]), kind))
     return Settings(
         float(raw["threshold"]),
+        float(raw["max_equivalent"]),
         int(raw["seed"]),
         int(raw["sample"]),
         int(raw["jobs"]),
@@ -87,12 +92,24 @@ def load_settings(path: Path = SETTINGS) -> Settings:
     )
 
 
+class Site(Protocol):
+    """One single-point change of a file's text: c_operators.Site or python_operators.PySite."""
+
+    @property
+    def operator(self) -> str: ...
+
+    def apply(self, text: str) -> str: ...
+    def line(self, text: str) -> int: ...
+    def describe(self, text: str) -> str: ...
+
+
 @dataclass(frozen=True)
 class Mutant:
     target: Target
-    site: object  # c_operators.Site or python_operators.PySite
+    site: Site
     line: int
     description: str
+    equivalent: str | None = None  # why, if the source marks it equivalent
 
     def apply(self, text: str) -> str:
         return self.site.apply(text)
@@ -101,12 +118,12 @@ class Mutant:
 @dataclass
 class Result:
     mutant: Mutant
-    outcome: str  # killed | survived | not viable
+    outcome: str  # killed | survived | not viable | equivalent
     seconds: float
     detail: str = ""
 
 
-def sites_of(root: Path, target: Target) -> list:
+def sites_of(root: Path, target: Target) -> Sequence[Site]:
     text = (root / target.path).read_text()
     return python_operators.sites(text) if target.kind == "python" else c_operators.sites(text)
 
@@ -126,11 +143,20 @@ def sample(root: Path, targets: Sequence[Target], n: int, seed: int) -> list[Mut
     for t in targets:
         text = (root / t.path).read_text()
         chosen = sorted(_by_operator(rng, pools[t], quota[t]), key=lambda s: s.line(text))
-        out += [Mutant(t, site, site.line(text), site.describe(text)) for site in chosen]
+        out += [
+            Mutant(
+                t,
+                site,
+                site.line(text),
+                site.describe(text),
+                equivalents.reason(text, site.line(text), site.operator),
+            )
+            for site in chosen
+        ]
     return out
 
 
-def _by_operator(rng: random.Random, pool: list, k: int) -> list:
+def _by_operator(rng: random.Random, pool: Sequence[Site], k: int) -> list[Site]:
     """`k` sites of `pool`, the operators taken in turn (a file has many more statements and
     constants than comparisons: uniform draws would test little else)."""
     groups: dict[str, list] = {}
@@ -183,10 +209,8 @@ def _run(
 
 
 def _kill(proc: subprocess.Popen) -> None:
-    try:
+    with contextlib.suppress(ProcessLookupError):  # it already ended
         os.killpg(proc.pid, signal.SIGKILL)
-    except ProcessLookupError:
-        pass
 
 
 def _kill_all() -> None:
@@ -261,6 +285,8 @@ class Workspace:
 
     def run(self, mutant: Mutant, deselect: Sequence[str], timeout: float) -> Result:
         path = self.root / mutant.target.path
+        if mutant.equivalent is not None:
+            return Result(mutant, "equivalent", 0.0, mutant.equivalent)
         original = path.read_text()
         t0 = time.monotonic()
         try:
@@ -304,15 +330,18 @@ class Report:
     results: list[Result]
     baseline_seconds: float
     threshold: float
-    per_file: dict[str, tuple[int, int, int]] = field(default_factory=dict)
+    max_equivalent: float = 0.05
+    # path -> killed, survived, not viable, equivalent
+    per_file: dict[str, tuple[int, int, int, int]] = field(default_factory=dict)
 
     def __post_init__(self):
         for r in self.results:
-            k, s, nv = self.per_file.get(r.mutant.target.path, (0, 0, 0))
+            k, s, nv, eq = self.per_file.get(r.mutant.target.path, (0, 0, 0, 0))
             self.per_file[r.mutant.target.path] = (
                 k + (r.outcome == "killed"),
                 s + (r.outcome == "survived"),
                 nv + (r.outcome == "not viable"),
+                eq + (r.outcome == "equivalent"),
             )
 
     @property
@@ -324,35 +353,51 @@ class Report:
         return [r for r in self.results if r.outcome == "survived"]
 
     @property
+    def equivalent(self) -> list[Result]:
+        return [r for r in self.results if r.outcome == "equivalent"]
+
+    @property
+    def equivalent_share(self) -> float:
+        return len(self.equivalent) / len(self.results) if self.results else 0.0
+
+    @property
     def score(self) -> float:
         counted = self.killed + len(self.survived)
         return self.killed / counted if counted else 1.0
 
     @property
     def passed(self) -> bool:
-        return self.score >= self.threshold
+        return self.score >= self.threshold and self.equivalent_share <= self.max_equivalent
 
     def text(self) -> str:
         rows = [
             f"{'file':44} {'mutants':>7} {'killed':>6} {'survived':>8} {'not viable':>10} "
-            f"{'score':>6}"
+            f"{'equivalent':>10} {'score':>6}"
         ]
-        for path, (k, s, nv) in self.per_file.items():
+        for path, (k, s, nv, eq) in self.per_file.items():
             score = f"{100 * k / (k + s):5.1f}%" if k + s else "    -"
-            rows.append(f"{path:44} {k + s + nv:7d} {k:6d} {s:8d} {nv:10d} {score:>6}")
+            rows.append(
+                f"{path:44} {k + s + nv + eq:7d} {k:6d} {s:8d} {nv:10d} {eq:10d} {score:>6}"
+            )
         n_nv = sum(r.outcome == "not viable" for r in self.results)
         rows.append(
             f"{'all':44} {len(self.results):7d} {self.killed:6d} {len(self.survived):8d} "
-            f"{n_nv:10d} {100 * self.score:5.1f}%"
+            f"{n_nv:10d} {len(self.equivalent):10d} {100 * self.score:5.1f}%"
         )
         rows.append("")
         rows.append("survivors:" if self.survived else "survivors: none")
         for r in self.survived:
             rows.append(f"  {r.mutant.target.path}:{r.mutant.line}: {r.mutant.description}")
+        if self.equivalent:
+            rows.append("equivalent (marked in the source):")
+        for r in self.equivalent:
+            rows.append(f"  {r.mutant.target.path}:{r.mutant.line}: {r.mutant.description}")
+            rows.append(f"      because {r.detail}")
         verdict = "passed" if self.passed else "FAILED"
         rows.append(
             f"\nmutation score {100 * self.score:.1f}% (threshold "
-            f"{100 * self.threshold:.0f}%): {verdict}"
+            f"{100 * self.threshold:.0f}%); equivalent {100 * self.equivalent_share:.1f}% of "
+            f"the sample (at most {100 * self.max_equivalent:.0f}%): {verdict}"
         )
         return "\n".join(rows)
 
@@ -363,6 +408,7 @@ def run(
     deselect: Sequence[str],
     threshold: float,
     jobs: int = 1,
+    max_equivalent: float = 0.05,
     progress: Callable[[str], None] | None = None,
 ) -> Report:
     """The baseline, then every mutant; raises CampaignError if the baseline is red."""
@@ -420,7 +466,9 @@ def run(
                     queue.clear()
                 _kill_all()
                 raise
-        return Report([results[i] for i in range(len(mutants))], baseline, threshold)
+        return Report(
+            [results[i] for i in range(len(mutants))], baseline, threshold, max_equivalent
+        )
     finally:
         _kill_all()
         shutil.rmtree(where, ignore_errors=True)
