@@ -12,50 +12,8 @@ import pytest
 
 from asmcgen import firmware, laws
 from asmcgen.config import shipped_config_path
+from firmware_cdef import proto_cdef
 
-CDEF = """
-void mb_speed_packet(const uint16_t pwm[4], uint8_t out[5]);
-int mb_parse_speed_packet(const uint8_t in[5], uint16_t pwm[4]);
-typedef struct {
-    uint16_t seq; uint16_t acc[3]; int16_t gyro[3]; uint16_t temp_acc; uint16_t temp_gyro;
-    uint16_t ultrasound; uint16_t echo[8]; uint32_t sum_echo; int16_t gradient;
-    uint16_t echo_init; uint32_t pressure; uint16_t temp_pressure; int16_t mag[3];
-} nav_frame;
-typedef struct {
-    uint8_t buf[60]; size_t len; uint32_t frames; uint32_t bad_checksums; uint32_t skipped_bytes;
-} nav_parser;
-void nav_parser_init(nav_parser *p);
-int nav_parser_feed(nav_parser *p, const uint8_t *data, size_t n, size_t *used, nav_frame *frame);
-typedef struct { float f_min, f_max; float k2, k1; uint16_t pwm_min, pwm_max; } mixer_params;
-uint32_t mixer_forces(const mixer_params *p, const float U[4], float F[4]);
-void mixer_unmix(const float F[4], float U[4]);
-uint16_t mixer_pwm(const mixer_params *p, float F);
-float mixer_thrust(const mixer_params *p, uint16_t pwm);
-typedef struct { int armed; uint32_t faults; } failsafe;
-void failsafe_init(failsafe *s);
-int failsafe_request(failsafe *s, int requested);
-int failsafe_check(failsafe *s, uint32_t faults);
-typedef struct {
-    float phi, theta, psi; float dphi, dtheta, dpsi; float z, dz;
-    float gyro_bias[3]; float acc_bias[3]; unsigned calibrated; unsigned acc_tilt_frames;
-    float sonar_m; int sonar_valid; unsigned sonar_age; unsigned sonar_gated;
-    float echo_m; unsigned echo_age;
-} estimator;
-typedef struct { uint16_t last; int have; uint32_t repeats; } nav_seq;
-void nav_seq_init(nav_seq *s);
-unsigned nav_seq_advance(nav_seq *s, uint16_t seq);
-float nav_sonar_height(uint16_t ultrasound);
-int nav_sonar_usable(uint16_t ultrasound);
-typedef struct { char commands[8]; int count; int ignored; uint8_t first_ignored; } op_commands;
-typedef struct { unsigned len; uint8_t first; int had_d; } op_parser;
-void op_parser_init(op_parser *p);
-void op_parse(op_parser *p, const uint8_t *bytes, size_t n, op_commands *out);
-void op_end_of_input(op_parser *p, op_commands *out);
-void op_clear(op_commands *out);
-
-void estimator_init(estimator *e);
-int estimator_update(estimator *e, const nav_frame *f, float dt);
-"""
 STALE, NONFINITE, ARMED = 1 << 17, 1 << 18, 1 << 16
 
 
@@ -68,7 +26,7 @@ def fw(tmp_path_factory):
         capture_output=True,
     )
     ffi = cffi.FFI()
-    ffi.cdef(CDEF)
+    ffi.cdef(proto_cdef())
     return ffi, ffi.dlopen(str(build / "libfwproto.so"))
 
 
@@ -446,7 +404,7 @@ def test_motors_turn_only_when_armed_and_stop_on_a_non_finite_sample(host_firmwa
         assert status & ARMED == 0 and not u.any() and not pwm.any()
     for status, u, pwm in out[3:6]:  # armed: the controller commands
         assert status & ARMED and u[0] > 0 and pwm.min() > 0
-    for status, u, pwm in out[6:10]:  # NaN: stopped, latched
+    for status, _u, pwm in out[6:10]:  # NaN: stopped, latched
         assert status & NONFINITE and not pwm.any()
     status, u, pwm = out[11]  # disarm and re-arm clears it
     assert status & NONFINITE == 0 and pwm.min() > 0

@@ -13,73 +13,7 @@ import numpy as np
 import pytest
 
 from asmcgen import firmware
-
-CDEF = """
-typedef struct {
-    uint16_t seq; uint16_t acc[3]; int16_t gyro[3]; uint16_t temp_acc; uint16_t temp_gyro;
-    uint16_t ultrasound; uint16_t echo[8]; uint32_t sum_echo; int16_t gradient;
-    uint16_t echo_init; uint32_t pressure; uint16_t temp_pressure; int16_t mag[3];
-} nav_frame;
-typedef struct {
-    uint8_t buf[60]; size_t len; uint32_t frames; uint32_t bad_checksums; uint32_t skipped_bytes;
-} nav_parser;
-void nav_parser_init(nav_parser *p);
-int nav_parser_feed(nav_parser *p, const uint8_t *data, size_t n, size_t *used, nav_frame *frame);
-uint16_t nav_checksum(const uint8_t frame[60]);
-void nav_decode(const uint8_t frame[60], nav_frame *out);
-typedef struct { uint16_t last; int have; uint32_t repeats; } nav_seq;
-void nav_seq_init(nav_seq *s);
-unsigned nav_seq_advance(nav_seq *s, uint16_t seq);
-float nav_sonar_height(uint16_t ultrasound);
-int nav_sonar_usable(uint16_t ultrasound);
-
-typedef struct {
-    float phi, theta, psi; float dphi, dtheta, dpsi; float z, dz;
-    float gyro_bias[3]; float acc_bias[3]; unsigned calibrated; unsigned acc_tilt_frames;
-    float sonar_m; int sonar_valid; unsigned sonar_age; unsigned sonar_gated;
-    float echo_m; unsigned echo_age;
-} estimator;
-void estimator_reseed_altitude(estimator *e);
-void estimator_init(estimator *e);
-int estimator_update(estimator *e, const nav_frame *f, float dt);
-void estimator_body(const estimator *e, const nav_frame *f, float rates[3], float acc[3]);
-
-typedef struct { float f_min, f_max; float k2, k1; uint16_t pwm_min, pwm_max; } mixer_params;
-uint32_t mixer_forces(const mixer_params *p, const float U[4], float F[4]);
-void mixer_unmix(const float F[4], float U[4]);
-uint16_t mixer_pwm(const mixer_params *p, float F);
-float mixer_thrust(const mixer_params *p, uint16_t pwm);
-
-typedef struct { int armed; uint32_t faults; } failsafe;
-void failsafe_init(failsafe *s);
-int failsafe_arm(failsafe *s);
-void failsafe_disarm(failsafe *s);
-int failsafe_request(failsafe *s, int requested);
-int failsafe_check(failsafe *s, uint32_t faults);
-uint32_t failsafe_sensor_faults(unsigned stale_ticks, double phi, double theta,
-                                unsigned acc_tilt_frames);
-int failsafe_all_finite(const double *v, int n);
-int failsafe_altitude_lost(unsigned sonar_age, double z);
-
-typedef struct { char commands[8]; int count; int ignored; uint8_t first_ignored; } op_commands;
-typedef struct { unsigned len; uint8_t first; int had_d; } op_parser;
-void op_parser_init(op_parser *p);
-void op_parse(op_parser *p, const uint8_t *bytes, size_t n, op_commands *out);
-void op_end_of_input(op_parser *p, op_commands *out);
-void op_clear(op_commands *out);
-typedef struct {
-    int phase; double target; double dt; double z_ref, psi_ref;
-    unsigned ground_ticks; unsigned floor_ticks;
-} flight;
-void flight_init(flight *f, double target_m, double dt);
-void flight_reset(flight *f);
-void flight_start(flight *f, double z, double psi);
-void flight_land(flight *f);
-int flight_step(flight *f, int sonar_valid, double sonar_m, double ref[12]);
-
-void mb_speed_packet(const uint16_t pwm[4], uint8_t out[5]);
-int mb_parse_speed_packet(const uint8_t in[5], uint16_t pwm[4]);
-"""
+from firmware_cdef import proto_cdef
 
 # firmware_stub/failsafe.h, README "Failsafe"
 ARMED, STALE, NONFINITE, CONTROLLER = 1 << 16, 1 << 17, 1 << 18, 1 << 19
@@ -100,7 +34,7 @@ def fw(tmp_path_factory):
         capture_output=True,
     )
     ffi = cffi.FFI()
-    ffi.cdef(CDEF)
+    ffi.cdef(proto_cdef())
     return ffi, ffi.dlopen(str(build / "libfwproto.so"))
 
 
