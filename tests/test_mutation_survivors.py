@@ -1,14 +1,20 @@
 """Behaviours that a mutation campaign (`make mutate`) found no test pinning down, each checked
 here against an expectation of its own: what the printer promises about its temporaries, ..."""
 
+import dataclasses
+import itertools
 import re
 
 import casadi as ca
 import numpy as np
 import pytest
 
+from asmcgen import config
 from asmcgen.codegen.printer import Printer, wrap
+from asmcgen.laws import adrc
 from asmcgen.laws.base import Program, StateArray
+
+from conftest import make_config
 
 
 def test_a_named_subexpression_is_never_copied_into_another_temporary():
@@ -66,3 +72,52 @@ def test_a_command_is_assigned_once_and_only_to_u1_to_u4():
     prog.command("U1", ca.SX(1.0))
     with pytest.raises(ValueError, match="'U1' unknown or assigned twice"):
         prog.command("U1", ca.SX(2.0))
+
+
+# --- config.py -------------------------------------------------------------------------------
+
+
+def test_a_quoted_value_is_cut_after_60_characters_and_not_before():
+    """A message quotes a bad value by its repr, cut to 60 characters and `...`."""
+    exactly = "x" * 58  # its repr, with the quotes, is 60 characters
+    assert config._shown(exactly) == repr(exactly)
+    assert config._shown(exactly + "y") == repr(exactly + "y")[:60] + "..."
+
+
+def test_a_scenario_without_bounds_gets_the_documented_ones():
+    """README, configuration table: scenario.bounds defaults to 0.02 m, 0.01, 0.01, 0.01 rad."""
+    cfg = make_config(**{"scenario.name": "hover"})
+    assert cfg.scenario is not None and cfg.scenario["bounds"] == (0.02, 0.01, 0.01, 0.01)
+
+
+def test_the_thrust_curve_is_k2_pwm_squared_plus_k1_pwm():
+    m = config.Motors(pwm_max=500.0, thrust_k2=2e-5, thrust_k1=3e-3)
+    for pwm in (0.0, 1.0, 250.0, 500.0):
+        assert m.thrust(pwm) == pytest.approx(2e-5 * pwm**2 + 3e-3 * pwm, rel=1e-15, abs=0)
+    assert m.f_max == pytest.approx(2e-5 * 500**2 + 3e-3 * 500, rel=1e-15)
+
+
+def test_rotor_limits_are_the_extremes_of_the_allocation_over_the_rotor_range():
+    """Every corner of [F_min, F_max]^4 through U = A F (eq. 5, rows as in mixer.h): the
+    smallest and largest U1..U4 over them are the limits the vehicle reports."""
+    A = np.array([[1, 1, 1, 1], [1, -1, 1, -1], [-1, -1, 1, 1], [1, -1, -1, 1]], float)
+    v = make_config().vehicle
+    v = dataclasses.replace(v, thrust_min=0.3, thrust_max=4.1)
+    corners = np.array(list(itertools.product((0.3, 4.1), repeat=4))) @ A.T
+    lo, hi = v.rotor_limits()
+    np.testing.assert_allclose(lo, corners.min(axis=0), rtol=1e-15)
+    np.testing.assert_allclose(hi, corners.max(axis=0), rtol=1e-15)
+
+
+# --- laws/adrc.py ----------------------------------------------------------------------------
+
+
+def test_an_adrc_loop_on_the_unit_circle_is_refused(monkeypatch):
+    """Marginal stability is not stability: a spectral radius of exactly 1 is refused, one
+    just below it is accepted."""
+    cfg = make_config(law="adrc")
+    assert adrc.check(cfg) == []
+    for radius, refused in ((1.0, True), (1 - 1e-12, False), (1.5, True)):
+        monkeypatch.setattr(adrc, "closed_loop", lambda *a, r=radius: np.diag([r, 0.5]))
+        keys = [f.key for f in adrc.check(cfg)]
+        assert keys == ([f"adrc.omega_c[{i}]" for i in range(4)] if refused else []), radius
