@@ -147,10 +147,11 @@ class LoopAgreement:
     max_estimate_error: float  # absolute, max |estimate_C - estimate_Python|
     tolerance: float
     passed: bool
-    max_estimate_rel_error: float = 0.0  # relative to each estimate's max |value|
-    state_passed: bool = True
-    command_passed: bool = True
-    estimate_passed: bool = True
+    # No defaults: the one place that builds it, closed_loop_agreement, gives every verdict.
+    max_estimate_rel_error: float  # relative to each estimate's max |value|
+    state_passed: bool
+    command_passed: bool
+    estimate_passed: bool
 
 
 def closed_loop_agreement(
