@@ -168,14 +168,21 @@ def test_equivalence_markers_name_their_line_operators_and_reason(tmp_path):
         "}\n"
     )
     assert equivalents.marks(c) == {
-        4: [(frozenset({"comparison"}), "at z == 3 both branches give 3")],
-        5: [(frozenset({"constant", "sign"}), "r is never read")],
-        8: [(frozenset({"statement"}), "a blank line")],
+        4: [equivalents.Mark(frozenset({"comparison"}), "at z == 3 both branches give 3")],
+        5: [equivalents.Mark(frozenset({"constant", "sign"}), "r is never read")],
+        8: [equivalents.Mark(frozenset({"statement"}), "a blank line")],
     }
     py = "# mutation: equivalent (constant): only the order\n# of the levels matters\nA = 9\n"
-    assert equivalents.reason(py, 3, "constant") == "only the order of the levels matters"
-    assert equivalents.reason(py, 3, "sign") is None  # another operator on that line
-    assert equivalents.reason(py, 1, "constant") is None  # the comment's own line
+    a10 = py.replace("A = 9", "A = 10")
+    assert equivalents.reason(py, 3, "constant", a10) == "only the order of the levels matters"
+    assert equivalents.reason(py, 3, "sign", a10) is None  # another operator on that line
+    assert equivalents.reason(py, 1, "constant", a10) is None  # the comment's own line
+    # narrowed to one declaration of several
+    decl = '/* mutation: equivalent (constant at "b[4]"): b[4] is never read */\n'
+    decl += "double a[4] = {0}, b[4] = {0};\n"
+    assert equivalents.reason(decl, 2, "constant", decl.replace("b[4]", "b[5]"))
+    assert not equivalents.reason(decl, 2, "constant", decl.replace("a[4]", "a[5]"))
+    assert not equivalents.reason(decl, 2, "constant", decl.replace("b[4] = {0}", "b[4] = {1}"))
     # a marked mutant is drawn into the sample like any other, carrying its reason
     (tmp_path / "m.py").write_text(py + "B = 2\n")
     target = campaign.Target("m.py", (), "python")

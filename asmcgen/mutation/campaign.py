@@ -149,7 +149,7 @@ def sample(root: Path, targets: Sequence[Target], n: int, seed: int) -> list[Mut
                 site,
                 site.line(text),
                 site.describe(text),
-                equivalents.reason(text, site.line(text), site.operator),
+                equivalents.reason(text, site.line(text), site.operator, site.apply(text)),
             )
             for site in chosen
         ]
@@ -283,7 +283,14 @@ class Workspace:
         status, text = _run(cmd, self.root, self.env, 300)
         return status == 0, text
 
-    def run(self, mutant: Mutant, deselect: Sequence[str], timeout: float) -> Result:
+    def run(
+        self,
+        mutant: Mutant,
+        deselect: Sequence[str],
+        timeout: float,
+        tests: Sequence[str] | None = None,
+    ) -> Result:
+        """`tests`: the mutant's covering tests in the order to run them (default: as listed)."""
         path = self.root / mutant.target.path
         if mutant.equivalent is not None:
             return Result(mutant, "equivalent", 0.0, mutant.equivalent)
@@ -300,7 +307,7 @@ class Workspace:
             ok, text = self.builds(mutant.target)
             if not ok:
                 return Result(mutant, "not viable", time.monotonic() - t0, text[-2000:])
-            status, text = self.pytest(mutant.target.tests, deselect, timeout)
+            status, text = self.pytest(tests or mutant.target.tests, deselect, timeout)
             if status is None:
                 return Result(mutant, "killed", time.monotonic() - t0, "time-out")
             if status == 0:
@@ -434,8 +441,13 @@ def run(
         per_file = _seconds_per_file(junit)
         say(f"baseline passed in {baseline:.0f} s")
 
+        def fastest_first(m: Mutant) -> list[str]:
+            # -x stops at the first failure: the quick files first make most kills cheap
+            return sorted(m.target.tests, key=lambda t: per_file.get(t.split("::")[0], baseline))
+
         def timeout(m: Mutant) -> float:
-            own = sum(per_file.get(t.split("::")[0], baseline) for t in m.target.tests)
+            files = {t.split("::")[0] for t in m.target.tests}  # node ids of a file: once
+            own = sum(per_file.get(f, baseline) for f in files)
             return 3 * own + 60
 
         queue = list(enumerate(mutants))
@@ -448,7 +460,7 @@ def run(
                     if not queue:
                         return
                     i, m = queue.pop(0)
-                r = space.run(m, deselect, timeout(m))
+                r = space.run(m, deselect, timeout(m), fastest_first(m))
                 with lock:
                     results[i] = r
                     say(

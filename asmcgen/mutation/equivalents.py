@@ -3,8 +3,10 @@ computes the same thing, said next to the code it mutates.
 
 A comment containing `mutation: equivalent (OPERATOR[, OPERATOR...]): REASON` marks every mutant
 of those operators on one line: its own line if code comes before the comment, else the next
-line of code after the comment ends. The reason runs on to the end of the comment (a Python
-comment's following `#` lines, a C comment's `*/`, a Jinja comment's `#}`). In C and Jinja:
+line of code after the comment ends. `(OPERATOR at "TEXT")` narrows it to the mutants that change
+nothing outside the first occurrence of TEXT on that line (one declaration among several). The
+reason runs on to the end of the comment (a Python comment's following `#` lines, a C comment's
+`*/`, a Jinja comment's `#}`). In C and Jinja:
 
     /* mutation: equivalent (comparison): at z == target both branches give target */
     if (z < target) {
@@ -22,8 +24,9 @@ from the killed and the survived, and fails when they exceed their share of the 
 from __future__ import annotations
 
 import re
+from dataclasses import dataclass
 
-MARKER = re.compile(r"mutation:\s*equivalent\s*\(([a-z, ]+)\)\s*:?\s*(.*)")
+MARKER = re.compile(r"mutation:\s*equivalent\s*\(([a-z, ]+)(?:\s+at\s+\"([^\"]+)\")?\)\s*:?\s*(.*)")
 _COMMENT_START = ("#", "/*", "*", "//", "{#")
 _COMMENT_END = re.compile(r"\s*(\*/|#\}).*$")
 
@@ -33,22 +36,45 @@ def _is_comment(line: str) -> bool:
     return not s or s.startswith(_COMMENT_START)
 
 
-def marks(text: str) -> dict[int, list[tuple[frozenset[str], str]]]:
-    """Line number (1-based) -> the (operators, reason) marked on it."""
+@dataclass(frozen=True)
+class Mark:
+    operators: frozenset[str]
+    reason: str
+    at: str | None = None  # only within this text of the line
+
+    def covers(self, operator: str, before: str, after: str) -> bool:
+        """Whether this mark covers a mutant of `operator` that turns line `before` into
+        `after`."""
+        if operator not in self.operators:
+            return False
+        if self.at is None:
+            return True
+        start = before.find(self.at)
+        if start < 0:
+            return False
+        end = start + len(self.at)
+        tail = len(before) - end  # what must be kept after the text
+        return after[:start] == before[:start] and (
+            after[len(after) - tail :] == before[end:] if tail else True
+        )
+
+
+def marks(text: str) -> dict[int, list[Mark]]:
+    """Line number (1-based) -> the marks on it."""
     lines = text.splitlines()
-    out: dict[int, list[tuple[frozenset[str], str]]] = {}
+    out: dict[int, list[Mark]] = {}
     for i, line in enumerate(lines):
         m = MARKER.search(line)
         if not m:
             continue
         ops = frozenset(op.strip() for op in m.group(1).split(",") if op.strip())
-        reason, j = _reason(lines, i, m.group(2))
+        reason, j = _reason(lines, i, m.group(3))
         target = i
         if line[: m.start()].strip() in ("", *_COMMENT_START):  # a comment on its own line
             target = j + 1
             while target < len(lines) and _is_comment(lines[target]):
                 target += 1
-        out.setdefault(target + 1, []).append((ops, reason))
+        out.setdefault(target + 1, []).append(Mark(ops, reason, m.group(2)))
     return out
 
 
@@ -72,9 +98,13 @@ def _reason(lines: list[str], i: int, first: str) -> tuple[str, int]:
     return text, j
 
 
-def reason(text: str, line: int, operator: str) -> str | None:
-    """Why a mutant of `operator` on `line` is equivalent, if the source says so."""
-    for ops, why in marks(text).get(line, ()):
-        if operator in ops:
-            return why
+def reason(text: str, line: int, operator: str, mutated: str) -> str | None:
+    """Why a mutant of `operator` that turns `text` into `mutated` on `line` is equivalent, if
+    the source says so."""
+    before = text.splitlines()[line - 1]
+    after_lines = mutated.splitlines()
+    after = after_lines[line - 1] if line <= len(after_lines) else ""
+    for mark in marks(text).get(line, ()):
+        if mark.covers(operator, before, after):
+            return mark.reason
     return None
