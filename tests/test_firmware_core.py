@@ -753,3 +753,24 @@ def test_a_reading_exactly_1_2_rad_from_body_z_is_not_more_than_1_2_rad(fw):
         e = calibrated(fw)
         lib.estimator_update(e, raw_frame(ffi, acc=(2048 + 1016, 2048, z)), DT)
         assert e.acc_tilt_frames == counted
+
+
+def test_an_echo_exactly_0_25_m_from_the_estimate_is_within_the_gate(fw):
+    """README "Innovation gate": only an echo FARTHER than 0.25 m corrects nothing. Level and
+    at rest (no acceleration moves the estimate), the estimate set so that the innovation is
+    0.25 m exactly in float: taken; one float step farther: gated."""
+    ffi, lib = fw
+    f32 = np.float32
+    count = 2128
+    h = f32(count) * f32(0.00047)  # nav_sonar_height, in float
+    z_at = f32(h - f32(SONAR_GATE_M))
+    assert f32(h - z_at) == f32(SONAR_GATE_M)  # exactly on the gate
+    z_beyond = np.nextafter(z_at, f32(-1))
+    assert f32(h - z_beyond) > f32(SONAR_GATE_M)
+    for z0, taken in ((z_at, True), (z_beyond, False)):
+        e = calibrated(fw)  # no echo yet
+        e.z, e.dz = float(z0), 0.0
+        lib.estimator_update(e, raw_frame(ffi, ultrasound=0x8000 | (880 + count)), DT)
+        assert (e.sonar_valid, e.sonar_gated) == ((1, 0) if taken else (0, 1)), z0
+        if taken:
+            assert e.z == pytest.approx(z0 + GAIN_Z * SONAR_GATE_M, abs=1e-6)
