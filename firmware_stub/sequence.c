@@ -50,6 +50,7 @@ void op_parse(op_parser *p, const uint8_t *bytes, size_t n, op_commands *out)
              * the disarm is never the command that finds the list full */
             out->count = 0;
             out->commands[out->count++] = OP_DISARM;
+            /* mutation: equivalent (constant, sign): had_d is read only as a truth value */
             p->had_d = 1;
         } else if (b == ' ' || b == '\n' || b == '\r') {
             op_end_of_input(p, out);
@@ -69,22 +70,23 @@ void flight_init(flight *f, double target_m, double dt)
     f->dt = dt;
 }
 
-/* Equivalent mutant: the counters' values here are never read (flight_step reads them only
- * in FLIGHT_LAND, reached only through flight_start and flight_land, which both zero them);
- * they are cleared so that the struct of an idle flight reads plainly. */
+/* The counters are cleared so that the struct of an idle flight reads plainly. */
 void flight_reset(flight *f)
 {
     f->phase = FLIGHT_IDLE;
+    /* mutation: equivalent (statement, constant): flight_step reads the counter only in
+     * FLIGHT_LAND, reached only through flight_start and flight_land, which both zero it */
     f->ground_ticks = 0;
+    /* mutation: equivalent (statement, constant): as ground_ticks above */
     f->floor_ticks = 0;
 }
 
 void flight_start(flight *f, double z, double psi)
 {
-    /* Equivalent mutant: `<` -> `<=` in either line. At z == target the reference is target
-     * either way, and a climb that starts there is clamped to the hold, with a rate of 0, on
-     * its first step. */
+    /* mutation: equivalent (comparison): at z == target a climb that starts there is clamped
+     * to the hold, at the target with a rate of 0, on its first step */
     f->phase = z < f->target ? FLIGHT_CLIMB : FLIGHT_HOLD;
+    /* mutation: equivalent (comparison): at z == target both branches give the target */
     f->z_ref = z < f->target ? z : f->target;
     f->psi_ref = psi;
     f->ground_ticks = 0;
