@@ -1047,3 +1047,37 @@ def test_the_flight_sequence_takes_off_holds_and_lands_a_vertical_plant(fake, tm
     landed = next(i for i in range(1200, len(status)) if not status[i] & ARMED)
     assert z[landed] < 0.1 and landed < 1200 + int(alt / 0.3 / ts) + 200
     assert not (status[:landed] & 0x006E0000).any()  # no fault on the way
+
+
+def test_the_low_16_bits_of_the_status_are_the_controllers_own(host_firmware):
+    """failsafe.h: the low 16 bits of the firmware's status word carry the controller's status
+    and nothing else: only bits the controller defines (laws/base.py's STATUS_BITS), and
+    neither NONFINITE nor TILT_FLOOR while it flies level on finite samples, its command
+    driven past the rotors by a reference 30 m above."""
+    from asmcgen.laws.base import STATUS_BITS
+
+    defined = sum(bit for bit, _ in STATUS_BITS.values())
+    quiet = STATUS_BITS["NONFINITE"][0] | STATUS_BITS["TILT_FLOOR"][0]
+    level, far = np.r_[1.0, np.zeros(7)], np.r_[31.0, np.zeros(11)]
+    out = _sim_session(host_firmware, [(level, far, True)] * 4)
+    assert any(u[0] > 0 for _, u, _ in out)  # the controller ran
+    for status, _, _ in out:
+        assert status & ARMED and status & 0xFFFF & ~defined == 0, hex(status)
+        assert status & quiet == 0, hex(status)
+
+
+def test_a_failed_write_to_the_motors_stops_the_loop_at_once(host_firmware):
+    """run.c: when the HAL cannot write the motors' commands, the firmware stops with status 1
+    at that tick (it cannot stop motors it cannot reach by flying on): one message, not one a
+    tick for every frame still to come."""
+    frames = [(np.r_[1.0, np.zeros(7)], np.r_[1.0, np.zeros(11)], True)] * 20
+    data = b"".join(
+        struct.pack("<4sIII8d12d", b"ASMI", k, int(arm), 0, *y, *ref)
+        for k, (y, ref, arm) in enumerate(frames)
+    )
+    with open("/dev/full", "wb") as full:
+        proc = subprocess.run(
+            host_firmware.command("--hal", "sim"), input=data, stdout=full, stderr=subprocess.PIPE
+        )
+    assert proc.returncode == 1
+    assert proc.stderr.count(b"writing to the motors failed") == 1, proc.stderr
