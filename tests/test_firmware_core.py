@@ -178,6 +178,26 @@ def test_garbage_and_a_bad_frame_are_counted_exactly(fw):
     assert p.skipped_bytes == skipped
 
 
+def test_a_stray_0x3a_before_a_frame_costs_one_byte_whatever_the_buffer_held(fw):
+    """ardrone2.md: a frame opens with the size word 0x3A 0x00. A lone 0x3A just before a frame
+    (0x3A 0x3A 0x00 ...) is skipped, and the frame is read: the parser decides on the bytes it
+    holds, never on what its buffer held before (poisoned here with 0xFF beyond them)."""
+    ffi, lib = fw
+    good = frame_bytes(dict(FIELDS, seq=9))
+    for chunk in (None, 1):
+        p = ffi.new("nav_parser *")
+        lib.nav_parser_init(p)
+        for k in range(len(p.buf)):
+            p.buf[k] = 0xFF
+        used, fr, got = ffi.new("size_t *"), ffi.new("nav_frame *"), []
+        data = b"\x3a" + good
+        pieces = [data] if chunk is None else [data[i : i + 1] for i in range(len(data))]
+        for piece in pieces:
+            if lib.nav_parser_feed(p, piece, len(piece), used, fr):
+                got.append(decoded(fr)["seq"])
+        assert got == [9] and (p.frames, p.bad_checksums, p.skipped_bytes) == (1, 0, 1), chunk
+
+
 def test_sequence_gaps_count_frame_periods_up_to_16(fw):
     ffi, lib = fw
     s = ffi.new("nav_seq *")
