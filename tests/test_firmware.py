@@ -12,52 +12,10 @@ import pytest
 
 from asmcgen import firmware, laws
 from asmcgen.config import shipped_config_path
+from firmware_cdef import proto_cdef
 
 from conftest import run_cli
 
-CDEF = """
-void mb_speed_packet(const uint16_t pwm[4], uint8_t out[5]);
-int mb_parse_speed_packet(const uint8_t in[5], uint16_t pwm[4]);
-typedef struct {
-    uint16_t seq; uint16_t acc[3]; int16_t gyro[3]; uint16_t temp_acc; uint16_t temp_gyro;
-    uint16_t ultrasound; uint16_t echo[8]; uint32_t sum_echo; int16_t gradient;
-    uint16_t echo_init; uint32_t pressure; uint16_t temp_pressure; int16_t mag[3];
-} nav_frame;
-typedef struct {
-    uint8_t buf[60]; size_t len; uint32_t frames; uint32_t bad_checksums; uint32_t skipped_bytes;
-} nav_parser;
-void nav_parser_init(nav_parser *p);
-int nav_parser_feed(nav_parser *p, const uint8_t *data, size_t n, size_t *used, nav_frame *frame);
-typedef struct { float f_min, f_max; float k2, k1; uint16_t pwm_min, pwm_max; } mixer_params;
-uint32_t mixer_forces(const mixer_params *p, const float U[4], float F[4]);
-void mixer_unmix(const float F[4], float U[4]);
-uint16_t mixer_pwm(const mixer_params *p, float F);
-float mixer_thrust(const mixer_params *p, uint16_t pwm);
-typedef struct { int armed; uint32_t faults; } failsafe;
-void failsafe_init(failsafe *s);
-int failsafe_request(failsafe *s, int requested);
-int failsafe_check(failsafe *s, uint32_t faults);
-typedef struct {
-    float phi, theta, psi; float dphi, dtheta, dpsi; float z, dz;
-    float gyro_bias[3]; float acc_bias[3]; unsigned calibrated; unsigned acc_tilt_frames;
-    float sonar_m; int sonar_valid; unsigned sonar_age; unsigned sonar_gated;
-    float echo_m; unsigned echo_age;
-} estimator;
-typedef struct { uint16_t last; int have; uint32_t repeats; } nav_seq;
-void nav_seq_init(nav_seq *s);
-unsigned nav_seq_advance(nav_seq *s, uint16_t seq);
-float nav_sonar_height(uint16_t ultrasound);
-int nav_sonar_usable(uint16_t ultrasound);
-typedef struct { char commands[8]; int count; int ignored; uint8_t first_ignored; } op_commands;
-typedef struct { unsigned len; uint8_t first; int had_d; } op_parser;
-void op_parser_init(op_parser *p);
-void op_parse(op_parser *p, const uint8_t *bytes, size_t n, op_commands *out);
-void op_end_of_input(op_parser *p, op_commands *out);
-void op_clear(op_commands *out);
-
-void estimator_init(estimator *e);
-int estimator_update(estimator *e, const nav_frame *f, float dt);
-"""
 STALE, NONFINITE, ARMED = 1 << 17, 1 << 18, 1 << 16
 
 
@@ -70,7 +28,7 @@ def fw(tmp_path_factory):
         capture_output=True,
     )
     ffi = cffi.FFI()
-    ffi.cdef(CDEF)
+    ffi.cdef(proto_cdef())
     return ffi, ffi.dlopen(str(build / "libfwproto.so"))
 
 
@@ -1171,3 +1129,37 @@ def test_the_flight_sequence_takes_off_holds_and_lands_a_vertical_plant(fake, tm
     landed = next(i for i in range(1200, len(status)) if not status[i] & ARMED)
     assert z[landed] < 0.1 and landed < 1200 + int(alt / 0.3 / ts) + 200
     assert not (status[:landed] & 0x006E0000).any()  # no fault on the way
+
+
+def test_the_low_16_bits_of_the_status_are_the_controllers_own(host_firmware):
+    """failsafe.h: the low 16 bits of the firmware's status word carry the controller's status
+    and nothing else: only bits the controller defines (laws/base.py's STATUS_BITS), and
+    neither NONFINITE nor TILT_FLOOR while it flies level on finite samples, its command
+    driven past the rotors by a reference 30 m above."""
+    from asmcgen.laws.base import STATUS_BITS
+
+    defined = sum(bit for bit, _ in STATUS_BITS.values())
+    quiet = STATUS_BITS["NONFINITE"][0] | STATUS_BITS["TILT_FLOOR"][0]
+    level, far = np.r_[1.0, np.zeros(7)], np.r_[31.0, np.zeros(11)]
+    out = _sim_session(host_firmware, [(level, far, True)] * 4)
+    assert any(u[0] > 0 for _, u, _ in out)  # the controller ran
+    for status, _, _ in out:
+        assert status & ARMED and status & 0xFFFF & ~defined == 0, hex(status)
+        assert status & quiet == 0, hex(status)
+
+
+def test_a_failed_write_to_the_motors_stops_the_loop_at_once(host_firmware):
+    """run.c: when the HAL cannot write the motors' commands, the firmware stops with status 1
+    at that tick (it cannot stop motors it cannot reach by flying on): one message, not one a
+    tick for every frame still to come."""
+    frames = [(np.r_[1.0, np.zeros(7)], np.r_[1.0, np.zeros(11)], True)] * 20
+    data = b"".join(
+        struct.pack("<4sIII8d12d", b"ASMI", k, int(arm), 0, *y, *ref)
+        for k, (y, ref, arm) in enumerate(frames)
+    )
+    with open("/dev/full", "wb") as full:
+        proc = subprocess.run(
+            host_firmware.command("--hal", "sim"), input=data, stdout=full, stderr=subprocess.PIPE
+        )
+    assert proc.returncode == 1
+    assert proc.stderr.count(b"writing to the motors failed") == 1, proc.stderr
