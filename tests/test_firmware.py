@@ -12,50 +12,10 @@ import pytest
 
 from asmcgen import firmware, laws
 from asmcgen.config import shipped_config_path
+from firmware_cdef import proto_cdef
 
-CDEF = """
-void mb_speed_packet(const uint16_t pwm[4], uint8_t out[5]);
-int mb_parse_speed_packet(const uint8_t in[5], uint16_t pwm[4]);
-typedef struct {
-    uint16_t seq; uint16_t acc[3]; int16_t gyro[3]; uint16_t temp_acc; uint16_t temp_gyro;
-    uint16_t ultrasound; uint16_t echo[8]; uint32_t sum_echo; int16_t gradient;
-    uint16_t echo_init; uint32_t pressure; uint16_t temp_pressure; int16_t mag[3];
-} nav_frame;
-typedef struct {
-    uint8_t buf[60]; size_t len; uint32_t frames; uint32_t bad_checksums; uint32_t skipped_bytes;
-} nav_parser;
-void nav_parser_init(nav_parser *p);
-int nav_parser_feed(nav_parser *p, const uint8_t *data, size_t n, size_t *used, nav_frame *frame);
-typedef struct { float f_min, f_max; float k2, k1; uint16_t pwm_min, pwm_max; } mixer_params;
-uint32_t mixer_forces(const mixer_params *p, const float U[4], float F[4]);
-void mixer_unmix(const float F[4], float U[4]);
-uint16_t mixer_pwm(const mixer_params *p, float F);
-float mixer_thrust(const mixer_params *p, uint16_t pwm);
-typedef struct { int armed; uint32_t faults; } failsafe;
-void failsafe_init(failsafe *s);
-int failsafe_request(failsafe *s, int requested);
-int failsafe_check(failsafe *s, uint32_t faults);
-typedef struct {
-    float phi, theta, psi; float dphi, dtheta, dpsi; float z, dz;
-    float gyro_bias[3]; float acc_bias[3]; unsigned calibrated; unsigned acc_tilt_frames;
-    float sonar_m; int sonar_valid; unsigned sonar_age; unsigned sonar_gated;
-    float echo_m; unsigned echo_age;
-} estimator;
-typedef struct { uint16_t last; int have; uint32_t repeats; } nav_seq;
-void nav_seq_init(nav_seq *s);
-unsigned nav_seq_advance(nav_seq *s, uint16_t seq);
-float nav_sonar_height(uint16_t ultrasound);
-int nav_sonar_usable(uint16_t ultrasound);
-typedef struct { char commands[8]; int count; int ignored; uint8_t first_ignored; } op_commands;
-typedef struct { unsigned len; uint8_t first; int had_d; } op_parser;
-void op_parser_init(op_parser *p);
-void op_parse(op_parser *p, const uint8_t *bytes, size_t n, op_commands *out);
-void op_end_of_input(op_parser *p, op_commands *out);
-void op_clear(op_commands *out);
+from conftest import run_cli
 
-void estimator_init(estimator *e);
-int estimator_update(estimator *e, const nav_frame *f, float dt);
-"""
 STALE, NONFINITE, ARMED = 1 << 17, 1 << 18, 1 << 16
 
 
@@ -68,7 +28,7 @@ def fw(tmp_path_factory):
         capture_output=True,
     )
     ffi = cffi.FFI()
-    ffi.cdef(CDEF)
+    ffi.cdef(proto_cdef())
     return ffi, ffi.dlopen(str(build / "libfwproto.so"))
 
 
@@ -1039,6 +999,86 @@ def test_a_bad_motors_table_is_refused_naming_the_key(tmp_path):
             laws.load_config(path)
 
 
+# A thrust curve of the test's own: F = 1e-5 pwm^2 + 1e-3 pwm, capped at PWM 400, so one rotor
+# delivers 1e-5 * 400^2 + 1e-3 * 400 = 2.0 N at most.
+CURVE = "[motors]\npwm_max = 400\nthrust_k2 = 1e-5\nthrust_k1 = 1e-3\n"
+CURVE_TOP = 1e-5 * 400**2 + 1e-3 * 400
+
+
+def _with_curve(tmp_path, vehicle_extra):
+    text = shipped_config_path("ardrone2").read_text().split("[motors]")[0]
+    text = text.replace("[vehicle]\n", "[vehicle]\n" + vehicle_extra, 1)
+    # the paper's scenario on 2 N rotors: the nominal flight may warn, the test is the mixer's
+    text = text.replace("sample_time = 0.005", "sample_time = 0.005\nstrict = false", 1)
+    path = tmp_path / "curve.toml"
+    path.write_text(text + CURVE)
+    return path
+
+
+def test_thrust_max_is_the_motor_curve_or_the_configuration_is_refused(tmp_path):
+    cfg = laws.load_config(_with_curve(tmp_path, f"thrust_max = {CURVE_TOP}\n"))
+    assert CURVE_TOP == pytest.approx(2.0, rel=1e-12)
+    assert firmware.rotor_range(cfg) == (0.0, pytest.approx(2.0, rel=1e-12))
+    defs = firmware.motor_defines(cfg)
+    assert "-DFW_THRUST_MIN=0.0" in defs and "-DFW_THRUST_MAX=2.0" in defs
+    # without thrust_max the mixer's range is the curve at PWM 0 and at pwm_max
+    bare = laws.load_config(_with_curve(tmp_path, ""))
+    assert firmware.rotor_range(bare) == (0.0, pytest.approx(2.0, rel=1e-12))
+    # thrust_max beyond what the curve gives at pwm_max: one line, exit 2, nothing written
+    path = _with_curve(tmp_path, "thrust_max = 2.1\n")
+    r = run_cli("generate", path, "-o", tmp_path / "out")
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert "vehicle.thrust_max: 2.1 N is not the [motors] curve's 2 N at pwm_max = 400" in r.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_the_firmware_mixer_keeps_each_rotor_in_the_vehicles_thrust_range(tmp_path):
+    """The firmware built from the configuration: its mixer's range is vehicle.thrust_min
+    (0.3 N, an idle floor above the curve's 0 at PWM 0) to thrust_max (the curve's 2 N at
+    PWM 400); a collective beyond it is clamped there with the attitude kept, and the PWMs are
+    the curve inverted."""
+    cfg = laws.load_config(_with_curve(tmp_path, "thrust_max = 2.0\nthrust_min = 0.3\n"))
+    from asmcgen.codegen.render import write_atomically
+    from asmcgen.pipeline import generate
+
+    write_atomically(generate(cfg)[1], tmp_path / "ctrl")
+    subprocess.run(
+        [
+            "make",
+            "-s",
+            "-C",
+            str(firmware.firmware_dir()),
+            "fake",
+            f"BUILD={tmp_path / 'fw'}",
+            f"CONTROLLER_DIR={tmp_path / 'ctrl'}",
+            f"NAME={cfg.name}",
+            f"FW_DEFS={' '.join(firmware.motor_defines(cfg))}",
+        ],
+        check=True,
+        capture_output=True,
+    )
+    ffi = cffi.FFI()
+    ffi.cdef(
+        "typedef struct { float f_min, f_max; float k2, k1; uint16_t pwm_min, pwm_max; }"
+        " mixer_params; mixer_params fw_motor_params(void);"
+        " uint32_t mixer_forces(const mixer_params *p, const float U[4], float F[4]);"
+        " uint16_t mixer_pwm(const mixer_params *p, float F);"
+    )
+    lib = ffi.dlopen(str(tmp_path / "fw" / "libfwfake.so"))
+    p = ffi.new("mixer_params *", lib.fw_motor_params())
+    assert (p.f_min, p.f_max) == (pytest.approx(0.3, rel=1e-6), pytest.approx(2.0, rel=1e-6))
+    F = ffi.new("float[4]")
+    # 10 N asked of four 2 N rotors, with a roll moment: attitude kept, collective clamped
+    assert lib.mixer_forces(p, [10.0, 0.4, 0.0, 0.0], F) != 0
+    assert max(F) == pytest.approx(2.0, rel=1e-6) and min(F) == pytest.approx(1.8, rel=1e-6)
+    # nothing asked: every rotor at the idle floor
+    lib.mixer_forces(p, [0.0, 0.0, 0.0, 0.0], F)
+    assert list(F) == [pytest.approx(0.3, rel=1e-6)] * 4
+    # PWMs from the curve: 2 N at 400; 0.3 N where 1e-5 x^2 + 1e-3 x = 0.3
+    idle = (-1e-3 + math.sqrt(1e-6 + 4 * 1e-5 * 0.3)) / (2 * 1e-5)
+    assert lib.mixer_pwm(p, 2.0) == 400 and lib.mixer_pwm(p, 0.3) == round(idle) == 130
+
+
 def test_a_firmware_build_without_a_motors_table_is_refused(tmp_path):
     from asmcgen.errors import UserError
 
@@ -1089,3 +1129,37 @@ def test_the_flight_sequence_takes_off_holds_and_lands_a_vertical_plant(fake, tm
     landed = next(i for i in range(1200, len(status)) if not status[i] & ARMED)
     assert z[landed] < 0.1 and landed < 1200 + int(alt / 0.3 / ts) + 200
     assert not (status[:landed] & 0x006E0000).any()  # no fault on the way
+
+
+def test_the_low_16_bits_of_the_status_are_the_controllers_own(host_firmware):
+    """failsafe.h: the low 16 bits of the firmware's status word carry the controller's status
+    and nothing else: only bits the controller defines (laws/base.py's STATUS_BITS), and
+    neither NONFINITE nor TILT_FLOOR while it flies level on finite samples, its command
+    driven past the rotors by a reference 30 m above."""
+    from asmcgen.laws.base import STATUS_BITS
+
+    defined = sum(bit for bit, _ in STATUS_BITS.values())
+    quiet = STATUS_BITS["NONFINITE"][0] | STATUS_BITS["TILT_FLOOR"][0]
+    level, far = np.r_[1.0, np.zeros(7)], np.r_[31.0, np.zeros(11)]
+    out = _sim_session(host_firmware, [(level, far, True)] * 4)
+    assert any(u[0] > 0 for _, u, _ in out)  # the controller ran
+    for status, _, _ in out:
+        assert status & ARMED and status & 0xFFFF & ~defined == 0, hex(status)
+        assert status & quiet == 0, hex(status)
+
+
+def test_a_failed_write_to_the_motors_stops_the_loop_at_once(host_firmware):
+    """run.c: when the HAL cannot write the motors' commands, the firmware stops with status 1
+    at that tick (it cannot stop motors it cannot reach by flying on): one message, not one a
+    tick for every frame still to come."""
+    frames = [(np.r_[1.0, np.zeros(7)], np.r_[1.0, np.zeros(11)], True)] * 20
+    data = b"".join(
+        struct.pack("<4sIII8d12d", b"ASMI", k, int(arm), 0, *y, *ref)
+        for k, (y, ref, arm) in enumerate(frames)
+    )
+    with open("/dev/full", "wb") as full:
+        proc = subprocess.run(
+            host_firmware.command("--hal", "sim"), input=data, stdout=full, stderr=subprocess.PIPE
+        )
+    assert proc.returncode == 1
+    assert proc.stderr.count(b"writing to the motors failed") == 1, proc.stderr
