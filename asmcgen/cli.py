@@ -179,7 +179,7 @@ def cmd_tune(args) -> int:
         raise
     for w in warnings:
         print(f"asmcgen: warning: {w}", file=sys.stderr)
-    p = cfg.params
+    p = cfg.params.as_dict()
     print(
         f"{out}: ASMC of {cfg.name} at Ts = {cfg.sample_time:g} s, rotors "
         f"[{cfg.vehicle.thrust_min:g}, {cfg.vehicle.thrust_max:g}] N"

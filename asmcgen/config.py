@@ -1,12 +1,15 @@
 """Configuration: TOML loading, a small declarative schema, validation, and the shipped defaults.
 
-This room knows nothing of control laws or code generation. A law brings its own section schema
-(built with `Field`) and `parse` validates it next to the common keys, so a configuration is either
-entirely valid or refused with one message naming the file and the key.
+This room knows nothing of control laws or code generation. Every section of the file is one
+frozen dataclass (`@section`, keys declared with `key`); the parser's schema is derived from it.
+A law brings its own params class and `parse` validates it next to the common keys, so a
+configuration is either entirely valid (every value and every pair of values checked at load
+time) or refused with one message naming the file and the key.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import hashlib
 import json
@@ -15,11 +18,22 @@ import os
 import re
 import stat
 import tomllib
-from collections.abc import Mapping
-from dataclasses import dataclass, field, fields, replace
+from collections.abc import Callable, Mapping
+from dataclasses import MISSING, dataclass, replace
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import (
+    Any,
+    Generic,
+    Self,
+    TypeVar,
+    cast,
+    dataclass_transform,
+    get_args,
+    get_origin,
+    get_type_hints,
+    overload,
+)
 
 from . import cnames
 from .errors import UserError
@@ -37,17 +51,99 @@ MAX_CONFIG_BYTES = 1 << 20
 # it prints as a literal that overflows to infinity or flushes to zero or a subnormal.
 FLT_MIN = 1.1754943508222875e-38
 FLT_MAX = 3.4028234663852886e38
-# The shortest step accepted: every flight, the design check's included, takes duration / step steps.
+# The shortest step accepted: every flight, the design check's included, takes duration / step
+# steps.
 MIN_SAMPLE_TIME = 1e-5
+
+
+# --- declaring a section -------------------------------------------------------------------------
+#
+# A section of the file is one frozen dataclass: each of its keys is a dataclass field declared
+# with `key(...)`, its type the annotation (float: a number; tuple[float, ...]: a list of `length`
+# numbers; bool; str: one of `choices`, or a C identifier without them), its default the
+# dataclass default (none: the key is required), and its unit and meaning the doc. The parser's
+# schema is derived from the class (`schema`), so a key's name and default exist in one place.
+
+_KEY = "asmcgen.key"
+
+
+@dataclass(frozen=True)
+class _Key:
+    """What `key` records in a dataclass field's metadata."""
+
+    doc: str
+    length: int
+    domain: str
+    choices: tuple[str, ...] | None
+    name: str | None
+
+
+def key(
+    doc: str,
+    *,
+    default: Any = MISSING,
+    length: int = 0,
+    domain: str = "any",
+    choices: tuple[str, ...] | None = None,
+    name: str | None = None,
+) -> Any:
+    """A key of a section. doc: unit first, then meaning. length: of a list. domain: "any",
+    "positive" or "nonnegative" (each number). choices: the values of a str key (without them a
+    str is a C identifier). name: the key in the file when it is not a Python identifier
+    (`lambda`)."""
+    assert domain in ("any", "positive", "nonnegative"), domain
+    return dataclasses.field(
+        default=default, metadata={_KEY: _Key(doc, length, domain, choices, name)}
+    )
+
+
+_S = TypeVar("_S")
+
+
+@overload
+def section(cls: type[_S], /) -> type[_S]: ...
+@overload
+def section(*, kw_only: bool = False) -> Callable[[type[_S]], type[_S]]: ...
+@dataclass_transform(frozen_default=True, field_specifiers=(key, dataclasses.field))
+def section(cls: Any = None, /, *, kw_only: bool = False) -> Any:
+    """The class decorator of a section: a frozen dataclass whose `key` fields are its keys."""
+
+    def wrap(c: type[_S]) -> type[_S]:
+        return dataclass(frozen=True, kw_only=kw_only)(c)
+
+    return wrap if cls is None else wrap(cls)
+
+
+class Section:
+    """The base of every section: its paired-value checks, and its values keyed as in the file."""
+
+    def validate(self, source: str, prefix: str) -> Self:
+        """The checks that involve more than one value of the section (min below max, a window
+        inside the flight), run by `parse_section` at load time; a section whose default depends
+        on another value returns itself with that value resolved. Raises `UserError` with one
+        line naming `source` and the key."""
+        return self
+
+    def as_dict(self) -> dict[str, Any]:
+        """The section's keys and values as the file spells them."""
+        return {k: getattr(self, a) for k, a in _attributes(type(self)).items()}
+
+
+class _Required:
+    def __repr__(self) -> str:
+        return "REQUIRED"
+
+
+REQUIRED: Any = _Required()  # the default of a key that has none
 
 
 @dataclass(frozen=True)
 class Field:
-    """One key of a section: what it holds and which values are acceptable.
+    """One key of a section as the parser sees it, derived from the section's dataclass.
 
     kind: "real" (one number), "reals" (a list of `length` numbers), "choice" (one of `choices`),
     "identifier" (a C identifier), "boolean". domain: "any", "positive" or "nonnegative".
-    `default` None means the key is required.
+    `default` REQUIRED means the key has none.
     """
 
     kind: str
@@ -55,10 +151,63 @@ class Field:
     length: int = 0
     domain: str = "any"
     choices: tuple[str, ...] = ()
-    default: Any = None
+    default: Any = REQUIRED
+
+    @property
+    def required(self) -> bool:
+        return self.default is REQUIRED
 
 
 Schema = Mapping[str, Field]
+
+
+def _kind(annotation: Any, k: _Key, where: str) -> str:
+    if annotation is float:
+        return "real"
+    if annotation is bool:
+        return "boolean"
+    if annotation is str:
+        return "identifier" if k.choices is None else "choice"
+    if get_origin(annotation) is tuple and get_args(annotation) == (float, ...):
+        assert k.length > 0, f"{where}: a list key needs its length"
+        return "reals"
+    raise AssertionError(f"{where}: a key is a float, a tuple of floats, a bool or a str")
+
+
+_ATTRIBUTES: dict[type, dict[str, str]] = {}
+_SCHEMAS: dict[type, dict[str, Field]] = {}
+
+
+def _attributes(cls: type) -> dict[str, str]:
+    """The section's keys in the file, each with its dataclass field's name."""
+    if cls not in _ATTRIBUTES:
+        _ATTRIBUTES[cls] = {
+            (f.metadata[_KEY].name or f.name): f.name
+            for f in dataclasses.fields(cls)
+            if _KEY in f.metadata
+        }
+    return _ATTRIBUTES[cls]
+
+
+def schema(cls: type) -> dict[str, Field]:
+    """The keys of a section, in declaration order, derived from its dataclass (the parser's
+    schema: a field added to the dataclass is a key of the file, with its default)."""
+    if cls not in _SCHEMAS:
+        _SCHEMAS[cls] = _derive(cls)
+    return _SCHEMAS[cls]
+
+
+def _derive(cls: type) -> dict[str, Field]:
+    hints = get_type_hints(cls)
+    out = {}
+    for f in dataclasses.fields(cls):
+        k = f.metadata.get(_KEY)
+        if k is None:  # not a key of the file (a sub-section of `Config`, its source)
+            continue
+        kind = _kind(hints[f.name], k, f"{cls.__name__}.{f.name}")
+        default = REQUIRED if f.default is MISSING else f.default
+        out[k.name or f.name] = Field(kind, k.doc, k.length, k.domain, k.choices or (), default)
+    return out
 
 
 def _describe(f: Field) -> str:
@@ -155,228 +304,114 @@ def _unknown_key(key: str, known: list[str], where: str) -> UserError:
     return UserError(f"{where}: unknown key '{key}'{more}; known keys: {', '.join(known)}")
 
 
-def parse_section(raw: Any, schema: Schema, prefix: str, source: str) -> dict[str, Any]:
-    """Validate one table against its schema; fill defaults; return plain values."""
+_T = TypeVar("_T", bound=Section)
+
+
+def parse_section(
+    raw: Any,
+    cls: type[_T],
+    prefix: str,
+    source: str,
+    choices: Mapping[str, tuple[str, ...]] | None = None,
+) -> _T:
+    """Validate one table against the section `cls` (each value, then the section's paired
+    checks); fill defaults. `choices` gives the values of a key known only at run time (`law`)."""
+    keys = schema(cls)
+    if choices:
+        keys = {k: replace(f, choices=choices.get(k, f.choices)) for k, f in keys.items()}
     where = f"{source}: {prefix.rstrip('.') or 'top level'}"
     if not isinstance(raw, dict):
         raise UserError(f"{where}: expected a table, got {_shown(raw)}")
-    for key in raw:
-        if key not in schema:
-            raise _unknown_key(key, list(schema), f"{source}: {prefix}{key}")
-    out: dict[str, Any] = {}
-    for key, f in schema.items():
-        if key in raw:
-            out[key] = _check_value(raw[key], f, f"{source}: {prefix}{key}")
-        elif f.default is None:
-            raise UserError(f"{source}: {prefix}{key}: missing; expected {_describe(f)} ({f.doc})")
+    for name in raw:
+        if name not in keys:
+            raise _unknown_key(name, list(keys), f"{source}: {prefix}{name}")
+    values: dict[str, Any] = {}
+    for name, f in keys.items():
+        if name in raw:
+            value = _check_value(raw[name], f, f"{source}: {prefix}{name}")
+        elif f.required:
+            raise UserError(f"{source}: {prefix}{name}: missing; expected {_describe(f)} ({f.doc})")
         else:
-            out[key] = f.default
-    return out
+            continue  # the dataclass's default
+        values[_attributes(cls)[name]] = value
+    return cls(**values).validate(source, prefix)
 
 
 # --- the common part of every configuration ----------------------------------------------------
 
-TOP_SCHEMA: dict[str, Field] = {
-    "name": Field("identifier", "C identifier prefix of the generated files and symbols"),
-    "law": Field("choice", "the control law", choices=()),  # choices filled by `parse`
-    "precision": Field(
-        "choice", "floating-point type of the generated code", choices=PRECISIONS, default="double"
-    ),
-    "sample_time": Field("real", "s, the fixed step of the emitted code", domain="positive"),
-    "strict": Field(
-        "boolean",
+
+@section(kw_only=True)
+class TopLevel(Section):
+    """The keys outside any table."""
+
+    name: str = key("C identifier prefix of the generated files and symbols")
+    law: str = key("the control law", choices=())  # choices: the registered laws, given by `parse`
+    precision: str = key(
+        "floating-point type of the generated code", choices=PRECISIONS, default="double"
+    )
+    sample_time: float = key("s, the fixed step of the emitted code", domain="positive")
+    strict: bool = key(
         "refuse (true) or only warn about (false) a design that the "
         "design checks find unstable at the sample time",
         default=True,
-    ),
-}
+    )
 
-VEHICLE_SCHEMA: dict[str, Field] = {
-    "m": Field("real", "kg, mass (Table 1)", domain="positive"),
-    "g": Field("real", "m/s^2, gravity (Table 1)", domain="positive"),
-    "L": Field("real", "m, arm length (Table 1)", domain="positive"),
-    "Jx": Field("real", "kg m^2, roll inertia (Table 1)", domain="positive"),
-    "Jy": Field("real", "kg m^2, pitch inertia (Table 1)", domain="positive"),
-    "Jz": Field("real", "kg m^2, yaw inertia (Table 1)", domain="positive"),
-    "kx": Field("real", "N/(m/s), drag along x (Table 1)", domain="nonnegative"),
-    "ky": Field("real", "N/(m/s), drag along y (Table 1)", domain="nonnegative"),
-    "kz": Field("real", "N/(m/s), drag along z (Table 1)", domain="nonnegative"),
-    "f": Field(
-        "real", "m, force-to-moment factor of the yaw moment f*U4 (Table 1)", domain="positive"
-    ),
+    def validate(self, source: str, prefix: str) -> Self:
+        if not self.sample_time >= MIN_SAMPLE_TIME:
+            # Every flight (the design check's included) takes duration / sample_time steps.
+            raise UserError(
+                f"{source}: {prefix}sample_time: {self.sample_time:g} s is below "
+                f"{MIN_SAMPLE_TIME:g} s (a 100 kHz loop); no quadrotor needs a faster one"
+            )
+        return self
+
+
+# Positional construction (`Vehicle(*symbols)`, in this field order) serves the symbolic plants.
+@section
+class Vehicle(Section):
+    """Physical parameters of the quadrotor (Table 1), used by the plant models."""
+
+    m: float = key("kg, mass (Table 1)", domain="positive")
+    g: float = key("m/s^2, gravity (Table 1)", domain="positive")
+    L: float = key("m, arm length (Table 1)", domain="positive")
+    Jx: float = key("kg m^2, roll inertia (Table 1)", domain="positive")
+    Jy: float = key("kg m^2, pitch inertia (Table 1)", domain="positive")
+    Jz: float = key("kg m^2, yaw inertia (Table 1)", domain="positive")
+    kx: float = key("N/(m/s), drag along x (Table 1)", domain="nonnegative")
+    ky: float = key("N/(m/s), drag along y (Table 1)", domain="nonnegative")
+    kz: float = key("N/(m/s), drag along z (Table 1)", domain="nonnegative")
+    f: float = key("m, force-to-moment factor of the yaw moment f*U4 (Table 1)", domain="positive")
     # Not in Table 1: only the rigid-body plant (eqs. 12, 13) uses them.
-    "Jr": Field(
-        "real",
+    Jr: float = key(
         "kg m^2, rotor inertia of eq. (12); not given by the paper",
         domain="nonnegative",
         default=6.0e-5,
-    ),
-    "kf": Field(
-        "real",
+    )
+    kf: float = key(
         "N/(rad/s)^2, rotor thrust coefficient F = kf*Omega^2; not given by the paper",
         domain="positive",
         default=3.13e-5,
-    ),
-    # The rotors' range, not in the paper: absent means no saturation anywhere.
-    "thrust_max": Field(
-        "real",
+    )
+    # The rotors' range, not in the paper: absent (inf) means no saturation anywhere.
+    thrust_max: float = key(
         "N, the most thrust one rotor delivers; gives the default "
         "command limits and saturates the plants' rotors",
         domain="positive",
         default=math.inf,
-    ),
-    "thrust_min": Field(
-        "real",
+    )
+    thrust_min: float = key(
         "N, the least thrust one rotor delivers (with thrust_max)",
         domain="nonnegative",
         default=0.0,
-    ),
-}
+    )
 
-
-GUARDS_SCHEMA: dict[str, Field] = {
-    "nonfinite": Field(
-        "boolean",
-        "a non-finite input or result leaves the state untouched and holds the last valid command",
-        default=True,
-    ),
-    "cos_floor": Field(
-        "real",
-        "floor of |cos(phi) cos(theta)| in the thrust's tilt "
-        "compensation (Assumption 2), below 1; 0 turns it off",
-        domain="nonnegative",
-        default=0.1,
-    ),
-    "u_min": Field("reals", "lower limits of U1..U4; absent: no limits", length=4, default=()),
-    "u_max": Field("reals", "upper limits of U1..U4; absent: no limits", length=4, default=()),
-}
-
-
-# The configuration's own scenario (`[scenario]`, optional): per channel z, phi, theta, psi the
-# reference x_d(t) = step + ramp t + amplitude sin(frequency t); per disturbance channel x, y, z,
-# phi, theta, psi the acceleration d(t) = disturbance sin(disturbance_frequency t).
-SCENARIO_SCHEMA: dict[str, Field] = {
-    "name": Field("identifier", "the scenario's name (`--scenario NAME`)", default="custom"),
-    "duration": Field("real", "s, the flight's length", domain="positive", default=20.0),
-    "step": Field(
-        "reals",
-        "constant part of the reference of z (m), phi, theta, psi (rad)",
-        length=4,
-        default=(0.0,) * 4,
-    ),
-    "ramp": Field(
-        "reals", "slope of the reference, m/s and rad/s (0: none)", length=4, default=(0.0,) * 4
-    ),
-    "amplitude": Field(
-        "reals",
-        "amplitude of a sinusoid in the reference, m and rad",
-        length=4,
-        domain="nonnegative",
-        default=(0.0,) * 4,
-    ),
-    "frequency": Field(
-        "reals", "rad/s, its angular frequency", length=4, domain="nonnegative", default=(0.0,) * 4
-    ),
-    "disturbance": Field(
-        "reals",
-        "amplitudes of the disturbance accelerations of x, y, z (m/s^2), phi, theta, psi (rad/s^2)",
-        length=6,
-        domain="nonnegative",
-        default=(0.0,) * 6,
-    ),
-    "disturbance_frequency": Field(
-        "reals",
-        "rad/s, their angular frequencies",
-        length=6,
-        domain="nonnegative",
-        default=(1.0,) * 6,
-    ),
-    "window": Field(
-        "reals",
-        "s, [start, end] of the time the bounds apply (default: the second half)",
-        length=2,
-        domain="nonnegative",
-        default=(),
-    ),
-    "bounds": Field(
-        "reals",
-        "max |e| of z (m), phi, theta, psi (rad) over the window",
-        length=4,
-        domain="positive",
-        default=(0.02, 0.01, 0.01, 0.01),
-    ),
-}
-
-
-# The motors of a vehicle with a firmware (optional): one thrust curve, read by the firmware
-# build (as -D flags), the virtual drone and the vehicle's thrust limit alike.
-MOTORS_SCHEMA: dict[str, Field] = {
-    "pwm_max": Field(
-        "real",
-        "the highest PWM command the firmware sends (the board takes 0..511)",
-        domain="positive",
-    ),
-    "thrust_k2": Field(
-        "real", "N per PWM^2 of one rotor's thrust F = k2 pwm^2 + k1 pwm", domain="nonnegative"
-    ),
-    "thrust_k1": Field(
-        "real",
-        "N per PWM of one rotor's thrust F = k2 pwm^2 + k1 pwm",
-        domain="nonnegative",
-        default=0.0,
-    ),
-}
-
-
-@dataclass(frozen=True)
-class Motors:
-    """PWM cap and thrust curve of one rotor, F = thrust_k2 pwm^2 + thrust_k1 pwm (N)."""
-
-    pwm_max: float
-    thrust_k2: float
-    thrust_k1: float = 0.0
-
-    def thrust(self, pwm: float) -> float:
-        return self.thrust_k2 * pwm * pwm + self.thrust_k1 * pwm
-
-    @property
-    def f_max(self) -> float:
-        """N, the thrust limit of one rotor: the curve at the PWM cap."""
-        return self.thrust(self.pwm_max)
-
-
-@dataclass(frozen=True)
-class Guards:
-    """What the generated step checks beyond the paper's law (all off: exactly the law)."""
-
-    nonfinite: bool = True
-    cos_floor: float = 0.1
-    u_min: tuple[float, ...] = ()
-    u_max: tuple[float, ...] = ()
-
-    @property
-    def limits(self) -> tuple[tuple[float, float], ...]:
-        return tuple(zip(self.u_min, self.u_max))
-
-
-@dataclass(frozen=True)
-class Vehicle:
-    """Physical parameters of the quadrotor (Table 1), used by the plant models."""
-
-    m: float
-    g: float
-    L: float
-    Jx: float
-    Jy: float
-    Jz: float
-    kx: float
-    ky: float
-    kz: float
-    f: float
-    Jr: float
-    kf: float
-    thrust_max: float = math.inf  # N per rotor; inf: no rotor range given
-    thrust_min: float = 0.0
+    def validate(self, source: str, prefix: str) -> Self:
+        if not self.thrust_min < self.thrust_max:
+            raise UserError(
+                f"{source}: {prefix}thrust_max: {self.thrust_max:g} is not above "
+                f"thrust_min = {self.thrust_min:g}"
+            )
+        return self
 
     @property
     def has_rotor_range(self) -> bool:
@@ -390,110 +425,217 @@ class Vehicle:
         return ((4 * self.thrust_min, -span, -span, -span), (4 * self.thrust_max, span, span, span))
 
 
-@dataclass(frozen=True)
-class Config:
-    """A validated configuration: the common keys, the vehicle, and every law section present."""
+@section
+class Guards(Section):
+    """What the generated step checks beyond the paper's law (all off: exactly the law)."""
 
-    name: str
-    law: str
-    precision: str
-    sample_time: float
+    nonfinite: bool = key(
+        "a non-finite input or result leaves the state untouched and holds the last valid command",
+        default=True,
+    )
+    cos_floor: float = key(
+        "floor of |cos(phi) cos(theta)| in the thrust's tilt "
+        "compensation (Assumption 2), below 1; 0 turns it off",
+        domain="nonnegative",
+        default=0.1,
+    )
+    u_min: tuple[float, ...] = key(
+        "lower limits of U1..U4; absent: no limits", length=4, default=()
+    )
+    u_max: tuple[float, ...] = key(
+        "upper limits of U1..U4; absent: no limits", length=4, default=()
+    )
+
+    def validate(self, source: str, prefix: str) -> Self:
+        if bool(self.u_min) != bool(self.u_max):
+            missing = "u_max" if self.u_min else "u_min"
+            raise UserError(f"{source}: {prefix}{missing}: missing; u_min and u_max come together")
+        for i, (lo, hi) in enumerate(self.limits):
+            if not lo < hi:
+                raise UserError(
+                    f"{source}: {prefix}u_max[{i}]: {hi:g} is not above u_min[{i}] = {lo:g}"
+                )
+        if not self.cos_floor < 1:
+            # |cos(phi) cos(theta)| <= 1: a floor of 1 or more acts at every step, even level.
+            raise UserError(
+                f"{source}: {prefix}cos_floor: expected 0 (off) or a number in (0, 1), "
+                f"got {self.cos_floor:g}"
+            )
+        return self
+
+    @property
+    def limits(self) -> tuple[tuple[float, float], ...]:
+        return tuple(zip(self.u_min, self.u_max))
+
+
+@section
+class ScenarioSection(Section):
+    """The configuration's own scenario (`[scenario]`, optional): per channel z, phi, theta, psi
+    the reference x_d(t) = step + ramp t + amplitude sin(frequency t); per disturbance channel
+    x, y, z, phi, theta, psi the acceleration d(t) = disturbance sin(disturbance_frequency t)."""
+
+    name: str = key("the scenario's name (`--scenario NAME`)", default="custom")
+    duration: float = key("s, the flight's length", domain="positive", default=20.0)
+    step: tuple[float, ...] = key(
+        "constant part of the reference of z (m), phi, theta, psi (rad)",
+        length=4,
+        default=(0.0,) * 4,
+    )
+    ramp: tuple[float, ...] = key(
+        "slope of the reference, m/s and rad/s (0: none)", length=4, default=(0.0,) * 4
+    )
+    amplitude: tuple[float, ...] = key(
+        "amplitude of a sinusoid in the reference, m and rad",
+        length=4,
+        domain="nonnegative",
+        default=(0.0,) * 4,
+    )
+    frequency: tuple[float, ...] = key(
+        "rad/s, its angular frequency", length=4, domain="nonnegative", default=(0.0,) * 4
+    )
+    disturbance: tuple[float, ...] = key(
+        "amplitudes of the disturbance accelerations of x, y, z (m/s^2), phi, theta, psi (rad/s^2)",
+        length=6,
+        domain="nonnegative",
+        default=(0.0,) * 6,
+    )
+    disturbance_frequency: tuple[float, ...] = key(
+        "rad/s, their angular frequencies",
+        length=6,
+        domain="nonnegative",
+        default=(1.0,) * 6,
+    )
+    window: tuple[float, ...] = key(
+        "s, [start, end] of the time the bounds apply (default: the second half)",
+        length=2,
+        domain="nonnegative",
+        default=(),
+    )
+    bounds: tuple[float, ...] = key(
+        "max |e| of z (m), phi, theta, psi (rad) over the window",
+        length=4,
+        domain="positive",
+        default=(0.02, 0.01, 0.01, 0.01),
+    )
+
+    def validate(self, source: str, prefix: str) -> Self:
+        if self.name == "paper":
+            raise UserError(
+                f"{source}: {prefix}name: 'paper' is the paper's scenario; give yours another name"
+            )
+        w = self.window or (self.duration / 2, self.duration)
+        if not 0 <= w[0] < w[1] <= self.duration:
+            raise UserError(
+                f"{source}: {prefix}window: expected 0 <= start < end <= duration "
+                f"= {self.duration:g}, got {list(w)}"
+            )
+        return replace(self, window=tuple(w))
+
+
+@section
+class Motors(Section):
+    """The motors of a vehicle with a firmware (optional): one thrust curve of one rotor,
+    F = thrust_k2 pwm^2 + thrust_k1 pwm (N), read by the firmware build (as -D flags), the
+    virtual drone and the vehicle's thrust limit alike."""
+
+    pwm_max: float = key(
+        "the highest PWM command the firmware sends (the board takes 0..511)", domain="positive"
+    )
+    thrust_k2: float = key(
+        "N per PWM^2 of one rotor's thrust F = k2 pwm^2 + k1 pwm", domain="nonnegative"
+    )
+    thrust_k1: float = key(
+        "N per PWM of one rotor's thrust F = k2 pwm^2 + k1 pwm",
+        domain="nonnegative",
+        default=0.0,
+    )
+
+    def validate(self, source: str, prefix: str) -> Self:
+        if not (self.pwm_max.is_integer() and self.pwm_max <= 511):
+            raise UserError(
+                f"{source}: {prefix}pwm_max: expected a whole number up to 511 (a 9-bit "
+                f"speed command), got {self.pwm_max:g}"
+            )
+        return self
+
+    def thrust(self, pwm: float) -> float:
+        return self.thrust_k2 * pwm * pwm + self.thrust_k1 * pwm
+
+    @property
+    def f_max(self) -> float:
+        """N, the thrust limit of one rotor: the curve at the PWM cap."""
+        return self.thrust(self.pwm_max)
+
+
+# The parameters of the selected law: the law's own section class (its registry entry names it).
+P = TypeVar("P", bound=Section)
+
+
+@section(kw_only=True)
+class Config(TopLevel, Generic[P]):
+    """A validated configuration: the top-level keys, the vehicle, and every law section
+    present. `Config[asmc.Params]` is a configuration whose selected law is ASMC."""
+
     vehicle: Vehicle
-    strict: bool = True
     guards: Guards = Guards()
-    law_sections: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    law_sections: Mapping[str, Section] = dataclasses.field(default_factory=dict)
     source: str = "<defaults>"
-    scenario: Mapping[str, Any] | None = None  # [scenario], when the file has one
+    scenario: ScenarioSection | None = None  # [scenario], when the file has one
     motors: Motors | None = None  # the optional [motors] table
 
     @property
-    def params(self) -> Mapping[str, Any]:
-        """The section of the selected law."""
-        return self.law_sections[self.law]
+    def params(self) -> P:
+        """The section of the selected law, an instance of its params class."""
+        return cast(P, self.law_sections[self.law])
 
     def normalized(self) -> dict[str, Any]:
         """Every resolved value (defaults filled in), independent of the file it came from."""
-        top = {
-            f.name: getattr(self, f.name)
-            for f in fields(self)
-            if f.name not in ("vehicle", "guards", "law_sections", "source", "scenario", "motors")
-        }
-        top["vehicle"] = {f.name: getattr(self.vehicle, f.name) for f in fields(self.vehicle)}
+        top: dict[str, Any] = TopLevel.as_dict(self)
+        top["vehicle"] = self.vehicle.as_dict()
         if not self.vehicle.has_rotor_range:  # absent keys keep the hash of older files
             del top["vehicle"]["thrust_max"], top["vehicle"]["thrust_min"]
-        top["guards"] = {
-            f.name: list(v) if isinstance(v := getattr(self.guards, f.name), tuple) else v
-            for f in fields(self.guards)
-        }
+        top["guards"] = self.guards.as_dict()
         if self.scenario is not None:  # absent: the hash of older files is unchanged
-            top["scenario"] = {
-                k: list(v) if isinstance(v, tuple) else v for k, v in self.scenario.items()
-            }
+            top["scenario"] = self.scenario.as_dict()
         if self.motors is not None:
-            top["motors"] = {f.name: getattr(self.motors, f.name) for f in fields(self.motors)}
-        for law, section in sorted(self.law_sections.items()):
-            top[law] = {k: list(v) if isinstance(v, tuple) else v for k, v in section.items()}
+            top["motors"] = self.motors.as_dict()
+        for law, params in sorted(self.law_sections.items()):
+            top[law] = params.as_dict()
         return top
 
     def sha256(self) -> str:
+        # json writes a tuple as a list: the hash is that of the file's values
         text = json.dumps(self.normalized(), sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()
 
 
-def parse(raw: Mapping[str, Any], source: str, law_schemas: Mapping[str, Schema]) -> Config:
-    """Validate a configuration table. `law_schemas` maps each known law to its section schema."""
-    top_schema = dict(TOP_SCHEMA)
-    top_schema["law"] = Field("choice", "the control law", choices=tuple(law_schemas))
-    sections = {
-        "vehicle": VEHICLE_SCHEMA,
-        "guards": GUARDS_SCHEMA,
-        "scenario": SCENARIO_SCHEMA,
-        "motors": MOTORS_SCHEMA,
-        **law_schemas,
-    }
+def parse(raw: Mapping[str, Any], source: str, law_params: Mapping[str, type[Section]]) -> Config:
+    """Validate a configuration table. `law_params` maps each known law to its params class."""
+    top_schema = schema(TopLevel)
+    sections = ("vehicle", "guards", "scenario", "motors", *law_params)
     flat = {k: v for k, v in raw.items() if k not in sections}
-    for key, value in flat.items():
-        if key not in top_schema:
-            raise _unknown_key(key, list(top_schema) + list(sections), f"{source}: {key}")
-    top = parse_section(flat, top_schema, "", source)
+    for name in flat:
+        if name not in top_schema:
+            raise _unknown_key(name, list(top_schema) + list(sections), f"{source}: {name}")
+    top = parse_section(flat, TopLevel, "", source, choices={"law": tuple(law_params)})
     if "vehicle" not in raw:
         raise UserError(f"{source}: [vehicle]: missing section (Table 1 parameters)")
-    vehicle = parse_section(raw["vehicle"], VEHICLE_SCHEMA, "vehicle.", source)
+    vehicle = parse_section(raw["vehicle"], Vehicle, "vehicle.", source)
     if "thrust_min" in raw["vehicle"] and "thrust_max" not in raw["vehicle"]:
         raise UserError(f"{source}: vehicle.thrust_max: missing; thrust_min needs thrust_max")
-    if not vehicle["thrust_min"] < vehicle["thrust_max"]:
-        raise UserError(
-            f"{source}: vehicle.thrust_max: {vehicle['thrust_max']:g} is not above "
-            f"thrust_min = {vehicle['thrust_min']:g}"
-        )
-    guards = parse_section(raw.get("guards", {}), GUARDS_SCHEMA, "guards.", source)
-    if vehicle["thrust_max"] != math.inf and not guards["u_min"] and not guards["u_max"]:
+    guards_raw = raw.get("guards", {})
+    limits_given = not isinstance(guards_raw, dict) or {"u_min", "u_max"} & set(guards_raw)
+    if vehicle.has_rotor_range and not limits_given:
         # the default command limits: what the rotors can deliver
-        guards["u_min"], guards["u_max"] = Vehicle(**vehicle).rotor_limits()
-    if bool(guards["u_min"]) != bool(guards["u_max"]):
-        missing = "u_max" if guards["u_min"] else "u_min"
-        raise UserError(f"{source}: guards.{missing}: missing; u_min and u_max come together")
-    for i, (lo, hi) in enumerate(zip(guards["u_min"], guards["u_max"])):
-        if not lo < hi:
-            raise UserError(f"{source}: guards.u_max[{i}]: {hi:g} is not above u_min[{i}] = {lo:g}")
-    if not top["sample_time"] >= MIN_SAMPLE_TIME:
-        # Every flight (the design check's included) takes duration / sample_time steps.
-        raise UserError(
-            f"{source}: sample_time: {top['sample_time']:g} s is below "
-            f"{MIN_SAMPLE_TIME:g} s (a 100 kHz loop); no quadrotor needs a faster one"
-        )
-    if not guards["cos_floor"] < 1:
-        # |cos(phi) cos(theta)| <= 1: a floor of 1 or more acts at every step, even level.
-        raise UserError(
-            f"{source}: guards.cos_floor: expected 0 (off) or a number in (0, 1), "
-            f"got {guards['cos_floor']:g}"
-        )
+        lo, hi = vehicle.rotor_limits()
+        guards_raw = {**guards_raw, "u_min": list(lo), "u_max": list(hi)}
+    guards = parse_section(guards_raw, Guards, "guards.", source)
     law_sections = {
-        law: parse_section(raw[law], schema, f"{law}.", source)
-        for law, schema in law_schemas.items()
+        law: parse_section(raw[law], cls, f"{law}.", source)
+        for law, cls in law_params.items()
         if law in raw
     }
-    if top["precision"] == "float":
+    if top.precision == "float":
         _check_float_range(
             source,
             {
@@ -503,54 +645,37 @@ def parse(raw: Mapping[str, Any], source: str, law_schemas: Mapping[str, Schema]
                 **{f"{law}.": sec for law, sec in law_sections.items()},
             },
         )
-    scenario = None
-    if "scenario" in raw:
-        scenario = parse_section(raw["scenario"], SCENARIO_SCHEMA, "scenario.", source)
-        if scenario["name"] == "paper":
-            raise UserError(
-                f"{source}: scenario.name: 'paper' is the paper's scenario; give yours another name"
-            )
-        w = scenario["window"] or (scenario["duration"] / 2, scenario["duration"])
-        if not 0 <= w[0] < w[1] <= scenario["duration"]:
-            raise UserError(
-                f"{source}: scenario.window: expected 0 <= start < end <= duration "
-                f"= {scenario['duration']:g}, got {list(w)}"
-            )
-        scenario["window"] = tuple(w)
-    motors = (
-        Motors(**parse_section(raw["motors"], MOTORS_SCHEMA, "motors.", source))
-        if "motors" in raw
+    scenario = (
+        parse_section(raw["scenario"], ScenarioSection, "scenario.", source)
+        if "scenario" in raw
         else None
     )
-    if motors is not None and not (motors.pwm_max.is_integer() and motors.pwm_max <= 511):
-        raise UserError(
-            f"{source}: motors.pwm_max: expected a whole number up to 511 (a 9-bit "
-            f"speed command), got {motors.pwm_max:g}"
-        )
-    cfg = Config(
-        vehicle=Vehicle(**vehicle),
-        guards=Guards(**guards),
+    motors = parse_section(raw["motors"], Motors, "motors.", source) if "motors" in raw else None
+    cfg: Config = Config(
+        **{a: getattr(top, a) for a in _attributes(TopLevel).values()},
+        vehicle=vehicle,
+        guards=guards,
         law_sections=law_sections,
         source=source,
         scenario=scenario,
         motors=motors,
-        **top,
     )
-    return with_law(cfg, top["law"], law_schemas[top["law"]])
+    return with_law(cfg, top.law, law_params[top.law])
 
 
-def _check_float_range(source: str, sections: Mapping[str, Mapping[str, Any]]) -> None:
+def _check_float_range(source: str, sections: Mapping[str, Section]) -> None:
     """With precision = "float", every number is a float literal of the generated C: it must be
     0 or a normal float, neither overflowing to infinity nor flushing to zero or a subnormal."""
-    for prefix, section in sections.items():
-        for key, value in section.items():
+    for prefix, sec in sections.items():
+        for name, value in sec.as_dict().items():
             items = (
-                [(f"{prefix}{key}[{i}]", v) for i, v in enumerate(value)]
+                [(f"{prefix}{name}[{i}]", v) for i, v in enumerate(value)]
                 if isinstance(value, tuple)
-                else [(f"{prefix}{key}", value)]
+                else [(f"{prefix}{name}", value)]
             )
             for where, v in items:
-                # Configured numbers are finite; an infinite default means "not given".
+                # Configured numbers are finite; an infinite default (thrust_max) means "not
+                # given" and is never a C literal.
                 if (
                     isinstance(v, bool)
                     or not isinstance(v, float)
@@ -558,8 +683,6 @@ def _check_float_range(source: str, sections: Mapping[str, Mapping[str, Any]]) -
                     or not math.isfinite(v)
                 ):
                     continue
-                if where == "vehicle.thrust_max" and v == math.inf:
-                    continue  # no rotor range given (the default): never a C literal
                 if abs(v) > FLT_MAX:
                     raise UserError(
                         f"{source}: {where}: {v:g} overflows a float (largest "
@@ -573,16 +696,16 @@ def _check_float_range(source: str, sections: Mapping[str, Mapping[str, Any]]) -
                     )
 
 
-def with_law(cfg: Config, law: str, schema: Schema) -> Config:
+def with_law(cfg: Config, law: str, params: type[Section]) -> Config:
     """`cfg` with another law selected (same vehicle and step). A law whose section is absent
     takes its defaults, if every key has one."""
     sections = dict(cfg.law_sections)
     if law not in sections:
-        if any(f.default is None for f in schema.values()):
+        if any(f.required for f in schema(params).values()):
             raise UserError(
                 f'{cfg.source}: [{law}]: missing section (the parameters of law = "{law}")'
             )
-        sections[law] = parse_section({}, schema, f"{law}.", cfg.source)
+        sections[law] = parse_section({}, params, f"{law}.", cfg.source)
     return replace(cfg, law=law, law_sections=sections)
 
 

@@ -34,6 +34,7 @@ import numpy as np
 from . import batch, laws
 from .config import Config
 from .errors import UserError
+from .laws import asmc as asmc_law
 from .laws import hover
 from .laws import lqr as lqr_law
 from .laws.adrc import BANDWIDTH_RATIO
@@ -215,9 +216,8 @@ def evaluate(flyer: Flyer, knob: str, scale, cfg: Config) -> Point:
 def variant(base: Config, law: str, name: str, **params) -> Config:
     """`base`'s vehicle, step and guards under `law` with some of its parameters replaced."""
     cfg = laws.with_law(base, law, name)
-    sections = dict(cfg.law_sections)
-    sections[law] = {**sections[law], **{k: tuple(float(x) for x in v) for k, v in params.items()}}
-    return replace(cfg, law_sections=sections)
+    changed = replace(cfg.params, **{k: tuple(float(x) for x in v) for k, v in params.items()})
+    return replace(cfg, law_sections={**cfg.law_sections, law: changed})
 
 
 @dataclass(frozen=True)
@@ -239,7 +239,8 @@ class Knob:
 
     def config(self, base: Config, scale) -> Config:
         s = np.broadcast_to(np.asarray(scale, dtype=float), (4,))
-        c = np.asarray(base.law_sections["asmc"]["c"], dtype=float)
+        asmc: asmc_law.Params = laws.with_law(base, "asmc").params
+        c = np.asarray(asmc.c, dtype=float)
         if self.name in ("lqr", "lqr_int"):
             w = s * c
             return variant(
@@ -251,15 +252,14 @@ class Knob:
         if self.name == "adrc":
             wc = s * c / BANDWIDTH_RATIO
             return variant(base, "adrc", "adrc", omega_c=wc, omega_o=10 * wc)
-        p = base.law_sections["asmc"]
         if self.name == "asmc_k":
-            return variant(base, "asmc", "asmc", k=s * np.asarray(p["k"], dtype=float))
+            return variant(base, "asmc", "asmc", k=s * np.asarray(asmc.k, dtype=float))
         if self.name == "asmc_phi":
             return variant(
                 base,
                 "asmc",
                 "asmc",
-                boundary_layer=s * np.asarray(p["boundary_layer"], dtype=float),
+                boundary_layer=s * np.asarray(asmc.boundary_layer, dtype=float),
             )
         raise ValueError(self.name)
 
@@ -321,7 +321,7 @@ def asmc_k_limit(base: Config) -> float:
     """The largest common scale of Table 2's k with Ts k / beta < 2 in every channel (nominal
     beta from [vehicle]): the stability limit of the sampled reaching dynamics."""
     cfg = laws.with_law(base, "asmc")
-    k = np.asarray(cfg.params["k"], dtype=float)
+    k = np.asarray(cfg.params.k, dtype=float)
     betas = np.array([b for _, b in nominal_betas(cfg)])
     return float(np.min(2 * betas / (base.sample_time * k)))
 

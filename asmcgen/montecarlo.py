@@ -218,7 +218,7 @@ def _constant_scenario(cfg: Config):
     sc = scenario_of(cfg)
     ref = sc.reference(0.0)
     for key in ("ramp", "amplitude"):
-        if cfg.scenario is not None and any(cfg.scenario[key]):
+        if cfg.scenario is not None and any(getattr(cfg.scenario, key)):
             raise UserError(
                 f"{cfg.source}: scenario.{key}: Monte Carlo campaigns fly constant "
                 f"references (steps) only"

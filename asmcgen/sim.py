@@ -15,7 +15,7 @@ from typing import Protocol
 import casadi as ca
 import numpy as np
 
-from .config import Config
+from .config import Config, ScenarioSection
 from .errors import UserError
 from .laws.base import COMMAND_FIELDS, MEASUREMENT_FIELDS, REFERENCE_FIELDS
 from .model import rk4_step
@@ -58,13 +58,15 @@ SCENARIOS = {
 }
 
 
-def scenario_from(section) -> Scenario:
+def scenario_from(section: ScenarioSection) -> Scenario:
     """The Scenario of a validated `[scenario]` table: per channel the reference
     x_d = step + ramp t + A sin(w t) with its two derivatives, per disturbance channel
     D sin(W t)."""
-    step, ramp = np.asarray(section["step"]), np.asarray(section["ramp"])
-    amp, freq = np.asarray(section["amplitude"]), np.asarray(section["frequency"])
-    dist, dfreq = section["disturbance"], section["disturbance_frequency"]
+    step, ramp = np.asarray(section.step), np.asarray(section.ramp)
+    amp, freq = np.asarray(section.amplitude), np.asarray(section.frequency)
+    dist, dfreq = section.disturbance, section.disturbance_frequency
+    start, end = section.window
+    bz, bphi, btheta, bpsi = section.bounds
 
     def reference(t: float) -> np.ndarray:
         ref = np.zeros(len(REFERENCE_FIELDS))
@@ -75,12 +77,12 @@ def scenario_from(section) -> Scenario:
         return ref
 
     return Scenario(
-        section["name"],
-        float(section["duration"]),
+        section.name,
+        float(section.duration),
         reference,
         lambda t: [a * ca.sin(w * t) for a, w in zip(dist, dfreq)],
-        tuple(section["window"]),
-        tuple(section["bounds"]),
+        (start, end),
+        (bz, bphi, btheta, bpsi),
     )
 
 
@@ -98,7 +100,7 @@ def scenario_of(cfg: Config, name: str | None = None) -> Scenario:
     has none)."""
     known = scenarios_of(cfg)
     if name is None:
-        return known[cfg.scenario["name"]] if cfg.scenario is not None else SCENARIOS["paper"]
+        return known[cfg.scenario.name] if cfg.scenario is not None else SCENARIOS["paper"]
     if name not in known:
         raise UserError(f"--scenario {name}: unknown; {cfg.source} has " + ", ".join(sorted(known)))
     return known[name]

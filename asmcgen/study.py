@@ -99,8 +99,7 @@ def controllers(base: Config, matches: dict[str, Match]) -> dict[str, Config]:
     """The configurations of the runs: ASMC of the base file, with sat and with sgn, and every
     baseline at its matched point or by the bandwidth rule."""
     asmc = laws.with_law(base, "asmc", "asmc")
-    sections = dict(asmc.law_sections)
-    sections["asmc"] = {**sections["asmc"], "switching": "sign"}
+    sections = {**asmc.law_sections, "asmc": replace(asmc.params, switching="sign")}
     out = {"asmc": asmc, "asmc_sign": replace(asmc, name="asmc_sign", law_sections=sections)}
     for name, m in matches.items():
         # The knob's C name, not the run's: the runner compiled for the matched point is reused.
@@ -460,7 +459,7 @@ def _markdown_table(header: list[str], rows: list[list[str]]) -> list[str]:
 def bandwidth_lines(configs: dict[str, Config]) -> list[str]:
     """The old rule that tied the baselines to ASMC's sliding surface, with each channel's
     numbers."""
-    c = configs["asmc"].params["c"]
+    c = configs["asmc"].params.c
     lqr, adrc = configs["lqr_bw"], configs["adrc_bw"]
     gains = laws.lqr.design(lqr)
     rows = []
@@ -468,7 +467,7 @@ def bandwidth_lines(configs: dict[str, Config]) -> list[str]:
         s = np.log(np.array(gains[i].poles)) / lqr.sample_time  # continuous equivalents
         wn = float(np.abs(s).max())
         zeta = float(-s.real.max() / np.abs(s[np.argmax(s.real)]))
-        wc, wo = adrc.params["omega_c"][i], adrc.params["omega_o"][i]
+        wc, wo = adrc.params.omega_c[i], adrc.params.omega_o[i]
         rows.append(
             [axis, fmt(c[i]), fmt(wn), fmt(zeta), fmt(wc), fmt(wc * BANDWIDTH_RATIO), fmt(wo)]
         )
@@ -554,9 +553,9 @@ MATCH_HEADER = [
 def _gains(cfg: Config, i: int) -> str:
     p = cfg.params
     if cfg.law == "lqr":
-        g = f"q_error {fmt(p['q_error'][i])}"
-        return g + (f", q_integral {fmt(p['q_integral'][i])}" if p["q_integral"][i] else "")
-    return f"omega_c {fmt(p['omega_c'][i])}, omega_o {fmt(p['omega_o'][i])}"
+        g = f"q_error {fmt(p.q_error[i])}"
+        return g + (f", q_integral {fmt(p.q_integral[i])}" if p.q_integral[i] else "")
+    return f"omega_c {fmt(p.omega_c[i])}, omega_o {fmt(p.omega_o[i])}"
 
 
 def match_table(rows: list[dict], asmc: dict, base: Config) -> list[list[str]]:

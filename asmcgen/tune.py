@@ -38,61 +38,65 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Self
 
+from . import config
 from .config import (
-    GUARDS_SCHEMA,
-    SCENARIO_SCHEMA,
-    TOP_SCHEMA,
-    VEHICLE_SCHEMA,
-    Field,
+    Guards,
+    ScenarioSection,
+    Section,
+    TopLevel,
     Vehicle,
     parse_section,
     read_toml,
+    schema,
 )
 from .errors import UserError
 
 AXES = ("z", "phi", "theta", "psi")
 
-TUNING_SCHEMA: dict[str, Field] = {
-    "contraction": Field(
-        "real",
-        "largest rho = Ts k/beta, the share of s removed per step",
-        domain="positive",
-        default=0.5,
-    ),
-    "bandwidth": Field(
-        "reals",
+
+@config.section
+class Tuning(Section):
+    """[tuning]: the inputs of the rule (all optional)."""
+
+    contraction: float = config.key(
+        "largest rho = Ts k/beta, the share of s removed per step", domain="positive", default=0.5
+    )
+    bandwidth: tuple[float, ...] = config.key(
         "rad/s, the largest sliding slopes c of z, phi, theta, psi",
         length=4,
         domain="positive",
         default=(1.0, 4.0, 4.0, 4.0),
-    ),
-    "step": Field(
-        "reals",
+    )
+    step: tuple[float, ...] = config.key(
         "the largest reference step of z (m), phi, theta, psi (rad) to fly "
         "within half the rotors' authority",
         length=4,
         domain="positive",
         default=(8.0, 0.5, 0.5, 0.5),
-    ),
-    "uncertainty": Field(
-        "real",
-        "relative uncertainty of every physical parameter, for the projection bounds",
+    )
+    uncertainty: float = config.key(
+        "relative uncertainty of every physical parameter, for the projection bounds, below 1",
         domain="positive",
         default=0.5,
-    ),
-    "disturbance": Field(
-        "reals",
+    )
+    disturbance: tuple[float, ...] = config.key(
         "bound of the disturbance accelerations of z (m/s^2), phi, theta, psi (rad/s^2)",
         length=4,
         domain="positive",
         default=(1.0, 1.0, 1.0, 1.0),
-    ),
-    "adaptation": Field(
-        "real", "alpha: the estimates converge at alpha c", domain="positive", default=0.5
-    ),
-}
+    )
+    adaptation: float = config.key(
+        "alpha: the estimates converge at alpha c", domain="positive", default=0.5
+    )
+
+    def validate(self, source: str, prefix: str) -> Self:
+        if not self.uncertainty < 1:
+            u = self.uncertainty
+            raise UserError(f"{source}: {prefix}uncertainty: expected a number below 1, got {u:g}")
+        return self
+
 
 # The least `tuning.step` taken from a [scenario]: m, rad, rad, rad.
 STEP_FLOOR = (1.0, 0.2, 0.2, 0.2)
@@ -170,11 +174,9 @@ def _authority(v: Vehicle) -> tuple[float, float, float, float]:
     return (az, 4 * margin * v.L / v.Jx, 4 * margin * v.L / v.Jy, 4 * margin * v.f / v.Jz)
 
 
-def rule(v: Vehicle, Ts: float, t: dict[str, Any]) -> dict[str, Value]:
+def rule(v: Vehicle, Ts: float, t: Tuning) -> dict[str, Value]:
     """The tuned [asmc] values of `v` at step Ts, each with its derivation."""
-    u, alpha0 = t["uncertainty"], t["adaptation"]
-    if not u < 1:
-        raise UserError(f"tuning.uncertainty: expected a number below 1, got {u:g}")
+    u, alpha0 = t.uncertainty, t.adaptation
     beta = lumped(v)
     bounds = lumped_bounds(v, u)
     main = (0, 2, 4, 6)  # beta1, beta3, beta5, beta7: what divides U_i
@@ -183,16 +185,16 @@ def rule(v: Vehicle, Ts: float, t: dict[str, Any]) -> dict[str, Value]:
     rho, c, k, alpha, phi, dmax, lam = ([0.0] * 4 for _ in range(7))
     why_c, gamma, why_g = [""] * 4, [0.0] * 8, [""] * 8
     for i in range(4):
-        b, (lo, hi) = beta[main[i]], bounds[main[i]]
-        rho[i] = min(t["contraction"], lo / b)
+        b, lo = beta[main[i]], bounds[main[i]][0]
+        rho[i] = min(t.contraction, lo / b)
         k[i] = rho[i] * b / Ts
-        step = t["step"][i]
+        step = t.step[i]
         options = {
-            "tuning.bandwidth": t["bandwidth"][i],
+            "tuning.bandwidth": t.bandwidth[i],
             "(k/beta)/10": rho[i] / (10 * Ts),
             "rotors": math.sqrt(acc[i] / (2 * step)),
         }
-        which = min(options, key=options.get)
+        which = min(options, key=lambda name: options[name])
         c[i] = options[which]
         why_c[i] = {
             "tuning.bandwidth": "the requested bandwidth",
@@ -218,7 +220,7 @@ def rule(v: Vehicle, Ts: float, t: dict[str, Any]) -> dict[str, Value]:
         )
         why_g[main[i]] = f"alpha c k / w^2, w = {what_w}, {a_doc}"
         why_g[second[i]] = f"alpha c k / w^2, w = {what_r}"
-        dmax[i] = 2 * b * t["disturbance"][i]
+        dmax[i] = 2 * b * t.disturbance[i]
         phi[i] = 2 * Ts * dmax[i] / (rho[i] * b)
         lam[i] = alpha[i] * c[i] * dmax[i] / phi[i]
     names = ("m", "kz", "Jx/L", "(Jy-Jz)/L", "Jy/L", "(Jz-Jx)/L", "Jz/f", "(Jx-Jy)/f")
@@ -255,8 +257,7 @@ def rule(v: Vehicle, Ts: float, t: dict[str, Any]) -> dict[str, Value]:
         ),
         "delta_max": Value(
             dmax,
-            "2 beta d, twice the stated disturbance "
-            + ", ".join(f"{d:g}" for d in t["disturbance"]),
+            "2 beta d, twice the stated disturbance " + ", ".join(f"{d:g}" for d in t.disturbance),
         ),
     }
 
@@ -291,7 +292,7 @@ def tune(raw: dict[str, Any], source: str) -> str:
     """The text of the tuned configuration of `raw` (a TOML table that may omit [asmc])."""
     unknown = (
         set(raw)
-        - set(TOP_SCHEMA)
+        - set(schema(TopLevel))
         - {"vehicle", "guards", "asmc", "tuning", "lqr", "adrc", "scenario"}
     )
     if unknown:
@@ -304,15 +305,9 @@ def tune(raw: dict[str, Any], source: str) -> str:
             f"{source}: vehicle.thrust_max: missing; `asmcgen tune` needs the most "
             f"thrust one rotor delivers (N)"
         )
-    vd = parse_section(vehicle_raw, VEHICLE_SCHEMA, "vehicle.", source)
-    v = Vehicle(**vd)
+    v = parse_section(vehicle_raw, Vehicle, "vehicle.", source)
     top = {k: raw[k] for k in ("name", "sample_time", "precision", "strict") if k in raw}
-    parse_section(
-        {"law": "asmc", **top},
-        {**TOP_SCHEMA, "law": Field("choice", "", choices=("asmc",))},
-        "",
-        source,
-    )
+    parse_section({"law": "asmc", **top}, TopLevel, "", source, choices={"law": ("asmc",)})
     if raw.get("law", "asmc") != "asmc":
         raise UserError(f'{source}: law: `asmcgen tune` tunes law = "asmc", got {raw["law"]!r}')
     tuning_raw = (
@@ -321,13 +316,13 @@ def tune(raw: dict[str, Any], source: str) -> str:
     if "scenario" in raw and isinstance(tuning_raw, dict) and "step" not in tuning_raw:
         # the largest excursion of the configuration's own scenario, at least 1 m and 0.2 rad
         # (the regressor scales of step 4 must not collapse for a hover)
-        sc = parse_section(raw["scenario"], SCENARIO_SCHEMA, "scenario.", source)
+        sc = parse_section(raw["scenario"], ScenarioSection, "scenario.", source)
         reach = [
-            abs(a) + abs(b) + abs(r) * sc["duration"]
-            for a, b, r in zip(sc["step"], sc["amplitude"], sc["ramp"])
+            abs(a) + abs(b) + abs(r) * sc.duration
+            for a, b, r in zip(sc.step, sc.amplitude, sc.ramp)
         ]
         tuning_raw["step"] = [max(x, floor) for x, floor in zip(reach, STEP_FLOOR)]
-    t = parse_section(tuning_raw, TUNING_SCHEMA, "tuning.", source)
+    t = parse_section(tuning_raw, Tuning, "tuning.", source)
     Ts = float(raw["sample_time"])
     given = raw.get("asmc", {})
     if not isinstance(given, dict):
@@ -346,7 +341,8 @@ def tune(raw: dict[str, Any], source: str) -> str:
             "",
             "tuning: "
             + ", ".join(
-                f"{k} = {_fmt(list(x) if isinstance(x, tuple) else x)}" for k, x in t.items()
+                f"{k} = {_fmt(list(x) if isinstance(x, tuple) else x)}"
+                for k, x in t.as_dict().items()
             ),
         )[1:]
     ]
@@ -356,9 +352,9 @@ def tune(raw: dict[str, Any], source: str) -> str:
         elif key in raw:
             out.append(f"{key} = {_fmt(raw[key])}")
     out += ["", "[vehicle]"]
-    for key, f in VEHICLE_SCHEMA.items():
-        if key in vehicle_raw:
-            out.append(f"{key} = {_fmt(vd[key])}")
+    for name, value in v.as_dict().items():
+        if name in vehicle_raw:
+            out.append(f"{name} = {_fmt(value)}")
     out += ["", "[asmc]  # channel order z, phi, theta, psi"]
     for key, val in tuned.items():
         if key in given:
@@ -369,10 +365,10 @@ def tune(raw: dict[str, Any], source: str) -> str:
         if key not in tuned:
             out.append(f"{key} = {_fmt(val)}  # as given in the input")
     guards = dict(raw.get("guards", {}))
-    parse_section(guards, GUARDS_SCHEMA, "guards.", source)
+    parse_section(guards, Guards, "guards.", source)
     out += ["", "[guards]"]
     lo, hi = v.rotor_limits()
-    for key, f in GUARDS_SCHEMA.items():
+    for key in schema(Guards):
         if key in guards:
             out.append(f"{key} = {_fmt(guards[key])}  # as given in the input")
         elif key == "u_min":

@@ -44,14 +44,14 @@ def lqr_gains(p, v, T):
     out = []
     for i, (a, b) in enumerate(channel_models(v)):
         Ad, Bd = sampled(a, b, T)
-        if p["q_integral"][i] > 0:
+        if p.q_integral[i] > 0:
             A = np.block([[np.ones((1, 1)), np.array([[T, 0.0]])], [np.zeros((2, 1)), Ad]])
             B = np.vstack([[0.0], Bd])
-            Q = np.diag([p["q_integral"][i], p["q_error"][i], p["q_rate"][i]]) * T
+            Q = np.diag([p.q_integral[i], p.q_error[i], p.q_rate[i]]) * T
         else:
             A, B = Ad, Bd
-            Q = np.diag([p["q_error"][i], p["q_rate"][i]]) * T
-        R = np.array([[p["r"][i] * b * b * T]])
+            Q = np.diag([p.q_error[i], p.q_rate[i]]) * T
+        R = np.array([[p.r[i] * b * b * T]])
         K = riccati_by_iteration(A, B, Q, R)
         ki, kp, kd = K if K.size == 3 else (0.0, *K)
         out.append((kp, kd, ki))
@@ -95,11 +95,11 @@ def adrc_step(p, v, T, y, ref, x1, x2, x3, u_last, cos_floor=0.0):
     U = np.empty((n, 4))
     nxt = [np.empty((n, 4)) for _ in range(4)]
     for i, (_, b0) in enumerate(channel_models(v)):
-        Phi, Gam, Lc = eso_matrices(b0, p["omega_o"][i], T)
+        Phi, Gam, Lc = eso_matrices(b0, p.omega_o[i], T)
         X = np.stack([x1[:, i], x2[:, i], x3[:, i]], axis=1)
         pred = X @ Phi.T + np.outer(u_last[:, i], Gam)
         Xc = pred + np.outer(y[:, i] - pred[:, 0], Lc)
-        wc = p["omega_c"][i]
+        wc = p.omega_c[i]
         u = (
             wc * wc * (ref[:, i] - Xc[:, 0])
             + 2 * wc * (ref[:, 4 + i] - Xc[:, 1])

@@ -29,8 +29,8 @@ def asmc_step(p, g, Ts, y, ref, beta, delta, cos_floor=0.0):
     """One fixed step. y: (n, 8) z, phi, theta, psi, dz, dphi, dtheta, dpsi; ref: (n, 12) the same
     plus ddz, ddphi, ddtheta, ddpsi; beta: (n, 8); delta: (n, 4). Returns U (n, 4) and the next
     beta, delta: the command uses the estimates held now, then each advances by Ts * its law."""
-    c, k, gam, lam = p["c"], p["k"], p["gamma"], p["lambda"]
-    Phi, kind = p["boundary_layer"], p["switching"]
+    c, k, gam, lam = p.c, p.k, p.gamma, p.lambda_
+    Phi, kind = p.boundary_layer, p.switching
     z, phi, theta, psi, dz, dphi, dtheta, dpsi = y.T
     zd, phid, thetad, psid, dzd, dphid, dthetad, dpsid, ddzd, ddphid, ddthetad, ddpsid = ref.T
     b1, b2, b3, b4, b5, b6, b7, b8 = beta.T

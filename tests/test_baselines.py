@@ -58,7 +58,7 @@ def test_lqr_default_is_a_butterworth_pair_at_the_sliding_surface_slopes():
     """q_error = c^4, r = 1 on b u: the continuous LQR of y'' = b u has the gains
     [omega^2, sqrt(2) omega] / b with omega = c; the discrete gains approach them as Ts -> 0."""
     cfg = make_config(law="lqr", sample_time=1e-5)
-    c = make_config().params["c"]
+    c = make_config().params.c
     for g, ch, ci in zip(lqr.design(cfg), hover.channels(cfg.vehicle), c):
         assert g.kp == pytest.approx(ci**2 / ch.b, rel=2e-3)
         # kd absorbs the drag a/b of the altitude channel

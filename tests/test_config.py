@@ -29,11 +29,11 @@ def test_default_reproduces_tables_1_and_2(default_config):
         0.05,
     )
     p = c.params
-    assert p["c"] == (1, 4, 4, 4) and p["k"] == (1000, 20, 20, 1000)
-    assert p["gamma"] == (4, 0.005, 3.2, 10, 3.2, 15, 220, 1)
-    assert p["lambda"] == (1.2, 1, 1, 1.2)
-    assert p["switching"] == "sat" and p["boundary_layer"] == (0.05,) * 4
-    assert p["beta0"] == (0,) * 8 and p["delta0"] == (0,) * 4
+    assert p.c == (1, 4, 4, 4) and p.k == (1000, 20, 20, 1000)
+    assert p.gamma == (4, 0.005, 3.2, 10, 3.2, 15, 220, 1)
+    assert p.lambda_ == (1.2, 1, 1, 1.2)
+    assert p.switching == "sat" and p.boundary_layer == (0.05,) * 4
+    assert p.beta0 == (0,) * 8 and p.delta0 == (0,) * 4
 
 
 def test_optional_keys_take_their_documented_defaults(tmp_path):
@@ -45,8 +45,8 @@ def test_optional_keys_take_their_documented_defaults(tmp_path):
     path = tmp_path / "minimal.toml"
     path.write_text(text)
     c = laws.load_config(path)
-    assert c.precision == "double" and c.params["switching"] == "sat"
-    assert c.params["beta0"] == (0.0,) * 8 and c.params["boundary_layer"] == (0.05,) * 4
+    assert c.precision == "double" and c.params.switching == "sat"
+    assert c.params.beta0 == (0.0,) * 8 and c.params.boundary_layer == (0.05,) * 4
 
 
 def _replace(old, new):

@@ -67,7 +67,7 @@ def test_integral_weights_place_the_documented_poles():
 
 def test_asmc_k_is_swept_only_where_the_sampled_loop_is_stable():
     base = laws.load_config()
-    Ts, k, v = base.sample_time, base.params["k"], base.vehicle
+    Ts, k, v = base.sample_time, base.params.k, base.vehicle
     betas = (v.m, v.Jx / v.L, v.Jy / v.L, v.Jz / v.f)  # the nominal betas of the reaching law
     limit = min(2 * b / (Ts * ki) for b, ki in zip(betas, k))
     assert fronts.asmc_k_limit(base) == pytest.approx(limit)
@@ -112,13 +112,13 @@ def test_shipped_baselines_hold_the_paper_scenario_at_asmcs_effort(flyer, asmc_p
 
 
 def test_shipped_bandwidth_variants_are_the_old_rule():
-    c = np.asarray(laws.load_config().params["c"], dtype=float)
+    c = np.asarray(laws.load_config().params.c, dtype=float)
     l = laws.load_config(cfgmod.shipped_config_path("lqr_bandwidth"))
-    np.testing.assert_allclose(l.params["q_error"], c**4)
-    np.testing.assert_allclose(l.params["r"], 1.0)
-    assert not any(l.params["q_rate"]) and not any(l.params["q_integral"])
+    np.testing.assert_allclose(l.params.q_error, c**4)
+    np.testing.assert_allclose(l.params.r, 1.0)
+    assert not any(l.params.q_rate) and not any(l.params.q_integral)
     a = laws.load_config(cfgmod.shipped_config_path("adrc_bandwidth"))
-    np.testing.assert_allclose(np.asarray(a.params["omega_c"]) * BANDWIDTH_RATIO, c, rtol=1e-3)
-    np.testing.assert_allclose(a.params["omega_o"], 10 * np.asarray(a.params["omega_c"]), rtol=1e-3)
+    np.testing.assert_allclose(np.asarray(a.params.omega_c) * BANDWIDTH_RATIO, c, rtol=1e-3)
+    np.testing.assert_allclose(a.params.omega_o, 10 * np.asarray(a.params.omega_c), rtol=1e-3)
     for cfg in (l, a):
         assert cfg.vehicle == laws.load_config().vehicle

@@ -7,11 +7,19 @@ import pytest
 
 import asmcgen
 from asmcgen import cli, laws, pipeline
-from asmcgen.config import Field
+from asmcgen.config import Section, key, section
 from asmcgen.errors import UserError
 from asmcgen.laws.base import Finding, Law, Program, StateArray
 from asmcgen.plants import PLANTS, PlantModel
 from asmcgen.targets import TARGETS
+
+
+@section
+class PDParams(Section):
+    """[pd]: the toy law's two gains."""
+
+    kp: float = key("1/s^2, proportional gain", domain="positive", default=4.0)
+    kd: float = key("1/s, derivative gain", domain="positive", default=4.0)
 
 
 def _build(cfg) -> Program:
@@ -19,7 +27,7 @@ def _build(cfg) -> Program:
     p, v = cfg.params, cfg.vehicle
     prog = Program("Toy PD law", [StateArray("xi", ("xi_z",), (0.0,), "integral of e_z")])
     y, ref, xi = prog.y, prog.ref, prog.state["xi"]
-    kp, kd = prog.constant("kp", p["kp"], "1/s^2"), prog.constant("kd", p["kd"], "1/s")
+    kp, kd = prog.constant("kp", p.kp, "1/s^2"), prog.constant("kd", p.kd, "1/s")
     tilt = prog.thrust_tilt(cfg.guards.cos_floor)
     for axis, command, inertia in (
         ("z", "U1", v.m),
@@ -38,20 +46,11 @@ def _build(cfg) -> Program:
 
 
 def _check(cfg) -> list[Finding]:
-    kd = cfg.params["kd"]
+    kd = cfg.params.kd
     return [] if kd * cfg.sample_time < 1 else [Finding("pd.kd", "too fast for the step")]
 
 
-TOY_LAW = Law(
-    "pd",
-    "Toy PD law",
-    {
-        "kp": Field("real", "proportional gain", domain="positive", default=4.0),
-        "kd": Field("real", "derivative gain", domain="positive", default=4.0),
-    },
-    _build,
-    _check,
-)
+TOY_LAW = Law("pd", "Toy PD law", PDParams, _build, _check)
 
 
 def _decoupled(v, x, U, d):
@@ -105,7 +104,7 @@ def test_a_toy_law_and_plant_flow_through_generate_and_sil(tmp_path, capsys):
     path.write_text(TOML.format(law="pd"))
     with laws.LAWS.temporarily(TOY_LAW), PLANTS.temporarily(TOY_PLANT):
         cfg = asmcgen.load_config(path)
-        assert cfg.law == "pd" and cfg.params == {"kp": 4.0, "kd": 4.0}  # default filled in
+        assert cfg.law == "pd" and cfg.params == PDParams(kp=4.0, kd=4.0)  # default filled in
         _, files = pipeline.generate(cfg)
         assert "Toy PD law" in files["toy.c"] and "toy_step" in files["toy.h"]
         assert cli.main(["generate", str(path), "-o", str(tmp_path / "out")]) == 0

@@ -22,10 +22,10 @@ def test_shipped_drone_gains_contract_at_200_hz_where_the_papers_diverge():
     """The sampled sliding dynamics of channel i contract by 1 - Ts k_i / beta_i per step."""
     cfg = laws.load_config(shipped_config_path("ardrone2"))
     assert cfg.sample_time <= 1 / 200 and cfg.precision == "float"
-    for k, beta in zip(cfg.params["k"], _nominal_betas(cfg.vehicle)):
+    for k, beta in zip(cfg.params.k, _nominal_betas(cfg.vehicle)):
         assert abs(1 - cfg.sample_time * k / beta) < 0.6
     paper = make_config()  # Tables 1-2
-    assert 1 - 0.005 * paper.params["k"][0] / paper.vehicle.m < -1
+    assert 1 - 0.005 * paper.params.k[0] / paper.vehicle.m < -1
 
 
 @pytest.fixture(scope="module")

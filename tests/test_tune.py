@@ -58,7 +58,7 @@ def test_a_tuned_vehicle_not_shipped_holds_its_scenario_30_percent_heavier(tmp_p
     """Rigid-body plant, rotors saturated at [0, 9] N, true mass 1.3 x nominal, the paper's
     disturbances sin(t) on every channel: within 0.02 m and 0.01 rad over the second half."""
     cfg = laws.load_config(_tuned(tmp_path))
-    assert cfg.scenario["name"] == "climb" and cfg.scenario["window"] == (10.0, 20.0)
+    assert cfg.scenario.name == "climb" and cfg.scenario.window == (10.0, 20.0)
     runner = batch.BatchRunner(batch.sources(cfg, "rigid"), tmp_path / "runner")
     v = np.array([getattr(cfg.vehicle, f) for f in batch.VEHICLE_FIELDS])
     v[batch.VEHICLE_FIELDS.index("m")] *= 1.3
@@ -108,7 +108,7 @@ def test_the_tuned_values_follow_the_rule_of_the_sampled_dynamics(tmp_path):
     1 - Ts k/beta in [0, 1) at the nominal beta, and with the boundary layer's gain stay in
     [-0.5, 1) for every beta the projection allows."""
     cfg = laws.load_config(_tuned(tmp_path))
-    p, v, Ts = cfg.params, cfg.vehicle, cfg.sample_time
+    p, Ts = cfg.params, cfg.sample_time
     betas = [
         1.9,
         0.015,
@@ -119,18 +119,18 @@ def test_the_tuned_values_follow_the_rule_of_the_sampled_dynamics(tmp_path):
         0.058 / 0.018,
         (0.031 - 0.033) / 0.018,
     ]
-    np.testing.assert_allclose(p["beta0"], betas, rtol=1e-5)
+    np.testing.assert_allclose(p.beta0, betas, rtol=1e-5)
     assert cfg.guards.u_max == (36.0, 18.0, 18.0, 18.0)
     assert cfg.guards.u_min == (0.0, -18.0, -18.0, -18.0)
     for i, j in enumerate((0, 2, 4, 6)):
-        factor = 1 - Ts * p["k"][i] / betas[j]
+        factor = 1 - Ts * p.k[i] / betas[j]
         assert 0 <= factor < 1
-        assert p["beta_min"][j] <= betas[j] <= p["beta_max"][j]
-        assert p["beta_max"][j] >= 1.3 * betas[j]  # room for the heavier vehicle
-        gain = p["k"][i] + p["delta_max"][i] / p["boundary_layer"][i]
-        for b in (p["beta_min"][j], p["beta_max"][j]):
+        assert p.beta_min[j] <= betas[j] <= p.beta_max[j]
+        assert p.beta_max[j] >= 1.3 * betas[j]  # room for the heavier vehicle
+        gain = p.k[i] + p.delta_max[i] / p.boundary_layer[i]
+        for b in (p.beta_min[j], p.beta_max[j]):
             assert -0.5 - 1e-9 <= 1 - Ts * gain / b < 1
-        assert Ts * p["c"][i] < 0.1
+        assert Ts * p.c[i] < 0.1
     # and it passes every design check, the nominal flight included
     assert pipeline.generate(cfg)[1]
 
@@ -266,8 +266,8 @@ def test_the_fleet_is_tuned_from_its_vehicles_and_flies_its_own_scenario(tmp_pat
     sc = scenario_of(cfg)
     runner = batch.BatchRunner(batch.sources(cfg, "rigid"), tmp_path / "runner")
     v = np.array([getattr(cfg.vehicle, f) for f in batch.VEHICLE_FIELDS])
-    amp = cfg.scenario["disturbance"] if cfg.scenario else (1.0,) * 6
-    freq = cfg.scenario["disturbance_frequency"] if cfg.scenario else (1.0,) * 6
+    amp = cfg.scenario.disturbance if cfg.scenario else (1.0,) * 6
+    freq = cfg.scenario.disturbance_frequency if cfg.scenario else (1.0,) * 6
     dist = np.array([[a, w, 0.0] for a, w in zip(amp, freq)])
     ref = sc.reference(0.0)
     steps = int(round(sc.duration / cfg.sample_time))

@@ -123,7 +123,7 @@ class Reproduction:
 
     def config(self) -> Config:
         base = laws.with_law(laws.load_config(), "asmc", self.name)
-        params = dict(base.law_sections["asmc"], **self.asmc)
+        params = replace(base.params, **self.asmc)
         return replace(
             base,
             precision="float",

@@ -1,9 +1,10 @@
 """The registry of control laws, and the configuration loader that knows all their sections.
 
-Adding a law means adding one module that defines a `base.Law` (its name, title, configuration
-section, `build(config) -> Program`, `check(config) -> list[Finding]` and whether it must meet the
-scenario's bounds) and registering it in `LAWS`. The configuration's `law` key, the command line
-and the tests iterate `LAWS`; `LAWS.temporarily(law)` plugs in a law for a `with` block.
+Adding a law means adding one module that defines a `base.Law` (its name, title, the params class
+of its configuration section, `build(config) -> Program`, `check(config) -> list[Finding]` and
+whether it must meet the scenario's bounds) and registering it in `LAWS`. The configuration's `law`
+key, the command line and the tests iterate `LAWS`; `LAWS.temporarily(law)` plugs in a law for a
+`with` block.
 """
 
 from __future__ import annotations
@@ -19,9 +20,9 @@ from .base import Finding, Law, Program
 LAWS: Registry[Law] = Registry("law", (asmc.LAW, lqr.LAW, adrc.LAW))
 
 
-def sections() -> dict[str, _config.Schema]:
-    """The configuration section of every registered law."""
-    return {law.name: law.section for law in LAWS.values()}
+def sections() -> dict[str, type[_config.Section]]:
+    """The params class (the configuration section) of every registered law."""
+    return {law.name: law.params for law in LAWS.values()}
 
 
 def load_config(path: str | Path | None = None) -> _config.Config:
@@ -34,7 +35,7 @@ def load_config(path: str | Path | None = None) -> _config.Config:
 def with_law(cfg: _config.Config, law: str, name: str | None = None) -> _config.Config:
     """The same vehicle and step under another law (its section's defaults if the file has none),
     optionally under another C name."""
-    out = _config.with_law(cfg, law, LAWS[law].section)
+    out = _config.with_law(cfg, law, LAWS[law].params)
     return replace(out, name=name) if name else out
 
 

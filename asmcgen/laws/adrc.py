@@ -26,7 +26,7 @@ import math
 
 import numpy as np
 
-from ..config import Config, Field
+from ..config import Config, Section, key, section
 from . import hover
 from .base import COMMAND_FIELDS, Finding, Law, Program, StateArray
 
@@ -38,22 +38,23 @@ TITLE = "Linear ADRC with a discrete extended state observer (baseline [36] of H
 BANDWIDTH_RATIO = math.sqrt(math.sqrt(2.0) - 1.0)
 _DEFAULT_OMEGA_C = tuple(round(c / BANDWIDTH_RATIO, 3) for c in (1.0, 4.0, 4.0, 4.0))
 
-SCHEMA = {
-    "omega_c": Field(
-        "reals",
+
+@section
+class Params(Section):
+    """[adrc]: the bandwidths of each channel, z, phi, theta, psi (every key has a default)."""
+
+    omega_c: tuple[float, ...] = key(
         "rad/s, controller bandwidths of z, phi, theta, psi",
         length=4,
         domain="positive",
         default=_DEFAULT_OMEGA_C,
-    ),
-    "omega_o": Field(
-        "reals",
+    )
+    omega_o: tuple[float, ...] = key(
         "rad/s, observer bandwidths",
         length=4,
         domain="positive",
         default=tuple(round(10 * w, 2) for w in _DEFAULT_OMEGA_C),
-    ),
-}
+    )
 
 
 def observer_gains(omega_o: float, T: float) -> tuple[float, float, float]:
@@ -66,7 +67,7 @@ def _per_axis(prefix: str) -> tuple[str, ...]:
     return tuple(f"{prefix}_{a}" for a in hover.AXES)
 
 
-def build(config: Config) -> Program:
+def build(config: Config[Params]) -> Program:
     p, T, v = config.params, config.sample_time, config.vehicle
     prog = Program(
         TITLE,
@@ -93,7 +94,7 @@ def build(config: Config) -> Program:
     for i, ch in enumerate(hover.channels(v)):
         axis, n = ch.axis, i + 1
         prog.section(f"{ch.title} channel: extended state observer, then the control law")
-        wc, wo = p["omega_c"][i], p["omega_o"][i]
+        wc, wo = p.omega_c[i], p.omega_o[i]
         b0 = prog.constant(f"b0_{n}", ch.b, "nominal input gain of the hover linearization")
         g1 = prog.constant(f"g1_{n}", ch.b * T * T / 2, "Gamma(1) = b0 T^2/2")
         g2 = prog.constant(f"g2_{n}", ch.b * T, "Gamma(2) = b0 T")
@@ -151,24 +152,21 @@ def closed_loop(ch: hover.Channel, omega_c: float, omega_o: float, T: float) -> 
     return M
 
 
-def check(config: Config) -> list[Finding]:
+def check(config: Config[Params]) -> list[Finding]:
     """The spectral radius of each channel's nominal sampled loop must be below 1."""
     p, T, out = config.params, config.sample_time, []
     for i, ch in enumerate(hover.channels(config.vehicle)):
-        wc, wo = p["omega_c"][i], p["omega_o"][i]
+        wc, wo = p.omega_c[i], p.omega_o[i]
         r = max(abs(np.linalg.eigvals(closed_loop(ch, wc, wo, T))))
         if not r < 1:
-            out.append(
-                Finding(
-                    f"adrc.omega_c[{i}]",
-                    (
-                        f"{ch.title.lower()} channel diverges at sample_time = {T:g} s: its nominal "
-                        f"sampled loop (observer omega_o = {wo:g}, controller omega_c = {wc:g} rad/s) "
-                        f"has a pole of magnitude {r:.4g}; lower omega_c[{i}] or shorten sample_time"
-                    ),
-                )
+            why = (
+                f"{ch.title.lower()} channel diverges at sample_time = {T:g} s: its nominal "
+                f"sampled loop (observer omega_o = {wo:g}, controller omega_c = {wc:g} "
+                f"rad/s) has a pole of magnitude {r:.4g}; lower omega_c[{i}] or shorten "
+                f"sample_time"
             )
+            out.append(Finding(f"adrc.omega_c[{i}]", why))
     return out
 
 
-LAW = Law("adrc", TITLE, SCHEMA, build, check)
+LAW = Law("adrc", TITLE, Params, build, check)

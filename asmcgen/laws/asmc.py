@@ -11,9 +11,11 @@ estimates held at step k; then every estimate advances by Ts times its adaptive 
 
 from __future__ import annotations
 
+from typing import Self
+
 import casadi as ca
 
-from ..config import Config, Field
+from ..config import Config, Section, key, section
 from ..errors import UserError
 from .base import Finding, Law, Program, StateArray
 
@@ -21,73 +23,83 @@ TITLE = "Adaptive sliding mode control (Huang et al. 2021, eqs. 17-42)"
 
 SWITCHINGS = ("sign", "sat", "tanh")
 
-SCHEMA = {
-    "c": Field(
-        "reals",
-        "slopes c1..c4 of the sliding surfaces (17), (28), s3, s4",
-        length=4,
-        domain="positive",
-    ),
-    "k": Field(
-        "reals", "reaching gains k1..k4 of (18), (29), (39), (41)", length=4, domain="positive"
-    ),
-    "gamma": Field(
-        "reals",
-        "learning gains gamma1..gamma8 of (19), (30), (40), (42)",
-        length=8,
-        domain="positive",
-    ),
-    "lambda": Field(
-        "reals",
+
+@section
+class Params(Section):
+    """[asmc]: Table 2, channel order z, phi, theta, psi, and the opt-in bounded adaptation."""
+
+    c: tuple[float, ...] = key(
+        "slopes c1..c4 of the sliding surfaces (17), (28), s3, s4", length=4, domain="positive"
+    )
+    k: tuple[float, ...] = key(
+        "reaching gains k1..k4 of (18), (29), (39), (41)", length=4, domain="positive"
+    )
+    gamma: tuple[float, ...] = key(
+        "learning gains gamma1..gamma8 of (19), (30), (40), (42)", length=8, domain="positive"
+    )
+    lambda_: tuple[float, ...] = key(
         "learning gains lambda1..lambda4 of the disturbance bounds",
         length=4,
         domain="positive",
-    ),
-    "switching": Field(
-        "choice",
+        name="lambda",
+    )
+    switching: str = key(
         "sgn(s) of the paper, or the saturation of Remark 1, or tanh",
         choices=SWITCHINGS,
         default="sat",
-    ),
-    "boundary_layer": Field(
-        "reals",
+    )
+    boundary_layer: tuple[float, ...] = key(
         "boundary-layer widths Phi1..Phi4 of sat and tanh",
         length=4,
         domain="positive",
         default=(0.05,) * 4,
-    ),
-    "beta0": Field("reals", "initial estimates of beta1..beta8", length=8, default=(0.0,) * 8),
-    "delta0": Field("reals", "initial estimates of delta1..delta4", length=4, default=(0.0,) * 4),
+    )
+    beta0: tuple[float, ...] = key(
+        "initial estimates of beta1..beta8", length=8, default=(0.0,) * 8
+    )
+    delta0: tuple[float, ...] = key(
+        "initial estimates of delta1..delta4", length=4, default=(0.0,) * 4
+    )
     # Bounded adaptation, each off unless given (the paper's laws have none of them):
-    "beta_min": Field(
-        "reals",
+    beta_min: tuple[float, ...] = key(
         "projection of the estimates of beta1..beta8 onto [beta_min, beta_max]",
         length=8,
         default=(),
-    ),
-    "beta_max": Field("reals", "upper ends of that projection", length=8, default=()),
-    "delta_max": Field(
-        "reals",
+    )
+    beta_max: tuple[float, ...] = key("upper ends of that projection", length=8, default=())
+    delta_max: tuple[float, ...] = key(
         "projection of the estimates of delta1..delta4 onto [0, delta_max]",
         length=4,
         domain="positive",
         default=(),
-    ),
-    "dead_zone": Field(
-        "reals",
+    )
+    dead_zone: tuple[float, ...] = key(
         "per channel: no adaptation while |s| is below this width",
         length=4,
         domain="nonnegative",
         default=(),
-    ),
-    "leakage": Field(
-        "reals",
+    )
+    leakage: tuple[float, ...] = key(
         "per channel: sigma-modification, each estimate's rate loses sigma times the estimate",
         length=4,
         domain="nonnegative",
         default=(),
-    ),
-}
+    )
+
+    def validate(self, source: str, prefix: str) -> Self:
+        """The projection bounds of beta: both ends together, each min below its max."""
+        if bool(self.beta_min) != bool(self.beta_max):
+            missing = "beta_max" if self.beta_min else "beta_min"
+            raise UserError(
+                f"{source}: {prefix}{missing}: missing; beta_min and beta_max come together"
+            )
+        for i, (lo, hi) in enumerate(zip(self.beta_min, self.beta_max)):
+            if not lo < hi:
+                raise UserError(
+                    f"{source}: {prefix}beta_max[{i}]: {hi:g} is not above beta_min[{i}] = {lo:g}"
+                )
+        return self
+
 
 # Per channel: the measured angle/altitude, its reference fields, which estimates it owns, and
 # the product of rates that its cross-coupling term multiplies (eqs. 29, 39, 41).
@@ -110,41 +122,33 @@ def _switch(kind: str, s: ca.SX, phi: ca.SX | None) -> ca.SX:
     return ca.tanh(s / phi)
 
 
-def _bounds(config: Config):
-    """The projection bounds, checked: both ends of beta's together, min below max."""
-    p = config.params
-    if bool(p["beta_min"]) != bool(p["beta_max"]):
-        missing = "beta_max" if p["beta_min"] else "beta_min"
-        raise UserError(
-            f"{config.source}: asmc.{missing}: missing; beta_min and beta_max come together"
-        )
-    for i, (lo, hi) in enumerate(zip(p["beta_min"], p["beta_max"])):
-        if not lo < hi:
-            raise UserError(
-                f"{config.source}: asmc.beta_max[{i}]: {hi:g} is not above beta_min[{i}] = {lo:g}"
-            )
-    beta: list[tuple[float, float] | None] = [*zip(p["beta_min"], p["beta_max"])] or [None] * 8
-    delta: list[tuple[float, float] | None] = [(0.0, hi) for hi in p["delta_max"]] or [None] * 4
+Bound = tuple[float, float] | None
+
+
+def _bounds(p: Params) -> tuple[list[Bound], list[Bound]]:
+    """The projection bounds of the estimates (checked at load time by `Params.validate`)."""
+    beta: list[Bound] = [*zip(p.beta_min, p.beta_max)] or [None] * 8
+    delta: list[Bound] = [(0.0, hi) for hi in p.delta_max] or [None] * 4
     return beta, delta
 
 
-def build(config: Config) -> Program:
+def build(config: Config[Params]) -> Program:
     p = config.params
-    Ts, switching = config.sample_time, p["switching"]
-    beta_bounds, delta_bounds = _bounds(config)
+    Ts, switching = config.sample_time, p.switching
+    beta_bounds, delta_bounds = _bounds(p)
     prog = Program(
         TITLE,
         [
             StateArray(
                 "beta",
                 tuple(f"beta{i}_hat" for i in range(1, 9)),
-                tuple(p["beta0"]),
+                tuple(p.beta0),
                 "estimates of the lumped parameters beta1..beta8 (Sec. 3)",
             ),
             StateArray(
                 "delta",
                 tuple(f"delta{i}_hat" for i in range(1, 5)),
-                tuple(p["delta0"]),
+                tuple(p.delta0),
                 "estimates of the disturbance bounds delta1..delta4 (Assumption 1)",
             ),
         ],
@@ -155,22 +159,21 @@ def build(config: Config) -> Program:
     g = prog.constant("g", config.vehicle.g, "m/s^2, gravity (Table 1)")
     dt = prog.constant("Ts", Ts, "s, sample time of the forward-Euler adaptation")
     c = [
-        prog.constant(f"c{i + 1}", v, "sliding-surface slope (Table 2)")
-        for i, v in enumerate(p["c"])
+        prog.constant(f"c{i + 1}", v, "sliding-surface slope (Table 2)") for i, v in enumerate(p.c)
     ]
-    k = [prog.constant(f"k{i + 1}", v, "reaching gain (Table 2)") for i, v in enumerate(p["k"])]
+    k = [prog.constant(f"k{i + 1}", v, "reaching gain (Table 2)") for i, v in enumerate(p.k)]
     gamma = [
         prog.constant(f"gamma{i + 1}", v, "learning gain of beta (Table 2)")
-        for i, v in enumerate(p["gamma"])
+        for i, v in enumerate(p.gamma)
     ]
     lam = [
         prog.constant(f"lambda{i + 1}", v, "learning gain of delta (Table 2)")
-        for i, v in enumerate(p["lambda"])
+        for i, v in enumerate(p.lambda_)
     ]
     Phi = (
         [
             prog.constant(f"Phi{i + 1}", v, "boundary-layer width (Remark 1)")
-            for i, v in enumerate(p["boundary_layer"])
+            for i, v in enumerate(p.boundary_layer)
         ]
         if switching != "sign"
         else [None] * 4
@@ -252,7 +255,7 @@ def nominal_betas(config: Config) -> tuple[tuple[str, float], ...]:
     )
 
 
-def check(config: Config) -> list[Finding]:
+def check(config: Config[Params]) -> list[Finding]:
     """Discrete stability of each sampled channel at the configured step, with the nominal
     parameters of [vehicle]. On the sliding surface e' = -c e becomes e+ = (1 - Ts c) e, and off
     it the reaching law s' = -(k/beta) s becomes s+ = (1 - Ts k/beta) s: both factors must lie
@@ -260,31 +263,24 @@ def check(config: Config) -> list[Finding]:
     Ts, p = config.sample_time, config.params
     out = []
     for i, ((title, *_), (bname, beta)) in enumerate(zip(CHANNELS, nominal_betas(config))):
-        k, c, n = p["k"][i], p["c"][i], i + 1
+        k, c, n = p.k[i], p.c[i], i + 1
         if not Ts * k / beta < 2:
-            out.append(
-                Finding(
-                    f"asmc.k[{i}]",
-                    (
-                        f"{title.lower()} channel diverges at sample_time = {Ts:g} s: the sampled "
-                        f"sliding dynamics contract by 1 - Ts*k{n}/beta{2 * i + 1} = 1 - {Ts:g}*{k:g}/"
-                        f"{beta:.4g} = {1 - Ts * k / beta:.3g} per step (nominal {bname} from [vehicle]), "
-                        f"and |1 - Ts*k/beta| < 1 needs k[{i}] < {2 * beta / Ts:.4g} at this step, or "
-                        f"sample_time < {2 * beta / k:.4g} s with k[{i}] = {k:g}"
-                    ),
-                )
+            factor = 1 - Ts * k / beta
+            why = (
+                f"{title.lower()} channel diverges at sample_time = {Ts:g} s: the sampled "
+                f"sliding dynamics contract by 1 - Ts*k{n}/beta{2 * i + 1} = "
+                f"1 - {Ts:g}*{k:g}/{beta:.4g} = {factor:.3g} per step (nominal {bname} from "
+                f"[vehicle]), and |1 - Ts*k/beta| < 1 needs k[{i}] < {2 * beta / Ts:.4g} at "
+                f"this step, or sample_time < {2 * beta / k:.4g} s with k[{i}] = {k:g}"
             )
+            out.append(Finding(f"asmc.k[{i}]", why))
         if not Ts * c < 2:
-            out.append(
-                Finding(
-                    f"asmc.c[{i}]",
-                    (
-                        f"{title.lower()} channel diverges at sample_time = {Ts:g} s: on the sliding "
-                        f"surface the error contracts by 1 - Ts*c{n} = {1 - Ts * c:.3g} per step; "
-                        f"it needs c[{i}] < {2 / Ts:.4g}, or sample_time < {2 / c:.4g} s"
-                    ),
-                )
+            why = (
+                f"{title.lower()} channel diverges at sample_time = {Ts:g} s: on the "
+                f"sliding surface the error contracts by 1 - Ts*c{n} = {1 - Ts * c:.3g} per "
+                f"step; it needs c[{i}] < {2 / Ts:.4g}, or sample_time < {2 / c:.4g} s"
             )
+            out.append(Finding(f"asmc.c[{i}]", why))
     return out
 
 
@@ -293,21 +289,19 @@ class _Bounded:
     (no adaptation while |s| < width), sigma-modification (x' loses sigma x) and projection
     onto [min, max]. With none of them it is exactly the paper's forward-Euler step."""
 
-    def __init__(self, prog: Program, p, ch: int, n: int, s: ca.SX, dt: ca.SX):
+    def __init__(self, prog: Program, p: Params, ch: int, n: int, s: ca.SX, dt: ca.SX):
         self.prog, self.dt = prog, dt
         self.active = None
-        if p["dead_zone"]:
-            width = prog.constant(f"dead_zone{n}", p["dead_zone"][ch], "adaptation dead zone")
+        if p.dead_zone:
+            width = prog.constant(f"dead_zone{n}", p.dead_zone[ch], "adaptation dead zone")
             self.active = prog.let(
                 f"adapting{n}", ca.fabs(s) >= width, "1 outside the dead zone, 0 inside"
             )
         self.sigma = (
-            prog.constant(f"sigma{n}", p["leakage"][ch], "sigma-modification")
-            if p["leakage"]
-            else None
+            prog.constant(f"sigma{n}", p.leakage[ch], "sigma-modification") if p.leakage else None
         )
 
-    def __call__(self, x: ca.SX, step: ca.SX, bounds, name: str) -> ca.SX:
+    def __call__(self, x: ca.SX, step: ca.SX, bounds: Bound, name: str) -> ca.SX:
         if self.active is not None:
             step = self.active * step
         if self.sigma is not None:
@@ -321,4 +315,4 @@ class _Bounded:
 
 
 # The paper's section 4.1 claims its tracking bounds for this law: `asmcgen sil` requires them.
-LAW = Law("asmc", TITLE, SCHEMA, build, check, meets_scenario_bounds=True)
+LAW = Law("asmc", TITLE, Params, build, check, meets_scenario_bounds=True)

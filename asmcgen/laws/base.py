@@ -20,7 +20,8 @@ import casadi as ca
 import numpy as np
 
 if TYPE_CHECKING:
-    from ..config import Config, Schema
+    from .. import config
+    from ..config import Config
 
 # The public C API, shared by every law. Units: m, rad and their time derivatives (Euler-angle
 # rates, as in eq. 15); U1 in N, U2..U4 as in eqs. (11), (15).
@@ -138,7 +139,7 @@ class Law:
 
     name: str  # `law = "NAME"`, and its section [NAME]
     title: str  # the first line of the emitted C
-    section: Schema  # the keys of [NAME], with their defaults
+    params: type[config.Section]  # the dataclass of [NAME]: its keys, types, defaults and checks
     build: Callable[[Config], Program]  # the configured law as a Program
     check: Callable[[Config], list[Finding]]  # design checks at the configured step
     # whether the closed loop must meet the scenario's tracking bounds (`asmcgen sil`, (c)):

@@ -25,38 +25,38 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import solve_discrete_are
 
-from ..config import Config, Field
+from ..config import Config, Section, key, section
 from . import hover
 from .base import COMMAND_FIELDS, Finding, Law, Program, StateArray
 
 TITLE = "Discrete LQR per channel about hover (baseline [35] of Huang et al. 2021)"
 
-SCHEMA = {
-    "q_error": Field(
-        "reals",
+
+@section
+class Params(Section):
+    """[lqr]: the weights of each channel's cost, z, phi, theta, psi (every key has a default)."""
+
+    q_error: tuple[float, ...] = key(
         "weights of the tracking errors e_z, e_phi, e_theta, e_psi",
         length=4,
         domain="positive",
         default=(1.0, 256.0, 256.0, 256.0),
-    ),
-    "q_rate": Field(
-        "reals", "weights of their rates", length=4, domain="nonnegative", default=(0.0,) * 4
-    ),
-    "q_integral": Field(
-        "reals",
+    )
+    q_rate: tuple[float, ...] = key(
+        "weights of their rates", length=4, domain="nonnegative", default=(0.0,) * 4
+    )
+    q_integral: tuple[float, ...] = key(
         "weights of their integrals; 0 leaves the channel without integral action",
         length=4,
         domain="nonnegative",
         default=(0.0,) * 4,
-    ),
-    "r": Field(
-        "reals",
+    )
+    r: tuple[float, ...] = key(
         "weights of the commanded accelerations b*u",
         length=4,
         domain="positive",
         default=(1.0,) * 4,
-    ),
-}
+    )
 
 
 def bandwidth_weights(omega, integral: bool = False) -> dict[str, tuple[float, ...]]:
@@ -85,23 +85,23 @@ class Gains:
     poles: tuple[complex, ...]  # of the nominal sampled closed loop, z-plane
 
 
-def design(cfg: Config) -> tuple[Gains, ...]:
+def design(cfg: Config[Params]) -> tuple[Gains, ...]:
     """The DARE gains of every channel for the configured weights and sample time."""
     p, Ts = cfg.params, cfg.sample_time
     out = []
     for i, ch in enumerate(hover.channels(cfg.vehicle)):
         Ad, Bd = hover.zoh(ch, Ts)
         # State (y - y_d, y' - y_d'), and with integral action first the sum Ts*(y - y_d).
-        weights = [p["q_error"][i], p["q_rate"][i]]
-        if p["q_integral"][i] > 0:
+        weights = [p.q_error[i], p.q_rate[i]]
+        if p.q_integral[i] > 0:
             A = np.zeros((3, 3))
             A[0, 0], A[0, 1], A[1:, 1:] = 1.0, Ts, Ad
             B = np.vstack([[0.0], Bd])
-            weights = [p["q_integral"][i]] + weights
+            weights = [p.q_integral[i]] + weights
         else:
             A, B = Ad, Bd
         Q = np.diag(weights) * Ts
-        R = np.array([[p["r"][i] * ch.b**2 * Ts]])
+        R = np.array([[p.r[i] * ch.b**2 * Ts]])
         P = solve_discrete_are(A, B, Q, R)
         K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A).ravel()
         poles = tuple(complex(z) for z in np.linalg.eigvals(A - B @ K[None, :]))
@@ -110,7 +110,7 @@ def design(cfg: Config) -> tuple[Gains, ...]:
     return tuple(out)
 
 
-def build(config: Config) -> Program:
+def build(config: Config[Params]) -> Program:
     Ts, v = config.sample_time, config.vehicle
     gains = design(config)
     prog = Program(
@@ -168,23 +168,19 @@ def build(config: Config) -> Program:
     return prog
 
 
-def check(config: Config) -> list[Finding]:
+def check(config: Config[Params]) -> list[Finding]:
     """The Riccati gains stabilize the nominal sampled channel by construction; refuse anyway if
     rounding or a degenerate weight left a pole on or outside the unit circle."""
     out = []
     for i, (ch, g) in enumerate(zip(hover.channels(config.vehicle), design(config))):
         r = max(abs(z) for z in g.poles)
         if not r < 1:
-            out.append(
-                Finding(
-                    f"lqr.q_error[{i}]",
-                    (
-                        f"{ch.title.lower()} channel: the sampled closed loop has a pole of magnitude "
-                        f"{r:.6g} at sample_time = {config.sample_time:g} s"
-                    ),
-                )
+            why = (
+                f"{ch.title.lower()} channel: the sampled closed loop has a pole of "
+                f"magnitude {r:.6g} at sample_time = {config.sample_time:g} s"
             )
+            out.append(Finding(f"lqr.q_error[{i}]", why))
     return out
 
 
-LAW = Law("lqr", TITLE, SCHEMA, build, check)
+LAW = Law("lqr", TITLE, Params, build, check)
