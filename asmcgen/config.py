@@ -103,10 +103,13 @@ _S = TypeVar("_S")
 @overload
 def section(cls: type[_S], /) -> type[_S]: ...
 @overload
-def section(*, kw_only: bool = False) -> Callable[[type[_S]], type[_S]]: ...
-@dataclass_transform(frozen_default=True, field_specifiers=(key, dataclasses.field))
-def section(cls: Any = None, /, *, kw_only: bool = False) -> Any:
-    """The class decorator of a section: a frozen dataclass whose `key` fields are its keys."""
+def section(*, kw_only: bool = True) -> Callable[[type[_S]], type[_S]]: ...
+@dataclass_transform(
+    frozen_default=True, kw_only_default=True, field_specifiers=(key, dataclasses.field)
+)
+def section(cls: Any = None, /, *, kw_only: bool = True) -> Any:
+    """The class decorator of a section: a frozen dataclass whose `key` fields are its keys,
+    constructed by keyword (so keys are declared in the order the documentation reads)."""
 
     def wrap(c: type[_S]) -> type[_S]:
         return dataclass(frozen=True, kw_only=kw_only)(c)
@@ -156,9 +159,6 @@ class Field:
     @property
     def required(self) -> bool:
         return self.default is REQUIRED
-
-
-Schema = Mapping[str, Field]
 
 
 def _kind(annotation: Any, k: _Key, where: str) -> str:
@@ -340,7 +340,7 @@ def parse_section(
 # --- the common part of every configuration ----------------------------------------------------
 
 
-@section(kw_only=True)
+@section
 class TopLevel(Section):
     """The keys outside any table."""
 
@@ -367,7 +367,7 @@ class TopLevel(Section):
 
 
 # Positional construction (`Vehicle(*symbols)`, in this field order) serves the symbolic plants.
-@section
+@section(kw_only=False)
 class Vehicle(Section):
     """Physical parameters of the quadrotor (Table 1), used by the plant models."""
 
@@ -571,7 +571,7 @@ class Motors(Section):
 P = TypeVar("P", bound=Section)
 
 
-@section(kw_only=True)
+@section
 class Config(TopLevel, Generic[P]):
     """A validated configuration: the top-level keys, the vehicle, and every law section
     present. `Config[asmc.Params]` is a configuration whose selected law is ASMC."""

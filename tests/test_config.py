@@ -1,11 +1,26 @@
 """Configuration: the shipped default reproduces Tables 1-2; every malformed file is refused with
 one message naming the file and the key, exit status 2, and nothing written."""
 
+import dataclasses
 import re
 
 import pytest
 
 from asmcgen import cli, laws
+from asmcgen.config import (
+    Guards,
+    Motors,
+    ScenarioSection,
+    Section,
+    TopLevel,
+    Vehicle,
+    key,
+    parse_section,
+    schema,
+    section,
+)
+from asmcgen.errors import UserError
+from asmcgen.tune import Tuning
 
 from conftest import DEFAULT_TOML, make_config, run_cli
 
@@ -332,3 +347,178 @@ def test_a_name_like_a_command_keeps_its_limits_apart(tmp_path):
     ref[0] = 100.0  # far above: the raw thrust exceeds the limit
     u = c.step(np.zeros(8), ref)
     assert u[0] == 10.0 and np.all(np.abs(u[1:]) <= 1.0)
+
+
+# --- the configuration declared once: each section a dataclass, the file format derived from it --
+
+
+@section
+class _ToyParams(Section):
+    """A law section with one key of each kind, declared only here."""
+
+    gain: float = key("1/s, a gain", domain="positive", default=2.5)
+    widths: tuple[float, ...] = key("m, per channel", length=4, domain="nonnegative", default=())
+    mode: str = key("how it acts", choices=("soft", "hard"), default="soft")
+    enabled: bool = key("whether it acts", default=True)
+    lambda_: tuple[float, ...] = key("a Python keyword as a key", length=2, name="lambda")
+
+
+def _toy_law():
+    from asmcgen.laws.base import Law
+
+    def never(cfg):
+        raise AssertionError("only loaded, never built")
+
+    return Law("toy", "a toy law", _ToyParams, never, never)
+
+
+def _with_toy(tmp_path, body):
+    path = tmp_path / "toy.toml"
+    path.write_text(DEFAULT_TEXT + "\n[toy]\n" + body)
+    return laws.load_config(path)
+
+
+def test_a_field_declared_in_a_dataclass_is_a_key_of_the_file_with_its_default(tmp_path):
+    """The parser knows a key only from its dataclass field: absent, it takes the field's
+    default; given, its value is checked by the field's type, domain, length and choices; the
+    file's spelling (`lambda`) differs from the attribute where Python needs it to."""
+    with laws.LAWS.temporarily(_toy_law()):
+        cfg = laws.with_law(_with_toy(tmp_path, "lambda = [1, 2]\n"), "toy")
+        p = cfg.params
+        assert p == _ToyParams(gain=2.5, widths=(), mode="soft", enabled=True, lambda_=(1.0, 2.0))
+        assert cfg.normalized()["toy"] == {
+            "gain": 2.5,
+            "widths": (),
+            "mode": "soft",
+            "enabled": True,
+            "lambda": (1.0, 2.0),
+        }
+        given = _with_toy(tmp_path, 'lambda = [1, 2]\ngain = 4\nmode = "hard"\nenabled = false\n')
+        assert given.law_sections["toy"] == _ToyParams(
+            gain=4.0, mode="hard", enabled=False, lambda_=(1.0, 2.0)
+        )
+        for body, needle in (
+            ("", "toy.lambda: missing; expected a list of 2 finite numbers (a Python keyword"),
+            ("lambda = [1, 2]\ngain = 0\n", "toy.gain: expected a finite positive number, got 0"),
+            ("lambda = [1, 2]\nwidths = [1, 2]\n", "toy.widths: expected a list of 4 finite"),
+            ("lambda = [1, 2]\nwidths = [0, 0, -1, 0]\n", "toy.widths[2]: expected a finite non"),
+            ('lambda = [1, 2]\nmode = "firm"\n', 'toy.mode: expected one of "soft", "hard"'),
+            ("lambda = [1, 2]\nenabled = 1\n", "toy.enabled: expected true or false"),
+            ("lambda = [1, 2]\ngian = 1\n", "toy.gian: unknown key 'gian' (did you mean 'gain'?)"),
+            ("lambda_ = [1, 2]\n", "toy.lambda_: unknown key 'lambda_' (did you mean 'lambda'?)"),
+        ):
+            with pytest.raises(UserError) as err:
+                _with_toy(tmp_path, body)
+            assert needle in str(err.value) and "toy.toml" in str(err.value), str(err.value)
+    # every shipped section: its keys are its dataclass's fields, in their order
+    for cls in (
+        TopLevel,
+        Vehicle,
+        Guards,
+        ScenarioSection,
+        Motors,
+        Tuning,
+        *laws.sections().values(),
+    ):
+        names = [f.name for f in dataclasses.fields(cls) if f.name != "lambda_"]
+        assert [k for k in schema(cls) if k != "lambda"] == names, cls
+
+
+# (where, the change to the shipped default, what the one line says): each check involves more
+# than one value (or a range beyond the key's domain) and fires in `load_config`, before any build.
+_BETA = "beta_min = [0, 0, 0, 0, 0, 0, 0, 0]\n"
+PAIRED = [
+    (
+        "vehicle",
+        _replace("m = 2.33", "m = 2.33\nthrust_max = 2\nthrust_min = 3"),
+        "vehicle.thrust_max: 2 is not above thrust_min = 3",
+    ),
+    (
+        "guards",
+        _replace("[asmc]", "[guards]\nu_max = [9, 1, 1, 1]\n[asmc]"),
+        "guards.u_min: missing; u_min and u_max come together",
+    ),
+    (
+        "guards",
+        _replace("[asmc]", "[guards]\nu_min = [0, 1, -1, -1]\nu_max = [9, 1, 1, 1]\n[asmc]"),
+        "guards.u_max[1]: 1 is not above u_min[1] = 1",
+    ),
+    (
+        "guards",
+        _replace("[asmc]", "[guards]\ncos_floor = 1.5\n[asmc]"),
+        "guards.cos_floor: expected 0 (off) or a number in (0, 1), got 1.5",
+    ),
+    (
+        "asmc",
+        _replace("lambda =", _BETA + "lambda ="),
+        "asmc.beta_max: missing; beta_min and beta_max come together",
+    ),
+    (
+        "asmc",
+        _replace("lambda =", _BETA + "beta_max = [1, 1, 1, 1, 1, 1, 1, 0]\nlambda ="),
+        "asmc.beta_max[7]: 0 is not above beta_min[7] = 0",
+    ),
+    (
+        "scenario",
+        _replace("[vehicle]", "[scenario]\nwindow = [5, 2]\n[vehicle]"),
+        "scenario.window: expected 0 <= start < end <= duration = 20, got [5.0, 2.0]",
+    ),
+    (
+        "scenario",
+        _replace("[vehicle]", "[scenario]\nduration = 4\nwindow = [1, 5]\n[vehicle]"),
+        "scenario.window: expected 0 <= start < end <= duration = 4, got [1.0, 5.0]",
+    ),
+    (
+        "scenario",
+        _replace("[vehicle]", '[scenario]\nname = "paper"\n[vehicle]'),
+        "scenario.name: 'paper' is the paper's scenario",
+    ),
+    (
+        "motors",
+        _replace("[vehicle]", "[motors]\npwm_max = 600\nthrust_k2 = 1e-5\n[vehicle]"),
+        "motors.pwm_max: expected a whole number up to 511",
+    ),
+    (
+        "top level",
+        _replace("sample_time = 0.001", "sample_time = 1e-6"),
+        "sample_time: 1e-06 s is below 1e-05 s",
+    ),
+    (
+        "precision",
+        _FLOAT + "\n[guards]\nu_min = [0, -1, -1, -1]\nu_max = [1e39, 1, 1, 1]\n",
+        "guards.u_max[0]: 1e+39 overflows a float",
+    ),
+]
+
+
+@pytest.mark.parametrize(
+    "where,text,needle", PAIRED, ids=[f"{p[0]}-{i}" for i, p in enumerate(PAIRED)]
+)
+def test_every_paired_check_fires_when_the_file_is_loaded(tmp_path, where, text, needle):
+    """`load_config` refuses the file: no build, no design check, is needed to find it."""
+    path = tmp_path / "paired.toml"
+    path.write_text(text)
+    with pytest.raises(UserError) as err:
+        laws.load_config(path)
+    assert str(err.value).startswith(f"{path}: {needle}") and "\n" not in str(err.value)
+
+
+def test_a_default_that_depends_on_another_key_is_resolved_when_loaded(tmp_path):
+    path = tmp_path / "short.toml"
+    path.write_text(_replace("[vehicle]", "[scenario]\nduration = 4\n[vehicle]"))
+    assert laws.load_config(path).scenario.window == (2.0, 4.0)  # the second half
+
+
+def test_the_tuning_section_checks_its_values_when_parsed():
+    with pytest.raises(
+        UserError, match=r"^in\.toml: tuning\.uncertainty: expected a number below 1, got 1$"
+    ):
+        parse_section({"uncertainty": 1}, Tuning, "tuning.", "in.toml")
+    assert parse_section({}, Tuning, "tuning.", "in.toml") == Tuning()
+
+
+def test_the_normalized_configuration_spells_keys_as_the_file_does(default_config):
+    """The hash stamped into the C covers the file's keys, `lambda` included."""
+    asmc = default_config.normalized()["asmc"]
+    assert asmc["lambda"] == (1.2, 1.0, 1.0, 1.2) and "lambda_" not in asmc
+    assert set(asmc) == set(schema(type(default_config.params)))
