@@ -458,8 +458,8 @@ def _parser() -> argparse.ArgumentParser:
     p = _Parser(
         prog="asmcgen",
         description=(
-            "Compile the adaptive sliding mode control of Huang et al. (2021), and its LQR and ADRC "
-            "baselines, into fixed-step C, and check it against its Python reference."
+            "Compile the adaptive sliding mode control of Huang et al. (2021), and its LQR and "
+            "ADRC baselines, into fixed-step C, and check it against its Python reference."
         ),
     )
     p.add_argument("--version", action="version", version=f"asmcgen {__version__}")
