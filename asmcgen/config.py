@@ -60,7 +60,8 @@ MIN_SAMPLE_TIME = 1e-5
 #
 # A section of the file is one frozen dataclass: each of its keys is a dataclass field declared
 # with `key(...)`, its type the annotation (float: a number; tuple[float, ...]: a list of `length`
-# numbers; bool; str: one of `choices`, or a C identifier without them), its default the
+# numbers; tuple[tuple[float, ...], ...]: rows of `length` numbers; bool; str: one of `choices`,
+# or a C identifier without them), its default the
 # dataclass default (none: the key is required), and its unit and meaning the doc. The parser's
 # schema is derived from the class (`schema`), so a key's name and default exist in one place.
 
@@ -144,9 +145,10 @@ REQUIRED: Any = _Required()  # the default of a key that has none
 class Field:
     """One key of a section as the parser sees it, derived from the section's dataclass.
 
-    kind: "real" (one number), "reals" (a list of `length` numbers), "choice" (one of `choices`),
-    "identifier" (a C identifier), "boolean". domain: "any", "positive" or "nonnegative".
-    `default` REQUIRED means the key has none.
+    kind: "real" (one number), "reals" (a list of `length` numbers), "rows" (a list of lists of
+    `length` numbers each), "choice" (one of `choices`), "identifier" (a C identifier),
+    "boolean". domain: "any", "positive" or "nonnegative". `default` REQUIRED means the key has
+    none.
     """
 
     kind: str
@@ -171,7 +173,12 @@ def _kind(annotation: Any, k: _Key, where: str) -> str:
     if get_origin(annotation) is tuple and get_args(annotation) == (float, ...):
         assert k.length > 0, f"{where}: a list key needs its length"
         return "reals"
-    raise AssertionError(f"{where}: a key is a float, a tuple of floats, a bool or a str")
+    if get_origin(annotation) is tuple and get_args(annotation) == (tuple[float, ...], ...):
+        assert k.length > 0, f"{where}: a rows key needs the length of a row"
+        return "rows"
+    raise AssertionError(
+        f"{where}: a key is a float, a tuple of floats or of tuples of floats, a bool or a str"
+    )
 
 
 _ATTRIBUTES: dict[type, dict[str, str]] = {}
@@ -216,6 +223,8 @@ def _describe(f: Field) -> str:
         return f"a finite {what}number"
     if f.kind == "reals":
         return f"a list of {f.length} finite {what}numbers"
+    if f.kind == "rows":
+        return f"a list of rows of {f.length} finite {what}numbers each"
     if f.kind == "choice":
         return "one of " + ", ".join(f'"{c}"' for c in f.choices)
     if f.kind == "boolean":
@@ -274,6 +283,11 @@ def _check_value(value: Any, f: Field, where: str) -> Any:
                 )
             out.append(x)
         return tuple(out)
+    if f.kind == "rows":
+        if not isinstance(value, list):
+            raise bad
+        row = replace(f, kind="reals")
+        return tuple(_check_value(item, row, f"{where}[{i}]") for i, item in enumerate(value))
     if f.kind == "choice":
         if value not in f.choices:
             raise bad
@@ -468,10 +482,15 @@ class Guards(Section):
         return tuple(zip(self.u_min, self.u_max))
 
 
+# The waypoints a scenario may list: the batch loop in C scans them at every step.
+MAX_WAYPOINTS = 256
+
+
 @section
 class ScenarioSection(Section):
-    """The configuration's own scenario (`[scenario]`, optional): per channel z, phi, theta, psi
-    the reference x_d(t) = step + ramp t + amplitude sin(frequency t); per disturbance channel
+    """One of the configuration's own scenarios (`[scenario]`, or several as `[[scenario]]`,
+    optional): per channel z, phi, theta, psi the reference x_d(t) = step + ramp t + amplitude
+    sin(frequency t) + the waypoints' quintic blend (`reference.py`); per disturbance channel
     x, y, z, phi, theta, psi the acceleration d(t) = disturbance sin(disturbance_frequency t)."""
 
     name: str = key("the scenario's name (`--scenario NAME`)", default="custom")
@@ -492,6 +511,13 @@ class ScenarioSection(Section):
     )
     frequency: tuple[float, ...] = key(
         "rad/s, its angular frequency", length=4, domain="nonnegative", default=(0.0,) * 4
+    )
+    waypoints: tuple[tuple[float, ...], ...] = key(
+        "rows [t (s), z (m), phi, theta, psi (rad)], t increasing: the reference passes through "
+        "them with a quintic rest-to-rest blend between consecutive rows, added to the other "
+        "terms (none: no waypoints)",
+        length=5,
+        default=(),
     )
     disturbance: tuple[float, ...] = key(
         "amplitudes of the disturbance accelerations of x, y, z (m/s^2), phi, theta, psi (rad/s^2)",
@@ -529,6 +555,23 @@ class ScenarioSection(Section):
                 f"{source}: {prefix}window: expected 0 <= start < end <= duration "
                 f"= {self.duration:g}, got {list(w)}"
             )
+        rows = self.waypoints
+        if len(rows) > MAX_WAYPOINTS:
+            raise UserError(
+                f"{source}: {prefix}waypoints: {len(rows)} rows, at most {MAX_WAYPOINTS} are "
+                f"accepted"
+            )
+        for j, row in enumerate(rows):
+            where = f"{source}: {prefix}waypoints[{j}][0]"
+            if not 0 <= row[0] <= self.duration:
+                raise UserError(
+                    f"{where}: t = {row[0]:g} s is outside the flight [0, {self.duration:g}] s"
+                )
+            if j and not row[0] > rows[j - 1][0]:
+                raise UserError(
+                    f"{where}: t = {row[0]:g} s is not after the previous waypoint's "
+                    f"{rows[j - 1][0]:g} s; times must increase"
+                )
         return replace(self, window=tuple(w))
 
 
@@ -580,7 +623,8 @@ class Config(TopLevel, Generic[P]):
     guards: Guards = Guards()
     law_sections: Mapping[str, Section] = dataclasses.field(default_factory=dict)
     source: str = "<defaults>"
-    scenario: ScenarioSection | None = None  # [scenario], when the file has one
+    scenario: ScenarioSection | None = None  # the scenario flown by default, when there is one
+    scenarios: tuple[ScenarioSection, ...] = ()  # all of [scenario] or [[scenario]], in order
     motors: Motors | None = None  # the optional [motors] table
 
     @property
@@ -596,7 +640,11 @@ class Config(TopLevel, Generic[P]):
             del top["vehicle"]["thrust_max"], top["vehicle"]["thrust_min"]
         top["guards"] = self.guards.as_dict()
         if self.scenario is not None:  # absent: the hash of older files is unchanged
-            top["scenario"] = self.scenario.as_dict()
+            own = [
+                {k: v for k, v in sc.as_dict().items() if k != "waypoints" or v}
+                for sc in (self.scenarios or (self.scenario,))
+            ]
+            top["scenario"] = own[0] if len(own) == 1 else own
         if self.motors is not None:
             top["motors"] = self.motors.as_dict()
         for law, params in sorted(self.law_sections.items()):
@@ -645,11 +693,7 @@ def parse(raw: Mapping[str, Any], source: str, law_params: Mapping[str, type[Sec
                 **{f"{law}.": sec for law, sec in law_sections.items()},
             },
         )
-    scenario = (
-        parse_section(raw["scenario"], ScenarioSection, "scenario.", source)
-        if "scenario" in raw
-        else None
-    )
+    scenarios = parse_scenarios(raw["scenario"], source) if "scenario" in raw else ()
     motors = parse_section(raw["motors"], Motors, "motors.", source) if "motors" in raw else None
     cfg: Config = Config(
         **{a: getattr(top, a) for a in _attributes(TopLevel).values()},
@@ -657,10 +701,36 @@ def parse(raw: Mapping[str, Any], source: str, law_params: Mapping[str, type[Sec
         guards=guards,
         law_sections=law_sections,
         source=source,
-        scenario=scenario,
+        scenario=scenarios[0] if scenarios else None,
+        scenarios=scenarios,
         motors=motors,
     )
     return with_law(cfg, top.law, law_params[top.law])
+
+
+def parse_scenario(raw: Any, source: str, prefix: str = "scenario.") -> ScenarioSection:
+    """One validated scenario table: defaults filled in, the window resolved, the waypoints'
+    times checked."""
+    return parse_section(raw, ScenarioSection, prefix, source)
+
+
+def parse_scenarios(raw: Any, source: str) -> tuple[ScenarioSection, ...]:
+    """`[scenario]` (one table) or `[[scenario]]` (several, each named; the first is flown by
+    default): validated, names distinct."""
+    if isinstance(raw, list):
+        if not raw:
+            raise UserError(f"{source}: scenario: expected a table or tables, got an empty list")
+        out = tuple(parse_scenario(item, source, f"scenario[{i}].") for i, item in enumerate(raw))
+        seen: dict[str, int] = {}
+        for i, sc in enumerate(out):
+            if sc.name in seen:
+                raise UserError(
+                    f"{source}: scenario[{i}].name: {sc.name!r} is also the name of "
+                    f"scenario[{seen[sc.name]}]; `--scenario NAME` needs distinct names"
+                )
+            seen[sc.name] = i
+        return out
+    return (parse_scenario(raw, source),)
 
 
 def _check_float_range(source: str, sections: Mapping[str, Section]) -> None:
@@ -740,7 +810,7 @@ def read_toml(path: str | Path) -> dict[str, Any]:
     if len(data) > MAX_CONFIG_BYTES:
         raise UserError(f"{p}: more than {MAX_CONFIG_BYTES} bytes; a configuration is smaller")
     try:
-        return tomllib.loads(data.decode("utf-8"))
+        return tomllib.loads(data.decode("utf-8-sig"))
     except UnicodeDecodeError:
         raise UserError(f"{p}: not a text (UTF-8) file") from None
     except tomllib.TOMLDecodeError as exc:

@@ -13,73 +13,7 @@ import numpy as np
 import pytest
 
 from asmcgen import firmware
-
-CDEF = """
-typedef struct {
-    uint16_t seq; uint16_t acc[3]; int16_t gyro[3]; uint16_t temp_acc; uint16_t temp_gyro;
-    uint16_t ultrasound; uint16_t echo[8]; uint32_t sum_echo; int16_t gradient;
-    uint16_t echo_init; uint32_t pressure; uint16_t temp_pressure; int16_t mag[3];
-} nav_frame;
-typedef struct {
-    uint8_t buf[60]; size_t len; uint32_t frames; uint32_t bad_checksums; uint32_t skipped_bytes;
-} nav_parser;
-void nav_parser_init(nav_parser *p);
-int nav_parser_feed(nav_parser *p, const uint8_t *data, size_t n, size_t *used, nav_frame *frame);
-uint16_t nav_checksum(const uint8_t frame[60]);
-void nav_decode(const uint8_t frame[60], nav_frame *out);
-typedef struct { uint16_t last; int have; uint32_t repeats; } nav_seq;
-void nav_seq_init(nav_seq *s);
-unsigned nav_seq_advance(nav_seq *s, uint16_t seq);
-float nav_sonar_height(uint16_t ultrasound);
-int nav_sonar_usable(uint16_t ultrasound);
-
-typedef struct {
-    float phi, theta, psi; float dphi, dtheta, dpsi; float z, dz;
-    float gyro_bias[3]; float acc_bias[3]; unsigned calibrated; unsigned acc_tilt_frames;
-    float sonar_m; int sonar_valid; unsigned sonar_age; unsigned sonar_gated;
-    float echo_m; unsigned echo_age;
-} estimator;
-void estimator_reseed_altitude(estimator *e);
-void estimator_init(estimator *e);
-int estimator_update(estimator *e, const nav_frame *f, float dt);
-void estimator_body(const estimator *e, const nav_frame *f, float rates[3], float acc[3]);
-
-typedef struct { float f_min, f_max; float k2, k1; uint16_t pwm_min, pwm_max; } mixer_params;
-uint32_t mixer_forces(const mixer_params *p, const float U[4], float F[4]);
-void mixer_unmix(const float F[4], float U[4]);
-uint16_t mixer_pwm(const mixer_params *p, float F);
-float mixer_thrust(const mixer_params *p, uint16_t pwm);
-
-typedef struct { int armed; uint32_t faults; } failsafe;
-void failsafe_init(failsafe *s);
-int failsafe_arm(failsafe *s);
-void failsafe_disarm(failsafe *s);
-int failsafe_request(failsafe *s, int requested);
-int failsafe_check(failsafe *s, uint32_t faults);
-uint32_t failsafe_sensor_faults(unsigned stale_ticks, double phi, double theta,
-                                unsigned acc_tilt_frames);
-int failsafe_all_finite(const double *v, int n);
-int failsafe_altitude_lost(unsigned sonar_age, double z);
-
-typedef struct { char commands[8]; int count; int ignored; uint8_t first_ignored; } op_commands;
-typedef struct { unsigned len; uint8_t first; int had_d; } op_parser;
-void op_parser_init(op_parser *p);
-void op_parse(op_parser *p, const uint8_t *bytes, size_t n, op_commands *out);
-void op_end_of_input(op_parser *p, op_commands *out);
-void op_clear(op_commands *out);
-typedef struct {
-    int phase; double target; double dt; double z_ref, psi_ref;
-    unsigned ground_ticks; unsigned floor_ticks;
-} flight;
-void flight_init(flight *f, double target_m, double dt);
-void flight_reset(flight *f);
-void flight_start(flight *f, double z, double psi);
-void flight_land(flight *f);
-int flight_step(flight *f, int sonar_valid, double sonar_m, double ref[12]);
-
-void mb_speed_packet(const uint16_t pwm[4], uint8_t out[5]);
-int mb_parse_speed_packet(const uint8_t in[5], uint16_t pwm[4]);
-"""
+from firmware_cdef import proto_cdef
 
 # firmware_stub/failsafe.h, README "Failsafe"
 ARMED, STALE, NONFINITE, CONTROLLER = 1 << 16, 1 << 17, 1 << 18, 1 << 19
@@ -100,7 +34,7 @@ def fw(tmp_path_factory):
         capture_output=True,
     )
     ffi = cffi.FFI()
-    ffi.cdef(CDEF)
+    ffi.cdef(proto_cdef())
     return ffi, ffi.dlopen(str(build / "libfwproto.so"))
 
 
@@ -242,6 +176,26 @@ def test_garbage_and_a_bad_frame_are_counted_exactly(fw):
     start = bad.find(b"\x3a\x00", 1)
     skipped = len(garbage) + (start if start > 0 else len(bad))
     assert p.skipped_bytes == skipped
+
+
+def test_a_stray_0x3a_before_a_frame_costs_one_byte_whatever_the_buffer_held(fw):
+    """ardrone2.md: a frame opens with the size word 0x3A 0x00. A lone 0x3A just before a frame
+    (0x3A 0x3A 0x00 ...) is skipped, and the frame is read: the parser decides on the bytes it
+    holds, never on what its buffer held before (poisoned here with 0xFF beyond them)."""
+    ffi, lib = fw
+    good = frame_bytes(dict(FIELDS, seq=9))
+    for chunk in (None, 1):
+        p = ffi.new("nav_parser *")
+        lib.nav_parser_init(p)
+        for k in range(len(p.buf)):
+            p.buf[k] = 0xFF
+        used, fr, got = ffi.new("size_t *"), ffi.new("nav_frame *"), []
+        data = b"\x3a" + good
+        pieces = [data] if chunk is None else [data[i : i + 1] for i in range(len(data))]
+        for piece in pieces:
+            if lib.nav_parser_feed(p, piece, len(piece), used, fr):
+                got.append(decoded(fr)["seq"])
+        assert got == [9] and (p.frames, p.bad_checksums, p.skipped_bytes) == (1, 0, 1), chunk
 
 
 def test_sequence_gaps_count_frame_periods_up_to_16(fw):
@@ -819,3 +773,24 @@ def test_a_reading_exactly_1_2_rad_from_body_z_is_not_more_than_1_2_rad(fw):
         e = calibrated(fw)
         lib.estimator_update(e, raw_frame(ffi, acc=(2048 + 1016, 2048, z)), DT)
         assert e.acc_tilt_frames == counted
+
+
+def test_an_echo_exactly_0_25_m_from_the_estimate_is_within_the_gate(fw):
+    """README "Innovation gate": only an echo FARTHER than 0.25 m corrects nothing. Level and
+    at rest (no acceleration moves the estimate), the estimate set so that the innovation is
+    0.25 m exactly in float: taken; one float step farther: gated."""
+    ffi, lib = fw
+    f32 = np.float32
+    count = 2128
+    h = f32(count) * f32(0.00047)  # nav_sonar_height, in float
+    z_at = f32(h - f32(SONAR_GATE_M))
+    assert f32(h - z_at) == f32(SONAR_GATE_M)  # exactly on the gate
+    z_beyond = np.nextafter(z_at, f32(-1))
+    assert f32(h - z_beyond) > f32(SONAR_GATE_M)
+    for z0, taken in ((z_at, True), (z_beyond, False)):
+        e = calibrated(fw)  # no echo yet
+        e.z, e.dz = float(z0), 0.0
+        lib.estimator_update(e, raw_frame(ffi, ultrasound=0x8000 | (880 + count)), DT)
+        assert (e.sonar_valid, e.sonar_gated) == ((1, 0) if taken else (0, 1)), z0
+        if taken:
+            assert e.z == pytest.approx(z0 + GAIN_Z * SONAR_GATE_M, abs=1e-6)
