@@ -85,7 +85,8 @@ def cmd_sil(args) -> int:
 
 
 def cmd_simulate(args) -> int:
-    from .plots import paper_figures  # matplotlib is slow to import; only this command needs it
+    # matplotlib is slow to import; only this command needs it
+    from .plots import paper_figures, projection_bounds
 
     cfg = laws.load_config(args.config)
     scenario = scenario_of(cfg, args.scenario)
@@ -112,6 +113,10 @@ def cmd_simulate(args) -> int:
                 Path(tmp),
                 f"{cfg.name} ({cfg.law}, C)",
                 cfg.vehicle if cfg.law == "asmc" else None,
+                estimate_bounds=projection_bounds(cfg.params) if cfg.law == "asmc" else None,
+                limits=(cfg.guards.u_min, cfg.guards.u_max),
+                bounds=scenario.bounds,
+                window=scenario.window,
             )
             files = {p.name: p.read_bytes() for p in paths}
         write_atomically(files, out)
@@ -351,6 +356,7 @@ def cmd_montecarlo(args) -> int:
         substeps=args.substeps,
         noise=noise,
         simd=batch.resolve_simd(args.simd),
+        perturbed=montecarlo.parse_perturb(args.perturb),
         scenario=args.scenario,
     )
     where = (
@@ -546,7 +552,13 @@ def _parser() -> argparse.ArgumentParser:
         "--spread",
         type=float,
         default=0.5,
-        help="relative spread of every Table 1 parameter (default 0.5: +-50 %%)",
+        help="relative spread of each perturbed parameter (default 0.5: +-50 %%)",
+    )
+    mc.add_argument(
+        "--perturb",
+        default="all",
+        help="which Table 1 parameters each run draws within --spread: a comma-separated "
+        "subset of m,L,Jx,Jy,Jz,kx,ky,kz,f, or 'all' (default), or 'mass-inertia' (m,Jx,Jy,Jz)",
     )
     mc.add_argument(
         "--substeps",

@@ -575,6 +575,10 @@ class ScenarioSection(Section):
         return replace(self, window=tuple(w))
 
 
+# How closely vehicle.thrust_max must match the [motors] curve at pwm_max when both are given.
+MOTORS_THRUST_RTOL = 1e-4
+
+
 @section
 class Motors(Section):
     """The motors of a vehicle with a firmware (optional): one thrust curve of one rotor,
@@ -695,6 +699,16 @@ def parse(raw: Mapping[str, Any], source: str, law_params: Mapping[str, type[Sec
         )
     scenarios = parse_scenarios(raw["scenario"], source) if "scenario" in raw else ()
     motors = parse_section(raw["motors"], Motors, "motors.", source) if "motors" in raw else None
+    if motors is not None and vehicle.has_rotor_range:
+        # One thrust range: the firmware's mixer clamps each rotor to the curve's top (at
+        # pwm_max), the plants and the command limits to thrust_max; they must be the same.
+        top_thrust = motors.f_max
+        if not math.isclose(vehicle.thrust_max, top_thrust, rel_tol=MOTORS_THRUST_RTOL):
+            raise UserError(
+                f"{source}: vehicle.thrust_max: {vehicle.thrust_max:g} N is not the [motors] "
+                f"curve's {top_thrust:.6g} N at pwm_max = {motors.pwm_max:g} (thrust_k2 pwm^2 + "
+                f"thrust_k1 pwm); make them agree or leave thrust_max out"
+            )
     cfg: Config = Config(
         **{a: getattr(top, a) for a in _attributes(TopLevel).values()},
         vehicle=vehicle,
