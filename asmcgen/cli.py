@@ -113,7 +113,9 @@ def cmd_simulate(args) -> int:
                 Path(tmp),
                 f"{cfg.name} ({cfg.law}, C)",
                 cfg.vehicle if cfg.law == "asmc" else None,
-                estimate_bounds=projection_bounds(cfg.params) if cfg.law == "asmc" else None,
+                estimate_bounds=projection_bounds(cfg.params.as_dict())
+                if cfg.law == "asmc"
+                else None,
                 limits=(cfg.guards.u_min, cfg.guards.u_max),
                 bounds=scenario.bounds,
                 window=scenario.window,
