@@ -735,7 +735,8 @@ def estimate_figures(base: Config, asmc: Trajectory, out: Path) -> list[Path]:
     (beta0 of the nominal vehicle) and the projection where CONFIG has one."""
     from . import plots
 
-    projection = plots.projection_bounds(base.law_sections.get("asmc", {}))
+    section = base.law_sections.get("asmc")
+    projection = plots.projection_bounds(section.as_dict() if section is not None else {})
     return [
         plots.estimates_figure(
             asmc,
