@@ -113,7 +113,9 @@ def cmd_simulate(args) -> int:
                 Path(tmp),
                 f"{cfg.name} ({cfg.law}, C)",
                 cfg.vehicle if cfg.law == "asmc" else None,
-                estimate_bounds=projection_bounds(cfg.params) if cfg.law == "asmc" else None,
+                estimate_bounds=projection_bounds(cfg.params.as_dict())
+                if cfg.law == "asmc"
+                else None,
                 limits=(cfg.guards.u_min, cfg.guards.u_max),
                 bounds=scenario.bounds,
                 window=scenario.window,
@@ -171,7 +173,7 @@ def cmd_tune(args) -> int:
     write_file(out, text)
     for w in warnings:
         print(f"asmcgen: warning: {w}", file=sys.stderr)
-    p = cfg.params
+    p = cfg.params.as_dict()
     print(
         f"{out}: ASMC of {cfg.name} at Ts = {cfg.sample_time:g} s, rotors "
         f"[{cfg.vehicle.thrust_min:g}, {cfg.vehicle.thrust_max:g}] N"

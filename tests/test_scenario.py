@@ -174,7 +174,7 @@ def test_several_named_scenarios_are_chosen_by_name(tmp_path):
     path = tmp_path / "two.toml"
     path.write_text(text)
     cfg = laws.load_config(path)
-    assert [s["name"] for s in cfg.scenarios] == ["hover", "climb"]
+    assert [s.name for s in cfg.scenarios] == ["hover", "climb"]
     assert scenario_of(cfg).name == "hover"  # the first is the default
     assert scenario_of(cfg, "climb").reference(3.0)[0] == 1.5
     assert sorted(cfgmod.parse(tomllib.loads(text), "<t>", laws.sections()).normalized()) == sorted(
