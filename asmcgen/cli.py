@@ -780,7 +780,11 @@ def _count(most: int):
 
 
 class _Parser(argparse.ArgumentParser):
-    """argparse with its refusals on one line, like every other error of asmcgen."""
+    """argparse with its refusals on one line, like every other error of asmcgen, and no
+    abbreviated options: `--sample 10` is refused rather than read as `--samples`."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, allow_abbrev=False, **kwargs)
 
     def error(self, message: str):
         self.exit(2, f"{self.prog}: error: {message} (see `{self.prog} --help`)\n")

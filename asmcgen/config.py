@@ -666,9 +666,19 @@ def parse(raw: Mapping[str, Any], source: str, law_params: Mapping[str, type[Sec
     top_schema = schema(TopLevel)
     sections = ("vehicle", "guards", "scenario", "motors", *law_params)
     flat = {k: v for k, v in raw.items() if k not in sections}
+    if "tuning" in flat:  # an input of `asmcgen tune`, whose output is what flies
+        raise UserError(
+            f"{source}: [tuning]: read only by `asmcgen tune`; run `asmcgen tune {source} "
+            f"-o OUT` and use OUT"
+        )
     for name in flat:
         if name not in top_schema:
             raise _unknown_key(name, list(top_schema) + list(sections), f"{source}: {name}")
+    if "law" not in flat and not set(law_params) & set(raw):
+        raise UserError(
+            f"{source}: law: missing, and no law section ([{'], ['.join(law_params)}]); "
+            f"`asmcgen tune {source} -o OUT` writes the [asmc] gains from [vehicle]"
+        )
     top = parse_section(flat, TopLevel, "", source, choices={"law": tuple(law_params)})
     if "vehicle" not in raw:
         raise UserError(f"{source}: [vehicle]: missing section (Table 1 parameters)")

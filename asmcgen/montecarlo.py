@@ -339,8 +339,6 @@ def summary(r: Results, worst: int = 5) -> list[str]:
     lines.append(f"worst {len(order)} runs (by total IAE):")
     for k in order:
         v = dict(zip(batch.VEHICLE_FIELDS, r.vehicles[k]))
-        lines.append(
-            f"  run {k}: m {v['m']:.3g} kg, Jx {v['Jx']:.3g}, L {v['L']:.3g}; "
-            f"IAE {iae[k].sum():.4g}; diverged {bool(r.diverged[k])}"
-        )
+        drawn = ", ".join(f"{n} {v[n]:.3g}" for n in r.campaign.perturbed)  # what varied
+        lines.append(f"  run {k}: {drawn}; IAE {iae[k].sum():.4g}; diverged {bool(r.diverged[k])}")
     return lines

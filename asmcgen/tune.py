@@ -54,10 +54,10 @@ from . import config
 from .config import (
     Guards,
     Motors,
-    ScenarioSection,
     Section,
     TopLevel,
     Vehicle,
+    parse_scenarios,
     parse_section,
     read_toml,
     schema,
@@ -359,20 +359,24 @@ def tune(raw: dict[str, Any], source: str) -> str:
         dict(raw.get("tuning", {})) if isinstance(raw.get("tuning", {}), dict) else raw["tuning"]
     )
     if "scenario" in raw and isinstance(tuning_raw, dict) and "step" not in tuning_raw:
-        # the largest excursion of the configuration's own scenario, at least 1 m and 0.2 rad
-        # (the regressor scales of step 4 must not collapse for a hover)
-        sc = parse_section(raw["scenario"], ScenarioSection, "scenario.", source)
-        reach = [
-            abs(a) + abs(b) + abs(r) * sc.duration
-            for a, b, r in zip(sc.step, sc.amplitude, sc.ramp)
-        ]
+        # the largest excursion of the configuration's own scenarios (waypoints included: they
+        # add to the other terms), at least 1 m and 0.2 rad (the regressor scales of step 4
+        # must not collapse for a hover)
+        reach = [0.0] * 4
+        for sc in parse_scenarios(raw["scenario"], source):
+            for i, (a, b, r) in enumerate(zip(sc.step, sc.amplitude, sc.ramp)):
+                moved = max((abs(row[1 + i]) for row in sc.waypoints), default=0.0)
+                reach[i] = max(reach[i], abs(a) + abs(b) + abs(r) * sc.duration + moved)
         tuning_raw["step"] = [max(x, floor) for x, floor in zip(reach, STEP_FLOOR)]
     t = parse_section(tuning_raw, Tuning, "tuning.", source)
     Ts = float(raw["sample_time"])
     given = raw.get("asmc", {})
     if not isinstance(given, dict):
         raise UserError(f"{source}: asmc: expected a table, got {given!r}")
-    tuned = rule(v, Ts, t)
+    try:
+        tuned = rule(v, Ts, t)
+    except UserError as e:  # the rule names the key; the file is named here
+        raise UserError(f"{source}: {e}") from None
 
     out = [
         f"# Tuned by `asmcgen tune` from {Path(source).name}: every value of [asmc],",
@@ -479,20 +483,27 @@ def _scenario_lines(raw: dict[str, Any], source: str) -> list[str]:
             f"{', '.join(f'{b:g}' for b in paper.bounds)} (m, rad).",
         ]
     given = raw["scenario"]
-    sc = parse_section(given, ScenarioSection, "scenario.", source).as_dict()  # window resolved
-    out = ["", "[scenario]"]
-    for key, val in given.items():
-        out.append(f"{key} = {_fmt(val)}")
-    why = {
-        "duration": "the default flight length",
-        "window": f"the second half of the {sc['duration']:g} s flight (the default): "
-        "the tracking bounds apply once the steps are reached",
-        "bounds": "the default: max |e| of 0.02 m in altitude and 0.01 rad on each angle "
-        "over the window, what `sil`, `simulate` and `pil` require of ASMC",
-    }
-    for key, text in why.items():
-        if key not in given:
-            out += _comment(key, _fmt(list(sc[key]) if key != "duration" else sc[key]), text)
+    tables = given if isinstance(given, list) else [given]
+    header = "[[scenario]]" if isinstance(given, list) else "[scenario]"
+    out: list[str] = []
+    for table, sc in zip(tables, parse_scenarios(given, source)):  # windows resolved
+        out += ["", header] + [f"{key} = {_fmt(val)}" for key, val in table.items()]
+        why = {
+            "duration": (sc.duration, "the default flight length"),
+            "window": (
+                list(sc.window),
+                f"the second half of the {sc.duration:g} s flight (the default): "
+                "the tracking bounds apply once the steps are reached",
+            ),
+            "bounds": (
+                list(sc.bounds),
+                "the default: max |e| of 0.02 m in altitude and 0.01 rad on each angle "
+                "over the window, what `sil`, `simulate` and `pil` require of ASMC",
+            ),
+        }
+        for key, (val, text) in why.items():
+            if key not in table:
+                out += _comment(key, _fmt(val), text)
     return out
 
 

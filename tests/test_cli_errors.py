@@ -76,6 +76,9 @@ def test_montecarlo_arguments_are_refused_before_the_campaign(
         (["deploy", "--ftp-port", "70000"], "argument --ftp-port"),
         (["deploy", "--telnet-port", "0"], "argument --telnet-port"),
         (["generate", "--no-such-option"], "unrecognized arguments"),
+        # an abbreviation is a typo, not a shorthand: `--run` is not read as `--runs`
+        (["montecarlo", "--run", "3"], "unrecognized arguments: --run"),
+        (["sil", "--plan", "rigid"], "unrecognized arguments: --plan"),
     ],
 )
 def test_bad_arguments_are_one_line(capsys, argv, needle):

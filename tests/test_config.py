@@ -83,6 +83,12 @@ CORPUS = [
         "[vehicle]",
     ),
     ("missing law section", DEFAULT_TEXT.split("[asmc]")[0], "[asmc]"),
+    (
+        "no law at all points at tune",
+        re.sub(r"(?m)^law = .*\n", "", DEFAULT_TEXT.split("[asmc]")[0]),
+        "`asmcgen tune",
+    ),
+    ("a tuning input is not flown", DEFAULT_TEXT + "\n[tuning]\n", "[tuning]: read only by"),
     ("missing required key", _replace("Jz = 0.32\n", ""), "vehicle.Jz"),
     (
         "negative gain",

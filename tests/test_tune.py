@@ -226,7 +226,10 @@ def test_values_given_in_the_input_are_kept(tmp_path):
             lambda t: t.replace("thrust_max = 9.0             # N per rotor\n", ""),
             "vehicle.thrust_max: missing",
         ),
-        (lambda t: t.replace("thrust_max = 9.0", "thrust_max = 4.0"), "cannot hover"),
+        (
+            lambda t: t.replace("thrust_max = 9.0", "thrust_max = 4.0"),
+            "in.toml: vehicle.thrust_max",
+        ),
         (lambda t: t + "[tuning]\ncontraktion = 0.4\n", "did you mean 'contraction'"),
         (lambda t: t.replace("sample_time = 0.002", "sample_time = -1"), "sample_time"),
     ],
@@ -238,6 +241,27 @@ def test_a_bad_input_gives_one_line_and_writes_nothing(tmp_path, edit, words):
     r = run_cli("tune", src, "-o", out)
     assert r.returncode == 2 and words in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert not out.exists() and list(tmp_path.iterdir()) == [src]
+
+
+def _tuned_raw(tmp_path, text):
+    return tomllib.loads(_tuned(tmp_path, text).read_text())
+
+
+def test_the_default_step_reaches_the_farthest_waypoint_of_every_scenario(tmp_path):
+    """Waypoints add to the step, so a 1.5 m waypoint of a second scenario, with a 0.6 rad yaw
+    waypoint, sets the largest excursion the gains are shaped for."""
+    climb = HEXA.replace("[scenario]", "[[scenario]]")
+    survey = (
+        '[[scenario]]\nname = "survey"\n'
+        "waypoints = [[0, 0, 0, 0, 0], [5, 1.5, 0, 0, -0.6], [10, 0.5, 0, 0, 0]]\n"
+    )
+    raw = _tuned_raw(tmp_path, climb + survey)
+    (tmp_path / "h").mkdir()
+    by_hand = _tuned_raw(tmp_path / "h", climb + survey + "[tuning]\nstep = [1.5, 0.2, 0.2, 0.6]\n")
+    assert raw["asmc"] == by_hand["asmc"]
+    assert [s["name"] for s in raw["scenario"]] == ["climb", "survey"]  # both kept, in order
+    assert raw["scenario"][1]["waypoints"][1] == [5, 1.5, 0, 0, -0.6]
+    assert raw["scenario"][1]["window"] == [10.0, 20.0]  # the second half, written out
 
 
 def test_the_rotor_range_in_the_configuration():
