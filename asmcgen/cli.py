@@ -229,20 +229,23 @@ def _drone_config(path):
 INSTRUCTIONS_TARGET = 300  # per ASMC step on the drone
 
 
+def _check_rate(cfg, target: str, rate: float | None, any_rate: bool) -> None:
+    """A controller stepped at another rate than the sensors' would integrate its adaptation
+    with the wrong Ts: refused unless --any-rate."""
+    if rate and not any_rate and abs(cfg.sample_time * rate - 1) > 1e-9:
+        raise UserError(
+            f"{cfg.source}: sample_time: {cfg.sample_time:g} s ({1 / cfg.sample_time:g}"
+            f" Hz) does not match the {rate:g} Hz of the {target}'s sensors; "
+            f"set sample_time = {1 / rate:g}, or pass --any-rate to fly it anyway"
+        )
+
+
 def cmd_build(args) -> int:
     from . import firmware
 
     cfg = _drone_config(args.config)
     target = firmware.TARGETS[args.target]
-    # A controller stepped at another rate than the sensors' would integrate its adaptation with
-    # the wrong Ts.
-    rate = target.sensor_rate
-    if rate and not args.any_rate and abs(cfg.sample_time * rate - 1) > 1e-9:
-        raise UserError(
-            f"{cfg.source}: sample_time: {cfg.sample_time:g} s ({1 / cfg.sample_time:g}"
-            f" Hz) does not match the {rate:g} Hz of the {args.target}'s sensors; "
-            f"set sample_time = {1 / rate:g}, or pass --any-rate to build it anyway"
-        )
+    _check_rate(cfg, args.target, target.sensor_rate, args.any_rate)
     out = Path(args.output) / args.target
     check_folder_target(out)
     firmware.require(target, run=bool(target.emulator))  # before anything is written
@@ -428,8 +431,11 @@ def cmd_vdrone(args) -> int:
     out = Path(f"out/vdrone-{args.scenario}" if args.output is None else args.output)
     report.check_output(out)
     check_folder_target(out, "-o")
+    cfg = _drone_config(args.config)
+    # the virtual drone's navigation board sends at the real one's rate, whatever the build
+    _check_rate(cfg, "ardrone2", TARGETS["ardrone2"].sensor_rate, args.any_rate)
     try:
-        lines = report.run(_drone_config(args.config), args.target, args.scenario, out)
+        lines = report.run(cfg, args.target, args.scenario, out)
     except report.FlightFailed as exc:
         print(f"asmcgen vdrone: {exc}; nothing written", file=sys.stderr)
         return 1
@@ -675,6 +681,11 @@ def _parser() -> argparse.ArgumentParser:
         "with the GPIO shim, under qemu-arm (a test link, not the file you flash)",
     )
     v.add_argument("--scenario", choices=("bench", "hover", "motor-test"), default="hover")
+    v.add_argument(
+        "--any-rate",
+        action="store_true",
+        help="fly even when sample_time does not match the navigation board's rate",
+    )
     v.add_argument(
         "-o", "--output", type=_path, help="output folder (default: out/vdrone-<scenario>)"
     )

@@ -311,3 +311,12 @@ def test_simulate_of_a_diverging_design_exits_1_naming_the_channel_without_a_war
     assert e_z[-1] > 50 and np.all(e_z[:-1] <= 50) and data["t"][-1] < 20
     t_stop = float(r.stderr.split("t = ")[1].split(" s")[0])
     assert t_stop == pytest.approx(data["t"][-1])
+
+
+def test_the_virtual_drone_refuses_a_step_that_is_not_its_navboards_rate(tmp_path):
+    # the same 1 ms controller on the virtual AR.Drone, whose navigation board sends 200 Hz
+    out = tmp_path / "vd"
+    r = run_cli("vdrone", DEFAULT_TOML, "-o", out)
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+    assert "200 Hz" in r.stderr and "--any-rate" in r.stderr
+    assert not out.exists()
