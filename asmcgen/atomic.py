@@ -72,11 +72,15 @@ def _rename2(src: Path, dst: Path, flags: int) -> bool:
 
 
 def _pause(step: str) -> None:
-    seconds = os.environ.get(PAUSE_ENV)
-    if not seconds:
+    """SECONDS pauses at every step; STEP:SECONDS only at that one (a test that kills the
+    process there gives it a long pause, so that a loaded machine cannot make it miss)."""
+    value = os.environ.get(PAUSE_ENV)
+    if not value:
         return
+    only, _, seconds = value.rpartition(":")
     os.write(2, f"asmcgen-test: enter {step}\n".encode())
-    time.sleep(float(seconds))
+    if only in ("", step):
+        time.sleep(float(seconds))
     os.write(2, f"asmcgen-test: leave {step}\n".encode())
 
 

@@ -134,10 +134,10 @@ def test_a_file_or_link_in_the_way_is_refused_and_kept(tmp_path, kind):
 
 
 def _generate_signalled_inside(out, step, sig, old):
-    """`asmcgen generate -o OUT`, every step of its write paused for 1 s (the test hook), and
-    `sig` sent as soon as it announces that it entered `step`. Returns (whether the signal
+    """`asmcgen generate -o OUT`, the step `step` of its write paused (the test hook) until
+    `sig`, sent as soon as it announces that it entered it. Returns (whether the signal
     landed inside that pause, the exit status)."""
-    env = {**os.environ, atomic.PAUSE_ENV: "1", "PYTHONPATH": str(ROOT)}
+    env = {**os.environ, atomic.PAUSE_ENV: f"{step}:120", "PYTHONPATH": str(ROOT)}
     proc = subprocess.Popen(
         [sys.executable, "-m", "asmcgen", "generate", "-o", str(out)],
         stderr=subprocess.PIPE,

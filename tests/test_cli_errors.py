@@ -527,7 +527,7 @@ def test_tune_replaces_an_existing_output_whole_with_the_umask(tmp_path):
 # --- Ctrl-C and SIGKILL during tune, paper and montecarlo ---------------------------------------
 
 # Each command runs with its work stubbed (the write path is the real one) and every step of
-# its write paused by the test hook; the signal goes in as the step is entered.
+# the step it is signalled in paused by the test hook; the signal goes in as the step is entered.
 _STUB = """
 import os, sys, time
 import numpy as np
@@ -564,7 +564,7 @@ def _signalled(argv, step, sig, work=0.0):
 
     env = {
         **os.environ,
-        atomic.PAUSE_ENV: "1",
+        atomic.PAUSE_ENV: f"{step}:120",  # killed there, so the pause never ends on its own
         "TEST_WORK": str(work),
         "PYTHONPATH": str(ROOT),
     }
@@ -607,9 +607,9 @@ def _old_output(tmp_path, command):
 # (command, the step the signal lands in, seconds of stubbed work, the signal)
 _INTERRUPTIONS = [
     ("tune", "before-rename", 0, signal.SIGINT),
-    ("montecarlo", "work", 30, signal.SIGINT),
+    ("montecarlo", "work", 120, signal.SIGINT),
     ("montecarlo", "before-rename", 0, signal.SIGINT),
-    ("paper", "work", 30, signal.SIGINT),
+    ("paper", "work", 120, signal.SIGINT),
     ("paper", "before-swap", 0, signal.SIGINT),
     ("tune", "before-rename", 0, signal.SIGKILL),
 ]
