@@ -2,11 +2,13 @@
 against independent transcriptions, and their generated C against the reference."""
 
 import math
+import re
 
 import numpy as np
 import pytest
 
 from asmcgen import laws, pipeline
+from asmcgen.errors import UserError
 from asmcgen.laws import adrc, hover, lqr
 from asmcgen.sil import (
     CLOSED_LOOP_TOL,
@@ -195,3 +197,29 @@ def test_a_design_with_a_pole_on_the_unit_circle_is_refused(monkeypatch):
         lambda c: tuple(dataclasses.replace(g, poles=(complex(1 - 1e-12), 0.5)) for g in gains),
     )
     assert lqr.check(cfg) == []
+
+
+def test_lqr_weights_take_one_value_per_channel():
+    """Four channels (z, phi, theta, psi), four weights of each kind: a list of four is taken as
+    written, a fifth value is refused by name."""
+    weights = {"lqr.q_error": [2.0, 300.0, 300.0, 100.0], "lqr.q_rate": [0.1, 1.0, 1.0, 2.0]}
+    cfg = make_config(law="lqr", **weights)
+    assert cfg.params["q_error"] == (2.0, 300.0, 300.0, 100.0)
+    assert cfg.params["q_rate"] == (0.1, 1.0, 1.0, 2.0)
+    for key in ("lqr.q_error", "lqr.q_rate", "lqr.q_integral", "lqr.r"):
+        with pytest.raises(UserError, match=re.escape(key)):
+            make_config(law="lqr", **{key: [1.0] * 5})
+
+
+def test_bandwidth_weights_give_butterworth_poles_without_integral_action_by_default():
+    """q_error = omega^4 against r = 1 on a double integrator: the closed loop's poles are the
+    Butterworth pair omega e^(+-3j pi/4), sampled z = e^(s Ts); no integrator unless asked."""
+    omega = [2.0, 10.0, 10.0, 5.0]
+    weights = lqr.bandwidth_weights(omega)
+    assert weights["q_integral"] == (0.0,) * 4
+    cfg = make_config(law="lqr", **{f"lqr.{k}": list(v) for k, v in weights.items()})
+    for gains, w in zip(lqr.design(cfg), omega):
+        assert gains.ki == 0.0 and len(gains.poles) == 2
+        expected = np.exp(w * np.exp(1j * np.array([0.75, -0.75]) * np.pi) * cfg.sample_time)
+        got = sorted(gains.poles, key=lambda z: z.imag)
+        np.testing.assert_allclose(got, sorted(expected, key=lambda z: z.imag), rtol=1e-5)

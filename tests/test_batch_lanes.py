@@ -112,3 +112,19 @@ def test_noisy_runs_fly_the_one_vehicle_loop(cases):
         noisy, scalar.run(1000, 300, vehicles[:4], dist[:4], REF, BOUNDS, sigma, 7, loop="batch")
     )
     assert not np.array_equal(noisy, reference[:4])
+
+
+@pytest.mark.parametrize("isa", ["sse2", "avx2", "avx512"])
+def test_an_instruction_set_is_refused_where_the_cpu_lacks_it_or_is_not_x86(monkeypatch, isa):
+    """On x86-64 a CPU without the set's flag cannot run its lanes; on another architecture no
+    x86 set runs, whatever /proc/cpuinfo says."""
+    need = batch.ISAS[isa][2]
+    monkeypatch.setattr(batch.platform, "machine", lambda: "x86_64")
+    monkeypatch.setattr(batch, "cpu_flags", lambda: {"fpu", "sse"})
+    with pytest.raises(UserError, match=f"--simd {isa}: this machine has no {need}"):
+        batch.resolve_simd(isa)
+    monkeypatch.setattr(batch, "cpu_flags", lambda: {need})
+    assert batch.resolve_simd(isa) == isa
+    monkeypatch.setattr(batch.platform, "machine", lambda: "aarch64")
+    with pytest.raises(UserError, match=f"--simd {isa}: this machine has no {need}"):
+        batch.resolve_simd(isa)

@@ -6,6 +6,7 @@ import re
 import pytest
 
 from asmcgen import cli, laws
+from asmcgen.errors import UserError
 
 from conftest import DEFAULT_TOML, make_config, run_cli
 
@@ -332,3 +333,16 @@ def test_a_name_like_a_command_keeps_its_limits_apart(tmp_path):
     ref[0] = 100.0  # far above: the raw thrust exceeds the limit
     u = c.step(np.zeros(8), ref)
     assert u[0] == 10.0 and np.all(np.abs(u[1:]) <= 1.0)
+
+
+@pytest.mark.parametrize("t, accepted", [(-0.5, False), (0.0, True), (10.0, True), (10.5, False)])
+def test_a_waypoint_must_lie_within_the_flight(t, accepted):
+    """A waypoint before take-off (t < 0) or after the end of a 10 s flight is refused by name;
+    the flight's first and last instants are accepted."""
+    row = [t, 1.0, 0.0, 0.0, 0.0]
+    scenario = {"name": "tour", "duration": 10.0, "waypoints": [row]}
+    if accepted:
+        assert make_config(scenario=scenario).scenario["waypoints"][0][0] == t
+    else:
+        with pytest.raises(UserError, match=re.escape("waypoints[0][0]: t = ")):
+            make_config(scenario=scenario)

@@ -169,3 +169,13 @@ def test_a_reaching_law_on_the_edge_of_stability_is_refused():
     with pytest.raises(UserError, match=re.escape("asmc.k[0]")):
         pipeline.generate(make_config(**{"asmc.k": [4660.0, 20, 20, 1000]}))
     assert laws.check(make_config(**{"asmc.k": [4659.0, 20, 20, 1000]})) == []
+
+
+def test_a_sliding_surface_on_the_edge_of_stability_is_refused():
+    """Ts c2 = 0.001 * 2000 = 2 exactly: on the surface the error is multiplied by 1 - Ts c2 = -1
+    every step, an oscillation that never decays; just below the edge it contracts."""
+    assert 0.001 * 2000.0 == 2.0
+    (finding,) = laws.check(make_config(**{"asmc.c": [1, 2000.0, 4, 4]}))
+    assert finding.key == "asmc.c[1]" and finding.severity == "error"
+    assert "contracts by 1 - Ts*c2 = -1 per step" in finding.message
+    assert laws.check(make_config(**{"asmc.c": [1, 1999.0, 4, 4]})) == []

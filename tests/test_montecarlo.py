@@ -104,6 +104,16 @@ def test_batch_figures_are_those_of_its_trajectory(runners):
             [row[f"final_e_{a}"] for a in ("z", "phi", "theta", "psi")], e[-1]
         )
         assert row["diverged"] == 0 and row["steps_flown"] == steps
+    # Hovering where it starts, undisturbed, the drone needs no torque: every max |U| is that of
+    # the flight, from nothing, not from some starting value of the loop's own.
+    still, hover = np.zeros_like(dist[:1]), np.zeros_like(REF)
+    out = r["paper"].run(200, 0, vehicles[:1], still, hover, np.array(montecarlo.DIVERGENCE))
+    _, us, _ = r["paper"].trajectory(200, vehicles[0], still[0], hover, 8)
+    row = dict(zip(batch.OUT_FIELDS, out[0]))
+    assert np.abs(us[:, 1:]).max() < 1e-9
+    np.testing.assert_allclose(
+        [row[f"max_U{i}"] for i in range(1, 5)], np.abs(us).max(axis=0), rtol=1e-15, atol=1e-300
+    )
 
 
 def test_plant_substeps_converge_to_the_same_flight(runners, tmp_path):

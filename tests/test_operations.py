@@ -183,3 +183,43 @@ def test_the_float_bound_of_exp_and_tan_catches_a_wrong_constant(tmp_path):
     a = step_agreement(program, c, n=3000, seed=7)
     assert not a.passed and a.worst_output == "u.U1", a
     assert np.isfinite(a.max_ulps)
+
+
+@pytest.mark.parametrize("name", ELEMENTWISE_UNARY + ELEMENTWISE_BINARY)
+def test_the_table_gives_every_operation_the_operands_casadi_gives_it(name):
+    expr, syms, op = _expression(name)
+    f = ca.Function("f", syms, [expr])
+    operands = [
+        f.instruction_input(k) for k in range(f.n_instructions()) if f.instruction_id(k) == op
+    ]
+    if op not in OPERATIONS or not operands:
+        pytest.skip(f"{name} is not in the table or CasADi simplifies it away when built alone")
+    assert OPERATIONS[op].arity == len(operands[0])
+
+
+def _magnitude_at(expr: ca.SX, a: ca.SX, value: float) -> float:
+    m, conditioned = magnitude_function(ca.Function("f", [a], [expr]))(value)
+    assert float(conditioned) == 1.0
+    return float(m)
+
+
+def _derivative(fn, x: float, h: float = 1e-6) -> float:
+    return (fn(x + h) - fn(x - h)) / (2 * h)  # central difference: independent of CasADi
+
+
+def test_the_magnitude_through_a_negation_keeps_its_sign_for_what_follows():
+    """exp(-a) at a = 4: the first-order error |exp'(-a)| M(a) = e^-4 * 4 (M(a) = |a|), and at
+    least |exp(-a)| itself; the negated value, not a, is what exp sees."""
+    a = ca.SX.sym("a")
+    fn = lambda x: np.exp(-x)  # noqa: E731
+    expected = max(abs(_derivative(fn, 4.0)) * 4.0, fn(4.0))
+    assert _magnitude_at(ca.exp(-a), a, 4.0) == pytest.approx(expected, rel=1e-6)
+
+
+def test_the_magnitude_of_a_power_by_a_constant_is_its_first_order_error():
+    """a^1.7 at a = 3: |d(a^1.7)/da| M(a) = 1.7 * 3^0.7 * 3, which exceeds |3^1.7|."""
+    a = ca.SX.sym("a")
+    power = ca.SX.binary(ca.OP_CONSTPOW, a, ca.SX(1.7))
+    fn = lambda x: x**1.7  # noqa: E731
+    expected = max(abs(_derivative(fn, 3.0)) * 3.0, fn(3.0))
+    assert _magnitude_at(power, a, 3.0) == pytest.approx(expected, rel=1e-6)

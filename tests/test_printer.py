@@ -164,3 +164,16 @@ def test_an_operation_without_a_c_spelling_is_refused():
     p = Printer(real="r", precision="double")
     with pytest.raises(NotImplementedError):
         p.assignments([("o", ca.erfinv(a) + a, False)])
+
+
+def test_an_operation_of_a_form_the_printer_does_not_know_is_refused(monkeypatch):
+    """A table entry whose form has no printer is refused by name, not printed as nothing."""
+    import dataclasses
+
+    from asmcgen.codegen import operations
+
+    sin = operations.OPERATIONS[ca.OP_SIN]
+    monkeypatch.setitem(operations.OPERATIONS, ca.OP_SIN, dataclasses.replace(sin, form="bogus"))
+    a = ca.SX.sym("a")
+    with pytest.raises(NotImplementedError, match="'bogus'"):
+        Printer(real="r", precision="double").assignments([("o", ca.sin(a) + a, False)])

@@ -261,6 +261,13 @@ def test_closed_loop_check_catches_a_controller_that_flies_differently(compiled,
     )
     assert np.all(np.isfinite(tc.x)) and loop.max_estimate_error > CLOSED_LOOP_TOL["double"]
     assert not loop.passed, loop
+    # a limit is inclusive: held to exactly the command error it flew with, the commands pass
+    du = loop.max_command_error
+    assert du > 0
+    again, _, _ = closed_loop_agreement(
+        program, c_wrong, make_plant(cfg, sc), sc, cfg.sample_time, du
+    )
+    assert again.max_command_error == du and again.command_passed, again
 
 
 def test_a_quotient_carries_the_relative_magnitudes_of_both_operands():
@@ -275,11 +282,34 @@ def test_a_quotient_carries_the_relative_magnitudes_of_both_operands():
 
 def test_a_comparison_is_exact_and_what_uses_it_sees_its_value():
     """A comparison is 0 or 1 exactly (no rounding error of its own); a product with it has the
-    magnitude of the other factor where the comparison holds, and none where it does not."""
+    magnitude of the other factor where the comparison holds, and none where it does not. At
+    equality, where a rounding of either operand flips it, the sample is not conditioned (not
+    held to any tolerance), and clear of it, it is."""
     a, b, c = (ca.SX.sym(n) for n in "abc")
     ops = (a < b, a <= b, a == b, a != b)
     f = ca.Function("f", [a, b, c], [op * c for op in ops])
     for x, y in ((1.0, 2.0), (2.0, 2.0), (3.0, 2.0)):
-        *m, _ = magnitude_function(f)(x, y, 5.0)
+        *m, conditioned = magnitude_function(f)(x, y, 5.0)
         truth = (x < y, x <= y, x == y, x != y)
         assert [float(v) for v in m] == [5.0 * t for t in truth], (x, y)
+        assert float(conditioned) == (0.0 if x == y else 1.0), (x, y)
+
+
+def test_tracking_is_held_to_the_bounds_only_by_a_law_that_claims_them():
+    """(c) passes when every channel's max |e| is within its bound (a bound reached exactly is
+    met), fails when one is beyond, and never fails a law that does not claim the bounds."""
+    sc = SCENARIOS["paper"]
+    bounds = np.asarray(sc.bounds)
+
+    def report(error, bounded):
+        return sil.SilReport(
+            "asmc", "asmc", "double", 0.001, "", 0, None, None, sc, "paper", error, bounded
+        )
+
+    assert report(0.5 * bounds, True).tracking_passed
+    assert report(bounds.copy(), True).tracking_passed
+    for channel in range(4):
+        beyond = bounds.copy()
+        beyond[channel] *= 1.5
+        assert not report(beyond, True).tracking_passed, channel
+        assert report(beyond, False).tracking_passed, channel

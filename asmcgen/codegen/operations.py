@@ -154,6 +154,9 @@ def _fmod(x, mx, y, my, tol):
     # fmod(a, b) = a - trunc(a/b) b; it jumps where a/b crosses an integer
     v = ca.fmod(x, y)
     q = (x - v) / y
+    # mutation: equivalent (comparison): > and >= differ only where |v| equals the bound
+    # exactly: with rounding (M > 0) a float coincidence the random samples never hit, and
+    # without (an exact dividend 0) the C's fmod is exact too, so the sample passes either way.
     return v, mx + ca.fabs(q) * my, ca.fabs(v) > tol * (mx + ca.fabs(q) * my)
 
 
