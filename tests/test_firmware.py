@@ -749,6 +749,28 @@ def test_faults_stop_the_motors_within_10_ticks_latched_until_d_then_a(fake, tmp
         assert rearm[i + 1] == ("write", CUTOUT_RESET, 1)
 
 
+class _StuckCutoutReset(Boards):
+    """A GPIO driver whose write to the cut-out's reset line (175) fails once the cut-out has
+    tripped."""
+
+    def on_gpio(self, op, pin, value):
+        if op == 2 and pin == CUTOUT_RESET and self.tripped:
+            return -1
+        return super().on_gpio(op, pin, value)
+
+
+def test_a_cut_out_that_cannot_be_reset_on_re_arm_is_a_device_error(fake):
+    """run.h: exit status 1 is a device error. A re-arm after the cut-out tripped must reset
+    its flip-flop (175 low, then high); when that GPIO write fails the firmware stops at that
+    tick with status 1, its last packet to the motors a stop, instead of flying on."""
+    at = FLYING + 20
+    rearm = at + 45
+    b = _StuckCutoutReset(fake, operator={ARM_TICK: b"a", at + 40: b"d", rearm: b"a"}, cutout_at=at)
+    assert b.run(b"--ticks", str(at + 200).encode()) == 1
+    assert b.tripped and len(b.packets) < rearm + 5  # it stopped at the re-arm
+    assert b.pwm()[at - 1].min() > 0 and not b.pwm()[-1].any()  # flew, then stopped
+
+
 def test_the_sequence_number_wrap_is_not_a_fault(fake, tmp_path):
     b = Boards(
         fake,
