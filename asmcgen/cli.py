@@ -85,7 +85,8 @@ def cmd_sil(args) -> int:
 
 
 def cmd_simulate(args) -> int:
-    from .plots import paper_figures  # matplotlib is slow to import; only this command needs it
+    # matplotlib is slow to import; only this command needs it
+    from .plots import paper_figures, projection_bounds
 
     cfg = laws.load_config(args.config)
     scenario = scenario_of(cfg, args.scenario)
@@ -112,6 +113,12 @@ def cmd_simulate(args) -> int:
                 Path(tmp),
                 f"{cfg.name} ({cfg.law}, C)",
                 cfg.vehicle if cfg.law == "asmc" else None,
+                estimate_bounds=projection_bounds(cfg.params.as_dict())
+                if cfg.law == "asmc"
+                else None,
+                limits=(cfg.guards.u_min, cfg.guards.u_max),
+                bounds=scenario.bounds,
+                window=scenario.window,
             )
             files = {p.name: p.read_bytes() for p in paths}
         write_atomically(files, out)
@@ -166,7 +173,7 @@ def cmd_tune(args) -> int:
     write_file(out, text)
     for w in warnings:
         print(f"asmcgen: warning: {w}", file=sys.stderr)
-    p = cfg.params
+    p = cfg.params.as_dict()
     print(
         f"{out}: ASMC of {cfg.name} at Ts = {cfg.sample_time:g} s, rotors "
         f"[{cfg.vehicle.thrust_min:g}, {cfg.vehicle.thrust_max:g}] N"
@@ -222,20 +229,23 @@ def _drone_config(path):
 INSTRUCTIONS_TARGET = 300  # per ASMC step on the drone
 
 
+def _check_rate(cfg, target: str, rate: float | None, any_rate: bool) -> None:
+    """A controller stepped at another rate than the sensors' would integrate its adaptation
+    with the wrong Ts: refused unless --any-rate."""
+    if rate and not any_rate and abs(cfg.sample_time * rate - 1) > 1e-9:
+        raise UserError(
+            f"{cfg.source}: sample_time: {cfg.sample_time:g} s ({1 / cfg.sample_time:g}"
+            f" Hz) does not match the {rate:g} Hz of the {target}'s sensors; "
+            f"set sample_time = {1 / rate:g}, or pass --any-rate to fly it anyway"
+        )
+
+
 def cmd_build(args) -> int:
     from . import firmware
 
     cfg = _drone_config(args.config)
     target = firmware.TARGETS[args.target]
-    # A controller stepped at another rate than the sensors' would integrate its adaptation with
-    # the wrong Ts.
-    rate = target.sensor_rate
-    if rate and not args.any_rate and abs(cfg.sample_time * rate - 1) > 1e-9:
-        raise UserError(
-            f"{cfg.source}: sample_time: {cfg.sample_time:g} s ({1 / cfg.sample_time:g}"
-            f" Hz) does not match the {rate:g} Hz of the {args.target}'s sensors; "
-            f"set sample_time = {1 / rate:g}, or pass --any-rate to build it anyway"
-        )
+    _check_rate(cfg, args.target, target.sensor_rate, args.any_rate)
     out = Path(args.output) / args.target
     check_folder_target(out)
     firmware.require(target, run=bool(target.emulator))  # before anything is written
@@ -351,6 +361,7 @@ def cmd_montecarlo(args) -> int:
         substeps=args.substeps,
         noise=noise,
         simd=batch.resolve_simd(args.simd),
+        perturbed=montecarlo.parse_perturb(args.perturb),
         scenario=args.scenario,
     )
     where = (
@@ -420,8 +431,11 @@ def cmd_vdrone(args) -> int:
     out = Path(f"out/vdrone-{args.scenario}" if args.output is None else args.output)
     report.check_output(out)
     check_folder_target(out, "-o")
+    cfg = _drone_config(args.config)
+    # the virtual drone's navigation board sends at the real one's rate, whatever the build
+    _check_rate(cfg, "ardrone2", TARGETS["ardrone2"].sensor_rate, args.any_rate)
     try:
-        lines = report.run(_drone_config(args.config), args.target, args.scenario, out)
+        lines = report.run(cfg, args.target, args.scenario, out)
     except report.FlightFailed as exc:
         print(f"asmcgen vdrone: {exc}; nothing written", file=sys.stderr)
         return 1
@@ -546,7 +560,13 @@ def _parser() -> argparse.ArgumentParser:
         "--spread",
         type=float,
         default=0.5,
-        help="relative spread of every Table 1 parameter (default 0.5: +-50 %%)",
+        help="relative spread of each perturbed parameter (default 0.5: +-50 %%)",
+    )
+    mc.add_argument(
+        "--perturb",
+        default="all",
+        help="which Table 1 parameters each run draws within --spread: a comma-separated "
+        "subset of m,L,Jx,Jy,Jz,kx,ky,kz,f, or 'all' (default), or 'mass-inertia' (m,Jx,Jy,Jz)",
     )
     mc.add_argument(
         "--substeps",
@@ -662,6 +682,11 @@ def _parser() -> argparse.ArgumentParser:
     )
     v.add_argument("--scenario", choices=("bench", "hover", "motor-test"), default="hover")
     v.add_argument(
+        "--any-rate",
+        action="store_true",
+        help="fly even when sample_time does not match the navigation board's rate",
+    )
+    v.add_argument(
         "-o", "--output", type=_path, help="output folder (default: out/vdrone-<scenario>)"
     )
     v.set_defaults(func=cmd_vdrone)
@@ -766,7 +791,11 @@ def _count(most: int):
 
 
 class _Parser(argparse.ArgumentParser):
-    """argparse with its refusals on one line, like every other error of asmcgen."""
+    """argparse with its refusals on one line, like every other error of asmcgen, and no
+    abbreviated options: `--sample 10` is refused rather than read as `--samples`."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, allow_abbrev=False, **kwargs)
 
     def error(self, message: str):
         self.exit(2, f"{self.prog}: error: {message} (see `{self.prog} --help`)\n")

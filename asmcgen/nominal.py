@@ -185,7 +185,7 @@ def _source(program: Program, scenario: Scenario) -> str:
     Usat = rotor_saturation(v, U)
     dist = lambda tt: ca.vertcat(*scenario.disturbance(tt)[2:])  # noqa: E731 (dz, dphi, ...)
     xdot = lambda xx, tt: paper_xdot(v, xx, Usat, dist(tt))  # noqa: E731
-    x_next = rk4_expr(xdot, x, t, h, 1)  # type: ignore[arg-type]  # the step h is a symbol here
+    x_next = rk4_expr(xdot, x, t, h, 1)  # the step h is a symbol here
     plant_printer = Printer(
         real="double", precision="double", helper_prefix="plant_", temp_prefix="b"
     )

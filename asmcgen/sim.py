@@ -7,15 +7,15 @@ reference of a law or its generated C loaded through cffi.
 from __future__ import annotations
 
 import csv
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Protocol
 
 import casadi as ca
 import numpy as np
 
-from .config import Config
+from .config import Config, ScenarioSection
 from .errors import UserError
 from .laws.base import COMMAND_FIELDS, MEASUREMENT_FIELDS, REFERENCE_FIELDS
 from .model import rk4_step
@@ -60,25 +60,27 @@ SCENARIOS = {
 }
 
 
-def scenario_from(section) -> Scenario:
+def scenario_from(section: ScenarioSection) -> Scenario:
     """The Scenario of a validated `[scenario]` table: per channel the reference
     x_d = step + ramp t + A sin(w t) + the waypoints' blend with its two derivatives
     (`reference.Generator`), per disturbance channel D sin(W t)."""
-    dist, dfreq = section["disturbance"], section["disturbance_frequency"]
+    dist, dfreq = section.disturbance, section.disturbance_frequency
+    start, end = section.window
+    bz, bphi, btheta, bpsi = section.bounds
     reference = Generator(
-        tuple(section["step"]),
-        tuple(section["ramp"]),
-        tuple(section["amplitude"]),
-        tuple(section["frequency"]),
-        tuple(tuple(row) for row in section.get("waypoints", ())),
+        tuple(section.step),
+        tuple(section.ramp),
+        tuple(section.amplitude),
+        tuple(section.frequency),
+        tuple(tuple(row) for row in section.waypoints),
     )
     return Scenario(
-        section["name"],
-        float(section["duration"]),
+        section.name,
+        float(section.duration),
         reference,
         lambda t: [a * ca.sin(w * t) for a, w in zip(dist, dfreq)],
-        tuple(section["window"]),
-        tuple(section["bounds"]),
+        (start, end),
+        (bz, bphi, btheta, bpsi),
     )
 
 
@@ -86,7 +88,7 @@ def scenarios_of(cfg: Config) -> dict[str, Scenario]:
     """The scenarios a configuration can fly: the paper's, and its own (`[scenario]`, or every
     table of `[[scenario]]`)."""
     out = dict(SCENARIOS)
-    sections: tuple[Mapping[str, Any], ...] = (cfg.scenario,) if cfg.scenario is not None else ()
+    sections: tuple[ScenarioSection, ...] = (cfg.scenario,) if cfg.scenario is not None else ()
     if cfg.scenarios and cfg.scenarios[0] == cfg.scenario:  # else `scenario` was replaced alone
         sections = cfg.scenarios
     for section in sections:
@@ -100,7 +102,7 @@ def scenario_of(cfg: Config, name: str | None = None) -> Scenario:
     the paper's when it has none)."""
     known = scenarios_of(cfg)
     if name is None:
-        return known[cfg.scenario["name"]] if cfg.scenario is not None else SCENARIOS["paper"]
+        return known[cfg.scenario.name] if cfg.scenario is not None else SCENARIOS["paper"]
     if name not in known:
         raise UserError(f"--scenario {name}: unknown; {cfg.source} has " + ", ".join(sorted(known)))
     return known[name]

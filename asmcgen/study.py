@@ -99,8 +99,7 @@ def controllers(base: Config, matches: dict[str, Match]) -> dict[str, Config]:
     """The configurations of the runs: ASMC of the base file, with sat and with sgn, and every
     baseline at its matched point or by the bandwidth rule."""
     asmc = laws.with_law(base, "asmc", "asmc")
-    sections = dict(asmc.law_sections)
-    sections["asmc"] = {**sections["asmc"], "switching": "sign"}
+    sections = {**asmc.law_sections, "asmc": replace(asmc.params, switching="sign")}
     out = {"asmc": asmc, "asmc_sign": replace(asmc, name="asmc_sign", law_sections=sections)}
     for name, m in matches.items():
         # The knob's C name, not the run's: the runner compiled for the matched point is reused.
@@ -460,7 +459,7 @@ def _markdown_table(header: list[str], rows: list[list[str]]) -> list[str]:
 def bandwidth_lines(configs: dict[str, Config]) -> list[str]:
     """The old rule that tied the baselines to ASMC's sliding surface, with each channel's
     numbers."""
-    c = configs["asmc"].params["c"]
+    c = configs["asmc"].params.c
     lqr, adrc = configs["lqr_bw"], configs["adrc_bw"]
     gains = laws.lqr.design(lqr)
     rows = []
@@ -468,7 +467,7 @@ def bandwidth_lines(configs: dict[str, Config]) -> list[str]:
         s = np.log(np.array(gains[i].poles)) / lqr.sample_time  # continuous equivalents
         wn = float(np.abs(s).max())
         zeta = float(-s.real.max() / np.abs(s[np.argmax(s.real)]))
-        wc, wo = adrc.params["omega_c"][i], adrc.params["omega_o"][i]
+        wc, wo = adrc.params.omega_c[i], adrc.params.omega_o[i]
         rows.append(
             [axis, fmt(c[i]), fmt(wn), fmt(zeta), fmt(wc), fmt(wc * BANDWIDTH_RATIO), fmt(wo)]
         )
@@ -554,9 +553,9 @@ MATCH_HEADER = [
 def _gains(cfg: Config, i: int) -> str:
     p = cfg.params
     if cfg.law == "lqr":
-        g = f"q_error {fmt(p['q_error'][i])}"
-        return g + (f", q_integral {fmt(p['q_integral'][i])}" if p["q_integral"][i] else "")
-    return f"omega_c {fmt(p['omega_c'][i])}, omega_o {fmt(p['omega_o'][i])}"
+        g = f"q_error {fmt(p.q_error[i])}"
+        return g + (f", q_integral {fmt(p.q_integral[i])}" if p.q_integral[i] else "")
+    return f"omega_c {fmt(p.omega_c[i])}, omega_o {fmt(p.omega_o[i])}"
 
 
 def match_table(rows: list[dict], asmc: dict, base: Config) -> list[list[str]]:
@@ -731,6 +730,33 @@ FIGURES = (
 FIGURE_RUNS = ("asmc", "lqr", "adrc")  # the controllers of Figs. 5, 6 and 8
 
 
+def estimate_figures(base: Config, asmc: Trajectory, out: Path) -> list[Path]:
+    """Figs. 3 and 4 of the study: ASMC's estimates with the nominal values of CONFIG's vehicle
+    (beta0 of the nominal vehicle) and the projection where CONFIG has one."""
+    from . import plots
+
+    section = base.law_sections.get("asmc")
+    projection = plots.projection_bounds(section.as_dict() if section is not None else {})
+    return [
+        plots.estimates_figure(
+            asmc,
+            "beta",
+            "ASMC: estimates of beta1..beta8 (cf. Fig. 3)",
+            out / FIGURES[0][0],
+            base.vehicle,
+            projection,
+        ),
+        plots.estimates_figure(
+            asmc,
+            "delta",
+            "ASMC: estimates of delta1..delta4 (cf. Fig. 4)",
+            out / FIGURES[1][0],
+            base.vehicle,
+            projection,
+        ),
+    ]
+
+
 def write_outputs(
     st: Study, scenario: Scenario, plant_kind: str, seed: int, out: Path
 ) -> dict[str, dict[str, tuple[StepMetrics, CommandMetrics]]]:
@@ -758,22 +784,20 @@ def write_outputs(
     nominal = {LABELS[c]: by[f"nominal-{c}"].trajectory for c in FIGURE_RUNS}
     noisy = {LABELS[c]: by[f"noise-{c}"].trajectory for c in FIGURE_RUNS}
     asmc = by["nominal-asmc"].trajectory
-    plots.estimates_figure(
-        asmc, "beta", "ASMC: estimates of beta1..beta8 (cf. Fig. 3)", out / FIGURES[0][0]
-    )
-    plots.estimates_figure(
-        asmc, "delta", "ASMC: estimates of delta1..delta4 (cf. Fig. 4)", out / FIGURES[1][0]
-    )
+    estimate_figures(st.base, asmc, out)
     plots.commands_figure(
         nominal,
         "Control inputs, baselines at matched effort (cf. Fig. 5)",
         out / FIGURES[2][0],
         scale_after=0.5,
+        limits=(st.base.guards.u_min, st.base.guards.u_max),
     )
     plots.tracking_figure(
         nominal,
         "Tracking under sin(t) disturbances, baselines at matched effort (cf. Fig. 6)",
         out / FIGURES[3][0],
+        scenario.bounds,
+        scenario.window,
     )
     plots.noise_figure(
         asmc.t, st.noise, MEASUREMENT_FIELDS, "Measurement noise (cf. Fig. 7)", out / FIGURES[4][0]
@@ -782,12 +806,15 @@ def write_outputs(
         noisy,
         "Tracking under measurement noise, baselines at matched effort (cf. Fig. 8)",
         out / FIGURES[5][0],
+        scenario.bounds,
+        scenario.window,
     )
     plots.commands_figure(
         {"sat(s/Phi)": asmc, "sgn(s)": by["sign-asmc_sign"].trajectory},
         "ASMC inputs with sat and with sgn (Remark 1)",
         out / FIGURES[6][0],
         scale_after=0.5,
+        limits=(st.base.guards.u_min, st.base.guards.u_max),
     )
     plots.tradeoff_figure(
         tradeoff_fronts(front_rows),

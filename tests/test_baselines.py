@@ -60,7 +60,7 @@ def test_lqr_default_is_a_butterworth_pair_at_the_sliding_surface_slopes():
     """q_error = c^4, r = 1 on b u: the continuous LQR of y'' = b u has the gains
     [omega^2, sqrt(2) omega] / b with omega = c; the discrete gains approach them as Ts -> 0."""
     cfg = make_config(law="lqr", sample_time=1e-5)
-    c = make_config().params["c"]
+    c = make_config().params.c
     for g, ch, ci in zip(lqr.design(cfg), hover.channels(cfg.vehicle), c):
         assert g.kp == pytest.approx(ci**2 / ch.b, rel=2e-3)
         # kd absorbs the drag a/b of the altitude channel
@@ -204,8 +204,8 @@ def test_lqr_weights_take_one_value_per_channel():
     written, a fifth value is refused by name."""
     weights = {"lqr.q_error": [2.0, 300.0, 300.0, 100.0], "lqr.q_rate": [0.1, 1.0, 1.0, 2.0]}
     cfg = make_config(law="lqr", **weights)
-    assert cfg.params["q_error"] == (2.0, 300.0, 300.0, 100.0)
-    assert cfg.params["q_rate"] == (0.1, 1.0, 1.0, 2.0)
+    assert cfg.params.q_error == (2.0, 300.0, 300.0, 100.0)
+    assert cfg.params.q_rate == (0.1, 1.0, 1.0, 2.0)
     for key in ("lqr.q_error", "lqr.q_rate", "lqr.q_integral", "lqr.r"):
         with pytest.raises(UserError, match=re.escape(key)):
             make_config(law="lqr", **{key: [1.0] * 5})

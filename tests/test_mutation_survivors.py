@@ -87,7 +87,7 @@ def test_a_quoted_value_is_cut_after_60_characters_and_not_before():
 def test_a_scenario_without_bounds_gets_the_documented_ones():
     """README, configuration table: scenario.bounds defaults to 0.02 m, 0.01, 0.01, 0.01 rad."""
     cfg = make_config(**{"scenario.name": "hover"})
-    assert cfg.scenario is not None and cfg.scenario["bounds"] == (0.02, 0.01, 0.01, 0.01)
+    assert cfg.scenario is not None and cfg.scenario.bounds == (0.02, 0.01, 0.01, 0.01)
 
 
 def test_the_thrust_curve_is_k2_pwm_squared_plus_k1_pwm():
