@@ -207,7 +207,8 @@ def test_a_motor_curve_gives_the_rotors_thrust_range(tmp_path):
     assert tuned["motors"] == {"pwm_max": 400, "thrust_k2": 5e-5, "thrust_k1": 2.5e-3}
     for section in ("asmc", "guards"):
         for key, value in plain[section].items():
-            assert tuned[section][key] == pytest.approx(value, rel=1e-9), (section, key)
+            want = value if isinstance(value, str) else pytest.approx(value, rel=1e-9)
+            assert tuned[section][key] == want, (section, key)
     path = tmp_path / "out.toml"
     path.write_text(tunemod.tune(tomllib.loads(text), "motors.toml"))
     assert laws.load_config(path).motors.f_max == pytest.approx(9.0, rel=1e-12)
