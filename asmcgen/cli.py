@@ -15,7 +15,7 @@ import numpy as np
 
 from . import __version__, laws, pipeline, sil
 from .atomic import check_file_target, check_folder_target, write_file
-from .codegen.render import stale_diff, write_atomically
+from .codegen.render import check_replaceable, stale_diff, write_atomically
 from .config import shipped_config_path
 from .errors import UserError
 from .plants import PLANTS
@@ -50,7 +50,7 @@ def cmd_generate(args) -> int:
             return 1
         print(f"{target}: up to date ({len(files)} files)")
         return 0
-    write_atomically(files, target)
+    write_atomically(files, target, replace_foreign=True)
     for name in files:
         print(target / name)
     return 0
@@ -320,7 +320,7 @@ def cmd_deploy(args) -> int:
 
 def cmd_montecarlo(args) -> int:
     from . import batch, montecarlo
-    from .plots import montecarlo_figures
+    from .plots import MONTECARLO_FIGURES, montecarlo_figures
 
     cfg = laws.load_config(args.config)
     if not 0 <= args.spread < 1:
@@ -347,6 +347,7 @@ def cmd_montecarlo(args) -> int:
     if os.path.abspath(figures) == os.path.abspath(out):
         raise UserError(f"--plots {figures}: the same path as --out; choose another folder")
     check_folder_target(figures, "--plots")
+    check_replaceable(figures, MONTECARLO_FIGURES)  # before the campaign, not after
     noise: tuple[float, ...] = ()
     if args.noise:  # the measurement noise of the paper study (Fig. 7)
         from .laws.base import MEASUREMENT_FIELDS
@@ -795,7 +796,8 @@ class _Parser(argparse.ArgumentParser):
     abbreviated options: `--sample 10` is refused rather than read as `--samples`."""
 
     def __init__(self, *args, **kwargs):
-        super().__init__(*args, allow_abbrev=False, **kwargs)
+        kwargs["allow_abbrev"] = False
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str):
         self.exit(2, f"{self.prog}: error: {message} (see `{self.prog} --help`)\n")

@@ -265,6 +265,10 @@ def paper_figures(
     ]
 
 
+# The files montecarlo_figures writes.
+MONTECARLO_FIGURES = ("mc_success.png", "mc_iae.png", "mc_worst.png")
+
+
 def montecarlo_figures(iae, success, diverged, worst: dict[str, tuple], out: Path) -> list[Path]:
     """Success rate, IAE histograms per channel, and the worst runs' tracking.
     worst: label -> (t, y (samples x 4), reference (4,))."""
@@ -278,12 +282,12 @@ def montecarlo_figures(iae, success, diverged, worst: dict[str, tuple], out: Pat
         color=["tab:green", "tab:orange", "tab:red"],
     )
     ax.set_title(f"{n} runs: {100 * success.mean():.1f} % success", fontsize=10)
-    paths.append(_save(fig, out / "mc_success.png"))
+    paths.append(_save(fig, out / MONTECARLO_FIGURES[0]))
     fig, axs = _grid(4, "IAE per channel over the runs", sharex=False)  # m s against rad s
     for i, (ax, (name, unit)) in enumerate(zip(axs, AXES)):
         ax.hist(iae[~diverged, i], bins=40)
         ax.set_title(f"IAE of {name} [{unit} s]", fontsize=9)
-    paths.append(_save(fig, out / "mc_iae.png"))
+    paths.append(_save(fig, out / MONTECARLO_FIGURES[1]))
     fig, axs = _grid(4, "Worst runs by total IAE")
     for label, (t, y, _ref) in worst.items():
         for i, ax in enumerate(axs):
@@ -295,7 +299,7 @@ def montecarlo_figures(iae, success, diverged, worst: dict[str, tuple], out: Pat
         ax.set_xlabel("t [s]")
     if worst:
         axs[0].legend(fontsize=7)
-    paths.append(_save(fig, out / "mc_worst.png"))
+    paths.append(_save(fig, out / MONTECARLO_FIGURES[2]))
     return paths
 
 

@@ -13,7 +13,7 @@ import threading
 import pytest
 
 from asmcgen import atomic
-from asmcgen.codegen.render import write_atomically
+from asmcgen.codegen.render import OUTPUT_MARKER, write_atomically
 from asmcgen.errors import UserError
 
 from conftest import ROOT
@@ -28,7 +28,7 @@ def _version(tag: str) -> dict:
 def _complete(folder, versions) -> bool:
     """The folder holds exactly one of `versions`, every file of it."""
     try:
-        names = sorted(os.listdir(folder))
+        names = sorted(set(os.listdir(folder)) - {OUTPUT_MARKER})  # asmcgen's mark, not content
         content = {n: (folder / n).read_text() for n in names}
     except FileNotFoundError:
         return False
@@ -45,7 +45,7 @@ def _poll(folder, versions) -> str:
         return "missing"
     try:
         content = {}
-        for n in os.listdir(fd):
+        for n in set(os.listdir(fd)) - {OUTPUT_MARKER}:  # asmcgen's mark, not content
             try:
                 with open(os.open(n, os.O_RDONLY, dir_fd=fd)) as fh:
                     content[n] = fh.read()

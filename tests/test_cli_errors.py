@@ -674,3 +674,22 @@ def test_a_failing_compiler_of_the_nominal_flight_is_one_line_and_nothing_is_wri
     _refused(
         capsys, ["generate", "-o", out], "gcc exited with status 4 (compiling the nominal", [out]
     )
+
+
+def test_an_output_folder_of_the_users_own_is_refused_and_kept(tmp_path, capsys):
+    """`simulate -o` and the figures folder of `montecarlo --out X.npz` at a folder holding a
+    file asmcgen did not write: refused in one line (the campaign before it runs), nothing lost;
+    asmcgen's own output folder is replaced on the next run."""
+    mine = tmp_path / "results"
+    mine.mkdir()
+    (mine / "thesis.txt").write_text("precious\n")
+    _refused(capsys, ["simulate", "-o", mine], "'thesis.txt', which asmcgen did not write")
+    argv = ["montecarlo", "--runs", "2", "--out", tmp_path / "results.npz"]
+    _refused(capsys, argv, "'thesis.txt', which asmcgen did not write")
+    assert os.listdir(mine) == ["thesis.txt"] and not (tmp_path / "results.npz").exists()
+    from asmcgen.codegen.render import OUTPUT_MARKER, write_atomically
+
+    ours = tmp_path / "sim"
+    write_atomically({"run-a.csv": "a\n"}, ours)
+    write_atomically({"run-b.csv": "b\n"}, ours)  # other names: the marker says it is ours
+    assert sorted(os.listdir(ours)) == sorted([OUTPUT_MARKER, "run-b.csv"])

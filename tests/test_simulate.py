@@ -28,7 +28,7 @@ def test_simulate_writes_csv_and_figures(tmp_path):
     out = tmp_path / "sim"
     proc = run_cli("simulate", "--scenario", "paper", "-o", out)
     assert proc.returncode == 0, proc.stderr
-    names = sorted(p.name for p in out.iterdir())
+    names = sorted(p.name for p in out.iterdir() if p.name != ".asmcgen-output")
     assert names == [
         "fig3_beta_estimates.png",
         "fig4_delta_estimates.png",

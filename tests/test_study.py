@@ -36,7 +36,7 @@ def test_every_file_is_written(paper):
     assert names == (
         {f"{e}-{c}.csv" for e, c in study.RUNS}
         | {n for n, _ in study.FIGURES}
-        | {"report.md", "fronts.csv", "matched.csv"}
+        | {"report.md", "fronts.csv", "matched.csv", ".asmcgen-output"}
     )
     for name, _ in study.FIGURES:
         data = (out / name).read_bytes()

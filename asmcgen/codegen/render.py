@@ -8,9 +8,10 @@ of the normalized configuration, and no timestamp, so regenerating gives identic
 from __future__ import annotations
 
 import difflib
+import os
 import re
 import textwrap
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from importlib import resources
 from pathlib import Path
 
@@ -477,10 +478,40 @@ def render(cfg: Config, program: Program, target: str | Machine | None = None) -
     return {name: env.get_template(tpl).render(ctx) for tpl, name in outputs(cfg, board)}
 
 
-def write_atomically(files: Mapping[str, str | bytes], target: Path) -> None:
+# Left in every output folder that `write_atomically` writes (but the generated code's): the
+# next write may replace a folder holding it whatever else it holds, since that came from asmcgen.
+OUTPUT_MARKER = ".asmcgen-output"
+
+
+def check_replaceable(target: Path, names: Iterable[str]) -> None:
+    """Refuse an existing folder that holds anything but `names` and no OUTPUT_MARKER: a folder
+    of the user's own, which replacing it would lose."""
+    target = Path(target)
+    if target.is_dir() and not target.is_symlink():
+        old = set(os.listdir(target))
+        foreign = sorted(old - set(names) - {OUTPUT_MARKER})
+        if foreign and OUTPUT_MARKER not in old:
+            more = f" and {len(foreign) - 1} more" if len(foreign) > 1 else ""
+            raise UserError(
+                f"{target}: holds {foreign[0]!r}{more}, which asmcgen did not write; "
+                f"name a new or empty folder, or move them away"
+            )
+
+
+def write_atomically(
+    files: Mapping[str, str | bytes], target: Path, *, replace_foreign: bool = False
+) -> None:
     """Replace the folder `target` by exactly `files`. At every instant, whatever happens to this
     process (an error, Ctrl-C, SIGKILL) and however many write the same folder at once, `target`
-    is either the old complete folder or the new one. See `atomic.replace_folder`."""
+    is either the old complete folder or the new one. See `atomic.replace_folder`.
+
+    An existing folder holding anything that `files` does not name, and no OUTPUT_MARKER, is
+    refused, so that `-o` at a folder of the user's own loses nothing. `replace_foreign` (the
+    generated code's folder, committed without a marker) replaces it whatever it holds."""
+    target = Path(target)
+    if not replace_foreign:
+        check_replaceable(target, files)
+        files = {**files, OUTPUT_MARKER: "written by asmcgen; the next run replaces this folder\n"}
 
     def fill(folder: Path) -> None:
         for name, content in files.items():

@@ -70,7 +70,7 @@ def fuzz_law(cfg: Config, iterations: int, seed: int, work: Path, guard: bool = 
     cfg = replace(cfg, guards=replace(cfg.guards, nonfinite=guard), strict=False)
     _, files = generate(cfg, warn=lambda message: None)
     src = work / cfg.name
-    write_atomically(files, src)
+    write_atomically(files, src, replace_foreign=True)
     exe = work / f"fuzz_{cfg.name}"
     here = Path(str(resources.files("asmcgen"))) / "fuzzing"
     _compile(
@@ -160,7 +160,7 @@ def replay_reproductions(work: Path) -> Outcome:
         cfg = r.config()
         program, files = generate(cfg, warn=lambda message: None)
         src = work / cfg.name
-        write_atomically(files, src)
+        write_atomically(files, src, replace_foreign=True)
         c = CController(src, cfg.name, work / f"build-{cfg.name}")
         before = c.state().copy()
         ref = np.zeros(12)

@@ -47,7 +47,7 @@ def templates(out: Path) -> None:
     for name in ("asmc", "lqr", "adrc", "ardrone2"):
         cfg = laws.load_config(shipped_config_path(name))
         _, files = pipeline.generate(cfg)
-        write_atomically(files, out / name)
+        write_atomically(files, out / name, replace_foreign=True)
         _compile(sorted((out / name).glob("*.c")), out / name)
         if name == "asmc":
             runner = out / name / "asmc_batch.c"
