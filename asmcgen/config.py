@@ -54,6 +54,10 @@ FLT_MAX = 3.4028234663852886e38
 # The shortest step accepted: every flight, the design check's included, takes duration / step
 # steps.
 MIN_SAMPLE_TIME = 1e-5
+# The longest: 10 Hz, and every flight (the paper's 20 s included) is many steps.
+MAX_SAMPLE_TIME = 0.1
+# The most steps a scenario may take (10^7: 5.6 h at 500 Hz; the design check flies it all).
+MAX_SCENARIO_STEPS = 10**7
 
 
 # --- declaring a section -------------------------------------------------------------------------
@@ -377,6 +381,12 @@ class TopLevel(Section):
                 f"{source}: {prefix}sample_time: {self.sample_time:g} s is below "
                 f"{MIN_SAMPLE_TIME:g} s (a 100 kHz loop); no quadrotor needs a faster one"
             )
+        if not self.sample_time <= MAX_SAMPLE_TIME:
+            raise UserError(
+                f"{source}: {prefix}sample_time: {self.sample_time:g} s is above "
+                f"{MAX_SAMPLE_TIME:g} s (a 10 Hz loop); no quadrotor's attitude holds with a "
+                f"slower one"
+            )
         return self
 
 
@@ -603,6 +613,20 @@ class Motors(Section):
                 f"{source}: {prefix}pwm_max: expected a whole number up to 511 (a 9-bit "
                 f"speed command), got {self.pwm_max:g}"
             )
+        # the firmware computes the curve in float: a rotor that lifts nothing, or more than a
+        # float holds, would fly nothing or infinity
+        for name in ("thrust_k2", "thrust_k1"):
+            value = getattr(self, name)
+            if value and not FLT_MIN <= value <= FLT_MAX:
+                raise UserError(
+                    f"{source}: {prefix}{name}: {value:g} is outside the range of the "
+                    f"firmware's float ({FLT_MIN:.7g} to {FLT_MAX:.7g}), or 0"
+                )
+        if not 0 < self.f_max <= FLT_MAX:
+            raise UserError(
+                f"{source}: {prefix}thrust_k2: the curve gives {self.f_max:g} N at pwm_max = "
+                f"{self.pwm_max:g}; a rotor must lift something, and within a float's range"
+            )
         return self
 
     def thrust(self, pwm: float) -> float:
@@ -708,6 +732,15 @@ def parse(raw: Mapping[str, Any], source: str, law_params: Mapping[str, type[Sec
             },
         )
     scenarios = parse_scenarios(raw["scenario"], source) if "scenario" in raw else ()
+    for i, sc in enumerate(scenarios):
+        _check_scenario_steps(
+            sc,
+            top.sample_time,
+            source,
+            "scenario."
+            if len(scenarios) == 1 and not isinstance(raw["scenario"], list)
+            else f"scenario[{i}].",
+        )
     motors = parse_section(raw["motors"], Motors, "motors.", source) if "motors" in raw else None
     if motors is not None and vehicle.has_rotor_range:
         # One thrust range: the firmware's mixer clamps each rotor to the curve's top (at
@@ -730,6 +763,21 @@ def parse(raw: Mapping[str, Any], source: str, law_params: Mapping[str, type[Sec
         motors=motors,
     )
     return with_law(cfg, top.law, law_params[top.law])
+
+
+def _check_scenario_steps(sc: ScenarioSection, step: float, source: str, prefix: str) -> None:
+    """A flight of at least one step, at most MAX_SCENARIO_STEPS, judged over at least one."""
+    if not step <= sc.duration <= MAX_SCENARIO_STEPS * step:
+        raise UserError(
+            f"{source}: {prefix}duration: {sc.duration:g} s is {sc.duration / step:.3g} steps of "
+            f"sample_time = {step:g} s; expected 1 to {MAX_SCENARIO_STEPS:g} steps"
+        )
+    start, end = sc.window
+    if not end - start >= step:
+        raise UserError(
+            f"{source}: {prefix}window: [{start:g}, {end:g}] s holds no whole step of "
+            f"sample_time = {step:g} s, so nothing would be judged"
+        )
 
 
 def parse_scenario(raw: Any, source: str, prefix: str = "scenario.") -> ScenarioSection:

@@ -89,6 +89,32 @@ CORPUS = [
         "`asmcgen tune",
     ),
     ("a tuning input is not flown", DEFAULT_TEXT + "\n[tuning]\n", "[tuning]: read only by"),
+    ("a step slower than 10 Hz", _replace("sample_time = 0.001", "sample_time = 0.5"), "10 Hz"),
+    (
+        "a scenario shorter than one step",
+        DEFAULT_TEXT + '\n[scenario]\nname = "brief"\nduration = 0.0009\n',
+        "scenario.duration: 0.0009 s is 0.9 steps",
+    ),
+    (
+        "a scenario of more steps than a flight may take",
+        DEFAULT_TEXT + '\n[scenario]\nname = "long"\nduration = 1e300\n',
+        "scenario.duration",
+    ),
+    (
+        "a window holding no step",
+        DEFAULT_TEXT + '\n[scenario]\nname = "w"\nwindow = [10.0001, 10.0002]\n',
+        "holds no whole step",
+    ),
+    (
+        "a motor curve that lifts nothing",
+        DEFAULT_TEXT + "\n[motors]\npwm_max = 500\nthrust_k2 = 0\n",
+        "a rotor must lift something",
+    ),
+    (
+        "a motor curve beyond a float",
+        DEFAULT_TEXT + "\n[motors]\npwm_max = 500\nthrust_k2 = 1e300\n",
+        "motors.thrust_k2: 1e+300 is outside the range of the firmware's float",
+    ),
     ("missing required key", _replace("Jz = 0.32\n", ""), "vehicle.Jz"),
     (
         "negative gain",
