@@ -97,7 +97,7 @@ CORPUS = [
     ),
     (
         "a scenario of more steps than a flight may take",
-        DEFAULT_TEXT + '\n[scenario]\nname = "long"\nduration = 1e300\n',
+        DEFAULT_TEXT + '\n[scenario]\nname = "endless"\nduration = 1e300\n',
         "scenario.duration",
     ),
     (
