@@ -167,7 +167,8 @@ def cmd_tune(args) -> int:
         raise UserError(f"-o {out}: no folder {out.parent}")
     text = tune.tune_file(args.input)
     # The tuned file must load and pass every design check before it is written.
-    cfg = config.parse(tomllib.loads(text), str(out), laws.sections())
+    # a refusal names IN: its values are what the tuned file holds
+    cfg = config.parse(tomllib.loads(text), str(args.input), laws.sections())
     warnings: list[str] = []
     pipeline.generate(cfg, warn=warnings.append)
     write_file(out, text)

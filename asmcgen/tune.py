@@ -45,6 +45,7 @@ parameter that divides the channel's command, Sec. 3), in the terms of the paper
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -300,17 +301,28 @@ def rule(v: Vehicle, Ts: float, t: Tuning) -> dict[str, Value]:
     }
 
 
-def _fmt(x: Any) -> str:
+class _Uncopyable(ValueError):
+    """A value of the input that a TOML file of numbers, strings and lists cannot hold."""
+
+
+def _fmt(x: Any, digits: int | None = None) -> str:
+    """`x` as TOML: exactly as given (floats round-trip), or a tuned value to `digits`."""
     if isinstance(x, str):
-        return f'"{x}"'
+        return json.dumps(x)  # a TOML basic string: quotes, backslashes, controls escaped
     if isinstance(x, bool):
         return str(x).lower()
     if isinstance(x, (list, tuple)):
-        return "[" + ", ".join(_fmt(e) for e in x) + "]"
+        return "[" + ", ".join(_fmt(e, digits) for e in x) + "]"
     if isinstance(x, int):
         return str(x)
-    text = f"{x:.10g}"  # 10 digits: the rule's bands hold to 1e-9 as written
+    if not isinstance(x, float):
+        raise _Uncopyable(f"{x!r} is not a number, string, boolean or list")
+    text = repr(x) if digits is None else f"{x:.{digits}g}"
     return text if any(ch in text for ch in ".en") else text + ".0"
+
+
+# Tuned values are written to 10 digits: the rule's bands hold to 1e-9 as written.
+TUNED_DIGITS = 10
 
 
 def _comment(key: str, value: str, why: str) -> list[str]:
@@ -328,6 +340,13 @@ def _comment(key: str, value: str, why: str) -> list[str]:
 
 def tune(raw: dict[str, Any], source: str) -> str:
     """The text of the tuned configuration of `raw` (a TOML table that may omit [asmc])."""
+    try:
+        return _tuned_text(raw, source)
+    except _Uncopyable as exc:  # a value copied as given (a date, an inline table)
+        raise UserError(f"{source}: cannot be copied into the tuned file: {exc}") from None
+
+
+def _tuned_text(raw: dict[str, Any], source: str) -> str:
     unknown = (
         set(raw)
         - set(schema(TopLevel))
@@ -390,7 +409,7 @@ def tune(raw: dict[str, Any], source: str) -> str:
             "",
             "tuning: "
             + ", ".join(
-                f"{k} = {_fmt(list(x) if isinstance(x, tuple) else x)}"
+                f"{k} = {_fmt(list(x) if isinstance(x, tuple) else x, TUNED_DIGITS)}"
                 for k, x in t.as_dict().items()
             ),
         )[1:]
@@ -404,7 +423,8 @@ def tune(raw: dict[str, Any], source: str) -> str:
     for key in schema(Vehicle):
         if key == "thrust_max" and motors is not None and key not in raw["vehicle"]:
             out.append(
-                f"{key} = {_fmt(vd[key])}  # N: the [motors] curve at pwm_max = {motors.pwm_max:g}"
+                f"{key} = {_fmt(vd[key], TUNED_DIGITS)}  # N: the [motors] curve at pwm_max = "
+                f"{motors.pwm_max:g}"
             )
         elif key in vehicle_raw:
             out.append(f"{key} = {_fmt(vd[key])}")
@@ -415,7 +435,7 @@ def tune(raw: dict[str, Any], source: str) -> str:
         if key in given:
             out.append(f"{key} = {_fmt(given[key])}  # as given in the input")
         else:
-            out += _comment(key, _fmt(val.value), val.why)
+            out += _comment(key, _fmt(val.value, TUNED_DIGITS), val.why)
     for key, val in given.items():
         if key not in tuned:
             out.append(f"{key} = {_fmt(val)}  # as given in the input")
@@ -438,7 +458,7 @@ def tune(raw: dict[str, Any], source: str) -> str:
             floor, hover = cos_floor(v)
             out += _comment(
                 key,
-                _fmt(floor),
+                _fmt(floor, TUNED_DIGITS),
                 f"max({COS_FLOOR_LEAST:g}, m g / (4 thrust_max) = {hover:.4g}): below this "
                 f"tilt cosine U1 = m g / (cos phi cos theta) about hover asks for more than "
                 f"four rotors at thrust_max deliver, so a smaller floor only adds saturation; "
@@ -448,13 +468,15 @@ def tune(raw: dict[str, Any], source: str) -> str:
         elif key == "u_min":
             out += _comment(
                 key,
-                _fmt(list(lo)),
+                _fmt(list(lo), TUNED_DIGITS),
                 "U1 >= 4 thrust_min; U2, U3, U4 >= "
                 "-2 (thrust_max - thrust_min), what four rotors deliver (eq. 5)",
             )
         elif key == "u_max":
             out += _comment(
-                key, _fmt(list(hi)), "U1 <= 4 thrust_max; U2, U3, U4 <= 2 (thrust_max - thrust_min)"
+                key,
+                _fmt(list(hi), TUNED_DIGITS),
+                "U1 <= 4 thrust_max; U2, U3, U4 <= 2 (thrust_max - thrust_min)",
             )
     out += _scenario_lines(raw, source)
     for section in ("motors", "lqr", "adrc"):
@@ -503,7 +525,7 @@ def _scenario_lines(raw: dict[str, Any], source: str) -> list[str]:
         }
         for key, (val, text) in why.items():
             if key not in table:
-                out += _comment(key, _fmt(val), text)
+                out += _comment(key, _fmt(val, TUNED_DIGITS), text)
     return out
 
 

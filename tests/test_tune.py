@@ -233,6 +233,10 @@ def test_values_given_in_the_input_are_kept(tmp_path):
         ),
         (lambda t: t + "[tuning]\ncontraktion = 0.4\n", "did you mean 'contraction'"),
         (lambda t: t.replace("sample_time = 0.002", "sample_time = -1"), "sample_time"),
+        (lambda t: t + "[lqr]\nr = 1979-05-27\n", "cannot be copied into the tuned file"),
+        (lambda t: t + "[asmc]\nc = {a = 1}\n", "cannot be copied into the tuned file"),
+        # the curve's thrust is not the given thrust_max: the refusal names the input
+        (lambda t: t + "[motors]\npwm_max = 400\nthrust_k2 = 5e-5\n", "in.toml: vehicle"),
     ],
 )
 def test_a_bad_input_gives_one_line_and_writes_nothing(tmp_path, edit, words):
@@ -242,6 +246,15 @@ def test_a_bad_input_gives_one_line_and_writes_nothing(tmp_path, edit, words):
     r = run_cli("tune", src, "-o", out)
     assert r.returncode == 2 and words in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert not out.exists() and list(tmp_path.iterdir()) == [src]
+
+
+def test_values_copied_as_given_keep_every_digit_and_character(tmp_path):
+    from asmcgen.tune import _fmt
+
+    raw = _tuned_raw(tmp_path, HEXA.replace("m = 1.9", "m = 1.23456789012345"))
+    assert raw["vehicle"]["m"] == 1.23456789012345
+    for text in ('a "quoted" word', "back\\slash", "tab\tand\nnewline"):
+        assert tomllib.loads(f"x = {_fmt(text)}")["x"] == text
 
 
 def _tuned_raw(tmp_path, text):
