@@ -223,3 +223,30 @@ def test_bandwidth_weights_give_butterworth_poles_without_integral_action_by_def
         expected = np.exp(w * np.exp(1j * np.array([0.75, -0.75]) * np.pi) * cfg.sample_time)
         got = sorted(gains.poles, key=lambda z: z.imag)
         np.testing.assert_allclose(got, sorted(expected, key=lambda z: z.imag), rtol=1e-5)
+
+
+@pytest.mark.parametrize(
+    "law,edit",
+    [
+        ("lqr", ("m = ", "1e-30")),
+        ("lqr", ("Jx = ", "1e-300")),
+        ("lqr", ("m = ", "1e300")),
+        ("adrc", ("m = ", "1e-300")),
+    ],
+)
+def test_a_baseline_whose_design_fails_numerically_is_one_line(tmp_path, capsys, law, edit):
+    """Positive, finite, extreme values: the Riccati equation or the observer's matrices fail;
+    that is the configuration's problem, named in one line with exit 2, not a traceback."""
+    import re
+
+    from asmcgen import cli
+    from asmcgen.config import shipped_config_path
+
+    key, value = edit
+    text = re.sub(rf"(?m)^{key}\S+", key + value, shipped_config_path(law).read_text(), count=1)
+    path = tmp_path / "extreme.toml"
+    path.write_text(text)
+    assert cli.main(["generate", str(path), "-o", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "design fails numerically" in err[0] and str(path) in err[0]
+    assert not (tmp_path / "out").exists()

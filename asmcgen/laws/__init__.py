@@ -9,10 +9,15 @@ key, the command line and the tests iterate `LAWS`; `LAWS.temporarily(law)` plug
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
+
 from .. import config as _config
+from ..errors import UserError
 from ..registry import Registry
 from . import adrc, asmc, lqr
 from .base import Finding, Law, Program
@@ -39,11 +44,30 @@ def with_law(cfg: _config.Config, law: str, name: str | None = None) -> _config.
     return replace(out, name=name) if name else out
 
 
+# What a law's numerical design (a Riccati equation, an eigenvalue problem, a matrix power)
+# raises when the configuration's values are finite but extreme (m = 1e-300, a weight of 1e300).
+_NUMERICAL_FAILURES = (np.linalg.LinAlgError, OverflowError, ZeroDivisionError, FloatingPointError)
+
+
+@contextmanager
+def _designing(cfg: _config.Config) -> Iterator[None]:
+    try:
+        with np.errstate(over="raise", divide="raise", invalid="raise"):  # inf or NaN: a failure
+            yield
+    except _NUMERICAL_FAILURES as exc:
+        raise UserError(
+            f"{cfg.source}: [{cfg.law}]: its design fails numerically for these values "
+            f"({type(exc).__name__}: {exc}); check [vehicle] and [{cfg.law}] for extreme values"
+        ) from None
+
+
 def build(cfg: _config.Config) -> Program:
     """The configured law as a `Program`."""
-    return LAWS[cfg.law].build(cfg)
+    with _designing(cfg):
+        return LAWS[cfg.law].build(cfg)
 
 
 def check(cfg: _config.Config) -> list[Finding]:
     """The design checks of the configured law: an empty list when it is stable at its step."""
-    return LAWS[cfg.law].check(cfg)
+    with _designing(cfg):
+        return LAWS[cfg.law].check(cfg)
