@@ -87,7 +87,9 @@ class FirmwareBuild:
     def text_size(self, path: Path) -> int:
         """Bytes of .text of an object or binary (Berkeley `size`)."""
         out = tools.run(
-            [self.target.tool("size"), str(path)], what="section sizes"
+            # absolute, so that a path starting with '-' is not read as an option
+            [self.target.tool("size"), str(Path(path).absolute())],
+            what="section sizes",
         ).stdout.splitlines()
         return int(out[1].split()[0])
 
