@@ -177,10 +177,39 @@ def _same_file(a: Path, b: Path) -> bool:
         return False
 
 
+# Set by the SIGINT handler of the command line: a library may swallow the KeyboardInterrupt it
+# raises (CasADi's argument conversion does), so every write asks again before it starts and
+# before its rename, and an interrupted run never replaces its output.
+_interrupted = False
+
+
+def on_sigint(signum: int, frame: object) -> None:
+    """The command line's SIGINT handler: note the interrupt, then interrupt as Python does."""
+    global _interrupted
+    _interrupted = True
+    raise KeyboardInterrupt
+
+
+def interrupted() -> bool:
+    return _interrupted
+
+
+def clear_interrupt() -> None:
+    """Forget an interrupt: a command starts and ends with none pending."""
+    global _interrupted
+    _interrupted = False
+
+
+def _stop_if_interrupted() -> None:
+    if _interrupted:
+        raise KeyboardInterrupt
+
+
 def write_file(path: Path, data: str | bytes) -> None:
     """Replace the file `path` by `data` atomically (module docstring); permissions from the
     umask."""
     path = Path(path)
+    _stop_if_interrupted()
     check_file_target(path, "output file")
     path.parent.mkdir(parents=True, exist_ok=True)
     _remove_dead_temporaries(path)
@@ -191,6 +220,7 @@ def write_file(path: Path, data: str | bytes) -> None:
         with os.fdopen(fd, "wb") as fh:
             fh.write(raw)
         _pause("before-rename")
+        _stop_if_interrupted()
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
@@ -229,6 +259,7 @@ def _remove_leftovers(parent: Path, name: str) -> None:
 def replace_folder(target: Path, fill: Callable[[Path], object]) -> None:
     """Make `target` the folder that `fill(folder)` writes, atomically (module docstring)."""
     target = Path(target)
+    _stop_if_interrupted()
     check_folder_target(target)
     parent, name = target.parent, target.name
     try:
@@ -245,6 +276,7 @@ def replace_folder(target: Path, fill: Callable[[Path], object]) -> None:
             os.mkdir(fresh, 0o777)  # the umask applies, as for mkdir(1)
             fill(fresh)
             _pause("before-swap")
+            _stop_if_interrupted()
             if target.is_dir() and _rename2(fresh, target, _RENAME_EXCHANGE):
                 # `fresh` now names the old folder.
                 _pause("after-swap")

@@ -6,14 +6,16 @@ import argparse
 import math
 import os
 import re
+import signal
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
 import numpy as np
 
-from . import __version__, laws, pipeline, sil
+from . import __version__, atomic, laws, pipeline, sil
 from .atomic import check_file_target, check_folder_target, write_file
 from .codegen.render import check_replaceable, stale_diff, write_atomically
 from .config import shipped_config_path
@@ -815,9 +817,14 @@ def main(argv: list[str] | None = None) -> int:
     `UserError`, an `OSError`, a missing or failing tool) is one line and status 2; anything
     else is a bug, shown with its traceback, and status 1."""
     args = _parser().parse_args(argv)
+    atomic.clear_interrupt()
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, atomic.on_sigint)  # an interrupt a library swallows counts
     try:
         status = args.func(args)
         sys.stdout.flush()
+        if atomic.interrupted():  # swallowed on the way, after the last write
+            raise KeyboardInterrupt
         return status
     except UserError as exc:
         return _refuse(str(exc))
@@ -835,6 +842,8 @@ def main(argv: list[str] | None = None) -> int:
         traceback.print_exc()
         print(REPORT, file=sys.stderr)
         return 1
+    finally:
+        atomic.clear_interrupt()
 
 
 def _refuse(message: str) -> int:

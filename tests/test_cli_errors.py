@@ -693,3 +693,26 @@ def test_an_output_folder_of_the_users_own_is_refused_and_kept(tmp_path, capsys)
     write_atomically({"run-a.csv": "a\n"}, ours)
     write_atomically({"run-b.csv": "b\n"}, ours)  # other names: the marker says it is ours
     assert sorted(os.listdir(ours)) == sorted([OUTPUT_MARKER, "run-b.csv"])
+
+
+def test_a_ctrl_c_that_a_library_swallows_still_stops_the_write(tmp_path, capsys, monkeypatch):
+    """CasADi's argument conversion catches the KeyboardInterrupt of a Ctrl-C that lands inside
+    it; the flight then goes on, but its output must not replace the old one."""
+    from asmcgen import sim
+
+    out = tmp_path / "sim"
+    out.mkdir()
+    (out / "paper.csv").write_text("old\n")
+    real = sim.simulate
+
+    def swallowing(*args, **kwargs):
+        import contextlib
+
+        with contextlib.suppress(KeyboardInterrupt):  # the handler raises, the library swallows
+            os.kill(os.getpid(), signal.SIGINT)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(cli, "simulate", swallowing)
+    status = cli.main(["simulate", "--scenario", "paper", "-o", str(out)])
+    assert status == 130 and "interrupted" in capsys.readouterr().err
+    assert os.listdir(out) == ["paper.csv"] and (out / "paper.csv").read_text() == "old\n"
