@@ -145,7 +145,10 @@ def test_strict_false_warns_and_generates(tmp_path):
     "changes,key",
     [
         ({"sample_time": 0.05, "asmc.k": [10, 20, 20, 20]}, "asmc.k[1]"),  # 0.05*20/0.4 = 2.5
-        ({"sample_time": 0.6, "asmc.k": [1, 0.1, 0.1, 1]}, "asmc.c[1]"),  # c Ts = 2.4
+        (
+            {"sample_time": 0.1, "asmc.k": [1, 0.1, 0.1, 1], "asmc.c": [1, 25, 1, 1]},
+            "asmc.c[1]",
+        ),  # c Ts = 2.5
         (
             {"law": "adrc", "sample_time": 0.02, "adrc.omega_c": [1.554, 120, 6.215, 6.215]},
             "adrc.omega_c[1]",
