@@ -567,3 +567,19 @@ def test_the_normalized_configuration_spells_keys_as_the_file_does(default_confi
     asmc = default_config.normalized()["asmc"]
     assert asmc["lambda"] == (1.2, 1.0, 1.0, 1.2) and "lambda_" not in asmc
     assert set(asmc) == set(schema(type(default_config.params)))
+
+
+def test_the_documented_guard_defaults_and_a_rotor_range_without_motors(tmp_path):
+    """The README's defaults of [guards] (nonfinite on, cos_floor 0.1, the floor of Assumption
+    2's tilt compensation), and a vehicle with thrust_max but no [motors] (a vehicle with no
+    firmware of ours) loads with the rotors' limits."""
+    from asmcgen.config import Guards
+
+    assert Guards().cos_floor == 0.1 and Guards().nonfinite is True
+    text = DEFAULT_TEXT.replace("Jz = 0.32\n", "Jz = 0.32\nthrust_max = 20.0\n")
+    assert "[motors]" not in text
+    path = tmp_path / "rotors.toml"
+    path.write_text(text)
+    cfg = laws.load_config(path)
+    assert cfg.motors is None and cfg.vehicle.thrust_max == 20.0
+    assert cfg.guards.u_max[0] == 80.0  # 4 rotors at thrust_max
