@@ -5,7 +5,8 @@ void mb_speed_packet(const uint16_t pwm[4], uint8_t out[MB_PACKET_SIZE])
     /* 40 bits: header 001 in bits 39..37, motor 1 in 36..28, ..., motor 4 in 9..1, bit 0 zero */
     uint64_t bits = (uint64_t)1u << 37;
     for (int m = 0; m < 4; ++m) {
-        uint64_t v = pwm[m] > MB_PWM_MAX ? MB_PWM_MAX : pwm[m];
+        /* a value with any bit beyond the 9-bit field set saturates at 511 */
+        uint64_t v = (pwm[m] & ~MB_PWM_MAX) != 0u ? MB_PWM_MAX : pwm[m];
         bits |= v << (28 - 9 * m);
     }
     for (int i = 0; i < MB_PACKET_SIZE; ++i) {

@@ -56,6 +56,9 @@ def test_motor_packets_match_hand_computed_bit_patterns(fw):
         bits = "001" + "".join(format(v, "09b") for v in pwm) + "0"
         assert _packet(fw, pwm) == int(bits, 2).to_bytes(5, "big")
     assert _packet(fw, [600, 0, 0, 1000]) == _packet(fw, [511, 0, 0, 511])  # clamped
+    # the first values past 9 bits saturate at 511 and spill into no neighbour
+    top = bytes([0b00111111, 0b11111111, 0b11111111, 0b11111111, 0b11111110])
+    assert _packet(fw, [512, 512, 512, 512]) == _packet(fw, [65535, 1023, 513, 512]) == top
 
 
 def test_motor_packets_parse_back_and_bad_headers_are_refused(fw):
@@ -838,6 +841,16 @@ def test_motor_test_turns_each_board_motor_in_turn(fake):
         assert np.all(seg[:, m] == 50) and not np.delete(seg, m, axis=1).any()
 
 
+def test_a_cut_out_during_the_motor_test_stops_it_with_status_1(fake, capfd):
+    """README: a cut-out (GPIO 176, a blocked motor) ends the motor test at once, the motors
+    sent zeros, exit 1 with one line, like a device error."""
+    b = Boards(fake, cutout_at=300)
+    assert b.run(b"--motor-test") == 1
+    pwm = b.pwm()
+    assert 300 <= len(pwm) < 310 and not pwm[-1].any()
+    assert capfd.readouterr().err.count("cut-out") == 1
+
+
 # --- the host binary on real devices: flags, lock, ports ---------------------------------------
 
 
@@ -1185,3 +1198,18 @@ def test_a_failed_write_to_the_motors_stops_the_loop_at_once(host_firmware):
         )
     assert proc.returncode == 1
     assert proc.stderr.count(b"writing to the motors failed") == 1, proc.stderr
+
+
+def test_each_measurement_and_reference_reaches_the_controller_in_its_own_place(host_firmware):
+    """The sim HAL's frame carries y (8) and ref (12) in the order of the controller's fields:
+    a first armed tick with a different value in every place commands what CasADi's own
+    evaluation of the law gives for those values from the initial state."""
+    cfg = laws.load_config(shipped_config_path("ardrone2"))
+    prog = laws.build(cfg)
+    y = np.array([0.9, 0.04, -0.03, 0.2, 0.1, -0.05, 0.07, -0.02])
+    ref = np.array([1.1, -0.06, 0.05, -0.1, 0.2, 0.03, -0.04, 0.01, 0.3, -0.2, 0.15, 0.08])
+    law = prog.function()
+    expected = np.array(law(y, ref, prog.initial_state(), prog.parameter_values())[0]).ravel()
+    status, u, _ = _sim_session(host_firmware, [(y, ref, True)])[0]
+    assert status & ARMED
+    assert u == pytest.approx(expected, rel=1e-5)

@@ -724,6 +724,9 @@ def test_landing_ends_after_40_ticks_on_the_ground(fw):
     for _ in range(39):
         assert lib.flight_step(fl, 1, 0.05, r) == 0
     assert lib.flight_step(fl, 1, 0.12, r) == 0  # above 0.10 m: the count restarts
+    for _ in range(39):
+        assert lib.flight_step(fl, 1, 0.05, r) == 0
+    assert lib.flight_step(fl, 1, 0.10, r) == 0  # at 0.10 m exactly: not below it, restarts
     assert lib.flight_step(fl, 0, 0.05, r) == 0  # no valid sonar: restarts too
     for _ in range(39):
         assert lib.flight_step(fl, 1, 0.0999, r) == 0
