@@ -137,5 +137,5 @@ int nav_sonar_usable(uint16_t ultrasound)
     /* below 880 counts the height is negative: no surface is there, the reading is wrong */
     return (ultrasound & NAV_SONAR_NEW_ECHO) != 0
            && (int)(ultrasound & 0x7FFFu) >= NAV_SONAR_ZERO_COUNTS
-           && nav_sonar_height(ultrasound) < NAV_SONAR_MAX_M;
+           && (int)(ultrasound & 0x7FFFu) <= NAV_SONAR_MAX_COUNTS;
 }

@@ -24,7 +24,9 @@
 #define NAV_SONAR_NEW_ECHO 0x8000u
 #define NAV_SONAR_ZERO_COUNTS 880
 #define NAV_SONAR_M_PER_COUNT 0.00047f
-#define NAV_SONAR_MAX_M 2.2f
+/* The last raw range below 2.2 m: 880 + 4680 counts read 2.19960 m, one more 2.20007 m. Compared
+ * in counts, the limit is exact; in metres no count converts to 2.2 m itself. */
+#define NAV_SONAR_MAX_COUNTS (NAV_SONAR_ZERO_COUNTS + 4680)
 
 typedef struct {
     uint16_t seq;            /* word 1 */

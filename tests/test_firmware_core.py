@@ -213,7 +213,8 @@ def test_sequence_gaps_count_frame_periods_up_to_16(fw):
 
 def test_sonar_range_limit_and_zero(fw):
     _, lib = fw
-    below = 880 + int(2.2 / 0.00047)  # 2.19977 m
+    below = 880 + int(2.2 / 0.00047)  # 2.19960 m
+    assert (below - 880) * 0.00047 < 2.2 < (below + 1 - 880) * 0.00047  # the last count below
     assert lib.nav_sonar_height(0x8000 | below) == pytest.approx((below - 880) * 0.00047, rel=1e-6)
     assert lib.nav_sonar_usable(0x8000 | below)
     assert not lib.nav_sonar_usable(0x8000 | (below + 1))  # 2.2002 m
