@@ -851,6 +851,34 @@ def test_a_cut_out_during_the_motor_test_stops_it_with_status_1(fake, capfd):
     assert capfd.readouterr().err.count("cut-out") == 1
 
 
+class _FailingBoards(Boards):
+    """Boards whose driver fails from the motors' `fail_at`-th speed packet on: the speed
+    packet's write (`what` "write") or the read of the cut-out line, GPIO 176 ("read")."""
+
+    def __init__(self, fake, what, fail_at, **kw):
+        super().__init__(fake, **kw)
+        self.what, self.fail_at = what, fail_at
+
+    def on_write(self, fd, buf, n):
+        if self.what == "write" and fd == MOTORS and n == 5 and len(self.packets) >= self.fail_at:
+            return -1
+        return super().on_write(fd, buf, n)
+
+    def on_gpio(self, op, pin, value):
+        if self.what == "read" and op == 1 and pin == CUTOUT and len(self.packets) >= self.fail_at:
+            return -1
+        return super().on_gpio(op, pin, value)
+
+
+@pytest.mark.parametrize("what", ["write", "read"])
+def test_a_device_error_during_the_motor_test_ends_it_with_status_1(fake, what):
+    """README: 1 on a device error (a failed read or write); the motor test stops at that tick
+    instead of running its 4 s."""
+    b = _FailingBoards(fake, what, 300)
+    assert b.run(b"--motor-test") == 1
+    assert 300 <= len(b.packets) < 310
+
+
 # --- the host binary on real devices: flags, lock, ports ---------------------------------------
 
 

@@ -687,6 +687,22 @@ def test_climb_ramps_at_0_5_m_per_s_then_holds(fw):
     assert (r[0], r[3], r[4]) == (1.0, -0.1, 0.0)
 
 
+def test_a_climb_that_reaches_the_target_exactly_holds_it_on_that_tick(fw):
+    """README "Flight sequence": the climb ramps at 0.5 m/s up to the target, then holds it
+    with a rate of 0. Steps of 2^-8 m (dt = 1/128 s) from 0.5 m reach 1.0 m exactly, in
+    binary, on the 128th tick: that tick already holds."""
+    ffi, lib = fw
+    fl = ffi.new("flight *")
+    lib.flight_init(fl, 1.0, 1.0 / 128)
+    lib.flight_start(fl, 0.5, 0.0)
+    r = ref_of(fw)
+    for k in range(1, 128):
+        lib.flight_step(fl, 1, 0.5, r)
+        assert (r[0], r[4]) == (0.5 + k / 256, 0.5)
+    lib.flight_step(fl, 1, 0.5, r)
+    assert (r[0], r[4], fl.phase) == (1.0, 0.0, lib.FLIGHT_HOLD)
+
+
 def test_landing_ramps_at_0_3_m_per_s_and_ends_after_400_ticks_at_the_floor(fw):
     ffi, lib = fw
     fl = ffi.new("flight *")
