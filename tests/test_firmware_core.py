@@ -427,6 +427,26 @@ def test_a_sonar_echo_beyond_the_gate_changes_nothing_and_ages(fw):
     assert e.sonar_age == 1 and e.sonar_m == pytest.approx(638 * 0.00047, abs=1e-6)
 
 
+@pytest.mark.parametrize(
+    "frames, reseeds", [(SONAR_LOST_FRAMES - 1, True), (SONAR_LOST_FRAMES, False)]
+)
+def test_a_fresh_arm_reseeds_only_from_an_echo_of_the_last_100_frames(fw, frames, reseeds):
+    """README "Altitude failsafe": a fresh arm re-seeds the altitude from the newest echo in
+    range; if none came in the last 100 frames it does not (the altitude is lost)."""
+    ffi, lib = fw
+    one = 880 + 2128  # 1.00016 m
+    e = calibrated(fw, ultrasound=0x8000 | one)
+    for _ in range(frames):
+        lib.estimator_update(e, raw_frame(ffi), DT)  # level, at rest, no new echo
+    e.z, e.dz = 0.5, 0.25  # an estimate left wrong
+    lib.estimator_reseed_altitude(e)
+    if reseeds:
+        assert (e.z, e.dz) == (pytest.approx((one - 880) * 0.00047, abs=1e-6), 0.0)
+        assert e.sonar_age == frames
+    else:
+        assert (e.z, e.dz) == (0.5, 0.25) and lib.failsafe_altitude_lost(e.sonar_age, e.z)
+
+
 def test_the_altitude_is_lost_after_100_frames_or_above_the_sonar_range(fw):
     _, lib = fw
     assert not lib.failsafe_altitude_lost(SONAR_LOST_FRAMES - 1, 1.0)
