@@ -32,8 +32,11 @@ uint32_t mixer_forces(const mixer_params *p, const float U[4], float F[4])
     /* the collective part c must satisfy f_min <= c + att[i] <= f_max for every motor */
     float c = U[0] / 4.0f;
     float c_lo = p->f_min - lo, c_hi = p->f_max - hi;
-    if (c < c_lo || c > c_hi) {
-        c = c < c_lo ? c_lo : c_hi;
+    if (c < c_lo) {
+        c = c_lo;
+        flags |= MIX_SATURATED_COLLECTIVE;
+    } else if (c > c_hi) {
+        c = c_hi;
         flags |= MIX_SATURATED_COLLECTIVE;
     }
     for (int i = 0; i < 4; ++i) {
@@ -59,13 +62,8 @@ uint16_t mixer_pwm(const mixer_params *p, float F)
     } else {
         pwm = fmaxf(F, 0.0f) / p->k1;
     }
-    if (!(pwm >= (float)p->pwm_min)) {   /* also catches NaN */
-        return p->pwm_min;
-    }
-    if (pwm >= (float)p->pwm_max) {
-        return p->pwm_max;
-    }
-    return (uint16_t)lrintf(pwm);
+    /* into [pwm_min, pwm_max]; a NaN gives pwm_min (fmaxf returns its other operand) */
+    return (uint16_t)lrintf(fminf(fmaxf(pwm, (float)p->pwm_min), (float)p->pwm_max));
 }
 
 float mixer_thrust(const mixer_params *p, uint16_t pwm)
