@@ -62,15 +62,13 @@ void nav_decode(const uint8_t frame[NAV_FRAME_SIZE], nav_frame *out)
     out->mag[2] = s16_at(frame, 28);
 }
 
-/* Drop the held bytes up to the next position that could start a frame.
- * Equivalent mutant: stopping earlier (e.g. `&&` -> `||` in the condition, at any 0x3A or 0x00)
- * changes nothing that can be observed, because every caller calls resync again while
- * bad_start() holds; the repeated calls end at the same position and skip the same bytes in
- * total (only the number of memmove calls grows). */
+/* Drop the held bytes before the next 0x3A (at least one byte). The callers repeat it while
+ * the buffer does not open with the size word 0x3A 0x00, so a 0x3A followed by anything else
+ * is dropped by the next call. */
 static void resync(nav_parser *p)
 {
     size_t i = 1;
-    while (i < p->len && !(p->buf[i] == NAV_SIZE_WORD && (i + 1 == p->len || p->buf[i + 1] == 0))) {
+    while (i < p->len && p->buf[i] != NAV_SIZE_WORD) {
         ++i;
     }
     p->skipped_bytes += (uint32_t)i;

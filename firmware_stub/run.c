@@ -59,9 +59,10 @@ static int apply_commands(const op_commands *ops, failsafe *fs, flight *fl)
     for (int i = 0; i < ops->count; ++i) {
         switch (ops->commands[i]) {
         case OP_ARM:
+            /* the flight is idle: every way of disarming leaves it so (d, l before the
+             * take-off, the end of a landing, no altitude on the ground) */
             if (failsafe_arm(fs)) {
                 fresh = 1;
-                flight_reset(fl);
                 fprintf(stderr, "asmc-firmware: armed\n");
             }
             break;
