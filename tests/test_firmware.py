@@ -1211,6 +1211,41 @@ def test_the_low_16_bits_of_the_status_are_the_controllers_own(host_firmware):
         assert status & quiet == 0, hex(status)
 
 
+def test_the_log_has_one_row_per_tick_in_the_documented_columns(host_firmware, tmp_path):
+    """README `--log`: one CSV line per tick, `tick, armed, status, z, phi, theta, psi, dz,
+    dphi, dtheta, dpsi, U1..U4, pwm1..pwm4`: over the sim HAL, the measurement columns are the
+    samples sent, and the rest what the tick wrote to the motors, disarmed and armed."""
+    rng = np.random.default_rng(3)
+    ref = np.r_[1.0, np.zeros(11)]
+    frames = [(np.r_[1.0, rng.uniform(-0.1, 0.1, 7)].round(6), ref, k >= 2) for k in range(6)]
+    data = b"".join(
+        struct.pack("<4sIII8d12d", b"ASMI", k, int(arm), 0, *y, *ref)
+        for k, (y, ref, arm) in enumerate(frames)
+    )
+    log = tmp_path / "log.csv"
+    proc = subprocess.run(
+        host_firmware.command("--hal", "sim", "--log", str(log)),
+        input=data,
+        capture_output=True,
+        check=True,
+    )
+    lines = log.read_text().splitlines()
+    names = ["tick", "armed", "status", "z", "phi", "theta", "psi", "dz", "dphi", "dtheta"]
+    names += ["dpsi", "U1", "U2", "U3", "U4", "pwm1", "pwm2", "pwm3", "pwm4"]
+    assert lines[0].split(",") == names and len(lines) == 1 + len(frames)
+    for k, line in enumerate(lines[1:]):
+        row = line.split(",")
+        assert len(row) == len(names)
+        _, tick, status, _, *rest = struct.unpack_from("<4sIII4d4H", proc.stdout, 56 * k)
+        assert int(row[0]) == tick == k
+        assert int(row[1]) == int(frames[k][2]) == int(bool(status & ARMED))
+        assert row[2] == f"0x{status:08x}"
+        assert [float(v) for v in row[3:11]] == list(frames[k][0])
+        assert [float(v) for v in row[11:15]] == pytest.approx(rest[:4], rel=1e-8, abs=0)
+        assert [int(v) for v in row[15:]] == list(rest[4:])
+    assert any(float(v) != 0 for v in lines[-1].split(",")[11:15])  # the controller ran
+
+
 def test_a_failed_write_to_the_motors_stops_the_loop_at_once(host_firmware):
     """run.c: when the HAL cannot write the motors' commands, the firmware stops with status 1
     at that tick (it cannot stop motors it cannot reach by flying on): one message, not one a
