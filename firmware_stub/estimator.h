@@ -27,7 +27,7 @@ typedef struct {
                                    FW_ACC_TILT_RAD from body z (a quadrotor's accelerometer
                                    points along its thrust in any steady flight) */
     float sonar_m;              /* the newest accepted sonar height, m */
-    int sonar_valid;            /* sonar_m holds one */
+    int sonar_valid;            /* 1 when sonar_m holds one, else 0 */
     unsigned sonar_age;         /* navboard frame periods since the last accepted echo */
     unsigned sonar_gated;       /* echoes rejected by the innovation gate, in total */
     float echo_m;               /* the newest echo in range, accepted by the gate or not, m */

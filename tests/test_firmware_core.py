@@ -406,6 +406,7 @@ def test_a_sonar_echo_beyond_the_gate_changes_nothing_and_ages(fw):
     e = calibrated(fw, ultrasound=0x8000 | one)
     h1 = (one - 880) * 0.00047
     assert e.z == pytest.approx(h1, abs=1e-6) and e.sonar_age == 0
+    assert e.sonar_valid == 1 and e.sonar_m == pytest.approx(h1, abs=1e-6)  # estimator.h: 1
     wrong = raw_frame(ffi, ultrasound=0x8000 | (880 + 638))  # 0.2999 m
     for k in range(1, 41):
         lib.estimator_update(e, wrong, DT)
@@ -438,11 +439,12 @@ def test_a_fresh_arm_reseeds_only_from_an_echo_of_the_last_100_frames(fw, frames
     e = calibrated(fw, ultrasound=0x8000 | one)
     for _ in range(frames):
         lib.estimator_update(e, raw_frame(ffi), DT)  # level, at rest, no new echo
-    e.z, e.dz = 0.5, 0.25  # an estimate left wrong
+    e.z, e.dz, e.sonar_m, e.sonar_valid = 0.5, 0.25, 0.0, 0  # an estimate left wrong
     lib.estimator_reseed_altitude(e)
     if reseeds:
-        assert (e.z, e.dz) == (pytest.approx((one - 880) * 0.00047, abs=1e-6), 0.0)
-        assert e.sonar_age == frames
+        h = (one - 880) * 0.00047
+        assert (e.z, e.dz) == (pytest.approx(h, abs=1e-6), 0.0)
+        assert (e.sonar_m, e.sonar_valid, e.sonar_age) == (pytest.approx(h, abs=1e-6), 1, frames)
     else:
         assert (e.z, e.dz) == (0.5, 0.25) and lib.failsafe_altitude_lost(e.sonar_age, e.z)
 
