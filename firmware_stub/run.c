@@ -77,9 +77,9 @@ static int apply_commands(const op_commands *ops, failsafe *fs, flight *fl)
             if (fl->phase == FLIGHT_CLIMB || fl->phase == FLIGHT_HOLD) {
                 flight_land(fl);
                 fprintf(stderr, "asmc-firmware: landing\n");
-            } else if (fs->armed) {   /* not flying yet: nothing to land */
+            } else if (fl->phase == FLIGHT_IDLE && fs->armed) {
+                /* not flying yet: nothing to land (a landing under way goes on) */
                 failsafe_disarm(fs);
-                flight_reset(fl);
                 fprintf(stderr, "asmc-firmware: disarmed (land before take-off)\n");
             }
             break;

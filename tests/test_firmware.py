@@ -825,6 +825,62 @@ def test_land_disarms_on_the_ground(fake, tmp_path):
     assert off == FLYING + 39  # the 40th tick below 0.10 m (README)
 
 
+def _log_rows(log):
+    return np.array(
+        [
+            [float.fromhex(x) if x.startswith("0x") else float(x) for x in line.split(",")]
+            for line in log.read_text().splitlines()[1:]
+        ]
+    )
+
+
+def test_a_re_arm_flies_exactly_as_the_first_arm_did(fake, tmp_path):
+    """README "Arm, disarm, land": a fresh arm re-initializes the controller, and `d` in any
+    phase ends the flight, so that an `a` after it takes off again from where the vehicle is.
+    At rest on the ground, the same samples every tick: the second take-off commands the
+    motors tick for tick as the first did."""
+    again = FLYING + 40
+    b = Boards(fake, operator={ARM_TICK: b"a", FLYING: b"d", again: b"a"})
+    log = tmp_path / "log.csv"
+    assert b.run(b"--ticks", str(again + 80).encode(), log=log) == 0
+    rows = _log_rows(log)
+    flying = np.flatnonzero(rows[:, 11] != 0)  # U1: the controller steps
+    first = flying[0]
+    second = flying[flying > FLYING][0]
+    assert first < FLYING < second < again + 5 and rows[second - 1, 1] in (0, 1)
+    assert np.array_equal(rows[first : first + 60, 11:], rows[second : second + 60, 11:])
+    assert rows[first + 59, 11] != rows[first, 11]  # the commands changed along the climb
+
+
+def test_a_second_l_during_the_landing_keeps_landing(fake, tmp_path):
+    """README: `l` before the climb has started disarms at once; once the vehicle flies, `l`
+    starts the landing, and a second `l` on the way down changes nothing: armed, landing, the
+    controller commanding the motors (a cut would drop the vehicle)."""
+    half = dict(acc=LEVEL["acc"], ultrasound=0x8000 | (880 + 1064))  # 0.50 m: not the ground
+    b = Boards(
+        fake,
+        frame=lambda k: nav_bytes(k & 0xFFFF, **half),
+        operator={ARM_TICK: b"a", FLYING: b"l", FLYING + 20: b"l"},
+    )
+    log = tmp_path / "log.csv"
+    assert b.run(b"--ticks", str(FLYING + 80).encode(), log=log) == 0
+    rows = _log_rows(log)
+    status = rows[:, 2].astype(int)
+    landing = 1 << 24  # README "Other status bits"
+    assert not status[FLYING - 5] & landing and status[FLYING + 10] & landing
+    assert np.all(status[FLYING + 10 :] & ARMED) and np.all(status[FLYING + 10 :] & landing)
+    assert np.all(rows[FLYING + 10 :, 11] != 0)  # U1: the controller steps every tick
+
+
+@pytest.mark.parametrize("what", ["write", "read"])
+def test_a_device_error_in_flight_stops_the_firmware_with_status_1(fake, what):
+    """README: exit 1 on a failed read or write; the firmware stops at that tick."""
+    b = _FailingBoards(fake, what, FLYING, operator={ARM_TICK: b"a"})
+    assert b.run(b"--ticks", str(FLYING + 100).encode()) == 1
+    assert FLYING <= len(b.packets) < FLYING + 5
+    assert b.pwm()[FLYING - 2].min() > 0
+
+
 def test_stop_sends_zero_and_exits_0(fake):
     b = Boards(fake, operator={ARM_TICK: b"a"}, stop_at=FLYING)
     assert b.run() == 0
