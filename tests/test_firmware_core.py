@@ -178,6 +178,20 @@ def test_garbage_and_a_bad_frame_are_counted_exactly(fw):
     assert p.skipped_bytes == skipped
 
 
+def test_a_byte_that_cannot_open_a_frame_is_dropped_as_it_comes(fw):
+    """ardrone2.md: every frame opens with 0x3A 0x00. A byte other than 0x3A is skipped (and
+    counted) on arrival, without waiting for the next; a 0x3A is held until the byte after it
+    shows whether it opens a frame."""
+    ffi, lib = fw
+    p, used, fr = ffi.new("nav_parser *"), ffi.new("size_t *"), ffi.new("nav_frame *")
+    lib.nav_parser_init(p)
+    for k, (byte, skipped, held) in enumerate(
+        [(0x00, 1, 0), (0x55, 2, 0), (0x3A, 2, 1), (0x01, 4, 0), (0x3A, 4, 1), (0x00, 4, 2)]
+    ):
+        assert lib.nav_parser_feed(p, bytes([byte]), 1, used, fr) == 0 and used[0] == 1
+        assert (p.skipped_bytes, p.len) == (skipped, held), k
+
+
 def test_a_stray_0x3a_before_a_frame_costs_one_byte_whatever_the_buffer_held(fw):
     """ardrone2.md: a frame opens with the size word 0x3A 0x00. A lone 0x3A just before a frame
     (0x3A 0x3A 0x00 ...) is skipped, and the frame is read: the parser decides on the bytes it
