@@ -881,6 +881,17 @@ def test_a_device_error_in_flight_stops_the_firmware_with_status_1(fake, what):
     assert b.pwm()[FLYING - 2].min() > 0
 
 
+def test_a_run_starts_disarmed_whatever_ran_before_it(fake, tmp_path):
+    """README "Arm, disarm, land": only `a` arms. A run that follows one stopped while flying
+    (the same process, the same stack) starts disarmed, never turns a motor, and takes off
+    only after its own `a`."""
+    assert Boards(fake, operator={ARM_TICK: b"a"}, stop_at=FLYING).run() == 0
+    log = tmp_path / "log.csv"
+    assert Boards(fake).run(b"--ticks", str(FLYING).encode(), log=log) == 0
+    status, pwm = _status(log)
+    assert not (status & ARMED).any() and not pwm.any()
+
+
 def test_stop_sends_zero_and_exits_0(fake):
     b = Boards(fake, operator={ARM_TICK: b"a"}, stop_at=FLYING)
     assert b.run() == 0
