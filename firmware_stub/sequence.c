@@ -1,5 +1,6 @@
 #include "sequence.h"
 
+#include <math.h>
 #include <string.h>
 
 #include "fw_config.h"
@@ -58,7 +59,7 @@ void op_parse(op_parser *p, const uint8_t *bytes, size_t n, op_commands *out)
             if (p->len == 0) {
                 p->first = b;
             }
-            p->len = p->len < 0xFFFFu ? p->len + 1 : p->len;
+            ++p->len;
         }
     }
 }
@@ -70,27 +71,18 @@ void flight_init(flight *f, double target_m, double dt)
     f->dt = dt;
 }
 
-/* The counters are cleared so that the struct of an idle flight reads plainly. */
 void flight_reset(flight *f)
 {
     f->phase = FLIGHT_IDLE;
-    /* mutation: equivalent (statement, constant): flight_step reads the counter only in
-     * FLIGHT_LAND, reached only through flight_start and flight_land, which both zero it */
-    f->ground_ticks = 0;
-    /* mutation: equivalent (statement, constant): as ground_ticks above */
-    f->floor_ticks = 0;
 }
 
+/* The climb starts from the measured altitude; from at or above the target its first step
+ * holds the target. The landing's counters are zeroed by flight_land, the only way into it. */
 void flight_start(flight *f, double z, double psi)
 {
-    /* mutation: equivalent (comparison): at z == target a climb that starts there is clamped
-     * to the hold, at the target with a rate of 0, on its first step */
-    f->phase = z < f->target ? FLIGHT_CLIMB : FLIGHT_HOLD;
-    /* mutation: equivalent (comparison): at z == target both branches give the target */
-    f->z_ref = z < f->target ? z : f->target;
+    f->phase = FLIGHT_CLIMB;
+    f->z_ref = fmin(z, f->target);
     f->psi_ref = psi;
-    f->ground_ticks = 0;
-    f->floor_ticks = 0;
 }
 
 void flight_land(flight *f)

@@ -36,7 +36,7 @@ typedef struct {
 
 /* The token being read, across ticks. */
 typedef struct {
-    unsigned len;       /* bytes in it so far (saturating), `d` excluded */
+    uint64_t len;       /* bytes in it so far, `d` excluded (64 bits: no input wraps it) */
     uint8_t first;
     int had_d;          /* a `d` was in it: it disarmed, and is nothing else */
 } op_parser;
