@@ -717,7 +717,9 @@ FLYING = CALIBRATION + 60
 @pytest.mark.parametrize(
     "fault", ["silence", "frozen", "garbage", "checksum", "cutout", "on its side"]
 )
-def test_faults_stop_the_motors_within_10_ticks_latched_until_d_then_a(fake, tmp_path, fault):
+def test_faults_stop_the_motors_within_10_ticks_latched_until_d_then_a(
+    fake, tmp_path, capfd, fault
+):
     at = FLYING + 20  # frame index (= tick, both at 200 Hz) where the fault begins
     until = at + 40
 
@@ -748,6 +750,14 @@ def test_faults_stop_the_motors_within_10_ticks_latched_until_d_then_a(fake, tmp
     assert not pwm[at + 10 : until + 21].any()  # 0 within 10 ticks, latched
     assert status[until + 10] & ARMED  # still armed: a plain a won't do
     assert pwm[until + 40].min() > 0  # d then a: flying again
+    # one line on stderr for each tick that latched a new fault, naming the faults latched
+    faults = status & 0x006E0000
+    new = [k for k in range(1, len(status)) if faults[k] & ~faults[k - 1] and status[k] & ARMED]
+    lines = [ln for ln in capfd.readouterr().err.splitlines() if "motors stopped" in ln]
+    assert new and lines == [
+        f"asmc-firmware: tick {k}: fault 0x{faults[k]:08x}, motors stopped until d then a"
+        for k in new
+    ]
     if fault == "cutout":  # the re-arm reset the flip-flop: 175 low, then high
         rearm = [e[1:4] for e in b.events if e[0] > b.packets[until + 20][0]]
         i = rearm.index(("write", CUTOUT_RESET, 0))
