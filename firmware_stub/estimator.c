@@ -46,7 +46,10 @@ int estimator_update(estimator *e, const nav_frame *f, float dt)
     if (echo) {
         e->echo_m = nav_sonar_height(f->ultrasound);
         e->echo_age = 0;
-    } else if (e->echo_age < 0xFFFF0000u) {
+    } else if (e->echo_age < 0xFFFF0000u) {   /* mutation: equivalent (comparison, constant):
+                                                * where the count saturates, far above the
+                                                * FW_SONAR_LOST_FRAMES it is compared with,
+                                                * only keeps it from wrapping */
         e->echo_age++;
     }
     if (e->calibrated < FW_CALIBRATION_SAMPLES) {
@@ -93,6 +96,8 @@ int estimator_update(estimator *e, const nav_frame *f, float dt)
     e->dz += dt * az;
     /* frames since the last accepted echo, counted in navboard periods (saturating) */
     unsigned periods = (unsigned)(dt / FW_NAV_PERIOD_S + 0.5f);
+    /* mutation: equivalent (comparison, constant): as echo_age above, the bound only keeps
+     * the count from wrapping */
     e->sonar_age = e->sonar_age > 0xFFFF0000u ? e->sonar_age : e->sonar_age + periods;
     if (echo) {
         float h = nav_sonar_height(f->ultrasound);

@@ -477,6 +477,10 @@ def test_no_echo_yet_counts_as_lost(fw):
     e = ffi.new("estimator *")
     lib.estimator_init(e)
     assert lib.failsafe_altitude_lost(e.sonar_age, 0.0)
+    for _ in range(10):  # an arm 10 frames into the calibration, no echo yet: nothing to use
+        lib.estimator_update(e, raw_frame(ffi), DT)
+    lib.estimator_reseed_altitude(e)
+    assert not e.sonar_valid and lib.failsafe_altitude_lost(e.sonar_age, e.z)
 
 
 @pytest.mark.parametrize(
