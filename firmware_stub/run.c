@@ -1,5 +1,6 @@
 #include "run.h"
 
+#include <stdbool.h>
 #include <string.h>
 
 #include "airframe.h"
@@ -140,7 +141,7 @@ int fw_run(hal *h, const hal_devices *d, const fw_options *o)
         hal_outputs out;
         double r[FW_N_REFERENCE];
         uint32_t faults = 0;
-        int fly = 1;
+        bool fly = true;   /* the sim HAL: its frames say when to fly */
         memset(&in, 0, sizeof in);
         memset(&out, 0, sizeof out);
         rc = h->read(h, &in);
@@ -163,7 +164,8 @@ int fw_run(hal *h, const hal_devices *d, const fw_options *o)
                     break;
                 }
             }
-            int alt_lost = in.ready && failsafe_altitude_lost(in.sonar_age, in.y[0]);
+            /* read only once ready: the take-off waits for it, and a flight follows it */
+            int alt_lost = failsafe_altitude_lost(in.sonar_age, in.y[0]);
             /* the take-off waits one tick after a fresh arm: the HAL re-seeds the altitude then */
             if (fs.armed && !fresh && in.ready && fs.faults == 0 && fl.phase == FLIGHT_IDLE) {
                 if (alt_lost) {   /* no trusted altitude on the ground: do not take off */
@@ -182,12 +184,11 @@ int fw_run(hal *h, const hal_devices *d, const fw_options *o)
             memset(r, 0, sizeof r);
             fly = fl.phase != FLIGHT_IDLE;
             if (fly && flight_step(&fl, in.sonar_valid, in.sonar_m, r)) {
-                failsafe_disarm(&fs);
-                fly = 0;
+                failsafe_disarm(&fs);   /* disarmed: neither steps nor mixes below */
                 fprintf(stderr, "asmc-firmware: landed, disarmed\n");
             }
-            faults |= failsafe_sensor_faults(in.stale_ticks, in.y[1], in.y[2],
-                                             in.ready ? in.acc_tilt_frames : 0u);
+            /* the estimator counts tilted frames only once calibrated: 0 until ready */
+            faults |= failsafe_sensor_faults(in.stale_ticks, in.y[1], in.y[2], in.acc_tilt_frames);
         }
         faults |= in.faults;
         if (!failsafe_all_finite(in.y, FW_N_MEASUREMENT) || !failsafe_all_finite(r, FW_N_REFERENCE)) {

@@ -411,6 +411,8 @@ def test_motors_turn_only_when_armed_and_stop_on_a_non_finite_sample(host_firmwa
         assert status & ARMED and u[0] > 0 and pwm.min() > 0
     for status, _u, pwm in out[6:10]:  # NaN: stopped, latched
         assert status & NONFINITE and not pwm.any()
+    status, u, pwm = out[10]  # disarmed after a flight: nothing left of it
+    assert status & ARMED == 0 and not u.any() and not pwm.any()
     status, u, pwm = out[11]  # disarm and re-arm clears it
     assert status & NONFINITE == 0 and pwm.min() > 0
 
