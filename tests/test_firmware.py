@@ -904,6 +904,44 @@ def test_a_run_starts_disarmed_whatever_ran_before_it(fake, tmp_path):
     assert not (status & ARMED).any() and not pwm.any()
 
 
+class _StopDuringInit(Boards):
+    """A stop signal while the motor board's cut-out flip-flop is held in reset (175 low)."""
+
+    def on_gpio(self, op, pin, value):
+        if op == 2 and pin == CUTOUT_RESET and value == 0 and not self.packets:
+            self.lib.fake_request_stop()
+        return super().on_gpio(op, pin, value)
+
+
+@pytest.mark.parametrize("args", [(), (b"--motor-test",)])
+def test_a_stop_during_the_start_up_exits_0_without_turning_a_motor(fake, args):
+    """README: exit 0 on SIGTERM/SIGINT/...; one that comes during the motor board's init is a
+    stop like any other, not a device error."""
+    b = _StopDuringInit(fake, operator={ARM_TICK: b"a"})
+    assert b.run(*args) == 0
+    assert not b.pwm().any()
+
+
+def test_no_accepted_echo_for_100_frames_in_flight_lands_instead_of_cutting(fake, tmp_path):
+    """README "Altitude failsafe": 100 frames without an accepted sonar echo start the landing
+    (the ramp of `l`, armed, the controller flying it), not a motor cut."""
+    lost = FLYING + 20
+
+    def frame(k):  # the echo stops coming (bit 15 clear: no new echo) at frame `lost`
+        word = LEVEL["ultrasound"] & (0x7FFF if k >= lost else 0xFFFF)
+        return nav_bytes(k & 0xFFFF, acc=LEVEL["acc"], ultrasound=word)
+
+    b = Boards(fake, frame=frame, operator={ARM_TICK: b"a"})
+    log = tmp_path / "log.csv"
+    assert b.run(b"--ticks", str(lost + 130).encode(), log=log) == 0
+    rows = _log_rows(log)
+    status = rows[:, 2].astype(int)
+    landing = 1 << 24  # README "Other status bits"
+    assert not (status[: lost + 95] & landing).any()
+    assert np.all(status[lost + 105 :] & landing) and np.all(status[lost + 105 :] & ARMED)
+    assert np.all(rows[lost + 105 :, 11] != 0)  # U1: the controller flies the landing
+
+
 def test_stop_sends_zero_and_exits_0(fake):
     b = Boards(fake, operator={ARM_TICK: b"a"}, stop_at=FLYING)
     assert b.run() == 0
