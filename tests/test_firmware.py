@@ -942,6 +942,33 @@ def test_no_accepted_echo_for_100_frames_in_flight_lands_instead_of_cutting(fake
     assert np.all(rows[lost + 105 :, 11] != 0)  # U1: the controller flies the landing
 
 
+def test_an_altitude_estimate_above_2_2_m_lands_at_once(fake, tmp_path):
+    """README "Altitude failsafe": an estimate above the sonar's 2.2 m starts the landing,
+    without waiting for 100 frames without an echo. The vehicle accelerates up at 2 g from
+    the ground (raw z + 1024 counts, 512 per g), its sonar following it until 2.2 m."""
+    up = FLYING + 20
+    a, dt = 2 * 9.80665, 0.005
+
+    def height(k):
+        return 0.5 * a * (max(k - up, 0) * dt) ** 2
+
+    def frame(k):
+        acc = (2048, 2048, 2560 + (1024 if k >= up else 0))
+        counts = 880 + round(height(k) / 0.00047)
+        return nav_bytes(k & 0xFFFF, acc=acc, ultrasound=0x8000 | min(counts, 0x7FFF))
+
+    b = Boards(fake, frame=frame, operator={ARM_TICK: b"a"})
+    log = tmp_path / "log.csv"
+    assert b.run(b"--ticks", str(up + 140).encode(), log=log) == 0
+    rows = _log_rows(log)
+    status = rows[:, 2].astype(int)
+    landing = 1 << 24  # README "Other status bits"
+    above = next(k for k in range(up, len(rows)) if rows[k, 3] > 2.2)  # the estimate, z
+    assert height(above) == pytest.approx(2.2, abs=0.3)
+    started = next(k for k in range(up, len(rows)) if status[k] & landing)
+    assert above <= started <= above + 2 and status[started] & ARMED
+
+
 def test_stop_sends_zero_and_exits_0(fake):
     b = Boards(fake, operator={ARM_TICK: b"a"}, stop_at=FLYING)
     assert b.run() == 0
