@@ -859,7 +859,9 @@ def test_a_re_arm_flies_exactly_as_the_first_arm_did(fake, tmp_path):
     flying = np.flatnonzero(rows[:, 11] != 0)  # U1: the controller steps
     first = flying[0]
     second = flying[flying > FLYING][0]
-    assert first < FLYING < second < again + 5 and rows[second - 1, 1] in (0, 1)
+    assert first < FLYING < second < again + 5
+    # README: the take-off starts on the tick after the arm
+    assert (rows[second - 2, 1], rows[second - 1, 1]) == (0, 1)
     assert np.array_equal(rows[first : first + 60, 11:], rows[second : second + 60, 11:])
     assert rows[first + 59, 11] != rows[first, 11]  # the commands changed along the climb
 
@@ -967,6 +969,34 @@ def test_an_altitude_estimate_above_2_2_m_lands_at_once(fake, tmp_path):
     assert height(above) == pytest.approx(2.2, abs=0.3)
     started = next(k for k in range(up, len(rows)) if status[k] & landing)
     assert above <= started <= above + 2 and status[started] & ARMED
+
+
+def test_the_take_off_climbs_from_the_measured_altitude_and_heading(fake, tmp_path):
+    """sequence.h: the climb ramps from the measured altitude at 0.5 m/s, level, with the
+    heading measured at that moment. At rest 0.5 m up, turned by a yaw rate after the
+    calibration: the first tick that flies commands what CasADi's evaluation of the law gives,
+    from its initial state, for the logged measurement and the reference (z + 0.5 m/s * dt,
+    level, the measured psi, climbing at 0.5 m/s)."""
+    half = 0x8000 | (880 + 1064)  # 0.50 m
+    turn = range(CALIBRATION + 5, CALIBRATION + 45)
+
+    def frame(k):
+        gyro = (0, 0, 400 if k in turn else 0)  # 24 deg/s about raw z for 0.2 s
+        return nav_bytes(k & 0xFFFF, acc=LEVEL["acc"], gyro=gyro, ultrasound=half)
+
+    b = Boards(fake, frame=frame, operator={FLYING: b"a"})
+    log = tmp_path / "log.csv"
+    assert b.run(b"--ticks", str(FLYING + 10).encode(), log=log) == 0
+    rows = _log_rows(log)
+    k = next(i for i in range(len(rows)) if rows[i, 11] != 0)
+    y = rows[k, 3:11]
+    assert y[0] == pytest.approx(0.5, abs=0.01) and abs(y[3]) > 0.05  # up, and turned
+    cfg = laws.load_config(shipped_config_path("ardrone2"))
+    prog = laws.build(cfg)
+    ref = np.r_[y[0] + 0.5 * cfg.sample_time, 0.0, 0.0, y[3], 0.5, np.zeros(7)]
+    law = prog.function()
+    expected = np.array(law(y, ref, prog.initial_state(), prog.parameter_values())[0]).ravel()
+    assert rows[k, 11:15] == pytest.approx(expected, rel=1e-5)
 
 
 def test_stop_sends_zero_and_exits_0(fake):
