@@ -1383,6 +1383,11 @@ def test_the_low_16_bits_of_the_status_are_the_controllers_own(host_firmware):
     for status, _, _ in out:
         assert status & ARMED and status & 0xFFFF & ~defined == 0, hex(status)
         assert status & quiet == 0, hex(status)
+    # a sample tilted past the law's floor (cos phi cos theta = 0.07): the law clamps and says
+    # so, and the firmware passes its bit on
+    tilted = np.r_[1.0, 1.5, np.zeros(6)]
+    status, u, _ = _sim_session(host_firmware, [(tilted, far, True)])[0]
+    assert status & 0xFFFF == STATUS_BITS["TILT_FLOOR"][0], hex(status)
 
 
 def test_the_log_has_one_row_per_tick_in_the_documented_columns(host_firmware, tmp_path):
