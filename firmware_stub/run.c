@@ -229,6 +229,8 @@ int fw_run(hal *h, const hal_devices *d, const fw_options *o)
         out.status |= fs.faults | (fs.armed ? FW_STATUS_ARMED : 0u)
                       | (in.ready ? 0u : FW_STATUS_CALIBRATING)
                       | (fl.phase == FLIGHT_LAND ? FW_STATUS_LANDING : 0u);
+        /* mutation: equivalent (statement): only the sim HAL sends the count, and it is not
+         * paced (its input paces it): loop_wait never runs, the count stays 0 */
         out.overruns = loop.overruns;
         if (h->write(h, &out) < 0) {
             fprintf(stderr, "asmc-firmware: writing to the motors failed\n");

@@ -16,7 +16,7 @@ from firmware_cdef import proto_cdef
 
 from conftest import run_cli
 
-STALE, NONFINITE, ARMED = 1 << 17, 1 << 18, 1 << 16
+STALE, NONFINITE, ARMED, SATURATED = 1 << 17, 1 << 18, 1 << 16, 1 << 20
 
 
 @pytest.fixture(scope="module")
@@ -1380,6 +1380,7 @@ def test_the_low_16_bits_of_the_status_are_the_controllers_own(host_firmware):
     level, far = np.r_[1.0, np.zeros(7)], np.r_[31.0, np.zeros(11)]
     out = _sim_session(host_firmware, [(level, far, True)] * 4)
     assert any(u[0] > 0 for _, u, _ in out)  # the controller ran
+    assert all(status & SATURATED for status, _, _ in out)  # README: 20, the mixer saturated
     for status, _, _ in out:
         assert status & ARMED and status & 0xFFFF & ~defined == 0, hex(status)
         assert status & quiet == 0, hex(status)
@@ -1452,6 +1453,9 @@ def test_each_measurement_and_reference_reaches_the_controller_in_its_own_place(
     ref = np.array([1.1, -0.06, 0.05, -0.1, 0.2, 0.03, -0.04, 0.01, 0.3, -0.2, 0.15, 0.08])
     law = prog.function()
     expected = np.array(law(y, ref, prog.initial_state(), prog.parameter_values())[0]).ravel()
-    status, u, _ = _sim_session(host_firmware, [(y, ref, True)])[0]
+    out = _sim_session(host_firmware, [(y, ref, True)] * 3 + [(y, ref, False), (y, ref, True)])
+    status, u, _ = out[0]
     assert status & ARMED
     assert u == pytest.approx(expected, rel=1e-5)
+    # the law's state moves on from tick to tick; a fresh arm starts it again from the start
+    assert not np.array_equal(out[2][1], u) and np.array_equal(out[4][1], u)
