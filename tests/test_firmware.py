@@ -999,6 +999,37 @@ def test_the_take_off_climbs_from_the_measured_altitude_and_heading(fake, tmp_pa
     assert rows[k, 11:15] == pytest.approx(expected, rel=1e-5)
 
 
+def test_a_log_that_cannot_be_opened_exits_2_with_one_line(fake, tmp_path, capfd):
+    """README: exit 2 and one line when `--log` cannot be opened; no motor turns."""
+    b = Boards(fake, operator={ARM_TICK: b"a"})
+    assert b.run(b"--ticks", b"50", log=tmp_path / "missing" / "log.csv") == 2
+    err = [ln for ln in capfd.readouterr().err.splitlines() if "--log" in ln]
+    assert len(err) == 1 and "cannot open it" in err[0] and not b.pwm().any()
+
+
+class _LogTakenAway(Boards):
+    """The log's path turns into a directory once the firmware holds the lock (as it opens
+    its devices): the log is opened, and truncated, only then."""
+
+    def __init__(self, fake, log, **kw):
+        super().__init__(fake, **kw)
+        self.log = log
+
+    def on_open(self, path):
+        if self.log.is_file():
+            self.log.unlink()
+            self.log.mkdir()
+        return super().on_open(path)
+
+
+def test_a_log_that_cannot_be_opened_once_the_lock_is_held_exits_2(fake, tmp_path, capfd):
+    log = tmp_path / "log.csv"
+    b = _LogTakenAway(fake, log, operator={ARM_TICK: b"a"})
+    assert b.run(b"--ticks", b"50", log=log) == 2
+    err = [ln for ln in capfd.readouterr().err.splitlines() if "--log" in ln]
+    assert len(err) == 1 and "cannot open it" in err[0] and not b.pwm().any()
+
+
 def test_stop_sends_zero_and_exits_0(fake):
     b = Boards(fake, operator={ARM_TICK: b"a"}, stop_at=FLYING)
     assert b.run() == 0
