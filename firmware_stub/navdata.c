@@ -116,13 +116,17 @@ void nav_seq_init(nav_seq *s)
 unsigned nav_seq_advance(nav_seq *s, uint16_t seq)
 {
     uint16_t gap = (uint16_t)(seq - s->last);   /* modulo 2^16: 65535 -> 0 is a gap of 1 */
-    if (s->have && gap == 0) {
+    if (!s->have) {   /* the first frame: one period */
+        s->have = 1;
+        s->last = seq;
+        return 1u;
+    }
+    if (gap == 0) {
         s->repeats++;
         return 0;
     }
-    s->have = 1;
     s->last = seq;
-    return gap >= 1 && gap <= NAV_MAX_GAP ? gap : 1u;
+    return gap <= NAV_MAX_GAP ? gap : 1u;
 }
 
 float nav_sonar_height(uint16_t ultrasound)

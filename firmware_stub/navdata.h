@@ -78,7 +78,7 @@ void nav_seq_init(nav_seq *s);
 
 /* 0 if the frame repeats the previous sequence number (drop it); else the number of frame
  * periods since the previous fresh frame (1 normally, more when frames were lost; 1 after a
- * jump back or of more than 16). */
+ * jump back or of more than 16; 1 for the first frame). */
 unsigned nav_seq_advance(nav_seq *s, uint16_t seq);
 
 /* Sonar height (m) of an ultrasound word, by Paparazzi's conversion. */

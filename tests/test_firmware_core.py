@@ -216,13 +216,14 @@ def test_sequence_gaps_count_frame_periods_up_to_16(fw):
     ffi, lib = fw
     s = ffi.new("nav_seq *")
     lib.nav_seq_init(s)
-    lib.nav_seq_advance(s, 10)  # the first frame (its count is not used: it
-    #                                              falls in the calibration)
-    got = [lib.nav_seq_advance(s, q) for q in (11, 27, 44, 44, 43, 65535, 3)]
-    # +1; +16 kept; +17 is too long a gap: 1; repeat 0; a jump back 1; 65535 is a jump forward
-    # of 65492: 1; 65535 -> 3 is a wrapped gap of 4
-    assert got == [1, 16, 1, 0, 1, 1, 4]
+    got = [lib.nav_seq_advance(s, q) for q in (10, 11, 27, 44, 44, 43, 65535, 3)]
+    # the first frame: 1; +1; +16 kept; +17 is too long a gap: 1; repeat 0; a jump back 1;
+    # 65535 is a jump forward of 65492: 1; 65535 -> 3 is a wrapped gap of 4
+    assert got == [1, 1, 16, 1, 0, 1, 1, 4]
     assert s.repeats == 1
+    for first in (0, 9, 40):  # whatever its number, the first frame is one period
+        lib.nav_seq_init(s)
+        assert lib.nav_seq_advance(s, first) == 1 and s.repeats == 0
 
 
 def test_sonar_range_limit_and_zero(fw):
