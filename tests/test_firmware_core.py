@@ -676,13 +676,24 @@ def test_at_most_8_commands_a_tick_and_the_rest_reported(fw):
 
 
 @pytest.mark.parametrize(
-    "text", [b"aaaaaaaad", b"a a a a a a a a a a d", b"d", b"ad\n", b"a\nd", b"disarm\n", b"land\n"]
+    "text, ignored",
+    [
+        (b"aaaaaaaad", 0),
+        (b"a a a a a a a a a a d", 2),  # the 9th and 10th `a` found the list full
+        (b"d", 0),
+        (b"ad\n", 0),
+        (b"a\nd", 0),
+        (b"disarm\n", 0),
+        (b"land\n", 0),
+        (b"dx\n", 0),
+    ],
 )
-def test_a_d_anywhere_disarms_and_is_never_dropped(fw, text):
+def test_a_d_anywhere_disarms_and_is_never_dropped(fw, text, ignored):
     """README "Operator": a `d` byte disarms at once, whatever comes before it in the read; it
-    is the last command of the tick, so nothing after the list's 8 places can drop it."""
-    cmds, _ = _ops(fw, text)
-    assert cmds == b"d"
+    is the last command of the tick, so nothing after the list's 8 places can drop it. A
+    token holding a `d` is a disarm and nothing else: it is not counted as ignored."""
+    cmds, ops = _ops(fw, text)
+    assert cmds == b"d" and ops.ignored == ignored
 
 
 @pytest.mark.parametrize(
