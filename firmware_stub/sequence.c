@@ -33,13 +33,12 @@ static void push(op_commands *out, char c)
 
 void op_end_of_input(op_parser *p, op_commands *out)
 {
-    if (p->len == 1 && !p->had_d && (p->first == OP_ARM || p->first == OP_LAND)) {
+    if (p->len == 1 && (p->first == OP_ARM || p->first == OP_LAND)) {
         push(out, (char)p->first);
-    } else if (p->len > 0 && !p->had_d) {
+    } else if (p->len > 0 && p->first != OP_DISARM) {   /* a token that held a `d` disarmed */
         ignore(out, p->first);
     }
     p->len = 0;
-    p->had_d = 0;
 }
 
 void op_parse(op_parser *p, const uint8_t *bytes, size_t n, op_commands *out)
@@ -51,8 +50,8 @@ void op_parse(op_parser *p, const uint8_t *bytes, size_t n, op_commands *out)
              * the disarm is never the command that finds the list full */
             out->count = 0;
             out->commands[out->count++] = OP_DISARM;
-            /* mutation: equivalent (constant, sign): had_d is read only as a truth value */
-            p->had_d = 1;
+            p->first = OP_DISARM;   /* the token is a disarm now, whatever it held before */
+            ++p->len;
         } else if (b == ' ' || b == '\n' || b == '\r') {
             op_end_of_input(p, out);
         } else {

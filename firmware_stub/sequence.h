@@ -36,9 +36,8 @@ typedef struct {
 
 /* The token being read, across ticks. */
 typedef struct {
-    uint64_t len;       /* bytes in it so far, `d` excluded (64 bits: no input wraps it) */
-    uint8_t first;
-    int had_d;          /* a `d` was in it: it disarmed, and is nothing else */
+    uint64_t len;       /* bytes in it so far (64 bits: no input wraps it) */
+    uint8_t first;      /* its first byte; `d` once one came: it disarmed, and is nothing else */
 } op_parser;
 
 void op_parser_init(op_parser *p);
