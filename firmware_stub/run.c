@@ -284,8 +284,7 @@ int fw_motor_test(hal *h, const hal_devices *d)
         unsigned m = tick / FW_MOTOR_TEST_TICKS;   /* 4: the final tick, all at 0 */
         if (m < 4) {
             out.pwm[m] = FW_MOTOR_TEST_PWM;
-        }
-        out.tick = tick;
+        }   /* (no tick number: only the sim HAL sends one, and it cannot run the test) */
         if (h->write(h, &out) < 0) {
             status = 1;
             break;
