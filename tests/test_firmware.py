@@ -1046,6 +1046,14 @@ def test_motor_test_turns_each_board_motor_in_turn(fake):
         assert np.all(seg[:, m] == 50) and not np.delete(seg, m, axis=1).any()
 
 
+def test_a_stop_during_the_motor_test_ends_it_with_zeros_and_status_0(fake):
+    """README: a stop signal ends with a zero speed packet and exit 0, in the motor test too."""
+    b = Boards(fake, stop_at=300)
+    assert b.run(b"--motor-test") == 0
+    pwm = b.pwm()
+    assert 300 <= len(pwm) < 305 and pwm[299, 1] == 50 and not pwm[-1].any()
+
+
 def test_a_cut_out_during_the_motor_test_stops_it_with_status_1(fake, capfd):
     """README: a cut-out (GPIO 176, a blocked motor) ends the motor test at once, the motors
     sent zeros, exit 1 with one line, like a device error."""
