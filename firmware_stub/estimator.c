@@ -25,7 +25,7 @@ void estimator_reseed_altitude(estimator *e)
     e->dz = 0.0f;
     e->sonar_m = e->echo_m;
     e->sonar_valid = 1;
-    e->sonar_age = e->echo_age;
+    e->sonar_age = (unsigned)e->echo_age;   /* below FW_SONAR_LOST_FRAMES here */
 }
 
 void estimator_body(const estimator *e, const nav_frame *f, float rates[3], float acc[3])
@@ -46,11 +46,8 @@ int estimator_update(estimator *e, const nav_frame *f, float dt)
     if (echo) {
         e->echo_m = nav_sonar_height(f->ultrasound);
         e->echo_age = 0;
-    } else if (e->echo_age < 0xFFFF0000u) {   /* mutation: equivalent (comparison, constant):
-                                                * where the count saturates, far above the
-                                                * FW_SONAR_LOST_FRAMES it is compared with,
-                                                * only keeps it from wrapping */
-        e->echo_age++;
+    } else {
+        e->echo_age++;   /* 64 bits: no flight wraps it */
     }
     if (e->calibrated < FW_CALIBRATION_SAMPLES) {
         if (echo) {
@@ -96,8 +93,8 @@ int estimator_update(estimator *e, const nav_frame *f, float dt)
     e->dz += dt * az;
     /* frames since the last accepted echo, counted in navboard periods (saturating) */
     unsigned periods = (unsigned)(dt / FW_NAV_PERIOD_S + 0.5f);
-    /* mutation: equivalent (comparison, constant): as echo_age above, the bound only keeps
-     * the count from wrapping */
+    /* mutation: equivalent (comparison, constant): where the count saturates, far above the
+     * FW_SONAR_LOST_FRAMES it is compared with, only keeps it from wrapping */
     e->sonar_age = e->sonar_age > 0xFFFF0000u ? e->sonar_age : e->sonar_age + periods;
     if (echo) {
         float h = nav_sonar_height(f->ultrasound);

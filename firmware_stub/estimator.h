@@ -31,7 +31,7 @@ typedef struct {
     unsigned sonar_age;         /* navboard frame periods since the last accepted echo */
     unsigned sonar_gated;       /* echoes rejected by the innovation gate, in total */
     float echo_m;               /* the newest echo in range, accepted by the gate or not, m */
-    unsigned echo_age;          /* frames since it came */
+    uint64_t echo_age;          /* frames since it came */
 } estimator;
 
 void estimator_init(estimator *e);
