@@ -3,6 +3,7 @@ host and driven from here: against hand-computed bit patterns, frames built inde
 Python, and physical invariants."""
 
 import math
+import re
 import struct
 import subprocess
 
@@ -821,7 +822,7 @@ def test_echo_a_arms_and_stays_armed(fake, tmp_path, text):
     assert pwm[-1].min() > 0, [(i, hex(x)) for i, x in enumerate(status) if i < 30 or i % 20 == 0]
 
 
-def test_land_disarms_on_the_ground(fake, tmp_path):
+def test_land_disarms_on_the_ground(fake, tmp_path, capfd):
     ground = dict(acc=LEVEL["acc"], ultrasound=0x8000 | (880 + 100))  # 4.7 cm
     b = Boards(
         fake,
@@ -835,6 +836,16 @@ def test_land_disarms_on_the_ground(fake, tmp_path):
     assert not status[-1] & ARMED and not pwm[-1].any()
     off = next(i for i in range(FLYING, len(status)) if not status[i] & ARMED)
     assert off == FLYING + 39  # the 40th tick below 0.10 m (README)
+    assert _said(capfd) == [
+        "asmc-firmware: armed",
+        "asmc-firmware: landing",
+        "asmc-firmware: landed, disarmed",
+    ]
+
+
+def _said(capfd):
+    """The firmware's lines on stderr (the HAL's own left out)."""
+    return [ln for ln in capfd.readouterr().err.splitlines() if ln.startswith("asmc-firmware:")]
 
 
 def _log_rows(log):
@@ -846,7 +857,7 @@ def _log_rows(log):
     )
 
 
-def test_a_re_arm_flies_exactly_as_the_first_arm_did(fake, tmp_path):
+def test_a_re_arm_flies_exactly_as_the_first_arm_did(fake, tmp_path, capfd):
     """README "Arm, disarm, land": a fresh arm re-initializes the controller, and `d` in any
     phase ends the flight, so that an `a` after it takes off again from where the vehicle is.
     At rest on the ground, the same samples every tick: the second take-off commands the
@@ -864,6 +875,7 @@ def test_a_re_arm_flies_exactly_as_the_first_arm_did(fake, tmp_path):
     assert (rows[second - 2, 1], rows[second - 1, 1]) == (0, 1)
     assert np.array_equal(rows[first : first + 60, 11:], rows[second : second + 60, 11:])
     assert rows[first + 59, 11] != rows[first, 11]  # the commands changed along the climb
+    assert _said(capfd) == ["asmc-firmware: " + w for w in ("armed", "disarmed", "armed")]
 
 
 def test_a_second_l_during_the_landing_keeps_landing(fake, tmp_path):
@@ -924,7 +936,7 @@ def test_a_stop_during_the_start_up_exits_0_without_turning_a_motor(fake, args):
     assert not b.pwm().any()
 
 
-def test_no_accepted_echo_for_100_frames_in_flight_lands_instead_of_cutting(fake, tmp_path):
+def test_no_accepted_echo_for_100_frames_in_flight_lands_instead_of_cutting(fake, tmp_path, capfd):
     """README "Altitude failsafe": 100 frames without an accepted sonar echo start the landing
     (the ramp of `l`, armed, the controller flying it), not a motor cut."""
     lost = FLYING + 20
@@ -942,6 +954,14 @@ def test_no_accepted_echo_for_100_frames_in_flight_lands_instead_of_cutting(fake
     assert not (status[: lost + 95] & landing).any()
     assert np.all(status[lost + 105 :] & landing) and np.all(status[lost + 105 :] & ARMED)
     assert np.all(rows[lost + 105 :, 11] != 0)  # U1: the controller flies the landing
+    said = _said(capfd)
+    at = next(k for k in range(len(status)) if status[k] & landing)
+    assert said[0] == "asmc-firmware: armed" and len(said) == 2
+    assert re.fullmatch(
+        rf"asmc-firmware: tick {at}: altitude lost \(100 frames without an accepted sonar "
+        rf"echo, estimate -?0\.\d\d m\): landing",
+        said[1],
+    ), said
 
 
 def test_an_altitude_estimate_above_2_2_m_lands_at_once(fake, tmp_path):
@@ -1028,6 +1048,36 @@ def test_a_log_that_cannot_be_opened_once_the_lock_is_held_exits_2(fake, tmp_pat
     assert b.run(b"--ticks", b"50", log=log) == 2
     err = [ln for ln in capfd.readouterr().err.splitlines() if "--log" in ln]
     assert len(err) == 1 and "cannot open it" in err[0] and not b.pwm().any()
+
+
+def test_l_before_the_climb_disarms_at_once(fake, tmp_path, capfd):
+    """README: `l` before the climb has started disarms at once (here while calibrating)."""
+    b = Boards(fake, operator={ARM_TICK: b"a", ARM_TICK + 20: b"l"})
+    log = tmp_path / "log.csv"
+    assert b.run(b"--ticks", str(FLYING).encode(), log=log) == 0
+    status, pwm = _status(log)
+    assert np.all(status[ARM_TICK + 2 : ARM_TICK + 20] & ARMED)
+    assert not (status[ARM_TICK + 22 :] & ARMED).any() and not pwm.any()
+    assert _said(capfd) == [
+        "asmc-firmware: armed",
+        "asmc-firmware: disarmed (land before take-off)",
+    ]
+
+
+def test_no_echo_at_the_arm_does_not_take_off(fake, tmp_path, capfd):
+    """README: if no echo in range came in the last 100 frames, the firmware does not take
+    off: it disarms and says so."""
+    silent = dict(acc=LEVEL["acc"], ultrasound=880)  # bit 15 clear: never a new echo
+    b = Boards(fake, frame=lambda k: nav_bytes(k & 0xFFFF, **silent), operator={FLYING: b"a"})
+    log = tmp_path / "log.csv"
+    assert b.run(b"--ticks", str(FLYING + 20).encode(), log=log) == 0
+    status, pwm = _status(log)
+    assert not (status[FLYING + 3 :] & ARMED).any() and not pwm.any()
+    said = _said(capfd)
+    assert said[0] == "asmc-firmware: armed" and len(said) == 2
+    assert re.fullmatch(
+        r"asmc-firmware: no sonar echo accepted for \d+ frames: not taking off, disarmed", said[1]
+    ), said
 
 
 def test_stop_sends_zero_and_exits_0(fake):
