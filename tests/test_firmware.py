@@ -1086,9 +1086,13 @@ def test_stop_sends_zero_and_exits_0(fake):
     assert b.pwm()[FLYING - 2].min() > 0 and not b.pwm()[-1].any()
 
 
-def test_motor_test_turns_each_board_motor_in_turn(fake):
+def test_motor_test_turns_each_board_motor_in_turn(fake, capfd):
     b = Boards(fake)
     assert b.run(b"--motor-test") == 0
+    assert _said(capfd) == [  # README: board motors 1-4 in turn at PWM 50, 200 ticks each
+        "asmc-firmware: motor test, PROPELLERS OFF: board motors 1, 2, 3, 4 in turn at PWM 50 "
+        "for 200 ticks each"
+    ]
     pwm = b.pwm()
     assert len(pwm) == 801 + 1 and not pwm[-2:].any()
     for m in range(4):
