@@ -783,6 +783,29 @@ def test_landing_ramps_at_0_3_m_per_s_and_ends_after_400_ticks_at_the_floor(fw):
     assert fl.phase == 0
 
 
+def test_a_landing_ramp_that_reaches_the_floor_exactly_stops_there(fw):
+    """README: the landing ramps the reference down at 0.3 m/s to -0.2 m and holds it there.
+    From -0.173 m, 18 steps of 0.3 m/s * 5 ms reach -0.2 m exactly in double (checked here):
+    the 19th tick is at the floor, with a rate of 0."""
+    ffi, lib = fw
+    step, z = 0.3 * 0.005, -0.173
+    for _ in range(18):
+        z -= step
+    assert z == -0.2
+    fl = ffi.new("flight *")
+    lib.flight_init(fl, -0.173, 0.005)
+    lib.flight_start(fl, -0.173, 0.0)
+    r = ref_of(fw)
+    lib.flight_step(fl, 1, 0.5, r)  # holds its target
+    lib.flight_land(fl)
+    for _ in range(18):
+        lib.flight_step(fl, 1, 0.5, r)
+        assert r[4] == -0.3
+    assert r[0] == -0.2
+    lib.flight_step(fl, 1, 0.5, r)
+    assert (r[0], r[4], fl.floor_ticks) == (-0.2, 0.0, 1)
+
+
 def test_landing_ends_after_40_ticks_on_the_ground(fw):
     ffi, lib = fw
     fl = ffi.new("flight *")
