@@ -508,6 +508,10 @@ def test_free_fall_is_not_a_tilt(fw):
     for _ in range(6):
         lib.estimator_update(e, f, DT)
     assert e.acc_tilt_frames == 0
+    # 0.5 g exactly, in float too (256/512 g, and sqrtf of a square is exact): not above it
+    f = raw_frame(ffi, acc=(2048 + 256, 2048, 2048))
+    lib.estimator_update(e, f, DT)
+    assert e.acc_tilt_frames == 0
     f = raw_frame(ffi, acc=(2048 + 300, 2048, 2048))  # 0.59 g sideways: counted
     lib.estimator_update(e, f, DT)
     assert e.acc_tilt_frames == 1
