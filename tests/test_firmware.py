@@ -1080,6 +1080,33 @@ def test_no_echo_at_the_arm_does_not_take_off(fake, tmp_path, capfd):
     ), said
 
 
+@pytest.mark.parametrize("axis", [0, 1], ids=["roll", "pitch"])
+def test_an_attitude_estimate_past_1_rad_stops_the_motors(fake, tmp_path, axis):
+    """README "Failsafe": a roll or a pitch estimate beyond 1 rad is a tilt fault, seen from
+    the estimate alone: a fast rotation (8 rad/s on the gyro) while the accelerometer still
+    reads level, so that it never counts a tilted frame."""
+    spin = FLYING + 20
+    counts = round(8.0 / math.radians(1) * 16.4)  # 16.4 LSB per deg/s
+
+    def frame(k):
+        gyro = [0, 0, 0]
+        if k >= spin:
+            gyro[axis] = counts
+        return nav_bytes(
+            k & 0xFFFF, acc=LEVEL["acc"], gyro=tuple(gyro), ultrasound=LEVEL["ultrasound"]
+        )
+
+    b = Boards(fake, frame=frame, operator={ARM_TICK: b"a"})
+    log = tmp_path / "log.csv"
+    assert b.run(b"--ticks", str(spin + 60).encode(), log=log) == 0
+    rows = _log_rows(log)
+    status = rows[:, 2].astype(int)
+    tilt = 1 << 22  # README "Failsafe"
+    past = next(k for k in range(spin, len(rows)) if abs(rows[k, 4 + axis]) > 1.0)
+    assert not (status[:past] & tilt).any()
+    assert status[past + 1] & tilt and not b.pwm()[past + 11 :].any()
+
+
 def test_stop_sends_zero_and_exits_0(fake):
     b = Boards(fake, operator={ARM_TICK: b"a"}, stop_at=FLYING)
     assert b.run() == 0
