@@ -819,6 +819,10 @@ def test_echo_a_arms_and_stays_armed(fake, tmp_path, text):
     assert b.run(b"--ticks", str(FLYING).encode(), log=log) == 0
     status, pwm = _status(log)
     assert not (status[: ARM_TICK - 1] & ARMED).any() and np.all(status[ARM_TICK + 1 :] & ARMED)
+    # README "Other status bits": 23 while calibrating, the first 200 frames (one a tick)
+    calibrating = (status >> 23) & 1
+    assert calibrating[0] == 1 and np.count_nonzero(np.diff(calibrating)) == 1  # then clear
+    assert abs(np.count_nonzero(calibrating) - CALIBRATION) <= 2
     assert pwm[-1].min() > 0, [(i, hex(x)) for i, x in enumerate(status) if i < 30 or i % 20 == 0]
 
 
