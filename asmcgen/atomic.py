@@ -142,7 +142,9 @@ def writable_parent(path: Path) -> None:
 def check_file_target(path: Path, option: str, *, not_same_as: Path | None = None) -> None:
     """Refuse, before any work, an output file path that is empty, a folder, a device or FIFO,
     a symbolic link (dangling or not: the write would replace the link, not what it points to),
-    the input file `not_same_as`, or a place where no file can be created."""
+    the input file `not_same_as`, a folder that does not exist (a result file is one name in a
+    folder of the user's: a mistyped folder is refused, not created), or a place where no file
+    can be created."""
     _nameable(path, option)
     path = Path(path)
     try:
@@ -167,6 +169,8 @@ def check_file_target(path: Path, option: str, *, not_same_as: Path | None = Non
                 f"{option} {path}: the same file as the input {not_same_as}; write to another "
                 f"file (the input would be lost if anything went wrong)"
             )
+    elif not path.parent.is_dir():
+        raise UserError(f"{option} {path}: no folder {path.parent}")
     writable_parent(path)
 
 
@@ -211,7 +215,6 @@ def write_file(path: Path, data: str | bytes) -> None:
     path = Path(path)
     _stop_if_interrupted()
     check_file_target(path, "output file")
-    path.parent.mkdir(parents=True, exist_ok=True)
     _remove_dead_temporaries(path)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}-{time.monotonic_ns()}")
     raw = data.encode("utf-8") if isinstance(data, str) else data

@@ -165,8 +165,6 @@ def cmd_tune(args) -> int:
 
     out = Path(args.output)
     check_file_target(out, "-o", not_same_as=Path(args.input))
-    if not out.parent.is_dir():
-        raise UserError(f"-o {out}: no folder {out.parent}")
     text = tune.tune_file(args.input)
     # The tuned file must load and pass every design check before it is written.
     # a refusal names IN: its values are what the tuned file holds
@@ -343,8 +341,6 @@ def cmd_montecarlo(args) -> int:
             f"--out {out}: expected a file name ending in .npz (the figures go to "
             f"the folder of the same name without it)"
         )
-    if not out.parent.is_dir():
-        raise UserError(f"--out {out}: no folder {out.parent}")
     check_file_target(out, "--out")
     figures = Path(args.plots) if args.plots else out.with_suffix("")
     if os.path.abspath(figures) == os.path.abspath(out):

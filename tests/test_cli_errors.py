@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from asmcgen import cli, laws
+from asmcgen.errors import UserError
 
 from conftest import ROOT
 
@@ -93,6 +94,16 @@ def test_bench_json_to_an_unwritable_place_or_a_folder_is_refused_first(
     monkeypatch.setattr(benchmarks, "run", lambda *a, **k: pytest.fail("the benchmark ran"))
     _refused(capsys, ["bench", "--json", "/proc/x.json"], "/proc/x.json: cannot write there")
     _refused(capsys, ["bench", "--json", tmp_path], "is a folder")
+    _refused(capsys, ["bench", "--json", tmp_path / "typo" / "b.json"], "no folder")
+    assert not (tmp_path / "typo").exists()
+
+
+def test_a_result_file_is_never_given_folders_that_do_not_exist(tmp_path):
+    from asmcgen.atomic import write_file
+
+    with pytest.raises(UserError, match="no folder"):
+        write_file(tmp_path / "a" / "b" / "r.json", "{}")
+    assert list(tmp_path.iterdir()) == []
 
 
 @pytest.mark.parametrize("kind", ["file", "symlink"])

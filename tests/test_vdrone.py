@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from asmcgen import laws
+from asmcgen.codegen.render import OUTPUT_MARKER
 from asmcgen.config import shipped_config_path
 from asmcgen.vdrone import facts
 from asmcgen.vdrone.emulator import Event, VirtualDrone
@@ -878,7 +879,7 @@ def test_cli_vdrone_refuses_a_folder_that_is_not_its_output(tmp_path):
     (out / "thesis.tex").write_text("user data")
     proc = _vdrone_cli("-o", str(out))
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
-    assert "not an asmcgen vdrone output" in proc.stderr
+    assert "thesis.tex" in proc.stderr and "asmcgen did not write" in proc.stderr
     assert (out / "thesis.tex").read_text() == "user data"
 
 
@@ -915,7 +916,7 @@ def test_cli_vdrone_motor_test(tmp_path):
         f"board motor {m}" for m in (1, 2, 3, 4)
     ]
     assert [float(row.split("|")[2]) for row in table[2:]] == [1, 2, 3, 4]
-    assert (out / ".asmcgen-vdrone").is_file() and (out / "motor-test.csv").is_file()
+    assert (out / OUTPUT_MARKER).is_file() and (out / "motor-test.csv").is_file()
     # a second run replaces its own earlier output
     assert _vdrone_cli("--scenario", "motor-test", "-o", str(out)).returncode == 0
 

@@ -3,13 +3,12 @@ the virtual drone, write the CSVs, figures and metrics table, and say what was f
 
 from __future__ import annotations
 
-import os
-import shutil
 import tempfile
 from pathlib import Path
 
 from .. import firmware, laws
-from ..errors import UserError
+from ..atomic import check_folder_target
+from ..codegen.render import check_replaceable, write_atomically
 from . import scenarios
 from .fly import fly, prepare
 
@@ -21,36 +20,16 @@ def law_config(cfg, law: str):
     return cfg if law == cfg.law else laws.with_law(cfg, law, name=f"{cfg.name}_{law}")
 
 
-MARKER = ".asmcgen-vdrone"  # in every output folder: what may be replaced by the next run
-
-
 class FlightFailed(Exception):
     """The firmware exited early or with a non-zero status: one line, exit status 1."""
 
 
 def check_output(out: Path) -> None:
-    """Refuse, before flying, an output path that is not ours to replace: an empty name, `.`
-    or `..`, a file in the way, a folder that is not writable, or a non-empty folder without
-    the marker of a previous `asmcgen vdrone` output."""
-    text = str(out)
-    if not text or os.path.basename(os.path.normpath(text)) in ("", ".", ".."):
-        raise UserError(f"-o {text!r}: name a folder of its own (not '.', '..' or empty)")
-    if out.exists() and not out.is_dir():
-        raise UserError(f"-o {out}: a file is in the way")
-    if out.is_dir() and any(out.iterdir()) and not (out / MARKER).is_file():
-        raise UserError(
-            f"-o {out}: a non-empty folder that is not an asmcgen vdrone output "
-            f"(no {MARKER}); name a new or empty folder"
-        )
-    parent = out.resolve().parent
-    while not parent.exists():
-        parent = parent.parent
-    if (
-        not parent.is_dir()
-        or not os.access(parent, os.W_OK | os.X_OK)
-        or (out.is_dir() and not os.access(out, os.W_OK | os.X_OK))
-    ):
-        raise UserError(f"-o {out}: not writable")
+    """Refuse, before flying, an output path that is not ours to replace: `.`, `..` or empty, a
+    file or link in the way, a place that cannot be written, or a non-empty folder that no
+    earlier asmcgen run wrote (it lacks `OUTPUT_MARKER`)."""
+    check_folder_target(out, "-o")
+    check_replaceable(out, ())
 
 
 def _check_flight(f, label: str) -> None:
@@ -114,16 +93,6 @@ def _motor_test(f, cfg, work: Path, out: Path):
     ]
 
 
-def _install(staged: Path, final: Path) -> None:
-    """Replace `final` (absent, empty, or a previous output) by `staged`, a sibling."""
-    old = final.with_name(f".{final.name}.old")
-    shutil.rmtree(old, ignore_errors=True)
-    if final.exists():
-        os.replace(final, old)
-    os.replace(staged, final)
-    shutil.rmtree(old, ignore_errors=True)
-
-
 def run(cfg, target: str, scenario: str, out: Path, build=None, relink=None) -> list[str]:
     """`build(cfg, target, folder) -> FirmwareBuild` (default `asmcgen.firmware.build`)."""
     build = build or firmware.build
@@ -173,14 +142,8 @@ def run(cfg, target: str, scenario: str, out: Path, build=None, relink=None) -> 
                 scenarios.plot_bench(flights, cfg, out, case)
         table = scenarios.metrics_table(rows)
         (out / "metrics.md").write_text(table)
-        (out / MARKER).write_text(
-            "written by asmcgen vdrone; the next run may replace this folder\n"
-        )
-        final.parent.mkdir(parents=True, exist_ok=True)
-        staged = final.with_name(f".{final.name}.new")  # same file system: renames are atomic
-        shutil.rmtree(staged, ignore_errors=True)
-        shutil.move(str(out), staged)
-        _install(staged, final)
+        # the old output or the new one in `final`, never a mix (atomic.replace_folder)
+        write_atomically({p.name: p.read_bytes() for p in sorted(out.iterdir())}, final)
     lines.append(table.rstrip())
     lines.append(f"CSV, figures and metrics.md in {final}/")
     return lines
