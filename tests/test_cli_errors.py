@@ -727,3 +727,25 @@ def test_a_ctrl_c_that_a_library_swallows_still_stops_the_write(tmp_path, capsys
     status = cli.main(["simulate", "--scenario", "paper", "-o", str(out)])
     assert status == 130 and "interrupted" in capsys.readouterr().err
     assert os.listdir(out) == ["paper.csv"] and (out / "paper.csv").read_text() == "old\n"
+
+
+def test_ctrl_c_while_the_libraries_load_is_one_line_and_status_130():
+    """The Ctrl-C arrives while CasADi is being imported, before any command runs."""
+    code = (
+        "import sys\n"
+        "class Interrupt:\n"
+        "    def find_spec(self, name, path=None, target=None):\n"
+        "        if name == 'casadi':\n"
+        "            raise KeyboardInterrupt\n"
+        "sys.meta_path.insert(0, Interrupt())\n"
+        "from asmcgen.__main__ import main\n"
+        "sys.exit(main())\n"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", code, "generate"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=ROOT,
+    )
+    assert (proc.returncode, proc.stderr) == (130, "asmcgen: interrupted\n")
