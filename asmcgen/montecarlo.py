@@ -134,6 +134,17 @@ class Results:
     bounds: tuple = SCENARIOS["paper"].bounds  # of the scenario flown
     window: tuple = SCENARIOS["paper"].window
     isa: str = "off"  # the instruction set the lane loop flew (batch.ISAS)
+    scenario: str = "paper"  # the name of the scenario flown
+    limits: tuple = ()  # [guards] (u_min, u_max) of U1..U4; (): unlimited
+
+    def at_limit(self) -> np.ndarray:
+        """runs x 4: the command reached its largest allowed magnitude, max(|u_min|, |u_max|)
+        (a limit on the other side does not show in max |U|)."""
+        max_u = np.stack([self.column(f"max_U{i}") for i in range(1, 5)], axis=1)
+        if not self.limits:
+            return np.zeros(max_u.shape, dtype=bool)
+        reach = np.array([max(abs(lo), abs(hi)) for lo, hi in self.limits])
+        return max_u >= reach
 
     def column(self, name: str) -> np.ndarray:
         return self.out[:, batch.OUT_FIELDS.index(name)]
@@ -177,6 +188,10 @@ class Results:
             substeps=c.substeps,
             isa=self.isa,
             config_sha256=self.config_sha256,
+            scenario=self.scenario,
+            bounds=np.array(self.bounds),
+            window=np.array(self.window),
+            noise=np.array(c.noise, dtype=float),
         )
         write_file(Path(path), buffer.getvalue())  # the old file or the new, never half of one
 
@@ -237,6 +252,8 @@ def run(
         tuple(sc.bounds),
         tuple(sc.window),
         "off" if c.noise else (src.isa or "off"),
+        sc.name,
+        cfg.guards.limits,
     )
 
 
@@ -335,6 +352,19 @@ def summary(r: Results, worst: int = 5) -> list[str]:
     for i, a in enumerate(("z", "phi", "theta", "psi")):
         q = np.percentile(iae[:, i], [50, 95, 100])
         lines.append(f"  {a:<6} {q[0]:.4g} / {q[1]:.4g} / {q[2]:.4g}")
+    # a campaign judged a success while its rotors sit at their limits is not a margin
+    lines.append(
+        "max |U| per channel, median / max" + (" (limit), runs at the limit:" if r.limits else ":")
+    )
+    at = r.at_limit()
+    for i in range(4):
+        q = np.percentile(r.column(f"max_U{i + 1}"), [50, 100])
+        limit = (
+            f" ({max(abs(v) for v in r.limits[i]):.4g}), {at[:, i].sum()} of {c.runs}"
+            if r.limits
+            else ""
+        )
+        lines.append(f"  U{i + 1:<5} {q[0]:.4g} / {q[1]:.4g}{limit}")
     order = worst_indices(r, worst)
     lines.append(f"worst {len(order)} runs (by total IAE):")
     for k in order:

@@ -421,3 +421,30 @@ def test_a_campaign_flies_the_configurations_ramp_and_sinusoid(tmp_path):
     # along a 0.2 m/s climb a run ends near z = 0.6 m: its final error is small, not 0.6 m
     assert np.abs(data["final_error"][:, 0]).max() < 0.05
     assert (out.with_suffix("") / "mc_worst.png").stat().st_size > 10_000
+
+
+def test_a_thrust_limit_below_the_weight_is_reached_in_every_run_and_said(tmp_path):
+    """Hovering needs U1 = m g (eq. 11 at rest): with u_max[0] below the lightest drawn vehicle's
+    weight, every run's U1 is clamped at that limit, and the summary says so; the moments,
+    limited far above what the scenario asks, are at no limit."""
+    cfg = laws.load_config(cfgmod.shipped_config_path("crazyflie"))
+    g = 9.81
+    lightest = (1 - 0.1) * cfg.vehicle.m
+    lo, hi = list(cfg.guards.u_min), list(cfg.guards.u_max)
+    hi[0] = 0.8 * lightest * g
+    hi[1:] = [100 * h for h in hi[1:]]
+    lo[1:] = [100 * v for v in lo[1:]]
+    cfg = dataclasses.replace(
+        cfg, strict=False, guards=dataclasses.replace(cfg.guards, u_min=tuple(lo), u_max=tuple(hi))
+    )
+    r = montecarlo.run(cfg, montecarlo.Campaign(8, 2.0, seed=5, spread=0.1, perturbed=("m",)))
+    np.testing.assert_array_equal(r.column("max_U1"), np.full(8, hi[0]))
+    assert r.at_limit().tolist() == [[True, False, False, False]] * 8
+    text = "\n".join(montecarlo.summary(r))
+    assert f"U1     {hi[0]:.4g} / {hi[0]:.4g} ({hi[0]:.4g}), 8 of 8" in text
+    assert "U2" in text and ", 0 of 8" in text.split("U2", 1)[1].splitlines()[0]
+    out = tmp_path / "r.npz"
+    r.save(out)
+    data = np.load(out)
+    assert str(data["scenario"]) == montecarlo.scenario_of(cfg).name
+    np.testing.assert_array_equal(data["bounds"], r.bounds)
