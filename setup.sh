@@ -1,26 +1,23 @@
 #!/bin/sh
 # Installs everything asmcgen and its tests need on a bare Debian machine with Python >= 3.11:
-# the C toolchains from Debian's packages (only what is missing): gcc for the host, the ARM cross
-# compilers of the AR.Drone 2.0 (armhf, the one the firmware uses, and armel, the drone's own ABI,
-# for comparison), qemu-user to run ARM binaries, cppcheck, cmake and valgrind (the instruction
-# counts of `asmcgen bench`); then asmcgen itself with its
-# Python dependencies, in editable mode so that `asmcgen` runs this checkout.
+# the C toolchains and tools from Debian's packages (only what is missing; the list is
+# asmcgen/system_packages.py): gcc for the host, the ARM cross compilers of the AR.Drone 2.0
+# (armhf, the one the firmware uses, and armel, the drone's own ABI, for comparison), qemu-user
+# to run ARM binaries, cppcheck, cmake and valgrind (the instruction counts of `asmcgen bench`);
+# then asmcgen itself with its Python dependencies, in editable mode so that `asmcgen` runs this
+# checkout.
 set -eu
 cd "$(dirname "$0")"
 
 PYTHON=${PYTHON:-python3}
+# The list is asmcgen's own (asmcgen/system_packages.py: the host's tools and every target's
+# toolchain); a package counts as present only when dpkg has it installed (a cross compiler
+# without its C library headers is not usable).
+packages=$("$PYTHON" -m asmcgen.system_packages)
 need=""
-command -v gcc >/dev/null 2>&1 || need="$need gcc libc6-dev"
-command -v make >/dev/null 2>&1 || need="$need make"
-# A cross compiler is usable only with its C library headers, which --no-install-recommends omits.
-[ -f /usr/arm-linux-gnueabihf/include/stdio.h ] && command -v arm-linux-gnueabihf-gcc >/dev/null 2>&1 \
-    || need="$need gcc-arm-linux-gnueabihf libc6-dev-armhf-cross"
-[ -f /usr/arm-linux-gnueabi/include/stdio.h ] && command -v arm-linux-gnueabi-gcc >/dev/null 2>&1 \
-    || need="$need gcc-arm-linux-gnueabi libc6-dev-armel-cross"
-command -v qemu-arm >/dev/null 2>&1 || need="$need qemu-user"
-command -v cppcheck >/dev/null 2>&1 || need="$need cppcheck"
-command -v cmake >/dev/null 2>&1 || need="$need cmake"
-command -v valgrind >/dev/null 2>&1 || need="$need valgrind"
+for pkg in $packages; do
+    dpkg-query -W -f='${db:Status-Abbrev}' "$pkg" 2>/dev/null | grep -q '^ii' || need="$need $pkg"
+done
 if [ -n "$need" ]; then
     SUDO=""
     [ "$(id -u)" -eq 0 ] || SUDO=sudo
