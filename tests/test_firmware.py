@@ -1126,6 +1126,8 @@ def test_motor_test_turns_each_board_motor_in_turn(fake, capfd):
     ]
     pwm = b.pwm()
     assert len(pwm) == 801 + 1 and not pwm[-2:].any()
+    t = np.array([p[0] for p in b.packets[:801]])
+    assert np.all(np.diff(t) == 5 * MS)  # a packet every 5 ms: 200 ticks are 1 s
     for m in range(4):
         seg = pwm[200 * m : 200 * (m + 1)]
         assert np.all(seg[:, m] == 50) and not np.delete(seg, m, axis=1).any()
