@@ -8,6 +8,7 @@
 
 #define G 9.80665f
 #define DEG 0.017453292519943295f
+#define AXES 3   /* x, y, z */
 
 void estimator_init(estimator *e)
 {
@@ -30,7 +31,7 @@ void estimator_reseed_altitude(estimator *e)
 
 void estimator_body(const estimator *e, const nav_frame *f, float rates[3], float acc[3])
 {
-    float w[3], a[3];
+    float w[AXES], a[AXES];
     for (int i = 0; i < 3; ++i) {
         w[i] = ((float)f->gyro[i] - e->gyro_bias[i]) / FW_GYRO_LSB_PER_DPS * DEG;
         a[i] = ((float)f->acc[i] - e->acc_bias[i]) / FW_ACC_LSB_PER_G * G;
@@ -65,7 +66,7 @@ int estimator_update(estimator *e, const nav_frame *f, float dt)
         }
         return 0;
     }
-    float w[3], a[3];
+    float w[AXES], a[AXES];
     estimator_body(e, f, w, a);
     /* eq. (14): Euler-angle rates from body rates (Z-Y-X angles) */
     float sp = sinf(e->phi), cp = cosf(e->phi), ct = cosf(e->theta), tt = tanf(e->theta);

@@ -12,7 +12,7 @@ static const float ATT[4][3] = {
 
 uint32_t mixer_forces(const mixer_params *p, const float U[4], float F[4])
 {
-    float att[4], lo = INFINITY, hi = -INFINITY;
+    float att[MIX_ROTORS], lo = INFINITY, hi = -INFINITY;
     uint32_t flags = 0;
     for (int i = 0; i < 4; ++i) {
         att[i] = ATT[i][0] * U[1] + ATT[i][1] * U[2] + ATT[i][2] * U[3];

@@ -21,6 +21,7 @@ typedef struct {
     uint16_t pwm_min, pwm_max;
 } mixer_params;
 
+#define MIX_ROTORS 4                /* F1..F4, the paper's rotors 1-4 */
 #define MIX_SATURATED_COLLECTIVE 1u  /* U1 was changed to fit the motors */
 #define MIX_SATURATED_ATTITUDE 2u    /* U2..U4 were scaled down as well */
 

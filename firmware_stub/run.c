@@ -211,9 +211,10 @@ int fw_run(hal *h, const hal_devices *d, const fw_options *o)
         }
         uint32_t latched_before = fs.faults;
         if (failsafe_check(&fs, faults) && in.ready && fly) {
-            float U[4] = {(float)out.u[0], (float)out.u[1], (float)out.u[2], (float)out.u[3]};
-            float F[4];
-            uint16_t rotor_pwm[4];
+            float U[MIX_ROTORS] = {(float)out.u[0], (float)out.u[1], (float)out.u[2],
+                                   (float)out.u[3]};
+            float F[MIX_ROTORS];
+            uint16_t rotor_pwm[MIX_ROTORS];
             if (mixer_forces(&mp, U, F) != 0) {
                 out.status |= FW_STATUS_SATURATED;
             }
