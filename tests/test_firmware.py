@@ -1552,6 +1552,26 @@ def test_the_log_has_one_row_per_tick_in_the_documented_columns(host_firmware, t
     assert any(float(v) != 0 for v in lines[-1].split(",")[11:15])  # the controller ran
 
 
+def test_the_references_second_derivatives_reach_a_law_that_uses_them(tmp_path):
+    """As above, with the LQR law, which (unlike ASMC) feeds forward ddz..ddpsi: each of the
+    12 reference values reaches it in its own place."""
+    cfg = laws.with_law(laws.load_config(shipped_config_path("ardrone2")), "lqr")
+    build = firmware.build(cfg, "host", tmp_path / "fw")
+    prog = laws.build(cfg)
+    y = np.array([0.9, 0.04, -0.03, 0.2, 0.1, -0.05, 0.07, -0.02])
+    ref = np.array([1.1, -0.06, 0.05, -0.1, 0.2, 0.03, -0.04, 0.01, 0.3, -0.2, 0.15, 0.08])
+    law = prog.function()
+    expected = np.array(law(y, ref, prog.initial_state(), prog.parameter_values())[0]).ravel()
+    for i in range(8, 12):  # the law does use each of them
+        moved = ref.copy()
+        moved[i] += 0.5
+        other = np.array(law(y, moved, prog.initial_state(), prog.parameter_values())[0])
+        assert not np.allclose(other.ravel(), expected, rtol=1e-3, atol=0)
+    status, u, _ = _sim_session(build, [(y, ref, True)])[0]
+    assert status & ARMED
+    assert u == pytest.approx(expected, rel=1e-5)
+
+
 def test_a_failed_write_to_the_motors_stops_the_loop_at_once(host_firmware):
     """run.c: when the HAL cannot write the motors' commands, the firmware stops with status 1
     at that tick (it cannot stop motors it cannot reach by flying on): one message, not one a
