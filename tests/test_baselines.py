@@ -226,17 +226,20 @@ def test_bandwidth_weights_give_butterworth_poles_without_integral_action_by_def
 
 
 @pytest.mark.parametrize(
-    "law,edit",
+    "law,edit,needle",
     [
-        ("lqr", ("m = ", "1e-30")),
-        ("lqr", ("Jx = ", "1e-300")),
-        ("lqr", ("m = ", "1e300")),
-        ("adrc", ("m = ", "1e-300")),
+        # a drag kz/m of 1e28 /s: moving the altitude costs accelerations of 1e28 times the
+        # speed, so the optimal loop keeps a pole at 1 to a double's precision
+        ("lqr", ("m = ", "1e-30"), "a pole of magnitude 1"),
+        ("lqr", ("Jx = ", "1e-300"), "design fails numerically"),
+        ("lqr", ("m = ", "1e300"), "design fails numerically"),
+        ("adrc", ("m = ", "1e-300"), "a pole of magnitude 1"),  # a drag of 1e298 /s
     ],
 )
-def test_a_baseline_whose_design_fails_numerically_is_one_line(tmp_path, capsys, law, edit):
-    """Positive, finite, extreme values: the Riccati equation or the observer's matrices fail;
-    that is the configuration's problem, named in one line with exit 2, not a traceback."""
+def test_a_baseline_whose_design_fails_numerically_is_one_line(tmp_path, capsys, law, edit, needle):
+    """Positive, finite, extreme values: the Riccati equation or the observer's matrices fail,
+    or give a loop that the design check refuses; that is the configuration's problem, named in
+    one line with exit 2, not a traceback."""
     import re
 
     from asmcgen import cli
@@ -248,5 +251,5 @@ def test_a_baseline_whose_design_fails_numerically_is_one_line(tmp_path, capsys,
     path.write_text(text)
     assert cli.main(["generate", str(path), "-o", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "design fails numerically" in err[0] and str(path) in err[0]
+    assert len(err) == 1 and needle in err[0] and str(path) in err[0]
     assert not (tmp_path / "out").exists()

@@ -45,8 +45,9 @@ def with_law(cfg: _config.Config, law: str, name: str | None = None) -> _config.
 
 
 # What a law's numerical design (a Riccati equation, an eigenvalue problem, a matrix power)
-# raises when the configuration's values are finite but extreme (m = 1e-300, a weight of 1e300).
-_NUMERICAL_FAILURES = (np.linalg.LinAlgError, OverflowError, ZeroDivisionError, FloatingPointError)
+# raises when the configuration's values are finite but extreme (m = 1e-300, a weight of 1e300):
+# ArithmeticError covers OverflowError, ZeroDivisionError, FloatingPointError and `exactly`'s.
+_NUMERICAL_FAILURES = (np.linalg.LinAlgError, ArithmeticError)
 
 
 @contextmanager

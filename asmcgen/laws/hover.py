@@ -20,9 +20,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm
 
 from ..config import Vehicle
+from . import exactly
 
 AXES = ("z", "phi", "theta", "psi")
 TITLES = ("Altitude", "Roll", "Pitch", "Yaw")
@@ -52,9 +52,12 @@ def continuous(ch: Channel) -> tuple[np.ndarray, np.ndarray]:
 
 
 def zoh(ch: Channel, Ts: float) -> tuple[np.ndarray, np.ndarray]:
-    """(Ad, Bd) of the channel sampled with the input held over each step (zero-order hold)."""
-    A, B = continuous(ch)
+    """(Ad, Bd) of the channel sampled with the input held over each step (zero-order hold):
+    exp([A B; 0 0] Ts), the same to the last bit on every machine (`exactly`). Bd is linear in
+    b, so the exponential is taken with b = 1 and Bd scaled after: a large b (a light airframe's
+    L/Jx) would otherwise set the exponential's scaling and cost it digits."""
+    A, _ = continuous(ch)
     M = np.zeros((3, 3))
-    M[:2, :2], M[:2, 2:] = A * Ts, B * Ts
-    E = expm(M)
-    return E[:2, :2], E[:2, 2:]
+    M[:2, :2], M[1, 2] = A * Ts, Ts
+    E = np.array(exactly.expm(exactly.matrix(M)))
+    return E[:2, :2], E[:2, 2:] * ch.b

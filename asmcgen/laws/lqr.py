@@ -23,10 +23,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import solve_discrete_are
 
 from ..config import Config, Section, key, section
-from . import hover
+from . import exactly, hover
 from .base import COMMAND_FIELDS, Finding, Law, Program, StateArray
 
 TITLE = "Discrete LQR per channel about hover (baseline [35] of Huang et al. 2021)"
@@ -102,8 +101,10 @@ def design(cfg: Config[Params]) -> tuple[Gains, ...]:
             A, B = Ad, Bd
         Q = np.diag(weights) * Ts
         R = np.array([[p.r[i] * ch.b**2 * Ts]])
-        P = solve_discrete_are(A, B, Q, R)
-        K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A).ravel()
+        # printed into the generated C: solved the same to the last bit on every machine
+        A_, B_, R_ = exactly.matrix(A), exactly.matrix(B), exactly.matrix(R)
+        P = exactly.solve_dare(A_, B_, exactly.matrix(Q), R_)
+        K = np.array(exactly.flatten(exactly.lqr_gain(A_, B_, P, R_)), dtype=float)
         poles = tuple(complex(z) for z in np.linalg.eigvals(A - B @ K[None, :]))
         ki, kp, kd = K if K.size == 3 else np.r_[0.0, K]
         out.append(Gains(float(kp), float(kd), float(ki), poles))

@@ -12,18 +12,18 @@
 /* Parameters of the law. */
 static const lqr_real lqr_g = 9.8; /* m/s^2, gravity (Table 1) */
 static const lqr_real lqr_cos_floor = 0.1; /* floor of |cos(phi) cos(theta)| (guards) */
-static const lqr_real lqr_Kp1 = 6211.228090385222; /* DARE gain at Ts = 0.001 s, on e_z */
-static const lqr_real lqr_Kd1 = 170.1185283087585; /* DARE gain at Ts = 0.001 s, on de_z */
+static const lqr_real lqr_Kp1 = 6211.228090385533; /* DARE gain at Ts = 0.001 s, on e_z */
+static const lqr_real lqr_Kd1 = 170.11852830876768; /* DARE gain at Ts = 0.001 s, on de_z */
 static const lqr_real lqr_inertia1 = 2.33; /* 1/b of the hover linearization: m */
 static const lqr_real lqr_drag1 = 0.012; /* N/(m/s), kz (Table 1) */
-static const lqr_real lqr_Kp2 = 157.70424470468083; /* DARE gain at Ts = 0.001 s, on e_phi */
-static const lqr_real lqr_Kd2 = 11.232248028055377; /* DARE gain at Ts = 0.001 s, on de_phi */
+static const lqr_real lqr_Kp2 = 157.70424470467248; /* DARE gain at Ts = 0.001 s, on e_phi */
+static const lqr_real lqr_Kd2 = 11.232248028054647; /* DARE gain at Ts = 0.001 s, on de_phi */
 static const lqr_real lqr_inertia2 = 0.4; /* 1/b of the hover linearization */
-static const lqr_real lqr_Kp3 = 158.72911499786434; /* DARE gain at Ts = 0.001 s, on e_theta */
-static const lqr_real lqr_Kd3 = 11.268686347497338; /* DARE gain at Ts = 0.001 s, on de_theta */
+static const lqr_real lqr_Kp3 = 158.72911499787315; /* DARE gain at Ts = 0.001 s, on e_theta */
+static const lqr_real lqr_Kd3 = 11.268686347498473; /* DARE gain at Ts = 0.001 s, on de_theta */
 static const lqr_real lqr_inertia3 = 0.4; /* 1/b of the hover linearization */
-static const lqr_real lqr_Kp4 = 6038.851975941133; /* DARE gain at Ts = 0.001 s, on e_psi */
-static const lqr_real lqr_Kd4 = 278.0239293514786; /* DARE gain at Ts = 0.001 s, on de_psi */
+static const lqr_real lqr_Kp4 = 6038.851975941609; /* DARE gain at Ts = 0.001 s, on e_psi */
+static const lqr_real lqr_Kd4 = 278.02392935150857; /* DARE gain at Ts = 0.001 s, on de_psi */
 static const lqr_real lqr_inertia4 = 6.4; /* 1/b of the hover linearization */
 
 /* fmax(a, b) inlined; a NaN in b passes through. */

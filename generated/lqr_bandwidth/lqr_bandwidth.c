@@ -13,25 +13,24 @@
 static const lqr_bandwidth_real lqr_bandwidth_g = 9.8; /* m/s^2, gravity (Table 1) */
 static const lqr_bandwidth_real lqr_bandwidth_cos_floor = 0.1; /* floor of |cos(phi) cos(theta)| (guards) */
 /* DARE gain at Ts = 0.001 s, on e_z */
-static const lqr_bandwidth_real lqr_bandwidth_Kp1 = 2.3283590084459913;
+static const lqr_bandwidth_real lqr_bandwidth_Kp1 = 2.3283590084457413;
 /* DARE gain at Ts = 0.001 s, on de_z */
-static const lqr_bandwidth_real lqr_bandwidth_Kd1 = 3.2819831071741032;
+static const lqr_bandwidth_real lqr_bandwidth_Kd1 = 3.2819831071732635;
 static const lqr_bandwidth_real lqr_bandwidth_inertia1 = 2.33; /* 1/b of the hover linearization: m */
 static const lqr_bandwidth_real lqr_bandwidth_drag1 = 0.012; /* N/(m/s), kz (Table 1) */
 /* DARE gain at Ts = 0.001 s, on e_phi */
-static const lqr_bandwidth_real lqr_bandwidth_Kp2 = 6.381923648304211;
+static const lqr_bandwidth_real lqr_bandwidth_Kp2 = 6.38192364829966;
 /* DARE gain at Ts = 0.001 s, on de_phi */
-static const lqr_bandwidth_real lqr_bandwidth_Kd2 = 2.259543962538881;
+static const lqr_bandwidth_real lqr_bandwidth_Kd2 = 2.2595439625375;
 static const lqr_bandwidth_real lqr_bandwidth_inertia2 = 0.4; /* 1/b of the hover linearization */
 /* DARE gain at Ts = 0.001 s, on e_theta */
-static const lqr_bandwidth_real lqr_bandwidth_Kp3 = 6.381923648304211;
+static const lqr_bandwidth_real lqr_bandwidth_Kp3 = 6.38192364829966;
 /* DARE gain at Ts = 0.001 s, on de_theta */
-static const lqr_bandwidth_real lqr_bandwidth_Kd3 = 2.259543962538881;
+static const lqr_bandwidth_real lqr_bandwidth_Kd3 = 2.2595439625375;
 static const lqr_bandwidth_real lqr_bandwidth_inertia3 = 0.4; /* 1/b of the hover linearization */
 /* DARE gain at Ts = 0.001 s, on e_psi */
-static const lqr_bandwidth_real lqr_bandwidth_Kp4 = 102.1107783727911;
-/* DARE gain at Ts = 0.001 s, on de_psi */
-static const lqr_bandwidth_real lqr_bandwidth_Kd4 = 36.15270340058179;
+static const lqr_bandwidth_real lqr_bandwidth_Kp4 = 102.11077837279456;
+static const lqr_bandwidth_real lqr_bandwidth_Kd4 = 36.1527034006; /* DARE gain at Ts = 0.001 s, on de_psi */
 static const lqr_bandwidth_real lqr_bandwidth_inertia4 = 6.4; /* 1/b of the hover linearization */
 
 /* fmax(a, b) inlined; a NaN in b passes through. */

@@ -13,32 +13,31 @@
 static const lqr_integral_real lqr_integral_g = 9.8; /* m/s^2, gravity (Table 1) */
 static const lqr_integral_real lqr_integral_Ts = 0.001; /* s, sample time of the integrators */
 static const lqr_integral_real lqr_integral_cos_floor = 0.1; /* floor of |cos(phi) cos(theta)| (guards) */
-static const lqr_integral_real lqr_integral_Kp1 = 6259.6486975278995; /* DARE gain at Ts = 0.001 s, on e_z */
-static const lqr_integral_real lqr_integral_Kd1 = 169.51163262351608; /* DARE gain at Ts = 0.001 s, on de_z */
+static const lqr_integral_real lqr_integral_Kp1 = 6259.648697528015; /* DARE gain at Ts = 0.001 s, on e_z */
+static const lqr_integral_real lqr_integral_Kd1 = 169.51163262352446; /* DARE gain at Ts = 0.001 s, on de_z */
 static const lqr_integral_real lqr_integral_inertia1 = 2.33; /* 1/b of the hover linearization: m */
 /* DARE gain at Ts = 0.001 s, on the integral of e_z */
-static const lqr_integral_real lqr_integral_Ki1 = 92655.43594197663;
+static const lqr_integral_real lqr_integral_Ki1 = 92655.43594195948;
 static const lqr_integral_real lqr_integral_drag1 = 0.012; /* N/(m/s), kz (Table 1) */
-/* DARE gain at Ts = 0.001 s, on e_phi */
-static const lqr_integral_real lqr_integral_Kp2 = 158.72596120819915;
+static const lqr_integral_real lqr_integral_Kp2 = 158.7259612082036; /* DARE gain at Ts = 0.001 s, on e_phi */
 /* DARE gain at Ts = 0.001 s, on de_phi */
-static const lqr_integral_real lqr_integral_Kd2 = 11.236396974250566;
+static const lqr_integral_real lqr_integral_Kd2 = 11.236396974250924;
 static const lqr_integral_real lqr_integral_inertia2 = 0.4; /* 1/b of the hover linearization */
 /* DARE gain at Ts = 0.001 s, on the integral of e_phi */
-static const lqr_integral_real lqr_integral_Ki2 = 905.1900045076359;
+static const lqr_integral_real lqr_integral_Ki2 = 905.1900045075496;
 /* DARE gain at Ts = 0.001 s, on e_theta */
-static const lqr_integral_real lqr_integral_Kp3 = 159.71109987827882;
+static const lqr_integral_real lqr_integral_Kp3 = 159.71109987830232;
 /* DARE gain at Ts = 0.001 s, on de_theta */
-static const lqr_integral_real lqr_integral_Kd3 = 11.271112959734415;
+static const lqr_integral_real lqr_integral_Kd3 = 11.271112959735746;
 static const lqr_integral_real lqr_integral_inertia3 = 0.4; /* 1/b of the hover linearization */
 /* DARE gain at Ts = 0.001 s, on the integral of e_theta */
-static const lqr_integral_real lqr_integral_Ki3 = 913.6156893996288;
-static const lqr_integral_real lqr_integral_Kp4 = 6070.805252596667; /* DARE gain at Ts = 0.001 s, on e_psi */
+static const lqr_integral_real lqr_integral_Ki3 = 913.6156893998598;
+static const lqr_integral_real lqr_integral_Kp4 = 6070.805252588642; /* DARE gain at Ts = 0.001 s, on e_psi */
 /* DARE gain at Ts = 0.001 s, on de_psi */
-static const lqr_integral_real lqr_integral_Kd4 = 277.5279188693798;
+static const lqr_integral_real lqr_integral_Kd4 = 277.5279188691069;
 static const lqr_integral_real lqr_integral_inertia4 = 6.4; /* 1/b of the hover linearization */
 /* DARE gain at Ts = 0.001 s, on the integral of e_psi */
-static const lqr_integral_real lqr_integral_Ki4 = 53481.365727616816;
+static const lqr_integral_real lqr_integral_Ki4 = 53481.36572764266;
 
 /* fmax(a, b) inlined; a NaN in b passes through. */
 static inline lqr_integral_real lqr_integral_max(lqr_integral_real a, lqr_integral_real b)
