@@ -583,3 +583,93 @@ def test_the_documented_guard_defaults_and_a_rotor_range_without_motors(tmp_path
     cfg = laws.load_config(path)
     assert cfg.motors is None and cfg.vehicle.thrust_max == 20.0
     assert cfg.guards.u_max[0] == 80.0  # 4 rotors at thrust_max
+
+
+# --- the documented bounds, exactly at the bound ------------------------------------------------
+
+# The largest finite IEEE 754 single (FLT_MAX of <float.h>), written out rather than imported.
+_FLOAT32_MAX = (2 - 2**-23) * 2**127
+
+
+@pytest.mark.parametrize("pwm_max, accepted", [(511, True), (512, False)])
+def test_pwm_max_is_accepted_up_to_511_and_refused_above(pwm_max, accepted):
+    """README: motors.pwm_max is a whole number in (0, 511], the board's 9-bit speed command."""
+    motors = {"pwm_max": pwm_max, "thrust_k2": 1e-5}
+    if accepted:
+        assert make_config(motors=motors).motors.pwm_max == 511
+    else:
+        with pytest.raises(UserError, match=re.escape("motors.pwm_max: expected a whole number")):
+            make_config(motors=motors)
+
+
+@pytest.mark.parametrize("pwm_max, accepted", [(1, True), (2, False)])
+def test_a_motor_curve_may_reach_the_largest_float_and_not_beyond(pwm_max, accepted):
+    """The firmware computes the curve in float: a top thrust of exactly the largest finite
+    float is representable, four times it is not."""
+    motors = {"pwm_max": pwm_max, "thrust_k2": _FLOAT32_MAX}
+    if accepted:
+        assert make_config(motors=motors).motors.f_max == _FLOAT32_MAX
+    else:
+        with pytest.raises(UserError, match=re.escape("a rotor must lift something")):
+            make_config(motors=motors)
+
+
+@pytest.mark.parametrize(
+    "duration, window, accepted",
+    [
+        (0.001, [0.0, 0.001], True),  # one step of sample_time = 0.001 s
+        (0.0009, [0.0, 0.0009], False),
+        (10000.0, [0.0, 10000.0], True),  # 10^7 steps
+        (10000.01, [0.0, 10000.01], False),
+    ],
+)
+def test_a_scenario_takes_one_to_ten_million_steps(duration, window, accepted):
+    """A flight of exactly one step, and one of exactly 10^7 steps, at the shipped 1 ms step
+    load; a shorter or longer one is refused naming scenario.duration."""
+    scenario = {"name": "edge", "duration": duration, "window": window}
+    if accepted:
+        assert make_config(scenario=scenario).scenario.duration == duration
+    else:
+        with pytest.raises(UserError, match=re.escape("scenario.duration: ")):
+            make_config(scenario=scenario)
+
+
+def test_two_scenarios_of_one_name_are_refused():
+    """`--scenario NAME` picks one: [[scenario]] tables need distinct names."""
+    with pytest.raises(UserError, match=re.escape("scenario[2].name: 'a' is also the name of")):
+        make_config(scenario=[{"name": "a"}, {"name": "b"}, {"name": "a"}])
+    assert [s.name for s in make_config(scenario=[{"name": "a"}, {"name": "b"}]).scenarios] == [
+        "a",
+        "b",
+    ]
+
+
+@pytest.mark.parametrize("value", [5, "[[0, 1, 0, 0, 0]]", {"t": 0}])
+def test_waypoints_that_are_not_a_list_of_rows_are_refused_in_one_line(value):
+    with pytest.raises(UserError) as err:
+        make_config(scenario={"name": "tour", "waypoints": value})
+    assert "scenario.waypoints: expected a list of rows of 5 finite numbers each" in str(err.value)
+
+
+def test_a_scenario_takes_the_documented_defaults():
+    """README, configuration table: name custom, duration 20 s, step, ramp, amplitude and
+    frequency 4 zeros each, no waypoints, disturbances of 6 zeros at 6 frequencies of 1 rad/s,
+    the window the second half."""
+    sc = make_config(scenario={}).scenario
+    assert (sc.name, sc.duration, sc.waypoints, sc.window) == ("custom", 20.0, (), (10.0, 20.0))
+    for zeros in (sc.step, sc.ramp, sc.amplitude, sc.frequency):
+        assert zeros == (0.0, 0.0, 0.0, 0.0)
+    assert sc.disturbance == (0.0,) * 6 and sc.disturbance_frequency == (1.0,) * 6
+
+
+@pytest.mark.parametrize(
+    "annotation, keyword",
+    [(int, {}), (tuple[float, ...], {}), (tuple[tuple[float, ...], ...], {})],
+    ids=["an int", "a list without its length", "rows without their length"],
+)
+def test_a_key_the_parser_cannot_read_is_refused_when_its_section_is_declared(annotation, keyword):
+    """A key is a float, a bool, a str, a list of `length` floats or rows of `length` floats:
+    anything else is a programming error, found when the schema is derived."""
+    cls = type("_Odd", (Section,), {"__annotations__": {"x": annotation}, "x": key("odd")})
+    with pytest.raises(AssertionError, match="_Odd.x"):
+        schema(section(cls))
