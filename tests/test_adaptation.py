@@ -96,3 +96,16 @@ def test_without_options_the_updates_are_the_papers():
 def test_inconsistent_projection_bounds_are_refused(changes, needle):
     with pytest.raises(UserError, match=needle.replace("[", r"\[").replace("]", r"\]")):
         laws.build(make_config(**changes))
+
+
+def test_projection_bounds_are_named_as_the_papers_betas_and_deltas():
+    """README: projection of beta1..beta8 onto [beta_min, beta_max] and of delta1..delta4 onto
+    [0, delta_max]; the generated bound `betaN_min` is beta_min[N - 1] of the file."""
+    changes = VARIANTS["projection"]
+    values = {c.name: c.value for c in laws.build(make_config(**changes)).constants}
+    for n in range(1, 9):
+        assert values[f"beta{n}_min"] == changes["asmc.beta_min"][n - 1], n
+        assert values[f"beta{n}_max"] == changes["asmc.beta_max"][n - 1], n
+    for n in range(1, 5):
+        assert values[f"delta{n}_max"] == changes["asmc.delta_max"][n - 1], n
+    assert "beta0_min" not in values and "beta9_min" not in values

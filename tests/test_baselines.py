@@ -20,7 +20,7 @@ from asmcgen.sil import (
 )
 from asmcgen.sim import SCENARIOS, make_plant
 
-from baselines_numpy import adrc_step, eso_matrices, lqr_gains, lqr_step, sampled
+from baselines_numpy import adrc_step, channel_models, eso_matrices, lqr_gains, lqr_step, sampled
 from conftest import DEFAULT_TOML, make_config, run_cli
 
 INTEGRAL = {"law": "lqr", "lqr.q_integral": [0.5, 20, 20, 20], "lqr.q_rate": [0.1, 1, 1, 2]}
@@ -250,3 +250,40 @@ def test_a_baseline_whose_design_fails_numerically_is_one_line(tmp_path, capsys,
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "design fails numerically" in err[0] and str(path) in err[0]
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("changes", [{"law": "lqr"}, INTEGRAL])
+def test_lqr_gain_constants_are_numbered_by_channel_one_to_four(changes):
+    """The generated constants Kp1..Kp4, Kd1..Kd4 (and Ki1..Ki4 with integral action) are the
+    gains of channels z, phi, theta, psi in that order, each that channel's Riccati gain."""
+    cfg = make_config(**changes)
+    values = {c.name: c.value for c in laws.build(cfg).constants}
+    for n, (kp, kd, ki) in enumerate(lqr_gains(cfg.params, cfg.vehicle, cfg.sample_time), 1):
+        np.testing.assert_allclose(values[f"Kp{n}"], kp, rtol=1e-7)
+        np.testing.assert_allclose(values[f"Kd{n}"], kd, rtol=1e-7)
+        if ki:
+            np.testing.assert_allclose(values[f"Ki{n}"], ki, rtol=1e-7)
+    assert "Kp0" not in values and "Kp5" not in values
+
+
+def test_the_adrc_design_check_judges_the_loop_the_law_flies():
+    """`closed_loop` is the map of one step on (y, y', x1, x2, x3, u_last) at hover: column by
+    column, the law's own step (CasADi) on a unit state, the plant sampled by zero-order hold in
+    closed form. The check's spectral radius is that of the loop the generated code closes."""
+    cfg = make_config(law="adrc")
+    program = laws.build(cfg)
+    f, pv, T, p = program.function(), program.parameter_values(), cfg.sample_time, cfg.params
+    for i, ((a, b), ch) in enumerate(zip(channel_models(cfg.vehicle), hover.channels(cfg.vehicle))):
+        Ad, Bd = sampled(a, b, T)
+        columns = []
+        for j in range(6):
+            unit = np.eye(6)[j]
+            y, x = np.zeros(8), np.zeros(16)
+            y[[i, 4 + i]] = unit[:2]
+            x[[i, 4 + i, 8 + i, 12 + i]] = unit[2:]
+            u, xn = (np.asarray(v).ravel() for v in f(y, np.zeros(12), x, pv))
+            plant = Ad @ unit[:2] + Bd.ravel() * u[i]  # level: U1 is the channel's u
+            columns.append(np.r_[plant, xn[[i, 4 + i, 8 + i, 12 + i]]])
+        flown = np.column_stack(columns)
+        judged = adrc.closed_loop(ch, p.omega_c[i], p.omega_o[i], T)
+        np.testing.assert_allclose(judged, flown, rtol=1e-9, atol=1e-12 * np.abs(flown).max())
