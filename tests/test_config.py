@@ -673,3 +673,57 @@ def test_a_key_the_parser_cannot_read_is_refused_when_its_section_is_declared(an
     cls = type("_Odd", (Section,), {"__annotations__": {"x": annotation}, "x": key("odd")})
     with pytest.raises(AssertionError, match="_Odd.x"):
         schema(section(cls))
+
+
+def test_a_configuration_of_exactly_one_mebibyte_loads_and_one_byte_more_does_not(tmp_path):
+    """README: a file over 1 MiB is refused. One of 2^20 bytes is read to its last byte: it
+    ends in the [asmc] key `switching = "tanh"`, which a shorter read would cut into invalid
+    TOML."""
+    body = _replace('switching = "sat"', "") + "\n"
+    tail = 'switching = "tanh"'
+    for size, status in ((1 << 20, 0), ((1 << 20) + 1, 2)):
+        pad = size - len((body + tail).encode()) - 2
+        path = tmp_path / f"{size}.toml"
+        path.write_text(body + "#" + "x" * pad + "\n" + tail)
+        assert path.stat().st_size == size
+        if status == 0:
+            assert laws.load_config(path).params.switching == "tanh"
+        else:
+            with pytest.raises(UserError, match=f"{size} bytes; a configuration is at most"):
+                laws.load_config(path)
+
+
+def test_a_motor_curve_that_lifts_half_a_newton_is_accepted():
+    """A rotor must lift something: any positive top thrust, a small one included."""
+    m = make_config(motors={"pwm_max": 100, "thrust_k2": 5e-5}).motors
+    assert m.f_max == pytest.approx(0.5, rel=1e-15)
+
+
+def test_the_hash_covers_guards_scenarios_and_motors():
+    """README: the SHA-256 is that of every resolved value; a change to any section of the file
+    changes it, and the normalized guards are the documented defaults."""
+    base = make_config()
+    assert base.normalized()["guards"] == {
+        "nonfinite": True,
+        "cos_floor": 0.1,
+        "u_min": (),
+        "u_max": (),
+    }
+    variants = [
+        make_config(**{"guards.cos_floor": 0.2}),
+        make_config(scenario={"name": "hover"}),
+        make_config(scenario={"name": "hover", "duration": 10.0}),
+        make_config(scenario=[{"name": "hover"}, {"name": "climb"}]),
+        make_config(motors={"pwm_max": 500, "thrust_k2": 1e-5}),
+        make_config(motors={"pwm_max": 400, "thrust_k2": 1e-5}),
+    ]
+    hashes = {c.sha256() for c in [base, *variants]}
+    assert len(hashes) == 1 + len(variants)
+    own = variants[2].normalized()["scenario"]
+    assert own["name"] == "hover" and own["duration"] == 10.0 and own["window"] == (5.0, 10.0)
+    assert [s["name"] for s in variants[3].normalized()["scenario"]] == ["hover", "climb"]
+    assert variants[5].normalized()["motors"] == {
+        "pwm_max": 400.0,
+        "thrust_k2": 1e-5,
+        "thrust_k1": 0.0,
+    }
