@@ -111,3 +111,11 @@ def test_law_never_uses_the_true_vehicle_parameters():
     c = laws.build(make_config(**{"vehicle.g": 9.81}))
     uc, _ = _evaluate(c, y, ref, x)
     assert not np.array_equal(ua[:, 0], uc[:, 0])
+
+
+def test_only_asmc_is_held_to_the_scenario_bounds():
+    """README: `sil`, `simulate` and `pil` require the scenario's bounds of ASMC, whose bounds
+    the paper's section 4.1 claims; a baseline's tracking (LQR, ADRC) is only reported."""
+    held = {name for name, law in laws.LAWS.items() if law.meets_scenario_bounds}
+    assert held == {"asmc"}
+    assert {"lqr", "adrc"} <= set(laws.LAWS)
