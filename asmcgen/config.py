@@ -49,8 +49,8 @@ _IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
 MAX_CONFIG_BYTES = 1 << 20
 # The range of a normal C float (FLT_MIN, FLT_MAX): with precision = "float", a constant outside
 # it prints as a literal that overflows to infinity or flushes to zero or a subnormal.
-FLT_MIN = 1.1754943508222875e-38
-FLT_MAX = 3.4028234663852886e38
+FLT_MIN = float.fromhex("0x1p-126")  # 1.17549435e-38
+FLT_MAX = float.fromhex("0x1.fffffep+127")  # 3.40282347e+38
 # The shortest step accepted: every flight, the design check's included, takes duration / step
 # steps.
 MIN_SAMPLE_TIME = 1e-5
@@ -318,7 +318,7 @@ def _check_value(value: Any, f: Field, where: str) -> Any:
 def _unknown_key(key: str, known: list[str], where: str) -> UserError:
     same_letters = [k for k in known if k.lower() == str(key).lower()]
     hint = same_letters or difflib.get_close_matches(key, known, n=1)
-    more = f" (did you mean '{hint[0]}'?)" if hint else ""
+    more = "".join(f" (did you mean '{k}'?)" for k in hint)
     return UserError(f"{where}: unknown key '{key}'{more}; known keys: {', '.join(known)}")
 
 
@@ -560,7 +560,7 @@ class ScenarioSection(Section):
                 f"{source}: {prefix}name: 'paper' is the paper's scenario; give yours another name"
             )
         w = self.window or (self.duration / 2, self.duration)
-        if not 0 <= w[0] < w[1] <= self.duration:
+        if not w[0] < w[1] <= self.duration:  # the start is non-negative: the key's domain
             raise UserError(
                 f"{source}: {prefix}window: expected 0 <= start < end <= duration "
                 f"= {self.duration:g}, got {list(w)}"

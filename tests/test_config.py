@@ -727,3 +727,112 @@ def test_the_hash_covers_guards_scenarios_and_motors():
         "thrust_k2": 1e-5,
         "thrust_k1": 0.0,
     }
+
+
+# The smallest normal IEEE 754 single (FLT_MIN of <float.h>).
+_FLOAT32_MIN = 2.0**-126
+
+
+@pytest.mark.parametrize(
+    "step, accepted", [(1e-5, True), (0.99e-5, False), (0.1, True), (0.1001, False)]
+)
+def test_sample_time_is_accepted_from_10_microseconds_to_a_tenth_of_a_second(step, accepted):
+    """The bounds of sample_time, each accepted exactly: a 100 kHz loop and a 10 Hz one."""
+    if accepted:
+        assert make_config(sample_time=step).sample_time == step
+    else:
+        with pytest.raises(UserError, match=re.escape("sample_time: ")):
+            make_config(sample_time=step)
+
+
+def test_thrust_min_must_be_below_thrust_max_not_equal_to_it():
+    """README: vehicle.thrust_min is below thrust_max."""
+    with pytest.raises(UserError, match=re.escape("thrust_max: 2 is not above thrust_min = 2")):
+        make_config(**{"vehicle.thrust_max": 2.0, "vehicle.thrust_min": 2.0})
+    v = make_config(**{"vehicle.thrust_max": 2.0, "vehicle.thrust_min": 1.999}).vehicle
+    assert (v.thrust_min, v.thrust_max) == (1.999, 2.0)
+
+
+def test_vehicle_and_top_level_keys_take_their_documented_defaults():
+    """README: Jr 6e-5 kg m^2, kf 3.13e-5 N/(rad/s)^2, no rotor range (thrust_max absent,
+    thrust_min 0), strict true."""
+    cfg = make_config()
+    v = cfg.vehicle
+    assert (v.Jr, v.kf, v.thrust_min) == (6e-5, 3.13e-5, 0.0)
+    assert not v.has_rotor_range and cfg.guards.u_min == () and cfg.strict is True
+
+
+def test_a_window_of_no_length_is_refused():
+    """README: scenario.window is 0 <= start < end <= duration."""
+    with pytest.raises(UserError, match=re.escape("scenario.window: expected 0 <= start < end")):
+        make_config(scenario={"name": "w", "window": [5.0, 5.0]})
+
+
+@pytest.mark.parametrize("rows, accepted", [(256, True), (257, False)])
+def test_a_scenario_lists_at_most_256_waypoints(rows, accepted):
+    """README: at most 256 waypoints, t strictly increasing within the flight."""
+    table = [[20.0 * j / 256, 0.0, 0.0, 0.0, 0.0] for j in range(rows)]
+    scenario = {"name": "tour", "waypoints": table}
+    if accepted:
+        assert len(make_config(scenario=scenario).scenario.waypoints) == 256
+    else:
+        with pytest.raises(UserError, match=re.escape("waypoints: 257 rows, at most 256")):
+            make_config(scenario=scenario)
+
+
+def test_waypoint_times_must_strictly_increase_and_the_message_names_the_previous_one():
+    rows = [[1.0, 0, 0, 0, 0], [2.0, 1, 0, 0, 0], [3.0, 1, 0, 0, 0]]
+    assert make_config(scenario={"name": "tour", "waypoints": rows}).scenario.waypoints[2][0] == 3
+    for t in (2.0, 1.5):
+        bad = [rows[0], rows[1], [t, 1, 0, 0, 0], [4.0, 1, 0, 0, 0]]
+        with pytest.raises(UserError) as err:
+            make_config(scenario={"name": "tour", "waypoints": bad})
+        assert (
+            f"scenario.waypoints[2][0]: t = {t:g} s is not after the previous waypoint's 2 s"
+            in str(err.value)
+        )
+
+
+@pytest.mark.parametrize("off, accepted", [(5e-5, True), (2e-4, False)])
+def test_thrust_max_agrees_with_the_motor_curve_within_1e_4_relative(off, accepted):
+    """README: with [motors], vehicle.thrust_max must be the curve at pwm_max within 1e-4,
+    relative: here the curve gives 2.5 N at PWM 500."""
+    changes = {
+        "motors": {"pwm_max": 500, "thrust_k2": 1e-5},
+        "vehicle.thrust_max": 2.5 * (1 + off),
+    }
+    if accepted:
+        assert make_config(**changes).vehicle.thrust_max == 2.5 * (1 + off)
+    else:
+        with pytest.raises(UserError, match=re.escape("is not the [motors] curve's 2.5 N")):
+            make_config(**changes)
+
+
+def test_a_motor_coefficient_may_be_the_smallest_normal_float():
+    m = make_config(motors={"pwm_max": 511, "thrust_k2": _FLOAT32_MIN}).motors
+    assert m.thrust_k2 == _FLOAT32_MIN
+    with pytest.raises(UserError, match=re.escape("motors.thrust_k2: ")):
+        make_config(motors={"pwm_max": 511, "thrust_k2": _FLOAT32_MIN / 2})
+
+
+def test_with_float_precision_the_extremes_of_a_normal_float_are_accepted():
+    """README: with precision = "float" every number is 0 or of magnitude in [FLT_MIN,
+    FLT_MAX]; both ends are normal floats."""
+    gamma = [_FLOAT32_MIN, 0.005, 3.2, 10, 3.2, 15, 220, 1]
+    cfg = make_config(
+        precision="float",
+        **{
+            "asmc.gamma": gamma,
+            "guards.u_min": [0.0, -1.0, -1.0, -_FLOAT32_MAX],
+            "guards.u_max": [_FLOAT32_MAX, 1.0, 1.0, 1.0],
+        },
+    )
+    assert cfg.params.gamma[0] == _FLOAT32_MIN and cfg.guards.u_max[0] == _FLOAT32_MAX
+
+
+def test_a_misspelt_key_gets_one_suggestion():
+    """`Jxy` is close to both Jx and Jy: the message suggests one key, the closest first."""
+    with pytest.raises(UserError) as err:
+        make_config(**{"vehicle.Jxy": 0.16})
+    assert str(err.value).count("did you mean") == 1, str(err.value)
+    assert "(did you mean 'J" in str(err.value)
