@@ -836,3 +836,16 @@ def test_a_misspelt_key_gets_one_suggestion():
         make_config(**{"vehicle.Jxy": 0.16})
     assert str(err.value).count("did you mean") == 1, str(err.value)
     assert "(did you mean 'J" in str(err.value)
+
+
+def test_a_keys_options_are_named_in_its_declaration():
+    """`key(doc, default=..., length=..., ...)`: only the doc is positional, so a declaration
+    reads as the documentation does and a default cannot be taken for a length."""
+    with pytest.raises(TypeError):
+        key("m, a length", 4)
+    f = dataclasses.fields(
+        section(
+            type("_One", (Section,), {"__annotations__": {"x": float}, "x": key("s", default=1.0)})
+        )
+    )[0]
+    assert f.default == 1.0
