@@ -74,6 +74,29 @@ def test_a_command_is_assigned_once_and_only_to_u1_to_u4():
         prog.command("U1", ca.SX(2.0))
 
 
+def test_a_state_element_is_updated_once():
+    """Each element of the state has one next value: a second update of it is refused."""
+    prog = Program("toy", [StateArray("x", ("x0", "x1"), (0.0, 0.0), "unused")])
+    prog.update("x", 0, ca.SX(1.0))
+    prog.update("x", 1, ca.SX(1.0))
+    with pytest.raises(ValueError, match=re.escape("state x[0] updated twice")):
+        prog.update("x", 0, ca.SX(2.0))
+
+
+def test_a_cos_floor_of_zero_emits_no_floor():
+    """README: cos_floor = 0 turns the floor off: the step divides by cos(phi) cos(theta) itself,
+    with no floor constant and no TILT_FLOOR test, in every law."""
+    from asmcgen import laws
+    from asmcgen.laws.base import Flag
+
+    for law in ("asmc", "lqr", "adrc"):
+        on = laws.build(make_config(law=law))
+        off = laws.build(make_config(law=law, **{"guards.cos_floor": 0.0}))
+        assert "cos_floor" in {c.name for c in on.constants}, law
+        assert "cos_floor" not in {c.name for c in off.constants}, law
+        assert not [st for st in off.statements if isinstance(st, Flag)], law
+
+
 # --- config.py -------------------------------------------------------------------------------
 
 

@@ -127,8 +127,8 @@ Bound = tuple[float, float] | None
 
 def _bounds(p: Params) -> tuple[list[Bound], list[Bound]]:
     """The projection bounds of the estimates (checked at load time by `Params.validate`)."""
-    beta: list[Bound] = [*zip(p.beta_min, p.beta_max)] or [None] * 8
-    delta: list[Bound] = [(0.0, hi) for hi in p.delta_max] or [None] * 4
+    beta: list[Bound] = [*zip(p.beta_min, p.beta_max)] or [None for _ in p.beta0]
+    delta: list[Bound] = [(0.0, hi) for hi in p.delta_max] or [None for _ in p.delta0]
     return beta, delta
 
 
@@ -170,14 +170,12 @@ def build(config: Config[Params]) -> Program:
         prog.constant(f"lambda{i + 1}", v, "learning gain of delta (Table 2)")
         for i, v in enumerate(p.lambda_)
     ]
-    Phi = (
-        [
-            prog.constant(f"Phi{i + 1}", v, "boundary-layer width (Remark 1)")
-            for i, v in enumerate(p.boundary_layer)
-        ]
+    Phi = [
+        prog.constant(f"Phi{i + 1}", v, "boundary-layer width (Remark 1)")
         if switching != "sign"
-        else [None] * 4
-    )
+        else None
+        for i, v in enumerate(p.boundary_layer)
+    ]
     switch_doc = {
         "sign": "sgn(s), sgn(0) = 0",
         "sat": "sat(s/Phi), Remark 1",
