@@ -849,3 +849,29 @@ def test_a_keys_options_are_named_in_its_declaration():
         )
     )[0]
     assert f.default == 1.0
+
+
+_LISTS = {
+    "step": 4,
+    "ramp": 4,
+    "amplitude": 4,
+    "frequency": 4,
+    "disturbance": 6,
+    "disturbance_frequency": 6,
+    "window": 2,
+    "bounds": 4,
+}
+
+
+@pytest.mark.parametrize("name, length", _LISTS.items(), ids=list(_LISTS))
+def test_a_scenario_list_has_its_documented_length(name, length):
+    """README: the reference terms 4 numbers each (z, phi, theta, psi), the disturbances 6
+    (x, y, z, phi, theta, psi), the window 2, the bounds 4; one more or one fewer is refused."""
+    value = [0.5 + j for j in range(length)]
+    if name == "window":
+        value = [1.0, 2.0]
+    sc = make_config(scenario={"name": "lists", name: value}).scenario
+    assert getattr(sc, name) == tuple(value)
+    for wrong in (value[:-1], value + [0.5]):
+        with pytest.raises(UserError, match=re.escape(f"scenario.{name}: expected a list of")):
+            make_config(scenario={"name": "lists", name: wrong})
