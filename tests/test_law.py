@@ -119,3 +119,20 @@ def test_only_asmc_is_held_to_the_scenario_bounds():
     held = {name for name, law in laws.LAWS.items() if law.meets_scenario_bounds}
     assert held == {"asmc"}
     assert {"lqr", "adrc"} <= set(laws.LAWS)
+
+
+def test_the_gain_constants_are_numbered_as_table_2():
+    """The generated constants c1..c4, k1..k4, gamma1..gamma8, lambda1..lambda4 and Phi1..Phi4
+    hold the configured Table 2 values, numbered as the paper numbers them (from 1)."""
+    cfg = make_config()
+    p = cfg.params
+    values = {c.name: c.value for c in laws.build(cfg).constants}
+    for symbol, given in (
+        ("c", p.c),
+        ("k", p.k),
+        ("gamma", p.gamma),
+        ("lambda", p.lambda_),
+        ("Phi", p.boundary_layer),
+    ):
+        assert [values[f"{symbol}{n}"] for n in range(1, len(given) + 1)] == list(given), symbol
+        assert f"{symbol}0" not in values, symbol
