@@ -223,3 +223,29 @@ def test_the_magnitude_of_a_power_by_a_constant_is_its_first_order_error():
     fn = lambda x: x**1.7  # noqa: E731
     expected = max(abs(_derivative(fn, 3.0)) * 3.0, fn(3.0))
     assert _magnitude_at(power, a, 3.0) == pytest.approx(expected, rel=1e-6)
+
+
+@pytest.mark.parametrize("op, fn", [(ca.OP_FLOOR, np.floor), (ca.OP_CEIL, np.ceil)])
+def test_floor_and_ceil_are_trusted_only_where_rounding_cannot_move_them(op, fn):
+    """An operand x with terms of magnitude M(x) may be off by tol M(x): wherever floor (or ceil)
+    takes another value at either end of [x - tol M(x), x + tol M(x)], including an end exactly
+    on an integer (floor(1.75 + 0.25) = 2, ceil(2.25 - 0.25) = 2), the rule must say
+    `conditioned` 0; where it keeps its value over twice that reach, 1. Exact binary fractions:
+    every end of every interval is computed without rounding."""
+    rule = OPERATIONS[op].rounding
+    tol = 0.25
+    checked = {0: 0, 1: 0}
+    for x in np.arange(-3.0, 3.0 + 1e-9, 0.125):
+        for mx in (0.5, 1.0, 2.0):
+            r = tol * mx
+            value, m, conditioned = (
+                float(ca.evalf(v)) for v in rule(ca.SX(x), ca.SX(mx), None, None, tol)
+            )
+            assert value == fn(x) and m == 0.0
+            if fn(x - r) != fn(x) or fn(x + r) != fn(x):
+                assert conditioned == 0.0, (x, mx)
+                checked[0] += 1
+            elif fn(x - 2 * r) == fn(x) == fn(x + 2 * r):
+                assert conditioned == 1.0, (x, mx)
+                checked[1] += 1
+    assert min(checked.values()) > 20

@@ -177,3 +177,78 @@ def test_an_operation_of_a_form_the_printer_does_not_know_is_refused(monkeypatch
     a = ca.SX.sym("a")
     with pytest.raises(NotImplementedError, match="'bogus'"):
         Printer(real="r", precision="double").assignments([("o", ca.sin(a) + a, False)])
+
+
+_LITERAL = re.compile(r"\(?-?(\d+\.\d*(e[-+]?\d+)?|\d+e[-+]?\d+)\)?")
+
+
+def test_a_bare_input_or_literal_is_repeated_and_never_given_a_temporary():
+    """A value used more than once is computed once into a temporary, but a name or a literal
+    is free to repeat: no `const r t1 = y->z;` or `const r t2 = 2.5;`, which would only make
+    the C harder to read. Every temporary the printer declares holds real work (an operator or
+    a call) and is used at least twice."""
+    a, b, c = (ca.SX.sym(n) for n in "abc")
+    k, m = ca.SX(2.5), ca.SX(-0.5)  # one constant node each, used several times
+    work = ca.sin(a * b)
+    exprs = [k * a + k * b + m * c + m * a, a * a + c * c * k, work * work + b * m]
+    spelling = {"a": "y->z", "b": "x[1]", "c": "c"}
+    p = Printer(real="r", precision="double", spelling=spelling)
+    lines = p.assignments([(f"o{i}", e, True) for i, e in enumerate(exprs)])
+    body = "\n".join(lines)
+    temps = {}
+    for line in lines:
+        found = re.fullmatch(r"const r (t\d+) = (.*);", line)
+        if found:
+            temps[found[1]] = found[2]
+    for t, rhs in temps.items():
+        assert rhs not in spelling.values() and not _LITERAL.fullmatch(rhs), (t, rhs)
+        assert re.search(r"[-+*/(]", rhs), (t, rhs)
+        assert len(re.findall(rf"\b{t}\b", body)) >= 3, (t, body)  # declared, then used twice
+    assert len(temps) == 1  # sin(a*b), the one piece of work used twice
+    # the inputs and the constants are spelled out at every use
+    assert body.count("y->z") >= 4 and body.count("x[1]") >= 3
+    assert body.count("2.5") >= 3 and body.count("(-0.5)") >= 3
+
+
+def test_a_negative_literal_is_parenthesized_as_an_operand_of_arithmetic_only():
+    """`a + (-0.5)`, never `a + -0.5` or `a*-0.5`; in a comparison it needs no parentheses, and
+    a positive literal never gets them."""
+    a = ca.SX.sym("a")
+    p = Printer(real="r", precision="double")
+
+    def line(e):
+        return p.assignments([("o", e, False)])[-1]
+
+    assert line(a + (-0.5)) == "o = a + (-0.5);"
+    assert line(a - (-0.5)) == "o = a - (-0.5);"
+    assert line(a * (-0.5)) == "o = (-0.5)*a;"
+    assert line(a / (-0.5)) == "o = a/(-0.5);"
+    assert line(-(ca.SX(-0.5) * a)) == "o = -((-0.5)*a);"
+    assert line(a < -0.5) == "o = (r)(a < -0.5);"
+    assert line(a + 0.5) == "o = a + 0.5;"
+    assert line(a * 0.5) == "o = 0.5*a;"
+
+
+def test_a_subexpression_built_twice_is_still_computed_once():
+    """Two separately built copies of sin(a*b) are one value to CasADi's common-subexpression
+    elimination: the C computes it once, into one temporary."""
+    a, b, c = (ca.SX.sym(n) for n in "abc")
+    p = Printer(real="r", precision="double")
+    lines = p.assignments([("o", ca.sin(a * b) * c + ca.sin(a * b), False)])
+    assert sum(line.count("sin(") for line in lines) == 1
+    assert sum(line.count("a*b") for line in lines) == 1
+
+
+def test_a_doubled_or_inverted_product_is_computed_in_casadis_order(tmp_path):
+    """2*(a*b) is not (2*a)*b where 2*a overflows: at a = 1e308, b = 0.5 CasADi gives 1e308 and
+    the C must too, not infinity; likewise 2*(a/c). And 1/(a*b) is the inverse of the product,
+    not (1/a)*b."""
+    x = _inputs()
+    exprs = [2 * (x[0] * x[1]), 2 * (x[0] / x[2]), 1 / (x[2] * x[3])]
+    ffi, lib, _ = _compile(tmp_path, exprs, "double")
+    v = [1e308, 0.5, 2.0, 4.0]
+    out = ffi.new("real_t[]", len(exprs))
+    lib.f(ffi.new("real_t[]", v), out)
+    expected = [float(o) for o in ca.Function("f", x, exprs)(*v)]
+    assert expected == [1e308, 1e308, 0.125]  # CasADi's own evaluation
+    assert list(out) == expected

@@ -20,8 +20,11 @@ from dataclasses import dataclass
 
 import casadi as ca
 
-# C precedence levels, higher binds tighter.
-ATOM, UNARY, MUL, ADD, REL, EQ, AND, OR, COND = 100, 90, 80, 70, 60, 55, 40, 35, 20
+# C precedence levels, loosest first (a higher level binds tighter): only their order means
+# anything. NEGATIVE is a negative literal's: C reads `-2.5` as unary minus on 2.5, but the
+# printer parenthesizes it as an operand of + - * / (`a + (-2.5)`, never `a + -2.5`) and leaves
+# it bare in a comparison (`a < -2.5`), so it sits between a sum and a comparison.
+OR, AND, EQ, REL, NEGATIVE, ADD, MUL, UNARY, ATOM = range(9)
 
 SX = ca.SX
 # (x, M(x), y, M(y), tol) -> (value, M(value), conditioned); y and M(y) are None for unary ops.

@@ -26,7 +26,7 @@ import casadi as ca
 
 # How each operation is spelled and how tightly it binds come from the table that the SIL's
 # rounding-error bound reads too.
-from .operations import ADD, ATOM, MUL, NEEDS_NAMED_OPERAND, OR, UNARY, operation
+from .operations import ATOM, MUL, NEEDS_NAMED_OPERAND, NEGATIVE, OR, UNARY, operation
 
 
 @dataclass
@@ -124,12 +124,10 @@ class Printer:
             if op == ca.OP_INPUT:
                 v = _Value(self.spelling.get(names[ins[0]], names[ins[0]]), ATOM, simple=True)
             elif op == ca.OP_CONST:
-                x = fn.instruction_constant(k)
-                # A negative literal binds like a sum, so it is parenthesized as an operand of
-                # +, -, * and /: `a + (-2.5)`, not `a + -2.5`. Only readability: any precedence
-                # between ADD and MUL (a mutant's `ADD + 1`) computes the same, since C
-                # parses `a - -2.5` as `a - (-2.5)` and the products still get parentheses.
-                v = _Value(self.literal(x), ADD - 1 if x < 0 else ATOM, simple=True)
+                # A literal spelled with a minus sign is parenthesized as an operand of +, -, *
+                # and /: `a + (-2.5)`, not `a + -2.5` (see NEGATIVE).
+                text = self.literal(fn.instruction_constant(k))
+                v = _Value(text, NEGATIVE if text.startswith("-") else ATOM, simple=True)
             else:
                 operands = [vals[a] for a in args[k]]
                 if op in NEEDS_NAMED_OPERAND and not operands[0].simple:
