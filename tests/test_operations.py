@@ -249,3 +249,29 @@ def test_floor_and_ceil_are_trusted_only_where_rounding_cannot_move_them(op, fn)
                 assert conditioned == 1.0, (x, mx)
                 checked[1] += 1
     assert min(checked.values()) > 20
+
+
+@pytest.mark.parametrize(
+    "build, fn",
+    [
+        (ca.power, np.power),
+        (ca.atan2, np.arctan2),
+        (ca.hypot, np.hypot),
+    ],
+    ids=["pow", "atan2", "hypot"],
+)
+def test_the_magnitude_of_a_function_of_two_sums_is_its_first_order_error(build, fn):
+    """f(a + c, b + d) at a = 5, c = -2, b = 1.5, d = 1: the operands are 3 (M = 7) and 2.5
+    (M = 2.5), and M(f) is |df/dx| 7 + |df/dy| 2.5, the first-order propagation of both
+    operands' errors, by central differences of numpy's function (each term exceeds |f| here),
+    and at least |f|."""
+    a, b, c, d = (ca.SX.sym(n) for n in "abcd")
+    expr = build(a + c, b + d)
+    m, conditioned = magnitude_function(ca.Function("f", [a, b, c, d], [expr]))(5, 1.5, -2, 1)
+    assert float(conditioned) == 1.0
+    x, y, mx, my = 3.0, 2.5, 7.0, 2.5
+    dfdx = _derivative(lambda t: fn(t, y), x)
+    dfdy = _derivative(lambda t: fn(x, t), y)
+    expected = max(abs(dfdx) * mx + abs(dfdy) * my, abs(fn(x, y)))
+    assert expected > abs(fn(x, y))  # the first-order term, not the floor, is what is checked
+    assert float(m) == pytest.approx(expected, rel=1e-6)
