@@ -87,7 +87,8 @@ class Printer:
         comparison is spelled bare, without its conversion to the real type."""
         found: list[_Value] = []
         lines = self._walk([expr], lambda i, v, lines: found.append(v))
-        return lines, found[0].bare or found[0].text
+        (v,) = found
+        return lines, v.bare or v.text
 
     def _walk(self, outputs: list[ca.SX], output) -> list[str]:
         exprs = [ca.SX(e) for e in outputs]
@@ -211,8 +212,6 @@ _BREAK_BEFORE = frozenset(
 def wrap(code: str, width: int, indent: str = "    ") -> list[str]:
     """`code` as lines of at most `width` characters where it can be broken: continuation
     lines are indented by `indent` and start with the operator they continue with."""
-    if len(code) <= width:
-        return [code]
     tokens = code.split(" ")
     chunks = [tokens[0]]
     for prev, tok in zip(tokens, tokens[1:]):
