@@ -275,3 +275,50 @@ def test_the_magnitude_of_a_function_of_two_sums_is_its_first_order_error(build,
     expected = max(abs(dfdx) * mx + abs(dfdy) * my, abs(fn(x, y)))
     assert expected > abs(fn(x, y))  # the first-order term, not the floor, is what is checked
     assert float(m) == pytest.approx(expected, rel=1e-6)
+
+
+_FIRST_ORDER_UNARY = {
+    # name: (the operation on x, numpy's function, x = p + q as (p, q)): M(x) = |p| + |q|
+    "SQ": (lambda x: x * x, np.square, (5.0, -2.0)),
+    "TWICE": (lambda x: 2 * x, lambda t: 2 * t, (5.0, -2.0)),
+    "INV": (lambda x: 1 / x, np.reciprocal, (5.0, -2.0)),
+    "EXP": (ca.exp, np.exp, (2.0, -1.5)),
+    "SIN": (ca.sin, np.sin, (2.0, -1.5)),
+    "ATAN": (ca.atan, np.arctan, (2.0, -1.5)),
+    "SQRT": (ca.sqrt, np.sqrt, (5.0, -2.0)),
+}
+_FIRST_ORDER_BINARY = {
+    # name: (the operation, numpy's function); operands 3 (M = 7) and 2.5 (M = 2.5)
+    "ADD": (lambda x, y: x + y, np.add),
+    "SUB": (lambda x, y: x - y, np.subtract),
+    "MUL": (lambda x, y: x * y, np.multiply),
+    "DIV": (lambda x, y: x / y, np.divide),
+}
+
+
+@pytest.mark.parametrize("name", list(_FIRST_ORDER_UNARY) + list(_FIRST_ORDER_BINARY))
+def test_the_magnitude_of_an_operation_is_the_first_order_error_through_its_operands(name):
+    """M(f) = sum over the operands of |df/dx| M(x), by central differences of numpy's
+    function, at operands that are sums whose terms outweigh their value (M(x) > |x|): what a
+    relative perturbation of every term moves f by, to first order. Each case is chosen where
+    that exceeds |f|, the least rounding of a function's own evaluation."""
+    a, b, c, d = (ca.SX.sym(n) for n in "abcd")
+    if name in _FIRST_ORDER_UNARY:
+        build, fn, (p, q) = _FIRST_ORDER_UNARY[name]
+        expr, point = build(a + c), (p, 0.0, q, 0.0)
+        x = p + q
+        expected = abs(_derivative(fn, x)) * (abs(p) + abs(q))
+        value = fn(x)
+    else:
+        build, fn = _FIRST_ORDER_BINARY[name]
+        expr, point = build(a + c, b + d), (5.0, 1.5, -2.0, 1.0)
+        x, y = 3.0, 2.5
+        expected = abs(_derivative(lambda t: fn(t, y), x)) * 7.0
+        expected += abs(_derivative(lambda t: fn(x, t), y)) * 2.5
+        value = fn(x, y)
+    f = ca.Function("f", [a, b, c, d], [expr])
+    assert getattr(ca, f"OP_{name}") in _ops_in(expr, [a, b, c, d])
+    assert expected > abs(value)
+    m, conditioned = magnitude_function(f)(*point)
+    assert float(conditioned) == 1.0
+    assert float(m) == pytest.approx(expected, rel=1e-6)
