@@ -322,3 +322,76 @@ def test_the_magnitude_of_an_operation_is_the_first_order_error_through_its_oper
     m, conditioned = magnitude_function(f)(*point)
     assert float(conditioned) == 1.0
     assert float(m) == pytest.approx(expected, rel=1e-6)
+
+
+_TOL = 0.25
+_GRID = np.arange(-2.0, 2.0 + 1e-9, 0.125)  # exact binary fractions, as are all reaches below
+_REACH = (0.0, 0.5, 1.0, 2.0)  # M of an operand; 0: exact, no terms that round
+
+
+def _rule(op, *operands):
+    return [float(ca.evalf(v)) for v in OPERATIONS[op].rounding(*operands, _TOL)]
+
+
+def _truth_values(t, r):
+    """The truths `t != 0` can take when t is off by up to r."""
+    return {bool(u) for u in (t - r, t, t + r)} | ({False} if t - r <= 0 <= t + r else set())
+
+
+def _truth_clear(t, r):
+    """t is clear of 0 by more than twice its reach, or exact."""
+    return r == 0 or abs(t) > 2 * r
+
+
+@pytest.mark.parametrize("name", ["SIGN", "NOT", "IF_ELSE_ZERO"])
+def test_a_unary_jump_is_trusted_only_where_rounding_cannot_reach_it(name):
+    """sgn, logical not and a selection's condition jump at 0: `conditioned` is 0 wherever the
+    operand, off by up to tol M(x), can reach 0 (including |x| = tol M(x) exactly), and 1 where
+    it is clear of 0 by twice that, or exact (M = 0: nothing rounds, C computes it exactly)."""
+    op = getattr(ca, f"OP_{name}")
+    for x in _GRID:
+        for mx in _REACH:
+            r = _TOL * mx
+            operands = (ca.SX(x), ca.SX(mx), None, None)
+            if name == "IF_ELSE_ZERO":
+                operands = (ca.SX(x), ca.SX(mx), ca.SX(1.0), ca.SX(0.0))
+            conditioned = _rule(op, *operands)[2]
+            if name == "SIGN":
+                can_change = len({np.sign(u) for u in (x - r, x, x + r)}) > 1 or (
+                    x - r <= 0 <= x + r and x != 0
+                )
+                clear = abs(x) > 2 * r
+            else:
+                can_change = len(_truth_values(x, r)) > 1
+                clear = _truth_clear(x, r)
+            if can_change:
+                assert conditioned == 0.0, (x, mx)
+            elif clear:
+                assert conditioned == 1.0, (x, mx)
+
+
+@pytest.mark.parametrize("name", ["LT", "LE", "EQ", "NE", "AND", "OR"])
+def test_a_comparison_or_logic_is_trusted_only_where_rounding_cannot_flip_it(name):
+    """A comparison flips where its operands, each off by up to tol M, can meet (including at
+    |x - y| = tol (M(x) + M(y)) exactly); `and`/`or` where either operand's truth can flip:
+    `conditioned` is 0 there, and 1 where they are clear of it by twice that reach (for
+    `and`/`or`, each operand clear of 0 or exact)."""
+    op = getattr(ca, f"OP_{name}")
+    pairs = [(x, y) for x in _GRID[::2] for y in _GRID[::3]]
+    for x, y in pairs:
+        for mx in _REACH:
+            for my in (0.0, 1.0):
+                rx, ry = _TOL * mx, _TOL * my
+                conditioned = _rule(op, ca.SX(x), ca.SX(mx), ca.SX(y), ca.SX(my))[2]
+                if name in ("AND", "OR"):
+                    can_change = len(_truth_values(x, rx)) > 1 or len(_truth_values(y, ry)) > 1
+                    clear = _truth_clear(x, rx) and _truth_clear(y, ry)
+                else:
+                    d, reach = x - y, rx + ry
+                    signs = {np.sign(u) for u in (d - reach, d, d + reach)}
+                    can_change = len(signs | ({0.0} if d - reach <= 0 <= d + reach else set())) > 1
+                    clear = abs(d) > 2 * reach
+                if can_change:
+                    assert conditioned == 0.0, (x, mx, y, my)
+                elif clear:
+                    assert conditioned == 1.0, (x, mx, y, my)
