@@ -395,3 +395,33 @@ def test_a_comparison_or_logic_is_trusted_only_where_rounding_cannot_flip_it(nam
                     assert conditioned == 0.0, (x, mx, y, my)
                 elif clear:
                     assert conditioned == 1.0, (x, mx, y, my)
+
+
+def _corner_quotients(x, rx, y, ry):
+    """x'/y' at the corners of [x - rx, x + rx] x [y - ry, y + ry]."""
+    return [(x + sx * rx) / (y + sy * ry) for sx in (-1, 1) for sy in (-1, 1)]
+
+
+def test_fmod_is_trusted_only_where_rounding_cannot_move_its_quotient_across_an_integer():
+    """fmod(a, b) = a - trunc(a/b) b jumps by |b| where a/b crosses a non-zero integer, from
+    either side: fmod(1.75, 1) with a off by 0.25 can be fmod(2, 1) = 0. `conditioned` is 0
+    wherever a and b, each off by up to tol M, can change trunc(a/b) (the quotient over the
+    box of their values is extreme at its corners), and 1 where the quotient stays clear of
+    every integer over twice that box. M(fmod) is M(a) + |trunc(a/b)| M(b)."""
+    checked = {0: 0, 1: 0}
+    for x in np.arange(-3.0, 3.0 + 1e-9, 0.125):
+        for y in (-2.0, -1.0, -0.5, 0.5, 1.0, 2.0):
+            for mx, my in ((0.0, 0.0), (0.5, 0.0), (1.0, 0.0), (2.0, 0.0), (1.0, 0.5)):
+                value, m, conditioned = _rule(ca.OP_FMOD, ca.SX(x), ca.SX(mx), ca.SX(y), ca.SX(my))
+                assert value == np.fmod(x, y)
+                assert m == mx + abs(np.trunc(x / y)) * my  # v = a - trunc(a/b) b
+                rx, ry = _TOL * mx, _TOL * my
+                if len({np.trunc(q) for q in _corner_quotients(x, rx, y, ry)}) > 1:
+                    assert conditioned == 0.0, (x, mx, y, my)
+                    checked[0] += 1
+                else:
+                    q = _corner_quotients(x, 2 * rx, y, 2 * ry)
+                    if np.floor(min(q)) == np.floor(max(q)) and min(q) != np.floor(min(q)):
+                        assert conditioned == 1.0, (x, mx, y, my)
+                        checked[1] += 1
+    assert min(checked.values()) > 50

@@ -154,13 +154,18 @@ def _select(x, mx, y, my, tol):
 
 
 def _fmod(x, mx, y, my, tol):
-    # fmod(a, b) = a - trunc(a/b) b; it jumps where a/b crosses an integer
+    # fmod(a, b) = a - trunc(a/b) b: where a/b crosses a non-zero integer it jumps by |b|,
+    # between a remainder near 0 and one near |b|. The remainder moves with a and b by up to
+    # tol (M(a) + |q| M(b)), and |b| itself by tol M(b).
     v = ca.fmod(x, y)
     q = (x - v) / y
-    # mutation: equivalent (comparison): > and >= differ only where |v| equals the bound
-    # exactly: with rounding (M > 0) a float coincidence the random samples never hit, and
-    # without (an exact dividend 0) the C's fmod is exact too, so the sample passes either way.
-    return v, mx + ca.fabs(q) * my, ca.fabs(v) > tol * (mx + ca.fabs(q) * my)
+    m = mx + ca.fabs(q) * my
+    # mutation: equivalent (comparison): at |v| equal to its reach the remainder can only come
+    # down to 0 exactly, where fmod is continuous (its jump is from |b| to 0), so > and >= are
+    # both sound there, > being the more cautious.
+    clear_of_zero = ca.fabs(v) > tol * m
+    clear_of_b = ca.fabs(y) - ca.fabs(v) > tol * (m + my)
+    return v, m, clear_of_zero * clear_of_b
 
 
 def _row(op: int, name: str, form: str, precedence: int, arity: int, rule: Rule) -> Operation:
