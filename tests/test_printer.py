@@ -252,3 +252,17 @@ def test_a_doubled_or_inverted_product_is_computed_in_casadis_order(tmp_path):
     expected = [float(o) for o in ca.Function("f", x, exprs)(*v)]
     assert expected == [1e308, 1e308, 0.125]  # CasADi's own evaluation
     assert list(out) == expected
+
+
+@pytest.mark.parametrize("precision", ["double", "float"])
+def test_nan_and_infinite_constants_are_c_expressions_of_their_value(tmp_path, precision):
+    """A NaN, +inf or -inf in an expression is written as C's NAN or INFINITY of the real type
+    (repr's `nan` and `inf` are not C), and the compiled function returns what CasADi does."""
+    x = _inputs()
+    exprs = [ca.SX(np.nan), ca.SX(np.inf), ca.SX(-np.inf), x[0] + np.inf, x[0] - np.inf]
+    ffi, lib, _ = _compile(tmp_path, exprs, precision)
+    out = ffi.new("real_t[]", len(exprs))
+    lib.f(ffi.new("real_t[]", [1.5, 0.0, 0.0, 0.0]), out)
+    expected = [float(o) for o in ca.Function("f", x, exprs)(1.5, 0.0, 0.0, 0.0)]
+    assert np.isnan(expected[0]) and np.isnan(out[0])
+    assert list(out)[1:] == expected[1:] == [np.inf, -np.inf, np.inf, -np.inf]

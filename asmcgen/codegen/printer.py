@@ -57,8 +57,10 @@ class Printer:
         """A C literal of the printer's precision, exact for doubles (shortest round-trip)."""
         if math.isnan(x):
             return f"(({self.real})NAN)"
-        if math.isinf(x):
-            return f"(({self.real})INFINITY)" if x > 0 else f"(-({self.real})INFINITY)"
+        if x == math.inf:
+            return f"(({self.real})INFINITY)"
+        if x == -math.inf:
+            return f"(-({self.real})INFINITY)"
         text = repr(float(x))
         if "e" not in text and "." not in text:
             text += ".0"
