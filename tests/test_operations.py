@@ -347,15 +347,23 @@ def _truth_clear(t, r):
 def test_a_unary_jump_is_trusted_only_where_rounding_cannot_reach_it(name):
     """sgn, logical not and a selection's condition jump at 0: `conditioned` is 0 wherever the
     operand, off by up to tol M(x), can reach 0 (including |x| = tol M(x) exactly), and 1 where
-    it is clear of 0 by twice that, or exact (M = 0: nothing rounds, C computes it exactly)."""
+    it is clear of 0 by twice that, or exact (M = 0: nothing rounds, C computes it exactly).
+    Their values are exact: M is 0, or for a selection the selected value's."""
     op = getattr(ca, f"OP_{name}")
     for x in _GRID:
         for mx in _REACH:
             r = _TOL * mx
             operands = (ca.SX(x), ca.SX(mx), None, None)
             if name == "IF_ELSE_ZERO":
-                operands = (ca.SX(x), ca.SX(mx), ca.SX(1.0), ca.SX(0.0))
-            conditioned = _rule(op, *operands)[2]
+                operands = (ca.SX(x), ca.SX(mx), ca.SX(1.0), ca.SX(0.5))
+            value, m, conditioned = _rule(op, *operands)
+            # exact values (0, 1, sgn): no rounding, except a selected value's own
+            if name == "SIGN":
+                assert value == np.sign(x) and m == 0.0
+            elif name == "NOT":
+                assert value == float(x == 0) and m == 0.0
+            else:
+                assert (value, m) == ((1.0, 0.5) if x != 0 else (0.0, 0.0))
             if name == "SIGN":
                 can_change = len({np.sign(u) for u in (x - r, x, x + r)}) > 1 or (
                     x - r <= 0 <= x + r and x != 0
@@ -370,19 +378,30 @@ def test_a_unary_jump_is_trusted_only_where_rounding_cannot_reach_it(name):
                 assert conditioned == 1.0, (x, mx)
 
 
-@pytest.mark.parametrize("name", ["LT", "LE", "EQ", "NE", "AND", "OR"])
+_EXPECTED_TRUTH = {
+    "LT": lambda x, y: x < y,
+    "LE": lambda x, y: x <= y,
+    "EQ": lambda x, y: x == y,
+    "NE": lambda x, y: x != y,
+    "AND": lambda x, y: x != 0 and y != 0,
+    "OR": lambda x, y: x != 0 or y != 0,
+}
+
+
+@pytest.mark.parametrize("name", list(_EXPECTED_TRUTH))
 def test_a_comparison_or_logic_is_trusted_only_where_rounding_cannot_flip_it(name):
     """A comparison flips where its operands, each off by up to tol M, can meet (including at
     |x - y| = tol (M(x) + M(y)) exactly); `and`/`or` where either operand's truth can flip:
     `conditioned` is 0 there, and 1 where they are clear of it by twice that reach (for
-    `and`/`or`, each operand clear of 0 or exact)."""
+    `and`/`or`, each operand clear of 0 or exact). Their values, 0 or 1, are exact: M is 0."""
     op = getattr(ca, f"OP_{name}")
     pairs = [(x, y) for x in _GRID[::2] for y in _GRID[::3]]
     for x, y in pairs:
         for mx in _REACH:
             for my in (0.0, 1.0):
                 rx, ry = _TOL * mx, _TOL * my
-                conditioned = _rule(op, ca.SX(x), ca.SX(mx), ca.SX(y), ca.SX(my))[2]
+                value, m, conditioned = _rule(op, ca.SX(x), ca.SX(mx), ca.SX(y), ca.SX(my))
+                assert value == float(_EXPECTED_TRUTH[name](x, y)) and m == 0.0
                 if name in ("AND", "OR"):
                     can_change = len(_truth_values(x, rx)) > 1 or len(_truth_values(y, ry)) > 1
                     clear = _truth_clear(x, rx) and _truth_clear(y, ry)

@@ -139,6 +139,8 @@ def test_order_of_evaluation_is_kept():
     assert line(a / (b * c)) == "o = a/(b*c);"
     assert line((a + b) * c) == "o = (a + b)*c;"
     assert line(-(a + b)) == "o = -(a + b);"
+    assert line(-ca.logic_not(a)) == "o = -((r)!a);"  # a minus of a conversion
+    assert line(-(a < b)) == "o = -((r)(a < b));"
 
 
 def test_common_subexpressions_are_computed_once():
@@ -266,3 +268,15 @@ def test_nan_and_infinite_constants_are_c_expressions_of_their_value(tmp_path, p
     expected = [float(o) for o in ca.Function("f", x, exprs)(1.5, 0.0, 0.0, 0.0)]
     assert np.isnan(expected[0]) and np.isnan(out[0])
     assert list(out)[1:] == expected[1:] == [np.inf, -np.inf, np.inf, -np.inf]
+
+
+def test_a_condition_is_spelled_as_the_bare_comparison():
+    """An `if` condition is the comparison itself, `a < b`, without the conversion to the real
+    type that its value as an operand carries; a non-comparison is spelled as it is."""
+    a, b = ca.SX.sym("a"), ca.SX.sym("b")
+    p = Printer(real="r", precision="double")
+    assert p.condition(a < b) == ([], "a < b")
+    assert p.condition(ca.logic_and(a < b, b < 2)) == ([], "(r)(a < b) && (r)(b < 2.0)")
+    assert p.condition(a + b) == ([], "a + b")
+    lines, cond = p.condition(ca.sin(a) < ca.sin(a) * b)
+    assert lines == ["const r t1 = sin(a);"] and cond == "t1 < t1*b"

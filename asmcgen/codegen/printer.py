@@ -26,7 +26,7 @@ import casadi as ca
 
 # How each operation is spelled and how tightly it binds come from the table that the SIL's
 # rounding-error bound reads too.
-from .operations import ATOM, MUL, NEEDS_NAMED_OPERAND, NEGATIVE, OR, UNARY, operation
+from .operations import ATOM, MUL, NEEDS_NAMED_OPERAND, NEGATIVE, UNARY, operation
 
 
 @dataclass
@@ -122,7 +122,8 @@ class Printer:
         vals: dict[int, _Value] = {}
         for k, (op, ins, outs) in enumerate(ops):
             if op == ca.OP_OUTPUT:
-                output(outs[0], vals[args[k][0]], lines)
+                (result,) = args[k]
+                output(outs[0], vals[result], lines)
                 continue
             if op == ca.OP_INPUT:
                 v = _Value(self.spelling.get(names[ins[0]], names[ins[0]]), ATOM, simple=True)
@@ -133,20 +134,26 @@ class Printer:
                 v = _Value(text, NEGATIVE if text.startswith("-") else ATOM, simple=True)
             else:
                 operands = [vals[a] for a in args[k]]
-                if op in NEEDS_NAMED_OPERAND and not operands[0].simple:
-                    operands = [self._name(operands[0], lines)]
-                v = self._expr(op, operands)
-            if uses[k] > 1 and not v.simple:
-                v = self._name(v, lines)
+                if op in NEEDS_NAMED_OPERAND:
+                    operands = [self._named(x, lines) for x in operands]
+                v = self._expr(op, *operands)
+            if uses[k] > 1:
+                v = self._named(v, lines)
             vals[k] = v
         return lines
 
-    def _name(self, v: _Value, lines: list[str]) -> _Value:
+    def _named(self, v: _Value, lines: list[str]) -> _Value:
+        """`v` as a name, free to repeat: itself if it is a name or a literal, else a new
+        temporary holding it."""
+        if v.simple:
+            return v
         t = self._temp()
         lines.append(f"const {self.real} {t} = {v.text};")
         return _Value(t, ATOM, simple=True)
 
-    def _expr(self, op: int, a: list[_Value]) -> _Value:
+    def _expr(self, op: int, x: _Value, y: _Value | None = None) -> _Value:
+        """The operation `op` of the operand `x`, or of `x` and `y`."""
+
         def wrap(v: _Value, prec: int, right: bool = False) -> str:
             # A right operand of equal precedence keeps its parentheses: C is left-associative
             # and floating-point arithmetic is not associative.
@@ -154,32 +161,37 @@ class Printer:
 
         o = operation(op)
         form, name, prec = o.form, o.c_name(self.precision), o.precedence
+        operands = ", ".join(v.text for v in (x, y) if v is not None)
         if form == "infix":
             # products and quotients bind tighter than sums: written without spaces
             space = "" if prec == MUL else " "
-            return _Value(f"{wrap(a[0], prec)}{space}{name}{space}{wrap(a[1], prec, True)}", prec)
+            return _Value(f"{wrap(x, prec)}{space}{name}{space}{wrap(y, prec, True)}", prec)
         if form == "prefix":
             if op == ca.OP_NOT:
-                return _Value(f"({self.real}){name}{wrap(a[0], UNARY)}", UNARY)
-            return _Value(f"{name}{wrap(a[0], UNARY, True)}", UNARY)
+                return _Value(f"({self.real}){name}{wrap(x, UNARY)}", UNARY)
+            # a minus of a conversion keeps it in parentheses: `-((r)!a)`, not `-(r)!a`
+            return _Value(f"{name}{wrap(x, UNARY, True)}", UNARY)
         if form == "identity":
-            return a[0]
+            return x
         if form == "square":
-            return _Value(f"{a[0].text}*{a[0].text}", MUL)
+            return _Value(f"{x.text}*{x.text}", MUL)
         if form == "twice":
-            return _Value(f"{self.literal(2.0)}*{wrap(a[0], MUL, True)}", MUL)
+            return _Value(f"{self.literal(2.0)}*{wrap(x, MUL, True)}", MUL)
         if form == "inverse":
-            return _Value(f"{self.literal(1.0)}/{wrap(a[0], MUL, True)}", MUL)
+            return _Value(f"{self.literal(1.0)}/{wrap(x, MUL, True)}", MUL)
         if form == "call":
-            return _Value(f"{name}({', '.join(v.text for v in a)})", ATOM)
+            return _Value(f"{name}({operands})", ATOM)
         if form == "helper":
             self.helpers_used.add(name)
-            return _Value(f"{self.helper_prefix}{name}({', '.join(v.text for v in a)})", ATOM)
+            return _Value(f"{self.helper_prefix}{name}({operands})", ATOM)
         if form == "compare":
-            bare = f"{wrap(a[0], prec)} {name} {wrap(a[1], prec, True)}"
+            # Neither operand is itself a comparison: those are converted to the real type,
+            # `(r)(a < b)`, which binds like a unary operator.
+            bare = f"{wrap(x, prec)} {name} {wrap(y, prec)}"
             return _Value(f"({self.real})({bare})", UNARY, bare=bare)
         if form == "select":
-            return _Value(f"({wrap(a[0], OR)} ? {a[1].text} : {self.literal(0.0)})", ATOM)
+            # `?:` binds loosest of all: its condition needs no parentheses
+            return _Value(f"({x.text} ? {y.text} : {self.literal(0.0)})", ATOM)
         raise NotImplementedError(f"operation form {form!r} has no printer")
 
     def helpers(self) -> list[str]:
