@@ -280,3 +280,18 @@ def test_a_condition_is_spelled_as_the_bare_comparison():
     assert p.condition(a + b) == ([], "a + b")
     lines, cond = p.condition(ca.sin(a) < ca.sin(a) * b)
     assert lines == ["const r t1 = sin(a);"] and cond == "t1 < t1*b"
+
+
+def test_an_identity_operation_is_its_operand_as_it_is(monkeypatch):
+    """An operation of the identity form (a copy) is printed as its operand, computed where it
+    stands: `sin` recast as a copy gives `a*b + c`, nothing more, nothing named."""
+    import dataclasses
+
+    from asmcgen.codegen import operations
+
+    sin = operations.OPERATIONS[ca.OP_SIN]
+    copy = dataclasses.replace(sin, form="identity")
+    monkeypatch.setitem(operations.OPERATIONS, ca.OP_SIN, copy)
+    a, b, c = (ca.SX.sym(n) for n in "abc")
+    lines = Printer(real="r", precision="double").assignments([("o", ca.sin(a * b) + c, False)])
+    assert lines == ["o = a*b + c;"]
