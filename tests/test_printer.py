@@ -295,3 +295,18 @@ def test_an_identity_operation_is_its_operand_as_it_is(monkeypatch):
     a, b, c = (ca.SX.sym(n) for n in "abc")
     lines = Printer(real="r", precision="double").assignments([("o", ca.sin(a * b) + c, False)])
     assert lines == ["o = a*b + c;"]
+
+
+def test_a_two_operand_operation_of_a_form_the_printer_does_not_know_is_refused(monkeypatch):
+    """As for one operand: a table entry of two operands whose form has no printer is refused
+    by name, not printed as nothing."""
+    import dataclasses
+
+    from asmcgen.codegen import operations
+
+    atan2 = operations.OPERATIONS[ca.OP_ATAN2]
+    bogus = dataclasses.replace(atan2, form="bogus")
+    monkeypatch.setitem(operations.OPERATIONS, ca.OP_ATAN2, bogus)
+    a, b = ca.SX.sym("a"), ca.SX.sym("b")
+    with pytest.raises(NotImplementedError, match="'bogus'"):
+        Printer(real="r", precision="double").assignments([("o", ca.atan2(a, b) + a, False)])

@@ -37,6 +37,13 @@ class _Value:
     bare: str | None = None  # a comparison without its conversion to the real type
 
 
+def _wrap(v: _Value, prec: int, right: bool = False) -> str:
+    """`v` as an operand of an operation of precedence `prec`, parenthesized where C would
+    otherwise bind it differently. A right operand of equal precedence keeps its parentheses:
+    C is left-associative and floating-point arithmetic is not associative."""
+    return f"({v.text})" if v.prec < prec or (right and v.prec == prec) else v.text
+
+
 @dataclass
 class Printer:
     """Prints assignments of SX expressions for one C function; temporaries are numbered per
@@ -136,7 +143,7 @@ class Printer:
                 operands = [vals[a] for a in args[k]]
                 if op in NEEDS_NAMED_OPERAND:
                     operands = [self._named(x, lines) for x in operands]
-                v = self._expr(op, *operands)
+                v = self._expr(op, operands)
             if uses[k] > 1:
                 v = self._named(v, lines)
             vals[k] = v
@@ -151,43 +158,43 @@ class Printer:
         lines.append(f"const {self.real} {t} = {v.text};")
         return _Value(t, ATOM, simple=True)
 
-    def _expr(self, op: int, x: _Value, y: _Value | None = None) -> _Value:
-        """The operation `op` of the operand `x`, or of `x` and `y`."""
-
-        def wrap(v: _Value, prec: int, right: bool = False) -> str:
-            # A right operand of equal precedence keeps its parentheses: C is left-associative
-            # and floating-point arithmetic is not associative.
-            return f"({v.text})" if v.prec < prec or (right and v.prec == prec) else v.text
-
+    def _expr(self, op: int, operands: list[_Value]) -> _Value:
         o = operation(op)
         form, name, prec = o.form, o.c_name(self.precision), o.precedence
-        operands = ", ".join(v.text for v in (x, y) if v is not None)
-        if form == "infix":
-            # products and quotients bind tighter than sums: written without spaces
-            space = "" if prec == MUL else " "
-            return _Value(f"{wrap(x, prec)}{space}{name}{space}{wrap(y, prec, True)}", prec)
+        if form == "helper":
+            self.helpers_used.add(name)
+            name = self.helper_prefix + name
+        if form in ("call", "helper"):
+            return _Value(f"{name}({', '.join(v.text for v in operands)})", ATOM)
+        if len(operands) == 1:
+            return self._unary(op, form, name, *operands)
+        return self._binary(form, name, prec, *operands)
+
+    def _unary(self, op: int, form: str, name: str, x: _Value) -> _Value:
         if form == "prefix":
             if op == ca.OP_NOT:
-                return _Value(f"({self.real}){name}{wrap(x, UNARY)}", UNARY)
+                return _Value(f"({self.real}){name}{_wrap(x, UNARY)}", UNARY)
             # a minus of a conversion keeps it in parentheses: `-((r)!a)`, not `-(r)!a`
-            return _Value(f"{name}{wrap(x, UNARY, True)}", UNARY)
+            return _Value(f"{name}{_wrap(x, UNARY, True)}", UNARY)
         if form == "identity":
             return x
         if form == "square":
             return _Value(f"{x.text}*{x.text}", MUL)
         if form == "twice":
-            return _Value(f"{self.literal(2.0)}*{wrap(x, MUL, True)}", MUL)
+            return _Value(f"{self.literal(2.0)}*{_wrap(x, MUL, True)}", MUL)
         if form == "inverse":
-            return _Value(f"{self.literal(1.0)}/{wrap(x, MUL, True)}", MUL)
-        if form == "call":
-            return _Value(f"{name}({operands})", ATOM)
-        if form == "helper":
-            self.helpers_used.add(name)
-            return _Value(f"{self.helper_prefix}{name}({operands})", ATOM)
+            return _Value(f"{self.literal(1.0)}/{_wrap(x, MUL, True)}", MUL)
+        raise NotImplementedError(f"operation form {form!r} has no printer")
+
+    def _binary(self, form: str, name: str, prec: int, x: _Value, y: _Value) -> _Value:
+        if form == "infix":
+            # products and quotients bind tighter than sums: written without spaces
+            space = "" if prec == MUL else " "
+            return _Value(f"{_wrap(x, prec)}{space}{name}{space}{_wrap(y, prec, True)}", prec)
         if form == "compare":
             # Neither operand is itself a comparison: those are converted to the real type,
             # `(r)(a < b)`, which binds like a unary operator.
-            bare = f"{wrap(x, prec)} {name} {wrap(y, prec)}"
+            bare = f"{_wrap(x, prec)} {name} {_wrap(y, prec)}"
             return _Value(f"({self.real})({bare})", UNARY, bare=bare)
         if form == "select":
             # `?:` binds loosest of all: its condition needs no parentheses
