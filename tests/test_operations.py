@@ -444,3 +444,20 @@ def test_fmod_is_trusted_only_where_rounding_cannot_move_its_quotient_across_an_
                         assert conditioned == 1.0, (x, mx, y, my)
                         checked[1] += 1
     assert min(checked.values()) > 50
+
+
+@pytest.mark.parametrize("op", sorted(OPERATIONS))
+def test_every_rounding_rule_carries_the_value_of_its_operation(op):
+    """The value a rule passes on to the rules of what uses it is the operation's own value,
+    as CasADi computes it, at operands inside every operation's domain."""
+    o = OPERATIONS[op]
+    for x in (0.3, 1.3, -0.6):
+        if o.arity == 1:
+            expected = float(ca.evalf(ca.SX.unary(op, ca.SX(x))))
+            value = _rule(op, ca.SX(x), ca.SX(abs(x)), None, None)[0]
+        else:
+            y = 0.6
+            expected = float(ca.evalf(ca.SX.binary(op, ca.SX(x), ca.SX(y))))
+            value = _rule(op, ca.SX(x), ca.SX(abs(x)), ca.SX(y), ca.SX(y))[0]
+        if np.isfinite(expected):
+            assert value == expected, (o.name, x)
