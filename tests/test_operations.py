@@ -461,3 +461,14 @@ def test_every_rounding_rule_carries_the_value_of_its_operation(op):
             value = _rule(op, ca.SX(x), ca.SX(abs(x)), ca.SX(y), ca.SX(y))[0]
         if np.isfinite(expected):
             assert value == expected, (o.name, x)
+
+
+@pytest.mark.parametrize("op", sorted(OPERATIONS))
+def test_every_operation_has_as_many_operands_as_casadis_constructor_reads(op):
+    """CasADi's two-operand constructor ignores the second operand of a one-operand operation
+    (`SX.binary(OP_SIN, a, b)` is sin(a)): the table's arity is 2 exactly where the result
+    depends on it, for the operations too that CasADi simplifies away when built alone (a copy,
+    OP_ASSIGN, is `a`)."""
+    a, b = ca.SX.sym("a"), ca.SX.sym("b")
+    reads_b = bool(ca.depends_on(ca.SX.binary(op, a, b), b))
+    assert OPERATIONS[op].arity == (2 if reads_b else 1), OPERATIONS[op].name
