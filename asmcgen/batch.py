@@ -159,12 +159,14 @@ def runner_source(cfg: Config, kind: str = "paper", substeps: int = 1) -> str:
 
 
 # The lane loop's instruction sets: name -> (lanes per group, gcc flags, the CPU flag of
-# /proc/cpuinfo that the machine needs). "off" is the portable scalar path.
+# /proc/cpuinfo that the machine needs). "off" is the portable scalar path, whose template
+# has no OpenMP pragma; the vector ones need -fopenmp-simd for theirs (the `omp simd` lane loop
+# and libmvec's `declare simd` cos and sin).
 ISAS = {
     "off": (1, (), None),
-    "sse2": (2, ("-msse2",), "sse2"),
-    "avx2": (4, ("-mavx2",), "avx2"),
-    "avx512": (8, ("-mavx512f", "-mprefer-vector-width=512"), "avx512f"),
+    "sse2": (2, ("-msse2", "-fopenmp-simd"), "sse2"),
+    "avx2": (4, ("-mavx2", "-fopenmp-simd"), "avx2"),
+    "avx512": (8, ("-mavx512f", "-mprefer-vector-width=512", "-fopenmp-simd"), "avx512f"),
 }
 SIMD_CHOICES = ("auto",) + tuple(ISAS)
 # No -ffast-math: the lanes compute the scalar loop's arithmetic operation for operation, and
@@ -181,9 +183,14 @@ LANE_FLAGS = (
 )
 
 
+CPUINFO = Path("/proc/cpuinfo")
+
+
 def cpu_flags() -> set[str]:
+    """The CPU's flags from the `flags` line of CPUINFO (x86's); none where the file is missing
+    or has no such line (an ARM kernel lists `Features` instead)."""
     try:
-        text = Path("/proc/cpuinfo").read_text()
+        text = CPUINFO.read_text()
     except OSError:
         return set()
     for line in text.splitlines():
@@ -318,9 +325,7 @@ class Sources:
     def flags(self) -> tuple[str, ...]:
         if self.isa is None:
             return ()
-        return (
-            LANE_FLAGS + ISAS[self.isa][1] + (("-fopenmp-simd",) if ISAS[self.isa][0] > 1 else ())
-        )
+        return LANE_FLAGS + ISAS[self.isa][1]
 
 
 def sources(

@@ -128,3 +128,70 @@ def test_an_instruction_set_is_refused_where_the_cpu_lacks_it_or_is_not_x86(monk
     monkeypatch.setattr(batch.platform, "machine", lambda: "aarch64")
     with pytest.raises(UserError, match=f"--simd {isa}: this machine has no {need}"):
         batch.resolve_simd(isa)
+
+
+X86_FLAGS = (
+    "fpu vme de pse tsc msr pae mce cx8 apic sep mtrr pge mca cmov pat pse36 clflush mmx fxsr "
+    "sse sse2 ht syscall nx lm"
+)
+X86_CPUINFO = (
+    f"processor\t: 0\nvendor_id\t: GenuineIntel\nflags\t\t: {X86_FLAGS}\nbogomips\t: 4800.00\n\n"
+    f"processor\t: 1\nvendor_id\t: GenuineIntel\nflags\t\t: {X86_FLAGS}\n"
+)
+# An aarch64 kernel's /proc/cpuinfo: its CPU flags are the `Features` line, and none is x86's.
+ARM_CPUINFO = """processor\t: 0
+BogoMIPS\t: 108.00
+Features\t: fp asimd evtstrm crc32 cpuid
+CPU implementer\t: 0x41
+CPU architecture: 8
+CPU variant\t: 0x0
+CPU part\t: 0xd08
+CPU revision\t: 3
+"""
+
+
+def test_cpu_flags_are_the_flags_line_and_none_without_one(monkeypatch, tmp_path):
+    """The flags of x86's `flags` line; no flags at all (an empty set, which the instruction
+    set choice then reads) from a cpuinfo without that line, or from none at all."""
+    info = tmp_path / "cpuinfo"
+    monkeypatch.setattr(batch, "CPUINFO", info)
+    info.write_text(X86_CPUINFO)
+    flags = batch.cpu_flags()
+    assert flags == set(X86_FLAGS.split()) and "sse2" in flags and "avx2" not in flags
+    for text in (ARM_CPUINFO, ""):
+        info.write_text(text)
+        assert batch.cpu_flags() == set()
+    info.unlink()
+    assert batch.cpu_flags() == set()
+
+
+@pytest.mark.parametrize("text", [X86_CPUINFO, ARM_CPUINFO, None], ids=["x86", "arm", "none"])
+def test_an_x86_machine_without_vector_flags_runs_the_scalar_lanes(monkeypatch, tmp_path, text):
+    """`auto` picks the widest set whose flag the CPU lists: SSE2 from the flags line above; on
+    x86-64 without a flags line (or without /proc/cpuinfo), the portable scalar lanes, and an
+    explicit vector choice is refused in words rather than failing on the flags."""
+    info = tmp_path / "cpuinfo"
+    if text is not None:
+        info.write_text(text)
+    monkeypatch.setattr(batch, "CPUINFO", info)
+    monkeypatch.setattr(batch.platform, "machine", lambda: "x86_64")
+    if text is X86_CPUINFO:
+        assert batch.machine_isa() == "sse2" and batch.resolve_simd("auto") == "sse2"
+        with pytest.raises(UserError, match="--simd avx2: this machine has no avx2"):
+            batch.resolve_simd("avx2")
+        return
+    assert batch.machine_isa() == "off" and batch.resolve_simd("auto") == "off"
+    with pytest.raises(UserError, match="--simd sse2: this machine has no sse2"):
+        batch.resolve_simd("sse2")
+
+
+def test_a_runner_builds_into_a_cache_folder_whose_parents_do_not_exist_yet(tmp_path):
+    """The cache folder of a campaign is made with its parents, holds the library alone once
+    it is built (the build's own folder is removed), and the library flies."""
+    cfg = make_config()
+    work = tmp_path / "cache" / "runners" / "asmc"
+    r = batch.BatchRunner(batch.sources(cfg, "paper", 1, "off"), work)
+    assert r.library.parent == work and sorted(work.iterdir()) == [r.library]
+    vehicles, dist = _runs(cfg, 2, 8)
+    out = r.run(200, 0, vehicles[:1], dist[:1] * 0, REF, BOUNDS)
+    assert out[0, 16] == 0 and out[0, 17] == 200  # flown to the end, not diverged
