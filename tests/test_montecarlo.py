@@ -14,6 +14,7 @@ from asmcgen.config import Vehicle
 from asmcgen.errors import UserError
 from asmcgen.laws.base import ReferenceController
 from asmcgen.plants import PLANTS
+from asmcgen.reference import Generator
 from asmcgen.sim import SCENARIOS, Scenario, make_plant, scenario_from, simulate
 
 from conftest import DEFAULT_TOML, make_config, run_cli
@@ -353,6 +354,28 @@ def test_the_batch_reference_is_the_scenarios_sample_by_sample(runners):
     np.testing.assert_allclose(c, [_written_reference(tk) for tk in t], rtol=0, atol=1e-12)
     # the same operations in the same order as the Python generator: the same numbers
     np.testing.assert_array_equal(c, [sc.reference(tk) for tk in t])
+
+
+def test_a_waypoint_time_gives_the_waypoint_exactly(runners):
+    """At a sample time that is a waypoint's time the reference is that waypoint, exactly, at
+    rest (zero speed and acceleration), in C as in Python: the move towards it has ended there
+    (the blend's end value w_j + (w_{j+1} - w_j) is not w_{j+1} in floating point for these
+    values) and the next one has not begun."""
+    cfg, r = runners
+    ts = cfg.sample_time
+    times = [k * ts for k in (300, 700, 1100)]  # the runner's sample times k TS
+    values = [(0.7, 0.2, 1.1, -0.7), (0.1, 0.05, 0.3, -0.1), (-0.3, 0.05, 0.9, 0.2)]
+    gen = Generator(waypoints=tuple((t, *v) for t, v in zip(times, values)))
+    for a, b in zip(values, values[1:]):  # the end of each move is not its waypoint exactly
+        assert any(x + (y - x) != y for x, y in zip(a, b)), (a, b)
+    t = np.arange(1400) * ts
+    assert all(tw in t for tw in times)
+    c = r["paper"].reference(gen, t)
+    np.testing.assert_array_equal(c, [gen(tk) for tk in t])
+    for tw, v in zip(times, values):
+        want = np.concatenate([v, np.zeros(8)])
+        np.testing.assert_array_equal(c[t == tw][0], want)
+        np.testing.assert_array_equal(gen(tw), want)
 
 
 def test_the_batch_loop_flies_ramps_sinusoids_and_waypoints_like_the_python_loop(runners, tmp_path):

@@ -261,6 +261,10 @@ def test_closed_loop_check_catches_a_controller_that_flies_differently(compiled,
     )
     assert np.all(np.isfinite(tc.x)) and loop.max_estimate_error > CLOSED_LOOP_TOL["double"]
     assert not loop.passed, loop
+    # each measure beyond the limit fails on its own: a finite flight is no excuse for its state
+    assert loop.max_state_error > CLOSED_LOOP_TOL["double"] and not loop.state_passed, loop
+    assert loop.max_command_error > CLOSED_LOOP_TOL["double"] and not loop.command_passed, loop
+    assert not loop.estimate_passed, loop
     # a limit is inclusive: held to exactly the command error it flew with, the commands pass
     du = loop.max_command_error
     assert du > 0
@@ -268,6 +272,37 @@ def test_closed_loop_check_catches_a_controller_that_flies_differently(compiled,
         program, c_wrong, make_plant(cfg, sc), sc, cfg.sample_time, du
     )
     assert again.max_command_error == du and again.command_passed, again
+
+
+class _GoesNonFinite(ReferenceController):
+    """The reference law, whose command turns to NaN from the `at`-th step on."""
+
+    def __init__(self, program, at):
+        super().__init__(program)
+        self.at, self.k = at, 0
+
+    def initialize(self):
+        super().initialize()
+        self.k = 0
+
+    def step(self, y, ref):
+        u = super().step(y, ref)
+        self.k += 1
+        return u if self.k <= self.at else np.full_like(u, np.nan)
+
+
+def test_a_flight_that_turns_non_finite_fails_the_state_check():
+    """A NaN in the flown state is never within any tolerance, however generous: the state
+    check fails, as does the whole agreement, and the measured error says NaN."""
+    cfg = make_config()
+    program, _ = pipeline.generate(cfg)
+    sc = dataclasses.replace(SCENARIOS["paper"], duration=0.2)
+    loop, tc, tr = closed_loop_agreement(
+        program, _GoesNonFinite(program, 150), make_plant(cfg, sc), sc, cfg.sample_time, 1e300
+    )
+    assert np.all(np.isfinite(tr.x)) and np.isnan(tc.x[-1]).any() and np.isfinite(tc.x[150]).all()
+    assert not loop.state_passed and not loop.passed, loop
+    assert np.isnan(loop.max_state_error), loop
 
 
 def test_a_quotient_carries_the_relative_magnitudes_of_both_operands():
