@@ -118,6 +118,69 @@ def test_batch_figures_are_those_of_its_trajectory(runners):
     )
 
 
+def _gaussians(seed, n):
+    """n standard Gaussians: splitmix64 (Steele, Lea and Flood 2014) from `seed`, two of its
+    doubles in (0, 1) per Box-Muller draw, the first for the radius and the second the angle."""
+    mask, state, out = 2**64 - 1, seed, []
+    for _ in range(n):
+        u = []
+        for _ in range(2):
+            state = (state + 0x9E3779B97F4A7C15) & mask
+            z = ((state ^ (state >> 30)) * 0xBF58476D1CE4E5B9) & mask
+            z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & mask
+            u.append(((z ^ (z >> 31)) >> 11) * 2.0**-53 + 2.0**-54)
+        out.append(math.sqrt(-2.0 * math.log(u[0])) * math.cos(2 * math.pi * u[1]))
+    return np.array(out)
+
+
+def test_noisy_runs_read_the_documented_seeded_gaussian_noise(runners):
+    """With `sigma` the controller reads y + sigma_i n_i, n_i standard Gaussians drawn 8 per
+    sample in the order of the measurement fields, run r of a block from the stream
+    seed + r 0x9E3779B97F4A7C15, and the figures are of the true plant: the Python loop fed
+    the same noise flies the same flight."""
+    cfg, r = runners
+    steps, seed = 600, 11
+    sigma = np.array([0.01, 0.005, 0.005, 0.005, 0.05, 0.02, 0.02, 0.02])
+    v = np.array([getattr(cfg.vehicle, f) for f in batch.VEHICLE_FIELDS])
+    d = np.tile([1.0, 1.0, 0.0], (4, 1))
+    bounds = np.array(montecarlo.DIVERGENCE)
+    out = r["paper"].run(
+        steps, 100, np.tile(v, (2, 1)), np.tile(d, (2, 1, 1)), REF, bounds, sigma, seed
+    )
+    program = laws.build(cfg)
+    sc = _scenario(d, steps * cfg.sample_time, "paper")
+    quiet = simulate(ReferenceController(program), make_plant(cfg, sc), sc, cfg.sample_time, ())
+    for run in range(2):
+        stream = (seed + run * 0x9E3779B97F4A7C15) % 2**64
+        noise = _gaussians(stream, (steps + 1) * 8).reshape(steps + 1, 8) * sigma
+        tr = simulate(
+            ReferenceController(program),
+            make_plant(cfg, sc),
+            sc,
+            cfg.sample_time,
+            program.state_names(),
+            noise=noise,
+        )
+        assert np.abs(tr.x - quiet.x).max() > 1e-4  # the noise moved the flight
+        e = tr.ref[:, :4] - tr.y[:, :4]
+        row = dict(zip(batch.OUT_FIELDS, out[run]))
+        axes = ("z", "phi", "theta", "psi")
+        np.testing.assert_allclose([row[f"final_e_{a}"] for a in axes], e[-1], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(
+            [row[f"max_e_{a}"] for a in axes], np.abs(e[100:]).max(axis=0), rtol=0, atol=1e-9
+        )
+        np.testing.assert_allclose(
+            [row[f"iae_{a}"] for a in axes],
+            cfg.sample_time * np.abs(e).sum(axis=0),
+            rtol=0,
+            atol=1e-9,
+        )
+        if run == 0:
+            xs, us, _ = r["paper"].trajectory(steps, v, d, REF, 8, sigma=sigma, seed=seed)
+            assert np.abs(xs - tr.x).max() <= 1e-9
+            assert np.abs(us - tr.u).max() <= 1e-9 * np.abs(tr.u).max()
+
+
 def test_plant_substeps_converge_to_the_same_flight(runners, tmp_path):
     """RK4 substeps refine the plant's integration: 1 and 4 substeps agree to RK4's accuracy,
     and 4 and 8 agree better still."""
