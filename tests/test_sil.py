@@ -9,6 +9,7 @@ import pytest
 
 from asmcgen import pipeline, sil
 from asmcgen.laws.base import REFERENCE_FIELDS, ReferenceController
+from asmcgen.reference import Generator
 from asmcgen.sil import (
     CLOSED_LOOP_TOL,
     DOUBLE_REL_TOL,
@@ -305,6 +306,58 @@ def test_a_flight_that_turns_non_finite_fails_the_state_check():
     assert np.isnan(loop.max_state_error), loop
 
 
+class _ReportsAnOffset(ReferenceController):
+    """The reference law, flying exactly as it does, whose reported estimate `index` is off by
+    `offset`."""
+
+    def __init__(self, program, index, offset):
+        super().__init__(program)
+        self.index, self.offset = index, offset
+
+    def state(self):
+        x = super().state()
+        x[self.index] += self.offset
+        return x
+
+
+def test_an_estimate_that_stays_at_zero_is_held_to_the_limit_absolutely():
+    """Climbing straight up without disturbance, the attitude channels never leave zero, and
+    nor do their estimates: having no scale of their own, their errors count absolutely. The
+    same flight agrees with itself; an error of 1e-12 in such an estimate is within the limit
+    of 1e-9, one of 1e-6 is not; relative to its own scale the climb's estimates are held."""
+    cfg = make_config()
+    program, _ = pipeline.generate(cfg)
+    sc = dataclasses.replace(
+        SCENARIOS["paper"],
+        duration=0.2,
+        reference=Generator(step=(8.0, 0.0, 0.0, 0.0)),
+        disturbance=lambda t: [0.0] * 6,
+    )
+    names = program.state_names()
+    tol = CLOSED_LOOP_TOL["double"]
+
+    def check(controller):
+        loop, _, tr = closed_loop_agreement(
+            program, controller, make_plant(cfg, sc), sc, cfg.sample_time, tol
+        )
+        return loop, np.abs(tr.estimates).max(axis=0)
+
+    loop, scale = check(ReferenceController(program))
+    still = [names.index(n) for n in ("beta3_hat", "beta8_hat", "delta2_hat", "delta4_hat")]
+    assert np.all(scale[still] == 0) and scale[names.index("beta1_hat")] > 0.1
+    assert loop.passed and loop.max_estimate_rel_error == 0.0, loop
+    for i in still:
+        near, _ = check(_ReportsAnOffset(program, i, 1e-12))
+        assert near.estimate_passed and near.max_estimate_rel_error == 1e-12, (names[i], near)
+        far, _ = check(_ReportsAnOffset(program, i, 1e-6))
+        assert not far.estimate_passed and far.max_estimate_rel_error == 1e-6, (names[i], far)
+    i = names.index("beta1_hat")  # held relative to its own scale, about 0.52 kg
+    near, _ = check(_ReportsAnOffset(program, i, 0.5e-9 * scale[i]))
+    assert near.estimate_passed, near
+    far, _ = check(_ReportsAnOffset(program, i, 2e-9 * scale[i]))
+    assert not far.estimate_passed and far.max_estimate_rel_error > tol, far
+
+
 def test_a_quotient_carries_the_relative_magnitudes_of_both_operands():
     """First-order propagation through q = a / b: M(q) = M(a)/|b| + |q| M(b)/|b|, which for
     inputs is 2 |a|/|b|; and what uses q sees its value: M(q c) = |c| M(q) + |q| |c|."""
@@ -348,3 +401,53 @@ def test_tracking_is_held_to_the_bounds_only_by_a_law_that_claims_them():
         beyond[channel] *= 1.5
         assert not report(beyond, True).tracking_passed, channel
         assert report(beyond, False).tracking_passed, channel
+
+
+def _verdicts(step_ok, loop_ok, error, bounded=True, precision="double"):
+    """A SilReport of given verdicts (x, U, estimates) and tracking errors, for its table."""
+    sc = SCENARIOS["paper"]
+    tol = CLOSED_LOOP_TOL[precision]
+    step = sil.StepAgreement(100, 0, 1e-13, 2.0, "u.U1", step_ok)
+    measured = [0.5 * tol if ok else 2 * tol for ok in loop_ok]
+    loop = sil.LoopAgreement(
+        1001, measured[0], measured[1], measured[2], tol, all(loop_ok), measured[2], *loop_ok
+    )
+    return sil.SilReport(
+        "asmc", "asmc", precision, 0.001, "", 0, step, loop, sc, "paper", error, bounded
+    )
+
+
+def test_the_sil_verdict_needs_all_three_checks_and_the_table_marks_each():
+    """SIL passes only when (a), (b) and (c) all pass; each row of the table carries its own
+    mark: (b)'s three measures one each, (c) a bound reached exactly as met, and only reported
+    for a law that does not claim the bounds; (a) in the measure of its precision."""
+    bounds = np.asarray(SCENARIOS["paper"].bounds)
+    for step_ok in (True, False):
+        for loop_ok in ((True,) * 3, (False, True, True), (True, False, True), (True, True, False)):
+            for tracking_ok in (True, False):
+                error = bounds * (1.0 if tracking_ok else 1.5)
+                r = _verdicts(step_ok, loop_ok, error)
+                want = step_ok and all(loop_ok) and tracking_ok
+                assert r.passed == want and r.tracking_passed == tracking_ok
+                lines = r.lines()
+                assert lines[-1] == ("SIL passed" if want else "SIL FAILED")
+                marks = [line.rsplit("  ", 1)[1] for line in lines if line.endswith(("ok", "FAIL"))]
+                expect = [step_ok, *loop_ok] + [tracking_ok] * 4
+                assert marks == [{True: "ok", False: "FAIL"}[m] for m in expect], lines
+    one = bounds.copy()
+    one[2] *= 1.5
+    lines = _verdicts(True, (True,) * 3, one).lines()
+    rows = [line for line in lines if line.startswith("(c)")]
+    assert [row.endswith("FAIL") for row in rows] == [False, False, True, False]
+    assert all(row.endswith("  ok") for k, row in enumerate(rows) if k != 2)
+    unclaimed = _verdicts(True, (True,) * 3, one, bounded=False)
+    assert unclaimed.passed
+    rows = [line for line in unclaimed.lines() if line.startswith("(c)")]
+    assert len(rows) == 4 and all(row.endswith("(reported)") for row in rows)
+    for precision, head, other in (
+        ("double", "(a) per step, max relative error", "(a) per step, max error [ulps"),
+        ("float", "(a) per step, max error [ulps of terms]", "(a) per step, max relative"),
+    ):
+        lines = _verdicts(True, (True,) * 3, bounds, precision=precision).lines()
+        assert sum(line.startswith(head) for line in lines) == 1, lines
+        assert not any(line.startswith(other) for line in lines), lines
