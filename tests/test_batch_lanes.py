@@ -3,7 +3,9 @@ batch loop, the second implementation of the same closed loop: the scalar lanes 
 vector lanes identical from call to call and within a measured tolerance, with the same runs
 diverging at the same sample."""
 
+import errno
 import re
+import shutil
 import subprocess
 
 import numpy as np
@@ -195,3 +197,29 @@ def test_a_runner_builds_into_a_cache_folder_whose_parents_do_not_exist_yet(tmp_
     vehicles, dist = _runs(cfg, 2, 8)
     out = r.run(200, 0, vehicles[:1], dist[:1] * 0, REF, BOUNDS)
     assert out[0, 16] == 0 and out[0, 17] == 200  # flown to the end, not diverged
+
+
+def test_a_build_folder_the_file_system_will_not_remove_leaves_a_working_runner(
+    monkeypatch, tmp_path
+):
+    """Where the file system refuses to remove the build's own folder (an NFS cache holding a
+    file open), the folder stays behind and the runner built in it still loads and flies; the
+    next runner of the same sources loads the library without building it again."""
+
+    def refusing(path, ignore_errors=False, **kw):
+        if ignore_errors:
+            return
+        raise OSError(errno.EBUSY, "Device or resource busy", str(path))
+
+    monkeypatch.setattr(shutil, "rmtree", refusing)
+    cfg = make_config()
+    src = batch.sources(cfg, "paper", 1, "off")
+    r = batch.BatchRunner(src, tmp_path)
+    left = sorted(p.name for p in tmp_path.iterdir() if p != r.library)
+    assert len(left) == 1 and left[0].startswith(".build-"), left
+    vehicles, dist = _runs(cfg, 2, 8)
+    out = r.run(200, 0, vehicles[:1], dist[:1] * 0, REF, BOUNDS)
+    assert out[0, 16] == 0 and out[0, 17] == 200
+    again = batch.BatchRunner(src, tmp_path)
+    assert again.library == r.library and len(list(tmp_path.iterdir())) == 2
+    np.testing.assert_array_equal(again.run(200, 0, vehicles[:1], dist[:1] * 0, REF, BOUNDS), out)
