@@ -181,6 +181,26 @@ def test_noisy_runs_read_the_documented_seeded_gaussian_noise(runners):
             assert np.abs(us - tr.u).max() <= 1e-9 * np.abs(tr.u).max()
 
 
+def test_a_climb_from_rest_leaves_the_attitude_exactly_level(runners):
+    """The runs start at rest at the origin. Climbing straight up to 8 m without disturbance
+    asks no torque: the attitude, its rates and its errors stay exactly zero in both loops
+    while the height moves."""
+    cfg, r = runners
+    v = np.array([getattr(cfg.vehicle, f) for f in batch.VEHICLE_FIELDS])
+    still = np.zeros((4, 3))
+    climb = np.array([8.0] + [0.0] * 11)
+    xs, us, _ = r["paper"].trajectory(500, v, still, climb, 8)
+    np.testing.assert_array_equal(xs[0], np.zeros(8))
+    assert np.abs(xs[-1, 0]) > 0.01 and np.abs(xs[-1, 1]) > 0.1  # z and dz moved
+    assert np.all(xs[:, 2:] == 0) and np.all(us[:, 1:] == 0)
+    out = r["paper"].run(500, 0, v[None], still[None], climb, np.array(montecarlo.DIVERGENCE))
+    row = dict(zip(batch.OUT_FIELDS, out[0]))
+    assert row["iae_z"] > 0 and row["max_e_z"] == 8.0 and row["steps_flown"] == 500
+    for a in ("phi", "theta", "psi"):
+        assert row[f"iae_{a}"] == 0 and row[f"max_e_{a}"] == 0 and row[f"final_e_{a}"] == 0
+    assert row["max_U2"] == row["max_U3"] == row["max_U4"] == 0
+
+
 def test_plant_substeps_converge_to_the_same_flight(runners, tmp_path):
     """RK4 substeps refine the plant's integration: 1 and 4 substeps agree to RK4's accuracy,
     and 4 and 8 agree better still."""
