@@ -451,3 +451,29 @@ def test_the_sil_verdict_needs_all_three_checks_and_the_table_marks_each():
         lines = _verdicts(True, (True,) * 3, bounds, precision=precision).lines()
         assert sum(line.startswith(head) for line in lines) == 1, lines
         assert not any(line.startswith(other) for line in lines), lines
+
+
+def test_random_samples_spread_over_the_flight_envelope():
+    """The per-step check's samples cover the envelope, both signs of everything: height
+    within 10 m, angles within 1.3 rad (Assumption 2: below pi/2), rates within 5 per second,
+    the references near the measurement (a unit Gaussian apart) with their second derivatives
+    within 10, and the law's state within 5; the same seed draws the same samples."""
+    n, size = 4000, 12
+    y, ref, x = random_samples(n, size, seed=3)
+    assert y.shape == (n, 8) and ref.shape == (n, len(REFERENCE_FIELDS)) and x.shape == (n, size)
+
+    def spread(a, bound):
+        """Within +-bound, each column reaching beyond 90 % of it on both sides."""
+        return (
+            np.all(np.abs(a) <= bound)
+            and np.all(a.min(axis=0) < -0.9 * bound)
+            and (np.all(a.max(axis=0) > 0.9 * bound))
+        )
+
+    assert spread(y[:, :1], 10) and spread(y[:, 1:4], 1.3) and spread(y[:, 4:8], 5)
+    assert spread(ref[:, 8:], 10) and spread(x, 5)
+    gap = ref[:, :8] - y
+    assert np.all(np.abs(gap.mean(axis=0)) < 0.1) and np.all(np.abs(gap.std(axis=0) - 1) < 0.05)
+    again = random_samples(n, size, seed=3)
+    assert all(np.array_equal(a, b) for a, b in zip((y, ref, x), again))
+    assert not np.array_equal(random_samples(n, size, seed=4)[0], y)
