@@ -61,6 +61,7 @@ void {name}_batch(long n, long steps, long window_start, const double *vehicles,
 void {name}_lanes(long n, long steps, long window_start, const double *vehicles,
                   const double *dist, const double *ref, const double *bounds, double *out);
 void {name}_batch_reference(const double *g, double t, double *r);
+void {name}_noise(unsigned long long seed, long n, double *out);
 void {name}_trajectory(long steps, long every, const double *v, const double *d,
                        const double *ref, const double *sigma, unsigned long long seed,
                        long nest, double *xs, double *us, double *est);
@@ -465,6 +466,14 @@ class BatchRunner:
             self._ptr(est),
         )
         return xs, us, est[:, :n_estimates]
+
+    def noise(self, seed: int, n: int) -> np.ndarray:
+        """The first n standard Gaussians of the runner's noise stream from `seed`
+        (`NAME_noise`): run r of `run` with `sigma` reads sigma_i times value 8 k + i at sample
+        k of the stream seed + r 0x9E3779B97F4A7C15, and `trajectory` that of `seed`."""
+        out = np.empty(n)
+        getattr(self.lib, f"{self.name}_noise")(seed, n, self._ptr(out))
+        return out
 
     def reference(self, ref, t: np.ndarray) -> np.ndarray:
         """The runner's reference (`NAME_batch_reference`) at the times t: (len(t), 12)."""

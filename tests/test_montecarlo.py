@@ -133,6 +133,19 @@ def _gaussians(seed, n):
     return np.array(out)
 
 
+def test_the_noise_stream_is_splitmix64_through_box_muller_exactly(runners):
+    """The runner's Gaussians are those of splitmix64 and Box-Muller to the last bit (the same
+    libm's log, cos and sqrt), from any 64-bit seed, and standard: mean 0, deviation 1, 68.3 %
+    within one deviation and 95.4 % within two."""
+    _, r = runners
+    for seed in (0, 11, 2**63 + 5, 2**64 - 1):
+        np.testing.assert_array_equal(r["paper"].noise(seed, 500), _gaussians(seed, 500))
+    g = r["paper"].noise(3, 200_000)
+    assert abs(g.mean()) < 0.01 and abs(g.std() - 1) < 0.01
+    assert abs(np.mean(np.abs(g) < 1) - 0.6827) < 0.005
+    assert abs(np.mean(np.abs(g) < 2) - 0.9545) < 0.003
+
+
 def test_noisy_runs_read_the_documented_seeded_gaussian_noise(runners):
     """With `sigma` the controller reads y + sigma_i n_i, n_i standard Gaussians drawn 8 per
     sample in the order of the measurement fields, run r of a block from the stream
