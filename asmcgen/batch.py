@@ -27,7 +27,14 @@ from .codegen.printer import Printer, wrap
 from .codegen.render import CASADI_VERSION, LINE_LIMIT, environment
 from .config import Config, Vehicle
 from .errors import UserError
-from .laws.base import MEASUREMENT_FIELDS, REFERENCE_FIELDS, Assign, Program, StateElement
+from .laws.base import (
+    COMMAND_FIELDS,
+    MEASUREMENT_FIELDS,
+    REFERENCE_FIELDS,
+    Assign,
+    Program,
+    StateElement,
+)
 from .model import rk4_expr, rotor_saturation
 from .pipeline import generate
 from .plants import PLANTS
@@ -61,6 +68,7 @@ void {name}_batch(long n, long steps, long window_start, const double *vehicles,
 void {name}_lanes(long n, long steps, long window_start, const double *vehicles,
                   const double *dist, const double *ref, const double *bounds, double *out);
 void {name}_batch_reference(const double *g, double t, double *r);
+int {name}_batch_reference_varies(const double *g);
 void {name}_noise(unsigned long long seed, long n, double *out);
 void {name}_trajectory(long steps, long every, const double *v, const double *d,
                        const double *ref, const double *sigma, unsigned long long seed,
@@ -108,7 +116,7 @@ def plant_lines(
     states, measure = plant.states, plant.measurement
     nd = len(plant.disturbances)
     x = ca.vertcat(*[ca.SX.sym(f"x[{i}]") for i in range(len(states))])
-    U = ca.vertcat(*[ca.SX.sym(f"U[{i}]") for i in range(4)])
+    U = ca.vertcat(*[ca.SX.sym(f"U[{i}]") for i in range(len(COMMAND_FIELDS))])
     # the vehicle's fields as symbols: the models are written for numbers and symbols alike
     fields_sx = [ca.SX.sym(f"v[{i}]") for i in range(len(VEHICLE_FIELDS))]
     v = Vehicle(*fields_sx)  # type: ignore[arg-type]  # symbols where Vehicle declares floats
@@ -244,10 +252,10 @@ def lanes_source(cfg: Config, program: Program, kind: str, substeps: int, isa: s
     printer = Printer(real="double", precision="double", helper_prefix="lane_")
     controller = printer.assignments(
         [(f"y{i}", y[i], True) for i in range(len(MEASUREMENT_FIELDS))]
-        + [(f"cmd{i}", u[i], True) for i in range(4)]
+        + [(f"cmd{i}", u[i], True) for i in range(len(COMMAND_FIELDS))]
         + [(f"nb{j}", b_next[j], True) for j in range(nb)]
     )
-    U = ca.vertcat(*[ca.SX.sym(f"u{i}") for i in range(4)])
+    U = ca.vertcat(*[ca.SX.sym(f"u{i}") for i in range(len(COMMAND_FIELDS))])
     lane_fields = [ca.SX.sym(f"V[{i}][l]") for i in range(len(VEHICLE_FIELDS))]
     v = Vehicle(*lane_fields)  # type: ignore[arg-type]  # symbols where Vehicle declares floats
     dv = [ca.SX.sym(f"dv{i}") for i in range((2 * substeps + 1) * nd)]
@@ -300,7 +308,7 @@ def lanes_source(cfg: Config, program: Program, kind: str, substeps: int, isa: s
         guarded=cfg.guards.nonfinite,
         inputs=[f"y{i}" for i in range(len(MEASUREMENT_FIELDS))]
         + [f"ref[{i}]" for i in range(len(REFERENCE_FIELDS))],
-        results=[f"cmd{i}" for i in range(4)] + [f"nb{j}" for j in commits],
+        results=[f"cmd{i}" for i in range(len(COMMAND_FIELDS))] + [f"nb{j}" for j in commits],
         generator_version=__version__,
         casadi_version=CASADI_VERSION,
         config_sha256=cfg.sha256(),
@@ -448,7 +456,7 @@ class BatchRunner:
         dist = np.ascontiguousarray(dist, dtype=float)
         ref = reference_parameters(ref)
         rows = steps // every + 1
-        xs, us = np.empty((rows, nx)), np.empty((rows, 4))
+        xs, us = np.empty((rows, nx)), np.empty((rows, len(COMMAND_FIELDS)))
         est = np.empty((rows, max(n_estimates, 1)))
         sig = None if sigma is None else np.ascontiguousarray(sigma, dtype=float)
         noise = self.ffi.NULL if sig is None else self._ptr(sig)
@@ -466,6 +474,13 @@ class BatchRunner:
             self._ptr(est),
         )
         return xs, us, est[:, :n_estimates]
+
+    def reference_varies(self, ref) -> int:
+        """`NAME_batch_reference_varies`: 1 for a reference that changes with time (a ramp, a
+        sinusoid, two waypoints or more), which the loops compute at every sample; 0 for a
+        constant one, computed once per run."""
+        g = reference_parameters(ref)
+        return int(getattr(self.lib, f"{self.name}_batch_reference_varies")(self._ptr(g)))
 
     def noise(self, seed: int, n: int) -> np.ndarray:
         """The first n standard Gaussians of the runner's noise stream from `seed`

@@ -197,7 +197,8 @@ def test_noisy_runs_read_the_documented_seeded_gaussian_noise(runners):
 def test_a_climb_from_rest_leaves_the_attitude_exactly_level(runners):
     """The runs start at rest at the origin. Climbing straight up to 8 m without disturbance
     asks no torque: the attitude, its rates and its errors stay exactly zero in both loops
-    while the height moves."""
+    while the height moves. A run diverges where an error goes beyond its bound, not where
+    it reaches it."""
     cfg, r = runners
     v = np.array([getattr(cfg.vehicle, f) for f in batch.VEHICLE_FIELDS])
     still = np.zeros((4, 3))
@@ -212,6 +213,15 @@ def test_a_climb_from_rest_leaves_the_attitude_exactly_level(runners):
     for a in ("phi", "theta", "psi"):
         assert row[f"iae_{a}"] == 0 and row[f"max_e_{a}"] == 0 and row[f"final_e_{a}"] == 0
     assert row["max_U2"] == row["max_U3"] == row["max_U4"] == 0
+    # a bound reached exactly is not beyond: held to max |e| itself the run flies on
+    exact = np.array([8.0, 0.0, 0.0, 0.0])
+    out = r["paper"].run(500, 0, v[None], still[None], climb, exact)
+    assert out[0, 16] == 0 and out[0, 17] == 500
+    for i in range(4):
+        below = exact.copy()
+        below[i] = -1e-300 if i else np.nextafter(8.0, 0.0)
+        out = r["paper"].run(500, 0, v[None], still[None], climb, below)
+        assert out[0, 16] == 1 and out[0, 17] == 0, i  # beyond it at the first sample
 
 
 def test_plant_substeps_converge_to_the_same_flight(runners, tmp_path):
@@ -472,6 +482,32 @@ def test_a_waypoint_time_gives_the_waypoint_exactly(runners):
         want = np.concatenate([v, np.zeros(8)])
         np.testing.assert_array_equal(c[t == tw][0], want)
         np.testing.assert_array_equal(gen(tw), want)
+
+
+def test_a_reference_is_computed_once_exactly_when_it_is_constant(runners):
+    """The loops compute the reference once per run when it cannot change with time, at every
+    sample otherwise: the runner's rule says 1 exactly for the references whose values move over
+    the flight and 0 for those that stay put, as the Python generator's `is_constant` does;
+    steps, a single waypoint or a frequency without amplitude move nothing."""
+    cfg, r = runners
+
+    def channel(i, x):
+        return tuple(x if k == i else 0.0 for k in range(4))
+
+    gens = [Generator(), Generator(step=(8.0, 0.5, 0.5, 0.5))]
+    gens += [Generator(step=channel(i, 1.0)) for i in range(4)]
+    gens += [Generator(frequency=channel(i, 2.0)) for i in range(4)]
+    gens += [Generator(waypoints=((1.0, 1.0, 0.1, 0.1, 0.1),))]
+    gens += [Generator(ramp=channel(i, 0.1)) for i in range(4)]
+    gens += [Generator(amplitude=channel(i, 0.1), frequency=(1.0,) * 4) for i in range(4)]
+    gens += [
+        Generator(waypoints=((0.2, 0.0, 0.0, 0.0, 0.0), (0.5, *channel(i, 0.3)))) for i in range(4)
+    ]
+    t = np.arange(1000) * cfg.sample_time
+    for gen in gens:
+        moves = bool(np.ptp(r["paper"].reference(gen, t), axis=0).max() > 0)
+        assert moves == (not gen.is_constant()), gen
+        assert r["paper"].reference_varies(gen) == int(moves), gen
 
 
 def test_the_batch_loop_flies_ramps_sinusoids_and_waypoints_like_the_python_loop(runners, tmp_path):

@@ -266,13 +266,18 @@ def test_closed_loop_check_catches_a_controller_that_flies_differently(compiled,
     assert loop.max_state_error > CLOSED_LOOP_TOL["double"] and not loop.state_passed, loop
     assert loop.max_command_error > CLOSED_LOOP_TOL["double"] and not loop.command_passed, loop
     assert not loop.estimate_passed, loop
-    # a limit is inclusive: held to exactly the command error it flew with, the commands pass
-    du = loop.max_command_error
-    assert du > 0
-    again, _, _ = closed_loop_agreement(
-        program, c_wrong, make_plant(cfg, sc), sc, cfg.sample_time, du
-    )
-    assert again.max_command_error == du and again.command_passed, again
+    # a limit is inclusive: held to exactly the error it flew with, each measure passes
+    for measure, verdict in (
+        ("max_command_error", "command_passed"),
+        ("max_state_error", "state_passed"),
+        ("max_estimate_rel_error", "estimate_passed"),
+    ):
+        limit = getattr(loop, measure)
+        assert limit > 0
+        again, _, _ = closed_loop_agreement(
+            program, c_wrong, make_plant(cfg, sc), sc, cfg.sample_time, limit
+        )
+        assert getattr(again, measure) == limit and getattr(again, verdict), (measure, again)
 
 
 class _GoesNonFinite(ReferenceController):
@@ -351,6 +356,7 @@ def test_an_estimate_that_stays_at_zero_is_held_to_the_limit_absolutely():
         assert near.estimate_passed and near.max_estimate_rel_error == 1e-12, (names[i], near)
         far, _ = check(_ReportsAnOffset(program, i, 1e-6))
         assert not far.estimate_passed and far.max_estimate_rel_error == 1e-6, (names[i], far)
+        assert far.state_passed and far.command_passed and not far.passed, far
     i = names.index("beta1_hat")  # held relative to its own scale, about 0.52 kg
     near, _ = check(_ReportsAnOffset(program, i, 0.5e-9 * scale[i]))
     assert near.estimate_passed, near
