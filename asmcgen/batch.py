@@ -105,10 +105,14 @@ def plant_expr(
     return rk4_expr(lambda xx, tt: xdot(v, xx, Usat, dist(tt)), x, t, sample_time, substeps)
 
 
+BODY_INDENT = "    "  # of a statement in a C function's body
+
+
 def plant_lines(
     kind: str, sample_time: float, substeps: int
 ) -> tuple[list[str], list[str], list[str]]:
-    """C statements of x_next = RK4 step and of y = measure(x), over the symbols x[i], U[i],
+    """C statements of x_next = RK4 step and of y = measure(x), indented as a function's body
+    and wrapped to the line limit, over the symbols x[i], U[i],
     v[i] (the vehicle's fields) and dv[j*ND + i], disturbance channel i at the j-th of the
     2*substeps + 1 stage times t + j*h/(2*substeps). The runner computes those values, so the
     printed step calls no sine."""
@@ -128,10 +132,10 @@ def plant_lines(
     step = printer.assignments([(f"x_next[{i}]", x_next[i], False) for i in range(x.numel())])
     y = measure(x)
     meas = printer.assignments([(f"y[{i}]", y[i], False) for i in range(len(MEASUREMENT_FIELDS))])
-    width = LINE_LIMIT - 4  # the template indents each statement by 4
+    width = LINE_LIMIT - len(BODY_INDENT)
     return (
-        [w for line in step for w in wrap(line, width)],
-        [w for line in meas for w in wrap(line, width)],
+        [BODY_INDENT + w for line in step for w in wrap(line, width)],
+        [BODY_INDENT + w for line in meas for w in wrap(line, width)],
         printer.helpers(),
     )
 
