@@ -224,6 +224,22 @@ def test_a_climb_from_rest_leaves_the_attitude_exactly_level(runners):
         assert out[0, 16] == 1 and out[0, 17] == 0, i  # beyond it at the first sample
 
 
+def test_a_run_of_no_samples_has_no_final_error(runners):
+    """Asked for fewer than one sample, a run flies none: nothing accumulated, no final error
+    (NaN, not a zero that would read as perfect tracking); a run of one sample has the errors
+    of the start, at rest at the origin."""
+    cfg, r = runners
+    v = np.array([getattr(cfg.vehicle, f) for f in batch.VEHICLE_FIELDS])
+    still, bounds = np.zeros((1, 4, 3)), np.array(montecarlo.DIVERGENCE)
+    row = dict(zip(batch.OUT_FIELDS, r["paper"].run(-1, 0, v[None], still, REF, bounds)[0]))
+    axes = ("z", "phi", "theta", "psi")
+    assert all(math.isnan(row[f"final_e_{a}"]) for a in axes), row
+    assert all(row[f"iae_{a}"] == 0 and row[f"max_e_{a}"] == 0 for a in axes), row
+    assert row["diverged"] == 0 and row["steps_flown"] == 0
+    row = dict(zip(batch.OUT_FIELDS, r["paper"].run(0, 0, v[None], still, REF, bounds)[0]))
+    assert [row[f"final_e_{a}"] for a in axes] == list(REF[:4])
+
+
 def test_plant_substeps_converge_to_the_same_flight(runners, tmp_path):
     """RK4 substeps refine the plant's integration: 1 and 4 substeps agree to RK4's accuracy,
     and 4 and 8 agree better still."""
