@@ -14,6 +14,7 @@ import os
 import platform
 import shutil
 import tempfile
+from collections.abc import Callable
 from dataclasses import dataclass, fields
 from pathlib import Path
 
@@ -84,20 +85,30 @@ def reference_parameters(ref) -> np.ndarray:
 
 
 def plant_expr(
-    kind: str, sample_time: float, substeps: int, x: ca.SX, U: ca.SX, v: Vehicle, dv: list[ca.SX]
+    kind: str,
+    sample_time: float,
+    substeps: int,
+    x: ca.SX,
+    U: ca.SX,
+    v: Vehicle,
+    dv: Callable[[int], str],
 ) -> ca.SX:
     """x_next, one sample of the plant by RK4 with U held, over symbols chosen by the caller:
-    x the state, U the command, v the vehicle's fields and dv[j*ND + i] disturbance channel i at
-    the j-th of the 2*substeps + 1 stage times t + j*h/(2*substeps)."""
+    x the state, U the command, v the vehicle's fields and the symbol named dv(j*ND + i)
+    disturbance channel i at the j-th of the 2*substeps + 1 stage times t + j*h/(2*substeps),
+    made for the stages RK4 evaluates, once each."""
     plant = PLANTS[kind]
     xdot, nd = plant.xdot, len(plant.disturbances)
     t = ca.SX.sym("t")
     half = sample_time / (2 * substeps)
+    stages: dict[int, ca.SX] = {}
 
     def dist(tt):
         offset = float(ca.evalf(ca.substitute(tt, t, 0)))  # tt = t + offset, a stage time
         j = int(round(offset / half))
-        return ca.vertcat(*dv[j * nd : (j + 1) * nd])
+        if j not in stages:
+            stages[j] = ca.vertcat(*[ca.SX.sym(dv(j * nd + i)) for i in range(nd)])
+        return stages[j]
 
     # The rotors saturate at the vehicle's [thrust_min, thrust_max], a run-time parameter: an
     # infinite thrust_max passes U through unchanged.
@@ -118,16 +129,12 @@ def plant_lines(
     printed step calls no sine."""
     plant = PLANTS[kind]
     states, measure = plant.states, plant.measurement
-    nd = len(plant.disturbances)
     x = ca.vertcat(*[ca.SX.sym(f"x[{i}]") for i in range(len(states))])
     U = ca.vertcat(*[ca.SX.sym(f"U[{i}]") for i in range(len(COMMAND_FIELDS))])
     # the vehicle's fields as symbols: the models are written for numbers and symbols alike
     fields_sx = [ca.SX.sym(f"v[{i}]") for i in range(len(VEHICLE_FIELDS))]
     v = Vehicle(*fields_sx)  # type: ignore[arg-type]  # symbols where Vehicle declares floats
-    # One symbol per channel and stage time. A mutant that makes more of them is equivalent:
-    # `dist` below picks only the stages RK4 evaluates, so extra symbols are never printed.
-    dv = [ca.SX.sym(f"dv[{i}]") for i in range((2 * substeps + 1) * nd)]
-    x_next = plant_expr(kind, sample_time, substeps, x, U, v, dv)
+    x_next = plant_expr(kind, sample_time, substeps, x, U, v, lambda k: f"dv[{k}]")
     printer = Printer(real="double", precision="double", helper_prefix="plant_")
     step = printer.assignments([(f"x_next[{i}]", x_next[i], False) for i in range(x.numel())])
     y = measure(x)
@@ -262,8 +269,7 @@ def lanes_source(cfg: Config, program: Program, kind: str, substeps: int, isa: s
     U = ca.vertcat(*[ca.SX.sym(f"u{i}") for i in range(len(COMMAND_FIELDS))])
     lane_fields = [ca.SX.sym(f"V[{i}][l]") for i in range(len(VEHICLE_FIELDS))]
     v = Vehicle(*lane_fields)  # type: ignore[arg-type]  # symbols where Vehicle declares floats
-    dv = [ca.SX.sym(f"dv{i}") for i in range((2 * substeps + 1) * nd)]
-    x_next = plant_expr(kind, cfg.sample_time, substeps, X, U, v, dv)
+    x_next = plant_expr(kind, cfg.sample_time, substeps, X, U, v, lambda k: f"dv{k}")
     plant = printer.assignments([(f"xn{i}", x_next[i], True) for i in range(nx)])
     # The law commits its results in statement order; the guard sums them in that order.
     names = program.state_names()
