@@ -223,3 +223,42 @@ def test_a_build_folder_the_file_system_will_not_remove_leaves_a_working_runner(
     again = batch.BatchRunner(src, tmp_path)
     assert again.library == r.library and len(list(tmp_path.iterdir())) == 2
     np.testing.assert_array_equal(again.run(200, 0, vehicles[:1], dist[:1] * 0, REF, BOUNDS), out)
+
+
+class _Calls:
+    """A runner's library, recording which of its functions are called."""
+
+    def __init__(self, lib):
+        self.lib, self.called = lib, []
+
+    def __getattr__(self, name):
+        self.called.append(name)
+        return getattr(self.lib, name)
+
+
+def test_the_lane_loop_flies_unless_there_is_noise_or_the_batch_loop_is_asked_for(cases, tmp_path):
+    """Sources with a lane loop fly it; with measurement noise, or loop="batch", the runner
+    flies the one-vehicle loop, as it always does for sources without lanes. Both give the
+    same figures, a run of no samples included (no final error: NaN)."""
+    cfg, _, vehicles, dist, scalar, reference = cases
+    plain = batch.BatchRunner(batch.sources(cfg), tmp_path)
+    sigma = np.full(8, 1e-3)
+    for runner, kwargs, loop in (
+        (scalar, {}, "lanes"),
+        (scalar, {"loop": "batch"}, "batch"),
+        (scalar, {"sigma": sigma}, "batch"),
+        (plain, {}, "batch"),
+        (plain, {"loop": "batch"}, "batch"),
+    ):
+        runner.lib = _Calls(runner.lib)
+        try:
+            out = runner.run(1000, 300, vehicles[:3], dist[:3], REF, BOUNDS, **kwargs)
+            assert runner.lib.called == [f"{cfg.name}_{loop}"], (kwargs, runner.lib.called)
+        finally:
+            runner.lib = runner.lib.lib
+        if "sigma" not in kwargs:
+            np.testing.assert_array_equal(out, reference[:3])
+    for runner in (scalar, plain):
+        none = runner.run(-1, 0, vehicles[:2], dist[:2], REF, BOUNDS)
+        assert np.all(np.isnan(none[:, 4:8])) and np.all(none[:, :4] == 0), none
+        assert np.all(none[:, 8:] == 0), none
