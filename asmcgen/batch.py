@@ -256,7 +256,7 @@ def lanes_source(cfg: Config, program: Program, kind: str, substeps: int, isa: s
     y = measure(X)
     f = program.function()
     nb = program.state_size()
-    Bs = ca.vertcat(*[ca.SX.sym(f"B[{j}][l]") for j in range(nb)]) if nb else ca.SX(0, 1)
+    Bs = ca.vertcat(*[ca.SX.sym(f"B[{j}][l]") for j in range(nb)])  # 0 x 1 when nb is 0
     ref = ca.vertcat(*[ca.SX.sym(f"ref[{i}]") for i in range(len(REFERENCE_FIELDS))])
     K = ca.vertcat(*[ca.SX.sym(f"K_{c.name}") for c in program.constants])
     u, b_next = f(y, ref, Bs, K)

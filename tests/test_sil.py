@@ -257,10 +257,21 @@ def test_closed_loop_check_catches_a_controller_that_flies_differently(compiled,
     wrong = make_config(**{"asmc.gamma": [4, 0.005, 3.2, 10, 3.2, 15, 220 * (1 + 1e-3), 1]})
     _, c_wrong = pipeline.c_controller(wrong, tmp_path)
     sc = dataclasses.replace(SCENARIOS["paper"], duration=1.0)
-    loop, tc, _ = closed_loop_agreement(
+    loop, tc, tr = closed_loop_agreement(
         program, c_wrong, make_plant(cfg, sc), sc, cfg.sample_time, CLOSED_LOOP_TOL["double"]
     )
     assert np.all(np.isfinite(tc.x)) and loop.max_estimate_error > CLOSED_LOOP_TOL["double"]
+    # the measures: the state absolutely, each command and each estimate relative to the
+    # largest magnitude of its own channel in the reference flight
+    diff_u, diff_e = np.abs(tc.u - tr.u), np.abs(tc.estimates - tr.estimates)
+    assert loop.max_state_error == np.abs(tc.x - tr.x).max()
+    assert loop.max_command_error == max(
+        diff_u[:, i].max() / np.abs(tr.u[:, i]).max() for i in range(4)
+    )
+    assert loop.max_estimate_error == diff_e.max()
+    assert loop.max_estimate_rel_error == max(
+        diff_e[:, i].max() / np.abs(tr.estimates[:, i]).max() for i in range(diff_e.shape[1])
+    )
     assert not loop.passed, loop
     # each measure beyond the limit fails on its own: a finite flight is no excuse for its state
     assert loop.max_state_error > CLOSED_LOOP_TOL["double"] and not loop.state_passed, loop
