@@ -170,11 +170,11 @@ def closed_loop_agreement(
     scale_u = np.maximum(np.abs(tr.u).max(axis=0), 1e-300)
     dx = float(np.abs(tc.x - tr.x).max())
     du = float((np.abs(tc.u - tr.u) / scale_u).max())
-    diff_e = np.abs(tc.estimates - tr.estimates)
-    de = float(diff_e.max()) if diff_e.size else 0.0
-    scale_e = np.abs(tr.estimates).max(axis=0) if diff_e.size else np.ones(1)
+    diff_e = np.abs(tc.estimates - tr.estimates)  # no columns for a law without estimates
+    de = float(diff_e.max(initial=0.0))
+    scale_e = np.abs(tr.estimates).max(axis=0, initial=0.0)
     # an estimate that stays at zero has no scale of its own: its error counts absolutely
-    de_rel = float((diff_e / np.where(scale_e > 0, scale_e, 1.0)).max()) if diff_e.size else 0.0
+    de_rel = float((diff_e / np.where(scale_e > 0, scale_e, 1.0)).max(initial=0.0))
     finite = bool(np.all(np.isfinite(tc.x)))
     ok_x, ok_u, ok_e = finite and dx <= tolerance, du <= tolerance, de_rel <= tolerance
     return (
