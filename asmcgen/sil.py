@@ -21,7 +21,7 @@ from .codegen.operations import operation
 from .config import Config
 from .laws import LAWS
 from .laws.base import COMMAND_FIELDS, REFERENCE_FIELDS, Program, ReferenceController
-from .sim import Plant, Scenario, Trajectory, simulate
+from .sim import AXES, Plant, Scenario, Trajectory, simulate
 
 DOUBLE_REL_TOL = 1e-12
 # Float ulps of the terms' magnitude. The deepest output of a step is about a dozen operations,
@@ -102,7 +102,7 @@ class StepAgreement:
     passed: bool
 
 
-def step_agreement(program: Program, controller, n: int = 10_000, seed: int = 1) -> StepAgreement:
+def step_agreement(program: Program, controller, n: int, seed: int) -> StepAgreement:
     """(a): one step of the C controller against the reference on `n` random samples."""
     f = program.function()
     y, ref, x = random_samples(n, program.state_size(), seed)
@@ -120,7 +120,7 @@ def step_agreement(program: Program, controller, n: int = 10_000, seed: int = 1)
         out_c[i, :4] = controller.step(y[i], ref[i])
         out_c[i, 4:] = controller.state()
     err = np.abs(out_c - out_ref)
-    keep = cond.ravel() > 0.5 if is_float else np.ones(n, bool)
+    keep = cond.ravel().astype(bool) if is_float else np.ones(n, bool)  # cond is 0 or 1
     eps = FLOAT_EPS if is_float else float(np.finfo(float).eps)
     with np.errstate(divide="ignore", invalid="ignore"):
         rel = np.where(err == 0, 0.0, err / np.abs(out_ref))
@@ -249,7 +249,7 @@ class SilReport:
             f"    {loop.steps} steps of scenario '{sc.name}' on the {self.plant} plant",
         ]
         w = sc.window
-        for axis, e, b in zip(REFERENCE_FIELDS[:4], self.tracking_error, sc.bounds):
+        for axis, e, b in zip(AXES, self.tracking_error, sc.bounds):
             result = mark[bool(e <= b)] if self.bounded else "(reported)"
             out.append(
                 f"{f'(c) C loop, max |e_{axis}| for t in [{w[0]:g}, {w[1]:g}] s':<48} "
@@ -265,8 +265,8 @@ def run(
     controller,
     plant: Plant,
     scenario: Scenario,
-    samples: int = 10_000,
-    seed: int = 1,
+    samples: int,
+    seed: int,
     progress=None,
 ) -> SilReport:
     """(a), (b) and (c) of one compiled controller of `cfg`."""

@@ -102,7 +102,7 @@ def test_sil_report_fails_on_tracking_that_misses_the_scenario_bounds(compiled):
     reference step for step and in closed loop, but the report fails on (c) alone."""
     cfg, program, c = compiled("double", "sat")
     sc = dataclasses.replace(SCENARIOS["paper"], duration=2.0, window=(1.0, 2.0))
-    r = sil.run(cfg, program, c, make_plant(cfg, sc), sc, samples=500)
+    r = sil.run(cfg, program, c, make_plant(cfg, sc), sc, samples=500, seed=1)
     assert r.step.passed and r.loop.passed and not r.tracking_passed and not r.passed
     assert r.tracking_error[0] > 1.0  # metres: exp(-1) of the 8 m step is still to go
     assert r.lines()[-1] == "SIL FAILED" and any(
@@ -456,6 +456,11 @@ def test_the_sil_verdict_needs_all_three_checks_and_the_table_marks_each():
     lines = _verdicts(True, (True,) * 3, one).lines()
     rows = [line for line in lines if line.startswith("(c)")]
     assert [row.endswith("FAIL") for row in rows] == [False, False, True, False]
+    w = SCENARIOS["paper"].window
+    assert [row.split(" for t in ")[0] for row in rows] == [
+        f"(c) C loop, max |e_{a}|" for a in ("z", "phi", "theta", "psi")
+    ]
+    assert all(f" for t in [{w[0]:g}, {w[1]:g}] s " in row for row in rows), rows
     assert all(row.endswith("  ok") for k, row in enumerate(rows) if k != 2)
     unclaimed = _verdicts(True, (True,) * 3, one, bounded=False)
     assert unclaimed.passed
@@ -494,3 +499,73 @@ def test_random_samples_spread_over_the_flight_envelope():
     again = random_samples(n, size, seed=3)
     assert all(np.array_equal(a, b) for a, b in zip((y, ref, x), again))
     assert not np.array_equal(random_samples(n, size, seed=4)[0], y)
+
+
+class _TinyLaw:
+    """A law of two states, one parameter, and a command U4 that is exactly zero whatever the
+    inputs: the program interface the per-step check reads."""
+
+    def function(self):
+        y, r = ca.SX.sym("y", 8), ca.SX.sym("ref", 12)
+        x, p = ca.SX.sym("x", 2), ca.SX.sym("p", 1)
+        u = ca.vertcat(p * (r[0] - y[0]) + x[0], ca.sin(y[1]) * x[1], y[2] * r[2], ca.SX(0))
+        x_next = ca.vertcat(x[0] + 0.001 * (r[0] - y[0]), 0.5 * x[1] - y[4])
+        return ca.Function("tiny", [y, r, x, p], [u, x_next])
+
+    def state_size(self):
+        return 2
+
+    def state_names(self):
+        return ("a", "b")
+
+    def parameter_values(self):
+        return np.array([2.0])
+
+
+class _Evaluates:
+    """Evaluates a program in double, U1 off by the relative amount `bump`; `dtype` says
+    which precision the check holds it to (its inputs are already rounded in float)."""
+
+    def __init__(self, program, dtype, bump=0.0):
+        self.f, self.p, self.dtype, self.bump = (
+            program.function(),
+            program.parameter_values(),
+            dtype,
+            bump,
+        )
+
+    def set_state(self, x):
+        self.x = np.asarray(x, float)
+
+    def step(self, y, ref):
+        u, x_next = (np.asarray(v, float).ravel() for v in self.f(y, ref, self.x, self.p))
+        self.x_next = x_next
+        u[0] *= 1 + self.bump
+        return u
+
+    def state(self):
+        return self.x_next
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_an_exact_zero_output_agrees_and_each_limit_is_inclusive(dtype, monkeypatch):
+    """An output that both sides compute as exactly zero is no error (not 0/0); a controller
+    that computes the program exactly passes with no error at all; one with U1 off by a small
+    relative amount is measured there, and passes a limit equal to its measure but not one
+    just below it."""
+    law = _TinyLaw()
+    exact = step_agreement(law, _Evaluates(law, dtype), n=300, seed=4)
+    assert exact.passed and exact.max_rel_error == 0 and exact.max_ulps == 0, exact
+    bump = 1e-13 if dtype is np.float64 else 1e-6
+    off = step_agreement(law, _Evaluates(law, dtype, bump), n=300, seed=4)
+    assert off.worst_output == "u.U1" and off.passed, off
+    assert bump / 2 < off.max_rel_error < 2 * bump, off
+    limit, measure = (
+        ("DOUBLE_REL_TOL", off.max_rel_error)
+        if dtype is np.float64
+        else ("FLOAT_ULP_TOL", off.max_ulps)
+    )
+    monkeypatch.setattr(sil, limit, measure)
+    assert step_agreement(law, _Evaluates(law, dtype, bump), n=300, seed=4).passed
+    monkeypatch.setattr(sil, limit, np.nextafter(measure, 0))
+    assert not step_agreement(law, _Evaluates(law, dtype, bump), n=300, seed=4).passed
