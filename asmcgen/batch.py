@@ -304,7 +304,7 @@ def lanes_source(cfg: Config, program: Program, kind: str, substeps: int, isa: s
         nv=len(VEHICLE_FIELDS),
         nb=nb,
         states=states,
-        law_states=names or ("none",),
+        law_states=names,
         stages=2 * substeps + 1,
         vehicle_fields=VEHICLE_FIELDS,
         nout=len(OUT_FIELDS),
@@ -335,11 +335,13 @@ class Sources:
     isa: str | None = None
 
     def key(self) -> str:
+        """SHA-256 of every file (name and text) and of the compiler flags: the library's name
+        in a cache, so that a change to any of them builds it anew."""
         h = hashlib.sha256()
         for k in sorted(self.files):
             h.update(k.encode() + b"\0" + self.files[k].encode() + b"\0")
         h.update(repr(self.flags()).encode())
-        return h.hexdigest()[:16]
+        return h.hexdigest()
 
     def flags(self) -> tuple[str, ...]:
         if self.isa is None:
@@ -467,7 +469,7 @@ class BatchRunner:
         ref = reference_parameters(ref)
         rows = steps // every + 1
         xs, us = np.empty((rows, nx)), np.empty((rows, len(COMMAND_FIELDS)))
-        est = np.empty((rows, max(n_estimates, 1)))
+        est = np.empty((rows, n_estimates))
         sig = None if sigma is None else np.ascontiguousarray(sigma, dtype=float)
         noise = self.ffi.NULL if sig is None else self._ptr(sig)
         getattr(self.lib, f"{self.name}_trajectory")(
@@ -483,7 +485,7 @@ class BatchRunner:
             self._ptr(us),
             self._ptr(est),
         )
-        return xs, us, est[:, :n_estimates]
+        return xs, us, est
 
     def reference_varies(self, ref) -> int:
         """`NAME_batch_reference_varies`: 1 for a reference that changes with time (a ramp, a

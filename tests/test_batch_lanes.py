@@ -11,7 +11,8 @@ import subprocess
 import numpy as np
 import pytest
 
-from asmcgen import batch, montecarlo
+from asmcgen import batch, montecarlo, pipeline
+from asmcgen.build import host_command
 from asmcgen.errors import UserError
 
 from conftest import make_config, run_cli
@@ -262,3 +263,43 @@ def test_the_lane_loop_flies_unless_there_is_noise_or_the_batch_loop_is_asked_fo
         none = runner.run(-1, 0, vehicles[:2], dist[:2], REF, BOUNDS)
         assert np.all(np.isnan(none[:, 4:8])) and np.all(none[:, :4] == 0), none
         assert np.all(none[:, 8:] == 0), none
+
+
+def test_the_cache_key_covers_every_file_and_the_compiler_flags():
+    """Runners share a cache folder by key: sources that differ in a file's text, a file's
+    name, an extra file or the instruction set they are compiled for never share a library."""
+    files = {"a_batch.c": "int a;\n", "a.h": "int b;\n"}
+    key = batch.Sources("a", files, "off").key()
+    assert key == batch.Sources("a", dict(files), "off").key()
+    others = [
+        batch.Sources("a", {**files, "a.h": "int c;\n"}, "off"),
+        batch.Sources("a", {"b_batch.c": "int a;\n", "a.h": "int b;\n"}, "off"),
+        batch.Sources("a", {**files, "a_lanes.c": "int d;\n"}, "off"),
+        batch.Sources("a", files, "sse2"),
+        batch.Sources("a", files, None),
+    ]
+    keys = [s.key() for s in others]
+    assert key not in keys and len(set(keys)) == len(keys)
+    assert re.fullmatch(r"[0-9a-f]{64}", key)  # the whole SHA-256
+
+
+# x86-64 vector registers: SSE2's xmm hold 128 bits, AVX2's ymm 256, AVX-512's zmm 512
+REGISTER_BITS = {"sse2": 128, "avx2": 256, "avx512": 512}
+
+
+@pytest.mark.parametrize("isa", sorted(REGISTER_BITS))
+def test_each_instruction_set_flies_as_many_vehicles_as_its_registers_hold_doubles(isa, tmp_path):
+    """A lane group is one vector register of doubles, and its lane loop compiles (on any
+    x86-64 host, whether or not this CPU runs it) to calls of libmvec's cos of that width."""
+    lanes = REGISTER_BITS[isa] // 64
+    assert batch.ISAS[isa][0] == lanes and batch.ISAS["off"][0] == 1
+    cfg = make_config()
+    program, _ = pipeline.generate(cfg)
+    source = tmp_path / "lanes.c"
+    source.write_text(batch.lanes_source(cfg, program, "paper", 1, isa))
+    obj = tmp_path / "lanes.o"
+    flags = batch.Sources(cfg.name, {}, isa).flags()
+    cmd = host_command(["-c", str(source)], str(obj), flags=flags)
+    subprocess.run([c for c in cmd if c != "-lm"], check=True)  # compiled, not linked
+    symbols = subprocess.run(["nm", str(obj)], capture_output=True, text=True).stdout
+    assert re.search(rf"_ZGV{MANGLING[isa]}v_cos", symbols), symbols  # W lanes of cos

@@ -240,6 +240,28 @@ def test_a_run_of_no_samples_has_no_final_error(runners):
     assert [row[f"final_e_{a}"] for a in axes] == list(REF[:4])
 
 
+def test_noise_without_a_seed_is_the_stream_of_seed_0_and_no_estimates_are_recorded(runners):
+    """Unless told, a noisy run draws from seed 0 (run r of a block from r 0x9E3779B97F4A7C15),
+    a trajectory records every sample and none of the controller's estimates."""
+    cfg, r = runners
+    vehicles, dist = montecarlo.sample(cfg, montecarlo.Campaign(2, 1.0, seed=3))
+    sigma, bounds = np.full(8, 1e-3), np.array(montecarlo.DIVERGENCE)
+    out = r["paper"].run(300, 0, vehicles, dist, REF, bounds, sigma)
+    np.testing.assert_array_equal(
+        out, r["paper"].run(300, 0, vehicles, dist, REF, bounds, sigma, 0)
+    )
+    assert not np.array_equal(out, r["paper"].run(300, 0, vehicles, dist, REF, bounds, sigma, 1))
+    xs, us, est = r["paper"].trajectory(300, vehicles[0], dist[0], REF, 8, sigma)
+    again = r["paper"].trajectory(300, vehicles[0], dist[0], REF, 8, sigma, seed=0, every=1)
+    for a, b in zip((xs, us), again):
+        np.testing.assert_array_equal(a, b)
+    assert xs.shape == (301, 8) and us.shape == (301, 4) and est.shape == (301, 0)
+    other = r["paper"].trajectory(300, vehicles[0], dist[0], REF, 8, sigma, seed=1)[0]
+    assert not np.array_equal(xs, other)
+    _, _, est = r["paper"].trajectory(300, vehicles[0], dist[0], REF, 8, n_estimates=3, every=100)
+    assert est.shape == (4, 3) and np.all(est[0] == 0) and np.all(est[1:] != 0)
+
+
 def test_plant_substeps_converge_to_the_same_flight(runners, tmp_path):
     """RK4 substeps refine the plant's integration: 1 and 4 substeps agree to RK4's accuracy,
     and 4 and 8 agree better still."""
