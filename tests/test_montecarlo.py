@@ -490,14 +490,22 @@ def _wavy(cfg):
     return scenario_from(cfgmod.parse_scenario(WAVY, "<test>"))
 
 
+def _assert_same_bits(a, b):
+    """The same doubles bit for bit: equal values, and zeros of the same sign."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(np.signbit(a), np.signbit(b))
+
+
 def test_the_batch_reference_is_the_scenarios_sample_by_sample(runners):
     cfg, r = runners
     sc = _wavy(cfg)
     t = np.arange(int(round(sc.duration / cfg.sample_time)) + 1) * cfg.sample_time
     c = r["paper"].reference(sc.reference, t)
     np.testing.assert_allclose(c, [_written_reference(tk) for tk in t], rtol=0, atol=1e-12)
-    # the same operations in the same order as the Python generator: the same numbers
-    np.testing.assert_array_equal(c, [sc.reference(tk) for tk in t])
+    # the same operations in the same order as the Python generator: the same numbers, to the
+    # sign of a zero
+    _assert_same_bits(c, [sc.reference(tk) for tk in t])
 
 
 def test_a_waypoint_time_gives_the_waypoint_exactly(runners):
@@ -515,7 +523,7 @@ def test_a_waypoint_time_gives_the_waypoint_exactly(runners):
     t = np.arange(1400) * ts
     assert all(tw in t for tw in times)
     c = r["paper"].reference(gen, t)
-    np.testing.assert_array_equal(c, [gen(tk) for tk in t])
+    _assert_same_bits(c, [gen(tk) for tk in t])
     for tw, v in zip(times, values):
         want = np.concatenate([v, np.zeros(8)])
         np.testing.assert_array_equal(c[t == tw][0], want)
@@ -536,6 +544,8 @@ def test_a_reference_is_computed_once_exactly_when_it_is_constant(runners):
     gens += [Generator(step=channel(i, 1.0)) for i in range(4)]
     gens += [Generator(frequency=channel(i, 2.0)) for i in range(4)]
     gens += [Generator(waypoints=((1.0, 1.0, 0.1, 0.1, 0.1),))]
+    minus = (-0.0,) * 4  # zeros of either sign, held as the generator holds them
+    gens += [Generator(ramp=minus, amplitude=minus, waypoints=((1.0, 1.0, 0.1, 0.1, 0.1),))]
     gens += [Generator(ramp=channel(i, 0.1)) for i in range(4)]
     gens += [Generator(amplitude=channel(i, 0.1), frequency=(1.0,) * 4) for i in range(4)]
     gens += [
@@ -543,7 +553,9 @@ def test_a_reference_is_computed_once_exactly_when_it_is_constant(runners):
     ]
     t = np.arange(1000) * cfg.sample_time
     for gen in gens:
-        moves = bool(np.ptp(r["paper"].reference(gen, t), axis=0).max() > 0)
+        c = r["paper"].reference(gen, t)
+        _assert_same_bits(c, [gen(tk) for tk in t])
+        moves = bool(np.ptp(c, axis=0).max() > 0)
         assert moves == (not gen.is_constant()), gen
         assert r["paper"].reference_varies(gen) == int(moves), gen
 
