@@ -262,6 +262,67 @@ def test_noise_without_a_seed_is_the_stream_of_seed_0_and_no_estimates_are_recor
     assert est.shape == (4, 3) and np.all(est[0] == 0) and np.all(est[1:] != 0)
 
 
+def test_the_runner_writes_its_outputs_and_nothing_beyond(runners):
+    """Each function of the runner fills the rows it is asked for and not one element more: a
+    sentinel past the end of every output buffer is left as it was (numpy would not see a C
+    write beyond), whatever lies beyond its inputs."""
+    cfg, r = runners
+    run, name, mark = r["paper"], cfg.name, -12345.5
+    lib, ffi = run.lib, run.ffi
+
+    def ptr(a):
+        return ffi.cast("double *", a.ctypes.data)
+
+    vehicles, dist = montecarlo.sample(cfg, montecarlo.Campaign(3, 1.0, seed=6))
+    bounds, sigma = np.array(montecarlo.DIVERGENCE), np.full(8, 1e-3)
+    gen = _wavy(cfg).reference
+    g = batch.reference_parameters(gen)
+    for noise in (None, sigma):
+        out = np.full((3, len(batch.OUT_FIELDS)), mark)
+        fn = getattr(lib, f"{name}_batch")
+        fn(
+            2,
+            200,
+            0,
+            ptr(vehicles),
+            ptr(dist),
+            ptr(g),
+            ptr(bounds),
+            ptr(out),
+            ffi.NULL if noise is None else ptr(noise),
+            4,
+        )
+        assert np.all(out[2] == mark), out[2]
+        np.testing.assert_array_equal(
+            out[:2], run.run(200, 0, vehicles[:2], dist[:2], gen, bounds, noise, 4)
+        )
+    xs, us, est = np.full((6, 8), mark), np.full((6, 4), mark), np.full((6, 3), mark)
+    getattr(lib, f"{name}_trajectory")(
+        200,
+        50,
+        ptr(vehicles[0]),
+        ptr(dist[0]),
+        ptr(g),
+        ptr(sigma),
+        4,
+        3,
+        ptr(xs),
+        ptr(us),
+        ptr(est),
+    )
+    assert np.all(xs[5] == mark) and np.all(us[5] == mark) and np.all(est[5] == mark)
+    want = run.trajectory(200, vehicles[0], dist[0], gen, 8, sigma, 4, every=50, n_estimates=3)
+    for a, b in zip((xs[:5], us[:5], est[:5]), want):
+        np.testing.assert_array_equal(a, b)
+    noise = np.full(11, mark)
+    getattr(lib, f"{name}_noise")(4, 10, ptr(noise))
+    assert noise[10] == mark and np.array_equal(noise[:10], run.noise(4, 10))
+    for t in (0.0, 1.0, 2.0, 2.5, 3.5):
+        ref = np.full(13, mark)
+        getattr(lib, f"{name}_batch_reference")(ptr(g), t, ptr(ref))
+        assert ref[12] == mark and np.array_equal(ref[:12], gen(t)), t
+
+
 def test_plant_substeps_converge_to_the_same_flight(runners, tmp_path):
     """RK4 substeps refine the plant's integration: 1 and 4 substeps agree to RK4's accuracy,
     and 4 and 8 agree better still."""
