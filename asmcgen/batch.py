@@ -215,7 +215,7 @@ def cpu_flags() -> set[str]:
         return set()
     for line in text.splitlines():
         if line.startswith("flags"):
-            return set(line.split(":", 1)[1].split())
+            return set(line.partition(":")[2].split())
     return set()
 
 
