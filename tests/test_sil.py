@@ -569,3 +569,50 @@ def test_an_exact_zero_output_agrees_and_each_limit_is_inclusive(dtype, monkeypa
     assert step_agreement(law, _Evaluates(law, dtype, bump), n=300, seed=4).passed
     monkeypatch.setattr(sil, limit, np.nextafter(measure, 0))
     assert not step_agreement(law, _Evaluates(law, dtype, bump), n=300, seed=4).passed
+
+
+def test_the_float_per_step_limit_is_16_ulps_of_the_terms():
+    """Errors scale with a controller's relative error: one that errs by 15.5 ulps of the terms
+    at worst passes the float check, one at 16.5 fails it."""
+    law = _TinyLaw()
+    first = step_agreement(law, _Evaluates(law, np.float32, 1e-6), n=300, seed=4)
+    per_bump = first.max_ulps / 1e-6
+    for ulps, passes in ((15.5, True), (16.5, False)):
+        a = step_agreement(law, _Evaluates(law, np.float32, ulps / per_bump), n=300, seed=4)
+        assert abs(a.max_ulps - ulps) < 1e-6 and a.passed == passes, (ulps, a)
+
+
+class _ScalesItsEstimates(ReferenceController):
+    """The reference law at the precision `dtype`, whose reported estimates are off by the
+    relative amount `rel` once it flies (after `initialize`), not in the per-step check."""
+
+    def __init__(self, program, dtype, rel):
+        super().__init__(program)
+        self.dtype, self.rel, self.flying = dtype, rel, False
+
+    def initialize(self):
+        super().initialize()
+        self.flying = True
+
+    def set_state(self, x):
+        self.x = np.asarray(x, float).copy()
+
+    def state(self):
+        return super().state() * (1 + self.rel) if self.flying else super().state()
+
+
+@pytest.mark.parametrize("precision", ["double", "float"])
+def test_the_closed_loop_is_held_to_1e_9_in_double_and_1e_3_in_float(precision):
+    """`sil` holds the estimates of the flight to 1e-9 of their scale in double and to 1e-3 in
+    float (1 mm / 1 mrad, 2e4 float steps): half the limit passes, twice it fails."""
+    cfg = make_config(precision=precision)
+    program, _ = pipeline.generate(cfg)
+    sc = dataclasses.replace(SCENARIOS["paper"], duration=0.2, window=(0.1, 0.2))
+    dtype = np.float64 if precision == "double" else np.float32
+    limit = {"double": 1e-9, "float": 1e-3}[precision]
+    for rel, passes in ((0.5 * limit, True), (2 * limit, False)):
+        c = _ScalesItsEstimates(program, dtype, rel)
+        r = sil.run(cfg, program, c, make_plant(cfg, sc), sc, samples=50, seed=1)
+        assert r.step.passed and r.loop.state_passed and r.loop.command_passed, r.lines()
+        assert r.loop.estimate_passed == passes, (rel, r.lines())
+        assert rel / 2 < r.loop.max_estimate_rel_error < 2 * rel, r.loop
