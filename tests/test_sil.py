@@ -616,3 +616,39 @@ def test_the_closed_loop_is_held_to_1e_9_in_double_and_1e_3_in_float(precision):
         assert r.step.passed and r.loop.state_passed and r.loop.command_passed, r.lines()
         assert r.loop.estimate_passed == passes, (rel, r.lines())
         assert rel / 2 < r.loop.max_estimate_rel_error < 2 * rel, r.loop
+
+
+class _ScalesACommand(ReferenceController):
+    """The reference law, its command `index` scaled by 1 + rel (and flown so)."""
+
+    def __init__(self, program, index, rel):
+        super().__init__(program)
+        self.index, self.rel = index, rel
+
+    def step(self, y, ref):
+        u = super().step(y, ref)
+        u[self.index] *= 1 + self.rel
+        return u
+
+
+def test_each_command_is_held_relative_to_its_own_channel():
+    """A small roll step asks for a roll torque far below a newton-metre: U2 off by 1e-6 of
+    itself is 1e-6 relative to U2's own largest magnitude (not to any larger unit), and the
+    pitch and yaw channels, which the reference never moves and the controller leaves at
+    exactly zero too, agree."""
+    cfg = make_config()
+    program, _ = pipeline.generate(cfg)
+    sc = dataclasses.replace(
+        SCENARIOS["paper"],
+        duration=0.2,
+        reference=Generator(step=(8.0, 1e-4, 0.0, 0.0)),
+        disturbance=lambda t: [0.0] * 6,
+    )
+    loop, tc, tr = closed_loop_agreement(
+        program, _ScalesACommand(program, 1, 1e-6), make_plant(cfg, sc), sc, cfg.sample_time, 1e-3
+    )
+    top = np.abs(tr.u).max(axis=0)
+    assert 0 < top[1] < 0.1 and np.all(top[2:] == 0) and np.all(tc.u[:, 2:] == 0), top
+    ratios = np.abs(tc.u - tr.u).max(axis=0)[:2] / top[:2]
+    assert loop.max_command_error == ratios.max() and ratios.argmax() == 1, ratios
+    assert abs(loop.max_command_error - 1e-6) < 1e-7 and loop.command_passed, loop
