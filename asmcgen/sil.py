@@ -52,7 +52,7 @@ def magnitude_function(f: ca.Function) -> ca.Function:
     offsets = np.cumsum([0] + [f.nnz_in(i) for i in range(f.n_in())])
     val: dict[int, ca.SX] = {}
     mag: dict[int, ca.SX] = {}
-    outs_m = [[ca.SX(0)] * f.nnz_out(i) for i in range(f.n_out())]
+    outs_m = [[None] * f.nnz_out(i) for i in range(f.n_out())]  # each set by its OUTPUT
     conditioned = ca.SX(1)
     for k in range(f.n_instructions()):
         op, a, o = f.instruction_id(k), f.instruction_input(k), f.instruction_output(k)
@@ -68,7 +68,7 @@ def magnitude_function(f: ca.Function) -> ca.Function:
             val[o[0]], mag[o[0]] = ca.SX(c), ca.SX(abs(c))
             continue
         x, mx = val[a[0]], mag[a[0]]
-        y, my = (val[a[1]], mag[a[1]]) if len(a) > 1 and a[1] >= 0 else (None, None)
+        y, my = (val[a[1]], mag[a[1]]) if len(a) > 1 else (None, None)  # unary: one input
         # the operation's rounding rule, from the table the printer spells it from
         v, m, ok = operation(op).rounding(x, mx, y, my, 4 * FLOAT_ULP_TOL * FLOAT_EPS)
         conditioned = conditioned * ok
