@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from asmcgen import cli, laws
+from asmcgen.errors import UserError
 
 from conftest import ROOT
 
@@ -93,6 +94,16 @@ def test_bench_json_to_an_unwritable_place_or_a_folder_is_refused_first(
     monkeypatch.setattr(benchmarks, "run", lambda *a, **k: pytest.fail("the benchmark ran"))
     _refused(capsys, ["bench", "--json", "/proc/x.json"], "/proc/x.json: cannot write there")
     _refused(capsys, ["bench", "--json", tmp_path], "is a folder")
+    _refused(capsys, ["bench", "--json", tmp_path / "typo" / "b.json"], "no folder")
+    assert not (tmp_path / "typo").exists()
+
+
+def test_a_result_file_is_never_given_folders_that_do_not_exist(tmp_path):
+    from asmcgen.atomic import write_file
+
+    with pytest.raises(UserError, match="no folder"):
+        write_file(tmp_path / "a" / "b" / "r.json", "{}")
+    assert list(tmp_path.iterdir()) == []
 
 
 @pytest.mark.parametrize("kind", ["file", "symlink"])
@@ -716,3 +727,25 @@ def test_a_ctrl_c_that_a_library_swallows_still_stops_the_write(tmp_path, capsys
     status = cli.main(["simulate", "--scenario", "paper", "-o", str(out)])
     assert status == 130 and "interrupted" in capsys.readouterr().err
     assert os.listdir(out) == ["paper.csv"] and (out / "paper.csv").read_text() == "old\n"
+
+
+def test_ctrl_c_while_the_libraries_load_is_one_line_and_status_130():
+    """The Ctrl-C arrives while CasADi is being imported, before any command runs."""
+    code = (
+        "import sys\n"
+        "class Interrupt:\n"
+        "    def find_spec(self, name, path=None, target=None):\n"
+        "        if name == 'casadi':\n"
+        "            raise KeyboardInterrupt\n"
+        "sys.meta_path.insert(0, Interrupt())\n"
+        "from asmcgen.__main__ import main\n"
+        "sys.exit(main())\n"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", code, "generate"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=ROOT,
+    )
+    assert (proc.returncode, proc.stderr) == (130, "asmcgen: interrupted\n")
