@@ -56,23 +56,27 @@ def magnitude_function(f: ca.Function) -> ca.Function:
     conditioned = ca.SX(1)
     for k in range(f.n_instructions()):
         op, a, o = f.instruction_id(k), f.instruction_input(k), f.instruction_output(k)
-        if op == ca.OP_INPUT:
-            v = flat[int(offsets[a[0]] + a[1])]
-            val[o[0]], mag[o[0]] = v, ca.fabs(v)
+        if op == ca.OP_OUTPUT:  # output o = (which, element) reads work slot a
+            (src,) = a
+            which, element = o
+            outs_m[which][element] = mag[src]
             continue
-        if op == ca.OP_OUTPUT:
-            outs_m[o[0]][o[1]] = mag[a[0]]
+        (w,) = o  # every other instruction writes one work slot
+        if op == ca.OP_INPUT:  # a = (which input, element)
+            which, element = a
+            v = flat[int(offsets[which] + element)]
+            val[w], mag[w] = v, ca.fabs(v)
             continue
         if op == ca.OP_CONST:
             c = f.instruction_constant(k)
-            val[o[0]], mag[o[0]] = ca.SX(c), ca.SX(abs(c))
+            val[w], mag[w] = ca.SX(c), ca.SX(abs(c))
             continue
         x, mx = val[a[0]], mag[a[0]]
         y, my = (val[a[1]], mag[a[1]]) if len(a) > 1 else (None, None)  # unary: one input
         # the operation's rounding rule, from the table the printer spells it from
         v, m, ok = operation(op).rounding(x, mx, y, my, 4 * FLOAT_ULP_TOL * FLOAT_EPS)
         conditioned = conditioned * ok
-        val[o[0]], mag[o[0]] = v, m
+        val[w], mag[w] = v, m
     outs = [ca.vertcat(*col) for col in outs_m]
     return ca.Function("magnitude", ins, outs + [conditioned])
 
