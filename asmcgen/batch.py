@@ -14,6 +14,7 @@ import os
 import platform
 import shutil
 import tempfile
+from collections.abc import Callable
 from dataclasses import dataclass, fields
 from pathlib import Path
 
@@ -27,7 +28,14 @@ from .codegen.printer import Printer, wrap
 from .codegen.render import CASADI_VERSION, LINE_LIMIT, environment
 from .config import Config, Vehicle
 from .errors import UserError
-from .laws.base import MEASUREMENT_FIELDS, REFERENCE_FIELDS, Assign, Program, StateElement
+from .laws.base import (
+    COMMAND_FIELDS,
+    MEASUREMENT_FIELDS,
+    REFERENCE_FIELDS,
+    Assign,
+    Program,
+    StateElement,
+)
 from .model import rk4_expr, rotor_saturation
 from .pipeline import generate
 from .plants import PLANTS
@@ -61,6 +69,8 @@ void {name}_batch(long n, long steps, long window_start, const double *vehicles,
 void {name}_lanes(long n, long steps, long window_start, const double *vehicles,
                   const double *dist, const double *ref, const double *bounds, double *out);
 void {name}_batch_reference(const double *g, double t, double *r);
+int {name}_batch_reference_varies(const double *g);
+void {name}_noise(unsigned long long seed, long n, double *out);
 void {name}_trajectory(long steps, long every, const double *v, const double *d,
                        const double *ref, const double *sigma, unsigned long long seed,
                        long nest, double *xs, double *us, double *est);
@@ -75,20 +85,30 @@ def reference_parameters(ref) -> np.ndarray:
 
 
 def plant_expr(
-    kind: str, sample_time: float, substeps: int, x: ca.SX, U: ca.SX, v: Vehicle, dv: list[ca.SX]
+    kind: str,
+    sample_time: float,
+    substeps: int,
+    x: ca.SX,
+    U: ca.SX,
+    v: Vehicle,
+    dv: Callable[[int], str],
 ) -> ca.SX:
     """x_next, one sample of the plant by RK4 with U held, over symbols chosen by the caller:
-    x the state, U the command, v the vehicle's fields and dv[j*ND + i] disturbance channel i at
-    the j-th of the 2*substeps + 1 stage times t + j*h/(2*substeps)."""
+    x the state, U the command, v the vehicle's fields and the symbol named dv(j*ND + i)
+    disturbance channel i at the j-th of the 2*substeps + 1 stage times t + j*h/(2*substeps),
+    made for the stages RK4 evaluates, once each."""
     plant = PLANTS[kind]
     xdot, nd = plant.xdot, len(plant.disturbances)
     t = ca.SX.sym("t")
     half = sample_time / (2 * substeps)
+    stages: dict[int, ca.SX] = {}
 
     def dist(tt):
         offset = float(ca.evalf(ca.substitute(tt, t, 0)))  # tt = t + offset, a stage time
         j = int(round(offset / half))
-        return ca.vertcat(*dv[j * nd : (j + 1) * nd])
+        if j not in stages:
+            stages[j] = ca.vertcat(*[ca.SX.sym(dv(j * nd + i)) for i in range(nd)])
+        return stages[j]
 
     # The rotors saturate at the vehicle's [thrust_min, thrust_max], a run-time parameter: an
     # infinite thrust_max passes U through unchanged.
@@ -96,33 +116,33 @@ def plant_expr(
     return rk4_expr(lambda xx, tt: xdot(v, xx, Usat, dist(tt)), x, t, sample_time, substeps)
 
 
+BODY_INDENT = "    "  # of a statement in a C function's body
+
+
 def plant_lines(
     kind: str, sample_time: float, substeps: int
 ) -> tuple[list[str], list[str], list[str]]:
-    """C statements of x_next = RK4 step and of y = measure(x), over the symbols x[i], U[i],
+    """C statements of x_next = RK4 step and of y = measure(x), indented as a function's body
+    and wrapped to the line limit, over the symbols x[i], U[i],
     v[i] (the vehicle's fields) and dv[j*ND + i], disturbance channel i at the j-th of the
     2*substeps + 1 stage times t + j*h/(2*substeps). The runner computes those values, so the
     printed step calls no sine."""
     plant = PLANTS[kind]
     states, measure = plant.states, plant.measurement
-    nd = len(plant.disturbances)
     x = ca.vertcat(*[ca.SX.sym(f"x[{i}]") for i in range(len(states))])
-    U = ca.vertcat(*[ca.SX.sym(f"U[{i}]") for i in range(4)])
+    U = ca.vertcat(*[ca.SX.sym(f"U[{i}]") for i in range(len(COMMAND_FIELDS))])
     # the vehicle's fields as symbols: the models are written for numbers and symbols alike
     fields_sx = [ca.SX.sym(f"v[{i}]") for i in range(len(VEHICLE_FIELDS))]
     v = Vehicle(*fields_sx)  # type: ignore[arg-type]  # symbols where Vehicle declares floats
-    # One symbol per channel and stage time. A mutant that makes more of them is equivalent:
-    # `dist` below picks only the stages RK4 evaluates, so extra symbols are never printed.
-    dv = [ca.SX.sym(f"dv[{i}]") for i in range((2 * substeps + 1) * nd)]
-    x_next = plant_expr(kind, sample_time, substeps, x, U, v, dv)
+    x_next = plant_expr(kind, sample_time, substeps, x, U, v, lambda k: f"dv[{k}]")
     printer = Printer(real="double", precision="double", helper_prefix="plant_")
     step = printer.assignments([(f"x_next[{i}]", x_next[i], False) for i in range(x.numel())])
     y = measure(x)
     meas = printer.assignments([(f"y[{i}]", y[i], False) for i in range(len(MEASUREMENT_FIELDS))])
-    width = LINE_LIMIT - 4  # the template indents each statement by 4
+    width = LINE_LIMIT - len(BODY_INDENT)
     return (
-        [w for line in step for w in wrap(line, width)],
-        [w for line in meas for w in wrap(line, width)],
+        [BODY_INDENT + w for line in step for w in wrap(line, width)],
+        [BODY_INDENT + w for line in meas for w in wrap(line, width)],
         printer.helpers(),
     )
 
@@ -159,12 +179,14 @@ def runner_source(cfg: Config, kind: str = "paper", substeps: int = 1) -> str:
 
 
 # The lane loop's instruction sets: name -> (lanes per group, gcc flags, the CPU flag of
-# /proc/cpuinfo that the machine needs). "off" is the portable scalar path.
+# /proc/cpuinfo that the machine needs). "off" is the portable scalar path, whose template
+# has no OpenMP pragma; the vector ones need -fopenmp-simd for theirs (the `omp simd` lane loop
+# and libmvec's `declare simd` cos and sin).
 ISAS = {
     "off": (1, (), None),
-    "sse2": (2, ("-msse2",), "sse2"),
-    "avx2": (4, ("-mavx2",), "avx2"),
-    "avx512": (8, ("-mavx512f", "-mprefer-vector-width=512"), "avx512f"),
+    "sse2": (2, ("-msse2", "-fopenmp-simd"), "sse2"),
+    "avx2": (4, ("-mavx2", "-fopenmp-simd"), "avx2"),
+    "avx512": (8, ("-mavx512f", "-mprefer-vector-width=512", "-fopenmp-simd"), "avx512f"),
 }
 SIMD_CHOICES = ("auto",) + tuple(ISAS)
 # No -ffast-math: the lanes compute the scalar loop's arithmetic operation for operation, and
@@ -181,14 +203,19 @@ LANE_FLAGS = (
 )
 
 
+CPUINFO = Path("/proc/cpuinfo")
+
+
 def cpu_flags() -> set[str]:
+    """The CPU's flags from the `flags` line of CPUINFO (x86's); none where the file is missing
+    or has no such line (an ARM kernel lists `Features` instead)."""
     try:
-        text = Path("/proc/cpuinfo").read_text()
+        text = CPUINFO.read_text()
     except OSError:
         return set()
     for line in text.splitlines():
         if line.startswith("flags"):
-            return set(line.split(":", 1)[1].split())
+            return set(line.partition(":")[2].split())
     return set()
 
 
@@ -229,21 +256,20 @@ def lanes_source(cfg: Config, program: Program, kind: str, substeps: int, isa: s
     y = measure(X)
     f = program.function()
     nb = program.state_size()
-    Bs = ca.vertcat(*[ca.SX.sym(f"B[{j}][l]") for j in range(nb)]) if nb else ca.SX(0, 1)
+    Bs = ca.vertcat(*[ca.SX.sym(f"B[{j}][l]") for j in range(nb)])  # 0 x 1 when nb is 0
     ref = ca.vertcat(*[ca.SX.sym(f"ref[{i}]") for i in range(len(REFERENCE_FIELDS))])
     K = ca.vertcat(*[ca.SX.sym(f"K_{c.name}") for c in program.constants])
     u, b_next = f(y, ref, Bs, K)
     printer = Printer(real="double", precision="double", helper_prefix="lane_")
     controller = printer.assignments(
         [(f"y{i}", y[i], True) for i in range(len(MEASUREMENT_FIELDS))]
-        + [(f"cmd{i}", u[i], True) for i in range(4)]
+        + [(f"cmd{i}", u[i], True) for i in range(len(COMMAND_FIELDS))]
         + [(f"nb{j}", b_next[j], True) for j in range(nb)]
     )
-    U = ca.vertcat(*[ca.SX.sym(f"u{i}") for i in range(4)])
+    U = ca.vertcat(*[ca.SX.sym(f"u{i}") for i in range(len(COMMAND_FIELDS))])
     lane_fields = [ca.SX.sym(f"V[{i}][l]") for i in range(len(VEHICLE_FIELDS))]
     v = Vehicle(*lane_fields)  # type: ignore[arg-type]  # symbols where Vehicle declares floats
-    dv = [ca.SX.sym(f"dv{i}") for i in range((2 * substeps + 1) * nd)]
-    x_next = plant_expr(kind, cfg.sample_time, substeps, X, U, v, dv)
+    x_next = plant_expr(kind, cfg.sample_time, substeps, X, U, v, lambda k: f"dv{k}")
     plant = printer.assignments([(f"xn{i}", x_next[i], True) for i in range(nx)])
     # The law commits its results in statement order; the guard sums them in that order.
     names = program.state_names()
@@ -278,7 +304,7 @@ def lanes_source(cfg: Config, program: Program, kind: str, substeps: int, isa: s
         nv=len(VEHICLE_FIELDS),
         nb=nb,
         states=states,
-        law_states=names or ("none",),
+        law_states=names,
         stages=2 * substeps + 1,
         vehicle_fields=VEHICLE_FIELDS,
         nout=len(OUT_FIELDS),
@@ -292,7 +318,7 @@ def lanes_source(cfg: Config, program: Program, kind: str, substeps: int, isa: s
         guarded=cfg.guards.nonfinite,
         inputs=[f"y{i}" for i in range(len(MEASUREMENT_FIELDS))]
         + [f"ref[{i}]" for i in range(len(REFERENCE_FIELDS))],
-        results=[f"cmd{i}" for i in range(4)] + [f"nb{j}" for j in commits],
+        results=[f"cmd{i}" for i in range(len(COMMAND_FIELDS))] + [f"nb{j}" for j in commits],
         generator_version=__version__,
         casadi_version=CASADI_VERSION,
         config_sha256=cfg.sha256(),
@@ -309,18 +335,18 @@ class Sources:
     isa: str | None = None
 
     def key(self) -> str:
+        """SHA-256 of every file (name and text) and of the compiler flags: the library's name
+        in a cache, so that a change to any of them builds it anew."""
         h = hashlib.sha256()
         for k in sorted(self.files):
             h.update(k.encode() + b"\0" + self.files[k].encode() + b"\0")
         h.update(repr(self.flags()).encode())
-        return h.hexdigest()[:16]
+        return h.hexdigest()
 
     def flags(self) -> tuple[str, ...]:
         if self.isa is None:
             return ()
-        return (
-            LANE_FLAGS + ISAS[self.isa][1] + (("-fopenmp-simd",) if ISAS[self.isa][0] > 1 else ())
-        )
+        return LANE_FLAGS + ISAS[self.isa][1]
 
 
 def sources(
@@ -442,8 +468,8 @@ class BatchRunner:
         dist = np.ascontiguousarray(dist, dtype=float)
         ref = reference_parameters(ref)
         rows = steps // every + 1
-        xs, us = np.empty((rows, nx)), np.empty((rows, 4))
-        est = np.empty((rows, max(n_estimates, 1)))
+        xs, us = np.empty((rows, nx)), np.empty((rows, len(COMMAND_FIELDS)))
+        est = np.empty((rows, n_estimates))
         sig = None if sigma is None else np.ascontiguousarray(sigma, dtype=float)
         noise = self.ffi.NULL if sig is None else self._ptr(sig)
         getattr(self.lib, f"{self.name}_trajectory")(
@@ -459,7 +485,22 @@ class BatchRunner:
             self._ptr(us),
             self._ptr(est),
         )
-        return xs, us, est[:, :n_estimates]
+        return xs, us, est
+
+    def reference_varies(self, ref) -> int:
+        """`NAME_batch_reference_varies`: 1 for a reference that changes with time (a ramp, a
+        sinusoid, two waypoints or more), which the loops compute at every sample; 0 for a
+        constant one, computed once per run."""
+        g = reference_parameters(ref)
+        return int(getattr(self.lib, f"{self.name}_batch_reference_varies")(self._ptr(g)))
+
+    def noise(self, seed: int, n: int) -> np.ndarray:
+        """The first n standard Gaussians of the runner's noise stream from `seed`
+        (`NAME_noise`): run r of `run` with `sigma` reads sigma_i times value 8 k + i at sample
+        k of the stream seed + r 0x9E3779B97F4A7C15, and `trajectory` that of `seed`."""
+        out = np.empty(n)
+        getattr(self.lib, f"{self.name}_noise")(seed, n, self._ptr(out))
+        return out
 
     def reference(self, ref, t: np.ndarray) -> np.ndarray:
         """The runner's reference (`NAME_batch_reference`) at the times t: (len(t), 12)."""
