@@ -52,7 +52,8 @@ def magnitude_function(f: ca.Function) -> ca.Function:
     offsets = np.cumsum([0] + [f.nnz_in(i) for i in range(f.n_in())])
     val: dict[int, ca.SX] = {}
     mag: dict[int, ca.SX] = {}
-    outs_m = [[None] * f.nnz_out(i) for i in range(f.n_out())]  # each set by its OUTPUT
+    # output -> element -> magnitude, each set by its OUTPUT instruction (none is left unset)
+    outs_m: list[dict[int, ca.SX]] = [{} for _ in range(f.n_out())]
     conditioned = ca.SX(1)
     for k in range(f.n_instructions()):
         op, a, o = f.instruction_id(k), f.instruction_input(k), f.instruction_output(k)
@@ -77,7 +78,7 @@ def magnitude_function(f: ca.Function) -> ca.Function:
         v, m, ok = operation(op).rounding(x, mx, y, my, 4 * FLOAT_ULP_TOL * FLOAT_EPS)
         conditioned = conditioned * ok
         val[w], mag[w] = v, m
-    outs = [ca.vertcat(*col) for col in outs_m]
+    outs = [ca.vertcat(*[col[e] for e in range(f.nnz_out(i))]) for i, col in enumerate(outs_m)]
     return ca.Function("magnitude", ins, outs + [conditioned])
 
 
