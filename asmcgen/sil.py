@@ -21,7 +21,7 @@ from .codegen.operations import operation
 from .config import Config
 from .laws import LAWS
 from .laws.base import COMMAND_FIELDS, REFERENCE_FIELDS, Program, ReferenceController
-from .sim import Plant, Scenario, Trajectory, simulate
+from .sim import AXES, Plant, Scenario, Trajectory, simulate
 
 DOUBLE_REL_TOL = 1e-12
 # Float ulps of the terms' magnitude. The deepest output of a step is about a dozen operations,
@@ -52,28 +52,33 @@ def magnitude_function(f: ca.Function) -> ca.Function:
     offsets = np.cumsum([0] + [f.nnz_in(i) for i in range(f.n_in())])
     val: dict[int, ca.SX] = {}
     mag: dict[int, ca.SX] = {}
-    outs_m = [[ca.SX(0)] * f.nnz_out(i) for i in range(f.n_out())]
+    # output -> element -> magnitude, each set by its OUTPUT instruction (none is left unset)
+    outs_m: list[dict[int, ca.SX]] = [{} for _ in range(f.n_out())]
     conditioned = ca.SX(1)
     for k in range(f.n_instructions()):
         op, a, o = f.instruction_id(k), f.instruction_input(k), f.instruction_output(k)
-        if op == ca.OP_INPUT:
-            v = flat[int(offsets[a[0]] + a[1])]
-            val[o[0]], mag[o[0]] = v, ca.fabs(v)
+        if op == ca.OP_OUTPUT:  # output o = (which, element) reads work slot a
+            (src,) = a
+            which, element = o
+            outs_m[which][element] = mag[src]
             continue
-        if op == ca.OP_OUTPUT:
-            outs_m[o[0]][o[1]] = mag[a[0]]
+        (w,) = o  # every other instruction writes one work slot
+        if op == ca.OP_INPUT:  # a = (which input, element)
+            which, element = a
+            v = flat[int(offsets[which] + element)]
+            val[w], mag[w] = v, ca.fabs(v)
             continue
         if op == ca.OP_CONST:
             c = f.instruction_constant(k)
-            val[o[0]], mag[o[0]] = ca.SX(c), ca.SX(abs(c))
+            val[w], mag[w] = ca.SX(c), ca.SX(abs(c))
             continue
         x, mx = val[a[0]], mag[a[0]]
-        y, my = (val[a[1]], mag[a[1]]) if len(a) > 1 and a[1] >= 0 else (None, None)
+        y, my = (val[a[1]], mag[a[1]]) if len(a) > 1 else (None, None)  # unary: one input
         # the operation's rounding rule, from the table the printer spells it from
         v, m, ok = operation(op).rounding(x, mx, y, my, 4 * FLOAT_ULP_TOL * FLOAT_EPS)
         conditioned = conditioned * ok
-        val[o[0]], mag[o[0]] = v, m
-    outs = [ca.vertcat(*col) for col in outs_m]
+        val[w], mag[w] = v, m
+    outs = [ca.vertcat(*[col[e] for e in range(f.nnz_out(i))]) for i, col in enumerate(outs_m)]
     return ca.Function("magnitude", ins, outs + [conditioned])
 
 
@@ -102,7 +107,7 @@ class StepAgreement:
     passed: bool
 
 
-def step_agreement(program: Program, controller, n: int = 10_000, seed: int = 1) -> StepAgreement:
+def step_agreement(program: Program, controller, n: int, seed: int) -> StepAgreement:
     """(a): one step of the C controller against the reference on `n` random samples."""
     f = program.function()
     y, ref, x = random_samples(n, program.state_size(), seed)
@@ -120,7 +125,7 @@ def step_agreement(program: Program, controller, n: int = 10_000, seed: int = 1)
         out_c[i, :4] = controller.step(y[i], ref[i])
         out_c[i, 4:] = controller.state()
     err = np.abs(out_c - out_ref)
-    keep = cond.ravel() > 0.5 if is_float else np.ones(n, bool)
+    keep = cond.ravel().astype(bool) if is_float else np.ones(n, bool)  # cond is 0 or 1
     eps = FLOAT_EPS if is_float else float(np.finfo(float).eps)
     with np.errstate(divide="ignore", invalid="ignore"):
         rel = np.where(err == 0, 0.0, err / np.abs(out_ref))
@@ -170,11 +175,11 @@ def closed_loop_agreement(
     scale_u = np.maximum(np.abs(tr.u).max(axis=0), 1e-300)
     dx = float(np.abs(tc.x - tr.x).max())
     du = float((np.abs(tc.u - tr.u) / scale_u).max())
-    diff_e = np.abs(tc.estimates - tr.estimates)
-    de = float(diff_e.max()) if diff_e.size else 0.0
-    scale_e = np.abs(tr.estimates).max(axis=0) if diff_e.size else np.ones(1)
+    diff_e = np.abs(tc.estimates - tr.estimates)  # no columns for a law without estimates
+    de = float(diff_e.max(initial=0.0))
+    scale_e = np.abs(tr.estimates).max(axis=0, initial=0.0)
     # an estimate that stays at zero has no scale of its own: its error counts absolutely
-    de_rel = float((diff_e / np.where(scale_e > 0, scale_e, 1.0)).max()) if diff_e.size else 0.0
+    de_rel = float((diff_e / np.where(scale_e > 0, scale_e, 1.0)).max(initial=0.0))
     finite = bool(np.all(np.isfinite(tc.x)))
     ok_x, ok_u, ok_e = finite and dx <= tolerance, du <= tolerance, de_rel <= tolerance
     return (
@@ -249,7 +254,7 @@ class SilReport:
             f"    {loop.steps} steps of scenario '{sc.name}' on the {self.plant} plant",
         ]
         w = sc.window
-        for axis, e, b in zip(REFERENCE_FIELDS[:4], self.tracking_error, sc.bounds):
+        for axis, e, b in zip(AXES, self.tracking_error, sc.bounds):
             result = mark[bool(e <= b)] if self.bounded else "(reported)"
             out.append(
                 f"{f'(c) C loop, max |e_{axis}| for t in [{w[0]:g}, {w[1]:g}] s':<48} "
@@ -265,8 +270,8 @@ def run(
     controller,
     plant: Plant,
     scenario: Scenario,
-    samples: int = 10_000,
-    seed: int = 1,
+    samples: int,
+    seed: int,
     progress=None,
 ) -> SilReport:
     """(a), (b) and (c) of one compiled controller of `cfg`."""

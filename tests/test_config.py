@@ -583,3 +583,295 @@ def test_the_documented_guard_defaults_and_a_rotor_range_without_motors(tmp_path
     cfg = laws.load_config(path)
     assert cfg.motors is None and cfg.vehicle.thrust_max == 20.0
     assert cfg.guards.u_max[0] == 80.0  # 4 rotors at thrust_max
+
+
+# --- the documented bounds, exactly at the bound ------------------------------------------------
+
+# The largest finite IEEE 754 single (FLT_MAX of <float.h>), written out rather than imported.
+_FLOAT32_MAX = (2 - 2**-23) * 2**127
+
+
+@pytest.mark.parametrize("pwm_max, accepted", [(511, True), (512, False)])
+def test_pwm_max_is_accepted_up_to_511_and_refused_above(pwm_max, accepted):
+    """README: motors.pwm_max is a whole number in (0, 511], the board's 9-bit speed command."""
+    motors = {"pwm_max": pwm_max, "thrust_k2": 1e-5}
+    if accepted:
+        assert make_config(motors=motors).motors.pwm_max == 511
+    else:
+        with pytest.raises(UserError, match=re.escape("motors.pwm_max: expected a whole number")):
+            make_config(motors=motors)
+
+
+@pytest.mark.parametrize("pwm_max, accepted", [(1, True), (2, False)])
+def test_a_motor_curve_may_reach_the_largest_float_and_not_beyond(pwm_max, accepted):
+    """The firmware computes the curve in float: a top thrust of exactly the largest finite
+    float is representable, four times it is not."""
+    motors = {"pwm_max": pwm_max, "thrust_k2": _FLOAT32_MAX}
+    if accepted:
+        assert make_config(motors=motors).motors.f_max == _FLOAT32_MAX
+    else:
+        with pytest.raises(UserError, match=re.escape("a rotor must lift something")):
+            make_config(motors=motors)
+
+
+@pytest.mark.parametrize(
+    "duration, window, accepted",
+    [
+        (0.001, [0.0, 0.001], True),  # one step of sample_time = 0.001 s
+        (0.0009, [0.0, 0.0009], False),
+        (10000.0, [0.0, 10000.0], True),  # 10^7 steps
+        (10000.01, [0.0, 10000.01], False),
+    ],
+)
+def test_a_scenario_takes_one_to_ten_million_steps(duration, window, accepted):
+    """A flight of exactly one step, and one of exactly 10^7 steps, at the shipped 1 ms step
+    load; a shorter or longer one is refused naming scenario.duration."""
+    scenario = {"name": "edge", "duration": duration, "window": window}
+    if accepted:
+        assert make_config(scenario=scenario).scenario.duration == duration
+    else:
+        with pytest.raises(UserError, match=re.escape("scenario.duration: ")):
+            make_config(scenario=scenario)
+
+
+def test_two_scenarios_of_one_name_are_refused():
+    """`--scenario NAME` picks one: [[scenario]] tables need distinct names."""
+    with pytest.raises(UserError, match=re.escape("scenario[2].name: 'a' is also the name of")):
+        make_config(scenario=[{"name": "a"}, {"name": "b"}, {"name": "a"}])
+    assert [s.name for s in make_config(scenario=[{"name": "a"}, {"name": "b"}]).scenarios] == [
+        "a",
+        "b",
+    ]
+
+
+@pytest.mark.parametrize("value", [5, "[[0, 1, 0, 0, 0]]", {"t": 0}])
+def test_waypoints_that_are_not_a_list_of_rows_are_refused_in_one_line(value):
+    with pytest.raises(UserError) as err:
+        make_config(scenario={"name": "tour", "waypoints": value})
+    assert "scenario.waypoints: expected a list of rows of 5 finite numbers each" in str(err.value)
+
+
+def test_a_scenario_takes_the_documented_defaults():
+    """README, configuration table: name custom, duration 20 s, step, ramp, amplitude and
+    frequency 4 zeros each, no waypoints, disturbances of 6 zeros at 6 frequencies of 1 rad/s,
+    the window the second half."""
+    sc = make_config(scenario={}).scenario
+    assert (sc.name, sc.duration, sc.waypoints, sc.window) == ("custom", 20.0, (), (10.0, 20.0))
+    for zeros in (sc.step, sc.ramp, sc.amplitude, sc.frequency):
+        assert zeros == (0.0, 0.0, 0.0, 0.0)
+    assert sc.disturbance == (0.0,) * 6 and sc.disturbance_frequency == (1.0,) * 6
+
+
+@pytest.mark.parametrize(
+    "annotation, keyword",
+    [(int, {}), (tuple[float, ...], {}), (tuple[tuple[float, ...], ...], {})],
+    ids=["an int", "a list without its length", "rows without their length"],
+)
+def test_a_key_the_parser_cannot_read_is_refused_when_its_section_is_declared(annotation, keyword):
+    """A key is a float, a bool, a str, a list of `length` floats or rows of `length` floats:
+    anything else is a programming error, found when the schema is derived."""
+    cls = type("_Odd", (Section,), {"__annotations__": {"x": annotation}, "x": key("odd")})
+    with pytest.raises(AssertionError, match="_Odd.x"):
+        schema(section(cls))
+
+
+def test_a_configuration_of_exactly_one_mebibyte_loads_and_one_byte_more_does_not(tmp_path):
+    """README: a file over 1 MiB is refused. One of 2^20 bytes is read to its last byte: it
+    ends in the [asmc] key `switching = "tanh"`, which a shorter read would cut into invalid
+    TOML."""
+    body = _replace('switching = "sat"', "") + "\n"
+    tail = 'switching = "tanh"'
+    for size, status in ((1 << 20, 0), ((1 << 20) + 1, 2)):
+        pad = size - len((body + tail).encode()) - 2
+        path = tmp_path / f"{size}.toml"
+        path.write_text(body + "#" + "x" * pad + "\n" + tail)
+        assert path.stat().st_size == size
+        if status == 0:
+            assert laws.load_config(path).params.switching == "tanh"
+        else:
+            with pytest.raises(UserError, match=f"{size} bytes; a configuration is at most"):
+                laws.load_config(path)
+
+
+def test_a_motor_curve_that_lifts_half_a_newton_is_accepted():
+    """A rotor must lift something: any positive top thrust, a small one included."""
+    m = make_config(motors={"pwm_max": 100, "thrust_k2": 5e-5}).motors
+    assert m.f_max == pytest.approx(0.5, rel=1e-15)
+
+
+def test_the_hash_covers_guards_scenarios_and_motors():
+    """README: the SHA-256 is that of every resolved value; a change to any section of the file
+    changes it, and the normalized guards are the documented defaults."""
+    base = make_config()
+    assert base.normalized()["guards"] == {
+        "nonfinite": True,
+        "cos_floor": 0.1,
+        "u_min": (),
+        "u_max": (),
+    }
+    variants = [
+        make_config(**{"guards.cos_floor": 0.2}),
+        make_config(scenario={"name": "hover"}),
+        make_config(scenario={"name": "hover", "duration": 10.0}),
+        make_config(scenario=[{"name": "hover"}, {"name": "climb"}]),
+        make_config(motors={"pwm_max": 500, "thrust_k2": 1e-5}),
+        make_config(motors={"pwm_max": 400, "thrust_k2": 1e-5}),
+    ]
+    hashes = {c.sha256() for c in [base, *variants]}
+    assert len(hashes) == 1 + len(variants)
+    own = variants[2].normalized()["scenario"]
+    assert own["name"] == "hover" and own["duration"] == 10.0 and own["window"] == (5.0, 10.0)
+    assert [s["name"] for s in variants[3].normalized()["scenario"]] == ["hover", "climb"]
+    assert variants[5].normalized()["motors"] == {
+        "pwm_max": 400.0,
+        "thrust_k2": 1e-5,
+        "thrust_k1": 0.0,
+    }
+
+
+# The smallest normal IEEE 754 single (FLT_MIN of <float.h>).
+_FLOAT32_MIN = 2.0**-126
+
+
+@pytest.mark.parametrize(
+    "step, accepted", [(1e-5, True), (0.99e-5, False), (0.1, True), (0.1001, False)]
+)
+def test_sample_time_is_accepted_from_10_microseconds_to_a_tenth_of_a_second(step, accepted):
+    """The bounds of sample_time, each accepted exactly: a 100 kHz loop and a 10 Hz one."""
+    if accepted:
+        assert make_config(sample_time=step).sample_time == step
+    else:
+        with pytest.raises(UserError, match=re.escape("sample_time: ")):
+            make_config(sample_time=step)
+
+
+def test_thrust_min_must_be_below_thrust_max_not_equal_to_it():
+    """README: vehicle.thrust_min is below thrust_max."""
+    with pytest.raises(UserError, match=re.escape("thrust_max: 2 is not above thrust_min = 2")):
+        make_config(**{"vehicle.thrust_max": 2.0, "vehicle.thrust_min": 2.0})
+    v = make_config(**{"vehicle.thrust_max": 2.0, "vehicle.thrust_min": 1.999}).vehicle
+    assert (v.thrust_min, v.thrust_max) == (1.999, 2.0)
+
+
+def test_vehicle_and_top_level_keys_take_their_documented_defaults():
+    """README: Jr 6e-5 kg m^2, kf 3.13e-5 N/(rad/s)^2, no rotor range (thrust_max absent,
+    thrust_min 0), strict true."""
+    cfg = make_config()
+    v = cfg.vehicle
+    assert (v.Jr, v.kf, v.thrust_min) == (6e-5, 3.13e-5, 0.0)
+    assert not v.has_rotor_range and cfg.guards.u_min == () and cfg.strict is True
+
+
+def test_a_window_of_no_length_is_refused():
+    """README: scenario.window is 0 <= start < end <= duration."""
+    with pytest.raises(UserError, match=re.escape("scenario.window: expected 0 <= start < end")):
+        make_config(scenario={"name": "w", "window": [5.0, 5.0]})
+
+
+@pytest.mark.parametrize("rows, accepted", [(256, True), (257, False)])
+def test_a_scenario_lists_at_most_256_waypoints(rows, accepted):
+    """README: at most 256 waypoints, t strictly increasing within the flight."""
+    table = [[20.0 * j / 256, 0.0, 0.0, 0.0, 0.0] for j in range(rows)]
+    scenario = {"name": "tour", "waypoints": table}
+    if accepted:
+        assert len(make_config(scenario=scenario).scenario.waypoints) == 256
+    else:
+        with pytest.raises(UserError, match=re.escape("waypoints: 257 rows, at most 256")):
+            make_config(scenario=scenario)
+
+
+def test_waypoint_times_must_strictly_increase_and_the_message_names_the_previous_one():
+    rows = [[1.0, 0, 0, 0, 0], [2.0, 1, 0, 0, 0], [3.0, 1, 0, 0, 0]]
+    assert make_config(scenario={"name": "tour", "waypoints": rows}).scenario.waypoints[2][0] == 3
+    for t in (2.0, 1.5):
+        bad = [rows[0], rows[1], [t, 1, 0, 0, 0], [4.0, 1, 0, 0, 0]]
+        with pytest.raises(UserError) as err:
+            make_config(scenario={"name": "tour", "waypoints": bad})
+        assert (
+            f"scenario.waypoints[2][0]: t = {t:g} s is not after the previous waypoint's 2 s"
+            in str(err.value)
+        )
+
+
+@pytest.mark.parametrize("off, accepted", [(5e-5, True), (2e-4, False)])
+def test_thrust_max_agrees_with_the_motor_curve_within_1e_4_relative(off, accepted):
+    """README: with [motors], vehicle.thrust_max must be the curve at pwm_max within 1e-4,
+    relative: here the curve gives 2.5 N at PWM 500."""
+    changes = {
+        "motors": {"pwm_max": 500, "thrust_k2": 1e-5},
+        "vehicle.thrust_max": 2.5 * (1 + off),
+    }
+    if accepted:
+        assert make_config(**changes).vehicle.thrust_max == 2.5 * (1 + off)
+    else:
+        with pytest.raises(UserError, match=re.escape("is not the [motors] curve's 2.5 N")):
+            make_config(**changes)
+
+
+def test_a_motor_coefficient_may_be_the_smallest_normal_float():
+    m = make_config(motors={"pwm_max": 511, "thrust_k2": _FLOAT32_MIN}).motors
+    assert m.thrust_k2 == _FLOAT32_MIN
+    with pytest.raises(UserError, match=re.escape("motors.thrust_k2: ")):
+        make_config(motors={"pwm_max": 511, "thrust_k2": _FLOAT32_MIN / 2})
+
+
+def test_with_float_precision_the_extremes_of_a_normal_float_are_accepted():
+    """README: with precision = "float" every number is 0 or of magnitude in [FLT_MIN,
+    FLT_MAX]; both ends are normal floats."""
+    gamma = [_FLOAT32_MIN, 0.005, 3.2, 10, 3.2, 15, 220, 1]
+    cfg = make_config(
+        precision="float",
+        **{
+            "asmc.gamma": gamma,
+            "guards.u_min": [0.0, -1.0, -1.0, -_FLOAT32_MAX],
+            "guards.u_max": [_FLOAT32_MAX, 1.0, 1.0, 1.0],
+        },
+    )
+    assert cfg.params.gamma[0] == _FLOAT32_MIN and cfg.guards.u_max[0] == _FLOAT32_MAX
+
+
+def test_a_misspelt_key_gets_one_suggestion():
+    """`Jxy` is close to both Jx and Jy: the message suggests one key, the closest first."""
+    with pytest.raises(UserError) as err:
+        make_config(**{"vehicle.Jxy": 0.16})
+    assert str(err.value).count("did you mean") == 1, str(err.value)
+    assert "(did you mean 'J" in str(err.value)
+
+
+def test_a_keys_options_are_named_in_its_declaration():
+    """`key(doc, default=..., length=..., ...)`: only the doc is positional, so a declaration
+    reads as the documentation does and a default cannot be taken for a length."""
+    with pytest.raises(TypeError):
+        key("m, a length", 4)
+    f = dataclasses.fields(
+        section(
+            type("_One", (Section,), {"__annotations__": {"x": float}, "x": key("s", default=1.0)})
+        )
+    )[0]
+    assert f.default == 1.0
+
+
+_LISTS = {
+    "step": 4,
+    "ramp": 4,
+    "amplitude": 4,
+    "frequency": 4,
+    "disturbance": 6,
+    "disturbance_frequency": 6,
+    "window": 2,
+    "bounds": 4,
+}
+
+
+@pytest.mark.parametrize("name, length", _LISTS.items(), ids=list(_LISTS))
+def test_a_scenario_list_has_its_documented_length(name, length):
+    """README: the reference terms 4 numbers each (z, phi, theta, psi), the disturbances 6
+    (x, y, z, phi, theta, psi), the window 2, the bounds 4; one more or one fewer is refused."""
+    value = [0.5 + j for j in range(length)]
+    if name == "window":
+        value = [1.0, 2.0]
+    sc = make_config(scenario={"name": "lists", name: value}).scenario
+    assert getattr(sc, name) == tuple(value)
+    for wrong in (value[:-1], value + [0.5]):
+        with pytest.raises(UserError, match=re.escape(f"scenario.{name}: expected a list of")):
+            make_config(scenario={"name": "lists", name: wrong})

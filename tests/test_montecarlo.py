@@ -14,6 +14,7 @@ from asmcgen.config import Vehicle
 from asmcgen.errors import UserError
 from asmcgen.laws.base import ReferenceController
 from asmcgen.plants import PLANTS
+from asmcgen.reference import Generator
 from asmcgen.sim import SCENARIOS, Scenario, make_plant, scenario_from, simulate
 
 from conftest import DEFAULT_TOML, make_config, run_cli
@@ -115,6 +116,211 @@ def test_batch_figures_are_those_of_its_trajectory(runners):
     np.testing.assert_allclose(
         [row[f"max_U{i}"] for i in range(1, 5)], np.abs(us).max(axis=0), rtol=1e-15, atol=1e-300
     )
+
+
+def _gaussians(seed, n):
+    """n standard Gaussians: splitmix64 (Steele, Lea and Flood 2014) from `seed`, two of its
+    doubles in (0, 1) per Box-Muller draw, the first for the radius and the second the angle."""
+    mask, state, out = 2**64 - 1, seed, []
+    for _ in range(n):
+        u = []
+        for _ in range(2):
+            state = (state + 0x9E3779B97F4A7C15) & mask
+            z = ((state ^ (state >> 30)) * 0xBF58476D1CE4E5B9) & mask
+            z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & mask
+            u.append(((z ^ (z >> 31)) >> 11) * 2.0**-53 + 2.0**-54)
+        out.append(math.sqrt(-2.0 * math.log(u[0])) * math.cos(2 * math.pi * u[1]))
+    return np.array(out)
+
+
+def test_the_noise_stream_is_splitmix64_through_box_muller_exactly(runners):
+    """The runner's Gaussians are those of splitmix64 and Box-Muller to the last bit (the same
+    libm's log, cos and sqrt), from any 64-bit seed, and standard: mean 0, deviation 1, 68.3 %
+    within one deviation and 95.4 % within two."""
+    _, r = runners
+    for seed in (0, 11, 2**63 + 5, 2**64 - 1):
+        np.testing.assert_array_equal(r["paper"].noise(seed, 500), _gaussians(seed, 500))
+    g = r["paper"].noise(3, 200_000)
+    assert abs(g.mean()) < 0.01 and abs(g.std() - 1) < 0.01
+    assert abs(np.mean(np.abs(g) < 1) - 0.6827) < 0.005
+    assert abs(np.mean(np.abs(g) < 2) - 0.9545) < 0.003
+
+
+def test_noisy_runs_read_the_documented_seeded_gaussian_noise(runners):
+    """With `sigma` the controller reads y + sigma_i n_i, n_i standard Gaussians drawn 8 per
+    sample in the order of the measurement fields, run r of a block from the stream
+    seed + r 0x9E3779B97F4A7C15, and the figures are of the true plant: the Python loop fed
+    the same noise flies the same flight."""
+    cfg, r = runners
+    steps, seed = 600, 11
+    sigma = np.array([0.01, 0.005, 0.005, 0.005, 0.05, 0.02, 0.02, 0.02])
+    v = np.array([getattr(cfg.vehicle, f) for f in batch.VEHICLE_FIELDS])
+    d = np.tile([1.0, 1.0, 0.0], (4, 1))
+    bounds = np.array(montecarlo.DIVERGENCE)
+    out = r["paper"].run(
+        steps, 100, np.tile(v, (2, 1)), np.tile(d, (2, 1, 1)), REF, bounds, sigma, seed
+    )
+    program = laws.build(cfg)
+    sc = _scenario(d, steps * cfg.sample_time, "paper")
+    quiet = simulate(ReferenceController(program), make_plant(cfg, sc), sc, cfg.sample_time, ())
+    for run in range(2):
+        stream = (seed + run * 0x9E3779B97F4A7C15) % 2**64
+        noise = _gaussians(stream, (steps + 1) * 8).reshape(steps + 1, 8) * sigma
+        tr = simulate(
+            ReferenceController(program),
+            make_plant(cfg, sc),
+            sc,
+            cfg.sample_time,
+            program.state_names(),
+            noise=noise,
+        )
+        assert np.abs(tr.x - quiet.x).max() > 1e-4  # the noise moved the flight
+        e = tr.ref[:, :4] - tr.y[:, :4]
+        row = dict(zip(batch.OUT_FIELDS, out[run]))
+        axes = ("z", "phi", "theta", "psi")
+        np.testing.assert_allclose([row[f"final_e_{a}"] for a in axes], e[-1], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(
+            [row[f"max_e_{a}"] for a in axes], np.abs(e[100:]).max(axis=0), rtol=0, atol=1e-9
+        )
+        np.testing.assert_allclose(
+            [row[f"iae_{a}"] for a in axes],
+            cfg.sample_time * np.abs(e).sum(axis=0),
+            rtol=0,
+            atol=1e-9,
+        )
+        if run == 0:
+            xs, us, _ = r["paper"].trajectory(steps, v, d, REF, 8, sigma=sigma, seed=seed)
+            assert np.abs(xs - tr.x).max() <= 1e-9
+            assert np.abs(us - tr.u).max() <= 1e-9 * np.abs(tr.u).max()
+
+
+def test_a_climb_from_rest_leaves_the_attitude_exactly_level(runners):
+    """The runs start at rest at the origin. Climbing straight up to 8 m without disturbance
+    asks no torque: the attitude, its rates and its errors stay exactly zero in both loops
+    while the height moves. A run diverges where an error goes beyond its bound, not where
+    it reaches it."""
+    cfg, r = runners
+    v = np.array([getattr(cfg.vehicle, f) for f in batch.VEHICLE_FIELDS])
+    still = np.zeros((4, 3))
+    climb = np.array([8.0] + [0.0] * 11)
+    xs, us, _ = r["paper"].trajectory(500, v, still, climb, 8)
+    np.testing.assert_array_equal(xs[0], np.zeros(8))
+    assert np.abs(xs[-1, 0]) > 0.01 and np.abs(xs[-1, 1]) > 0.1  # z and dz moved
+    assert np.all(xs[:, 2:] == 0) and np.all(us[:, 1:] == 0)
+    out = r["paper"].run(500, 0, v[None], still[None], climb, np.array(montecarlo.DIVERGENCE))
+    row = dict(zip(batch.OUT_FIELDS, out[0]))
+    assert row["iae_z"] > 0 and row["max_e_z"] == 8.0 and row["steps_flown"] == 500
+    for a in ("phi", "theta", "psi"):
+        assert row[f"iae_{a}"] == 0 and row[f"max_e_{a}"] == 0 and row[f"final_e_{a}"] == 0
+    assert row["max_U2"] == row["max_U3"] == row["max_U4"] == 0
+    # a bound reached exactly is not beyond: held to max |e| itself the run flies on
+    exact = np.array([8.0, 0.0, 0.0, 0.0])
+    out = r["paper"].run(500, 0, v[None], still[None], climb, exact)
+    assert out[0, 16] == 0 and out[0, 17] == 500
+    for i in range(4):
+        below = exact.copy()
+        below[i] = -1e-300 if i else np.nextafter(8.0, 0.0)
+        out = r["paper"].run(500, 0, v[None], still[None], climb, below)
+        assert out[0, 16] == 1 and out[0, 17] == 0, i  # beyond it at the first sample
+
+
+def test_a_run_of_no_samples_has_no_final_error(runners):
+    """Asked for fewer than one sample, a run flies none: nothing accumulated, no final error
+    (NaN, not a zero that would read as perfect tracking); a run of one sample has the errors
+    of the start, at rest at the origin."""
+    cfg, r = runners
+    v = np.array([getattr(cfg.vehicle, f) for f in batch.VEHICLE_FIELDS])
+    still, bounds = np.zeros((1, 4, 3)), np.array(montecarlo.DIVERGENCE)
+    row = dict(zip(batch.OUT_FIELDS, r["paper"].run(-1, 0, v[None], still, REF, bounds)[0]))
+    axes = ("z", "phi", "theta", "psi")
+    assert all(math.isnan(row[f"final_e_{a}"]) for a in axes), row
+    assert all(row[f"iae_{a}"] == 0 and row[f"max_e_{a}"] == 0 for a in axes), row
+    assert row["diverged"] == 0 and row["steps_flown"] == 0
+    row = dict(zip(batch.OUT_FIELDS, r["paper"].run(0, 0, v[None], still, REF, bounds)[0]))
+    assert [row[f"final_e_{a}"] for a in axes] == list(REF[:4])
+
+
+def test_noise_without_a_seed_is_the_stream_of_seed_0_and_no_estimates_are_recorded(runners):
+    """Unless told, a noisy run draws from seed 0 (run r of a block from r 0x9E3779B97F4A7C15),
+    a trajectory records every sample and none of the controller's estimates."""
+    cfg, r = runners
+    vehicles, dist = montecarlo.sample(cfg, montecarlo.Campaign(2, 1.0, seed=3))
+    sigma, bounds = np.full(8, 1e-3), np.array(montecarlo.DIVERGENCE)
+    out = r["paper"].run(300, 0, vehicles, dist, REF, bounds, sigma)
+    np.testing.assert_array_equal(
+        out, r["paper"].run(300, 0, vehicles, dist, REF, bounds, sigma, 0)
+    )
+    assert not np.array_equal(out, r["paper"].run(300, 0, vehicles, dist, REF, bounds, sigma, 1))
+    xs, us, est = r["paper"].trajectory(300, vehicles[0], dist[0], REF, 8, sigma)
+    again = r["paper"].trajectory(300, vehicles[0], dist[0], REF, 8, sigma, seed=0, every=1)
+    for a, b in zip((xs, us), again):
+        np.testing.assert_array_equal(a, b)
+    assert xs.shape == (301, 8) and us.shape == (301, 4) and est.shape == (301, 0)
+    other = r["paper"].trajectory(300, vehicles[0], dist[0], REF, 8, sigma, seed=1)[0]
+    assert not np.array_equal(xs, other)
+    _, _, est = r["paper"].trajectory(300, vehicles[0], dist[0], REF, 8, n_estimates=3, every=100)
+    assert est.shape == (4, 3) and np.all(est[0] == 0) and np.all(est[1:] != 0)
+
+
+def test_the_runner_writes_its_outputs_and_nothing_beyond(runners):
+    """Each function of the runner fills the rows it is asked for and not one element more: a
+    sentinel past the end of every output buffer is left as it was (numpy would not see a C
+    write beyond), whatever lies beyond its inputs."""
+    cfg, r = runners
+    run, name, mark = r["paper"], cfg.name, -12345.5
+    lib, ffi = run.lib, run.ffi
+
+    def ptr(a):
+        return ffi.cast("double *", a.ctypes.data)
+
+    vehicles, dist = montecarlo.sample(cfg, montecarlo.Campaign(3, 1.0, seed=6))
+    bounds, sigma = np.array(montecarlo.DIVERGENCE), np.full(8, 1e-3)
+    gen = _wavy(cfg).reference
+    g = batch.reference_parameters(gen)
+    for noise in (None, sigma):
+        out = np.full((3, len(batch.OUT_FIELDS)), mark)
+        fn = getattr(lib, f"{name}_batch")
+        fn(
+            2,
+            200,
+            0,
+            ptr(vehicles),
+            ptr(dist),
+            ptr(g),
+            ptr(bounds),
+            ptr(out),
+            ffi.NULL if noise is None else ptr(noise),
+            4,
+        )
+        assert np.all(out[2] == mark), out[2]
+        np.testing.assert_array_equal(
+            out[:2], run.run(200, 0, vehicles[:2], dist[:2], gen, bounds, noise, 4)
+        )
+    xs, us, est = np.full((6, 8), mark), np.full((6, 4), mark), np.full((6, 3), mark)
+    getattr(lib, f"{name}_trajectory")(
+        200,
+        50,
+        ptr(vehicles[0]),
+        ptr(dist[0]),
+        ptr(g),
+        ptr(sigma),
+        4,
+        3,
+        ptr(xs),
+        ptr(us),
+        ptr(est),
+    )
+    assert np.all(xs[5] == mark) and np.all(us[5] == mark) and np.all(est[5] == mark)
+    want = run.trajectory(200, vehicles[0], dist[0], gen, 8, sigma, 4, every=50, n_estimates=3)
+    for a, b in zip((xs[:5], us[:5], est[:5]), want):
+        np.testing.assert_array_equal(a, b)
+    noise = np.full(11, mark)
+    getattr(lib, f"{name}_noise")(4, 10, ptr(noise))
+    assert noise[10] == mark and np.array_equal(noise[:10], run.noise(4, 10))
+    for t in (0.0, 1.0, 2.0, 2.5, 3.5):
+        ref = np.full(13, mark)
+        getattr(lib, f"{name}_batch_reference")(ptr(g), t, ptr(ref))
+        assert ref[12] == mark and np.array_equal(ref[:12], gen(t)), t
 
 
 def test_plant_substeps_converge_to_the_same_flight(runners, tmp_path):
@@ -345,14 +551,74 @@ def _wavy(cfg):
     return scenario_from(cfgmod.parse_scenario(WAVY, "<test>"))
 
 
+def _assert_same_bits(a, b):
+    """The same doubles bit for bit: equal values, and zeros of the same sign."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(np.signbit(a), np.signbit(b))
+
+
 def test_the_batch_reference_is_the_scenarios_sample_by_sample(runners):
     cfg, r = runners
     sc = _wavy(cfg)
     t = np.arange(int(round(sc.duration / cfg.sample_time)) + 1) * cfg.sample_time
     c = r["paper"].reference(sc.reference, t)
     np.testing.assert_allclose(c, [_written_reference(tk) for tk in t], rtol=0, atol=1e-12)
-    # the same operations in the same order as the Python generator: the same numbers
-    np.testing.assert_array_equal(c, [sc.reference(tk) for tk in t])
+    # the same operations in the same order as the Python generator: the same numbers, to the
+    # sign of a zero
+    _assert_same_bits(c, [sc.reference(tk) for tk in t])
+
+
+def test_a_waypoint_time_gives_the_waypoint_exactly(runners):
+    """At a sample time that is a waypoint's time the reference is that waypoint, exactly, at
+    rest (zero speed and acceleration), in C as in Python: the move towards it has ended there
+    (the blend's end value w_j + (w_{j+1} - w_j) is not w_{j+1} in floating point for these
+    values) and the next one has not begun."""
+    cfg, r = runners
+    ts = cfg.sample_time
+    times = [k * ts for k in (300, 700, 1100)]  # the runner's sample times k TS
+    values = [(0.7, 0.2, 1.1, -0.7), (0.1, 0.05, 0.3, -0.1), (-0.3, 0.05, 0.9, 0.2)]
+    gen = Generator(waypoints=tuple((t, *v) for t, v in zip(times, values)))
+    for a, b in zip(values, values[1:]):  # the end of each move is not its waypoint exactly
+        assert any(x + (y - x) != y for x, y in zip(a, b)), (a, b)
+    t = np.arange(1400) * ts
+    assert all(tw in t for tw in times)
+    c = r["paper"].reference(gen, t)
+    _assert_same_bits(c, [gen(tk) for tk in t])
+    for tw, v in zip(times, values):
+        want = np.concatenate([v, np.zeros(8)])
+        np.testing.assert_array_equal(c[t == tw][0], want)
+        np.testing.assert_array_equal(gen(tw), want)
+
+
+def test_a_reference_is_computed_once_exactly_when_it_is_constant(runners):
+    """The loops compute the reference once per run when it cannot change with time, at every
+    sample otherwise: the runner's rule says 1 exactly for the references whose values move over
+    the flight and 0 for those that stay put, as the Python generator's `is_constant` does;
+    steps, a single waypoint or a frequency without amplitude move nothing."""
+    cfg, r = runners
+
+    def channel(i, x):
+        return tuple(x if k == i else 0.0 for k in range(4))
+
+    gens = [Generator(), Generator(step=(8.0, 0.5, 0.5, 0.5))]
+    gens += [Generator(step=channel(i, 1.0)) for i in range(4)]
+    gens += [Generator(frequency=channel(i, 2.0)) for i in range(4)]
+    gens += [Generator(waypoints=((1.0, 1.0, 0.1, 0.1, 0.1),))]
+    minus = (-0.0,) * 4  # zeros of either sign, held as the generator holds them
+    gens += [Generator(ramp=minus, amplitude=minus, waypoints=((1.0, 1.0, 0.1, 0.1, 0.1),))]
+    gens += [Generator(ramp=channel(i, 0.1)) for i in range(4)]
+    gens += [Generator(amplitude=channel(i, 0.1), frequency=(1.0,) * 4) for i in range(4)]
+    gens += [
+        Generator(waypoints=((0.2, 0.0, 0.0, 0.0, 0.0), (0.5, *channel(i, 0.3)))) for i in range(4)
+    ]
+    t = np.arange(1000) * cfg.sample_time
+    for gen in gens:
+        c = r["paper"].reference(gen, t)
+        _assert_same_bits(c, [gen(tk) for tk in t])
+        moves = bool(np.ptp(c, axis=0).max() > 0)
+        assert moves == (not gen.is_constant()), gen
+        assert r["paper"].reference_varies(gen) == int(moves), gen
 
 
 def test_the_batch_loop_flies_ramps_sinusoids_and_waypoints_like_the_python_loop(runners, tmp_path):

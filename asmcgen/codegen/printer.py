@@ -26,7 +26,7 @@ import casadi as ca
 
 # How each operation is spelled and how tightly it binds come from the table that the SIL's
 # rounding-error bound reads too.
-from .operations import ADD, ATOM, MUL, NEEDS_NAMED_OPERAND, OR, UNARY, operation
+from .operations import ATOM, MUL, NEEDS_NAMED_OPERAND, NEGATIVE, UNARY, operation
 
 
 @dataclass
@@ -35,6 +35,13 @@ class _Value:
     prec: int
     simple: bool = False  # a name or a literal: free to repeat, never worth a temporary
     bare: str | None = None  # a comparison without its conversion to the real type
+
+
+def _wrap(v: _Value, prec: int, right: bool = False) -> str:
+    """`v` as an operand of an operation of precedence `prec`, parenthesized where C would
+    otherwise bind it differently. A right operand of equal precedence keeps its parentheses:
+    C is left-associative and floating-point arithmetic is not associative."""
+    return f"({v.text})" if v.prec < prec or (right and v.prec == prec) else v.text
 
 
 @dataclass
@@ -57,8 +64,10 @@ class Printer:
         """A C literal of the printer's precision, exact for doubles (shortest round-trip)."""
         if math.isnan(x):
             return f"(({self.real})NAN)"
-        if math.isinf(x):
-            return f"(({self.real})INFINITY)" if x > 0 else f"(-({self.real})INFINITY)"
+        if x == math.inf:
+            return f"(({self.real})INFINITY)"
+        if x == -math.inf:
+            return f"(-({self.real})INFINITY)"
         text = repr(float(x))
         if "e" not in text and "." not in text:
             text += ".0"
@@ -87,7 +96,8 @@ class Printer:
         comparison is spelled bare, without its conversion to the real type."""
         found: list[_Value] = []
         lines = self._walk([expr], lambda i, v, lines: found.append(v))
-        return lines, found[0].bare or found[0].text
+        (v,) = found
+        return lines, v.bare or v.text
 
     def _walk(self, outputs: list[ca.SX], output) -> list[str]:
         exprs = [ca.SX(e) for e in outputs]
@@ -119,66 +129,76 @@ class Printer:
         vals: dict[int, _Value] = {}
         for k, (op, ins, outs) in enumerate(ops):
             if op == ca.OP_OUTPUT:
-                output(outs[0], vals[args[k][0]], lines)
+                (result,) = args[k]
+                output(outs[0], vals[result], lines)
                 continue
             if op == ca.OP_INPUT:
                 v = _Value(self.spelling.get(names[ins[0]], names[ins[0]]), ATOM, simple=True)
             elif op == ca.OP_CONST:
-                x = fn.instruction_constant(k)
-                # A negative literal binds like a sum, so it is parenthesized as an operand of
-                # +, -, * and /: `a + (-2.5)`, not `a + -2.5`. Only readability: any precedence
-                # between ADD and MUL (a mutant's `ADD + 1`) computes the same, since C
-                # parses `a - -2.5` as `a - (-2.5)` and the products still get parentheses.
-                v = _Value(self.literal(x), ADD - 1 if x < 0 else ATOM, simple=True)
+                # A literal spelled with a minus sign is parenthesized as an operand of +, -, *
+                # and /: `a + (-2.5)`, not `a + -2.5` (see NEGATIVE).
+                text = self.literal(fn.instruction_constant(k))
+                v = _Value(text, NEGATIVE if text.startswith("-") else ATOM, simple=True)
             else:
                 operands = [vals[a] for a in args[k]]
-                if op in NEEDS_NAMED_OPERAND and not operands[0].simple:
-                    operands = [self._name(operands[0], lines)]
+                if op in NEEDS_NAMED_OPERAND:
+                    operands = [self._named(x, lines) for x in operands]
                 v = self._expr(op, operands)
-            if uses[k] > 1 and not v.simple:
-                v = self._name(v, lines)
+            if uses[k] > 1:
+                v = self._named(v, lines)
             vals[k] = v
         return lines
 
-    def _name(self, v: _Value, lines: list[str]) -> _Value:
+    def _named(self, v: _Value, lines: list[str]) -> _Value:
+        """`v` as a name, free to repeat: itself if it is a name or a literal, else a new
+        temporary holding it."""
+        if v.simple:
+            return v
         t = self._temp()
         lines.append(f"const {self.real} {t} = {v.text};")
         return _Value(t, ATOM, simple=True)
 
-    def _expr(self, op: int, a: list[_Value]) -> _Value:
-        def wrap(v: _Value, prec: int, right: bool = False) -> str:
-            # A right operand of equal precedence keeps its parentheses: C is left-associative
-            # and floating-point arithmetic is not associative.
-            return f"({v.text})" if v.prec < prec or (right and v.prec == prec) else v.text
-
+    def _expr(self, op: int, operands: list[_Value]) -> _Value:
         o = operation(op)
         form, name, prec = o.form, o.c_name(self.precision), o.precedence
+        if form == "helper":
+            self.helpers_used.add(name)
+            name = self.helper_prefix + name
+        if form in ("call", "helper"):
+            return _Value(f"{name}({', '.join(v.text for v in operands)})", ATOM)
+        if len(operands) == 1:
+            return self._unary(op, form, name, *operands)
+        return self._binary(form, name, prec, *operands)
+
+    def _unary(self, op: int, form: str, name: str, x: _Value) -> _Value:
+        if form == "prefix":
+            if op == ca.OP_NOT:
+                return _Value(f"({self.real}){name}{_wrap(x, UNARY)}", UNARY)
+            # a minus of a conversion keeps it in parentheses: `-((r)!a)`, not `-(r)!a`
+            return _Value(f"{name}{_wrap(x, UNARY, True)}", UNARY)
+        if form == "identity":
+            return x
+        if form == "square":
+            return _Value(f"{x.text}*{x.text}", MUL)
+        if form == "twice":
+            return _Value(f"{self.literal(2.0)}*{_wrap(x, MUL, True)}", MUL)
+        if form == "inverse":
+            return _Value(f"{self.literal(1.0)}/{_wrap(x, MUL, True)}", MUL)
+        raise NotImplementedError(f"operation form {form!r} has no printer")
+
+    def _binary(self, form: str, name: str, prec: int, x: _Value, y: _Value) -> _Value:
         if form == "infix":
             # products and quotients bind tighter than sums: written without spaces
             space = "" if prec == MUL else " "
-            return _Value(f"{wrap(a[0], prec)}{space}{name}{space}{wrap(a[1], prec, True)}", prec)
-        if form == "prefix":
-            if op == ca.OP_NOT:
-                return _Value(f"({self.real}){name}{wrap(a[0], UNARY)}", UNARY)
-            return _Value(f"{name}{wrap(a[0], UNARY, True)}", UNARY)
-        if form == "identity":
-            return a[0]
-        if form == "square":
-            return _Value(f"{a[0].text}*{a[0].text}", MUL)
-        if form == "twice":
-            return _Value(f"{self.literal(2.0)}*{wrap(a[0], MUL, True)}", MUL)
-        if form == "inverse":
-            return _Value(f"{self.literal(1.0)}/{wrap(a[0], MUL, True)}", MUL)
-        if form == "call":
-            return _Value(f"{name}({', '.join(v.text for v in a)})", ATOM)
-        if form == "helper":
-            self.helpers_used.add(name)
-            return _Value(f"{self.helper_prefix}{name}({', '.join(v.text for v in a)})", ATOM)
+            return _Value(f"{_wrap(x, prec)}{space}{name}{space}{_wrap(y, prec, True)}", prec)
         if form == "compare":
-            bare = f"{wrap(a[0], prec)} {name} {wrap(a[1], prec, True)}"
+            # Neither operand is itself a comparison: those are converted to the real type,
+            # `(r)(a < b)`, which binds like a unary operator.
+            bare = f"{_wrap(x, prec)} {name} {_wrap(y, prec)}"
             return _Value(f"({self.real})({bare})", UNARY, bare=bare)
         if form == "select":
-            return _Value(f"({wrap(a[0], OR)} ? {a[1].text} : {self.literal(0.0)})", ATOM)
+            # `?:` binds loosest of all: its condition needs no parentheses
+            return _Value(f"({x.text} ? {y.text} : {self.literal(0.0)})", ATOM)
         raise NotImplementedError(f"operation form {form!r} has no printer")
 
     def helpers(self) -> list[str]:
@@ -213,8 +233,6 @@ _BREAK_BEFORE = frozenset(
 def wrap(code: str, width: int, indent: str = "    ") -> list[str]:
     """`code` as lines of at most `width` characters where it can be broken: continuation
     lines are indented by `indent` and start with the operator they continue with."""
-    if len(code) <= width:
-        return [code]
     tokens = code.split(" ")
     chunks = [tokens[0]]
     for prev, tok in zip(tokens, tokens[1:]):
