@@ -290,3 +290,21 @@ def test_the_adrc_design_check_judges_the_loop_the_law_flies():
         flown = np.column_stack(columns)
         judged = adrc.closed_loop(ch, p.omega_c[i], p.omega_o[i], T)
         np.testing.assert_allclose(judged, flown, rtol=1e-9, atol=1e-12 * np.abs(flown).max())
+
+
+def test_adrc_default_bandwidths_match_the_sliding_motion_of_table_2():
+    """The ADRC defaults are documented as the nominal loop whose -3 dB bandwidth equals that
+    of ASMC's sliding motion e' = -c e with Table 2's c = (1, 4, 4, 4) (NOTES.md): c rad/s.
+    The nominal loop of bandwidth omega_c is the critically damped pair omega_c^2/(s + omega_c)^2;
+    its -3 dB frequency is found here by bisection on |H(j w)|^2 = 1/2."""
+    from asmcgen.laws import adrc
+
+    params = adrc.Params()
+    for c, wc, wo in zip((1.0, 4.0, 4.0, 4.0), params.omega_c, params.omega_o):
+        lo, hi = 0.0, 10 * wc
+        for _ in range(200):
+            w = (lo + hi) / 2
+            gain2 = wc**4 / (w**2 + wc**2) ** 2
+            lo, hi = (w, hi) if gain2 > 0.5 else (lo, w)
+        assert lo == pytest.approx(c, rel=1e-3)  # the defaults are rounded to 3 decimals
+        assert wo == pytest.approx(10 * wc, rel=1e-3)  # the observer ten times faster
