@@ -1605,3 +1605,35 @@ def test_each_measurement_and_reference_reaches_the_controller_in_its_own_place(
     assert u == pytest.approx(expected, rel=1e-5)
     # the law's state moves on from tick to tick; a fresh arm starts it again from the start
     assert not np.array_equal(out[2][1], u) and np.array_equal(out[4][1], u)
+
+
+def test_a_controller_that_overflows_on_finite_samples_stops_the_motors_until_rearmed(
+    tmp_path,
+):
+    """failsafe.h, bit 19: a step that returns the controller's NONFINITE (its results overflow
+    although every sample is finite) is a fault: the motors stop and stay stopped, the fault
+    latched, until a disarm and a new arm. The drone's own configuration leaves that guard to
+    the firmware (`nonfinite = false`); a vehicle that keeps it flies this path."""
+    import dataclasses
+
+    from asmcgen.laws.base import STATUS_BITS
+
+    cfg = laws.load_config(shipped_config_path("ardrone2"))
+    cfg = dataclasses.replace(cfg, guards=dataclasses.replace(cfg.guards, nonfinite=True))
+    build = firmware.build(cfg, "host", tmp_path / "fw")
+    CONTROLLER = 1 << 19
+    ground, ref = np.zeros(8), np.r_[1.0, np.zeros(11)]
+    huge = ground.copy()
+    huge[4] = 1e300  # a finite climb rate, infinite in the law's float
+    frames = [(ground, ref, False)] + [(ground, ref, True)] * 2 + [(huge, ref, True)]
+    frames += [(ground, ref, True)] * 2 + [(ground, ref, False), (ground, ref, True)]
+    out = _sim_session(build, frames)
+    for status, _, pwm in out[1:3]:
+        assert status & CONTROLLER == 0 and pwm.min() > 0, hex(status)
+    status, _, pwm = out[3]
+    assert status & STATUS_BITS["NONFINITE"][0] and status & CONTROLLER, hex(status)
+    assert not pwm.any()
+    for status, _, pwm in out[4:6]:  # finite again, but latched
+        assert status & CONTROLLER and not pwm.any(), hex(status)
+    status, _, pwm = out[7]  # disarm and re-arm clears it
+    assert status & CONTROLLER == 0 and pwm.min() > 0, hex(status)
