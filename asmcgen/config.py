@@ -732,15 +732,8 @@ def parse(raw: Mapping[str, Any], source: str, law_params: Mapping[str, type[Sec
             },
         )
     scenarios = parse_scenarios(raw["scenario"], source) if "scenario" in raw else ()
-    for i, sc in enumerate(scenarios):
-        _check_scenario_steps(
-            sc,
-            top.sample_time,
-            source,
-            "scenario."
-            if len(scenarios) == 1 and not isinstance(raw["scenario"], list)
-            else f"scenario[{i}].",
-        )
+    for sc, prefix in zip(scenarios, _scenario_prefixes(raw.get("scenario"))):
+        _check_scenario_steps(sc, top.sample_time, source, prefix)
     motors = parse_section(raw["motors"], Motors, "motors.", source) if "motors" in raw else None
     if motors is not None and vehicle.has_rotor_range:
         # One thrust range: the firmware's mixer clamps each rotor to the curve's top (at
@@ -786,13 +779,22 @@ def parse_scenario(raw: Any, source: str, prefix: str = "scenario.") -> Scenario
     return parse_section(raw, ScenarioSection, prefix, source)
 
 
+def _scenario_prefixes(raw: Any) -> list[str]:
+    """How messages name each scenario's keys: `scenario.` for one table, `scenario[i].` for
+    each of an array of tables."""
+    return [f"scenario[{i}]." for i in range(len(raw))] if isinstance(raw, list) else ["scenario."]
+
+
 def parse_scenarios(raw: Any, source: str) -> tuple[ScenarioSection, ...]:
     """`[scenario]` (one table) or `[[scenario]]` (several, each named; the first is flown by
     default): validated, names distinct."""
     if isinstance(raw, list):
         if not raw:
             raise UserError(f"{source}: scenario: expected a table or tables, got an empty list")
-        out = tuple(parse_scenario(item, source, f"scenario[{i}].") for i, item in enumerate(raw))
+        out = tuple(
+            parse_scenario(item, source, prefix)
+            for item, prefix in zip(raw, _scenario_prefixes(raw))
+        )
         seen: dict[str, int] = {}
         for i, sc in enumerate(out):
             if sc.name in seen:
