@@ -702,8 +702,30 @@ def test_an_output_folder_of_the_users_own_is_refused_and_kept(tmp_path, capsys)
 
     ours = tmp_path / "sim"
     write_atomically({"run-a.csv": "a\n"}, ours)
-    write_atomically({"run-b.csv": "b\n"}, ours)  # other names: the marker says it is ours
+    write_atomically({"run-b.csv": "b\n"}, ours)  # other names: the marker lists run-a.csv
     assert sorted(os.listdir(ours)) == sorted([OUTPUT_MARKER, "run-b.csv"])
+
+
+def test_a_file_added_to_an_earlier_output_is_refused_and_kept(tmp_path, capsys):
+    """An output folder asmcgen wrote lists its files in its mark: a file the user put there
+    since (or a folder of theirs) is theirs, and the next run refuses rather than delete it."""
+    from asmcgen.codegen.render import write_atomically
+    from asmcgen.errors import UserError
+
+    ours = tmp_path / "sim"
+    write_atomically({"run-a.csv": "a\n"}, ours)
+    (ours / "notes.txt").write_text("mine\n")
+    (ours / "sub").mkdir()
+    with pytest.raises(UserError, match="'notes.txt' and 1 more, which asmcgen did not write"):
+        write_atomically({"run-a.csv": "b\n"}, ours)
+    _refused(capsys, ["simulate", "-o", ours], "'notes.txt' and 1 more, which asmcgen did not")
+    assert (ours / "notes.txt").read_text() == "mine\n" and (
+        ours / "run-a.csv"
+    ).read_text() == "a\n"
+    (ours / "notes.txt").unlink()
+    (ours / "sub").rmdir()
+    write_atomically({"run-a.csv": "b\n"}, ours)
+    assert (ours / "run-a.csv").read_text() == "b\n"
 
 
 def test_a_ctrl_c_that_a_library_swallows_still_stops_the_write(tmp_path, capsys, monkeypatch):

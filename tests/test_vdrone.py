@@ -919,6 +919,11 @@ def test_cli_vdrone_motor_test(tmp_path):
     assert (out / OUTPUT_MARKER).is_file() and (out / "motor-test.csv").is_file()
     # a second run replaces its own earlier output
     assert _vdrone_cli("--scenario", "motor-test", "-o", str(out)).returncode == 0
+    # ... but not a file added to it since: refused before flying, the file kept
+    (out / "mine.txt").write_text("user data")
+    proc = _vdrone_cli("--scenario", "motor-test", "-o", str(out))
+    assert proc.returncode == 2 and "'mine.txt'" in proc.stderr and "flew" not in proc.stdout
+    assert (out / "mine.txt").read_text() == "user data"
 
 
 def test_cli_vdrone_hover(tmp_path):

@@ -478,19 +478,30 @@ def render(cfg: Config, program: Program, target: str | Machine | None = None) -
     return {name: env.get_template(tpl).render(ctx) for tpl, name in outputs(cfg, board)}
 
 
-# Left in every output folder that `write_atomically` writes (but the generated code's): the
-# next write may replace a folder holding it whatever else it holds, since that came from asmcgen.
+# Left in every output folder that `write_atomically` writes (but the generated code's), listing
+# the files written with it: the next write may replace those, and refuses a folder holding
+# anything else (a file the user added since is theirs).
 OUTPUT_MARKER = ".asmcgen-output"
+_MARKER_HEADER = "written by asmcgen; the next run replaces the files listed below\n"
+
+
+def _listed(target: Path) -> set[str]:
+    """The names the OUTPUT_MARKER of `target` lists: empty without one (or an unreadable one)."""
+    try:
+        text = (target / OUTPUT_MARKER).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError):
+        return set()
+    return {line for line in text.splitlines()[1:] if line}
 
 
 def check_replaceable(target: Path, names: Iterable[str]) -> None:
-    """Refuse an existing folder that holds anything but `names` and no OUTPUT_MARKER: a folder
-    of the user's own, which replacing it would lose."""
+    """Refuse an existing folder that holds anything but `names` and what its OUTPUT_MARKER says
+    an earlier run wrote: a file of the user's own, which replacing the folder would lose."""
     target = Path(target)
     if target.is_dir() and not target.is_symlink():
         old = set(os.listdir(target))
-        foreign = sorted(old - set(names) - {OUTPUT_MARKER})
-        if foreign and OUTPUT_MARKER not in old:
+        foreign = sorted(old - set(names) - _listed(target) - {OUTPUT_MARKER})
+        if foreign:
             more = f" and {len(foreign) - 1} more" if len(foreign) > 1 else ""
             raise UserError(
                 f"{target}: holds {foreign[0]!r}{more}, which asmcgen did not write; "
@@ -505,13 +516,14 @@ def write_atomically(
     process (an error, Ctrl-C, SIGKILL) and however many write the same folder at once, `target`
     is either the old complete folder or the new one. See `atomic.replace_folder`.
 
-    An existing folder holding anything that `files` does not name, and no OUTPUT_MARKER, is
-    refused, so that `-o` at a folder of the user's own loses nothing. `replace_foreign` (the
-    generated code's folder, committed without a marker) replaces it whatever it holds."""
+    An existing folder holding anything that neither `files` nor its OUTPUT_MARKER names is
+    refused, so that `-o` at a folder of the user's own, or a file added to an earlier output,
+    loses nothing. `replace_foreign` (the generated code's folder, committed without a marker)
+    replaces it whatever it holds."""
     target = Path(target)
     if not replace_foreign:
         check_replaceable(target, files)
-        files = {**files, OUTPUT_MARKER: "written by asmcgen; the next run replaces this folder\n"}
+        files = {**files, OUTPUT_MARKER: _MARKER_HEADER + "".join(f"{n}\n" for n in sorted(files))}
 
     def fill(folder: Path) -> None:
         for name, content in files.items():

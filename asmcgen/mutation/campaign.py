@@ -36,11 +36,15 @@ from typing import Protocol
 from . import c_operators, equivalents, python_operators
 
 SETTINGS = Path(__file__).with_name("targets.toml")
-# What the copy leaves out: version control, caches and build products.
+# What the copy leaves out: version control, virtual environments, caches and build products.
 _IGNORE = shutil.ignore_patterns(
     ".git",
+    ".venv",
+    "venv",
     "__pycache__",
     ".pytest_cache",
+    ".mypy_cache",
+    ".ruff_cache",
     "out",
     "build",
     "*.so",

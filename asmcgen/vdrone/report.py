@@ -142,10 +142,12 @@ def run(cfg, target: str, scenario: str, out: Path, build=None, relink=None) -> 
                 scenarios.plot_bench(flights, cfg, out, case)
         table = scenarios.metrics_table(rows)
         (out / "metrics.md").write_text(table)
+        written = {p.name: p.read_bytes() for p in sorted(out.iterdir())}
         # the old output or the new one in `final`, never a mix (atomic.replace_folder)
-        write_atomically({p.name: p.read_bytes() for p in sorted(out.iterdir())}, final)
+        write_atomically(written, final)
+    figures = any(name.endswith(".png") for name in written)
     lines.append(table.rstrip())
-    lines.append(f"CSV, figures and metrics.md in {final}/")
+    lines.append(f"CSV{', figures' if figures else ''} and metrics.md in {final}/")
     return lines
 
 
