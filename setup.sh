@@ -13,11 +13,16 @@ PYTHON=${PYTHON:-python3}
 # The list is asmcgen's own (asmcgen/system_packages.py: the host's tools and every target's
 # toolchain); a package counts as present only when dpkg has it installed (a cross compiler
 # without its C library headers is not usable).
-packages=$("$PYTHON" -m asmcgen.system_packages)
+# (PYTHONPATH: found even under PYTHONSAFEPATH; stdlib only, before pip has run)
+packages=$(PYTHONPATH=. "$PYTHON" -m asmcgen.system_packages)
 need=""
-for pkg in $packages; do
-    dpkg-query -W -f='${db:Status-Abbrev}' "$pkg" 2>/dev/null | grep -q '^ii' || need="$need $pkg"
-done
+if command -v dpkg-query >/dev/null 2>&1; then
+    for pkg in $packages; do
+        dpkg-query -W -f='${db:Status-Abbrev}' "$pkg" 2>/dev/null | grep -q '^ii' || need="$need $pkg"
+    done
+else
+    echo "setup.sh: no dpkg on this machine: install the equivalents of: $packages" >&2
+fi
 if [ -n "$need" ]; then
     SUDO=""
     [ "$(id -u)" -eq 0 ] || SUDO=sudo

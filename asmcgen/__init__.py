@@ -55,3 +55,7 @@ def __getattr__(name: str):
 
         return UserError
     raise AttributeError(f"module 'asmcgen' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

@@ -345,6 +345,12 @@ def cmd_montecarlo(args) -> int:
     figures = Path(args.plots) if args.plots else out.with_suffix("")
     if os.path.abspath(figures) == os.path.abspath(out):
         raise UserError(f"--plots {figures}: the same path as --out; choose another folder")
+    if Path(os.path.abspath(figures)) in Path(os.path.abspath(out)).parents:
+        # the figures replace their folder whole: the results file would go with it
+        raise UserError(
+            f"--out {out}: inside the figures folder {figures}, which each run replaces whole; "
+            f"put the results beside it"
+        )
     check_folder_target(figures, "--plots")
     check_replaceable(figures, MONTECARLO_FIGURES)  # before the campaign, not after
     noise: tuple[float, ...] = ()
@@ -812,7 +818,11 @@ def main(argv: list[str] | None = None) -> int:
     """Run one command. The boundary of every error: what a user or the machine can cause (a
     `UserError`, an `OSError`, a missing or failing tool) is one line and status 2; anything
     else is a bug, shown with its traceback, and status 1."""
-    args = _parser().parse_args(argv)
+    try:
+        args = _parser().parse_args(argv)
+    except KeyboardInterrupt:
+        print("asmcgen: interrupted", file=sys.stderr)
+        return 130
     atomic.clear_interrupt()
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGINT, atomic.on_sigint)  # an interrupt a library swallows counts

@@ -771,3 +771,22 @@ def test_ctrl_c_while_the_libraries_load_is_one_line_and_status_130():
         cwd=ROOT,
     )
     assert (proc.returncode, proc.stderr) == (130, "asmcgen: interrupted\n")
+
+
+def test_ctrl_c_while_the_arguments_are_read_is_one_line_and_status_130(capsys, monkeypatch):
+    class Interrupted:
+        def parse_args(self, argv):
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "_parser", Interrupted)
+    assert cli.main(["generate"]) == 130
+    assert capsys.readouterr().err == "asmcgen: interrupted\n"
+
+
+def test_the_lazy_api_names_are_listed_and_load_on_use():
+    import asmcgen
+
+    assert set(asmcgen.__all__) <= set(dir(asmcgen))
+    assert asmcgen.UserError is UserError
+    with pytest.raises(AttributeError, match="no attribute 'comp1le'"):
+        asmcgen.comp1le  # noqa: B018

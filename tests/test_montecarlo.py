@@ -429,9 +429,13 @@ def test_bad_campaign_arguments_are_refused(tmp_path):
         (["--out", tmp_path / "no" / "r.npz"], "no folder"),
         (["--scheduler", "tcp://127.0.0.1:1"], "Dask scheduler"),
         (["--perturb", "m,mass"], "'mass' is not a perturbable parameter"),
+        # the figures folder is replaced whole: a results file inside it would go with it
+        (["--out", tmp_path / "res" / "r.npz", "--plots", tmp_path / "res"], "inside the figures"),
     ):
+        (tmp_path / "res").mkdir(exist_ok=True)
         proc = run_cli("montecarlo", "--runs", 10, "--duration", 11, *args)
         assert proc.returncode == 2 and needle in proc.stderr, proc.stderr
+        assert list((tmp_path / "res").iterdir()) == []  # refused before the campaign
 
 
 def test_a_campaign_perturbs_only_the_parameters_it_names():

@@ -2,6 +2,7 @@
 mutants whose fates are known, so that the harness itself stays working."""
 
 import re
+from pathlib import Path
 
 import pytest
 
@@ -215,3 +216,50 @@ def test_equivalents_count_apart_and_within_their_share():
         [_result(o) for o in runs + ["equivalent"]], 0, threshold=0.9, max_equivalent=0.05
     )
     assert over.score == 18 / 19 and not over.passed and "FAILED" in over.text()
+
+
+def test_ctrl_c_in_the_baseline_stops_its_tests_and_removes_the_copies(tmp_path):
+    """The baseline's pytest runs in a session of its own (so that a time-out kills all it
+    started): a Ctrl-C must reach it through the campaign, which then says so in one line."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "TMPDIR": str(tmp_path)}
+    cmd = [
+        sys.executable,
+        "-m",
+        "asmcgen.mutation",
+        "--files",
+        "firmware_stub/motorboard.c",
+        "--files",
+        "firmware_stub/motorboard.c",
+        "--sample",
+        "1",
+        "--jobs",
+        "1",
+    ]
+    proc = subprocess.Popen(
+        cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    first = proc.stdout.readline()  # the same file twice counts once
+    assert first.startswith("1 mutants of 1 files"), first
+    assert proc.stdout.readline().startswith("baseline:")
+    time.sleep(2)  # its pytest is running now
+    children = subprocess.run(
+        ["pgrep", "-f", f"{tmp_path}.*pytest"], capture_output=True, text=True
+    ).stdout.split()
+    assert children, "the baseline's pytest did not start"
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert (proc.returncode, err) == (130, "asmcgen.mutation: interrupted\n")
+    time.sleep(0.5)
+    for pid in children:  # gone, or a zombie that this machine's init has not reaped yet
+        try:
+            state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            continue
+        assert state == "Z", f"a test run outlived the campaign ({pid}: state {state})"
+    assert list(tmp_path.iterdir()) == []  # no copy left

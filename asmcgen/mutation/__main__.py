@@ -15,6 +15,9 @@ from . import campaign, python_operators
 ROOT = Path(__file__).resolve().parents[2]
 
 
+MAX_JOBS = 64
+
+
 def main(argv: list[str] | None = None) -> int:
     settings = campaign.load_settings()
     ap = argparse.ArgumentParser(prog="python -m asmcgen.mutation", description=__doc__)
@@ -43,7 +46,7 @@ def main(argv: list[str] | None = None) -> int:
                 file=sys.stderr,
             )
             return 2
-        targets = tuple(known[f] for f in args.files)
+        targets = tuple(known[f] for f in dict.fromkeys(args.files))  # each file once
     if not (ROOT / "tests").is_dir():
         print(
             f"asmcgen.mutation: error: {ROOT} is not a source checkout (no tests/ beside the "
@@ -59,8 +62,12 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 2
-    if args.sample < 1 or args.jobs < 1:
-        print("asmcgen.mutation: error: --sample and --jobs must be at least 1", file=sys.stderr)
+    if args.sample < 1 or not 1 <= args.jobs <= MAX_JOBS:
+        print(
+            f"asmcgen.mutation: error: --sample must be at least 1 and --jobs from 1 to "
+            f"{MAX_JOBS} (each job copies the tree)",
+            file=sys.stderr,
+        )
         return 2
     if any(t.kind == "python" for t in targets) and not python_operators.available():
         print(
@@ -87,6 +94,9 @@ def main(argv: list[str] | None = None) -> int:
     except campaign.CampaignError as exc:
         print(f"asmcgen.mutation: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # its processes killed and its copies removed by campaign.run
+        print("asmcgen.mutation: interrupted", file=sys.stderr)
+        return 130
     print()
     print(report.text())
     print(f"({time.monotonic() - t0:.0f} s)")

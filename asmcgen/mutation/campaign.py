@@ -207,6 +207,10 @@ def _run(
         _kill(proc)
         out, _ = proc.communicate()
         return None, out
+    except BaseException:
+        # Ctrl-C: the child has a session of its own, so the terminal's SIGINT never reached it
+        _kill(proc)
+        raise
     finally:
         with _live_lock:
             _live.discard(proc)
@@ -234,8 +238,14 @@ class Workspace:
         shutil.copytree(root, self.root, ignore=_IGNORE, symlinks=True)
         self.tmp = where / "tmp"
         self.tmp.mkdir()
+        # TMPDIR: what the tests leave in the system's temporary folder (firmware builds, caches;
+        # a killed run cannot clean up) is removed with the copy
         self.env = dict(
-            os.environ, PYTHONPATH=str(self.root), PYTHONDONTWRITEBYTECODE="1", PYTHONHASHSEED="0"
+            os.environ,
+            PYTHONPATH=str(self.root),
+            PYTHONDONTWRITEBYTECODE="1",
+            PYTHONHASHSEED="0",
+            TMPDIR=str(self.tmp),
         )
 
     def check_isolated(self) -> None:
