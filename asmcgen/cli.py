@@ -17,7 +17,12 @@ import numpy as np
 
 from . import __version__, atomic, laws, pipeline, sil
 from .atomic import check_file_target, check_folder_target, write_file
-from .codegen.render import check_replaceable, stale_diff, write_atomically
+from .codegen.render import (
+    check_generated_folder,
+    check_replaceable,
+    stale_diff,
+    write_atomically,
+)
 from .config import shipped_config_path
 from .errors import UserError
 from .plants import PLANTS
@@ -52,6 +57,7 @@ def cmd_generate(args) -> int:
             return 1
         print(f"{target}: up to date ({len(files)} files)")
         return 0
+    check_generated_folder(target, files)
     write_atomically(files, target, replace_foreign=True)
     for name in files:
         print(target / name)

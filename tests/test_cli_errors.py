@@ -118,6 +118,22 @@ def test_generate_over_a_file_or_a_link_is_refused_and_keeps_it(tmp_path, capsys
     assert sorted(os.listdir(tmp_path)) == ["asmc"]
 
 
+def test_generate_over_a_users_folder_of_the_same_name_is_refused_and_keeps_it(tmp_path, capsys):
+    """PARENT/<name> is the generated code's own folder only when it holds that code (a file
+    with asmcgen's stamp): a folder of the user's that the configuration's name matches is
+    refused; an earlier copy, with the products of its Makefile, is replaced."""
+    mine = tmp_path / "asmc"
+    (mine / "docs").mkdir(parents=True)
+    (mine / "thesis.tex").write_text("precious\n")
+    _refused(capsys, ["generate", "-o", tmp_path], "holds files but no code asmcgen generated")
+    assert (mine / "thesis.tex").read_text() == "precious\n"
+    ours = tmp_path / "ours"
+    assert cli.main(["generate", "-o", str(ours)]) == 0
+    (ours / "asmc" / "asmc.o").write_bytes(b"\x7fELF")  # what its Makefile builds
+    assert cli.main(["generate", "-o", str(ours)]) == 0
+    assert not (ours / "asmc" / "asmc.o").exists()
+
+
 def test_an_os_error_is_one_line(tmp_path, capsys, monkeypatch):
     """An OSError that escapes a command (here: the disk fills up) is the machine's, not a bug."""
 
