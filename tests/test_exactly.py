@@ -117,3 +117,25 @@ def test_the_lqr_gains_do_not_depend_on_the_blas_kernel():
         assert out.returncode == 0, out.stderr
         seen.add(json.dumps(json.loads(out.stdout)))
     assert len(seen) == 1, seen
+
+
+def test_the_one_norm_is_the_largest_column_sum():
+    assert exactly._norm1([[1e-3, -2e-3], [-5e-4, 0.0]]) == 2e-3
+    assert exactly._norm1([[0.0, 0.0], [0.0, 0.0]]) == 0.0
+
+
+@pytest.mark.parametrize("norm", [0.0, 0.3, 0.5, 0.75, 1.0, 3.0, 1e3])
+def test_the_exponential_scales_with_the_fewest_squarings(norm, monkeypatch):
+    """Each squaring rounds again: the scaled matrix's norm is brought below 1/2 with the
+    smallest power of two that does it, and squared back exactly that many times."""
+    fewest = 0
+    while norm / 2**fewest >= 0.5:
+        fewest += 1
+    squarings = []
+    mul = exactly.mul
+    monkeypatch.setattr(
+        exactly, "mul", lambda a, b: (squarings.append(1) if a is b else None) or mul(a, b)
+    )
+    got = exactly.expm([[0.0, norm], [0.0, 0.0]])  # nilpotent: e^a = I + a, exactly
+    assert got == [[1.0, norm], [0.0, 1.0]]
+    assert len(squarings) == fewest

@@ -91,20 +91,24 @@ def _norm1(a: Matrix) -> float:
 
 
 def expm(a: Matrix) -> Matrix:
-    """e^a by scaling and squaring: a / 2^s has norm at most 1/2, where the Taylor series has
-    converged to a double's precision after at most 30 terms; then s squarings."""
+    """e^a by scaling and squaring: a / 2^s has norm below 1/2 with the fewest squarings s,
+    where the Taylor series is summed until a term no longer changes the sum (its terms fall
+    at least twice as fast as a geometric series, so it ends); then s squarings."""
     n = len(a)
     norm = _norm1(a)
     if not math.isfinite(norm):
         raise OverflowError("a matrix exponential of a non-finite matrix")
-    s = max(0, math.frexp(norm)[1] + 1)  # norm < 2^(s - 1), so norm / 2^s < 1/2
+    # 2^(e-1) <= norm < 2^e: norm / 2^(e+1) < 1/2, and no fewer squarings do it
+    s = 0 if norm < 0.5 else math.frexp(norm)[1] + 1
     x = scale(a, math.ldexp(1.0, -s))
-    out, term = identity(n), identity(n)
-    for k in range(1, 31):
+    out, term, k = identity(n), identity(n), 0
+    while True:
+        k += 1
         term = scale(mul(term, x), 1.0 / k)
-        out = add(out, term)
-        if _norm1(term) <= 2.0**-60 * _norm1(out):
+        summed = add(out, term)
+        if summed == out:
             break
+        out = summed
     for _ in range(s):
         out = mul(out, out)
     return out
@@ -117,13 +121,16 @@ def solve_dare(a: Matrix, b: Matrix, q: Matrix, r: Matrix) -> Matrix:
 
         A <- A W^-1 A,  G <- G + A W^-1 G A',  H <- H + A' H W^-1 A,
 
-    H tends to P. It stops when H no longer changes by more than a few ulps, or after 100
-    doublings (2^100 steps of the Riccati recursion). ArithmeticError if it does not settle
-    (no stabilizing solution: an unstabilizable channel or a zero weight)."""
+    H tends to P, and A to 0 as the closed loop's 2^k-th power. It stops when a doubling no
+    longer changes H, or after 100 doublings (2^100 steps of the Riccati recursion: a
+    stabilizable channel settles in fewer than 40). ArithmeticError if it does not settle (no
+    stabilizing solution: an unstabilizable channel or a zero weight)."""
     n = len(a)
     ak, hk = matrix(a), matrix(q)
     bm = matrix(b)
     gk = mul(bm, solve(matrix(r), transpose(bm)))
+    # mutation: equivalent (constant): a stabilizable channel settles in under 40 doublings (the
+    # shipped ones in 12 to 16); the cap only ends one that never settles, at 99, 100 or 101 alike
     for _ in range(100):
         w = add(identity(n), mul(gk, hk))
         w_a = solve(w, ak)  # W^-1 A
@@ -132,12 +139,11 @@ def solve_dare(a: Matrix, b: Matrix, q: Matrix, r: Matrix) -> Matrix:
         h_next = add(hk, mul(mul(at, hk), w_a))
         g_next = add(gk, mul(mul(ak, w_g), at))
         ak = mul(ak, w_a)
-        change = max(abs(x - y) for rx, ry in zip(h_next, hk) for x, y in zip(rx, ry))
-        size = max(abs(x) for row in h_next for x in row)
-        if not math.isfinite(size):
+        if not all(math.isfinite(x) for row in h_next for x in row):
             raise ArithmeticError("the Riccati equation has no stabilizing solution")
+        settled = h_next == hk
         hk, gk = h_next, g_next
-        if change <= 8 * math.ulp(size):
+        if settled:
             return [[(x + y) / 2 for x, y in zip(rx, ry)] for rx, ry in zip(hk, transpose(hk))]
     raise ArithmeticError("the Riccati equation did not settle in 100 doublings")
 
