@@ -69,14 +69,16 @@ def solve(a: Matrix, b: Matrix) -> Matrix:
         for i in range(k + 1, n):
             f = m[i][k] / m[k][k]
             m[i] = [x - f * y for x, y in zip(m[i], m[k])]
-    x: Matrix = [[0.0] * (len(m[0]) - n) for _ in range(n)]
+    x: dict[int, list[float]] = {}  # row k of the solution, found from the last row up
     for k in reversed(range(n)):
-        for j in range(len(x[0])):
+        row = []
+        for j in range(len(m[0]) - n):
             acc = m[k][n + j]
             for i in range(k + 1, n):
                 acc = acc - m[k][i] * x[i][j]
-            x[k][j] = acc / m[k][k]
-    return x
+            row.append(acc / m[k][k])
+        x[k] = row
+    return [x[k] for k in range(n)]
 
 
 def _norm1(a: Matrix) -> float:
