@@ -97,6 +97,9 @@ def key(
     str is a C identifier). name: the key in the file when it is not a Python identifier
     (`lambda`)."""
     assert domain in ("any", "positive", "nonnegative"), domain
+    # a declaration's own slip (an empty default: the list is optional)
+    if length and default not in (MISSING, ()) and len(default) != length:
+        raise TypeError(f"key {doc!r}: a default of {len(default)} values for a list of {length}")
     return dataclasses.field(
         default=default, metadata={_KEY: _Key(doc, length, domain, choices, name)}
     )

@@ -308,3 +308,20 @@ def test_adrc_default_bandwidths_match_the_sliding_motion_of_table_2():
             lo, hi = (w, hi) if gain2 > 0.5 else (lo, w)
         assert lo == pytest.approx(c, rel=1e-3)  # the defaults are rounded to 3 decimals
         assert wo == pytest.approx(10 * wc, rel=1e-3)  # the observer ten times faster
+
+
+def test_the_lqr_inertia_constants_say_which_is_the_mass():
+    """hover.py: 1/b is m for altitude (b = 1/m), Jx/L, Jy/L, Jz/f for the angles: the
+    generated C labels the altitude's as the mass, m, and no other."""
+    from asmcgen import pipeline
+
+    cfg = make_config(law="lqr")
+    _, files = pipeline.generate(cfg)
+    labels = {
+        n: line.split("/*", 1)[1]
+        for n in range(1, 5)
+        for line in files[f"{cfg.name}.c"].splitlines()
+        if f"_inertia{n} =" in line
+    }
+    assert labels[1].strip() == "1/b of the hover linearization: m */"
+    assert all(labels[n].strip() == "1/b of the hover linearization */" for n in (2, 3, 4))
