@@ -351,13 +351,13 @@ def cmd_montecarlo(args) -> int:
     figures = Path(args.plots) if args.plots else out.with_suffix("")
     if os.path.abspath(figures) == os.path.abspath(out):
         raise UserError(f"--plots {figures}: the same path as --out; choose another folder")
+    check_folder_target(figures, "--plots")
     if Path(os.path.abspath(figures)) in Path(os.path.abspath(out)).parents:
         # the figures replace their folder whole: the results file would go with it
         raise UserError(
             f"--out {out}: inside the figures folder {figures}, which each run replaces whole; "
             f"put the results beside it"
         )
-    check_folder_target(figures, "--plots")
     check_replaceable(figures, MONTECARLO_FIGURES)  # before the campaign, not after
     noise: tuple[float, ...] = ()
     if args.noise:  # the measurement noise of the paper study (Fig. 7)

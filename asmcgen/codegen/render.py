@@ -511,11 +511,14 @@ def check_replaceable(target: Path, names: Iterable[str]) -> None:
 
 def check_generated_folder(target: Path, names: Iterable[str]) -> None:
     """Refuse an existing, non-empty folder in which none of the generated files `names` is
-    there with asmcgen's stamp: it is not an earlier copy of this code (whose folder is replaced
-    whole, its build products with it) but a folder of the user's that a configuration's name
-    happens to match."""
+    there with asmcgen's stamp (nor the OUTPUT_MARKER of another asmcgen output): it is not an
+    earlier copy of this code (whose folder is replaced whole, its build products with it) but
+    a folder of the user's that a configuration's name happens to match."""
     target = Path(target)
     if not target.is_dir() or target.is_symlink() or not os.listdir(target):
+        return
+    if OUTPUT_MARKER in os.listdir(target):  # another command's output: its own rule
+        check_replaceable(target, names)
         return
     for name in names:
         try:
