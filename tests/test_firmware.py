@@ -852,6 +852,17 @@ def _said(capfd):
     return [ln for ln in capfd.readouterr().err.splitlines() if ln.startswith("asmc-firmware:")]
 
 
+LANDING = 1 << 24  # README "Other status bits"
+
+
+def _flown_log(boards, ticks, tmp_path):
+    """Run `ticks` ticks with `--log`: the log's rows, and its status column as integers."""
+    log = tmp_path / "log.csv"
+    assert boards.run(b"--ticks", str(ticks).encode(), log=log) == 0
+    rows = _log_rows(log)
+    return rows, rows[:, 2].astype(int)
+
+
 def _log_rows(log):
     return np.array(
         [
@@ -892,13 +903,9 @@ def test_a_second_l_during_the_landing_keeps_landing(fake, tmp_path):
         frame=lambda k: nav_bytes(k & 0xFFFF, **half),
         operator={ARM_TICK: b"a", FLYING: b"l", FLYING + 20: b"l"},
     )
-    log = tmp_path / "log.csv"
-    assert b.run(b"--ticks", str(FLYING + 80).encode(), log=log) == 0
-    rows = _log_rows(log)
-    status = rows[:, 2].astype(int)
-    landing = 1 << 24  # README "Other status bits"
-    assert not status[FLYING - 5] & landing and status[FLYING + 10] & landing
-    assert np.all(status[FLYING + 10 :] & ARMED) and np.all(status[FLYING + 10 :] & landing)
+    rows, status = _flown_log(b, FLYING + 80, tmp_path)
+    assert not status[FLYING - 5] & LANDING and status[FLYING + 10] & LANDING
+    assert np.all(status[FLYING + 10 :] & ARMED) and np.all(status[FLYING + 10 :] & LANDING)
     assert np.all(rows[FLYING + 10 :, 11] != 0)  # U1: the controller steps every tick
 
 
@@ -950,16 +957,12 @@ def test_no_accepted_echo_for_100_frames_in_flight_lands_instead_of_cutting(fake
         return nav_bytes(k & 0xFFFF, acc=LEVEL["acc"], ultrasound=word)
 
     b = Boards(fake, frame=frame, operator={ARM_TICK: b"a"})
-    log = tmp_path / "log.csv"
-    assert b.run(b"--ticks", str(lost + 130).encode(), log=log) == 0
-    rows = _log_rows(log)
-    status = rows[:, 2].astype(int)
-    landing = 1 << 24  # README "Other status bits"
-    assert not (status[: lost + 95] & landing).any()
-    assert np.all(status[lost + 105 :] & landing) and np.all(status[lost + 105 :] & ARMED)
+    rows, status = _flown_log(b, lost + 130, tmp_path)
+    assert not (status[: lost + 95] & LANDING).any()
+    assert np.all(status[lost + 105 :] & LANDING) and np.all(status[lost + 105 :] & ARMED)
     assert np.all(rows[lost + 105 :, 11] != 0)  # U1: the controller flies the landing
     said = _said(capfd)
-    at = next(k for k in range(len(status)) if status[k] & landing)
+    at = next(k for k in range(len(status)) if status[k] & LANDING)
     assert said[0] == "asmc-firmware: armed" and len(said) == 2
     assert re.fullmatch(
         rf"asmc-firmware: tick {at}: altitude lost \(100 frames without an accepted sonar "
@@ -984,14 +987,10 @@ def test_an_altitude_estimate_above_2_2_m_lands_at_once(fake, tmp_path):
         return nav_bytes(k & 0xFFFF, acc=acc, ultrasound=0x8000 | min(counts, 0x7FFF))
 
     b = Boards(fake, frame=frame, operator={ARM_TICK: b"a"})
-    log = tmp_path / "log.csv"
-    assert b.run(b"--ticks", str(up + 140).encode(), log=log) == 0
-    rows = _log_rows(log)
-    status = rows[:, 2].astype(int)
-    landing = 1 << 24  # README "Other status bits"
+    rows, status = _flown_log(b, up + 140, tmp_path)
     above = next(k for k in range(up, len(rows)) if rows[k, 3] > 2.2)  # the estimate, z
     assert height(above) == pytest.approx(2.2, abs=0.3)
-    started = next(k for k in range(up, len(rows)) if status[k] & landing)
+    started = next(k for k in range(up, len(rows)) if status[k] & LANDING)
     assert above <= started <= above + 2 and status[started] & ARMED
 
 
@@ -1101,10 +1100,7 @@ def test_an_attitude_estimate_past_1_rad_stops_the_motors(fake, tmp_path, axis):
         )
 
     b = Boards(fake, frame=frame, operator={ARM_TICK: b"a"})
-    log = tmp_path / "log.csv"
-    assert b.run(b"--ticks", str(spin + 60).encode(), log=log) == 0
-    rows = _log_rows(log)
-    status = rows[:, 2].astype(int)
+    rows, status = _flown_log(b, spin + 60, tmp_path)
     tilt = 1 << 22  # README "Failsafe"
     past = next(k for k in range(spin, len(rows)) if abs(rows[k, 4 + axis]) > 1.0)
     assert not (status[:past] & tilt).any()

@@ -515,9 +515,10 @@ def check_generated_folder(target: Path, names: Iterable[str]) -> None:
     earlier copy of this code (whose folder is replaced whole, its build products with it) but
     a folder of the user's that a configuration's name happens to match."""
     target = Path(target)
-    if not target.is_dir() or target.is_symlink() or not os.listdir(target):
+    held = os.listdir(target) if target.is_dir() and not target.is_symlink() else []
+    if not held:
         return
-    if OUTPUT_MARKER in os.listdir(target):  # another command's output: its own rule
+    if OUTPUT_MARKER in held:  # another command's output: its own rule
         check_replaceable(target, names)
         return
     for name in names:
